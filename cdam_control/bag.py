@@ -1,0 +1,117 @@
+"""rosbag2 files through the `rosbags` library (no ROS needed): the package's topics, their
+message types, and builders for the messages as DESIGN.md §3 defines them.
+
+Topic names in bags carry the leading slash, as `ros2 bag record` writes them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
+
+TOPICS: dict[str, str] = {
+    "/joint_states": JOINT_STATE,
+    "/torque_command": JOINT_STATE,
+    "/reference_sample": JOINT_TRAJECTORY,
+    "/controller_state": FLOAT64_MULTI_ARRAY,
+}
+
+_T = TYPESTORE.types
+_Time = _T["builtin_interfaces/msg/Time"]
+_Duration = _T["builtin_interfaces/msg/Duration"]
+_Header = _T["std_msgs/msg/Header"]
+_JointState = _T[JOINT_STATE]
+_JointTrajectory = _T[JOINT_TRAJECTORY]
+_JointTrajectoryPoint = _T["trajectory_msgs/msg/JointTrajectoryPoint"]
+_Float64MultiArray = _T[FLOAT64_MULTI_ARRAY]
+_MultiArrayLayout = _T["std_msgs/msg/MultiArrayLayout"]
+_MultiArrayDimension = _T["std_msgs/msg/MultiArrayDimension"]
+
+_EMPTY = np.zeros(0, dtype=np.float64)
+
+
+def header(stamp_ns: int, frame_id: str = "") -> Any:
+    return _Header(stamp=_Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000)), frame_id=frame_id)
+
+
+def joint_state(stamp_ns: int, names: Sequence[str], position: Any = None, velocity: Any = None, effort: Any = None) -> Any:
+    def arr(v: Any) -> np.ndarray:
+        return _EMPTY if v is None else np.asarray(v, dtype=np.float64)
+
+    return _JointState(header=header(stamp_ns), name=list(names), position=arr(position), velocity=arr(velocity), effort=arr(effort))
+
+
+def reference_sample(stamp_ns: int, names: Sequence[str], q: Any, dq: Any, ddq: Any) -> Any:
+    point = _JointTrajectoryPoint(
+        positions=np.asarray(q, dtype=np.float64),
+        velocities=np.asarray(dq, dtype=np.float64),
+        accelerations=np.asarray(ddq, dtype=np.float64),
+        effort=_EMPTY,
+        time_from_start=_Duration(sec=0, nanosec=0),
+    )
+    return _JointTrajectory(header=header(stamp_ns), joint_names=list(names), points=[point])
+
+
+def state_layout(fields: Sequence[str], joints: Sequence[str]) -> Any:
+    """Row-major (field, joint) layout; each dimension's label lists its entries, comma-separated."""
+    n, m = len(fields), len(joints)
+    return _MultiArrayLayout(
+        dim=[
+            _MultiArrayDimension(label=",".join(fields), size=n, stride=n * m),
+            _MultiArrayDimension(label=",".join(joints), size=m, stride=m),
+        ],
+        data_offset=0,
+    )
+
+
+def controller_state(layout: Any, values: Any) -> Any:
+    return _Float64MultiArray(layout=layout, data=np.ascontiguousarray(values, dtype=np.float64).ravel())
+
+
+def parse_layout(layout: Any) -> tuple[list[str], list[str]]:
+    """(fields, joints) from a controller_state layout written by `state_layout`."""
+    if len(layout.dim) != 2:
+        raise ValueError(f"controller_state layout: expected 2 dimensions, got {len(layout.dim)}")
+    return layout.dim[0].label.split(","), layout.dim[1].label.split(",")
+
+
+class BagWriter:
+    """A new rosbag2 directory (MCAP by default); refuses to overwrite an existing path."""
+
+    def __init__(self, path: str | Path, topics: dict[str, str], storage: str = "mcap") -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(f"{self.path}: already exists; a bag is never overwritten")
+        plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
+        if plugin is None:
+            raise ValueError(f"unknown bag storage '{storage}'; accepted: mcap, sqlite3")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = Writer(self.path, version=9, storage_plugin=plugin)
+        self._writer.open()
+        self._conn = {t: self._writer.add_connection(t, ty, typestore=TYPESTORE) for t, ty in topics.items()}
+        self._types = dict(topics)
+        self.count = 0
+
+    def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        self._writer.write(self._conn[topic], int(stamp_ns), TYPESTORE.serialize_cdr(msg, self._types[topic]))
+        self.count += 1
+
+    def close(self) -> None:
+        self._writer.close()
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

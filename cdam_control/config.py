@@ -1,0 +1,52 @@
+"""Locating and reading the package's YAML files, with errors that name the file and the item."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+PACKAGE = "cdam_control"
+
+
+class ConfigError(ValueError):
+    """A configuration file or value is missing, malformed or out of range."""
+
+
+def config_dir() -> Path:
+    """The package's config/ directory: the source tree, a pip install's share/, or ament's share/."""
+    candidates = [Path(__file__).resolve().parents[1] / "config", Path(sys.prefix) / "share" / PACKAGE / "config"]
+    try:  # a colcon install: ament's share/ (needs AMENT_PREFIX_PATH)
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory(PACKAGE)) / "config")
+    except (ImportError, LookupError, OSError):
+        pass
+    for c in candidates:
+        if (c / "plant.yaml").is_file():
+            return c
+    raise ConfigError(f"cannot find the {PACKAGE} config directory (looked in {', '.join(map(str, candidates))})")
+
+
+def resolve(path: str | Path) -> Path:
+    """A bare file name refers to the package's config/ directory; anything else is a path."""
+    p = Path(path)
+    if p.parent == Path(".") and not p.exists():
+        return config_dir() / p
+    return p
+
+
+def load_yaml(path: str | Path) -> tuple[Path, Any]:
+    p = resolve(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    try:
+        return p, yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}: malformed YAML{where}: {getattr(exc, 'problem', exc)}") from None

@@ -1,0 +1,91 @@
+"""What every joint-space controller shares: the interface, the logged signals, validation."""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import fields
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cdam_control.config import ConfigError
+
+FloatArray = NDArray[np.float64]
+Pair = tuple[float, float]
+
+# One layout for every controller so that bags and analysis are uniform; a controller that
+# has no such signal reports NaN. Order per field: joint 1, joint 2.
+SIGNALS: tuple[str, ...] = ("e", "de", "q_hat", "dq_hat", "n_hat", "s", "eta1", "eta2", "u")
+
+
+def sig(x: FloatArray, a: float | FloatArray) -> FloatArray:
+    """sig(x)^a = |x|^a · sign(x)."""
+    return np.abs(x) ** a * np.sign(x)
+
+
+class ParamsError(ConfigError):
+    """A controller parameter breaks a rule; the message names the parameter and the rule."""
+
+
+def check_pairs(
+    obj: Any, prefix: str, names: Sequence[str], rule: Callable[[float], bool], text: str, n: int = 2
+) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        if not (isinstance(v, tuple) and len(v) == n):
+            raise ParamsError(f"{prefix}.{name}: expected a list of {n} numbers (one per joint), got {v!r}")
+        for x in v:
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or not rule(x):
+                raise ParamsError(f"{prefix}.{name}: every value must be {text}, got {list(v)}")
+
+
+def params_from_mapping(cls: type, data: Any, prefix: str) -> Any:
+    """Build a frozen parameter dataclass from a YAML/ROS mapping, refusing unknown keys."""
+    if not isinstance(data, dict):
+        raise ParamsError(f"{prefix}: expected a mapping of parameters, got {type(data).__name__}")
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ParamsError(f"{prefix}: unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(names))}")
+    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # missing required fields
+        raise ParamsError(f"{prefix}: {exc}") from None
+
+
+class Controller(ABC):
+    """A discrete joint-space controller at sample time h for two joints.
+
+    `reset(q)` starts from a measured position; `step(q, q_r, dq_r, ddq_r)` takes one sample and
+    returns the joint torques [N·m], saturated to `torque_limit`; `signals` then holds the
+    internal signals of that sample in the SIGNALS layout (shape (len(SIGNALS), 2)).
+    """
+
+    name: ClassVar[str]
+
+    def __init__(self, h: float, torque_limit: ArrayLike) -> None:
+        if not (h > 0 and math.isfinite(h)):
+            raise ParamsError(f"sample time must be positive, got {h!r}")
+        self.h = float(h)
+        self.torque_limit = np.asarray(torque_limit, dtype=float).copy()
+        if self.torque_limit.shape != (2,) or not np.all(self.torque_limit > 0):
+            raise ParamsError(f"torque_limit: expected two positive numbers, got {torque_limit!r}")
+        self.signals = np.full((len(SIGNALS), 2), np.nan)
+        self.u = np.zeros(2)
+        self.saturated = np.zeros(2, dtype=bool)
+
+    @abstractmethod
+    def reset(self, q: ArrayLike) -> None: ...
+
+    @abstractmethod
+    def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray: ...
+
+    def _saturate(self, u: FloatArray) -> FloatArray:
+        lim = self.torque_limit
+        self.saturated = np.abs(u) > lim
+        self.u = np.clip(u, -lim, lim)
+        return self.u

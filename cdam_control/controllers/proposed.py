@@ -1,0 +1,161 @@
+"""The paper's controller: LESO + adaptive super-twisting FONTSM control (eqs 9–10, 14–19).
+
+Per joint i, with the LESO estimates q̂, q̂̇, N̂ (eq 9):
+
+    e = q_r − q̂,  ė = q̇_r − q̂̇
+    s = ė + a₁·D^{b₁}[sig(e)^{c₁}] + a₂·D^{b₂−1}[sig(e)^{c₂}]                       (10)
+    dη̂₁/dt = −θ₁ if η̂₁ ≥ η_max;  −θ₂ if η_min < η̂₁ < η_max and |s| < Δ;
+             +θ₁ if η̂₁ ≤ η_min, or inside the band with |s| ≥ Δ                  (16, as a rate)
+    η̂₂ = θ₃·η̂₁                                                                    (17)
+    φ = q̈_r + a₁D^{b₁+1}[sig(e)^{c₁}] + a₂D^{b₂}[sig(e)^{c₂}] + η̂₁sig(s)^{0.5} + η̂₂∫sgn(s)dt
+    u = M̄·φ + N̂                                                                   (18), (19)
+
+Eq (19) as printed uses s₁ and η̂₂₁ for joint 2; it means s₂, η̂₁₂, η̂₂₂ (DESIGN.md §4, erratum 2).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from cdam_control.controllers.base import Controller, FloatArray, Pair, ParamsError, check_pairs, sig
+from cdam_control.fractional import FractionalBank, FractionalMemory
+from cdam_control.observers import Leso
+
+# ω_o·h above this makes β = e^(−ω_o h) < 0.7 % of a sample: the observer just copies the
+# measurement (all noise, no estimate), so we refuse it.
+MAX_OMEGA_H = 5.0
+
+
+def check_observer_bandwidth(prefix: str, omega_o: Pair, h: float) -> None:
+    for w in omega_o:
+        if not (0.0 < w * h <= MAX_OMEGA_H):
+            raise ParamsError(
+                f"{prefix}.omega_o: omega_o*h must be in (0, {MAX_OMEGA_H}] at h = {h:g} s "
+                f"(omega_o <= {MAX_OMEGA_H / h:g} rad/s), got {list(omega_o)}"
+            )
+
+
+class ThetaOrderWarning(UserWarning):
+    """θ₂ ≤ θ₁: the adaptive gain does not decrease faster inside the band (erratum 1)."""
+
+
+@dataclass(frozen=True)
+class ProposedParams:
+    """Table 1 (proposed) plus the values the paper leaves open (DESIGN.md §4, erratum 3)."""
+
+    m_bar: Pair = (0.01, 0.04)
+    a1: Pair = (1.5, 1.3)
+    a2: Pair = (1.5, 1.0)
+    b1: Pair = (0.05, 0.5)
+    b2: Pair = (0.99, 0.7)
+    c1: Pair = (0.85, 0.7)
+    c2: Pair = (0.99, 0.7)
+    eta_max: Pair = (100.0, 80.0)
+    eta_min: Pair = (1.0, 1.0)
+    theta1: Pair = (60.0, 80.0)
+    theta2: Pair = (30.0, 30.0)
+    theta3: Pair = (0.5, 0.5)
+    omega_o: Pair = (1800.0, 1300.0)
+    # Not in the paper:
+    delta: Pair = (0.05, 0.05)
+    eta_init: Pair = (1.0, 1.0)
+    frac_window: int = 1000
+    frac_horizon: float = 3600.0
+
+    def __post_init__(self) -> None:
+        p = "proposed"
+        check_pairs(self, p, ("m_bar", "a1", "a2", "theta1", "theta2", "theta3", "omega_o", "delta"),
+                    lambda x: x > 0, "> 0")
+        check_pairs(self, p, ("b1", "b2", "c1", "c2"), lambda x: 0 < x < 1, "in (0, 1) (paper, eq 10)")
+        check_pairs(self, p, ("eta_min",), lambda x: x >= 0, ">= 0")
+        check_pairs(self, p, ("eta_max", "eta_init"), lambda x: x > 0, "> 0")
+        for i in range(2):
+            if not self.eta_min[i] < self.eta_max[i]:
+                raise ParamsError(f"proposed.eta_min must be < proposed.eta_max, got {list(self.eta_min)} and {list(self.eta_max)}")
+            if not self.eta_min[i] <= self.eta_init[i] <= self.eta_max[i]:
+                raise ParamsError(
+                    f"proposed.eta_init must lie in [eta_min, eta_max], got {list(self.eta_init)}"
+                )
+        if isinstance(self.frac_window, bool) or not isinstance(self.frac_window, int) or self.frac_window < 2:
+            raise ParamsError(f"proposed.frac_window: must be an integer >= 2 samples, got {self.frac_window!r}")
+        if isinstance(self.frac_horizon, bool) or not isinstance(self.frac_horizon, (int, float)) \
+                or not (math.isfinite(self.frac_horizon) and self.frac_horizon > 0):
+            raise ParamsError(f"proposed.frac_horizon: must be a positive number of seconds, got {self.frac_horizon!r}")
+        if any(t2 <= t1 for t1, t2 in zip(self.theta1, self.theta2)):
+            warnings.warn(
+                f"proposed.theta2 {list(self.theta2)} <= theta1 {list(self.theta1)}: the paper's text needs "
+                "theta2 > theta1 (faster decrease inside the band); Table 1 prints theta1 = 60 > theta2 = 30. "
+                "Kept as given.",
+                ThetaOrderWarning,
+                stacklevel=3,
+            )
+
+    def check(self, h: float) -> None:
+        """Rules that depend on the sample time."""
+        check_observer_bandwidth("proposed", self.omega_o, h)
+
+
+class Proposed(Controller):
+    """LESO + AST-FONTSMC for two joints, vectorised over joints."""
+
+    name = "proposed"
+
+    def __init__(self, params: ProposedParams, h: float, torque_limit: ArrayLike) -> None:
+        super().__init__(h, torque_limit)
+        params.check(h)
+        self.params = params
+        p = params
+        self.leso = Leso(p.omega_o, p.m_bar, h)
+        self._m_bar = np.array(p.m_bar)
+        self._a1, self._a2 = np.array(p.a1), np.array(p.a2)
+        self._c1, self._c2 = np.array(p.c1), np.array(p.c2)
+        self._eta_max, self._eta_min = np.array(p.eta_max), np.array(p.eta_min)
+        self._th1, self._th2, self._th3 = np.array(p.theta1), np.array(p.theta2), np.array(p.theta3)
+        self._delta = np.array(p.delta)
+        # Signals: sig(e)^c₁ for joints 1, 2, then sig(e)^c₂; operators: (D^{b₁}, D^{b₁+1}) on the
+        # first pair, (D^{b₂−1}, D^{b₂}) on the second.
+        b1, b2 = p.b1, p.b2
+        orders = [[b1[0], b1[0] + 1], [b1[1], b1[1] + 1], [b2[0] - 1, b2[0]], [b2[1] - 1, b2[1]]]
+        self.fractional = FractionalBank(orders, h, FractionalMemory(window=p.frac_window, horizon=p.frac_horizon))
+        self.eta1 = np.array(p.eta_init, dtype=float)
+        self.int_sgn = np.zeros(2)
+        self._f = np.zeros(4)
+
+    def reset(self, q: ArrayLike) -> None:
+        self.leso.reset(q)
+        self.fractional.reset()
+        self.eta1 = np.array(self.params.eta_init, dtype=float)
+        self.int_sgn[:] = 0.0
+        self.u[:] = 0.0
+
+    def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
+        h = self.h
+        leso = self.leso
+        leso.update(q, self.u)
+        e = np.asarray(q_r) - leso.q
+        de = np.asarray(dq_r) - leso.dq
+        f = self._f
+        f[:2] = sig(e, self._c1)
+        f[2:] = sig(e, self._c2)
+        d = self.fractional.push(f)
+        a1, a2 = self._a1, self._a2
+        s = de + a1 * d[:2, 0] + a2 * d[2:, 0]
+        # eq 16 as a rate, forward Euler
+        eta = self.eta1
+        inside = (eta > self._eta_min) & (eta < self._eta_max)
+        small = np.abs(s) < self._delta
+        rate = np.where(eta >= self._eta_max, -self._th1, np.where(inside & small, -self._th2, self._th1))
+        self.eta1 = eta = np.clip(eta + h * rate, 0.0, None)
+        eta2 = self._th3 * eta
+        self.int_sgn += h * np.sign(s)
+        phi = np.asarray(ddq_r) + a1 * d[:2, 1] + a2 * d[2:, 1] + eta * sig(s, 0.5) + eta2 * self.int_sgn
+        n_hat = leso.n_hat
+        u = self._saturate(self._m_bar * phi + n_hat)
+        sg = self.signals
+        sg[0], sg[1], sg[2], sg[3], sg[4], sg[5], sg[6], sg[7], sg[8] = e, de, leso.q, leso.dq, n_hat, s, eta, eta2, u
+        return u

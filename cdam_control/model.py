@@ -1,0 +1,241 @@
+"""Rigid-flexible coupling dynamics of the 2-DOF cable-driven arm, eqs (1)–(2).
+
+    M(q)q̈ + C(q,q̇)q̇ + G(q) + τ_ext = τ_c,        τ_c = K_s·dz(θ − q) + K_d(θ̇ − q̇)
+    Jθ̈ + Dθ̇ + F_c·tanh(θ̇/v_c) + τ_c = u
+
+for a planar two-link arm in the vertical plane (Spong's M, C, G; DESIGN.md §5). All motor-side
+quantities (θ, J, D, F_c, u) are referred to the joint through the transmission. `dz` is the
+cable-slack dead zone of half-width `slack` (the cable transmits nothing while it is slack,
+which is where the paper's largest errors occur, at joint reversal); Coulomb friction is
+smoothed over `v_c` so that RK4 stays accurate. A payload is a point mass at the end effector.
+
+State x = [q₁, q₂, q̇₁, q̇₂, θ₁, θ₂, θ̇₁, θ̇₂]. The input is held over each sample (zero-order
+hold) and integrated with RK4 substeps chosen so that ω_flex·h_sub ≤ 0.2.
+
+The arithmetic is scalar Python on purpose: for eight states it is several times faster than
+numpy's per-call overhead, which matters at 1 kHz.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cdam_control.config import ConfigError, load_yaml
+
+FloatArray = NDArray[np.float64]
+Pair = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Plant parameters (SI units, joint side). Defaults live in config/plant.yaml."""
+
+    m1: float
+    m2: float
+    l1: float
+    l2: float
+    lc1: float
+    lc2: float
+    i1: float
+    i2: float
+    g: float
+    k_s: Pair
+    k_d: Pair
+    j_m: Pair
+    d_m: Pair
+    coulomb: Pair
+    coulomb_velocity: float
+    slack: Pair
+    payload: float = 0.0
+
+    def __post_init__(self) -> None:
+        positive = ("m1", "m2", "l1", "l2", "lc1", "lc2", "i1", "i2", "coulomb_velocity")
+        for name in positive:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"plant parameter '{name}' must be a positive number, got {v!r}")
+        if not (isinstance(self.g, (int, float)) and math.isfinite(self.g) and self.g >= 0):
+            raise ConfigError(f"plant parameter 'g' must be a number >= 0, got {self.g!r}")
+        if not (isinstance(self.payload, (int, float)) and math.isfinite(self.payload) and self.payload >= 0):
+            raise ConfigError(f"plant parameter 'payload' must be a number >= 0, got {self.payload!r}")
+        for name, strictly in (("k_s", True), ("j_m", True), ("k_d", False), ("d_m", False),
+                               ("coulomb", False), ("slack", False)):
+            v = getattr(self, name)
+            ok = (
+                isinstance(v, tuple)
+                and len(v) == 2
+                and all(isinstance(x, (int, float)) and math.isfinite(x) and (x > 0 if strictly else x >= 0) for x in v)
+            )
+            if not ok:
+                rule = "> 0" if strictly else ">= 0"
+                raise ConfigError(f"plant parameter '{name}' must be a list of two numbers {rule}, got {v!r}")
+        if self.lc1 > self.l1 or self.lc2 > self.l2:
+            raise ConfigError("plant parameters 'lc1'/'lc2' (centres of mass) must lie within 'l1'/'l2'")
+
+    @classmethod
+    def from_mapping(cls, data: Any, source: str = "plant parameters") -> PlantParams:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: expected a mapping of plant parameters, got {type(data).__name__}")
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise ConfigError(f"{source}: unknown plant parameter(s) {', '.join(unknown)}; accepted: {', '.join(names)}")
+        required = [f.name for f in fields(cls) if f.default is MISSING]
+        missing = [n for n in required if n not in data]
+        if missing:
+            raise ConfigError(f"{source}: missing plant parameter(s) {', '.join(missing)}")
+        kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
+        return cls(**kwargs)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path | None = None) -> PlantParams:
+        path, data = load_yaml("plant.yaml" if path is None else path)
+        return cls.from_mapping(data, source=str(path))
+
+    def with_(self, **changes: Any) -> PlantParams:
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    # Effective link-2 parameters with the payload at the tip (parallel-axis theorem).
+    def link2(self) -> tuple[float, float, float]:
+        m = self.m2 + self.payload
+        lc = (self.m2 * self.lc2 + self.payload * self.l2) / m
+        i = self.i2 + self.m2 * (self.lc2 - lc) ** 2 + self.payload * (self.l2 - lc) ** 2
+        return m, lc, i
+
+
+class Plant:
+    """Integrates eqs (1)–(2) under a held input. `step(u, tau_ext, h)` advances by h."""
+
+    def __init__(self, params: PlantParams, substep_limit: float = 0.2) -> None:
+        self.params = params
+        p = params
+        m2, lc2, i2 = p.link2()
+        # M = [[a + 2b cos q₂, d + b cos q₂], [d + b cos q₂, d]]
+        self._a = p.m1 * p.lc1**2 + m2 * (p.l1**2 + lc2**2) + p.i1 + i2
+        self._b = m2 * p.l1 * lc2
+        self._d = m2 * lc2**2 + i2
+        self._g1 = (p.m1 * p.lc1 + m2 * p.l1) * p.g
+        self._g2 = m2 * lc2 * p.g
+        self._ks = p.k_s
+        self._kd = p.k_d
+        self._j = p.j_m
+        self._dm = p.d_m
+        self._fc = p.coulomb
+        self._vc = p.coulomb_velocity
+        self._slack = p.slack
+        self.substep_limit = substep_limit
+        self.x = [0.0] * 8
+
+    # --- model terms -------------------------------------------------------------------
+    def mass_matrix(self, q2: float) -> FloatArray:
+        c2 = math.cos(q2)
+        m12 = self._d + self._b * c2
+        return np.array([[self._a + 2 * self._b * c2, m12], [m12, self._d]])
+
+    def gravity(self, q1: float, q2: float) -> FloatArray:
+        c12 = math.cos(q1 + q2)
+        return np.array([self._g1 * math.cos(q1) + self._g2 * c12, self._g2 * c12])
+
+    def flex_frequency(self) -> float:
+        """Highest joint-flexibility frequency ω_flex = √(K(1/J + 1/M_min)) [rad/s], with
+        M_min = M₂₂, the smallest link inertia any joint sees within |q₂| ≤ 150°."""
+        m11_min = self._a + 2.0 * self._b * math.cos(math.radians(150.0))
+        m_min = min(self._d, m11_min)
+        return max(math.sqrt(k * (1.0 / j + 1.0 / m_min)) for k, j in zip(self._ks, self._j))
+
+    def substeps(self, h: float) -> int:
+        return max(1, math.ceil(self.flex_frequency() * h / self.substep_limit))
+
+    def coupling_torque(self, x: list[float] | FloatArray) -> Pair:
+        out = []
+        for i in range(2):
+            d = x[4 + i] - x[i]
+            b = self._slack[i]
+            if d > b:
+                out.append(self._ks[i] * (d - b) + self._kd[i] * (x[6 + i] - x[2 + i]))
+            elif d < -b:
+                out.append(self._ks[i] * (d + b) + self._kd[i] * (x[6 + i] - x[2 + i]))
+            else:
+                out.append(0.0)
+        return out[0], out[1]
+
+    def derivative(self, x: list[float], u1: float, u2: float, e1: float, e2: float) -> list[float]:
+        q1, q2, dq1, dq2, _, _, dt1, dt2 = x
+        c2 = math.cos(q2)
+        s2 = math.sin(q2)
+        b = self._b
+        m11 = self._a + 2.0 * b * c2
+        m12 = self._d + b * c2
+        m22 = self._d
+        hh = -b * s2
+        # C(q, q̇) q̇ with C = [[h q̇₂, h(q̇₁ + q̇₂)], [−h q̇₁, 0]]
+        cq1 = hh * dq2 * dq1 + hh * (dq1 + dq2) * dq2
+        cq2 = -hh * dq1 * dq1
+        c12 = math.cos(q1 + q2)
+        g2 = self._g2 * c12
+        g1 = self._g1 * math.cos(q1) + g2
+        tc1, tc2 = self.coupling_torque(x)
+        r1 = tc1 - cq1 - g1 - e1
+        r2 = tc2 - cq2 - g2 - e2
+        det = m11 * m22 - m12 * m12
+        ddq1 = (m22 * r1 - m12 * r2) / det
+        ddq2 = (m11 * r2 - m12 * r1) / det
+        vc = self._vc
+        ddt1 = (u1 - self._dm[0] * dt1 - self._fc[0] * math.tanh(dt1 / vc) - tc1) / self._j[0]
+        ddt2 = (u2 - self._dm[1] * dt2 - self._fc[1] * math.tanh(dt2 / vc) - tc2) / self._j[1]
+        return [dq1, dq2, ddq1, ddq2, dt1, dt2, ddt1, ddt2]
+
+    def energy(self, x: list[float] | FloatArray) -> float:
+        """Kinetic + gravitational + cable-spring energy (conserved when D, K_d, F_c, u, τ_ext = 0)."""
+        q1, q2, dq1, dq2, t1, t2, dt1, dt2 = (float(v) for v in x)
+        m = self.mass_matrix(q2)
+        dq = np.array([dq1, dq2])
+        kin = 0.5 * dq @ m @ dq + 0.5 * (self._j[0] * dt1**2 + self._j[1] * dt2**2)
+        pot = self._g1 * math.sin(q1) + self._g2 * math.sin(q1 + q2)
+        spring = 0.0
+        for i, d in enumerate((t1 - q1, t2 - q2)):
+            b = self._slack[i]
+            excess = max(abs(d) - b, 0.0)
+            spring += 0.5 * self._ks[i] * excess**2
+        return float(kin + pot + spring)
+
+    # --- integration -------------------------------------------------------------------
+    def reset(self, q: ArrayLike, dq: ArrayLike = (0.0, 0.0), u: ArrayLike | None = None) -> None:
+        """Start at rest-consistent state: link at q, cables pre-deflected to carry u (default:
+        the gravity torque, so the arm starts in static equilibrium)."""
+        q = [float(v) for v in q]
+        dq = [float(v) for v in dq]
+        hold = self.gravity(q[0], q[1]) if u is None else np.asarray(u, dtype=float)
+        theta = []
+        for i in range(2):
+            t = float(hold[i]) / self._ks[i]
+            theta.append(q[i] + t + math.copysign(self._slack[i], t) if t != 0.0 else q[i])
+        self.x = [q[0], q[1], dq[0], dq[1], theta[0], theta[1], dq[0], dq[1]]
+
+    def step(self, u: ArrayLike, tau_ext: ArrayLike = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None) -> list[float]:
+        u1, u2 = float(u[0]), float(u[1])
+        e1, e2 = float(tau_ext[0]), float(tau_ext[1])
+        n = self.substeps(h) if n_sub is None else n_sub
+        dt = h / n
+        x = self.x
+        f = self.derivative
+        for _ in range(n):
+            k1 = f(x, u1, u2, e1, e2)
+            x2 = [a + 0.5 * dt * b for a, b in zip(x, k1)]
+            k2 = f(x2, u1, u2, e1, e2)
+            x3 = [a + 0.5 * dt * b for a, b in zip(x, k2)]
+            k3 = f(x3, u1, u2, e1, e2)
+            x4 = [a + dt * b for a, b in zip(x, k3)]
+            k4 = f(x4, u1, u2, e1, e2)
+            x = [a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+        self.x = x
+        return x

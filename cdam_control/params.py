@@ -1,0 +1,78 @@
+"""Controller parameter files: the ROS params-file layout (`<node>: ros__parameters: ...`) read
+without ROS, into validated frozen dataclasses. The controller node reads the same file."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cdam_control.config import ConfigError, load_yaml
+from cdam_control.controllers import CONTROLLERS, ParamsError, params_from_mapping
+from cdam_control.controllers.fntsmc import FntsmcParams
+from cdam_control.controllers.ladrc import LadrcParams
+from cdam_control.controllers.proposed import ProposedParams
+
+NODE_NAME = "controller"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    joints: tuple[str, ...] = ("joint1", "joint2")
+    rate_hz: float = 1000.0
+    controller: str = "proposed"
+    torque_limit: tuple[float, float] = (1.8, 1.8)
+    state_timeout: float = 0.02
+    proposed: ProposedParams = field(default_factory=ProposedParams)
+    ladrc: LadrcParams = field(default_factory=LadrcParams)
+    fntsmc: FntsmcParams = field(default_factory=FntsmcParams)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.joints, tuple) and len(self.joints) == 2 and len(set(self.joints)) == 2
+                and all(isinstance(j, str) and j for j in self.joints)):
+            raise ParamsError(f"joints: expected two distinct joint names, got {self.joints!r}")
+        if self.controller not in CONTROLLERS:
+            raise ParamsError(f"controller: '{self.controller}' is not one of {', '.join(CONTROLLERS)}")
+        for name in ("rate_hz", "state_timeout"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ParamsError(f"{name}: must be a positive number, got {v!r}")
+        t = self.torque_limit
+        if not (isinstance(t, tuple) and len(t) == 2 and all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in t)):
+            raise ParamsError(f"torque_limit: expected two positive numbers, got {t!r}")
+
+    @property
+    def h(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def params_for(self, name: str) -> Any:
+        return getattr(self, name)
+
+
+def load_controller_config(path: str | Path = "controller.yaml") -> ControllerConfig:
+    """Read a params file; unknown keys, wrong types and broken rules raise ConfigError."""
+    p, data = load_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected '{NODE_NAME}: ros__parameters: ...' at the top level")
+    node = data.get(NODE_NAME, data.get("/**"))
+    if not isinstance(node, dict) or not isinstance(node.get("ros__parameters"), dict):
+        raise ConfigError(f"{p}: expected '{NODE_NAME}: ros__parameters: ...' at the top level")
+    params = dict(node["ros__parameters"])
+    kwargs: dict[str, Any] = {}
+    try:
+        for name, pcls in (("proposed", ProposedParams), ("ladrc", LadrcParams), ("fntsmc", FntsmcParams)):
+            if name in params:
+                kwargs[name] = params_from_mapping(pcls, params.pop(name), name)
+        known = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
+        unknown = sorted(set(params) - known)
+        if unknown:
+            raise ParamsError(f"unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(known | set(CONTROLLERS)))}")
+        for k, v in params.items():
+            kwargs[k] = tuple(v) if isinstance(v, list) else v
+        cfg = ControllerConfig(**kwargs)
+        for name in CONTROLLERS:
+            cfg.params_for(name).check(cfg.h)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+    return cfg

@@ -1,0 +1,77 @@
+"""The paper's cases (sections 5.2 and 6), as plant + reference + disturbance + sensing/actuation.
+
+* `sim1`: sinusoidal references, τ_d = 0.1·sin(2πt) N·m on both joints, no payload.
+* `sim2`: cycloidal references (back and forth), Gaussian torque noise σ = 0.1 N·m, 50 g payload.
+* `experiment`: the ground rig: cycloidal references, joint-encoder quantisation (AMT102-V,
+  0.044°), C610 current resolution (1 mA) and saturation (±10 A), one-sample transport delay,
+  cable slack at reversal; Coulomb friction as in every case.
+
+All run at 1 kHz with the torque held over each sample. The paper does not give its reference
+amplitudes; ours are stated here and in the README.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from cdam_control.model import PlantParams
+from cdam_control.trajectories import Cycloidal, Reference, Sine
+
+# M2006 P36 through the C610 (DESIGN.md §6).
+TORQUE_CONSTANT = 0.18  # N·m/A at the output shaft
+CURRENT_LIMIT = 10.0  # A
+CURRENT_RESOLUTION = 1e-3  # A
+ENCODER_RESOLUTION = math.radians(0.044)  # AMT102-V at the joint
+
+# Arm pose around which the references move: link 1 ~34° below horizontal, elbow bent 34°.
+POSE = (-0.6, 0.6)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    reference: Reference
+    payload: float = 0.0
+    slack: tuple[float, float] | None = None
+    disturbance_amplitude: float = 0.0  # N·m, τ_d = A·sin(2π f t)
+    disturbance_frequency: float = 1.0  # Hz
+    noise_std: float = 0.0  # N·m, Gaussian, new sample each period
+    encoder_resolution: float = 0.0  # rad; 0 = ideal
+    current_resolution: float = 0.0  # A; 0 = ideal
+    delay_samples: int = 0
+    h: float = 1e-3
+
+    def plant(self, base: PlantParams) -> PlantParams:
+        changes: dict[str, object] = {"payload": self.payload}
+        if self.slack is not None:
+            changes["slack"] = self.slack
+        return replace(base, **changes)
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "sim1": Scenario(
+        name="sim1",
+        description="sinusoidal references, tau_d = 0.1 sin(2 pi t) N m, no payload",
+        reference=Sine(offset=POSE, amplitude=(0.5, 0.5), period=(4.0, 4.0)),
+        disturbance_amplitude=0.1,
+    ),
+    "sim2": Scenario(
+        name="sim2",
+        description="cycloidal references, Gaussian torque noise 0.1 N m, 50 g payload",
+        reference=Cycloidal(start=POSE, delta=(0.8, 0.8), period=2.0),
+        payload=0.05,
+        noise_std=0.1,
+    ),
+    "experiment": Scenario(
+        name="experiment",
+        description="cycloidal references on the rig: 0.044 deg encoders, 1 mA / +-10 A C610, "
+        "one-sample delay, 0.25 deg cable slack",
+        reference=Cycloidal(start=POSE, delta=(0.8, 0.8), period=2.0),
+        slack=(math.radians(0.25), math.radians(0.25)),
+        encoder_resolution=ENCODER_RESOLUTION,
+        current_resolution=CURRENT_RESOLUTION,
+        delay_samples=1,
+    ),
+}

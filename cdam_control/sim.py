@@ -1,0 +1,326 @@
+"""Offline closed loop: a controller at 1 kHz (zero-order hold) against the plant of model.py.
+
+`simulate()` is the library entry; `main()` is `cdam-sim`, which runs scenarios × controllers,
+prints a Table-2 style comparison and writes plots, results.json and one rosbag per run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cdam_control.config import ConfigError, load_yaml
+from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
+from cdam_control.metrics import TrackingMetrics, reduction, tracking_metrics
+from cdam_control.model import Plant, PlantParams
+from cdam_control.scenarios import CURRENT_LIMIT, SCENARIOS, TORQUE_CONSTANT, Scenario
+
+FloatArray = NDArray[np.float64]
+JOINTS = ("joint1", "joint2")
+
+
+@dataclass
+class Run:
+    """Everything one closed-loop run produced, sampled at the controller ticks."""
+
+    scenario: str
+    controller: str
+    t: FloatArray  # (n,) tick times [s]
+    q: FloatArray  # (n, 2) true link angle at the tick
+    y: FloatArray  # (n, 2) measured link angle (what joint_states carries)
+    q_r: FloatArray
+    dq_r: FloatArray
+    ddq_r: FloatArray
+    u: FloatArray  # (n, 2) commanded torque (torque_command)
+    u_applied: FloatArray  # (n, 2) torque the motors produced over the following period
+    signals: FloatArray  # (n, len(SIGNALS), 2)
+    wall_time: float
+    metrics: TrackingMetrics = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.metrics = tracking_metrics(self.q_r, self.y)
+
+    @property
+    def real_time_factor(self) -> float:
+        return float(self.t[-1] + (self.t[1] - self.t[0])) / self.wall_time if self.wall_time > 0 else math.inf
+
+
+def actuate(u: FloatArray, scenario: Scenario) -> FloatArray:
+    """Torque the C610 + M2006 deliver for a commanded torque: 1 mA steps, ±10 A."""
+    current = u / TORQUE_CONSTANT
+    if scenario.current_resolution > 0:
+        current = np.round(current / scenario.current_resolution) * scenario.current_resolution
+    return np.clip(current, -CURRENT_LIMIT, CURRENT_LIMIT) * TORQUE_CONSTANT
+
+
+def simulate(
+    scenario: Scenario,
+    controller: Controller,
+    duration: float,
+    seed: int = 0,
+    plant_params: PlantParams | None = None,
+) -> Run:
+    """Run `controller` on `scenario` for `duration` seconds. Deterministic for a given seed."""
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    h = scenario.h
+    n = max(1, int(round(duration / h)))
+    t = np.arange(n) * h
+    q_r, dq_r, ddq_r = scenario.reference.sample(t)
+    plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
+    n_sub = plant.substeps(h)
+    rng = np.random.default_rng(seed)
+    tau = np.zeros((n, 2))
+    if scenario.disturbance_amplitude:
+        tau += scenario.disturbance_amplitude * np.sin(2.0 * math.pi * scenario.disturbance_frequency * t)[:, None]
+    if scenario.noise_std:
+        tau += rng.normal(0.0, scenario.noise_std, size=(n, 2))
+    res = scenario.encoder_resolution
+
+    q_true = np.empty((n, 2))
+    y_meas = np.empty((n, 2))
+    u_cmd = np.empty((n, 2))
+    u_app = np.empty((n, 2))
+    signals = np.empty((n, len(SIGNALS), 2))
+    plant.reset(q_r[0])
+    pending = [np.zeros(2)] * scenario.delay_samples  # commands in flight
+    x0 = plant.x
+    y0 = np.array(x0[:2])
+    controller.reset(np.round(y0 / res) * res if res > 0 else y0)
+    step = controller.step
+    start = time.perf_counter()
+    for k in range(n):
+        x = plant.x
+        q = np.array((x[0], x[1]))
+        y = np.round(q / res) * res if res > 0 else q
+        u = step(y, q_r[k], dq_r[k], ddq_r[k])
+        if pending:
+            pending.append(u.copy())
+            u_now = pending.pop(0)
+        else:
+            u_now = u
+        ua = actuate(u_now, scenario)
+        plant.step(ua, tau[k], h, n_sub)
+        q_true[k] = q
+        y_meas[k] = y
+        u_cmd[k] = u
+        u_app[k] = ua
+        signals[k] = controller.signals
+    wall = time.perf_counter() - start
+    return Run(scenario.name, controller.name, t, q_true, y_meas, q_r, dq_r, ddq_r, u_cmd, u_app, signals, wall)
+
+
+# --- outputs ---------------------------------------------------------------------------------
+
+
+def write_bag(run: Run, path: Path, joints: tuple[str, ...] = JOINTS) -> int:
+    """One rosbag2 (MCAP) per run, with the topics and stamps the ROS nodes would produce:
+    every message of tick k is stamped with the tick time."""
+    from cdam_control import bag
+
+    layout = bag.state_layout(SIGNALS, joints)
+    stamps = np.round(run.t * 1e9).astype(np.int64)
+    with bag.BagWriter(path, bag.TOPICS) as w:
+        for k, ns in enumerate(stamps.tolist()):
+            w.write("/joint_states", ns, bag.joint_state(ns, joints, position=run.y[k]))
+            w.write("/reference_sample", ns, bag.reference_sample(ns, joints, run.q_r[k], run.dq_r[k], run.ddq_r[k]))
+            w.write("/torque_command", ns, bag.joint_state(ns, joints, effort=run.u[k]))
+            w.write("/controller_state", ns, bag.controller_state(layout, run.signals[k]))
+        return w.count
+
+
+def plot_scenario(runs: list[Run], path: Path) -> None:
+    """Tracking, errors and torques per joint for every controller of one scenario (Figs 6/7/9)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
+    first = runs[0]
+    for j in range(2):
+        axes[0, j].plot(first.t, np.degrees(first.q_r[:, j]), "k--", lw=1.2, label="reference")
+        for r in runs:
+            axes[0, j].plot(r.t, np.degrees(r.y[:, j]), lw=0.9, label=r.controller)
+            axes[1, j].plot(r.t, np.degrees(r.q_r[:, j] - r.y[:, j]), lw=0.8, label=r.controller)
+            axes[2, j].plot(r.t, r.u[:, j], lw=0.6, label=r.controller)
+        axes[0, j].set_title(f"joint {j + 1}")
+        axes[0, j].set_ylabel("q [deg]")
+        axes[1, j].set_ylabel("e = q_r - q [deg]")
+        axes[2, j].set_ylabel("u [N m]")
+        axes[2, j].set_xlabel("t [s]")
+        for a in axes[:, j]:
+            a.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle(f"{first.scenario}: tracking, errors, control efforts")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def format_table(runs: list[Run]) -> str:
+    """Table 2 layout: RMSE and MAE [deg] per joint, and the proposed controller's reductions."""
+    lines = []
+    head = f"{'scenario':<11} {'controller':<10} {'RMSE e1':>9} {'RMSE e2':>9} {'MAE e1':>9} {'MAE e2':>9}"
+    lines.append(head)
+    lines.append("-" * len(head))
+    by_scenario: dict[str, list[Run]] = {}
+    for r in runs:
+        by_scenario.setdefault(r.scenario, []).append(r)
+    for sc, rs in by_scenario.items():
+        for r in rs:
+            m = r.metrics
+            lines.append(
+                f"{sc:<11} {r.controller:<10} {m.rmse_deg[0]:9.4f} {m.rmse_deg[1]:9.4f} {m.mae_deg[0]:9.4f} {m.mae_deg[1]:9.4f}"
+            )
+        for line in reductions(rs):
+            lines.append(f"{'':<11} {line}")
+    return "\n".join(lines)
+
+
+def reduction_figures(rs: list[Run]) -> dict[str, dict[str, list[float]]]:
+    prop = next((r for r in rs if r.controller == "proposed"), None)
+    out: dict[str, dict[str, list[float]]] = {}
+    if prop is None:
+        return out
+    for r in rs:
+        if r is prop:
+            continue
+        out[r.controller] = {
+            "rmse_pct": [reduction(prop.metrics.rmse_deg[j], r.metrics.rmse_deg[j]) for j in range(2)],
+            "mae_pct": [reduction(prop.metrics.mae_deg[j], r.metrics.mae_deg[j]) for j in range(2)],
+        }
+    return out
+
+
+def reductions(rs: list[Run]) -> list[str]:
+    return [
+        f"{'proposed vs ' + name:<20} {f['rmse_pct'][0]:+8.1f}% {f['rmse_pct'][1]:+8.1f}% {f['mae_pct'][0]:+8.1f}% {f['mae_pct'][1]:+8.1f}%"
+        for name, f in reduction_figures(rs).items()
+    ]
+
+
+# --- command line ----------------------------------------------------------------------------
+
+
+class UsageError(Exception):
+    pass
+
+
+def _names(text: str, accepted: dict[str, Any], what: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise UsageError(f"--{what}: give at least one of {', '.join(accepted)}")
+    for n in names:
+        if n not in accepted:
+            raise UsageError(f"--{what}: unknown {what} '{n}'; accepted: {', '.join(accepted)}")
+    return names
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="cdam-sim",
+        description="Simulate the paper's scenarios with the proposed controller and its baselines; "
+        "print a Table-2 style comparison and write plots, results.json and one rosbag per run.",
+    )
+    ap.add_argument("--scenario", default=",".join(SCENARIOS), help="comma-separated: %(default)s")
+    ap.add_argument("--controller", default=",".join(CONTROLLERS), help="comma-separated: %(default)s")
+    ap.add_argument("--duration", type=float, default=20.0, help="seconds per run (default %(default)s)")
+    ap.add_argument("--seed", type=int, default=0, help="noise seed (default %(default)s)")
+    ap.add_argument("--out", default=None, help="output directory (default: out/sim-<date>-<time>); must not hold a previous run")
+    ap.add_argument("--params", default="controller.yaml", help="controller params file (default: the package's Table 1 %(default)s)")
+    ap.add_argument("--plant", default="plant.yaml", help="plant parameters (default: the package's %(default)s)")
+    ap.add_argument("--no-bags", action="store_true", help="do not write rosbags")
+    ap.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    return ap
+
+
+def run_cli(argv: list[str] | None = None) -> int:
+    import warnings
+
+    from cdam_control.params import load_controller_config
+
+    args = build_parser().parse_args(argv)
+    scenarios = _names(args.scenario, SCENARIOS, "scenario")
+    controllers = _names(args.controller, CONTROLLERS, "controller")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cfg = load_controller_config(args.params)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    _, plant_data = load_yaml(args.plant)
+    plant = PlantParams.from_mapping(plant_data, source=args.plant)
+    out = Path(args.out) if args.out else Path("out") / time.strftime("sim-%Y%m%d-%H%M%S")
+    if out.exists() and any(out.iterdir()):
+        raise UsageError(f"--out: {out} already holds files; choose a new directory (runs are never overwritten)")
+    out.mkdir(parents=True, exist_ok=True)
+
+    runs: list[Run] = []
+    records: list[dict[str, Any]] = []
+    total = len(scenarios) * len(controllers)
+    for sc_name in scenarios:
+        sc = SCENARIOS[sc_name]
+        for c_name in controllers:
+            i = len(runs) + 1
+            if total > 1:
+                print(f"[{i}/{total}] {sc_name} x {c_name} ...", file=sys.stderr, flush=True)
+            ctrl = make_controller(c_name, cfg.params_for(c_name), sc.h, cfg.torque_limit)
+            run = simulate(sc, ctrl, args.duration, seed=args.seed, plant_params=plant)
+            runs.append(run)
+            rec: dict[str, Any] = {
+                "scenario": sc_name,
+                "controller": c_name,
+                "rmse_deg": list(run.metrics.rmse_deg),
+                "mae_deg": list(run.metrics.mae_deg),
+                "saturation_share": [float(v) for v in np.mean(ctrl.torque_limit <= np.abs(run.u) + 1e-12, axis=0)],
+                "duration_s": float(run.t[-1] + sc.h),
+                "real_time_factor": run.real_time_factor,
+                "bag": None,
+            }
+            if not args.no_bags:
+                bag_path = out / "bags" / f"{sc_name}-{c_name}"
+                write_bag(run, bag_path, cfg.joints)
+                rec["bag"] = str(bag_path)
+            records.append(rec)
+    reductions_json = {}
+    for sc_name in scenarios:
+        rs = [r for r in runs if r.scenario == sc_name]
+        reductions_json[sc_name] = reduction_figures(rs)
+        if not args.no_plots:
+            plot_scenario(rs, out / f"{sc_name}.png")
+    result = {
+        "runs": records,
+        "reductions": reductions_json,
+        "settings": {"duration": args.duration, "seed": args.seed, "params": str(args.params), "plant": str(args.plant)},
+    }
+    (out / "results.json").write_text(json.dumps(result, indent=2, allow_nan=True) + "\n")
+    print(format_table(runs))
+    print(f"\nwrote {out}/results.json" + ("" if args.no_plots else f", {len(scenarios)} plot(s)")
+          + ("" if args.no_bags else f", {len(runs)} bag(s) under {out}/bags"))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        return run_cli(argv)
+    except (UsageError, ConfigError, ValueError, FileExistsError) as exc:
+        print(f"cdam-sim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cdam-sim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,50 @@
+# A retuned parameter set for the default plant (config/plant.yaml), kept apart from Table 1.
+# Why: with Table 1 as printed none of the three controllers tracks the default plant (see
+# README, "Results"): the plant's effective joint inertias (M11 + J ~ 0.0185, M22 + J ~ 0.0023
+# kg m^2 at the scenario pose) differ from Table 1's m_bar (0.01, 0.04), and observer
+# bandwidths of 1300-1800 rad/s at 1 kHz excite the ~130 Hz cable mode.
+# How: m_bar set to the plant's effective inertias for all three controllers; then a coarse
+# grid on sim1 (3 s): proposed omega_o in {160, 250, 380, 600} x (a1, a2) scaled by {1, 5, 20};
+# FNTSMC omega in {(50, 200), (100, 400), (200, 800)}; LADRC left at Table 1. Everything
+# else is Table 1.
+controller:
+  ros__parameters:
+    joints: [joint1, joint2]
+    rate_hz: 1000.0
+    controller: proposed            # proposed | ladrc | fntsmc
+    torque_limit: [1.8, 1.8]        # N m at the joint: C610 +-10 A x 0.18 N m/A (M2006 P36)
+    state_timeout: 0.02             # s
+
+    proposed:                       # LESO + AST-FONTSMC, eqs (9), (10), (14)-(19)
+      m_bar: [0.0185, 0.0023]       # retuned
+      a1: [7.5, 1.3]                # retuned (joint 1 x5)
+      a2: [7.5, 1.0]                # retuned (joint 1 x5)
+      b1: [0.05, 0.5]
+      b2: [0.99, 0.7]
+      c1: [0.85, 0.7]
+      c2: [0.99, 0.7]
+      eta_max: [100.0, 80.0]
+      eta_min: [1.0, 1.0]           # Table 1 prints "eta22min" for joint 2: it means eta12min
+      theta1: [60.0, 80.0]          # Table 1 has theta1 > theta2 although the text asks
+      theta2: [30.0, 30.0]          # theta2 > theta1; loaded as printed, with a warning
+      theta3: [0.5, 0.5]
+      omega_o: [250.0, 380.0]       # retuned
+      # Not in the paper:
+      delta: [0.05, 0.05]           # rad/s, |s| band of eq (16): ~3 deg/s of surface error
+      eta_init: [1.0, 1.0]          # start at eta_min and let eq (16) raise the gain
+      frac_window: 1000             # samples of exact Grunwald-Letnikov weights (1 s)
+      frac_horizon: 3600.0          # s over which the exponential tail stays accurate
+
+    ladrc:                          # ref [48]
+      omega_c: [26.0, 78.0]
+      omega_o: [380.0, 160.0]
+      m_bar: [0.0185, 0.0023]       # retuned
+
+    fntsmc:                         # ref [49]
+      alpha: [3.5, 4.0]
+      beta: [1.6, 1.6]
+      k1: [2.0, 2.0]
+      k2: [1.0, 1.0]
+      omega: [50.0, 200.0]          # retuned
+      m_bar: [0.0185, 0.0023]       # retuned
+      velocity_cutoff_hz: 50.0      # not in the paper: filtered difference for de/dt

@@ -1,0 +1,32 @@
+"""ament_python package `cdam_control` (also pip-installable)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "cdam_control"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "bench"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    package_data={PACKAGE: ["../config/*.yaml"]},
+    python_requires=">=3.10",
+    install_requires=["numpy", "PyYAML", "python-can", "rosbags", "matplotlib"],
+    zip_safe=True,
+    maintainer="cdam_control maintainers",
+    maintainer_email="maintainers@cdam-control.invalid",
+    description="LESO + AST-FONTSMC control of a cable-driven aerial manipulator",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "cdam-sim = cdam_control.sim:main",
+        ],
+    },
+)
