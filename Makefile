@@ -31,7 +31,7 @@ $(STAMP): requirements.txt requirements-ros.txt requirements-dev.txt setup.py pa
 		$(PY) -m pip install -q -r requirements-ros.txt; \
 	fi
 	$(PY) -m pip install -q -r requirements.txt -r requirements-dev.txt
-	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	$(PY) -m pip install -q --no-deps -e .
 	@touch $(STAMP)
 
 demo: $(STAMP)
