@@ -23,7 +23,6 @@ setup(
     maintainer_email="maintainers@cdam-control.invalid",
     description="LESO + AST-FONTSMC control of a cable-driven aerial manipulator",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "cdam-sim = cdam_control.sim:main",

@@ -42,14 +42,20 @@ _EMPTY = np.zeros(0, dtype=np.float64)
 
 
 def header(stamp_ns: int, frame_id: str = "") -> Any:
-    return _Header(stamp=_Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000)), frame_id=frame_id)
+    return _Header(
+        stamp=_Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000)), frame_id=frame_id
+    )
 
 
-def joint_state(stamp_ns: int, names: Sequence[str], position: Any = None, velocity: Any = None, effort: Any = None) -> Any:
+def joint_state(
+    stamp_ns: int, names: Sequence[str], position: Any = None, velocity: Any = None, effort: Any = None
+) -> Any:
     def arr(v: Any) -> np.ndarray:
         return _EMPTY if v is None else np.asarray(v, dtype=np.float64)
 
-    return _JointState(header=header(stamp_ns), name=list(names), position=arr(position), velocity=arr(velocity), effort=arr(effort))
+    return _JointState(
+        header=header(stamp_ns), name=list(names), position=arr(position), velocity=arr(velocity), effort=arr(effort)
+    )
 
 
 def reference_sample(stamp_ns: int, names: Sequence[str], q: Any, dq: Any, ddq: Any) -> Any:

@@ -128,9 +128,7 @@ class FractionalBank:
                 # wₖ = k^(−γ)/Γ(−α)·(1 + α(α+1)/(2k) + O(k⁻²)): both power laws share the nodes.
                 c0 = np.exp(gam * u) * rgamma(gam)
                 c1 = np.exp((gam + 1.0) * u) * rgamma(gam + 1.0) * 0.5 * a * (a + 1.0) * self.h
-                g[s, o] = (
-                    self.memory.node_spacing * self.h * rgamma(-a) * (c0 + c1) * np.exp(-self._s * t_min)
-                )
+                g[s, o] = self.memory.node_spacing * self.h * rgamma(-a) * (c0 + c1) * np.exp(-self._s * t_min)
         self._g = g
         self._decay = np.exp(-self._s * self.h)
         self._buf = np.zeros((n_sig, 2 * L))

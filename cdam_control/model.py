@@ -64,8 +64,14 @@ class PlantParams:
             raise ConfigError(f"plant parameter 'g' must be a number >= 0, got {self.g!r}")
         if not (isinstance(self.payload, (int, float)) and math.isfinite(self.payload) and self.payload >= 0):
             raise ConfigError(f"plant parameter 'payload' must be a number >= 0, got {self.payload!r}")
-        for name, strictly in (("k_s", True), ("j_m", True), ("k_d", False), ("d_m", False),
-                               ("coulomb", False), ("slack", False)):
+        for name, strictly in (
+            ("k_s", True),
+            ("j_m", True),
+            ("k_d", False),
+            ("d_m", False),
+            ("coulomb", False),
+            ("slack", False),
+        ):
             v = getattr(self, name)
             ok = (
                 isinstance(v, tuple)
@@ -85,7 +91,9 @@ class PlantParams:
         names = [f.name for f in fields(cls)]
         unknown = sorted(set(data) - set(names))
         if unknown:
-            raise ConfigError(f"{source}: unknown plant parameter(s) {', '.join(unknown)}; accepted: {', '.join(names)}")
+            raise ConfigError(
+                f"{source}: unknown plant parameter(s) {', '.join(unknown)}; accepted: {', '.join(names)}"
+            )
         required = [f.name for f in fields(cls) if f.default is MISSING]
         missing = [n for n in required if n not in data]
         if missing:
@@ -150,7 +158,7 @@ class Plant:
         M_min = M₂₂, the smallest link inertia any joint sees within |q₂| ≤ 150°."""
         m11_min = self._a + 2.0 * self._b * math.cos(math.radians(150.0))
         m_min = min(self._d, m11_min)
-        return max(math.sqrt(k * (1.0 / j + 1.0 / m_min)) for k, j in zip(self._ks, self._j))
+        return max(math.sqrt(k * (1.0 / j + 1.0 / m_min)) for k, j in zip(self._ks, self._j, strict=False))
 
     def substeps(self, h: float) -> int:
         return max(1, math.ceil(self.flex_frequency() * h / self.substep_limit))
@@ -221,7 +229,9 @@ class Plant:
             theta.append(q[i] + t + math.copysign(self._slack[i], t) if t != 0.0 else q[i])
         self.x = [q[0], q[1], dq[0], dq[1], theta[0], theta[1], dq[0], dq[1]]
 
-    def step(self, u: ArrayLike, tau_ext: ArrayLike = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None) -> list[float]:
+    def step(
+        self, u: ArrayLike, tau_ext: ArrayLike = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None
+    ) -> list[float]:
         u1, u2 = float(u[0]), float(u[1])
         e1, e2 = float(tau_ext[0]), float(tau_ext[1])
         n = self.substeps(h) if n_sub is None else n_sub
@@ -230,12 +240,15 @@ class Plant:
         f = self.derivative
         for _ in range(n):
             k1 = f(x, u1, u2, e1, e2)
-            x2 = [a + 0.5 * dt * b for a, b in zip(x, k1)]
+            x2 = [a + 0.5 * dt * b for a, b in zip(x, k1, strict=False)]
             k2 = f(x2, u1, u2, e1, e2)
-            x3 = [a + 0.5 * dt * b for a, b in zip(x, k2)]
+            x3 = [a + 0.5 * dt * b for a, b in zip(x, k2, strict=False)]
             k3 = f(x3, u1, u2, e1, e2)
-            x4 = [a + dt * b for a, b in zip(x, k3)]
+            x4 = [a + dt * b for a, b in zip(x, k3, strict=False)]
             k4 = f(x4, u1, u2, e1, e2)
-            x = [a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+            x = [
+                a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=False)
+            ]
         self.x = x
         return x

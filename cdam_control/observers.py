@@ -29,9 +29,7 @@ FloatArray = NDArray[np.float64]
 def leso_gains(omega_o: ArrayLike, h: float) -> FloatArray:
     """Current-observer gains L_c (shape (n, 3)) for a triple discrete pole at e^(−ω_o h)."""
     beta = np.exp(-np.asarray(omega_o, dtype=float) * h)
-    return np.stack(
-        [1.0 - beta**3, 1.5 * (1.0 - beta) ** 2 * (1.0 + beta) / h, (1.0 - beta) ** 3 / h**2], axis=-1
-    )
+    return np.stack([1.0 - beta**3, 1.5 * (1.0 - beta) ** 2 * (1.0 + beta) / h, (1.0 - beta) ** 3 / h**2], axis=-1)
 
 
 def leso_error_matrix(omega_o: float, h: float) -> FloatArray:

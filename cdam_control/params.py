@@ -29,8 +29,12 @@ class ControllerConfig:
     fntsmc: FntsmcParams = field(default_factory=FntsmcParams)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.joints, tuple) and len(self.joints) == 2 and len(set(self.joints)) == 2
-                and all(isinstance(j, str) and j for j in self.joints)):
+        if not (
+            isinstance(self.joints, tuple)
+            and len(self.joints) == 2
+            and len(set(self.joints)) == 2
+            and all(isinstance(j, str) and j for j in self.joints)
+        ):
             raise ParamsError(f"joints: expected two distinct joint names, got {self.joints!r}")
         if self.controller not in CONTROLLERS:
             raise ParamsError(f"controller: '{self.controller}' is not one of {', '.join(CONTROLLERS)}")
@@ -39,7 +43,11 @@ class ControllerConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ParamsError(f"{name}: must be a positive number, got {v!r}")
         t = self.torque_limit
-        if not (isinstance(t, tuple) and len(t) == 2 and all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in t)):
+        if not (
+            isinstance(t, tuple)
+            and len(t) == 2
+            and all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in t)
+        ):
             raise ParamsError(f"torque_limit: expected two positive numbers, got {t!r}")
 
     @property
@@ -67,7 +75,9 @@ def load_controller_config(path: str | Path = "controller.yaml") -> ControllerCo
         known = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
         unknown = sorted(set(params) - known)
         if unknown:
-            raise ParamsError(f"unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(known | set(CONTROLLERS)))}")
+            raise ParamsError(
+                f"unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(known | set(CONTROLLERS)))}"
+            )
         for k, v in params.items():
             kwargs[k] = tuple(v) if isinstance(v, list) else v
         cfg = ControllerConfig(**kwargs)

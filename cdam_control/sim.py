@@ -73,7 +73,7 @@ def simulate(
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
     h = scenario.h
-    n = max(1, int(round(duration / h)))
+    n = max(1, round(duration / h))
     t = np.arange(n) * h
     q_r, dq_r, ddq_r = scenario.reference.sample(t)
     plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
@@ -179,9 +179,8 @@ def format_table(runs: list[Run]) -> str:
     for sc, rs in by_scenario.items():
         for r in rs:
             m = r.metrics
-            lines.append(
-                f"{sc:<11} {r.controller:<10} {m.rmse_deg[0]:9.4f} {m.rmse_deg[1]:9.4f} {m.mae_deg[0]:9.4f} {m.mae_deg[1]:9.4f}"
-            )
+            figures = " ".join(f"{v:9.4f}" for v in (*m.rmse_deg, *m.mae_deg))
+            lines.append(f"{sc:<11} {r.controller:<10} {figures}")
         for line in reductions(rs):
             lines.append(f"{'':<11} {line}")
     return "\n".join(lines)
@@ -204,7 +203,7 @@ def reduction_figures(rs: list[Run]) -> dict[str, dict[str, list[float]]]:
 
 def reductions(rs: list[Run]) -> list[str]:
     return [
-        f"{'proposed vs ' + name:<20} {f['rmse_pct'][0]:+8.1f}% {f['rmse_pct'][1]:+8.1f}% {f['mae_pct'][0]:+8.1f}% {f['mae_pct'][1]:+8.1f}%"
+        f"{'proposed vs ' + name:<20} " + " ".join(f"{v:+8.1f}%" for v in (*f["rmse_pct"], *f["mae_pct"]))
         for name, f in reduction_figures(rs).items()
     ]
 
@@ -236,8 +235,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--controller", default=",".join(CONTROLLERS), help="comma-separated: %(default)s")
     ap.add_argument("--duration", type=float, default=20.0, help="seconds per run (default %(default)s)")
     ap.add_argument("--seed", type=int, default=0, help="noise seed (default %(default)s)")
-    ap.add_argument("--out", default=None, help="output directory (default: out/sim-<date>-<time>); must not hold a previous run")
-    ap.add_argument("--params", default="controller.yaml", help="controller params file (default: the package's Table 1 %(default)s)")
+    ap.add_argument(
+        "--out", default=None, help="output directory (default: out/sim-<date>-<time>); must not hold a previous run"
+    )
+    ap.add_argument(
+        "--params",
+        default="controller.yaml",
+        help="controller params file (default: the package's Table 1 %(default)s)",
+    )
     ap.add_argument("--plant", default="plant.yaml", help="plant parameters (default: the package's %(default)s)")
     ap.add_argument("--no-bags", action="store_true", help="do not write rosbags")
     ap.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
@@ -254,16 +259,16 @@ def run_cli(argv: list[str] | None = None) -> int:
     controllers = _names(args.controller, CONTROLLERS, "controller")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
+    plant_path, plant_data = load_yaml(args.plant)
+    plant = PlantParams.from_mapping(plant_data, source=str(plant_path))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         cfg = load_controller_config(args.params)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
-    _, plant_data = load_yaml(args.plant)
-    plant = PlantParams.from_mapping(plant_data, source=args.plant)
     out = Path(args.out) if args.out else Path("out") / time.strftime("sim-%Y%m%d-%H%M%S")
     if out.exists() and any(out.iterdir()):
         raise UsageError(f"--out: {out} already holds files; choose a new directory (runs are never overwritten)")
+    for w in caught:  # only once every input has been accepted
+        print(f"warning: {w.message}", file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
 
     runs: list[Run] = []
@@ -302,12 +307,20 @@ def run_cli(argv: list[str] | None = None) -> int:
     result = {
         "runs": records,
         "reductions": reductions_json,
-        "settings": {"duration": args.duration, "seed": args.seed, "params": str(args.params), "plant": str(args.plant)},
+        "settings": {
+            "duration": args.duration,
+            "seed": args.seed,
+            "params": str(args.params),
+            "plant": str(args.plant),
+        },
     }
     (out / "results.json").write_text(json.dumps(result, indent=2, allow_nan=True) + "\n")
     print(format_table(runs))
-    print(f"\nwrote {out}/results.json" + ("" if args.no_plots else f", {len(scenarios)} plot(s)")
-          + ("" if args.no_bags else f", {len(runs)} bag(s) under {out}/bags"))
+    print(
+        f"\nwrote {out}/results.json"
+        + ("" if args.no_plots else f", {len(scenarios)} plot(s)")
+        + ("" if args.no_bags else f", {len(runs)} bag(s) under {out}/bags")
+    )
     return 0
 
 

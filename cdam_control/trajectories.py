@@ -23,8 +23,10 @@ class Reference(Protocol):
 
 
 def _pair(name: str, v: Pair, positive: bool = False) -> None:
-    ok = isinstance(v, tuple) and len(v) == 2 and all(
-        isinstance(x, (int, float)) and math.isfinite(x) and (x > 0 if positive else True) for x in v
+    ok = (
+        isinstance(v, tuple)
+        and len(v) == 2
+        and all(isinstance(x, (int, float)) and math.isfinite(x) and (x > 0 if positive else True) for x in v)
     )
     if not ok:
         raise ValueError(f"{name}: expected two finite numbers{' > 0' if positive else ''}, got {v!r}")
@@ -83,8 +85,8 @@ class Cycloidal:
             base = np.where(m % 2 == 0, 0.0, 1.0)[..., None]
         else:
             tau = np.clip(t, 0.0, T)
-            sign = np.ones(t.shape + (1,))
-            base = np.zeros(t.shape + (1,))
+            sign = np.ones((*t.shape, 1))
+            base = np.zeros((*t.shape, 1))
         x = (tau / T)[..., None]
         ph = 2.0 * math.pi * x
         d = np.array(self.delta)

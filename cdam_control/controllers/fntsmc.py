@@ -36,7 +36,7 @@ class FntsmcParams:
         check_pairs(self, "fntsmc", ("k1", "k2", "omega", "m_bar"), lambda x: x > 0, "> 0")
         check_pairs(self, "fntsmc", ("beta",), lambda x: 1 < x < 2, "in (1, 2)")
         check_pairs(self, "fntsmc", ("alpha",), lambda x: x > 0, "> 0")
-        if any(a <= b for a, b in zip(self.alpha, self.beta)):
+        if any(a <= b for a, b in zip(self.alpha, self.beta, strict=False)):
             raise ParamsError(f"fntsmc.alpha must be > fntsmc.beta, got {list(self.alpha)} and {list(self.beta)}")
         v = self.velocity_cutoff_hz
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
@@ -44,7 +44,9 @@ class FntsmcParams:
 
     def check(self, h: float) -> None:
         if self.velocity_cutoff_hz >= 0.5 / h:
-            raise ParamsError(f"fntsmc.velocity_cutoff_hz must be below Nyquist ({0.5 / h:g} Hz), got {self.velocity_cutoff_hz}")
+            raise ParamsError(
+                f"fntsmc.velocity_cutoff_hz must be below Nyquist ({0.5 / h:g} Hz), got {self.velocity_cutoff_hz}"
+            )
 
 
 class Fntsmc(Controller):

@@ -40,6 +40,21 @@ def check_observer_bandwidth(prefix: str, omega_o: Pair, h: float) -> None:
             )
 
 
+def eta_rate(
+    eta: FloatArray,
+    s: FloatArray,
+    eta_min: FloatArray,
+    eta_max: FloatArray,
+    theta1: FloatArray,
+    theta2: FloatArray,
+    delta: FloatArray,
+) -> FloatArray:
+    """dη̂₁/dt of eq (16), read as a rate (the paper omits the dot)."""
+    inside = (eta > eta_min) & (eta < eta_max)
+    small = np.abs(s) < delta
+    return np.where(eta >= eta_max, -theta1, np.where(inside & small, -theta2, theta1))
+
+
 class ThetaOrderWarning(UserWarning):
     """θ₂ ≤ θ₁: the adaptive gain does not decrease faster inside the band (erratum 1)."""
 
@@ -69,24 +84,28 @@ class ProposedParams:
 
     def __post_init__(self) -> None:
         p = "proposed"
-        check_pairs(self, p, ("m_bar", "a1", "a2", "theta1", "theta2", "theta3", "omega_o", "delta"),
-                    lambda x: x > 0, "> 0")
+        check_pairs(
+            self, p, ("m_bar", "a1", "a2", "theta1", "theta2", "theta3", "omega_o", "delta"), lambda x: x > 0, "> 0"
+        )
         check_pairs(self, p, ("b1", "b2", "c1", "c2"), lambda x: 0 < x < 1, "in (0, 1) (paper, eq 10)")
         check_pairs(self, p, ("eta_min",), lambda x: x >= 0, ">= 0")
         check_pairs(self, p, ("eta_max", "eta_init"), lambda x: x > 0, "> 0")
         for i in range(2):
             if not self.eta_min[i] < self.eta_max[i]:
-                raise ParamsError(f"proposed.eta_min must be < proposed.eta_max, got {list(self.eta_min)} and {list(self.eta_max)}")
-            if not self.eta_min[i] <= self.eta_init[i] <= self.eta_max[i]:
                 raise ParamsError(
-                    f"proposed.eta_init must lie in [eta_min, eta_max], got {list(self.eta_init)}"
+                    f"proposed.eta_min must be < proposed.eta_max, got {list(self.eta_min)} and {list(self.eta_max)}"
                 )
+            if not self.eta_min[i] <= self.eta_init[i] <= self.eta_max[i]:
+                raise ParamsError(f"proposed.eta_init must lie in [eta_min, eta_max], got {list(self.eta_init)}")
         if isinstance(self.frac_window, bool) or not isinstance(self.frac_window, int) or self.frac_window < 2:
             raise ParamsError(f"proposed.frac_window: must be an integer >= 2 samples, got {self.frac_window!r}")
-        if isinstance(self.frac_horizon, bool) or not isinstance(self.frac_horizon, (int, float)) \
-                or not (math.isfinite(self.frac_horizon) and self.frac_horizon > 0):
+        if (
+            isinstance(self.frac_horizon, bool)
+            or not isinstance(self.frac_horizon, (int, float))
+            or not (math.isfinite(self.frac_horizon) and self.frac_horizon > 0)
+        ):
             raise ParamsError(f"proposed.frac_horizon: must be a positive number of seconds, got {self.frac_horizon!r}")
-        if any(t2 <= t1 for t1, t2 in zip(self.theta1, self.theta2)):
+        if any(t2 <= t1 for t1, t2 in zip(self.theta1, self.theta2, strict=False)):
             warnings.warn(
                 f"proposed.theta2 {list(self.theta2)} <= theta1 {list(self.theta1)}: the paper's text needs "
                 "theta2 > theta1 (faster decrease inside the band); Table 1 prints theta1 = 60 > theta2 = 30. "
@@ -146,11 +165,8 @@ class Proposed(Controller):
         a1, a2 = self._a1, self._a2
         s = de + a1 * d[:2, 0] + a2 * d[2:, 0]
         # eq 16 as a rate, forward Euler
-        eta = self.eta1
-        inside = (eta > self._eta_min) & (eta < self._eta_max)
-        small = np.abs(s) < self._delta
-        rate = np.where(eta >= self._eta_max, -self._th1, np.where(inside & small, -self._th2, self._th1))
-        self.eta1 = eta = np.clip(eta + h * rate, 0.0, None)
+        rate = eta_rate(self.eta1, s, self._eta_min, self._eta_max, self._th1, self._th2, self._delta)
+        self.eta1 = eta = np.maximum(self.eta1 + h * rate, 0.0)
         eta2 = self._th3 * eta
         self.int_sgn += h * np.sign(s)
         phi = np.asarray(ddq_r) + a1 * d[:2, 1] + a2 * d[2:, 1] + eta * sig(s, 0.5) + eta2 * self.int_sgn

@@ -1,0 +1,159 @@
+"""cdam-sim end to end: table, results.json, plots, bags; and its refusals."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader
+
+from cdam_control.bag import TYPESTORE, parse_layout
+from cdam_control.controllers import SIGNALS, make_controller
+from cdam_control.scenarios import SCENARIOS
+from cdam_control.sim import main, simulate
+from cdam_control.trajectories import Cycloidal, Sine, Step
+
+
+def test_end_to_end_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    rc = main(
+        ["--scenario", "sim1,experiment", "--controller", "proposed,ladrc", "--duration", "0.3", "--out", str(out)]
+    )
+    assert rc == 0
+    captured = capsys.readouterr()
+    assert "RMSE e1" in captured.out and "proposed vs ladrc" in captured.out
+    assert "[4/4] experiment x ladrc" in captured.err  # progress
+    res = json.loads((out / "results.json").read_text())
+    assert [(r["scenario"], r["controller"]) for r in res["runs"]] == [
+        ("sim1", "proposed"),
+        ("sim1", "ladrc"),
+        ("experiment", "proposed"),
+        ("experiment", "ladrc"),
+    ]
+    assert (out / "sim1.png").stat().st_size > 10_000 and (out / "experiment.png").is_file()
+    run = res["runs"][1]
+    assert len(run["rmse_deg"]) == 2 and len(run["mae_deg"]) == 2
+
+    # The bag holds the four topics, 300 ticks each, and its errors reproduce the table.
+    with Reader(Path(run["bag"])) as reader:
+        topics = {c.topic: c.msgcount for c in reader.connections}
+        assert topics == {
+            "/joint_states": 300,
+            "/torque_command": 300,
+            "/reference_sample": 300,
+            "/controller_state": 300,
+        }
+        q, qr, stamps_js, stamps_ref = [], [], [], []
+        for conn, _, raw in reader.messages():
+            msg = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+            if conn.topic == "/joint_states":
+                assert list(msg.name) == ["joint1", "joint2"]
+                q.append(msg.position)
+                stamps_js.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+            elif conn.topic == "/reference_sample":
+                qr.append(msg.points[0].positions)
+                stamps_ref.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+            elif conn.topic == "/controller_state":
+                fields, joints = parse_layout(msg.layout)
+                assert fields == list(SIGNALS) and joints == ["joint1", "joint2"]
+                assert msg.data.shape == (len(SIGNALS) * 2,)
+    assert stamps_js == stamps_ref
+    e = np.degrees(np.array(qr) - np.array(q))
+    np.testing.assert_allclose(np.sqrt(np.mean(e**2, axis=0)), run["rmse_deg"], rtol=1e-12)
+    np.testing.assert_allclose(np.max(np.abs(e), axis=0), run["mae_deg"], rtol=1e-12)
+
+
+def test_is_deterministic_for_a_seed() -> None:
+    def once(seed: int) -> np.ndarray:
+        return simulate(SCENARIOS["sim2"], make_controller("ladrc", None, 1e-3, (1.8, 1.8)), 0.2, seed=seed).y
+
+    np.testing.assert_array_equal(once(3), once(3))
+    assert not np.array_equal(once(3), once(4))
+
+
+def test_experiment_quantises_and_delays() -> None:
+    run = simulate(SCENARIOS["experiment"], make_controller("ladrc", None, 1e-3, (1.8, 1.8)), 0.05)
+    res = SCENARIOS["experiment"].encoder_resolution
+    np.testing.assert_allclose(np.round(run.y / res) * res, run.y, atol=1e-12)
+    np.testing.assert_allclose(run.u_applied[0], [0.0, 0.0])  # one sample in flight
+    current = run.u_applied / 0.18
+    np.testing.assert_allclose(np.round(current * 1000), current * 1000, atol=1e-9)  # 1 mA steps
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--scenario", "sim3"], "--scenario: unknown scenario 'sim3'; accepted: sim1, sim2, experiment"),
+        (["--controller", "pid"], "--controller: unknown controller 'pid'; accepted: proposed, ladrc, fntsmc"),
+        (["--duration", "0"], "--duration: must be a positive number"),
+        (["--duration", "-1"], "--duration: must be a positive number"),
+        (["--duration", "nan"], "--duration: must be a positive number"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(argv: list[str], message: str, tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "cdam_control.sim", *argv, "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"cdam-sim: error: {message}")
+    assert "Traceback" not in proc.stderr
+
+
+def test_bad_plant_file_exits_2(tmp_path: Path) -> None:
+    plant = tmp_path / "plant.yaml"
+    plant.write_text("l1: 0.3\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "cdam_control.sim", "--plant", str(plant), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "missing plant parameter(s)" in lines[0] and str(plant) in lines[0]
+    plant.write_text("l1: [0.3\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "cdam_control.sim", "--plant", str(plant), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "malformed YAML" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_never_overwrites_a_previous_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "o"
+    args = ["--scenario", "sim1", "--controller", "ladrc", "--duration", "0.05", "--out", str(out)]
+    assert main(args) == 0
+    before = (out / "results.json").read_bytes()
+    assert main(args) == 2
+    assert "already holds files" in capsys.readouterr().err
+    assert (out / "results.json").read_bytes() == before
+
+
+def test_references() -> None:
+    c = Cycloidal(start=(0.0, 1.0), delta=(1.0, -0.5), period=2.0)
+    q, dq, _ddq = c.sample(np.array([0.0, 1.0, 2.0, 3.0, 4.0]))
+    np.testing.assert_allclose(q[:, 0], [0.0, 0.5, 1.0, 0.5, 0.0], atol=1e-12)
+    np.testing.assert_allclose(q[:, 1], [1.0, 0.75, 0.5, 0.75, 1.0], atol=1e-12)
+    np.testing.assert_allclose(dq[[0, 2, 4]], 0.0, atol=1e-12)
+    np.testing.assert_allclose(dq[1, 0], 1.0)  # Δq/T·(1 − cos π) = 2Δq/T
+    # q̇ and q̈ are the derivatives of q (central differences).
+    t = np.linspace(0.1, 5.9, 300)
+    for ref in (c, Sine(offset=(0.1, 0.2), amplitude=(0.3, 0.4), period=(1.5, 3.0))):
+        d = 1e-6
+        _qa, dqa, ddqa = ref.sample(t)
+        np.testing.assert_allclose((ref.sample(t + d)[0] - ref.sample(t - d)[0]) / (2 * d), dqa, atol=1e-6)
+        np.testing.assert_allclose((ref.sample(t + d)[1] - ref.sample(t - d)[1]) / (2 * d), ddqa, atol=1e-5)
+    q, dq, _ = Step(start=(0.0, 0.0), delta=(0.1, 0.2), t_step=0.5).sample(np.array([0.4, 0.6]))
+    np.testing.assert_allclose(q, [[0, 0], [0.1, 0.2]])
+    with pytest.raises(ValueError, match="period"):
+        Cycloidal(start=(0.0, 0.0), delta=(1.0, 1.0), period=0.0)
