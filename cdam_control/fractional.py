@@ -155,7 +155,7 @@ class FractionalBank:
         self._buf[:, i + L] = f
         window = self._buf[:, i + 1 : i + 1 + L]
         self._i = (i + 1) % L
-        return np.einsum("sol,sl->so", self._w, window) + np.einsum("soj,sj->so", self._g, self._y)
+        return (self._w @ window[:, :, None])[..., 0] + (self._g @ self._y[:, :, None])[..., 0]
 
 
 def rl_power(alpha: float, p: float, t: ArrayLike) -> FloatArray:

@@ -163,19 +163,6 @@ class Plant:
     def substeps(self, h: float) -> int:
         return max(1, math.ceil(self.flex_frequency() * h / self.substep_limit))
 
-    def coupling_torque(self, x: list[float] | FloatArray) -> Pair:
-        out = []
-        for i in range(2):
-            d = x[4 + i] - x[i]
-            b = self._slack[i]
-            if d > b:
-                out.append(self._ks[i] * (d - b) + self._kd[i] * (x[6 + i] - x[2 + i]))
-            elif d < -b:
-                out.append(self._ks[i] * (d + b) + self._kd[i] * (x[6 + i] - x[2 + i]))
-            else:
-                out.append(0.0)
-        return out[0], out[1]
-
     def derivative(self, x: list[float], u1: float, u2: float, e1: float, e2: float) -> list[float]:
         q1, q2, dq1, dq2, _, _, dt1, dt2 = x
         c2 = math.cos(q2)
@@ -191,7 +178,22 @@ class Plant:
         c12 = math.cos(q1 + q2)
         g2 = self._g2 * c12
         g1 = self._g1 * math.cos(q1) + g2
-        tc1, tc2 = self.coupling_torque(x)
+        # cable torque K_s·dz(θ − q) + K_d(θ̇ − q̇), transmitted only while the cable is taut
+        ks, kd, sl = self._ks, self._kd, self._slack
+        d1 = x[4] - q1
+        if d1 > sl[0]:
+            tc1 = ks[0] * (d1 - sl[0]) + kd[0] * (dt1 - dq1)
+        elif d1 < -sl[0]:
+            tc1 = ks[0] * (d1 + sl[0]) + kd[0] * (dt1 - dq1)
+        else:
+            tc1 = 0.0
+        d2 = x[5] - q2
+        if d2 > sl[1]:
+            tc2 = ks[1] * (d2 - sl[1]) + kd[1] * (dt2 - dq2)
+        elif d2 < -sl[1]:
+            tc2 = ks[1] * (d2 + sl[1]) + kd[1] * (dt2 - dq2)
+        else:
+            tc2 = 0.0
         r1 = tc1 - cq1 - g1 - e1
         r2 = tc2 - cq2 - g2 - e2
         det = m11 * m22 - m12 * m12
@@ -236,19 +238,25 @@ class Plant:
         e1, e2 = float(tau_ext[0]), float(tau_ext[1])
         n = self.substeps(h) if n_sub is None else n_sub
         dt = h / n
-        x = self.x
+        half = 0.5 * dt
+        sixth = dt / 6.0
         f = self.derivative
-        for _ in range(n):
-            k1 = f(x, u1, u2, e1, e2)
-            x2 = [a + 0.5 * dt * b for a, b in zip(x, k1, strict=False)]
-            k2 = f(x2, u1, u2, e1, e2)
-            x3 = [a + 0.5 * dt * b for a, b in zip(x, k2, strict=False)]
-            k3 = f(x3, u1, u2, e1, e2)
-            x4 = [a + dt * b for a, b in zip(x, k3, strict=False)]
-            k4 = f(x4, u1, u2, e1, e2)
-            x = [
-                a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=False)
-            ]
-        self.x = x
-        return x
+        x0, x1, x2, x3, x4, x5, x6, x7 = self.x
+        for _ in range(n):  # RK4, unrolled: this loop is most of cdam-sim's time
+            a = f([x0, x1, x2, x3, x4, x5, x6, x7], u1, u2, e1, e2)
+            b = f([x0 + half * a[0], x1 + half * a[1], x2 + half * a[2], x3 + half * a[3],
+                   x4 + half * a[4], x5 + half * a[5], x6 + half * a[6], x7 + half * a[7]], u1, u2, e1, e2)
+            c = f([x0 + half * b[0], x1 + half * b[1], x2 + half * b[2], x3 + half * b[3],
+                   x4 + half * b[4], x5 + half * b[5], x6 + half * b[6], x7 + half * b[7]], u1, u2, e1, e2)
+            d = f([x0 + dt * c[0], x1 + dt * c[1], x2 + dt * c[2], x3 + dt * c[3],
+                   x4 + dt * c[4], x5 + dt * c[5], x6 + dt * c[6], x7 + dt * c[7]], u1, u2, e1, e2)
+            x0 += sixth * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
+            x1 += sixth * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
+            x2 += sixth * (a[2] + 2.0 * (b[2] + c[2]) + d[2])
+            x3 += sixth * (a[3] + 2.0 * (b[3] + c[3]) + d[3])
+            x4 += sixth * (a[4] + 2.0 * (b[4] + c[4]) + d[4])
+            x5 += sixth * (a[5] + 2.0 * (b[5] + c[5]) + d[5])
+            x6 += sixth * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
+            x7 += sixth * (a[7] + 2.0 * (b[7] + c[7]) + d[7])
+        self.x = [x0, x1, x2, x3, x4, x5, x6, x7]
+        return self.x

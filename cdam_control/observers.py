@@ -71,11 +71,10 @@ class Leso:
     def update(self, y: ArrayLike, u_prev: ArrayLike) -> None:
         """One sample: predict with the torque held over the last period, correct with y."""
         h = self.h
-        bu = self.b0 * np.asarray(u_prev, dtype=float)
-        acc = self.x3 + bu
-        q_pred = self.q + h * self.dq + 0.5 * h * h * acc
+        acc = self.x3 + self.b0 * u_prev
         dq_pred = self.dq + h * acc
-        innov = np.asarray(y, dtype=float) - q_pred
+        q_pred = self.q + h * (self.dq + 0.5 * h * acc)
+        innov = y - q_pred
         self.q = q_pred + self._l1 * innov
         self.dq = dq_pred + self._l2 * innov
         self.x3 = self.x3 + self._l3 * innov

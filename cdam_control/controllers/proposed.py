@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cdam_control.controllers.base import Controller, FloatArray, Pair, ParamsError, check_pairs, sig
+from cdam_control.controllers.base import Controller, FloatArray, Pair, ParamsError, check_pairs
 from cdam_control.fractional import FractionalBank, FractionalMemory
 from cdam_control.observers import Leso
 
@@ -156,11 +156,12 @@ class Proposed(Controller):
         h = self.h
         leso = self.leso
         leso.update(q, self.u)
-        e = np.asarray(q_r) - leso.q
-        de = np.asarray(dq_r) - leso.dq
+        e = q_r - leso.q
+        de = dq_r - leso.dq
         f = self._f
-        f[:2] = sig(e, self._c1)
-        f[2:] = sig(e, self._c2)
+        ae = np.abs(e)
+        f[:2] = np.copysign(ae**self._c1, e)
+        f[2:] = np.copysign(ae**self._c2, e)
         d = self.fractional.push(f)
         a1, a2 = self._a1, self._a2
         s = de + a1 * d[:2, 0] + a2 * d[2:, 0]
@@ -169,7 +170,7 @@ class Proposed(Controller):
         self.eta1 = eta = np.maximum(self.eta1 + h * rate, 0.0)
         eta2 = self._th3 * eta
         self.int_sgn += h * np.sign(s)
-        phi = np.asarray(ddq_r) + a1 * d[:2, 1] + a2 * d[2:, 1] + eta * sig(s, 0.5) + eta2 * self.int_sgn
+        phi = ddq_r + a1 * d[:2, 1] + a2 * d[2:, 1] + eta * np.copysign(np.sqrt(np.abs(s)), s) + eta2 * self.int_sgn
         n_hat = leso.n_hat
         u = self._saturate(self._m_bar * phi + n_hat)
         sg = self.signals
