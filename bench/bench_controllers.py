@@ -65,8 +65,10 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     args = ap.parse_args()
     warnings.simplefilter("ignore")
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}, numpy {np.__version__}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, numpy {np.__version__}"
+    )
     print(f"\ncontroller step, both joints ({args.steps} steps, retuned gains)")
     print(f"{'controller':<10} {'median us':>10} {'p99 us':>8}")
     for name in CONTROLLERS:

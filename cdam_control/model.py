@@ -242,6 +242,7 @@ class Plant:
         sixth = dt / 6.0
         f = self.derivative
         x0, x1, x2, x3, x4, x5, x6, x7 = self.x
+        # fmt: off
         for _ in range(n):  # RK4, unrolled: this loop is most of cdam-sim's time
             a = f([x0, x1, x2, x3, x4, x5, x6, x7], u1, u2, e1, e2)
             b = f([x0 + half * a[0], x1 + half * a[1], x2 + half * a[2], x3 + half * a[3],
@@ -258,5 +259,6 @@ class Plant:
             x5 += sixth * (a[5] + 2.0 * (b[5] + c[5]) + d[5])
             x6 += sixth * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
             x7 += sixth * (a[7] + 2.0 * (b[7] + c[7]) + d[7])
+        # fmt: on
         self.x = [x0, x1, x2, x3, x4, x5, x6, x7]
         return self.x
