@@ -1,0 +1,1 @@
+"""cdam_control: LESO + AST-FONTSMC control of a cable-driven aerial manipulator."""

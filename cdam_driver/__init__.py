@@ -1,0 +1,1 @@
+"""The hardware boundary: RoboMaster C610 CAN codec, driver and plant-simulator nodes."""

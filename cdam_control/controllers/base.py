@@ -67,9 +67,11 @@ class Controller(ABC):
 
     name: ClassVar[str]
 
-    def __init__(self, h: float, torque_limit: ArrayLike) -> None:
+    def __init__(self, params: Any, h: float, torque_limit: ArrayLike) -> None:
         if not (h > 0 and math.isfinite(h)):
             raise ParamsError(f"sample time must be positive, got {h!r}")
+        params.check(h)  # the rules that depend on the sample time
+        self.params = params
         self.h = float(h)
         self.torque_limit = np.asarray(torque_limit, dtype=float).copy()
         if self.torque_limit.shape != (2,) or not np.all(self.torque_limit > 0):

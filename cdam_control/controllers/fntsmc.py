@@ -53,9 +53,7 @@ class Fntsmc(Controller):
     name = "fntsmc"
 
     def __init__(self, params: FntsmcParams, h: float, torque_limit: ArrayLike) -> None:
-        super().__init__(h, torque_limit)
-        params.check(h)
-        self.params = params
+        super().__init__(params, h, torque_limit)
         p = params
         self._alpha, self._beta = np.array(p.alpha), np.array(p.beta)
         self._k1, self._k2 = np.array(p.k1), np.array(p.k2)

@@ -38,9 +38,7 @@ class Ladrc(Controller):
     name = "ladrc"
 
     def __init__(self, params: LadrcParams, h: float, torque_limit: ArrayLike) -> None:
-        super().__init__(h, torque_limit)
-        params.check(h)
-        self.params = params
+        super().__init__(params, h, torque_limit)
         self.leso = Leso(params.omega_o, params.m_bar, h)
         wc = np.array(params.omega_c)
         self._kp, self._kd = wc**2, 2.0 * wc

@@ -125,9 +125,7 @@ class Proposed(Controller):
     name = "proposed"
 
     def __init__(self, params: ProposedParams, h: float, torque_limit: ArrayLike) -> None:
-        super().__init__(h, torque_limit)
-        params.check(h)
-        self.params = params
+        super().__init__(params, h, torque_limit)
         p = params
         self.leso = Leso(p.omega_o, p.m_bar, h)
         self._m_bar = np.array(p.m_bar)
