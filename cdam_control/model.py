@@ -19,6 +19,7 @@ numpy's per-call overhead, which matters at 1 kHz.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -120,6 +121,73 @@ class PlantParams:
         return m, lc, i
 
 
+def _derivative_fn(
+    a: float,
+    b: float,
+    d: float,
+    g1c: float,
+    g2c: float,
+    ks: Pair,
+    kd: Pair,
+    slack: Pair,
+    j: Pair,
+    dm: Pair,
+    fc: Pair,
+    vc: float,
+) -> Callable[[list[float], float, float, float, float], list[float]]:
+    """ẋ = f(x, u, τ_ext) of eqs (1)–(2), with the parameters bound as closure constants (the
+    hot path of cdam-sim: attribute look-ups cost as much as the arithmetic)."""
+    cos, sin, tanh = math.cos, math.sin, math.tanh
+    ks1, ks2 = ks
+    kd1, kd2 = kd
+    b1, b2 = slack
+    j1, j2 = j
+    dm1, dm2 = dm
+    fc1, fc2 = fc
+
+    def f(x: list[float], u1: float, u2: float, e1: float, e2: float) -> list[float]:
+        q1, q2, dq1, dq2, t1, t2, dt1, dt2 = x
+        c2 = cos(q2)
+        m11 = a + 2.0 * b * c2
+        m12 = d + b * c2
+        hh = -b * sin(q2)
+        # C(q, q̇) q̇ with C = [[h q̇₂, h(q̇₁ + q̇₂)], [−h q̇₁, 0]]
+        cq1 = hh * dq2 * dq1 + hh * (dq1 + dq2) * dq2
+        cq2 = -hh * dq1 * dq1
+        g2 = g2c * cos(q1 + q2)
+        g1 = g1c * cos(q1) + g2
+        # cable torque K_s·dz(θ − q) + K_d(θ̇ − q̇), transmitted only while the cable is taut
+        s1 = t1 - q1
+        if s1 > b1:
+            tc1 = ks1 * (s1 - b1) + kd1 * (dt1 - dq1)
+        elif s1 < -b1:
+            tc1 = ks1 * (s1 + b1) + kd1 * (dt1 - dq1)
+        else:
+            tc1 = 0.0
+        s2 = t2 - q2
+        if s2 > b2:
+            tc2 = ks2 * (s2 - b2) + kd2 * (dt2 - dq2)
+        elif s2 < -b2:
+            tc2 = ks2 * (s2 + b2) + kd2 * (dt2 - dq2)
+        else:
+            tc2 = 0.0
+        r1 = tc1 - cq1 - g1 - e1
+        r2 = tc2 - cq2 - g2 - e2
+        det = m11 * d - m12 * m12
+        return [
+            dq1,
+            dq2,
+            (d * r1 - m12 * r2) / det,
+            (m11 * r2 - m12 * r1) / det,
+            dt1,
+            dt2,
+            (u1 - dm1 * dt1 - fc1 * tanh(dt1 / vc) - tc1) / j1,
+            (u2 - dm2 * dt2 - fc2 * tanh(dt2 / vc) - tc2) / j2,
+        ]
+
+    return f
+
+
 class Plant:
     """Integrates eqs (1)–(2) under a held input. `step(u, tau_ext, h)` advances by h."""
 
@@ -141,6 +209,9 @@ class Plant:
         self._vc = p.coulomb_velocity
         self._slack = p.slack
         self.substep_limit = substep_limit
+        self.derivative = _derivative_fn(
+            self._a, self._b, self._d, self._g1, self._g2, p.k_s, p.k_d, p.slack, p.j_m, p.d_m, p.coulomb, self._vc
+        )
         self.x = [0.0] * 8
 
     # --- model terms -------------------------------------------------------------------
@@ -162,47 +233,6 @@ class Plant:
 
     def substeps(self, h: float) -> int:
         return max(1, math.ceil(self.flex_frequency() * h / self.substep_limit))
-
-    def derivative(self, x: list[float], u1: float, u2: float, e1: float, e2: float) -> list[float]:
-        q1, q2, dq1, dq2, _, _, dt1, dt2 = x
-        c2 = math.cos(q2)
-        s2 = math.sin(q2)
-        b = self._b
-        m11 = self._a + 2.0 * b * c2
-        m12 = self._d + b * c2
-        m22 = self._d
-        hh = -b * s2
-        # C(q, q̇) q̇ with C = [[h q̇₂, h(q̇₁ + q̇₂)], [−h q̇₁, 0]]
-        cq1 = hh * dq2 * dq1 + hh * (dq1 + dq2) * dq2
-        cq2 = -hh * dq1 * dq1
-        c12 = math.cos(q1 + q2)
-        g2 = self._g2 * c12
-        g1 = self._g1 * math.cos(q1) + g2
-        # cable torque K_s·dz(θ − q) + K_d(θ̇ − q̇), transmitted only while the cable is taut
-        ks, kd, sl = self._ks, self._kd, self._slack
-        d1 = x[4] - q1
-        if d1 > sl[0]:
-            tc1 = ks[0] * (d1 - sl[0]) + kd[0] * (dt1 - dq1)
-        elif d1 < -sl[0]:
-            tc1 = ks[0] * (d1 + sl[0]) + kd[0] * (dt1 - dq1)
-        else:
-            tc1 = 0.0
-        d2 = x[5] - q2
-        if d2 > sl[1]:
-            tc2 = ks[1] * (d2 - sl[1]) + kd[1] * (dt2 - dq2)
-        elif d2 < -sl[1]:
-            tc2 = ks[1] * (d2 + sl[1]) + kd[1] * (dt2 - dq2)
-        else:
-            tc2 = 0.0
-        r1 = tc1 - cq1 - g1 - e1
-        r2 = tc2 - cq2 - g2 - e2
-        det = m11 * m22 - m12 * m12
-        ddq1 = (m22 * r1 - m12 * r2) / det
-        ddq2 = (m11 * r2 - m12 * r1) / det
-        vc = self._vc
-        ddt1 = (u1 - self._dm[0] * dt1 - self._fc[0] * math.tanh(dt1 / vc) - tc1) / self._j[0]
-        ddt2 = (u2 - self._dm[1] * dt2 - self._fc[1] * math.tanh(dt2 / vc) - tc2) / self._j[1]
-        return [dq1, dq2, ddq1, ddq2, dt1, dt2, ddt1, ddt2]
 
     def energy(self, x: list[float] | FloatArray) -> float:
         """Kinetic + gravitational + cable-spring energy (conserved when D, K_d, F_c, u, τ_ext = 0)."""

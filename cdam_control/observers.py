@@ -40,41 +40,55 @@ def leso_error_matrix(omega_o: float, h: float) -> FloatArray:
     return (np.eye(3) - lc[:, None] @ c) @ phi
 
 
+def as_floats(x: ArrayLike) -> list[float]:
+    """A per-joint vector as a list of Python floats (cheaper than numpy for two joints)."""
+    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]  # type: ignore[union-attr]
+
+
 class Leso:
-    """LESO for n decoupled joints: ẑ = [q̂, q̂̇, x̂₃] per joint, N̂ = −M̄ x̂₃."""
+    """LESO for n decoupled joints: ẑ = [q̂, q̂̇, x̂₃] per joint, N̂ = −M̄ x̂₃.
+
+    State and gains are lists of Python floats: for two joints the scalar loop is several times
+    faster than numpy's per-call overhead (bench/bench_controllers.py).
+    """
 
     def __init__(self, omega_o: ArrayLike, m_bar: ArrayLike, h: float) -> None:
         self.h = float(h)
         self.set_gains(omega_o, m_bar)
-        n = self.m_bar.size
-        self.q = np.zeros(n)
-        self.dq = np.zeros(n)
-        self.x3 = np.zeros(n)
+        n = len(self.m_bar)
+        self.q = [0.0] * n
+        self.dq = [0.0] * n
+        self.x3 = [0.0] * n
 
     def set_gains(self, omega_o: ArrayLike, m_bar: ArrayLike) -> None:
-        self.omega_o = np.asarray(omega_o, dtype=float).copy()
-        self.m_bar = np.asarray(m_bar, dtype=float).copy()
-        self.b0 = 1.0 / self.m_bar
+        self.omega_o = as_floats(omega_o)
+        self.m_bar = as_floats(m_bar)
+        self.b0 = [1.0 / m for m in self.m_bar]
         lc = leso_gains(self.omega_o, self.h)
-        self._l1, self._l2, self._l3 = lc[:, 0].copy(), lc[:, 1].copy(), lc[:, 2].copy()
+        self._l1, self._l2, self._l3 = lc[:, 0].tolist(), lc[:, 1].tolist(), lc[:, 2].tolist()
 
     def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
-        self.q[:] = q
-        self.dq[:] = 0.0 if dq is None else dq
-        self.x3[:] = 0.0 if n_hat is None else -np.asarray(n_hat) / self.m_bar
+        n = len(self.m_bar)
+        self.q = as_floats(q)
+        self.dq = [0.0] * n if dq is None else as_floats(dq)
+        self.x3 = [0.0] * n if n_hat is None else [-v / m for v, m in zip(as_floats(n_hat), self.m_bar, strict=True)]
 
     @property
-    def n_hat(self) -> FloatArray:
+    def n_hat(self) -> list[float]:
         """Lumped-disturbance estimate N̂ = −M̄·x̂₃."""
-        return -self.m_bar * self.x3
+        return [-m * x for m, x in zip(self.m_bar, self.x3, strict=True)]
 
     def update(self, y: ArrayLike, u_prev: ArrayLike) -> None:
         """One sample: predict with the torque held over the last period, correct with y."""
         h = self.h
-        acc = self.x3 + self.b0 * u_prev
-        dq_pred = self.dq + h * acc
-        q_pred = self.q + h * (self.dq + 0.5 * h * acc)
-        innov = y - q_pred
-        self.q = q_pred + self._l1 * innov
-        self.dq = dq_pred + self._l2 * innov
-        self.x3 = self.x3 + self._l3 * innov
+        y = as_floats(y)
+        u = as_floats(u_prev)
+        q, dq, x3 = self.q, self.dq, self.x3
+        for i in range(len(q)):
+            acc = x3[i] + self.b0[i] * u[i]
+            dq_pred = dq[i] + h * acc
+            q_pred = q[i] + h * (dq[i] + 0.5 * h * acc)
+            innov = y[i] - q_pred
+            q[i] = q_pred + self._l1[i] * innov
+            dq[i] = dq_pred + self._l2[i] * innov
+            x3[i] += self._l3[i] * innov

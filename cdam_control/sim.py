@@ -54,12 +54,12 @@ class Run:
         return float(self.t[-1] + (self.t[1] - self.t[0])) / self.wall_time if self.wall_time > 0 else math.inf
 
 
-def actuate(u: FloatArray, scenario: Scenario) -> FloatArray:
+def motor_torque(u: float, current_resolution: float = 0.0) -> float:
     """Torque the C610 + M2006 deliver for a commanded torque: 1 mA steps, ±10 A."""
     current = u / TORQUE_CONSTANT
-    if scenario.current_resolution > 0:
-        current = np.round(current / scenario.current_resolution) * scenario.current_resolution
-    return np.clip(current, -CURRENT_LIMIT, CURRENT_LIMIT) * TORQUE_CONSTANT
+    if current_resolution > 0:
+        current = round(current / current_resolution) * current_resolution
+    return min(max(current, -CURRENT_LIMIT), CURRENT_LIMIT) * TORQUE_CONSTANT
 
 
 def simulate(
@@ -85,38 +85,56 @@ def simulate(
     if scenario.noise_std:
         tau += rng.normal(0.0, scenario.noise_std, size=(n, 2))
     res = scenario.encoder_resolution
+    i_res = scenario.current_resolution
 
-    q_true = np.empty((n, 2))
-    y_meas = np.empty((n, 2))
-    u_cmd = np.empty((n, 2))
-    u_app = np.empty((n, 2))
-    signals = np.empty((n, len(SIGNALS), 2))
+    def measure(x: list[float]) -> list[float]:
+        return [round(x[0] / res) * res, round(x[1] / res) * res] if res > 0 else [x[0], x[1]]
+
+    # The loop runs on Python floats and lists; arrays are built once at the end.
+    qr_l, dqr_l, ddqr_l, tau_l = q_r.tolist(), dq_r.tolist(), ddq_r.tolist(), tau.tolist()
+    q_true: list[list[float]] = []
+    y_meas: list[list[float]] = []
+    u_cmd: list[list[float]] = []
+    u_app: list[list[float]] = []
+    signals: list[list[float]] = []
     plant.reset(q_r[0])
-    pending = [np.zeros(2)] * scenario.delay_samples  # commands in flight
-    x0 = plant.x
-    y0 = np.array(x0[:2])
-    controller.reset(np.round(y0 / res) * res if res > 0 else y0)
+    pending = [[0.0, 0.0]] * scenario.delay_samples  # commands in flight
+    controller.reset(measure(plant.x))
     step = controller.step
+    plant_step = plant.step
     start = time.perf_counter()
     for k in range(n):
         x = plant.x
-        q = np.array((x[0], x[1]))
-        y = np.round(q / res) * res if res > 0 else q
-        u = step(y, q_r[k], dq_r[k], ddq_r[k])
+        y = measure(x)
+        u = step(y, qr_l[k], dqr_l[k], ddqr_l[k]).tolist()
         if pending:
-            pending.append(u.copy())
+            pending.append(u)
             u_now = pending.pop(0)
         else:
             u_now = u
-        ua = actuate(u_now, scenario)
-        plant.step(ua, tau[k], h, n_sub)
-        q_true[k] = q
-        y_meas[k] = y
-        u_cmd[k] = u
-        u_app[k] = ua
-        signals[k] = controller.signals
+        ua = [motor_torque(u_now[0], i_res), motor_torque(u_now[1], i_res)]
+        plant_step(ua, tau_l[k], h, n_sub)
+        q_true.append([x[0], x[1]])
+        y_meas.append(y)
+        u_cmd.append(u)
+        u_app.append(ua)
+        signals.append(controller.signal_values())
     wall = time.perf_counter() - start
-    return Run(scenario.name, controller.name, t, q_true, y_meas, q_r, dq_r, ddq_r, u_cmd, u_app, signals, wall)
+    sig = np.array(signals).reshape(n, len(SIGNALS), 2)
+    return Run(
+        scenario.name,
+        controller.name,
+        t,
+        np.array(q_true),
+        np.array(y_meas),
+        q_r,
+        dq_r,
+        ddq_r,
+        np.array(u_cmd),
+        np.array(u_app),
+        sig,
+        wall,
+    )
 
 
 # --- outputs ---------------------------------------------------------------------------------

@@ -62,14 +62,9 @@ def test_table_1_theta_order_warns_but_loads() -> None:
 
 
 def test_eta_rate_is_eq_16() -> None:
-    args = dict(
-        eta_min=np.array([1.0]),
-        eta_max=np.array([100.0]),
-        theta1=np.array([60.0]),
-        theta2=np.array([30.0]),
-        delta=np.array([0.05]),
-    )
-    r = lambda eta, s: float(eta_rate(np.array([eta]), np.array([s]), **args)[0])  # noqa: E731
+    def r(eta: float, s: float) -> float:
+        return eta_rate(eta, s, eta_min=1.0, eta_max=100.0, theta1=60.0, theta2=30.0, delta=0.05)
+
     assert r(100.0, 0.0) == -60.0 and r(120.0, 5.0) == -60.0  # at or above eta_max: -theta1
     assert r(50.0, 0.01) == -30.0 and r(50.0, -0.04) == -30.0  # in band, |s| < delta: -theta2
     assert r(50.0, 0.05) == 60.0 and r(50.0, -1.0) == 60.0  # in band, |s| >= delta: +theta1
@@ -104,7 +99,7 @@ def test_saturation_and_observer_sees_the_saturated_torque() -> None:
     c.reset([0.0, 0.0])
     u = c.step([0.0, 0.0], [1.0, -1.0], [0.0, 0.0], [0.0, 0.0])
     np.testing.assert_allclose(u, [0.1, -0.1])
-    assert c.saturated.all()
+    assert all(c.saturated)
     np.testing.assert_allclose(c.u, u)
 
 

@@ -57,12 +57,18 @@ def params_from_mapping(cls: type, data: Any, prefix: str) -> Any:
         raise ParamsError(f"{prefix}: {exc}") from None
 
 
+NAN = math.nan
+
+
 class Controller(ABC):
     """A discrete joint-space controller at sample time h for two joints.
 
     `reset(q)` starts from a measured position; `step(q, q_r, dq_r, ddq_r)` takes one sample and
     returns the joint torques [N·m], saturated to `torque_limit`; `signals` then holds the
     internal signals of that sample in the SIGNALS layout (shape (len(SIGNALS), 2)).
+
+    The per-joint arithmetic is scalar Python: with two joints numpy's per-call overhead costs
+    more than it saves (bench/bench_controllers.py). Inputs may be sequences or arrays.
     """
 
     name: ClassVar[str]
@@ -73,12 +79,23 @@ class Controller(ABC):
         params.check(h)  # the rules that depend on the sample time
         self.params = params
         self.h = float(h)
-        self.torque_limit = np.asarray(torque_limit, dtype=float).copy()
-        if self.torque_limit.shape != (2,) or not np.all(self.torque_limit > 0):
+        lim = np.asarray(torque_limit, dtype=float)
+        if lim.shape != (2,) or not np.all(lim > 0):
             raise ParamsError(f"torque_limit: expected two positive numbers, got {torque_limit!r}")
-        self.signals = np.full((len(SIGNALS), 2), np.nan)
-        self.u = np.zeros(2)
-        self.saturated = np.zeros(2, dtype=bool)
+        self.torque_limit = lim
+        self._lim = lim.tolist()
+        self._sig: list[float] = [NAN] * (2 * len(SIGNALS))
+        self.u = [0.0, 0.0]
+        self.saturated = [False, False]
+
+    @property
+    def signals(self) -> FloatArray:
+        """The last step's internal signals, shape (len(SIGNALS), 2)."""
+        return np.array(self._sig).reshape(len(SIGNALS), 2)
+
+    def signal_values(self) -> list[float]:
+        """The same, flat in (signal, joint) order: what controller_state carries."""
+        return self._sig
 
     @abstractmethod
     def reset(self, q: ArrayLike) -> None: ...
@@ -86,8 +103,8 @@ class Controller(ABC):
     @abstractmethod
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray: ...
 
-    def _saturate(self, u: FloatArray) -> FloatArray:
-        lim = self.torque_limit
-        self.saturated = np.abs(u) > lim
-        self.u = np.clip(u, -lim, lim)
+    def _saturate(self, u0: float, u1: float) -> list[float]:
+        l0, l1 = self._lim
+        self.saturated = [abs(u0) > l0, abs(u1) > l1]
+        self.u = [min(max(u0, -l0), l0), min(max(u1, -l1), l1)]
         return self.u

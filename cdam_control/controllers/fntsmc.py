@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cdam_control.controllers.base import Controller, FloatArray, Pair, ParamsError, check_pairs, sig
+from cdam_control.controllers.base import NAN, Controller, FloatArray, Pair, ParamsError, check_pairs
+from cdam_control.observers import as_floats
 
 
 @dataclass(frozen=True)
@@ -54,29 +55,34 @@ class Fntsmc(Controller):
 
     def __init__(self, params: FntsmcParams, h: float, torque_limit: ArrayLike) -> None:
         super().__init__(params, h, torque_limit)
-        p = params
-        self._alpha, self._beta = np.array(p.alpha), np.array(p.beta)
-        self._k1, self._k2 = np.array(p.k1), np.array(p.k2)
-        self._omega, self._m_bar = np.array(p.omega), np.array(p.m_bar)
-        self._lp = 1.0 - math.exp(-2.0 * math.pi * p.velocity_cutoff_hz * h)
-        self._q_prev = np.zeros(2)
-        self._dq = np.zeros(2)
+        self._lp = 1.0 - math.exp(-2.0 * math.pi * params.velocity_cutoff_hz * h)
+        self._q_prev = [0.0, 0.0]
+        self._dq = [0.0, 0.0]
 
     def reset(self, q: ArrayLike) -> None:
-        self._q_prev = np.array(q, dtype=float)
-        self._dq[:] = 0.0
-        self.u[:] = 0.0
+        self._q_prev = as_floats(q)
+        self._dq = [0.0, 0.0]
+        self.u = [0.0, 0.0]
 
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
-        q = np.asarray(q, dtype=float)
-        self._dq += self._lp * ((q - self._q_prev) / self.h - self._dq)
-        self._q_prev = q.copy()
-        e = np.asarray(q_r) - q
-        de = np.asarray(dq_r) - self._dq
-        a, b, k1, k2 = self._alpha, self._beta, self._k1, self._k2
-        s = e + k1 * sig(e, a) + k2 * sig(de, b)
-        eq = sig(de, 2.0 - b) * (1.0 + k1 * a * np.abs(e) ** (a - 1.0)) / (k2 * b)
-        u = self._saturate(self._m_bar * (np.asarray(ddq_r) + eq + self._omega * np.sign(s)))
-        sg = self.signals
-        sg[0], sg[1], sg[2], sg[3], sg[5], sg[8] = e, de, q, self._dq, s, u
-        return u
+        p = self.params
+        y, qr, dqr, ddqr = as_floats(q), as_floats(q_r), as_floats(dq_r), as_floats(ddq_r)
+        e = [0.0, 0.0]
+        de = [0.0, 0.0]
+        s = [0.0, 0.0]
+        u = [0.0, 0.0]
+        for i in (0, 1):
+            self._dq[i] += self._lp * ((y[i] - self._q_prev[i]) / self.h - self._dq[i])
+            a, b, k1, k2 = p.alpha[i], p.beta[i], p.k1[i], p.k2[i]
+            ei = qr[i] - y[i]
+            dei = dqr[i] - self._dq[i]
+            si = ei + k1 * math.copysign(abs(ei) ** a, ei) + k2 * math.copysign(abs(dei) ** b, dei)
+            eq = math.copysign(abs(dei) ** (2.0 - b), dei) * (1.0 + k1 * a * abs(ei) ** (a - 1.0)) / (k2 * b)
+            sgn = (si > 0.0) - (si < 0.0)
+            e[i], de[i], s[i] = ei, dei, si
+            u[i] = p.m_bar[i] * (ddqr[i] + eq + p.omega[i] * sgn)
+        self._q_prev = y
+        u = self._saturate(u[0], u[1])
+        nan = [NAN, NAN]
+        self._sig = [*e, *de, *y, *self._dq, *nan, *s, *nan, *nan, *u]
+        return np.array(u)

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cdam_control.controllers.base import Controller, FloatArray, Pair, check_pairs
+from cdam_control.controllers.base import NAN, Controller, FloatArray, Pair, check_pairs
 from cdam_control.controllers.proposed import check_observer_bandwidth
-from cdam_control.observers import Leso
+from cdam_control.observers import Leso, as_floats
 
 
 @dataclass(frozen=True)
@@ -40,20 +40,24 @@ class Ladrc(Controller):
     def __init__(self, params: LadrcParams, h: float, torque_limit: ArrayLike) -> None:
         super().__init__(params, h, torque_limit)
         self.leso = Leso(params.omega_o, params.m_bar, h)
-        wc = np.array(params.omega_c)
-        self._kp, self._kd = wc**2, 2.0 * wc
-        self._m_bar = np.array(params.m_bar)
+        self._kp = [w * w for w in params.omega_c]
+        self._kd = [2.0 * w for w in params.omega_c]
 
     def reset(self, q: ArrayLike) -> None:
         self.leso.reset(q)
-        self.u[:] = 0.0
+        self.u = [0.0, 0.0]
 
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
         leso = self.leso
         leso.update(q, self.u)
-        e = np.asarray(q_r) - leso.q
-        de = np.asarray(dq_r) - leso.dq
-        u = self._saturate(self._m_bar * (self._kp * e + self._kd * de + np.asarray(ddq_r) - leso.x3))
-        sg = self.signals
-        sg[0], sg[1], sg[2], sg[3], sg[4], sg[8] = e, de, leso.q, leso.dq, leso.n_hat, u
-        return u
+        qr, dqr, ddqr = as_floats(q_r), as_floats(dq_r), as_floats(ddq_r)
+        m, kp, kd = self.params.m_bar, self._kp, self._kd
+        e = [qr[0] - leso.q[0], qr[1] - leso.q[1]]
+        de = [dqr[0] - leso.dq[0], dqr[1] - leso.dq[1]]
+        u = self._saturate(
+            m[0] * (kp[0] * e[0] + kd[0] * de[0] + ddqr[0] - leso.x3[0]),
+            m[1] * (kp[1] * e[1] + kd[1] * de[1] + ddqr[1] - leso.x3[1]),
+        )
+        nan = [NAN, NAN]
+        self._sig = [*e, *de, *leso.q, *leso.dq, *leso.n_hat, *nan, *nan, *nan, *u]
+        return np.array(u)

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from cdam_control.controllers.base import Controller, FloatArray, Pair, ParamsError, check_pairs
 from cdam_control.fractional import FractionalBank, FractionalMemory
-from cdam_control.observers import Leso
+from cdam_control.observers import Leso, as_floats
 
 # ω_o·h above this makes β = e^(−ω_o h) < 0.7 % of a sample: the observer just copies the
 # measurement (all noise, no estimate), so we refuse it.
@@ -40,19 +40,13 @@ def check_observer_bandwidth(prefix: str, omega_o: Pair, h: float) -> None:
             )
 
 
-def eta_rate(
-    eta: FloatArray,
-    s: FloatArray,
-    eta_min: FloatArray,
-    eta_max: FloatArray,
-    theta1: FloatArray,
-    theta2: FloatArray,
-    delta: FloatArray,
-) -> FloatArray:
+def eta_rate(eta: float, s: float, eta_min: float, eta_max: float, theta1: float, theta2: float, delta: float) -> float:
     """dη̂₁/dt of eq (16), read as a rate (the paper omits the dot)."""
-    inside = (eta > eta_min) & (eta < eta_max)
-    small = np.abs(s) < delta
-    return np.where(eta >= eta_max, -theta1, np.where(inside & small, -theta2, theta1))
+    if eta >= eta_max:
+        return -theta1
+    if eta > eta_min and abs(s) < delta:
+        return -theta2
+    return theta1
 
 
 class ThetaOrderWarning(UserWarning):
@@ -120,7 +114,7 @@ class ProposedParams:
 
 
 class Proposed(Controller):
-    """LESO + AST-FONTSMC for two joints, vectorised over joints."""
+    """LESO + AST-FONTSMC for two joints."""
 
     name = "proposed"
 
@@ -128,49 +122,57 @@ class Proposed(Controller):
         super().__init__(params, h, torque_limit)
         p = params
         self.leso = Leso(p.omega_o, p.m_bar, h)
-        self._m_bar = np.array(p.m_bar)
-        self._a1, self._a2 = np.array(p.a1), np.array(p.a2)
-        self._c1, self._c2 = np.array(p.c1), np.array(p.c2)
-        self._eta_max, self._eta_min = np.array(p.eta_max), np.array(p.eta_min)
-        self._th1, self._th2, self._th3 = np.array(p.theta1), np.array(p.theta2), np.array(p.theta3)
-        self._delta = np.array(p.delta)
         # Signals: sig(e)^c₁ for joints 1, 2, then sig(e)^c₂; operators: (D^{b₁}, D^{b₁+1}) on the
         # first pair, (D^{b₂−1}, D^{b₂}) on the second.
         b1, b2 = p.b1, p.b2
         orders = [[b1[0], b1[0] + 1], [b1[1], b1[1] + 1], [b2[0] - 1, b2[0]], [b2[1] - 1, b2[1]]]
         self.fractional = FractionalBank(orders, h, FractionalMemory(window=p.frac_window, horizon=p.frac_horizon))
-        self.eta1 = np.array(p.eta_init, dtype=float)
-        self.int_sgn = np.zeros(2)
-        self._f = np.zeros(4)
+        self.eta1 = list(p.eta_init)
+        self.int_sgn = [0.0, 0.0]
 
     def reset(self, q: ArrayLike) -> None:
         self.leso.reset(q)
         self.fractional.reset()
-        self.eta1 = np.array(self.params.eta_init, dtype=float)
-        self.int_sgn[:] = 0.0
-        self.u[:] = 0.0
+        self.eta1 = list(self.params.eta_init)
+        self.int_sgn = [0.0, 0.0]
+        self.u = [0.0, 0.0]
 
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
         h = self.h
+        p = self.params
         leso = self.leso
         leso.update(q, self.u)
-        e = q_r - leso.q
-        de = dq_r - leso.dq
-        f = self._f
-        ae = np.abs(e)
-        f[:2] = np.copysign(ae**self._c1, e)
-        f[2:] = np.copysign(ae**self._c2, e)
-        d = self.fractional.push(f)
-        a1, a2 = self._a1, self._a2
-        s = de + a1 * d[:2, 0] + a2 * d[2:, 0]
-        # eq 16 as a rate, forward Euler
-        rate = eta_rate(self.eta1, s, self._eta_min, self._eta_max, self._th1, self._th2, self._delta)
-        self.eta1 = eta = np.maximum(self.eta1 + h * rate, 0.0)
-        eta2 = self._th3 * eta
-        self.int_sgn += h * np.sign(s)
-        phi = ddq_r + a1 * d[:2, 1] + a2 * d[2:, 1] + eta * np.copysign(np.sqrt(np.abs(s)), s) + eta2 * self.int_sgn
+        qr, dqr, ddqr = as_floats(q_r), as_floats(dq_r), as_floats(ddq_r)
+        e = [qr[0] - leso.q[0], qr[1] - leso.q[1]]
+        de = [dqr[0] - leso.dq[0], dqr[1] - leso.dq[1]]
+        c1, c2 = p.c1, p.c2
+        d = self.fractional.push(
+            [
+                math.copysign(abs(e[0]) ** c1[0], e[0]),
+                math.copysign(abs(e[1]) ** c1[1], e[1]),
+                math.copysign(abs(e[0]) ** c2[0], e[0]),
+                math.copysign(abs(e[1]) ** c2[1], e[1]),
+            ]
+        ).tolist()
         n_hat = leso.n_hat
-        u = self._saturate(self._m_bar * phi + n_hat)
-        sg = self.signals
-        sg[0], sg[1], sg[2], sg[3], sg[4], sg[5], sg[6], sg[7], sg[8] = e, de, leso.q, leso.dq, n_hat, s, eta, eta2, u
-        return u
+        s = [0.0, 0.0]
+        eta2 = [0.0, 0.0]
+        u = [0.0, 0.0]
+        for i in (0, 1):
+            a1, a2 = p.a1[i], p.a2[i]
+            si = de[i] + a1 * d[i][0] + a2 * d[2 + i][0]
+            # eq 16 as a rate, forward Euler
+            eta = self.eta1[i]
+            rate = eta_rate(eta, si, p.eta_min[i], p.eta_max[i], p.theta1[i], p.theta2[i], p.delta[i])
+            eta = max(eta + h * rate, 0.0)
+            self.eta1[i] = eta
+            eta2[i] = p.theta3[i] * eta
+            sgn = (si > 0.0) - (si < 0.0)
+            self.int_sgn[i] += h * sgn
+            phi = ddqr[i] + a1 * d[i][1] + a2 * d[2 + i][1] + eta * math.copysign(math.sqrt(abs(si)), si)
+            phi += eta2[i] * self.int_sgn[i]
+            s[i] = si
+            u[i] = p.m_bar[i] * phi + n_hat[i]
+        u = self._saturate(u[0], u[1])
+        self._sig = [*e, *de, *leso.q, *leso.dq, *n_hat, *s, *self.eta1, *eta2, *u]
+        return np.array(u)
