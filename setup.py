@@ -26,6 +26,9 @@ setup(
     entry_points={
         "console_scripts": [
             "cdam-sim = cdam_control.sim:main",
+            "controller_node = cdam_control.controller_node:main",
+            "reference_node = cdam_control.reference_node:main",
+            "plant_sim_node = cdam_driver.plant_sim_node:main",
         ],
     },
 )

@@ -113,3 +113,128 @@ class Step:
         q = np.array(self.start) + np.array(self.delta) * (t >= self.t_step)
         z = np.zeros_like(q)
         return q, z, z.copy()
+
+
+class TrajectoryError(ValueError):
+    """A joint trajectory that cannot be followed; the message says why."""
+
+
+@dataclass(frozen=True)
+class JointTrajectorySampler:
+    """Samples a joint trajectory (the content of a trajectory_msgs/JointTrajectory) in time.
+
+    Between points: quintic when positions, velocities and accelerations are given, cubic with
+    positions and velocities, linear with positions only (as ros2_control's
+    JointTrajectoryController). A first point later than t = 0 is reached from `start` (position,
+    at rest). After the last point the trajectory holds its position.
+    Times are seconds from the trajectory's start; arrays are ordered as `joints`.
+    """
+
+    times: FloatArray  # (N,)
+    positions: FloatArray  # (N, J)
+    velocities: FloatArray | None = None
+    accelerations: FloatArray | None = None
+
+    @classmethod
+    def from_points(
+        cls,
+        joint_names: list[str],
+        joints: tuple[str, ...],
+        times: list[float],
+        positions: list[list[float]],
+        velocities: list[list[float]],
+        accelerations: list[list[float]],
+        start: ArrayLike,
+    ) -> JointTrajectorySampler:
+        """Validate and reorder a trajectory to `joints`; raise TrajectoryError with the reason."""
+        if len(set(joint_names)) != len(joint_names):
+            raise TrajectoryError(f"duplicate joint names {joint_names}")
+        unknown = [j for j in joint_names if j not in joints]
+        if unknown:
+            raise TrajectoryError(f"unknown joint(s) {unknown}; this controller has {list(joints)}")
+        missing = [j for j in joints if j not in joint_names]
+        if missing:
+            raise TrajectoryError(f"joint(s) {missing} missing from joint_names")
+        if not times:
+            raise TrajectoryError("no points")
+        n_j = len(joint_names)
+        order = [joint_names.index(j) for j in joints]
+
+        def table(rows: list[list[float]], what: str, required: bool) -> FloatArray | None:
+            lengths = {len(r) for r in rows}
+            if lengths == {0} and not required:
+                return None
+            if lengths != {n_j}:
+                raise TrajectoryError(
+                    f"every point needs {n_j} {what} (one per joint name), got lengths {sorted(lengths)}"
+                )
+            a = np.asarray(rows, dtype=float)[:, order]
+            if not np.all(np.isfinite(a)):
+                raise TrajectoryError(f"non-finite {what}")
+            return a
+
+        pos = table(positions, "positions", True)
+        vel = table(velocities, "velocities", False)
+        acc = table(accelerations, "accelerations", False)
+        t = np.asarray(times, dtype=float)
+        if not np.all(np.isfinite(t)) or t[0] < 0:
+            raise TrajectoryError("time_from_start must be finite and >= 0")
+        if np.any(np.diff(t) <= 0):
+            raise TrajectoryError("time_from_start must be strictly increasing")
+        if acc is not None and vel is None:
+            raise TrajectoryError("accelerations given without velocities")
+        assert pos is not None
+        if t[0] > 0:  # reach the first point from the start position, at rest
+            z = np.zeros((1, len(joints)))
+            t = np.concatenate([[0.0], t])
+            pos = np.concatenate([np.asarray(start, dtype=float)[None, :], pos])
+            vel = None if vel is None else np.concatenate([z, vel])
+            acc = None if acc is None else np.concatenate([z, acc])
+        return cls(t, pos, vel, acc)
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    def sample(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        times, pos = self.times, self.positions
+        n_j = pos.shape[1]
+        if t >= times[-1] or len(times) == 1:
+            return pos[-1].copy(), np.zeros(n_j), np.zeros(n_j)
+        if t <= times[0]:
+            t = float(times[0])
+        k = int(np.searchsorted(times, t, side="right")) - 1
+        t0, t1 = times[k], times[k + 1]
+        T = t1 - t0
+        tau = t - t0
+        p0, p1 = pos[k], pos[k + 1]
+        if self.velocities is None:
+            return p0 + (p1 - p0) * (tau / T), (p1 - p0) / T, np.zeros(n_j)
+        v0, v1 = self.velocities[k], self.velocities[k + 1]
+        a0 = np.zeros(n_j) if self.accelerations is None else self.accelerations[k]
+        a1 = np.zeros(n_j) if self.accelerations is None else self.accelerations[k + 1]
+        if self.accelerations is None:  # cubic Hermite
+            c2 = (3 * (p1 - p0) - (2 * v0 + v1) * T) / T**2
+            c3 = (2 * (p0 - p1) + (v0 + v1) * T) / T**3
+            return (
+                p0 + v0 * tau + c2 * tau**2 + c3 * tau**3,
+                v0 + 2 * c2 * tau + 3 * c3 * tau**2,
+                2 * c2 + 6 * c3 * tau,
+            )
+        # quintic matching position, velocity and acceleration at both ends
+        d = p1 - p0
+        c3 = (20 * d - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
+        c4 = (-30 * d + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
+        c5 = (12 * d - 6 * (v1 + v0) * T + (a1 - a0) * T**2) / (2 * T**5)
+        return (
+            p0 + v0 * tau + 0.5 * a0 * tau**2 + c3 * tau**3 + c4 * tau**4 + c5 * tau**5,
+            v0 + a0 * tau + 3 * c3 * tau**2 + 4 * c4 * tau**3 + 5 * c5 * tau**4,
+            a0 + 6 * c3 * tau + 12 * c4 * tau**2 + 20 * c5 * tau**3,
+        )
+
+
+def sample_reference(ref: Reference, duration: float, spacing: float) -> tuple[FloatArray, Sample]:
+    """Points of `ref` every `spacing` seconds over [0, duration], for a JointTrajectory."""
+    n = max(2, math.floor(duration / spacing + 1e-9) + 1)
+    t = np.arange(n) * spacing
+    return t, ref.sample(t)

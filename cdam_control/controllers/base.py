@@ -98,7 +98,13 @@ class Controller(ABC):
         return self._sig
 
     @abstractmethod
-    def reset(self, q: ArrayLike) -> None: ...
+    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
+        """Start from a measured position; `dq`, `n_hat` warm-start the estimates (e.g. from
+        the controller this one replaces), zero when not given."""
+
+    @abstractmethod
+    def estimates(self) -> tuple[list[float] | None, list[float] | None]:
+        """(velocity estimate, lumped-disturbance estimate N̂), None where there is none."""
 
     @abstractmethod
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray: ...

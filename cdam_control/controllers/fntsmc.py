@@ -59,10 +59,13 @@ class Fntsmc(Controller):
         self._q_prev = [0.0, 0.0]
         self._dq = [0.0, 0.0]
 
-    def reset(self, q: ArrayLike) -> None:
+    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
         self._q_prev = as_floats(q)
-        self._dq = [0.0, 0.0]
+        self._dq = [0.0, 0.0] if dq is None else as_floats(dq)
         self.u = [0.0, 0.0]
+
+    def estimates(self) -> tuple[list[float] | None, list[float] | None]:
+        return list(self._dq), None
 
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
         p = self.params

@@ -43,9 +43,12 @@ class Ladrc(Controller):
         self._kp = [w * w for w in params.omega_c]
         self._kd = [2.0 * w for w in params.omega_c]
 
-    def reset(self, q: ArrayLike) -> None:
-        self.leso.reset(q)
+    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
+        self.leso.reset(q, dq, n_hat)
         self.u = [0.0, 0.0]
+
+    def estimates(self) -> tuple[list[float] | None, list[float] | None]:
+        return list(self.leso.dq), self.leso.n_hat
 
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
         leso = self.leso

@@ -130,12 +130,15 @@ class Proposed(Controller):
         self.eta1 = list(p.eta_init)
         self.int_sgn = [0.0, 0.0]
 
-    def reset(self, q: ArrayLike) -> None:
-        self.leso.reset(q)
+    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
+        self.leso.reset(q, dq, n_hat)
         self.fractional.reset()
         self.eta1 = list(self.params.eta_init)
         self.int_sgn = [0.0, 0.0]
         self.u = [0.0, 0.0]
+
+    def estimates(self) -> tuple[list[float] | None, list[float] | None]:
+        return list(self.leso.dq), self.leso.n_hat
 
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
         h = self.h

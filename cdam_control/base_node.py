@@ -1,0 +1,175 @@
+"""What the package's ROS 2 nodes share: QoS, stamps, parameters from frozen dataclasses,
+diagnostics, and a `main` that ends cleanly on SIGINT/SIGTERM.
+
+The only rclpy code outside the nodes themselves; the math modules never import it.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+# 1 kHz topics: best effort, depth 10 (depth 1 silently drops samples when the executor is
+# late, which breaks the uniform sampling the LESO and fractional operators assume).
+SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=10)
+# Trajectories: reliable; a best-effort subscriber would also accept a best-effort publisher,
+# but a trajectory must not be lost.
+TRAJECTORY_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.VOLATILE,
+)
+TRAJECTORY_PUB_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+def stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def set_stamp(stamp: Any, ns: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+def describe(
+    text: str, read_only: bool = False, lo: float | None = None, hi: float | None = None
+) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None and hi is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
+
+
+def ros_value(v: Any) -> Any:
+    """A dataclass field value as a ROS parameter value (tuples become lists)."""
+    return list(v) if isinstance(v, tuple) else v
+
+
+def declare_dataclass(node: Node, prefix: str, obj: Any, docs: dict[str, str]) -> None:
+    """Declare `prefix.field` for every field of a parameter dataclass, with its value."""
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        desc = ParameterDescriptor(description=docs.get(f.name, f"{prefix}.{f.name}"))
+        if isinstance(v, int) and not isinstance(v, bool):
+            desc.integer_range = [IntegerRange(from_value=2, to_value=1_000_000, step=1)]
+        node.declare_parameter(f"{prefix}.{f.name}", ros_value(v), desc)
+
+
+def is_sequence(v: Any) -> bool:
+    """A ROS array parameter value: list, tuple, numpy or array.array (from the service)."""
+    return isinstance(v, (list, tuple, np.ndarray, array.array))
+
+
+def dataclass_values(node: Node, prefix: str, cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Current values of `prefix.*`, with pending `overrides` (name → value) on top."""
+    out: dict[str, Any] = {}
+    for f in fields(cls):
+        name = f"{prefix}.{f.name}"
+        v = overrides[name] if name in overrides else node.get_parameter(name).value
+        out[f.name] = tuple(float(x) for x in v) if is_sequence(v) else v
+    return out
+
+
+class PeriodStats:
+    """Tick periods over the last diagnostics window: rate, jitter, deadline misses."""
+
+    def __init__(self, nominal: float) -> None:
+        self.nominal = nominal
+        self._last: int | None = None
+        self._periods: list[float] = []
+        self.misses_total = 0
+
+    def tick(self, now_ns: int) -> None:
+        if self._last is not None:
+            p = (now_ns - self._last) * 1e-9
+            self._periods.append(p)
+            if p > 2.0 * self.nominal:
+                self.misses_total += 1
+        self._last = now_ns
+
+    def summary(self, window_s: float) -> list[tuple[str, str]]:
+        p = np.asarray(self._periods)
+        self._periods = []
+        if p.size == 0:
+            return [("rate_hz", "0.0"), ("deadline_misses_total", str(self.misses_total))]
+        return [
+            ("rate_hz", f"{p.size / window_s:.1f}"),
+            ("period_p50_ms", f"{1e3 * float(np.median(p)):.3f}"),
+            ("period_p99_ms", f"{1e3 * float(np.percentile(p, 99)):.3f}"),
+            ("period_max_ms", f"{1e3 * float(p.max()):.3f}"),
+            ("deadline_misses", str(int(np.sum(p > 2.0 * self.nominal)))),
+            ("deadline_misses_total", str(self.misses_total)),
+        ]
+
+
+def diagnostic(node: Node, name: str, level: int, message: str, values: Sequence[tuple[str, str]]) -> DiagnosticArray:
+    arr = DiagnosticArray()
+    arr.header.stamp = node.get_clock().now().to_msg()
+    st = DiagnosticStatus(level=level, name=name, message=message, hardware_id=node.get_name())
+    st.values = [KeyValue(key=k, value=v) for k, v in values]
+    arr.status = [st]
+    return arr
+
+
+def finite(values: Sequence[float]) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def run(factory: Callable[[], Node], args: list[str] | None = None, on_shutdown: str | None = None) -> int:
+    """Spin one node until SIGINT/SIGTERM; then call `node.<on_shutdown>()` (e.g. zero the
+    motors) before destroying it. Construction errors end with one line and exit code 2."""
+    # Our own handlers, so that the context is still valid for the last (zeroing) messages.
+    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    try:
+        node = factory()
+    except (ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+
+    def _term(signum: int, frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _term)
+    signal.signal(signal.SIGINT, _term)
+    try:
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if on_shutdown is not None:
+            try:
+                getattr(node, on_shutdown)()
+            except Exception as exc:  # the node must still be destroyed
+                print(f"shutdown: {exc}", file=sys.stderr)
+        node.get_logger().info("shut down")
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,408 @@
+"""`controller_node`: the joint-space controller as a ROS 2 node (DESIGN.md §3).
+
+Subscribes `joint_states` and `reference_trajectory`; publishes `torque_command`,
+`reference_sample`, `controller_state` and `/diagnostics`. One tick per `joint_states` message
+(default) or per period of a fixed-rate timer (`trigger: timer`). The discrete law always uses
+the nominal sample time 1/rate_hz; the measured period is reported.
+
+Safety: joint states that are stale (older than `state_timeout`), non-finite or missing a joint
+give zero torque and an ERROR diagnostic, and the controller is not stepped with them; when
+valid data returns, the controller restarts from the measured state. A silent `joint_states`
+topic is caught by a watchdog that publishes zero torque. A malformed trajectory is refused and
+the current one kept. Parameter changes are validated as a whole; a rejected change returns
+successful=false with the rule it broke and changes nothing. Changing `controller` or any gain
+of the running controller blends from the old to the new controller over `switch_blend` seconds,
+the new one warm-started from the old one's estimates.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from cdam_control.base_node import (
+    ERROR,
+    OK,
+    SENSOR_QOS,
+    TRAJECTORY_QOS,
+    WARN,
+    PeriodStats,
+    dataclass_values,
+    declare_dataclass,
+    describe,
+    diagnostic,
+    finite,
+    is_sequence,
+    run,
+    set_stamp,
+    stamp_ns,
+)
+from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, ParamsError, make_controller
+from cdam_control.controllers.fntsmc import FntsmcParams
+from cdam_control.controllers.ladrc import LadrcParams
+from cdam_control.controllers.proposed import ProposedParams
+from cdam_control.params import ControllerConfig
+from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
+
+PARAM_SETS: dict[str, type] = {"proposed": ProposedParams, "ladrc": LadrcParams, "fntsmc": FntsmcParams}
+DOCS: dict[str, dict[str, str]] = {
+    "proposed": {
+        "m_bar": "M̄, diagonal inertia estimate [kg m^2] per joint (eq 4), > 0",
+        "a1": "a₁ of the FONTSM surface (eq 10), > 0",
+        "a2": "a₂ of the FONTSM surface (eq 10), > 0",
+        "b1": "b₁, fractional order of the derivative term (eq 10), 0 < b1 < 1",
+        "b2": "b₂, order of the D^(b2-1) integral term (eq 10), 0 < b2 < 1",
+        "c1": "c₁, exponent of sig(e) (eq 10), 0 < c1 < 1",
+        "c2": "c₂, exponent of sig(e) (eq 10), 0 < c2 < 1",
+        "eta_max": "η₁max of the adaptive law (eq 16), > eta_min",
+        "eta_min": "η₁min of the adaptive law (eq 16), >= 0",
+        "theta1": "θ₁, adaptation rate (eq 16) [1/s], > 0",
+        "theta2": "θ₂, decrease rate inside the band (eq 16) [1/s], > 0 (the text wants > theta1)",
+        "theta3": "θ₃, η̂₂ = θ₃ η̂₁ (eq 17), > 0",
+        "omega_o": "LESO bandwidth ω_o [rad/s] (eq 9), 0 < omega_o*h <= 5",
+        "delta": "Δ, |s| band of eq 16 [rad/s], > 0 (not in the paper)",
+        "eta_init": "initial η̂₁, in [eta_min, eta_max] (not in the paper)",
+        "frac_window": "exact Grünwald–Letnikov window [samples], >= 2 (not in the paper)",
+        "frac_horizon": "lag up to which the fractional tail is accurate [s], > 0 (not in the paper)",
+    },
+    "ladrc": {
+        "omega_c": "controller bandwidth ω_c [rad/s]: k_p = ω_c², k_d = 2ω_c, > 0",
+        "omega_o": "LESO bandwidth ω_o [rad/s], 0 < omega_o*h <= 5",
+        "m_bar": "b₀ = 1/m_bar [kg m^2], > 0 (not in the paper)",
+    },
+    "fntsmc": {
+        "alpha": "α of s = e + k1 sig(e)^α + k2 sig(ė)^β, > beta",
+        "beta": "β, 1 < beta < 2",
+        "k1": "k₁, > 0",
+        "k2": "k₂, > 0",
+        "omega": "switching gain ω [rad/s^2] (torque m_bar*omega), > 0",
+        "m_bar": "inertia estimate [kg m^2], > 0 (not in the paper)",
+        "velocity_cutoff_hz": "cut-off of the filtered difference for ė [Hz], below Nyquist",
+    },
+}
+TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
+
+
+@dataclass
+class _Switch:
+    old: Controller
+    ticks_total: int
+    ticks_done: int = 0
+
+
+class ControllerNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("controller", **kwargs)
+        with warnings.catch_warnings():  # Table 1's own warning is logged once the file is read
+            warnings.simplefilter("ignore")
+            d = ControllerConfig()
+        self.declare_parameter(
+            "joints", list(d.joints), describe("joint names, in the order of every per-joint list", True)
+        )
+        self.declare_parameter(
+            "rate_hz", d.rate_hz, describe("nominal sample rate [Hz]; restart to change", True, 1.0, 10000.0)
+        )
+        self.declare_parameter("controller", d.controller, describe(f"active controller: {', '.join(CONTROLLERS)}"))
+        self.declare_parameter("torque_limit", list(d.torque_limit), describe("|u| limit per joint [N m], > 0"))
+        self.declare_parameter(
+            "state_timeout",
+            d.state_timeout,
+            describe("joint_states older than this [s] give zero torque", False, 1e-4, 10.0),
+        )
+        self.declare_parameter(
+            "trigger",
+            "joint_states",
+            describe("tick on each joint_states message or on a timer: joint_states | timer", True),
+        )
+        self.declare_parameter(
+            "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
+        )
+        for name, params in (("proposed", d.proposed), ("ladrc", d.ladrc), ("fntsmc", d.fntsmc)):
+            declare_dataclass(self, name, params, DOCS[name])
+
+        self.cfg = self._config({})  # refuses to start on a bad params file
+        trigger = self.get_parameter("trigger").value
+        if trigger not in ("joint_states", "timer"):
+            raise ParamsError(f"trigger: '{trigger}' is not one of joint_states, timer")
+        self.joints = self.cfg.joints
+        self.h = self.cfg.h
+        self._ctrl = self._build(self.cfg)
+        self._switch: _Switch | None = None
+        self._pending: ControllerConfig | None = None
+        self._need_reset = True
+        self._traj: JointTrajectorySampler | None = None
+        self._traj_start = 0
+        self._hold: np.ndarray | None = None
+        self._last_ref = np.zeros(2)
+        self._last_state: tuple[int, list[float]] | None = None
+        self._last_valid_clock: int | None = None
+        self._last_stamp: int | None = None
+        self._fault = "waiting for joint_states"
+        self.counts = {
+            "ticks": 0,
+            "zero_torque": 0,
+            "saturated": 0,
+            "rejected_joint_states": 0,
+            "rejected_trajectories": 0,
+            "non_finite_output": 0,
+            "stale": 0,
+        }
+        self._stats = PeriodStats(self.h)
+        self._layout = [
+            MultiArrayDimension(label=",".join(SIGNALS), size=len(SIGNALS), stride=2 * len(SIGNALS)),
+            MultiArrayDimension(label=",".join(self.joints), size=2, stride=2),
+        ]
+
+        self.pub_torque = self.create_publisher(JointState, "torque_command", SENSOR_QOS)
+        self.pub_ref = self.create_publisher(JointTrajectory, "reference_sample", SENSOR_QOS)
+        self.pub_state = self.create_publisher(Float64MultiArray, "controller_state", SENSOR_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
+        self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._timer_trigger = trigger == "timer"
+        if self._timer_trigger:
+            self.create_timer(self.h, self._on_timer)
+        self._watchdog_period = min(self.cfg.state_timeout / 4.0, 0.005)
+        self.create_timer(self._watchdog_period, self._on_watchdog)
+        self._diag_period = 1.0
+        self.create_timer(self._diag_period, self._on_diagnostics)
+        self.get_logger().info(
+            f"{self.cfg.controller} at {self.cfg.rate_hz:g} Hz, joints {list(self.joints)}, trigger {trigger}"
+        )
+
+    # --- parameters -------------------------------------------------------------------------
+    def _config(self, overrides: dict[str, Any]) -> ControllerConfig:
+        """The whole parameter set with `overrides` applied, validated (raises ParamsError)."""
+
+        def top(name: str) -> Any:
+            v = overrides[name] if name in overrides else self.get_parameter(name).value
+            return tuple(v) if is_sequence(v) else v
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sets = {n: cls(**dataclass_values(self, n, cls, overrides)) for n, cls in PARAM_SETS.items()}
+            cfg = ControllerConfig(
+                joints=tuple(str(j) for j in top("joints")),
+                rate_hz=float(top("rate_hz")),
+                controller=str(top("controller")),
+                torque_limit=tuple(float(x) for x in top("torque_limit")),  # type: ignore[arg-type]
+                state_timeout=float(top("state_timeout")),
+                **sets,
+            )
+            for name in CONTROLLERS:
+                cfg.params_for(name).check(cfg.h)
+        for w in caught:
+            self.get_logger().warning(str(w.message))
+        return cfg
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        overrides = {p.name: p.value for p in params}
+        try:
+            cfg = self._config(overrides)
+        except (ParamsError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = cfg
+        return SetParametersResult(successful=True)
+
+    def _build(self, cfg: ControllerConfig) -> Controller:
+        return make_controller(cfg.controller, cfg.params_for(cfg.controller), cfg.h, cfg.torque_limit)
+
+    def _apply_pending(self, q: list[float]) -> None:
+        new, old = self._pending, self.cfg
+        self._pending = None
+        assert new is not None
+        self.cfg = new
+        changed = (
+            new.controller != old.controller
+            or new.torque_limit != old.torque_limit
+            or new.params_for(new.controller) != old.params_for(old.controller)
+        )
+        if not changed:
+            return
+        ctrl = self._build(new)
+        ctrl.reset(q, *self._ctrl.estimates())
+        blend = round(float(self.get_parameter("switch_blend").value) / self.h)
+        if not self._need_reset and blend > 0:
+            self._switch = _Switch(self._ctrl, blend)
+        self._ctrl = ctrl
+        self.get_logger().info(f"now running {new.controller} (blend over {blend} ticks)")
+
+    # --- inputs -----------------------------------------------------------------------------
+    def _parse_state(self, msg: JointState) -> list[float] | str:
+        names = list(msg.name)
+        if len(msg.position) != len(names):
+            return f"{len(names)} names but {len(msg.position)} positions"
+        if len(set(names)) != len(names):
+            return f"duplicate joint names {names}"
+        missing = [j for j in self.joints if j not in names]
+        if missing:
+            return f"joint(s) {missing} missing"
+        q = [float(msg.position[names.index(j)]) for j in self.joints]
+        if not finite(q):
+            return f"non-finite position {q}"
+        return q
+
+    def _now(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        now = self._now()
+        stamp = stamp_ns(msg.header.stamp) or now
+        parsed = self._parse_state(msg)
+        if isinstance(parsed, str):
+            self._reject("rejected_joint_states", f"joint_states refused: {parsed}")
+            self._zero(stamp, f"invalid joint_states: {parsed}")
+            return
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            self._reject("rejected_joint_states", "joint_states refused: stamp not after the previous one")
+            return
+        self._last_stamp = stamp
+        age = (now - stamp) * 1e-9
+        if age > self.cfg.state_timeout:
+            self.counts["stale"] += 1
+            self._zero(stamp, f"stale joint_states ({1e3 * age:.1f} ms old)")
+            return
+        self._last_state = (stamp, parsed)
+        self._last_valid_clock = now
+        if not self._timer_trigger:
+            self._tick(stamp, parsed, now)
+
+    def _on_timer(self) -> None:
+        if self._last_state is None or self._last_valid_clock is None:
+            return
+        now = self._now()
+        if (now - self._last_valid_clock) * 1e-9 > self.cfg.state_timeout:
+            return  # the watchdog zeroes
+        self._tick(now, self._last_state[1], now)
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        start = self._last_ref if self._traj is not None or self._hold is None else self._hold
+        try:
+            traj = JointTrajectorySampler.from_points(
+                list(msg.joint_names),
+                self.joints,
+                [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points],
+                [list(p.positions) for p in msg.points],
+                [list(p.velocities) for p in msg.points],
+                [list(p.accelerations) for p in msg.points],
+                start,
+            )
+        except TrajectoryError as exc:
+            self._reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
+            return
+        self._traj = traj
+        self._traj_start = stamp_ns(msg.header.stamp) or self._now()
+
+    def _reject(self, counter: str, text: str) -> None:
+        self.counts[counter] += 1
+        self.get_logger().error(text, throttle_duration_sec=1.0)
+
+    # --- the tick ---------------------------------------------------------------------------
+    def _reference(self, stamp: int, q: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._traj is not None:
+            return self._traj.sample((stamp - self._traj_start) * 1e-9)
+        if self._hold is None:
+            self._hold = np.array(q)
+        z = np.zeros(2)
+        return self._hold.copy(), z, z.copy()
+
+    def _tick(self, stamp: int, q: list[float], now: int) -> None:
+        self._stats.tick(now)
+        self.counts["ticks"] += 1
+        if self._pending is not None:
+            self._apply_pending(q)
+        if self._need_reset:
+            self._ctrl.reset(q)
+            self._switch = None
+            self._need_reset = False
+        q_r, dq_r, ddq_r = self._reference(stamp, q)
+        self._last_ref = q_r
+        u = self._ctrl.step(q, q_r, dq_r, ddq_r)
+        sw = self._switch
+        if sw is not None:
+            u_old = sw.old.step(q, q_r, dq_r, ddq_r)
+            sw.ticks_done += 1
+            lam = sw.ticks_done / sw.ticks_total
+            u = (1.0 - lam) * u_old + lam * u
+            if sw.ticks_done >= sw.ticks_total:
+                self._switch = None
+        if not np.all(np.isfinite(u)):
+            self.counts["non_finite_output"] += 1
+            self._need_reset = True
+            self._zero(stamp, f"{self.cfg.controller} produced a non-finite torque; restarting it")
+            return
+        if any(self._ctrl.saturated):
+            self.counts["saturated"] += 1
+        self._fault = ""
+        self._publish(stamp, u, q_r, dq_r, ddq_r)
+
+    def _publish(self, stamp: int, u: np.ndarray, q_r: np.ndarray, dq_r: np.ndarray, ddq_r: np.ndarray) -> None:
+        cmd = JointState()
+        set_stamp(cmd.header.stamp, stamp)
+        cmd.name = list(self.joints)
+        cmd.effort = [float(v) for v in u]
+        self.pub_torque.publish(cmd)
+        ref = JointTrajectory()
+        ref.header.stamp = cmd.header.stamp
+        ref.joint_names = list(self.joints)
+        ref.points = [
+            JointTrajectoryPoint(positions=q_r.tolist(), velocities=dq_r.tolist(), accelerations=ddq_r.tolist())
+        ]
+        self.pub_ref.publish(ref)
+        st = Float64MultiArray()
+        st.layout.dim = self._layout
+        st.data = self._ctrl.signal_values()
+        self.pub_state.publish(st)
+
+    def _zero(self, stamp: int, reason: str, fault: bool = True) -> None:
+        """Zero torque now, and a fresh start of the controller when valid data returns."""
+        self.counts["zero_torque"] += 1
+        self._need_reset = True
+        if reason != self._fault:
+            log = self.get_logger()
+            (log.error if fault else log.info)(f"zero torque: {reason}", throttle_duration_sec=1.0)
+        self._fault = reason
+        cmd = JointState()
+        set_stamp(cmd.header.stamp, stamp)
+        cmd.name = list(self.joints)
+        cmd.effort = [0.0] * len(self.joints)
+        self.pub_torque.publish(cmd)
+
+    def _on_watchdog(self) -> None:
+        if self._last_valid_clock is None:
+            return  # nothing received yet: nothing was ever commanded
+        now = self._now()
+        silent = (now - self._last_valid_clock) * 1e-9
+        if silent > self.cfg.state_timeout:
+            self._zero(now, f"no valid joint_states for {1e3 * silent:.0f} ms")
+
+    def zero_torque(self) -> None:
+        """Publish zero torque (used on shutdown)."""
+        self._zero(self._now(), "shutting down", fault=False)
+
+    def _on_diagnostics(self) -> None:
+        level = ERROR if self._fault else (WARN if self._stats.misses_total else OK)
+        values = [("controller", self.cfg.controller), *self._stats.summary(self._diag_period)]
+        values += [(k, str(v)) for k, v in self.counts.items()]
+        values.append(("watchdog", self._fault or "ok"))
+        self.pub_diag.publish(diagnostic(self, "controller: loop", level, self._fault or "running", values))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: ControllerNode(), args, on_shutdown="zero_torque")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

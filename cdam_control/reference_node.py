@@ -1,0 +1,104 @@
+"""`reference_node`: publishes the scenario references (sine, cycloidal back and forth, step) as
+one trajectory_msgs/JointTrajectory with positions, velocities and accelerations.
+
+The trajectory is stamped with its absolute start time and republished every
+`republish_period` seconds unchanged, so a controller started later still gets it and one that
+has it already keeps following it where it is. The first point comes `lead_time` seconds after
+the start, so the controller moves there from wherever it holds.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from builtin_interfaces.msg import Duration
+from rclpy.node import Node
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from cdam_control.base_node import TRAJECTORY_PUB_QOS, describe, run, set_stamp
+from cdam_control.scenarios import POSE
+from cdam_control.trajectories import Cycloidal, Reference, Sine, Step, sample_reference
+
+KINDS = ("cycloidal", "sine", "step")
+
+
+def build_reference(kind: str, start: tuple[float, float], amplitude: tuple[float, float], period: float) -> Reference:
+    if kind == "sine":
+        return Sine(offset=start, amplitude=amplitude, period=(period, period))
+    if kind == "cycloidal":
+        return Cycloidal(start=start, delta=amplitude, period=period)
+    if kind == "step":
+        return Step(start=start, delta=amplitude, t_step=period / 2.0)
+    raise ValueError(f"reference: '{kind}' is not one of {', '.join(KINDS)}")
+
+
+class ReferenceNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("reference", **kwargs)
+        p = self.declare_parameter
+        p("joints", ["joint1", "joint2"], describe("joint names", True))
+        p("reference", "cycloidal", describe(f"one of {', '.join(KINDS)}", True))
+        p("start", list(POSE), describe("start (cycloidal, step) or offset (sine) [rad] per joint", True))
+        p("amplitude", [0.8, 0.8], describe("move (cycloidal, step) or amplitude (sine) [rad] per joint", True))
+        p(
+            "period",
+            2.0,
+            describe("seconds per move (cycloidal) or per cycle (sine); step at period/2", True, 1e-3, 1e4),
+        )
+        p("repetitions", 10, describe("moves (cycloidal) or cycles (sine) to publish", True))
+        p("spacing", 0.01, describe("time between trajectory points [s]", True, 1e-4, 10.0))
+        p("lead_time", 1.0, describe("time from the start to the first point [s]", True, 0.0, 60.0))
+        p("republish_period", 1.0, describe("republish the same trajectory every ... s (0: once)", True, 0.0, 3600.0))
+        g = self.get_parameter
+        joints = list(g("joints").value)
+        start = tuple(float(v) for v in g("start").value)
+        amplitude = tuple(float(v) for v in g("amplitude").value)
+        reps = int(g("repetitions").value)
+        if len(joints) != 2 or len(start) != 2 or len(amplitude) != 2:
+            raise ValueError("joints, start and amplitude need two entries each")
+        if reps < 1:
+            raise ValueError(f"repetitions must be >= 1, got {reps}")
+        period = float(g("period").value)
+        ref = build_reference(str(g("reference").value), start, amplitude, period)  # type: ignore[arg-type]
+        t, (q, dq, ddq) = sample_reference(ref, reps * period, float(g("spacing").value))
+        lead = float(g("lead_time").value)
+        msg = JointTrajectory()
+        msg.joint_names = joints
+        for k in range(len(t)):
+            sec, nsec = divmod(round((t[k] + lead) * 1e9), 1_000_000_000)
+            msg.points.append(
+                JointTrajectoryPoint(
+                    positions=q[k].tolist(),
+                    velocities=dq[k].tolist(),
+                    accelerations=ddq[k].tolist(),
+                    time_from_start=Duration(sec=int(sec), nanosec=int(nsec)),
+                )
+            )
+        self.msg = msg
+        self.pub = self.create_publisher(JointTrajectory, "reference_trajectory", TRAJECTORY_PUB_QOS)
+        self._stamp: int | None = None
+        self._republish = float(g("republish_period").value) > 0
+        self.publish()
+        # Republish, or retry until the clock runs (under simulated time it starts at 0).
+        self.create_timer(float(g("republish_period").value) or 0.1, self.publish)
+        self.get_logger().info(f"{g('reference').value}: {len(t)} points over {reps * period + lead:g} s")
+
+    def publish(self) -> None:
+        if self._stamp is None:
+            now = self.get_clock().now().nanoseconds
+            if now == 0:
+                return
+            self._stamp = now
+        elif not self._republish:
+            return
+        set_stamp(self.msg.header.stamp, self._stamp)
+        self.pub.publish(self.msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: ReferenceNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""`plant_sim_node`: plays the rig (cdam_control.model) in real time or in simulated time.
+
+`mode: topic`: subscribes `torque_command` (joint torque, matched by name), integrates the plant
+with the torque held over each period, and publishes `joint_states` as the joint encoders would
+(0.044° quantisation by default). A command older than `command_timeout` counts as zero torque,
+as the driver would make it. Scenario disturbances (τ_d amplitude/frequency, Gaussian torque
+noise, payload) are parameters.
+
+With `publish_clock: true` the node is the time source: each period it advances simulated time
+by 1/rate_hz, publishes `/clock`, then `joint_states` stamped with that time; the other nodes run
+with `use_sim_time: true`. Otherwise it follows the wall clock, catching up whole periods when
+the timer is late. `autostart: false` creates no timer: the caller calls `tick()` (tests).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any
+
+import numpy as np
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from cdam_control.base_node import SENSOR_QOS, describe, finite, run, set_stamp, stamp_ns
+from cdam_control.model import Plant, PlantParams
+from cdam_control.scenarios import ENCODER_RESOLUTION, POSE
+
+
+class PlantSimNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("plant_sim", **kwargs)
+        p = self.declare_parameter
+        p("mode", "topic", describe("topic (torque_command in, joint_states out) | can", True))
+        p("joints", ["joint1", "joint2"], describe("joint names", True))
+        p("rate_hz", 1000.0, describe("simulation and encoder rate [Hz]", True, 1.0, 1e4))
+        p("plant_file", "plant.yaml", describe("plant parameters (a bare name: the package's config/)", True))
+        p("initial_position", list(POSE), describe("link angles at start [rad]", True))
+        p("payload", 0.0, describe("end-effector payload [kg]", True, 0.0, 1.0))
+        p("disturbance_amplitude", 0.0, describe("tau_d = A sin(2 pi f t) on both joints [N m]", False, 0.0, 10.0))
+        p("disturbance_frequency", 1.0, describe("f of tau_d [Hz]", False, 0.0, 1000.0))
+        p("noise_std", 0.0, describe("Gaussian torque noise per period [N m]", False, 0.0, 10.0))
+        p("encoder_resolution", ENCODER_RESOLUTION, describe("joint encoder step [rad] (0: ideal)", False, 0.0, 1.0))
+        p("command_timeout", 0.05, describe("older torque commands count as zero [s]", False, 1e-4, 10.0))
+        p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
+        p("autostart", True, describe("run on a timer (false: call tick())", True))
+        p("seed", 0, describe("noise seed", True))
+        g = self.get_parameter
+        mode = str(g("mode").value)
+        if mode != "topic":
+            raise ValueError(f"mode: '{mode}' is not available in this build; accepted: topic")
+        self.joints = [str(j) for j in g("joints").value]
+        self.h = 1.0 / float(g("rate_hz").value)
+        params = PlantParams.from_yaml(str(g("plant_file").value)).with_(payload=float(g("payload").value))
+        self.plant = Plant(params)
+        self.n_sub = self.plant.substeps(self.h)
+        self.plant.reset([float(v) for v in g("initial_position").value])
+        self._rng = np.random.default_rng(int(g("seed").value))
+        self._u = [0.0, 0.0]
+        self._u_stamp: int | None = None
+        self.rejected = 0
+        self.steps = 0
+        self._clock_master = bool(g("publish_clock").value)
+        self._sim_ns = 0
+        self._t0: int | None = None
+        self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self._clock_master else None
+        self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
+        if bool(g("autostart").value):
+            self.create_timer(self.h, self._on_timer)
+
+    def _on_torque(self, msg: JointState) -> None:
+        names = list(msg.name)
+        if len(msg.effort) != len(names) or any(j not in names for j in self.joints):
+            self.rejected += 1
+            return
+        u = [float(msg.effort[names.index(j)]) for j in self.joints]
+        if not finite(u):
+            self.rejected += 1
+            return
+        self._u = u
+        self._u_stamp = stamp_ns(msg.header.stamp)
+
+    def now_ns(self) -> int:
+        return self._sim_ns if self._clock_master else self.get_clock().now().nanoseconds
+
+    def _torque(self, now: int) -> list[float]:
+        if self._u_stamp is None or (now - self._u_stamp) * 1e-9 > float(self.get_parameter("command_timeout").value):
+            return [0.0, 0.0]
+        return self._u
+
+    def _advance(self, now: int) -> None:
+        g = self.get_parameter
+        t = self.steps * self.h
+        tau = float(g("disturbance_amplitude").value) * math.sin(
+            2 * math.pi * float(g("disturbance_frequency").value) * t
+        )
+        noise = float(g("noise_std").value)
+        e = [tau, tau]
+        if noise > 0:
+            e = [tau + noise * float(self._rng.standard_normal()), tau + noise * float(self._rng.standard_normal())]
+        self.plant.step(self._torque(now), e, self.h, self.n_sub)
+        self.steps += 1
+
+    def measured(self) -> list[float]:
+        res = float(self.get_parameter("encoder_resolution").value)
+        x = self.plant.x
+        return [round(x[0] / res) * res, round(x[1] / res) * res] if res > 0 else [x[0], x[1]]
+
+    def tick(self) -> None:
+        """One period: integrate with the held torque, then publish the encoders."""
+        if self._clock_master:
+            self._advance(self._sim_ns)
+            self._sim_ns += round(self.h * 1e9)
+            clk = Clock()
+            set_stamp(clk.clock, self._sim_ns)
+            assert self.pub_clock is not None
+            self.pub_clock.publish(clk)
+        else:
+            self._advance(self.now_ns())
+        self.publish_state(self.now_ns())
+
+    def publish_state(self, stamp: int) -> None:
+        msg = JointState()
+        set_stamp(msg.header.stamp, stamp)
+        msg.name = self.joints
+        msg.position = self.measured()
+        self.pub_js.publish(msg)
+
+    def _on_timer(self) -> None:
+        if self._clock_master:
+            self.tick()
+            return
+        now = self.now_ns()
+        if self._t0 is None:
+            self._t0 = now
+        due = int((now - self._t0) * 1e-9 / self.h)
+        behind = due - self.steps
+        if behind > 20:  # far behind (a stall): do not replay it, jump
+            self.get_logger().warning(
+                f"plant simulation {behind} periods behind; skipping ahead", throttle_duration_sec=1.0
+            )
+            self.steps = due - 1
+            behind = 1
+        for _ in range(max(behind, 0)):
+            self._advance(now)
+        if behind > 0:
+            self.publish_state(now)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: PlantSimNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,288 @@
+"""controller_node, reference_node and plant_sim_node (topic mode), composed in one process."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from cdam_control.base_node import TRAJECTORY_PUB_QOS, set_stamp, stamp_ns
+from cdam_control.controller_node import ControllerNode
+from cdam_control.controllers import ParamsError
+from cdam_control.reference_node import ReferenceNode
+from cdam_driver.plant_sim_node import PlantSimNode
+from test.rosutil import Probe, ros_session, sim_time, spin_until, wait_for_subscribers
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+TABLE1 = ["--ros-args", "--params-file", str(CONFIG / "controller.yaml")]
+RETUNED = ["--ros-args", "--params-file", str(CONFIG / "controller_retuned.yaml")]
+MS = 1_000_000
+
+
+def joint_state(stamp: int, q: list[float], names: tuple[str, ...] = ("joint1", "joint2")) -> JointState:
+    m = JointState()
+    set_stamp(m.header.stamp, stamp)
+    m.name = list(names)
+    m.position = q
+    return m
+
+
+def test_params_file_is_table_1() -> None:
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=TABLE1)
+        g = lambda n: node.get_parameter(n).value  # noqa: E731
+        assert list(g("proposed.m_bar")) == [0.01, 0.04]
+        assert list(g("proposed.b1")) == [0.05, 0.5] and list(g("proposed.c1")) == [0.85, 0.7]
+        assert list(g("proposed.omega_o")) == [1800.0, 1300.0] and list(g("proposed.theta1")) == [60.0, 80.0]
+        assert list(g("ladrc.omega_c")) == [26.0, 78.0] and list(g("ladrc.omega_o")) == [380.0, 160.0]
+        assert list(g("fntsmc.alpha")) == [3.5, 4.0] and list(g("fntsmc.omega")) == [200.0, 100.0]
+        assert list(g("joints")) == ["joint1", "joint2"] and g("controller") == "proposed"
+        assert g("rate_hz") == 1000.0 and g("state_timeout") == 0.02
+        desc = node.describe_parameter("proposed.b1")
+        assert "0 < b1 < 1" in desc.description
+
+
+def test_set_parameters_accepts_valid_and_refuses_invalid() -> None:
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=TABLE1)
+        r = node.set_parameters([Parameter("proposed.omega_o", value=[1500.0, 1300.0])])[0]
+        assert r.successful
+        assert list(node.get_parameter("proposed.omega_o").value) == [1500.0, 1300.0]
+        for name, value, rule in [
+            ("proposed.b1", [0.05, 1.5], "proposed.b1: every value must be in (0, 1)"),
+            ("proposed.eta_min", [200.0, 1.0], "eta_min must be < proposed.eta_max"),
+            ("proposed.omega_o", [9000.0, 1300.0], "omega_o*h must be in"),
+            ("fntsmc.beta", [2.5, 1.6], "fntsmc.beta"),
+            ("controller", "pid", "'pid' is not one of"),
+            ("torque_limit", [1.8, -1.0], "torque_limit"),
+            ("proposed.m_bar", [0.01], "expected a list of 2 numbers"),
+        ]:
+            before = node.get_parameter(name).value
+            r = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not r.successful and rule in r.reason, (name, r.reason)
+            after = node.get_parameter(name).value
+            assert (list(after) if isinstance(after, (list, tuple)) or hasattr(after, "tolist") else after) == (
+                list(before) if hasattr(before, "__len__") and not isinstance(before, str) else before
+            )
+        r = node.set_parameters([Parameter("proposed.omega_o", value=[1500, 1300])])[0]  # integers: wrong type
+        assert not r.successful
+        r = node.set_parameters([Parameter("joints", value=["a", "b"])])[0]
+        assert not r.successful  # read-only
+
+
+def test_set_parameters_service_as_ros2_param_set_calls_it() -> None:
+    with ros_session() as (ctx, executor):
+        node = ControllerNode(context=ctx, cli_args=TABLE1)
+        executor.add_node(node)
+        probe = Probe(ctx, executor)
+        client = probe.node.create_client(SetParameters, "/controller/set_parameters")
+        assert spin_until(executor, lambda: client.service_is_ready(), 500)
+
+        def call(name: str, values: list[float]) -> object:
+            req = SetParameters.Request()
+            req.parameters = [
+                ParameterMsg(
+                    name=name,
+                    value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=values),
+                )
+            ]
+            fut = client.call_async(req)
+            assert spin_until(executor, fut.done, 500)
+            return fut.result().results[0]
+
+        ok = call("proposed.a1", [2.0, 1.3])
+        assert ok.successful and list(node.get_parameter("proposed.a1").value) == [2.0, 1.3]
+        bad = call("proposed.c1", [0.85, 0.0])
+        assert not bad.successful and "proposed.c1" in bad.reason
+        assert list(node.get_parameter("proposed.c1").value) == [0.85, 0.7]
+
+
+def test_bad_params_file_refuses_to_start(tmp_path: Path) -> None:
+    text = (CONFIG / "controller.yaml").read_text().replace("b1: [0.05, 0.5]", "b1: [0.05, 1.5]")
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with ros_session() as (ctx, _), pytest.raises(ParamsError, match="proposed.b1"):
+        ControllerNode(context=ctx, cli_args=["--ros-args", "--params-file", str(f)])
+
+
+class Loop:
+    """plant_sim (time source, ticked by the test) + controller + reference in one executor."""
+
+    def __init__(self, ctx, executor, controller: str, lead: float = 0.0, **plant: object) -> None:
+        overrides = [Parameter("autostart", value=False), Parameter("publish_clock", value=True)]
+        overrides += [Parameter(k, value=v) for k, v in plant.items()]
+        self.plant = PlantSimNode(context=ctx, parameter_overrides=overrides)
+        self.ctrl = ControllerNode(
+            context=ctx, cli_args=RETUNED, parameter_overrides=[*sim_time(), Parameter("controller", value=controller)]
+        )
+        self.ref = ReferenceNode(
+            context=ctx,
+            parameter_overrides=[
+                *sim_time(),
+                Parameter("lead_time", value=lead),
+                Parameter("republish_period", value=0.0),
+            ],
+        )
+        self.executor = executor
+        for n in (self.plant, self.ctrl, self.ref):
+            executor.add_node(n)
+        self.probe = Probe(ctx, executor)
+        self.torque = self.probe.record(JointState, "torque_command")
+        self.refs = self.probe.record(JointTrajectory, "reference_sample")
+        self.states = self.probe.record(JointState, "joint_states")
+        assert wait_for_subscribers(executor, self.plant, "joint_states", 2)
+        assert wait_for_subscribers(executor, self.ctrl, "torque_command", 2)
+
+    def run(self, seconds: float, on_tick=None) -> None:
+        for k in range(round(seconds * 1000)):
+            self.plant.tick()
+            stamp = self.plant.now_ns()
+            spin_until(
+                self.executor, lambda: self.plant._u_stamp == stamp or (self.ctrl.counts["ticks"] == 0 and k < 5), 50
+            )
+            if on_tick is not None:
+                on_tick(k)
+
+    def errors_deg(self, after_s: float) -> np.ndarray:
+        """e = q_r − q per tick, from reference_sample and joint_states with equal stamps."""
+        q = {stamp_ns(m.header.stamp): list(m.position) for m in self.states}
+        rows = [
+            np.array(m.points[0].positions) - np.array(q[stamp_ns(m.header.stamp)])
+            for m in self.refs
+            if stamp_ns(m.header.stamp) in q and stamp_ns(m.header.stamp) >= after_s * 1e9
+        ]
+        return np.degrees(np.array(rows))
+
+
+@pytest.mark.parametrize(("controller", "bound"), [("proposed", 1.0), ("ladrc", 0.5), ("fntsmc", 6.0)])
+def test_closed_loop_tracks_cycloidal(controller: str, bound: float) -> None:
+    with ros_session() as (ctx, executor):
+        loop = Loop(ctx, executor, controller)
+        loop.run(3.2)
+        assert loop.ctrl._traj is not None, "the reference trajectory did not arrive"
+        e = loop.errors_deg(after_s=0.2)
+        assert len(e) > 2500
+        rmse = np.sqrt(np.mean(e**2, axis=0))
+        assert np.all(rmse < bound), rmse
+        assert loop.ctrl.counts["zero_torque"] == 0
+
+
+def test_switching_controllers_mid_run_is_bumpless() -> None:
+    with ros_session() as (ctx, executor):
+        loop = Loop(ctx, executor, "ladrc")
+        switch_at = 1500
+
+        def on_tick(k: int) -> None:
+            if k == switch_at:
+                assert loop.ctrl.set_parameters([Parameter("controller", value="proposed")])[0].successful
+
+        loop.run(2.5, on_tick)
+        assert loop.ctrl.cfg.controller == "proposed"
+        u = np.array([m.effort for m in loop.torque])
+        stamps = np.array([stamp_ns(m.header.stamp) for m in loop.torque])
+        k = int(np.searchsorted(stamps, (switch_at + 1) * MS))  # first tick that can see the change
+        du = np.abs(np.diff(u, axis=0))
+        before = du[k - 500 : k - 1].max(axis=0)
+        # Stated bound: the blend moves 1/50 of the way per tick, so at the switch the torque changes
+        # by at most 1/50 of the full ±1.8 N m range (0.072 N m) beyond what the old one did.
+        jump = np.abs(u[k] - u[k - 1])
+        assert np.all(jump <= before + 3.6 / 50), (before, jump)
+        assert np.all(np.abs(u[k : k + 50].mean(axis=0) - u[k - 50 : k].mean(axis=0)) < 0.2)
+        e = loop.errors_deg(after_s=1.7)
+        assert np.all(np.sqrt(np.mean(e**2, axis=0)) < 1.0)
+
+
+def test_stale_and_invalid_states_give_zero_torque_and_recover() -> None:
+    with ros_session() as (ctx, executor):
+        ctrl = ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=sim_time())
+        executor.add_node(ctrl)
+        probe = Probe(ctx, executor)
+        torque = probe.record(JointState, "torque_command")
+        assert wait_for_subscribers(executor, probe.node, "joint_states")
+        assert wait_for_subscribers(executor, ctrl, "torque_command")
+        t = 1000 * MS
+        q = [-0.6, 0.6]
+
+        def send(stamp: int, pos: list[float], clock: int | None = None, names=("joint1", "joint2")) -> JointState:
+            probe.clock(stamp if clock is None else clock)
+            probe.publish(JointState, "joint_states", joint_state(stamp, pos, names))
+
+            def answered() -> JointState | None:
+                return next((m for m in reversed(torque) if stamp_ns(m.header.stamp) == stamp), None)
+
+            assert spin_until(executor, lambda: answered() is not None, 300)
+            return answered()
+
+        for k in range(20):  # hold the first position, then push the arm off it
+            t += MS
+            cmd = send(t, [q[0] + (0.01 if k >= 10 else 0.0), q[1]])
+        assert abs(cmd.effort[0]) > 1e-3  # holding against the error
+        # A state 50 ms old (state_timeout is 20 ms): zero torque on that very tick.
+        t += MS
+        cmd = send(t, q, clock=t + 50 * MS)
+        assert list(cmd.effort) == [0.0, 0.0] and stamp_ns(cmd.header.stamp) == t
+        # Non-finite, missing joint, length mismatch: zero torque each time.
+        for pos, names in (
+            ([math.nan, 0.6], ("joint1", "joint2")),
+            ([0.1], ("joint1",)),
+            ([0.1, 0.2], ("joint1", "x")),
+        ):
+            t += 60 * MS
+            assert list(send(t, pos, names=names).effort) == [0.0, 0.0]
+        assert ctrl.counts["rejected_joint_states"] == 3 and ctrl._fault
+        # Valid data again: the controller restarts from it and commands torque again.
+        for _ in range(5):
+            t += MS
+            cmd = send(t, [q[0] + 0.01, q[1]])
+        assert abs(cmd.effort[0]) > 1e-3 and ctrl._fault == ""
+        # Silence: the watchdog zeroes within state_timeout plus one watchdog period.
+        n = len(torque)
+        silent_from = t
+        for step in range(1, 40):
+            probe.clock(t + step * MS)
+            spin_until(executor, lambda: len(torque) > n, 20)
+            if len(torque) > n and list(torque[-1].effort) == [0.0, 0.0]:
+                break
+        assert list(torque[-1].effort) == [0.0, 0.0]
+        assert (stamp_ns(torque[-1].header.stamp) - silent_from) <= (20 + 5 + 1) * MS
+
+
+def test_malformed_trajectory_is_refused_and_the_current_one_kept() -> None:
+    with ros_session() as (ctx, executor):
+        ctrl = ControllerNode(context=ctx, cli_args=RETUNED)
+        executor.add_node(ctrl)
+        probe = Probe(ctx, executor)
+
+        def traj(names: list[str], times: list[float], pos: list[list[float]]) -> JointTrajectory:
+            m = JointTrajectory()
+            m.joint_names = names
+            for t, p in zip(times, pos, strict=True):
+                pt = JointTrajectoryPoint(positions=p)
+                pt.time_from_start.sec, pt.time_from_start.nanosec = int(t), int(round((t % 1) * 1e9))
+                m.points.append(pt)
+            return m
+
+        good = traj(["joint2", "joint1"], [0.5, 1.0], [[0.2, 0.1], [0.4, 0.3]])
+        probe.publish(JointTrajectory, "reference_trajectory", good, TRAJECTORY_PUB_QOS)
+        assert spin_until(executor, lambda: ctrl._traj is not None, 500)
+        kept = ctrl._traj
+        np.testing.assert_allclose(kept.positions[-1], [0.3, 0.4])  # reordered by name
+        bad = [
+            traj(["joint1", "elbow"], [0.5], [[0.1, 0.2]]),
+            traj(["joint1", "joint2"], [0.5, 0.5], [[0.1, 0.2], [0.1, 0.2]]),
+            traj(["joint1", "joint2"], [0.5], [[0.1]]),
+            traj(["joint1", "joint2"], [0.5], [[0.1, math.inf]]),
+            traj(["joint1", "joint2"], [], []),
+        ]
+        for i, m in enumerate(bad, 1):
+            probe.publish(JointTrajectory, "reference_trajectory", m, TRAJECTORY_PUB_QOS)
+            assert spin_until(executor, lambda i=i: ctrl.counts["rejected_trajectories"] == i, 500)
+            assert ctrl._traj is kept

@@ -1,0 +1,44 @@
+"""The installed node executables start, and end cleanly on SIGINT and SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from test.rosutil import next_domain
+
+EXECUTABLES = {
+    "controller_node": "cdam_control.controller_node",
+    "reference_node": "cdam_control.reference_node",
+    "plant_sim_node": "cdam_driver.plant_sim_node",
+}
+
+
+def command(name: str) -> list[str]:
+    exe = Path(sys.executable).with_name(name)  # the console script pip installed beside python
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", EXECUTABLES[name]]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("name", list(EXECUTABLES))
+def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    proc = subprocess.Popen(command(name), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(2.0)  # let it come up (no handshake to wait on from outside)
+        assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
+        proc.send_signal(sig)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert "shut down" in out and "Traceback" not in out
+    if name == "controller_node":
+        assert "zero torque: shutting down" in out
