@@ -109,7 +109,7 @@ def test_bad_params_file_refuses_to_start(tmp_path: Path) -> None:
     text = (CONFIG / "controller.yaml").read_text().replace("b1: [0.05, 0.5]", "b1: [0.05, 1.5]")
     f = tmp_path / "bad.yaml"
     f.write_text(text)
-    with ros_session() as (ctx, _), pytest.raises(ParamsError, match="proposed.b1"):
+    with ros_session() as (ctx, _), pytest.raises(ParamsError, match=r"proposed\.b1"):
         ControllerNode(context=ctx, cli_args=["--ros-args", "--params-file", str(f)])
 
 
@@ -145,9 +145,11 @@ class Loop:
         for k in range(round(seconds * 1000)):
             self.plant.tick()
             stamp = self.plant.now_ns()
-            spin_until(
-                self.executor, lambda: self.plant._u_stamp == stamp or (self.ctrl.counts["ticks"] == 0 and k < 5), 50
-            )
+
+            def answered(stamp: int = stamp, k: int = k) -> bool:
+                return self.plant._u_stamp == stamp or (self.ctrl.counts["ticks"] == 0 and k < 5)
+
+            spin_until(self.executor, answered, 50)
             if on_tick is not None:
                 on_tick(k)
 
@@ -266,7 +268,7 @@ def test_malformed_trajectory_is_refused_and_the_current_one_kept() -> None:
             m.joint_names = names
             for t, p in zip(times, pos, strict=True):
                 pt = JointTrajectoryPoint(positions=p)
-                pt.time_from_start.sec, pt.time_from_start.nanosec = int(t), int(round((t % 1) * 1e9))
+                pt.time_from_start.sec, pt.time_from_start.nanosec = int(t), round((t % 1) * 1e9)
                 m.points.append(pt)
             return m
 
