@@ -29,6 +29,8 @@ setup(
             "controller_node = cdam_control.controller_node:main",
             "reference_node = cdam_control.reference_node:main",
             "plant_sim_node = cdam_driver.plant_sim_node:main",
+            "driver_node = cdam_driver.driver_node:main",
+            "sim_rig = cdam_driver.sim_rig:main",
         ],
     },
 )

@@ -137,20 +137,23 @@ def finite(values: Sequence[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def run(factory: Callable[[], Node], args: list[str] | None = None, on_shutdown: str | None = None) -> int:
-    """Spin one node until SIGINT/SIGTERM; then call `node.<on_shutdown>()` (e.g. zero the
-    motors) before destroying it. Construction errors end with one line and exit code 2."""
+def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None) -> int:
+    """Spin the nodes until SIGINT/SIGTERM; then call each node's `on_shutdown()` if it has one
+    (zero the motors, close the bus) before destroying it. Construction errors end with one
+    line and exit code 2."""
     # Our own handlers, so that the context is still valid for the last (zeroing) messages.
     rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     try:
-        node = factory()
+        made = factory()
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    nodes = made if isinstance(made, list) else [made]
     executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    for node in nodes:
+        executor.add_node(node)
 
     def _term(signum: int, frame: Any) -> None:
         stop.set()
@@ -163,13 +166,15 @@ def run(factory: Callable[[], Node], args: list[str] | None = None, on_shutdown:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if on_shutdown is not None:
-            try:
-                getattr(node, on_shutdown)()
-            except Exception as exc:  # the node must still be destroyed
-                print(f"shutdown: {exc}", file=sys.stderr)
-        node.get_logger().info("shut down")
-        executor.remove_node(node)
-        node.destroy_node()
+        for node in nodes:
+            hook = getattr(node, "on_shutdown", None)
+            if hook is not None:
+                try:
+                    hook()
+                except Exception as exc:  # the node must still be destroyed
+                    print(f"shutdown: {exc}", file=sys.stderr)
+            node.get_logger().info("shut down")
+            executor.remove_node(node)
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -388,8 +388,8 @@ class ControllerNode(Node):
         if silent > self.cfg.state_timeout:
             self._zero(now, f"no valid joint_states for {1e3 * silent:.0f} ms")
 
-    def zero_torque(self) -> None:
-        """Publish zero torque (used on shutdown)."""
+    def on_shutdown(self) -> None:
+        """Publish zero torque before the node goes."""
         self._zero(self._now(), "shutting down", fault=False)
 
     def _on_diagnostics(self) -> None:
@@ -401,7 +401,7 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(lambda: ControllerNode(), args, on_shutdown="zero_torque")
+    return run(lambda: ControllerNode(), args)
 
 
 if __name__ == "__main__":

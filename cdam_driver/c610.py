@@ -26,7 +26,13 @@ ESC_IDS = range(1, 9)
 
 
 class C610Error(ValueError):
-    """A frame or configuration the codec refuses; the message says what and why."""
+    """A frame or configuration the codec refuses; the message says what and why, `reason` is a
+    short category for counting (dlc, extended, remote, error_frame, unknown_id, range, config,
+    value)."""
+
+    def __init__(self, message: str, reason: str = "value") -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -57,18 +63,19 @@ def check_config(esc_ids: Iterable[int], gm6020_ids: Iterable[int] = ()) -> tupl
     0x205–0x208 with GM6020 motors, so a bus with both is refused."""
     ids = tuple(esc_ids)
     if not ids:
-        raise C610Error("esc_ids: at least one ESC ID is needed")
+        raise C610Error("esc_ids: at least one ESC ID is needed", "config")
     for i in ids:
         if isinstance(i, bool) or not isinstance(i, int) or i not in ESC_IDS:
-            raise C610Error(f"esc_ids: {i!r} is not a C610 ID (1-8)")
+            raise C610Error(f"esc_ids: {i!r} is not a C610 ID (1-8)", "config")
     if len(set(ids)) != len(ids):
-        raise C610Error(f"esc_ids: duplicate IDs in {list(ids)}")
+        raise C610Error(f"esc_ids: duplicate IDs in {list(ids)}", "config")
     gm = tuple(gm6020_ids)
     high = [i for i in ids if i >= 5]
     if gm and high:
         raise C610Error(
             f"esc_ids: C610 IDs {high} use command 0x1FF and feedback 0x205-0x208, which collide with the "
-            f"GM6020 motors {list(gm)} on this bus; use C610 IDs 1-4"
+            f"GM6020 motors {list(gm)} on this bus; use C610 IDs 1-4",
+            "config",
         )
     return ids
 
@@ -102,7 +109,7 @@ def decode_command(frame: Frame) -> dict[int, int]:
     """Per-ESC current [mA] of a command frame (what an ESC reads; used by the plant simulator)."""
     _check_classic(frame)
     if frame.arbitration_id not in (COMMAND_ID_LOW, COMMAND_ID_HIGH):
-        raise C610Error(f"id 0x{frame.arbitration_id:03X} is not a C610 command (0x200, 0x1FF)")
+        raise C610Error(f"id 0x{frame.arbitration_id:03X} is not a C610 command (0x200, 0x1FF)", "unknown_id")
     first = 1 if frame.arbitration_id == COMMAND_ID_LOW else 5
     return {first + k: v for k, v in enumerate(struct.unpack(">4h", frame.data))}
 
@@ -118,22 +125,22 @@ def decode_feedback(frame: Frame, esc_ids: Iterable[int]) -> Feedback:
     _check_classic(frame)
     esc = frame.arbitration_id - FEEDBACK_BASE
     if esc not in set(esc_ids):
-        raise C610Error(f"id 0x{frame.arbitration_id:03X} is not feedback from a configured ESC")
+        raise C610Error(f"id 0x{frame.arbitration_id:03X} is not feedback from a configured ESC", "unknown_id")
     angle, rpm, current = struct.unpack(">Hhh", frame.data[:6])
     if angle >= COUNTS_PER_TURN:
-        raise C610Error(f"id 0x{frame.arbitration_id:03X}: rotor angle {angle} is outside 0-8191")
+        raise C610Error(f"id 0x{frame.arbitration_id:03X}: rotor angle {angle} is outside 0-8191", "range")
     return Feedback(esc, angle, rpm, current)
 
 
 def _check_classic(frame: Frame) -> None:
     if frame.is_error_frame:
-        raise C610Error("error frame")
+        raise C610Error("error frame", "error_frame")
     if frame.is_remote_frame:
-        raise C610Error(f"id 0x{frame.arbitration_id:03X}: remote frame")
+        raise C610Error(f"id 0x{frame.arbitration_id:03X}: remote frame", "remote")
     if frame.is_extended_id:
-        raise C610Error(f"id 0x{frame.arbitration_id:08X}: extended (29-bit) id; the C610 uses 11-bit ids")
+        raise C610Error(f"id 0x{frame.arbitration_id:08X}: extended (29-bit) id; the C610 uses 11-bit ids", "extended")
     if len(frame.data) != 8:
-        raise C610Error(f"id 0x{frame.arbitration_id:03X}: DLC {len(frame.data)}, expected 8")
+        raise C610Error(f"id 0x{frame.arbitration_id:03X}: DLC {len(frame.data)}, expected 8", "dlc")
 
 
 class MultiTurn:

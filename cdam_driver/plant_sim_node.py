@@ -1,5 +1,11 @@
 """`plant_sim_node`: plays the rig (cdam_control.model) in real time or in simulated time.
 
+`mode: can`: plays two C610 ESCs and M2006 P36 motors on a CAN bus instead of the topic: reads
+command frames (0x200/0x1FF) for its `esc_ids`, applies the current through a first-order
+current loop (`current_lag`), 1 mA steps and ±10 A, and each period sends feedback frames
+(rotor angle before the 36:1 gearbox, rotor rpm, current) from the motor-side state of the
+model. Like an ESC whose host went quiet, it keeps the last current: the driver must zero it.
+
 `mode: topic`: subscribes `torque_command` (joint torque, matched by name), integrates the plant
 with the torque held over each period, and publishes `joint_states` as the joint encoders would
 (0.044° quantisation by default). A command older than `command_timeout` counts as zero torque,
@@ -25,7 +31,17 @@ from sensor_msgs.msg import JointState
 
 from cdam_control.base_node import SENSOR_QOS, describe, finite, run, set_stamp, stamp_ns
 from cdam_control.model import Plant, PlantParams
-from cdam_control.scenarios import ENCODER_RESOLUTION, POSE
+from cdam_control.scenarios import CURRENT_LIMIT, ENCODER_RESOLUTION, POSE
+from cdam_driver.bus import open_bus, to_frame, to_message
+from cdam_driver.c610 import (
+    COUNTS_PER_TURN,
+    GEAR_RATIO,
+    C610Error,
+    Feedback,
+    check_config,
+    decode_command,
+    encode_feedback,
+)
 
 
 class PlantSimNode(Node):
@@ -46,10 +62,17 @@ class PlantSimNode(Node):
         p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
         p("autostart", True, describe("run on a timer (false: call tick())", True))
         p("seed", 0, describe("noise seed", True))
+        p("interface", "virtual", describe("can mode: socketcan | virtual", True))
+        p("channel", "cdam_sim", describe("can mode: CAN channel", True))
+        p("esc_ids", [1, 2], describe("can mode: C610 IDs played, one per joint", True))
+        p("torque_constant", 0.18, describe("can mode: M2006 P36 torque constant [N m/A]", True, 1e-3, 10.0))
+        p("transmission_ratio", [1.0, 1.0], describe("can mode: cable reduction per joint", True))
+        p("direction", [1, 1], describe("can mode: +1 or -1 per joint", True))
+        p("current_lag", 0.0005, describe("can mode: current-loop time constant [s]", True, 0.0, 0.1))
         g = self.get_parameter
         mode = str(g("mode").value)
-        if mode != "topic":
-            raise ValueError(f"mode: '{mode}' is not available in this build; accepted: topic")
+        if mode not in ("topic", "can"):
+            raise ValueError(f"mode: '{mode}' is not one of topic, can")
         self.joints = [str(j) for j in g("joints").value]
         self.h = 1.0 / float(g("rate_hz").value)
         params = PlantParams.from_yaml(str(g("plant_file").value)).with_(payload=float(g("payload").value))
@@ -66,7 +89,11 @@ class PlantSimNode(Node):
         self._t0: int | None = None
         self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self._clock_master else None
-        self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
+        self.bus: Any = None
+        if mode == "can":
+            self._setup_can()
+        else:
+            self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         if bool(g("autostart").value):
             self.create_timer(self.h, self._on_timer)
 
@@ -81,6 +108,62 @@ class PlantSimNode(Node):
             return
         self._u = u
         self._u_stamp = stamp_ns(msg.header.stamp)
+
+    def _setup_can(self) -> None:
+        g = self.get_parameter
+        self.esc_ids = [int(v) for v in g("esc_ids").value]
+        check_config(self.esc_ids)
+        self.kt = float(g("torque_constant").value)
+        self.ratio = [float(v) for v in g("transmission_ratio").value]
+        self.direction = [int(v) for v in g("direction").value]
+        lag = float(g("current_lag").value)
+        self._lag = 1.0 if lag == 0 else 1.0 - math.exp(-self.h / lag)
+        self.current_target = [0.0, 0.0]  # A, what the last command frame asked
+        self.current = [0.0, 0.0]  # A, what the current loop delivers
+        self.frames_refused = 0
+        self.bus = open_bus(str(g("interface").value), str(g("channel").value))
+
+    def _read_commands(self) -> None:
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                return
+            frame = to_frame(msg)
+            if frame.arbitration_id not in (0x200, 0x1FF):
+                continue  # feedback of other ESCs
+            try:
+                ma = decode_command(frame)
+            except C610Error:
+                self.frames_refused += 1
+                continue
+            for i, esc in enumerate(self.esc_ids):
+                if esc in ma:
+                    self.current_target[i] = ma[esc] * 1e-3
+
+    def _can_torque(self) -> list[float]:
+        self._read_commands()
+        tau = []
+        for i in range(2):
+            c = self.current[i] + self._lag * (self.current_target[i] - self.current[i])
+            c = min(max(round(c * 1000.0) * 1e-3, -CURRENT_LIMIT), CURRENT_LIMIT)
+            self.current[i] = c
+            tau.append(self.direction[i] * c * self.kt * self.ratio[i])
+        return tau
+
+    def _send_feedback(self) -> None:
+        x = self.plant.x
+        for i, esc in enumerate(self.esc_ids):
+            rotor = self.direction[i] * x[4 + i] * self.ratio[i] * GEAR_RATIO  # rad, before the gearbox
+            angle = math.floor(rotor / (2 * math.pi) * COUNTS_PER_TURN) % COUNTS_PER_TURN
+            rpm = self.direction[i] * x[6 + i] * self.ratio[i] * GEAR_RATIO * 60.0 / (2 * math.pi)
+            rpm_i = max(-32768, min(32767, round(rpm)))
+            frame = encode_feedback(Feedback(esc, angle, rpm_i, round(self.current[i] * 1000.0)))
+            self.bus.send(to_message(frame))
+
+    def on_shutdown(self) -> None:
+        if self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None
 
     def now_ns(self) -> int:
         return self._sim_ns if self._clock_master else self.get_clock().now().nanoseconds
@@ -100,8 +183,11 @@ class PlantSimNode(Node):
         e = [tau, tau]
         if noise > 0:
             e = [tau + noise * float(self._rng.standard_normal()), tau + noise * float(self._rng.standard_normal())]
-        self.plant.step(self._torque(now), e, self.h, self.n_sub)
+        u = self._can_torque() if self.bus is not None else self._torque(now)
+        self.plant.step(u, e, self.h, self.n_sub)
         self.steps += 1
+        if self.bus is not None:
+            self._send_feedback()
 
     def measured(self) -> list[float]:
         res = float(self.get_parameter("encoder_resolution").value)

@@ -17,7 +17,10 @@ EXECUTABLES = {
     "controller_node": "cdam_control.controller_node",
     "reference_node": "cdam_control.reference_node",
     "plant_sim_node": "cdam_driver.plant_sim_node",
+    "driver_node": "cdam_driver.driver_node",
+    "sim_rig": "cdam_driver.sim_rig",
 }
+ARGS = {"driver_node": ["--ros-args", "-p", "interface:=virtual", "-p", "channel:=exe_test"]}
 
 
 def command(name: str) -> list[str]:
@@ -29,7 +32,9 @@ def command(name: str) -> list[str]:
 @pytest.mark.parametrize("name", list(EXECUTABLES))
 def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
-    proc = subprocess.Popen(command(name), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [*command(name), *ARGS.get(name, [])], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     try:
         time.sleep(2.0)  # let it come up (no handshake to wait on from outside)
         assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
@@ -42,3 +47,11 @@ def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
     assert "shut down" in out and "Traceback" not in out
     if name == "controller_node":
         assert "zero torque: shutting down" in out
+
+
+def test_driver_without_a_bus_exits_2_with_one_line() -> None:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    args = ["--ros-args", "-p", "channel:=no_such_can9"]
+    proc = subprocess.run([*command("driver_node"), *args], env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "cannot open socketcan bus 'no_such_can9'" in proc.stderr and "Traceback" not in proc.stderr

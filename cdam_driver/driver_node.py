@@ -1,0 +1,272 @@
+"""`driver_node`: joint torques to RoboMaster C610 currents over CAN, feedback to motor states.
+
+Subscribes `torque_command` (sensor_msgs/JointState, effort in N·m at the joint, matched by
+name) and sends one command frame per period from the latest valid command, with explicit sends
+from a loop thread with absolute deadlines (never the kernel's cyclic broadcast manager, which
+would keep sending the last current if this process stalled). Feedback frames become
+`motor_states` (position, velocity, effort in joint units; the position is zero at start-up or
+after `~/home`, the rotor encoder not being absolute).
+
+Zero current goes out when the command is older than `command_timeout`, non-finite or names an
+unknown joint; to a motor whose feedback has been missing for `feedback_timeout` (marked
+offline, ERROR diagnostic, until feedback returns); while `enabled` is false; and on shutdown,
+before the bus is closed.
+
+Conversions (joint side ↔ C610): current = direction · τ / (torque_constant · transmission_ratio);
+q = direction · rotor counts / 8192 · 2π / (36 · transmission_ratio).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from cdam_control.base_node import ERROR, OK, SENSOR_QOS, describe, diagnostic, run, set_stamp, stamp_ns
+from cdam_driver.bus import open_bus, to_frame, to_message
+from cdam_driver.c610 import C610Error, MultiTurn, check_config, decode_feedback, encode_currents
+
+
+@dataclass
+class Motor:
+    joint: str
+    esc_id: int
+    ratio: float
+    direction: int
+    counter: MultiTurn
+    position: float = 0.0
+    velocity: float = 0.0
+    effort: float = 0.0
+    last_feedback: int | None = None  # ns, driver clock
+    online: bool = False
+
+
+class DriverNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("driver", **kwargs)
+        p = self.declare_parameter
+        p("interface", "socketcan", describe("socketcan | virtual", True))
+        p("channel", "can0", describe("CAN channel", True))
+        p("joints", ["joint1", "joint2"], describe("joint names, one per ESC", True))
+        p("esc_ids", [1, 2], describe("C610 ESC IDs (1-8), one per joint", True))
+        p("gm6020_ids", [0], describe("GM6020 motor IDs on the same bus (0: none)", True))
+        p("torque_constant", 0.18, describe("M2006 P36 torque constant at the output [N m/A]", True, 1e-3, 10.0))
+        p("transmission_ratio", [1.0, 1.0], describe("cable reduction joint/motor output, per joint", True))
+        p("direction", [1, 1], describe("+1 or -1 per joint", True))
+        p("current_limit", 10.0, describe("|current| limit [A], at most the C610's 10 A", False, 0.0, 10.0))
+        p("command_timeout", 0.05, describe("older torque commands give zero current [s]", False, 1e-3, 10.0))
+        p("feedback_timeout", 0.1, describe("a motor silent this long [s] is offline: zero current", False, 1e-3, 10.0))
+        p("send_rate_hz", 1000.0, describe("command frames per second", True, 1.0, 2000.0))
+        p("enabled", True, describe("false: send zero current (deactivated)"))
+        p("autostart", True, describe("run the send/receive loop thread (false: call cycle())", True))
+        g = self.get_parameter
+        self.joints = [str(j) for j in g("joints").value]
+        esc_ids = [int(v) for v in g("esc_ids").value]
+        gm = [int(v) for v in g("gm6020_ids").value if int(v) != 0]
+        ratios = [float(v) for v in g("transmission_ratio").value]
+        directions = [int(v) for v in g("direction").value]
+        if not (len(self.joints) == len(esc_ids) == len(ratios) == len(directions)):
+            raise ValueError("joints, esc_ids, transmission_ratio and direction need one entry per joint")
+        try:
+            check_config(esc_ids, gm)
+            self.motors = [
+                Motor(j, e, r, d, MultiTurn(r, d))
+                for j, e, r, d in zip(self.joints, esc_ids, ratios, directions, strict=True)
+            ]
+        except C610Error as exc:
+            raise ValueError(str(exc)) from None
+        self._by_esc = {m.esc_id: m for m in self.motors}
+        self.kt = float(g("torque_constant").value)
+        self.period = 1.0 / float(g("send_rate_hz").value)
+        self.bus = open_bus(str(g("interface").value), str(g("channel").value))
+        self.now_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
+        self._lock = threading.Lock()
+        self._torque = [0.0] * len(self.motors)
+        self._cmd_received: int | None = None
+        self._cmd_problem = "no command yet"
+        self.counts: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()
+        self.last_currents: dict[int, float] = {}
+        self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
+        self.create_service(Trigger, "~/home", self._on_home)
+        self.create_timer(1.0, self._on_diagnostics)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        if bool(g("autostart").value):
+            self._thread = threading.Thread(target=self._loop, name="c610-loop", daemon=True)
+            self._thread.start()
+        self.get_logger().info(
+            f"{g('interface').value}:{g('channel').value}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
+        )
+
+    # --- commands ---------------------------------------------------------------------------
+    def _on_torque(self, msg: JointState) -> None:
+        now = self.now_ns()
+        names = list(msg.name)
+        problem = ""
+        if len(msg.effort) != len(names):
+            problem = f"{len(names)} names but {len(msg.effort)} efforts"
+        elif any(n not in self.joints for n in names) or any(j not in names for j in self.joints):
+            problem = f"joint names {names} do not match {self.joints}"
+        else:
+            tau = [float(msg.effort[names.index(j)]) for j in self.joints]
+            if not all(math.isfinite(v) for v in tau):
+                problem = f"non-finite effort {tau}"
+            elif stamp_ns(msg.header.stamp) and (now - stamp_ns(msg.header.stamp)) * 1e-9 > self._timeout():
+                problem = "stale stamp"
+        with self._lock:
+            if problem:
+                self._torque = [0.0] * len(self.motors)  # in doubt: zero until a valid command
+                self._cmd_problem = problem
+                self.counts["commands_refused"] += 1
+            else:
+                self._torque = tau
+                self._cmd_received = now
+                self._cmd_problem = ""
+                self.counts["commands"] += 1
+        if problem:
+            self.get_logger().error(f"torque_command refused, zero current: {problem}", throttle_duration_sec=1.0)
+
+    def _timeout(self) -> float:
+        return float(self.get_parameter("command_timeout").value)
+
+    def currents(self, now: int) -> dict[int, float]:
+        """The current to send to each ESC now [A], with every zeroing rule applied."""
+        enabled = bool(self.get_parameter("enabled").value)
+        limit = float(self.get_parameter("current_limit").value)
+        fb_timeout = float(self.get_parameter("feedback_timeout").value)
+        with self._lock:
+            fresh = self._cmd_received is not None and (now - self._cmd_received) * 1e-9 <= self._timeout()
+            if not fresh and not self._cmd_problem:
+                self._cmd_problem = "command timed out"
+            torque = list(self._torque) if fresh and not self._cmd_problem else [0.0] * len(self.motors)
+        out = {}
+        for m, tau in zip(self.motors, torque, strict=True):
+            m.online = m.last_feedback is not None and (now - m.last_feedback) * 1e-9 <= fb_timeout
+            amps = m.direction * tau / (self.kt * m.ratio) if (enabled and m.online) else 0.0
+            if abs(amps) > limit:
+                self.counts["saturated"] += 1
+                amps = math.copysign(limit, amps)
+            out[m.esc_id] = amps
+        return out
+
+    # --- the bus ----------------------------------------------------------------------------
+    def receive(self) -> int:
+        """Decode every frame waiting on the bus; returns how many feedback frames were taken."""
+        now = self.now_ns()
+        taken = 0
+        while True:
+            try:
+                msg = self.bus.recv(0.0)
+            except Exception as exc:  # a bus that fails must not stop the loop
+                self.counts["bus_errors"] += 1
+                self.get_logger().error(f"CAN receive failed: {exc}", throttle_duration_sec=1.0)
+                return taken
+            if msg is None:
+                return taken
+            self.counts["frames_in"] += 1
+            frame = to_frame(msg)
+            if not frame.is_error_frame and frame.arbitration_id in (0x200, 0x1FF) and not frame.is_extended_id:
+                continue  # another host's command frames (or our own echo): not feedback
+            try:
+                fb = decode_feedback(frame, self._by_esc)
+            except C610Error as exc:
+                self.refused[exc.reason] += 1
+                continue
+            m = self._by_esc[fb.esc_id]
+            m.position = m.counter.update(fb.angle)
+            m.velocity = m.counter.velocity(fb.rpm)
+            m.effort = m.direction * fb.current_ma * 1e-3 * self.kt * m.ratio
+            m.last_feedback = now
+            taken += 1
+
+    def send(self, currents: dict[int, float]) -> None:
+        try:
+            cmd = encode_currents(currents)
+        except C610Error as exc:  # cannot happen with finite, limited currents; zero if it does
+            self.get_logger().error(f"encode failed, sending zero: {exc}")
+            cmd = encode_currents(dict.fromkeys(currents, 0.0))
+        if cmd.saturated:
+            self.counts["saturated"] += len(cmd.saturated)
+        for frame in cmd.frames:
+            try:
+                self.bus.send(to_message(frame), timeout=0.001)
+                self.counts["frames_out"] += 1
+            except Exception as exc:
+                self.counts["bus_errors"] += 1
+                self.get_logger().error(f"CAN send failed: {exc}", throttle_duration_sec=1.0)
+        self.last_currents = currents
+
+    def cycle(self) -> None:
+        """One period: take feedback, send the command frame, publish motor_states."""
+        self.receive()
+        now = self.now_ns()
+        self.send(self.currents(now))
+        msg = JointState()
+        set_stamp(msg.header.stamp, now)
+        msg.name = self.joints
+        msg.position = [m.position for m in self.motors]
+        msg.velocity = [m.velocity for m in self.motors]
+        msg.effort = [m.effort for m in self.motors]
+        self.pub_motor.publish(msg)
+
+    def _loop(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            self.cycle()
+            next_t += self.period
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            elif delay < -10 * self.period:  # stalled: restart the schedule rather than burst
+                self.counts["overruns"] += 1
+                next_t = time.monotonic()
+
+    def on_shutdown(self) -> None:
+        """Stop the loop, send zero current to every ESC, close the bus (shutdown)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        for _ in range(3):
+            self.send(dict.fromkeys(self._by_esc, 0.0))
+        self.bus.shutdown()
+
+    # --- services and diagnostics -----------------------------------------------------------
+    def _on_home(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        for m in self.motors:
+            m.counter.home()
+            m.position = 0.0
+        response.success = True
+        response.message = f"position of {self.joints} is now zero"
+        return response
+
+    def _on_diagnostics(self) -> None:
+        offline = [m.joint for m in self.motors if not m.online]
+        with self._lock:
+            problem = self._cmd_problem
+        level = ERROR if offline else OK
+        text = f"offline: {offline}" if offline else (problem or "running")
+        values = [(k, str(v)) for k, v in sorted(self.counts.items())]
+        values += [(f"refused_{k}", str(v)) for k, v in sorted(self.refused.items())]
+        values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none")]
+        self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: DriverNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""`sim_rig`: the driver and the CAN-mode plant simulator in one process on one virtual CAN bus
+(python-can's virtual bus does not cross processes), so that
+
+    ros2 run cdam_control sim_rig
+    ros2 run cdam_control controller_node --ros-args --params-file config/controller_retuned.yaml
+    ros2 run cdam_control reference_node
+
+run the whole stack as on the rig: torque_command → driver → C610 frames → simulated ESCs and
+motors → feedback frames → motor_states, and the simulated joint encoders → joint_states.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from rclpy.parameter import Parameter
+
+from cdam_control.base_node import run
+from cdam_driver.driver_node import DriverNode
+from cdam_driver.plant_sim_node import PlantSimNode
+
+CHANNEL = "cdam_sim_rig"
+
+
+def build() -> list:
+    bus = [Parameter("interface", value="virtual"), Parameter("channel", value=CHANNEL)]
+    plant = PlantSimNode(parameter_overrides=[Parameter("mode", value="can"), *bus])
+    driver = DriverNode(parameter_overrides=bus)
+    return [plant, driver]
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(build, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

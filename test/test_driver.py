@@ -1,0 +1,377 @@
+"""driver_node against a test-owned virtual CAN bus, plant_sim in CAN mode, and the full stack."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import struct
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from cdam_control.base_node import set_stamp, stamp_ns
+from cdam_control.controller_node import ControllerNode
+from cdam_control.reference_node import ReferenceNode
+from cdam_driver.c610 import Feedback, encode_feedback
+from cdam_driver.driver_node import DriverNode
+from cdam_driver.plant_sim_node import PlantSimNode
+from test.rosutil import Probe, ros_session, sim_time, spin_until, wait_for_subscribers
+
+MS = 1_000_000
+_CHANNELS = itertools.count()
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def channel() -> str:
+    return f"test_{os.getpid()}_{next(_CHANNELS)}"
+
+
+def feedback(esc: int, angle: int = 0, rpm: int = 0, ma: int = 0) -> can.Message:
+    f = encode_feedback(Feedback(esc, angle, rpm, ma))
+    return can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
+
+
+def drain(bus: can.BusABC) -> list[can.Message]:
+    out = []
+    while (m := bus.recv(0.0)) is not None:
+        out.append(m)
+    return out
+
+
+def currents(frames: list[can.Message]) -> dict[int, int]:
+    """mA per ESC from the last command frames seen."""
+    out: dict[int, int] = {}
+    for m in frames:
+        if m.arbitration_id == 0x200:
+            out.update(zip(range(1, 5), struct.unpack(">4h", bytes(m.data)), strict=True))
+        elif m.arbitration_id == 0x1FF:
+            out.update(zip(range(5, 9), struct.unpack(">4h", bytes(m.data)), strict=True))
+    return out
+
+
+class Rig:
+    """A driver (no loop thread, explicit time) and a bus the test owns."""
+
+    def __init__(self, ctx, executor, **params: object) -> None:
+        self.channel = channel()
+        self.bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+        overrides = [
+            Parameter("interface", value="virtual"),
+            Parameter("channel", value=self.channel),
+            Parameter("autostart", value=False),
+        ]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        self.driver = DriverNode(context=ctx, parameter_overrides=overrides)
+        self.t = 10_000 * MS
+        self.driver.now_ns = lambda: self.t
+        self.executor = executor
+        executor.add_node(self.driver)
+        self.probe = Probe(ctx, executor)
+        self.motor_states = self.probe.record(JointState, "motor_states")
+        assert wait_for_subscribers(executor, self.probe.node, "torque_command")
+
+    def command(
+        self, effort: list[float], names: tuple[str, ...] = ("joint1", "joint2"), stamp: int | None = None
+    ) -> None:
+        m = JointState()
+        set_stamp(m.header.stamp, self.t if stamp is None else stamp)
+        m.name = list(names)
+        m.effort = effort
+        before = self.driver.counts["commands"] + self.driver.counts["commands_refused"]
+        self.probe.publish(JointState, "torque_command", m)
+        assert spin_until(
+            self.executor, lambda: self.driver.counts["commands"] + self.driver.counts["commands_refused"] > before, 300
+        )
+
+    def cycle(self, fb: tuple[int, ...] = (1, 2), dt: int = MS) -> dict[int, int]:
+        """Feedback from the ESCs in `fb`, one driver period, the currents it sent."""
+        for esc in fb:
+            self.bus.send(feedback(esc))
+        self.t += dt
+        self.driver.cycle()
+        return currents(drain(self.bus))
+
+    def close(self) -> None:
+        self.driver.on_shutdown()
+        self.bus.shutdown()
+
+
+@pytest.fixture
+def rig():
+    with ros_session() as (ctx, executor):
+        r = Rig(ctx, executor)
+        yield r
+        r.close()
+
+
+def test_torque_command_becomes_the_expected_frame(rig: Rig) -> None:
+    rig.cycle()  # the ESCs report: online
+    rig.command([0.18, -0.36])  # 1 A and -2 A at 0.18 N m/A
+    for esc in (1, 2):
+        rig.bus.send(feedback(esc))
+    rig.t += MS
+    rig.driver.cycle()
+    msgs = drain(rig.bus)
+    assert len(msgs) == 1 and msgs[0].arbitration_id == 0x200 and not msgs[0].is_extended_id and msgs[0].dlc == 8
+    assert bytes(msgs[0].data) == bytes.fromhex("03E8F83000000000")
+
+
+def test_direction_ratio_and_saturation(rig: Rig) -> None:
+    with ros_session() as (ctx, executor):
+        r = Rig(ctx, executor, direction=[-1, 1], transmission_ratio=[2.0, 1.0], esc_ids=[3, 6])
+        r.cycle(fb=(3, 6))
+        r.command([0.36, 5.0])
+        sent = r.cycle(fb=(3, 6))
+        assert sent[3] == -1000  # -1 * 0.36 / (0.18 * 2)
+        assert sent[6] == 10000 and r.driver.counts["saturated"] >= 1
+        r.close()
+
+
+def test_feedback_becomes_motor_states(rig: Rig) -> None:
+    angles = [100, 3000, 6000, 8100, 1000, 4000]  # < half a turn per sample; crosses 8191 -> 0 once
+    for a in angles:
+        rig.bus.send(feedback(1, a, rpm=360, ma=1500))
+        rig.bus.send(feedback(2, 50, rpm=-36, ma=-200))
+        rig.t += MS
+        rig.driver.cycle()
+    assert spin_until(rig.executor, lambda: len(rig.motor_states) >= len(angles), 300)
+    m = rig.motor_states[-1]
+    counts = 4000 + 8192 - 100
+    assert m.position[0] == pytest.approx(counts * 2 * math.pi / (8192 * 36))
+    assert m.position[1] == pytest.approx(0.0)
+    assert m.velocity[0] == pytest.approx(360 * 2 * math.pi / 60 / 36)
+    assert m.effort[0] == pytest.approx(1.5 * 0.18) and m.effort[1] == pytest.approx(-0.2 * 0.18)
+
+
+def test_stopped_commands_give_zero_within_timeout_plus_two_periods(rig: Rig) -> None:
+    rig.cycle()
+    rig.command([0.18, 0.18])
+    t0 = rig.t
+    first_zero = None
+    for _ in range(100):
+        sent = rig.cycle()
+        if sent == {1: 0, 2: 0, 3: 0, 4: 0}:
+            first_zero = rig.t
+            break
+        assert sent[1] == 1000
+    assert first_zero is not None
+    assert first_zero - t0 <= 50 * MS + 2 * MS
+    assert rig.driver._cmd_problem == "command timed out"
+
+
+@pytest.mark.parametrize(
+    ("effort", "names", "age"),
+    [
+        ([math.nan, 0.1], ("joint1", "joint2"), 0),
+        ([0.1, math.inf], ("joint1", "joint2"), 0),
+        ([0.1, 0.1], ("joint1", "elbow"), 0),
+        ([0.1], ("joint1", "joint2"), 0),
+        ([0.1, 0.1], ("joint1", "joint2"), 80),
+    ],
+)
+def test_bad_commands_give_zero(rig: Rig, effort: list[float], names: tuple[str, ...], age: int) -> None:
+    rig.cycle()
+    rig.command([0.18, 0.18])
+    assert rig.cycle()[1] == 1000
+    rig.command(effort, names, stamp=rig.t - age * MS)
+    assert rig.cycle() == {1: 0, 2: 0, 3: 0, 4: 0}
+    assert rig.driver.counts["commands_refused"] == 1
+    rig.command([0.18, 0.18])  # a valid command again: current again
+    assert rig.cycle()[1] == 1000
+
+
+def test_missing_feedback_marks_offline_and_zeroes_that_motor(rig: Rig) -> None:
+    rig.cycle()
+    for _ in range(105):  # ESC 2 goes silent for 105 ms (feedback_timeout 0.1 s)
+        rig.command([0.18, 0.18])
+        sent = rig.cycle(fb=(1,))
+    assert sent[1] == 1000 and sent[2] == 0
+    assert not rig.driver.motors[1].online and rig.driver.motors[0].online
+    rig.command([0.18, 0.18])
+    assert rig.cycle()[2] == 1000  # feedback back: online again
+    assert rig.driver.motors[1].online
+
+
+def test_refused_frames_are_counted_by_reason(rig: Rig) -> None:
+    rig.bus.send(can.Message(arbitration_id=0x201, data=bytes(6), is_extended_id=False))
+    rig.bus.send(can.Message(arbitration_id=0x201, data=bytes(8), is_extended_id=True))
+    rig.bus.send(can.Message(arbitration_id=0x201, is_remote_frame=True, dlc=8, is_extended_id=False))
+    rig.bus.send(can.Message(arbitration_id=0x203, data=bytes(8), is_extended_id=False))
+    rig.bus.send(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))
+    rig.bus.send(can.Message(is_error_frame=True, is_extended_id=False))
+    for _ in range(500):  # a flood of unknown frames
+        rig.bus.send(can.Message(arbitration_id=0x333, data=bytes(8), is_extended_id=False))
+    rig.t += MS
+    rig.driver.cycle()
+    r = rig.driver.refused
+    assert (r["dlc"], r["extended"], r["remote"], r["error_frame"], r["unknown_id"]) == (1, 1, 1, 1, 502)
+    assert rig.cycle()[1] == 0  # still alive, still zero (no command)
+
+
+def test_bus_that_raises_on_send_is_counted_and_survived(rig: Rig) -> None:
+    real = rig.driver.bus
+
+    class Broken:
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            raise can.CanOperationError("Transmit buffer full")
+
+        def recv(self, timeout: float | None = None) -> can.Message | None:
+            return real.recv(timeout)
+
+        def shutdown(self) -> None:
+            real.shutdown()
+
+    rig.driver.bus = Broken()
+    rig.t += MS
+    rig.driver.cycle()
+    assert rig.driver.counts["bus_errors"] >= 1
+    rig.driver.bus = real
+    assert rig.cycle() == {1: 0, 2: 0, 3: 0, 4: 0}
+
+
+def test_shutdown_and_disable_send_zero() -> None:
+    with ros_session() as (ctx, executor):
+        r = Rig(ctx, executor)
+        r.cycle()
+        r.command([0.18, 0.18])
+        assert r.cycle()[1] == 1000
+        r.driver.set_parameters([Parameter("enabled", value=False)])
+        assert r.cycle() == {1: 0, 2: 0, 3: 0, 4: 0}
+        r.driver.set_parameters([Parameter("enabled", value=True)])
+        r.command([0.18, 0.18])
+        assert r.cycle()[1] == 1000
+        r.driver.on_shutdown()
+        frames = drain(r.bus)
+        assert frames and currents(frames) == {1: 0, 2: 0, 3: 0, 4: 0}
+        r.bus.shutdown()
+
+
+def test_gm6020_collision_is_refused() -> None:
+    with ros_session() as (ctx, _), pytest.raises(ValueError, match="collide with the GM6020"):
+        DriverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("interface", value="virtual"),
+                Parameter("channel", value=channel()),
+                Parameter("autostart", value=False),
+                Parameter("esc_ids", value=[1, 5]),
+                Parameter("gm6020_ids", value=[2]),
+            ],
+        )
+
+
+@pytest.mark.skipif(
+    not os.environ.get("TEST_SOCKETCAN"), reason="set TEST_SOCKETCAN=<channel> (a vcan or can device) to run"
+)
+def test_socketcan_round_trip() -> None:
+    ch = os.environ["TEST_SOCKETCAN"]
+    with ros_session() as (ctx, _executor):
+        bus = can.Bus(interface="socketcan", channel=ch)
+        drv = DriverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("interface", value="socketcan"),
+                Parameter("channel", value=ch),
+                Parameter("autostart", value=False),
+            ],
+        )
+        bus.send(feedback(1))
+        bus.send(feedback(2))
+        drv.cycle()
+        drv.cycle()
+        msgs = [m for m in drain(bus) if m.arbitration_id == 0x200]
+        assert msgs and bytes(msgs[-1].data) == bytes(8)
+        drv.on_shutdown()
+        bus.shutdown()
+
+
+def test_plant_sim_can_mode_plays_the_escs() -> None:
+    with ros_session() as (ctx, executor):
+        ch = channel()
+        bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
+        plant = PlantSimNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("mode", value="can"),
+                Parameter("interface", value="virtual"),
+                Parameter("channel", value=ch),
+                Parameter("autostart", value=False),
+                Parameter("publish_clock", value=True),
+            ],
+        )
+        executor.add_node(plant)
+        plant.tick()
+        fb = drain(bus)
+        assert sorted(m.arbitration_id for m in fb) == [0x201, 0x202]
+        cmd = can.Message(arbitration_id=0x200, data=struct.pack(">4h", 12000, -500, 0, 0), is_extended_id=False)
+        bus.send(cmd)
+        for _ in range(20):
+            plant.tick()
+        assert plant.current == pytest.approx([10.0, -0.5], abs=1e-9)  # clipped at 10 A; 1 mA steps
+        fb = [m for m in drain(bus) if m.arbitration_id == 0x201][-1]
+        angle, rpm, ma = struct.unpack(">Hhh", bytes(fb.data)[:6])
+        assert ma == 10000 and rpm > 0 and 0 <= angle < 8192
+        plant.on_shutdown()
+        bus.shutdown()
+
+
+@pytest.mark.parametrize(("controller", "bound"), [("proposed", 1.5), ("ladrc", 1.0), ("fntsmc", 6.0)])
+def test_full_stack_over_can_tracks_cycloidal(controller: str, bound: float) -> None:
+    with ros_session() as (ctx, executor):
+        ch = channel()
+        bus = [Parameter("interface", value="virtual"), Parameter("channel", value=ch)]
+        plant = PlantSimNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("mode", value="can"),
+                *bus,
+                Parameter("autostart", value=False),
+                Parameter("publish_clock", value=True),
+            ],
+        )
+        driver = DriverNode(context=ctx, parameter_overrides=[*bus, Parameter("autostart", value=False)])
+        driver.now_ns = plant.now_ns
+        ctrl = ControllerNode(
+            context=ctx,
+            cli_args=["--ros-args", "--params-file", str(CONFIG / "controller_retuned.yaml")],
+            parameter_overrides=[*sim_time(), Parameter("controller", value=controller)],
+        )
+        ref = ReferenceNode(context=ctx, parameter_overrides=[*sim_time(), Parameter("lead_time", value=0.0)])
+        for n in (plant, driver, ctrl, ref):
+            executor.add_node(n)
+        probe = Probe(ctx, executor)
+        refs = probe.record(JointTrajectory, "reference_sample")
+        states = probe.record(JointState, "joint_states")
+        assert wait_for_subscribers(executor, ctrl, "torque_command", 1)
+        assert wait_for_subscribers(executor, plant, "joint_states", 2)
+        for _ in range(5000):
+            plant.tick()
+            stamp = plant.now_ns()
+
+            def commanded(stamp: int = stamp) -> bool:
+                return driver._cmd_received == stamp
+
+            spin_until(executor, commanded, 50)
+            driver.cycle()
+        assert driver.counts["bus_errors"] == 0 and sum(driver.refused.values()) == 0
+        q = {stamp_ns(m.header.stamp): list(m.position) for m in states}
+        e = np.degrees(
+            np.array(
+                [
+                    np.array(m.points[0].positions) - q[stamp_ns(m.header.stamp)]
+                    for m in refs
+                    if stamp_ns(m.header.stamp) in q and stamp_ns(m.header.stamp) > 300 * MS
+                ]
+            )
+        )
+        assert len(e) > 4000
+        rmse = np.sqrt(np.mean(e**2, axis=0))
+        assert np.all(rmse < bound), rmse
+        plant.on_shutdown()
+        driver.on_shutdown()
