@@ -375,3 +375,25 @@ def test_full_stack_over_can_tracks_cycloidal(controller: str, bound: float) -> 
         assert np.all(rmse < bound), rmse
         plant.on_shutdown()
         driver.on_shutdown()
+
+
+def test_driver_yaml_loads() -> None:
+    with ros_session() as (ctx, _):
+        drv = DriverNode(
+            context=ctx,
+            cli_args=[
+                "--ros-args",
+                "--params-file",
+                str(CONFIG / "driver.yaml"),
+                "-p",
+                "interface:=virtual",
+                "-p",
+                f"channel:={channel()}",
+                "-p",
+                "autostart:=false",
+            ],
+        )
+        g = lambda n: drv.get_parameter(n).value  # noqa: E731
+        assert list(g("esc_ids")) == [1, 2] and g("torque_constant") == 0.18
+        assert g("command_timeout") == 0.05 and g("feedback_timeout") == 0.1 and g("send_rate_hz") == 1000.0
+        drv.on_shutdown()
