@@ -6,6 +6,7 @@ Topic names in bags carry the leading slash, as `ros2 bag record` writes them.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -110,7 +111,11 @@ class BagWriter:
         self.count = 0
 
     def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
-        self._writer.write(self._conn[topic], int(stamp_ns), TYPESTORE.serialize_cdr(msg, self._types[topic]))
+        self.write_raw(topic, stamp_ns, TYPESTORE.serialize_cdr(msg, self._types[topic]))
+
+    def write_raw(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
+        """An already serialized (CDR) message."""
+        self._writer.write(self._conn[topic], int(stamp_ns), data)
         self.count += 1
 
     def close(self) -> None:
@@ -121,3 +126,107 @@ class BagWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+# --- fast readers for the two hot message types ----------------------------------------------
+# Deserialising 300k messages through the generic typestore takes ~15 µs each. The messages of
+# one topic in our bags share a layout (same names, same array lengths), so the arrays sit at the
+# same offsets in every message: one message is parsed, the rest are read as columns of a byte
+# matrix. Anything else returns None and the caller takes the typestore.
+
+
+class _Cdr:
+    __slots__ = ("buf", "end", "pos")
+
+    def __init__(self, raw: bytes | memoryview) -> None:
+        self.buf = bytes(raw)
+        if len(self.buf) < 4 or self.buf[0] != 0 or self.buf[1] not in (0, 1):
+            raise ValueError("not a CDR payload")
+        self.end = "<" if self.buf[1] == 1 else ">"
+        self.pos = 4
+
+    def align(self, n: int) -> None:
+        self.pos += (-(self.pos - 4)) % n
+
+    def u32(self) -> int:
+        self.align(4)
+        (v,) = struct.unpack_from(self.end + "I", self.buf, self.pos)
+        self.pos += 4
+        return v
+
+    def i32(self) -> int:
+        self.align(4)
+        (v,) = struct.unpack_from(self.end + "i", self.buf, self.pos)
+        self.pos += 4
+        return v
+
+    def string(self) -> str:
+        n = self.u32()
+        s = self.buf[self.pos : self.pos + n - 1].decode()
+        self.pos += n
+        return s
+
+    def strings(self) -> list[str]:
+        return [self.string() for _ in range(self.u32())]
+
+    def doubles(self) -> np.ndarray:
+        n = self.u32()
+        if n == 0:
+            return np.zeros(0)
+        self.align(8)
+        a = np.frombuffer(self.buf, dtype=np.dtype(self.end + "f8"), count=n, offset=self.pos)
+        self.pos += 8 * n
+        return a
+
+    def stamp(self) -> int:
+        sec = self.i32()
+        nsec = self.u32()
+        self.string()  # frame_id
+        return sec * 1_000_000_000 + nsec
+
+
+def _layout(raw: bytes, first_point: bool) -> tuple[list[str], list[tuple[int, int]]] | None:
+    """Names and (offset, count) of the double arrays of one little-endian message (JointState:
+    position, velocity, effort; JointTrajectory: the first point's four arrays), or None."""
+    c = _Cdr(raw)
+    if c.end != "<":
+        return None
+    c.stamp()
+    names = c.strings()
+    if first_point and c.u32() == 0:
+        return None
+    arrays = []
+    for _ in range(4 if first_point else 3):
+        n = c.u32()
+        if n:
+            c.align(8)
+        arrays.append((c.pos, n))
+        c.pos += 8 * n
+    return names, arrays
+
+
+def read_batch(raws: list[bytes], first_point: bool) -> list[tuple[int, list[str], list[np.ndarray]]] | None:
+    """Decode many messages of one topic that share one layout (same length; same bytes outside
+    the stamp and the double arrays: frame_id, names, counts) at numpy speed. Returns
+    (stamp, names, arrays) per message, or None when they do not share a layout."""
+    if not raws:
+        return []
+    size = len(raws[0])
+    if any(len(r) != size for r in raws):
+        return None
+    lay = _layout(raws[0], first_point)
+    if lay is None:
+        return None
+    names, arrays = lay
+    block = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), size)
+    fixed = np.ones(size, dtype=bool)
+    fixed[4:12] = False
+    for off, n in arrays:
+        fixed[off : off + 8 * n] = False
+    if not np.array_equal(block[:, fixed], np.broadcast_to(block[0, fixed], (len(raws), int(fixed.sum())))):
+        return None
+    sec = block[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+    nsec = block[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+    stamps = (sec * 1_000_000_000 + nsec).tolist()
+    cols = [block[:, off : off + 8 * n].copy().view("<f8") for off, n in arrays]
+    return [(stamps[i], names, [c[i] for c in cols]) for i in range(len(raws))]

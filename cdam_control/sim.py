@@ -158,31 +158,10 @@ def write_bag(run: Run, path: Path, joints: tuple[str, ...] = JOINTS) -> int:
 
 def plot_scenario(runs: list[Run], path: Path) -> None:
     """Tracking, errors and torques per joint for every controller of one scenario (Figs 6/7/9)."""
-    import matplotlib
+    from cdam_control.plots import Series, plot_comparison
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
-    first = runs[0]
-    for j in range(2):
-        axes[0, j].plot(first.t, np.degrees(first.q_r[:, j]), "k--", lw=1.2, label="reference")
-        for r in runs:
-            axes[0, j].plot(r.t, np.degrees(r.y[:, j]), lw=0.9, label=r.controller)
-            axes[1, j].plot(r.t, np.degrees(r.q_r[:, j] - r.y[:, j]), lw=0.8, label=r.controller)
-            axes[2, j].plot(r.t, r.u[:, j], lw=0.6, label=r.controller)
-        axes[0, j].set_title(f"joint {j + 1}")
-        axes[0, j].set_ylabel("q [deg]")
-        axes[1, j].set_ylabel("e = q_r - q [deg]")
-        axes[2, j].set_ylabel("u [N m]")
-        axes[2, j].set_xlabel("t [s]")
-        for a in axes[:, j]:
-            a.grid(True, alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize=8)
-    fig.suptitle(f"{first.scenario}: tracking, errors, control efforts")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    series = [Series(r.controller, r.t, r.q_r, r.y, r.u) for r in runs]
+    plot_comparison(series, f"{runs[0].scenario}: tracking, errors, control efforts", path)
 
 
 def format_table(runs: list[Run]) -> str:

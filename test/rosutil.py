@@ -7,16 +7,23 @@ import itertools
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
-from cdam_control.base_node import SENSOR_QOS, set_stamp
+from cdam_control.base_node import SENSOR_QOS, set_stamp, stamp_ns
+from cdam_control.controller_node import ControllerNode
+from cdam_control.reference_node import ReferenceNode
+from cdam_driver.plant_sim_node import PlantSimNode
 
 _DOMAINS = itertools.count()
 
@@ -84,3 +91,58 @@ class Probe:
 
 def wait_for_subscribers(executor: SingleThreadedExecutor, node: Node, topic: str, n: int = 1) -> bool:
     return spin_until(executor, lambda: node.count_subscribers(topic) >= n, 500)
+
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+RETUNED = ["--ros-args", "--params-file", str(CONFIG / "controller_retuned.yaml")]
+
+
+class Loop:
+    """plant_sim (time source, ticked by the test) + controller + reference in one executor."""
+
+    def __init__(self, ctx, executor, controller: str, lead: float = 0.0, **plant: object) -> None:
+        overrides = [Parameter("autostart", value=False), Parameter("publish_clock", value=True)]
+        overrides += [Parameter(k, value=v) for k, v in plant.items()]
+        self.plant = PlantSimNode(context=ctx, parameter_overrides=overrides)
+        self.ctrl = ControllerNode(
+            context=ctx, cli_args=RETUNED, parameter_overrides=[*sim_time(), Parameter("controller", value=controller)]
+        )
+        self.ref = ReferenceNode(
+            context=ctx,
+            parameter_overrides=[
+                *sim_time(),
+                Parameter("lead_time", value=lead),
+                Parameter("republish_period", value=0.0),
+            ],
+        )
+        self.executor = executor
+        for n in (self.plant, self.ctrl, self.ref):
+            executor.add_node(n)
+        self.probe = Probe(ctx, executor)
+        self.torque = self.probe.record(JointState, "torque_command")
+        self.refs = self.probe.record(JointTrajectory, "reference_sample")
+        self.states = self.probe.record(JointState, "joint_states")
+        assert wait_for_subscribers(executor, self.plant, "joint_states", 2)
+        assert wait_for_subscribers(executor, self.ctrl, "torque_command", 2)
+
+    def run(self, seconds: float, on_tick=None) -> None:
+        for k in range(round(seconds * 1000)):
+            self.plant.tick()
+            stamp = self.plant.now_ns()
+
+            def answered(stamp: int = stamp, k: int = k) -> bool:
+                return self.plant._u_stamp == stamp or (self.ctrl.counts["ticks"] == 0 and k < 5)
+
+            spin_until(self.executor, answered, 50)
+            if on_tick is not None:
+                on_tick(k)
+
+    def errors_deg(self, after_s: float) -> np.ndarray:
+        """e = q_r − q per tick, from reference_sample and joint_states with equal stamps."""
+        q = {stamp_ns(m.header.stamp): list(m.position) for m in self.states}
+        rows = [
+            np.array(m.points[0].positions) - np.array(q[stamp_ns(m.header.stamp)])
+            for m in self.refs
+            if stamp_ns(m.header.stamp) in q and stamp_ns(m.header.stamp) >= after_s * 1e9
+        ]
+        return np.degrees(np.array(rows))

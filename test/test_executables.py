@@ -19,8 +19,12 @@ EXECUTABLES = {
     "plant_sim_node": "cdam_driver.plant_sim_node",
     "driver_node": "cdam_driver.driver_node",
     "sim_rig": "cdam_driver.sim_rig",
+    "bag_recorder_node": "cdam_control.bag_recorder_node",
 }
-ARGS = {"driver_node": ["--ros-args", "-p", "interface:=virtual", "-p", "channel:=exe_test"]}
+ARGS = {
+    "driver_node": ["--ros-args", "-p", "interface:=virtual", "-p", "channel:=exe_test"],
+    "bag_recorder_node": ["--ros-args", "-p", "output_dir:=/tmp/cdam_exe_test_bags"],
+}
 
 
 def command(name: str) -> list[str]:

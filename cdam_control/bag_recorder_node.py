@@ -1,0 +1,172 @@
+"""`bag_recorder_node`: records topics to a rosbag2 (MCAP, or sqlite3) with the rosbags library.
+
+Subscriptions take the serialized bytes (no deserialisation) and only put them on a bounded
+queue; a writer thread does all file work, so recording never delays the control loop. A full
+queue drops the message and counts it (`/diagnostics`). Each run gets a new directory
+`<output_dir>/<prefix>_<date>_<time>[_n]`; nothing is overwritten. SIGINT/SIGTERM drain the
+queue and close the bag (metadata.yaml written): every message received before the signal is in
+it. Topics are the package's, or `name:package/msg/Type` for any other.
+"""
+
+from __future__ import annotations
+
+import importlib
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from cdam_control.bag import BagWriter
+from cdam_control.base_node import ERROR, OK, WARN, describe, diagnostic, run
+
+KNOWN: dict[str, str] = {
+    "joint_states": "sensor_msgs/msg/JointState",
+    "torque_command": "sensor_msgs/msg/JointState",
+    "motor_states": "sensor_msgs/msg/JointState",
+    "reference_sample": "trajectory_msgs/msg/JointTrajectory",
+    "reference_trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "controller_state": "std_msgs/msg/Float64MultiArray",
+    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+DEFAULT_TOPICS = [
+    "joint_states",
+    "reference_sample",
+    "torque_command",
+    "motor_states",
+    "controller_state",
+    "reference_trajectory",
+]
+# Best effort accepts every publisher (reliable or not); deep, so that a burst is not lost
+# before the callback runs.
+RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1000)
+_STOP = object()
+
+
+def get_message(msgtype: str) -> type:
+    """The Python class of 'package/msg/Type'."""
+    pkg, kind, name = msgtype.split("/")
+    if kind != "msg":
+        raise ValueError(msgtype)
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def parse_topic(spec: str) -> tuple[str, str]:
+    """'name' (a package topic) or 'name:pkg/msg/Type' → (name without slash, type)."""
+    name, _, msgtype = spec.partition(":")
+    name = name.strip().lstrip("/")
+    if not name:
+        raise ValueError(f"topics: empty topic name in '{spec}'")
+    if msgtype:
+        return name, msgtype.strip()
+    if name not in KNOWN:
+        raise ValueError(
+            f"topics: unknown topic '{name}': give it as '{name}:package/msg/Type' (known: {', '.join(sorted(KNOWN))})"
+        )
+    return name, KNOWN[name]
+
+
+def new_run_dir(base: Path, prefix: str) -> Path:
+    stem = f"{prefix}_{time.strftime('%Y%m%d_%H%M%S')}"
+    path = base / stem
+    n = 1
+    while path.exists():
+        path = base / f"{stem}_{n}"
+        n += 1
+    return path
+
+
+class BagRecorderNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("bag_recorder", **kwargs)
+        p = self.declare_parameter
+        p("topics", DEFAULT_TOPICS, describe("topics to record: a package topic, or name:package/msg/Type", True))
+        p("storage", "mcap", describe("mcap | sqlite3", True))
+        p("output_dir", "bags", describe("directory for the run directories", True))
+        p("prefix", "run", describe("run directory name prefix", True))
+        p("queue_size", 200_000, describe("messages buffered for the writer thread", True))
+        g = self.get_parameter
+        topics = [parse_topic(str(t)) for t in g("topics").value]
+        storage = str(g("storage").value)
+        if storage not in ("mcap", "sqlite3"):
+            raise ValueError(f"storage: '{storage}' is not one of mcap, sqlite3")
+        types = {}
+        for name, msgtype in topics:
+            try:
+                types[name] = get_message(msgtype)
+            except (AttributeError, ModuleNotFoundError, ValueError):
+                raise ValueError(f"topics: message type '{msgtype}' of '{name}' is not available") from None
+        self.path = new_run_dir(Path(str(g("output_dir").value)), str(g("prefix").value))
+        self.writer = BagWriter(self.path, {"/" + n: t for n, t in topics}, storage=storage)
+        self.queue: queue.Queue[Any] = queue.Queue(maxsize=int(g("queue_size").value))
+        self.received = 0
+        self.dropped = 0
+        self.write_errors = 0
+        self._closed = False
+        for name, _ in topics:
+            self.create_subscription(types[name], name, self._enqueue("/" + name), RECORD_QOS, raw=True)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self._on_diagnostics)
+        self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
+        self._thread.start()
+        self.get_logger().info(f"recording {[n for n, _ in topics]} to {self.path} ({storage})")
+
+    def _enqueue(self, topic: str) -> Any:
+        def callback(raw: bytes) -> None:
+            self.received += 1
+            try:
+                self.queue.put_nowait((topic, self.get_clock().now().nanoseconds, raw))
+            except queue.Full:
+                self.dropped += 1
+
+        return callback
+
+    def _write_loop(self) -> None:
+        while True:
+            item = self.queue.get()
+            if item is _STOP:
+                return
+            topic, t, raw = item
+            try:
+                self.writer.write_raw(topic, t, raw)
+            except Exception as exc:  # keep recording the rest
+                self.write_errors += 1
+                self.get_logger().error(f"bag write failed: {exc}", throttle_duration_sec=1.0)
+
+    def close(self) -> None:
+        """Write everything received so far and close the bag (metadata.yaml)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.queue.put(_STOP)
+        self._thread.join()
+        self.writer.close()
+        self.get_logger().info(f"closed {self.path}: {self.writer.count} messages, {self.dropped} dropped")
+
+    def on_shutdown(self) -> None:
+        self.close()
+
+    def _on_diagnostics(self) -> None:
+        level = ERROR if self.write_errors else (WARN if self.dropped else OK)
+        values = [
+            ("path", str(self.path)),
+            ("received", str(self.received)),
+            ("written", str(self.writer.count)),
+            ("dropped", str(self.dropped)),
+            ("queued", str(self.queue.qsize())),
+            ("write_errors", str(self.write_errors)),
+        ]
+        self.pub_diag.publish(diagnostic(self, "bag_recorder", level, "recording", values))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: BagRecorderNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,222 @@
+"""bag_recorder_node and cdam-analyze: live recording, both storage formats, cdam-sim agreement,
+shutdown by signal, and refusals."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import JointState
+
+from cdam_control import bag
+from cdam_control.analysis import main as analyze
+from cdam_control.bag_recorder_node import BagRecorderNode
+from cdam_control.base_node import set_stamp
+from cdam_control.sim import main as sim
+from test.rosutil import Loop, next_domain, ros_session, spin_until
+
+JOINTS = ("joint1", "joint2")
+
+
+def run_json(capsys: pytest.CaptureFixture[str], *args: str) -> dict:
+    assert analyze([*args, "--format", "json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def synthetic_bag(
+    path: Path, storage: str, offset: tuple[float, float], n: int = 500, extra_topic: bool = True
+) -> None:
+    """A bag as `ros2 bag record` writes it: Jazzy types, CDR, leading-slash topics."""
+    topics = dict(bag.TOPICS)
+    with bag.BagWriter(path, topics, storage=storage) as w:
+        for k in range(n):
+            ns = 1_000_000_000 + k * 1_000_000
+            qr = [0.1 * math.sin(k * 1e-3), 0.2]
+            q = [qr[0] - offset[0], qr[1] - offset[1]]
+            w.write("/joint_states", ns, bag.joint_state(ns, JOINTS[::-1], position=q[::-1]))  # by name
+            w.write("/reference_sample", ns, bag.reference_sample(ns, JOINTS, qr, [0.0, 0.0], [0.0, 0.0]))
+            w.write("/torque_command", ns, bag.joint_state(ns, JOINTS, effort=[0.1 * (-1) ** k, 1.8]))
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_both_storage_formats(tmp_path: Path, storage: str, capsys: pytest.CaptureFixture[str]) -> None:
+    synthetic_bag(tmp_path / "a", storage, (0.01, -0.02))
+    out = run_json(capsys, str(tmp_path / "a"))
+    b = out["bags"][0]
+    np.testing.assert_allclose(b["rmse_deg"], np.degrees([0.01, 0.02]), rtol=1e-12)
+    np.testing.assert_allclose(b["mae_deg"], np.degrees([0.01, 0.02]), rtol=1e-12)
+    assert b["ticks"] == 500
+    np.testing.assert_allclose(b["torque_tv_per_s"], [200.0, 0.0])  # |Δu| = 0.2 each ms
+    assert b["saturation_share"] == [0.0, 1.0]
+    assert b["torque_power_above_cutoff"][0] > 0.99  # a Nyquist square wave
+
+
+def test_window_and_reductions(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    synthetic_bag(tmp_path / "proposed", "mcap", (0.01, 0.01))
+    synthetic_bag(tmp_path / "ladrc", "mcap", (0.02, 0.04))
+    out = run_json(capsys, str(tmp_path / "proposed"), str(tmp_path / "ladrc"), "--start", "0.1", "--end", "0.2")
+    assert out["bags"][0]["ticks"] == 101
+    assert out["reductions"][0].startswith(
+        "proposed vs ladrc: RMSE of joint 1 decreases 50.0%, RMSE of joint 2 decreases 75.0%"
+    )
+    assert analyze([str(tmp_path / "proposed"), str(tmp_path / "ladrc"), "--reference", "ladrc"]) == 0
+    text = capsys.readouterr().out
+    assert "ladrc vs proposed: RMSE of joint 1 increases 100.0%" in text
+    for fmt in ("markdown", "csv"):
+        assert analyze([str(tmp_path / "proposed"), "--format", fmt]) == 0
+        assert "proposed" in capsys.readouterr().out
+
+
+def test_agrees_with_cdam_sim(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "sim"
+    assert (
+        sim(
+            [
+                "--scenario",
+                "experiment",
+                "--controller",
+                "proposed,ladrc",
+                "--duration",
+                "0.5",
+                "--out",
+                str(out),
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    res = json.loads((out / "results.json").read_text())
+    for run in res["runs"]:
+        a = run_json(capsys, run["bag"])["bags"][0]
+        np.testing.assert_allclose(a["rmse_deg"], run["rmse_deg"], rtol=1e-12)
+        np.testing.assert_allclose(a["mae_deg"], run["mae_deg"], rtol=1e-12)
+        np.testing.assert_allclose(a["saturation_share"], run["saturation_share"], rtol=1e-12)
+
+
+def test_records_a_live_closed_loop_and_analyses_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with ros_session() as (ctx, executor):
+        rec = BagRecorderNode(
+            context=ctx,
+            parameter_overrides=[Parameter("output_dir", value=str(tmp_path)), Parameter("prefix", value="live")],
+        )
+        executor.add_node(rec)
+        loop = Loop(ctx, executor, "ladrc")
+        assert spin_until(executor, lambda: loop.ctrl.count_subscribers("reference_sample") >= 2, 500)
+        loop.run(1.0)
+        spin_until(executor, lambda: rec.received >= 4 * len(loop.refs), 200)
+        rec.close()
+        path = rec.path
+    assert path.name.startswith("live_") and (path / "metadata.yaml").is_file()
+    with Reader(path) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+    assert counts["/joint_states"] == len(loop.states) and counts["/reference_sample"] == len(loop.refs)
+    assert counts["/torque_command"] == len(loop.torque) and counts["/controller_state"] > 900
+    got = run_json(capsys, str(path))["bags"][0]
+    e = loop.errors_deg(after_s=0.0)
+    np.testing.assert_allclose(got["rmse_deg"], np.sqrt(np.mean(e**2, axis=0)), rtol=1e-9)
+    assert rec.dropped == 0
+
+
+def test_recorder_closes_the_bag_on_sigint(tmp_path: Path) -> None:
+    domain = next_domain()
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "cdam_control.bag_recorder_node",
+        "--ros-args",
+        "-p",
+        f"output_dir:={tmp_path}",
+        "-p",
+        "topics:=[joint_states]",
+    ]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = rclpy.create_node("sender", context=ctx)
+        pub = node.create_publisher(JointState, "joint_states", 10)
+        deadline = time.monotonic() + 20
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub.get_subscription_count() == 1, "recorder did not come up"
+        for k in range(300):
+            m = JointState()
+            set_stamp(m.header.stamp, 1_000_000_000 + k * 1_000_000)
+            m.name = list(JOINTS)
+            m.position = [0.0, float(k)]
+            pub.publish(m)
+            time.sleep(0.002)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    (path,) = list(tmp_path.iterdir())
+    with Reader(path) as r:
+        values = [bag.TYPESTORE.deserialize_cdr(raw, c.msgtype).position[1] for c, _, raw in r.messages()]
+    assert values == [float(k) for k in range(300)]
+
+
+def digest(path: Path) -> dict[str, str]:
+    return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def test_bad_input_one_line_exit_2(tmp_path: Path) -> None:
+    synthetic_bag(tmp_path / "good", "mcap", (0.01, 0.01))
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "file.txt").write_text("hello")
+    synthetic_bag(tmp_path / "trunc", "mcap", (0.01, 0.01))
+    mcap = next((tmp_path / "trunc").glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    with bag.BagWriter(tmp_path / "notopic", {"/torque_command": bag.JOINT_STATE}) as w:
+        w.write("/torque_command", 1, bag.joint_state(1, JOINTS, effort=[0.0, 0.0]))
+    with bag.BagWriter(
+        tmp_path / "nooverlap", {"/joint_states": bag.JOINT_STATE, "/reference_sample": bag.JOINT_TRAJECTORY}
+    ) as w:
+        w.write("/joint_states", 1, bag.joint_state(1, JOINTS, position=[0.0, 0.0]))
+        w.write("/reference_sample", 2, bag.reference_sample(2, JOINTS, [0, 0], [0, 0], [0, 0]))
+    before = digest(tmp_path)
+    cases = [
+        ([str(tmp_path / "missing")], "no such file or directory"),
+        ([str(tmp_path / "plain")], "not a rosbag2 directory (no metadata.yaml)"),
+        ([str(tmp_path / "file.txt")], "not a rosbag2 directory"),
+        ([str(tmp_path / "trunc")], "unreadable or truncated bag"),
+        ([str(tmp_path / "notopic")], "no 'joint_states' topic"),
+        ([str(tmp_path / "nooverlap")], "no 'reference_sample' stamp matches a 'joint_states' stamp"),
+        ([str(tmp_path / "good"), "--reference", "other"], "--reference: no bag named 'other'"),
+        ([str(tmp_path / "good"), "--start", "5"], "no ticks between --start and --end"),
+    ]
+    for argv, message in cases:
+        proc = subprocess.run(
+            [sys.executable, "-m", "cdam_control.analysis", *argv], capture_output=True, text=True, timeout=120
+        )
+        assert proc.returncode == 2, (argv, proc.stderr)
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr, (argv, proc.stderr)
+        if "--reference" not in argv and "missing" not in argv[0]:
+            assert Path(argv[0]).name in lines[0]
+    assert digest(tmp_path) == before  # input bags are never modified
+
+
+def test_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    synthetic_bag(tmp_path / "a", "mcap", (0.01, 0.01))
+    assert analyze([str(tmp_path / "a"), "--plot", str(tmp_path / "plots")]) == 0
+    assert (tmp_path / "plots" / "comparison.png").stat().st_size > 10_000
