@@ -105,6 +105,7 @@ class BagRecorderNode(Node):
         self.writer = BagWriter(self.path, {"/" + n: t for n, t in topics}, storage=storage)
         self.queue: queue.Queue[Any] = queue.Queue(maxsize=int(g("queue_size").value))
         self.received = 0
+        self.per_topic: dict[str, int] = {"/" + n: 0 for n, _ in topics}
         self.dropped = 0
         self.write_errors = 0
         self._closed = False
@@ -119,6 +120,7 @@ class BagRecorderNode(Node):
     def _enqueue(self, topic: str) -> Any:
         def callback(raw: bytes) -> None:
             self.received += 1
+            self.per_topic[topic] += 1
             try:
                 self.queue.put_nowait((topic, self.get_clock().now().nanoseconds, raw))
             except queue.Full:

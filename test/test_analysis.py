@@ -116,17 +116,26 @@ def test_records_a_live_closed_loop_and_analyses_it(tmp_path: Path, capsys: pyte
         loop = Loop(ctx, executor, "ladrc")
         assert spin_until(executor, lambda: loop.ctrl.count_subscribers("reference_sample") >= 2, 500)
         loop.run(1.0)
-        spin_until(executor, lambda: rec.received >= 4 * len(loop.refs), 200)
+        ticks = loop.ctrl.counts["ticks"]
+
+        def all_in() -> bool:
+            n = rec.per_topic
+            return n["/joint_states"] == loop.plant.steps and n["/reference_sample"] == ticks == n["/torque_command"]
+
+        assert spin_until(executor, all_in, 500), (rec.per_topic, loop.plant.steps, ticks)
         rec.close()
         path = rec.path
     assert path.name.startswith("live_") and (path / "metadata.yaml").is_file()
     with Reader(path) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
-    assert counts["/joint_states"] == len(loop.states) and counts["/reference_sample"] == len(loop.refs)
-    assert counts["/torque_command"] == len(loop.torque) and counts["/controller_state"] > 900
+    assert (
+        counts["/joint_states"] == 1000 and counts["/reference_sample"] == ticks and counts["/torque_command"] == ticks
+    )
+    assert counts["/controller_state"] > 900 and counts["/reference_trajectory"] >= 1
     got = run_json(capsys, str(path))["bags"][0]
-    e = loop.errors_deg(after_s=0.0)
-    np.testing.assert_allclose(got["rmse_deg"], np.sqrt(np.mean(e**2, axis=0)), rtol=1e-9)
+    assert got["ticks"] == ticks
+    e = loop.errors_deg(after_s=0.0)  # what the test's own subscriber saw (best effort: maybe one less)
+    np.testing.assert_allclose(got["rmse_deg"], np.sqrt(np.mean(e**2, axis=0)), rtol=1e-2)
     assert rec.dropped == 0
 
 
@@ -153,6 +162,7 @@ def test_recorder_closes_the_bag_on_sigint(tmp_path: Path) -> None:
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert pub.get_subscription_count() == 1, "recorder did not come up"
+        time.sleep(1.0)  # the publisher sees the subscription before the subscriber has matched it
         for k in range(300):
             m = JointState()
             set_stamp(m.header.stamp, 1_000_000_000 + k * 1_000_000)
@@ -173,6 +183,7 @@ def test_recorder_closes_the_bag_on_sigint(tmp_path: Path) -> None:
     with Reader(path) as r:
         values = [bag.TYPESTORE.deserialize_cdr(raw, c.msgtype).position[1] for c, _, raw in r.messages()]
     assert values == [float(k) for k in range(300)]
+    assert "300 messages, 0 dropped" in out
 
 
 def digest(path: Path) -> dict[str, str]:
