@@ -92,38 +92,6 @@ def dataclass_values(node: Node, prefix: str, cls: type, overrides: dict[str, An
     return out
 
 
-class PeriodStats:
-    """Tick periods over the last diagnostics window: rate, jitter, deadline misses."""
-
-    def __init__(self, nominal: float) -> None:
-        self.nominal = nominal
-        self._last: int | None = None
-        self._periods: list[float] = []
-        self.misses_total = 0
-
-    def tick(self, now_ns: int) -> None:
-        if self._last is not None:
-            p = (now_ns - self._last) * 1e-9
-            self._periods.append(p)
-            if p > 2.0 * self.nominal:
-                self.misses_total += 1
-        self._last = now_ns
-
-    def summary(self, window_s: float) -> list[tuple[str, str]]:
-        p = np.asarray(self._periods)
-        self._periods = []
-        if p.size == 0:
-            return [("rate_hz", "0.0"), ("deadline_misses_total", str(self.misses_total))]
-        return [
-            ("rate_hz", f"{p.size / window_s:.1f}"),
-            ("period_p50_ms", f"{1e3 * float(np.median(p)):.3f}"),
-            ("period_p99_ms", f"{1e3 * float(np.percentile(p, 99)):.3f}"),
-            ("period_max_ms", f"{1e3 * float(p.max()):.3f}"),
-            ("deadline_misses", str(int(np.sum(p > 2.0 * self.nominal)))),
-            ("deadline_misses_total", str(self.misses_total)),
-        ]
-
-
 def diagnostic(node: Node, name: str, level: int, message: str, values: Sequence[tuple[str, str]]) -> DiagnosticArray:
     arr = DiagnosticArray()
     arr.header.stamp = node.get_clock().now().to_msg()

@@ -37,7 +37,6 @@ from cdam_control.base_node import (
     SENSOR_QOS,
     TRAJECTORY_QOS,
     WARN,
-    PeriodStats,
     dataclass_values,
     declare_dataclass,
     describe,
@@ -53,6 +52,7 @@ from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
 from cdam_control.controllers.proposed import ProposedParams
 from cdam_control.params import ControllerConfig
+from cdam_control.timing import LoopStats
 from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
 
 PARAM_SETS: dict[str, type] = {"proposed": ProposedParams, "ladrc": LadrcParams, "fntsmc": FntsmcParams}
@@ -158,7 +158,7 @@ class ControllerNode(Node):
             "non_finite_output": 0,
             "stale": 0,
         }
-        self._stats = PeriodStats(self.h)
+        self._stats = LoopStats(self.h)
         self._layout = [
             MultiArrayDimension(label=",".join(SIGNALS), size=len(SIGNALS), stride=2 * len(SIGNALS)),
             MultiArrayDimension(label=",".join(self.joints), size=2, stride=2),
@@ -319,7 +319,7 @@ class ControllerNode(Node):
         return self._hold.copy(), z, z.copy()
 
     def _tick(self, stamp: int, q: list[float], now: int) -> None:
-        self._stats.tick(now)
+        self._stats.tick(now * 1e-9)
         self.counts["ticks"] += 1
         if self._pending is not None:
             self._apply_pending(q)
@@ -347,6 +347,7 @@ class ControllerNode(Node):
             self.counts["saturated"] += 1
         self._fault = ""
         self._publish(stamp, u, q_r, dq_r, ddq_r)
+        self._stats.latency((self._now() - stamp) * 1e-9)  # joint_states stamp -> torque published
 
     def _publish(self, stamp: int, u: np.ndarray, q_r: np.ndarray, dq_r: np.ndarray, ddq_r: np.ndarray) -> None:
         cmd = JointState()
@@ -389,12 +390,15 @@ class ControllerNode(Node):
             self._zero(now, f"no valid joint_states for {1e3 * silent:.0f} ms")
 
     def on_shutdown(self) -> None:
-        """Publish zero torque before the node goes."""
+        """Publish zero torque before the node goes; write the loop statistics if asked."""
         self._zero(self._now(), "shutting down", fault=False)
+        path = str(self.get_parameter("stats_file").value)
+        if path:
+            self._stats.write(path, {k: float(v) for k, v in self.counts.items()})
 
     def _on_diagnostics(self) -> None:
-        level = ERROR if self._fault else (WARN if self._stats.misses_total else OK)
-        values = [("controller", self.cfg.controller), *self._stats.summary(self._diag_period)]
+        level = ERROR if self._fault else (WARN if self._stats.misses else OK)
+        values = [("controller", self.cfg.controller), *self._stats.window()]
         values += [(k, str(v)) for k, v in self.counts.items()]
         values.append(("watchdog", self._fault or "ok"))
         self.pub_diag.publish(diagnostic(self, "controller: loop", level, self._fault or "running", values))

@@ -33,6 +33,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from cdam_control.base_node import ERROR, OK, SENSOR_QOS, describe, diagnostic, run, set_stamp, stamp_ns
+from cdam_control.timing import LoopStats, PeriodicLoop
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import C610Error, MultiTurn, check_config, decode_feedback, encode_currents
 
@@ -68,7 +69,13 @@ class DriverNode(Node):
         p("feedback_timeout", 0.1, describe("a motor silent this long [s] is offline: zero current", False, 1e-3, 10.0))
         p("send_rate_hz", 1000.0, describe("command frames per second", True, 1.0, 2000.0))
         p("enabled", True, describe("false: send zero current (deactivated)"))
-        p("autostart", True, describe("run the send/receive loop thread (false: call cycle())", True))
+        p(
+            "loop",
+            "thread",
+            describe("thread (absolute deadlines) | timer (an executor timer) | none (call cycle())", True),
+        )
+        p("send_on_command", True, describe("send a frame as soon as a valid command arrives (lower latency)", True))
+        p("stats_file", "", describe("write loop statistics (JSON) here on shutdown ('': no)", True))
         g = self.get_parameter
         self.joints = [str(j) for j in g("joints").value]
         esc_ids = [int(v) for v in g("esc_ids").value]
@@ -102,11 +109,19 @@ class DriverNode(Node):
         self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.create_service(Trigger, "~/home", self._on_home)
         self.create_timer(1.0, self._on_diagnostics)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        if bool(g("autostart").value):
-            self._thread = threading.Thread(target=self._loop, name="c610-loop", daemon=True)
-            self._thread.start()
+        self._send_lock = threading.Lock()
+        self._sent_since_cycle = False
+        self._send_on_command = bool(g("send_on_command").value)
+        self.stats = LoopStats(self.period)
+        loop = str(g("loop").value)
+        if loop not in ("thread", "timer", "none"):
+            raise ValueError(f"loop: '{loop}' is not one of thread, timer, none")
+        self._loop: PeriodicLoop | None = None
+        if loop == "thread":
+            self._loop = PeriodicLoop(self.period, self.cycle, "c610-loop")
+            self._loop.start()
+        elif loop == "timer":
+            self.create_timer(self.period, self.cycle)
         self.get_logger().info(
             f"{g('interface').value}:{g('channel').value}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
         )
@@ -138,6 +153,12 @@ class DriverNode(Node):
                 self.counts["commands"] += 1
         if problem:
             self.get_logger().error(f"torque_command refused, zero current: {problem}", throttle_duration_sec=1.0)
+        if self._send_on_command:
+            with self._send_lock:
+                self.send(self.currents(now))
+                self._sent_since_cycle = True
+            if not problem and stamp_ns(msg.header.stamp):
+                self.stats.latency((self.now_ns() - stamp_ns(msg.header.stamp)) * 1e-9)
 
     def _timeout(self) -> float:
         return float(self.get_parameter("command_timeout").value)
@@ -210,10 +231,15 @@ class DriverNode(Node):
         self.last_currents = currents
 
     def cycle(self) -> None:
-        """One period: take feedback, send the command frame, publish motor_states."""
+        """One period: take feedback, send the command frame unless a command already went out
+        since the last period, publish motor_states."""
         self.receive()
         now = self.now_ns()
-        self.send(self.currents(now))
+        self.stats.tick(time.monotonic())
+        with self._send_lock:
+            if not self._sent_since_cycle:
+                self.send(self.currents(now))
+            self._sent_since_cycle = False
         msg = JointState()
         set_stamp(msg.header.stamp, now)
         msg.name = self.joints
@@ -222,26 +248,18 @@ class DriverNode(Node):
         msg.effort = [m.effort for m in self.motors]
         self.pub_motor.publish(msg)
 
-    def _loop(self) -> None:
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            self.cycle()
-            next_t += self.period
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            elif delay < -10 * self.period:  # stalled: restart the schedule rather than burst
-                self.counts["overruns"] += 1
-                next_t = time.monotonic()
-
     def on_shutdown(self) -> None:
         """Stop the loop, send zero current to every ESC, close the bus (shutdown)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-        for _ in range(3):
-            self.send(dict.fromkeys(self._by_esc, 0.0))
+        if self._loop is not None:
+            self._loop.stop()
+        with self._send_lock:
+            self._send_on_command = False
+            for _ in range(3):
+                self.send(dict.fromkeys(self._by_esc, 0.0))
         self.bus.shutdown()
+        path = str(self.get_parameter("stats_file").value)
+        if path:
+            self.stats.write(path, {k: float(v) for k, v in self.counts.items()})
 
     # --- services and diagnostics -----------------------------------------------------------
     def _on_home(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -258,7 +276,7 @@ class DriverNode(Node):
             problem = self._cmd_problem
         level = ERROR if offline else OK
         text = f"offline: {offline}" if offline else (problem or "running")
-        values = [(k, str(v)) for k, v in sorted(self.counts.items())]
+        values = [(k, str(v)) for k, v in sorted(self.counts.items())] + self.stats.window()
         values += [(f"refused_{k}", str(v)) for k, v in sorted(self.refused.items())]
         values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none")]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))

@@ -12,16 +12,18 @@ with the torque held over each period, and publishes `joint_states` as the joint
 as the driver would make it. Scenario disturbances (τ_d amplitude/frequency, Gaussian torque
 noise, payload) are parameters.
 
-With `publish_clock: true` the node is the time source: each period it advances simulated time
-by 1/rate_hz, publishes `/clock`, then `joint_states` stamped with that time; the other nodes run
-with `use_sim_time: true`. Otherwise it follows the wall clock, catching up whole periods when
-the timer is late. `autostart: false` creates no timer: the caller calls `tick()` (tests).
+Each period (a loop thread with absolute deadlines; `loop: timer` uses an executor timer instead,
+`loop: none` leaves it to the caller's `tick()`, as the tests do) it integrates one period and
+publishes `joint_states` stamped with the node clock. With `publish_clock: true` the node is the
+time source: each period advances simulated time by 1/rate_hz and publishes `/clock` first; the
+other nodes run with `use_sim_time: true`.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -32,6 +34,7 @@ from sensor_msgs.msg import JointState
 from cdam_control.base_node import SENSOR_QOS, describe, finite, run, set_stamp, stamp_ns
 from cdam_control.model import Plant, PlantParams
 from cdam_control.scenarios import CURRENT_LIMIT, ENCODER_RESOLUTION, POSE
+from cdam_control.timing import LoopStats, PeriodicLoop
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
     COUNTS_PER_TURN,
@@ -60,7 +63,8 @@ class PlantSimNode(Node):
         p("encoder_resolution", ENCODER_RESOLUTION, describe("joint encoder step [rad] (0: ideal)", False, 0.0, 1.0))
         p("command_timeout", 0.05, describe("older torque commands count as zero [s]", False, 1e-4, 10.0))
         p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
-        p("autostart", True, describe("run on a timer (false: call tick())", True))
+        p("loop", "thread", describe("thread (absolute deadlines) | timer (executor) | none (call tick())", True))
+        p("stats_file", "", describe("write loop statistics (JSON) here on shutdown ('': no)", True))
         p("seed", 0, describe("noise seed", True))
         p("interface", "virtual", describe("can mode: socketcan | virtual", True))
         p("channel", "cdam_sim", describe("can mode: CAN channel", True))
@@ -86,7 +90,6 @@ class PlantSimNode(Node):
         self.steps = 0
         self._clock_master = bool(g("publish_clock").value)
         self._sim_ns = 0
-        self._t0: int | None = None
         self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self._clock_master else None
         self.bus: Any = None
@@ -94,8 +97,16 @@ class PlantSimNode(Node):
             self._setup_can()
         else:
             self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
-        if bool(g("autostart").value):
-            self.create_timer(self.h, self._on_timer)
+        self.stats = LoopStats(self.h)
+        loop = str(g("loop").value)
+        if loop not in ("thread", "timer", "none"):
+            raise ValueError(f"loop: '{loop}' is not one of thread, timer, none")
+        self._loop: PeriodicLoop | None = None
+        if loop == "thread":
+            self._loop = PeriodicLoop(self.h, self._on_period, "plant-loop")
+            self._loop.start()
+        elif loop == "timer":
+            self.create_timer(self.h, self._on_period)
 
     def _on_torque(self, msg: JointState) -> None:
         names = list(msg.name)
@@ -161,9 +172,14 @@ class PlantSimNode(Node):
             self.bus.send(to_message(frame))
 
     def on_shutdown(self) -> None:
+        if self._loop is not None:
+            self._loop.stop()
         if self.bus is not None:
             self.bus.shutdown()
             self.bus = None
+        path = str(self.get_parameter("stats_file").value)
+        if path:
+            self.stats.write(path, {"steps": float(self.steps)})
 
     def now_ns(self) -> int:
         return self._sim_ns if self._clock_master else self.get_clock().now().nanoseconds
@@ -214,25 +230,9 @@ class PlantSimNode(Node):
         msg.position = self.measured()
         self.pub_js.publish(msg)
 
-    def _on_timer(self) -> None:
-        if self._clock_master:
-            self.tick()
-            return
-        now = self.now_ns()
-        if self._t0 is None:
-            self._t0 = now
-        due = int((now - self._t0) * 1e-9 / self.h)
-        behind = due - self.steps
-        if behind > 20:  # far behind (a stall): do not replay it, jump
-            self.get_logger().warning(
-                f"plant simulation {behind} periods behind; skipping ahead", throttle_duration_sec=1.0
-            )
-            self.steps = due - 1
-            behind = 1
-        for _ in range(max(behind, 0)):
-            self._advance(now)
-        if behind > 0:
-            self.publish_state(now)
+    def _on_period(self) -> None:
+        self.stats.tick(time.monotonic())
+        self.tick()
 
 
 def main(args: list[str] | None = None) -> int:

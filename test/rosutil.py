@@ -101,7 +101,7 @@ class Loop:
     """plant_sim (time source, ticked by the test) + controller + reference in one executor."""
 
     def __init__(self, ctx, executor, controller: str, lead: float = 0.0, **plant: object) -> None:
-        overrides = [Parameter("autostart", value=False), Parameter("publish_clock", value=True)]
+        overrides = [Parameter("loop", value="none"), Parameter("publish_clock", value=True)]
         overrides += [Parameter(k, value=v) for k, v in plant.items()]
         self.plant = PlantSimNode(context=ctx, parameter_overrides=overrides)
         self.ctrl = ControllerNode(

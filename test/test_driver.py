@@ -64,7 +64,7 @@ class Rig:
         overrides = [
             Parameter("interface", value="virtual"),
             Parameter("channel", value=self.channel),
-            Parameter("autostart", value=False),
+            Parameter("loop", value="none"),
         ]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.driver = DriverNode(context=ctx, parameter_overrides=overrides)
@@ -193,9 +193,10 @@ def test_missing_feedback_marks_offline_and_zeroes_that_motor(rig: Rig) -> None:
         sent = rig.cycle(fb=(1,))
     assert sent[1] == 1000 and sent[2] == 0
     assert not rig.driver.motors[1].online and rig.driver.motors[0].online
-    rig.command([0.18, 0.18])
-    assert rig.cycle()[2] == 1000  # feedback back: online again
+    rig.cycle()  # feedback from ESC 2 again
     assert rig.driver.motors[1].online
+    rig.command([0.18, 0.18])
+    assert rig.cycle()[2] == 1000  # and current to it again
 
 
 def test_refused_frames_are_counted_by_reason(rig: Rig) -> None:
@@ -259,7 +260,7 @@ def test_gm6020_collision_is_refused() -> None:
             parameter_overrides=[
                 Parameter("interface", value="virtual"),
                 Parameter("channel", value=channel()),
-                Parameter("autostart", value=False),
+                Parameter("loop", value="none"),
                 Parameter("esc_ids", value=[1, 5]),
                 Parameter("gm6020_ids", value=[2]),
             ],
@@ -278,7 +279,7 @@ def test_socketcan_round_trip() -> None:
             parameter_overrides=[
                 Parameter("interface", value="socketcan"),
                 Parameter("channel", value=ch),
-                Parameter("autostart", value=False),
+                Parameter("loop", value="none"),
             ],
         )
         bus.send(feedback(1))
@@ -301,7 +302,7 @@ def test_plant_sim_can_mode_plays_the_escs() -> None:
                 Parameter("mode", value="can"),
                 Parameter("interface", value="virtual"),
                 Parameter("channel", value=ch),
-                Parameter("autostart", value=False),
+                Parameter("loop", value="none"),
                 Parameter("publish_clock", value=True),
             ],
         )
@@ -331,11 +332,11 @@ def test_full_stack_over_can_tracks_cycloidal(controller: str, bound: float) -> 
             parameter_overrides=[
                 Parameter("mode", value="can"),
                 *bus,
-                Parameter("autostart", value=False),
+                Parameter("loop", value="none"),
                 Parameter("publish_clock", value=True),
             ],
         )
-        driver = DriverNode(context=ctx, parameter_overrides=[*bus, Parameter("autostart", value=False)])
+        driver = DriverNode(context=ctx, parameter_overrides=[*bus, Parameter("loop", value="none")])
         driver.now_ns = plant.now_ns
         ctrl = ControllerNode(
             context=ctx,
@@ -390,7 +391,7 @@ def test_driver_yaml_loads() -> None:
                 "-p",
                 f"channel:={channel()}",
                 "-p",
-                "autostart:=false",
+                "loop:=none",
             ],
         )
         g = lambda n: drv.get_parameter(n).value  # noqa: E731
