@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import array
 import math
+import os
 import signal
 import sys
 import threading
@@ -23,6 +24,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+
+from cdam_control.timing import LoopStats
 
 # 1 kHz topics: best effort, depth 10 (depth 1 silently drops samples when the executor is
 # late, which breaks the uniform sampling the LESO and fractional operators assume).
@@ -92,6 +95,34 @@ def dataclass_values(node: Node, prefix: str, cls: type, overrides: dict[str, An
     return out
 
 
+def live_parameters(node: Node, names: Sequence[str]) -> dict[str, Any]:
+    """The values of `names`, kept current after every accepted change: the hot paths read a
+    dict instead of calling get_parameter (µs each) several times per period."""
+    values = {n: node.get_parameter(n).value for n in names}
+
+    def update(params: list[Any]) -> None:
+        for p in params:
+            if p.name in values:
+                values[p.name] = p.value
+
+    node.add_post_set_parameters_callback(update)
+    return values
+
+
+def declare_stats(node: Node) -> None:
+    node.declare_parameter("stats_file", "", describe("write loop statistics (JSON) here on shutdown ('': no)", True))
+    node.declare_parameter(
+        "stats_seconds", 0.0, describe("...over the last this many seconds (0: all)", True, 0.0, 1e6)
+    )
+
+
+def write_stats(node: Node, stats: LoopStats, extra: dict[str, float]) -> None:
+    path = str(node.get_parameter("stats_file").value)
+    if path:
+        seconds = float(node.get_parameter("stats_seconds").value)
+        stats.write(path, extra, last=round(seconds / stats.nominal) if seconds > 0 else None)
+
+
 def diagnostic(node: Node, name: str, level: int, message: str, values: Sequence[tuple[str, str]]) -> DiagnosticArray:
     arr = DiagnosticArray()
     arr.header.stamp = node.get_clock().now().to_msg()
@@ -103,6 +134,19 @@ def diagnostic(node: Node, name: str, level: int, message: str, values: Sequence
 
 def finite(values: Sequence[float]) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+def make_executor() -> Any:
+    """rclpy's EventsExecutor (far less overhead per callback than the default executor, which
+    rebuilds its wait set on every spin); `CDAM_EXECUTOR=single` selects the default one."""
+    if os.environ.get("CDAM_EXECUTOR", "events") == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
 
 
 def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None) -> int:
@@ -119,7 +163,7 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
         rclpy.try_shutdown()
         return 2
     nodes = made if isinstance(made, list) else [made]
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     for node in nodes:
         executor.add_node(node)
 

@@ -39,6 +39,7 @@ from cdam_control.base_node import (
     WARN,
     dataclass_values,
     declare_dataclass,
+    declare_stats,
     describe,
     diagnostic,
     finite,
@@ -46,6 +47,7 @@ from cdam_control.base_node import (
     run,
     set_stamp,
     stamp_ns,
+    write_stats,
 )
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, ParamsError, make_controller
 from cdam_control.controllers.fntsmc import FntsmcParams
@@ -128,6 +130,7 @@ class ControllerNode(Node):
         self.declare_parameter(
             "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
         )
+        declare_stats(self)
         for name, params in (("proposed", d.proposed), ("ladrc", d.ladrc), ("fntsmc", d.fntsmc)):
             declare_dataclass(self, name, params, DOCS[name])
 
@@ -143,6 +146,7 @@ class ControllerNode(Node):
         self._need_reset = True
         self._traj: JointTrajectorySampler | None = None
         self._traj_start = 0
+        self._traj_key: tuple[int, int] = (0, 0)
         self._hold: np.ndarray | None = None
         self._last_ref = np.zeros(2)
         self._last_state: tuple[int, list[float]] | None = None
@@ -164,6 +168,12 @@ class ControllerNode(Node):
             MultiArrayDimension(label=",".join(self.joints), size=2, stride=2),
         ]
 
+        cmd, ref, point, st = JointState(), JointTrajectory(), JointTrajectoryPoint(), Float64MultiArray()
+        cmd.name = list(self.joints)
+        ref.joint_names = list(self.joints)
+        ref.points = [point]
+        st.layout.dim = self._layout
+        self._msgs = (cmd, ref, point, st)
         self.pub_torque = self.create_publisher(JointState, "torque_command", SENSOR_QOS)
         self.pub_ref = self.create_publisher(JointTrajectory, "reference_sample", SENSOR_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, "controller_state", SENSOR_QOS)
@@ -288,6 +298,9 @@ class ControllerNode(Node):
         self._tick(now, self._last_state[1], now)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
+        stamp = stamp_ns(msg.header.stamp)
+        if stamp and self._traj is not None and (stamp, len(msg.points)) == self._traj_key:
+            return  # the same trajectory republished (reference_node does): nothing to replace
         start = self._last_ref if self._traj is not None or self._hold is None else self._hold
         try:
             traj = JointTrajectorySampler.from_points(
@@ -303,7 +316,8 @@ class ControllerNode(Node):
             self._reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
             return
         self._traj = traj
-        self._traj_start = stamp_ns(msg.header.stamp) or self._now()
+        self._traj_start = stamp or self._now()
+        self._traj_key = (stamp, len(msg.points))
 
     def _reject(self, counter: str, text: str) -> None:
         self.counts[counter] += 1
@@ -350,20 +364,14 @@ class ControllerNode(Node):
         self._stats.latency((self._now() - stamp) * 1e-9)  # joint_states stamp -> torque published
 
     def _publish(self, stamp: int, u: np.ndarray, q_r: np.ndarray, dq_r: np.ndarray, ddq_r: np.ndarray) -> None:
-        cmd = JointState()
+        # The messages are built once and reused: publish serialises them at once.
+        cmd, ref, point, st = self._msgs
         set_stamp(cmd.header.stamp, stamp)
-        cmd.name = list(self.joints)
-        cmd.effort = [float(v) for v in u]
+        cmd.effort = u.tolist()
         self.pub_torque.publish(cmd)
-        ref = JointTrajectory()
-        ref.header.stamp = cmd.header.stamp
-        ref.joint_names = list(self.joints)
-        ref.points = [
-            JointTrajectoryPoint(positions=q_r.tolist(), velocities=dq_r.tolist(), accelerations=ddq_r.tolist())
-        ]
+        set_stamp(ref.header.stamp, stamp)
+        point.positions, point.velocities, point.accelerations = q_r.tolist(), dq_r.tolist(), ddq_r.tolist()
         self.pub_ref.publish(ref)
-        st = Float64MultiArray()
-        st.layout.dim = self._layout
         st.data = self._ctrl.signal_values()
         self.pub_state.publish(st)
 
@@ -372,8 +380,10 @@ class ControllerNode(Node):
         self.counts["zero_torque"] += 1
         self._need_reset = True
         if reason != self._fault:
-            log = self.get_logger()
-            (log.error if fault else log.info)(f"zero torque: {reason}", throttle_duration_sec=1.0)
+            if fault:
+                self.get_logger().error(f"zero torque: {reason}", throttle_duration_sec=1.0)
+            else:
+                self.get_logger().info(f"zero torque: {reason}")
         self._fault = reason
         cmd = JointState()
         set_stamp(cmd.header.stamp, stamp)
@@ -392,9 +402,7 @@ class ControllerNode(Node):
     def on_shutdown(self) -> None:
         """Publish zero torque before the node goes; write the loop statistics if asked."""
         self._zero(self._now(), "shutting down", fault=False)
-        path = str(self.get_parameter("stats_file").value)
-        if path:
-            self._stats.write(path, {k: float(v) for k, v in self.counts.items()})
+        write_stats(self, self._stats, {k: float(v) for k, v in self.counts.items()})
 
     def _on_diagnostics(self) -> None:
         level = ERROR if self._fault else (WARN if self._stats.misses else OK)

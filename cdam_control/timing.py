@@ -4,6 +4,7 @@ statistics that the nodes report on /diagnostics and write to a stats file on sh
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from collections import deque
@@ -15,6 +16,7 @@ import numpy as np
 
 # Enough for ~15 min at 1 kHz; older samples fall off (the soak benchmark reads windows).
 MAX_SAMPLES = 1_000_000
+SWITCH_INTERVAL = 2e-4
 
 
 class LoopStats:
@@ -86,8 +88,8 @@ class LoopStats:
                 vals.append((k, f"{s[k]:.3f}"))
         return vals
 
-    def write(self, path: str | Path, extra: dict[str, Any] | None = None) -> None:
-        data = {**self.summary(), **(extra or {})}
+    def write(self, path: str | Path, extra: dict[str, Any] | None = None, last: int | None = None) -> None:
+        data = {**self.summary(last), **(extra or {})}
         Path(path).write_text(json.dumps(data, indent=2) + "\n")
 
 
@@ -103,6 +105,9 @@ class PeriodicLoop:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
+        # A thread waking for its deadline waits for the GIL up to the switch interval (5 ms by
+        # default) while another thread computes: far longer than a period.
+        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL))
         self._thread.start()
 
     def stop(self) -> None:

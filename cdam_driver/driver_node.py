@@ -32,7 +32,19 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from cdam_control.base_node import ERROR, OK, SENSOR_QOS, describe, diagnostic, run, set_stamp, stamp_ns
+from cdam_control.base_node import (
+    ERROR,
+    OK,
+    SENSOR_QOS,
+    declare_stats,
+    describe,
+    diagnostic,
+    live_parameters,
+    run,
+    set_stamp,
+    stamp_ns,
+    write_stats,
+)
 from cdam_control.timing import LoopStats, PeriodicLoop
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import C610Error, MultiTurn, check_config, decode_feedback, encode_currents
@@ -75,7 +87,7 @@ class DriverNode(Node):
             describe("thread (absolute deadlines) | timer (an executor timer) | none (call cycle())", True),
         )
         p("send_on_command", True, describe("send a frame as soon as a valid command arrives (lower latency)", True))
-        p("stats_file", "", describe("write loop statistics (JSON) here on shutdown ('': no)", True))
+        declare_stats(self)
         g = self.get_parameter
         self.joints = [str(j) for j in g("joints").value]
         esc_ids = [int(v) for v in g("esc_ids").value]
@@ -100,10 +112,14 @@ class DriverNode(Node):
         self._lock = threading.Lock()
         self._torque = [0.0] * len(self.motors)
         self._cmd_received: int | None = None
+        self._cmd_stamp = 0
         self._cmd_problem = "no command yet"
         self.counts: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()
         self.last_currents: dict[int, float] = {}
+        self.live = live_parameters(self, ["command_timeout", "enabled", "current_limit", "feedback_timeout"])
+        self._motor_msg = JointState()
+        self._motor_msg.name = self.joints
         self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
@@ -149,25 +165,36 @@ class DriverNode(Node):
             else:
                 self._torque = tau
                 self._cmd_received = now
+                self._cmd_stamp = stamp_ns(msg.header.stamp)
                 self._cmd_problem = ""
                 self.counts["commands"] += 1
         if problem:
             self.get_logger().error(f"torque_command refused, zero current: {problem}", throttle_duration_sec=1.0)
         if self._send_on_command:
             with self._send_lock:
-                self.send(self.currents(now))
+                self._send_latest(now)
                 self._sent_since_cycle = True
-            if not problem and stamp_ns(msg.header.stamp):
-                self.stats.latency((self.now_ns() - stamp_ns(msg.header.stamp)) * 1e-9)
+
+    def _send_latest(self, now: int) -> None:
+        """Send the current frame; the first time a command goes out, record its latency from the
+        stamp of the joint state it was computed from to the frame on the bus."""
+        self.send(self.currents(now))
+        stamp = self._cmd_stamp
+        if stamp:
+            self.stats.latency((now - stamp) * 1e-9)
+            self._cmd_stamp = 0
 
     def _timeout(self) -> float:
-        return float(self.get_parameter("command_timeout").value)
+        return float(self.live["command_timeout"])
 
     def currents(self, now: int) -> dict[int, float]:
         """The current to send to each ESC now [A], with every zeroing rule applied."""
-        enabled = bool(self.get_parameter("enabled").value)
-        limit = float(self.get_parameter("current_limit").value)
-        fb_timeout = float(self.get_parameter("feedback_timeout").value)
+        live = self.live
+        enabled, limit, fb_timeout = (
+            bool(live["enabled"]),
+            float(live["current_limit"]),
+            float(live["feedback_timeout"]),
+        )
         with self._lock:
             fresh = self._cmd_received is not None and (now - self._cmd_received) * 1e-9 <= self._timeout()
             if not fresh and not self._cmd_problem:
@@ -238,11 +265,10 @@ class DriverNode(Node):
         self.stats.tick(time.monotonic())
         with self._send_lock:
             if not self._sent_since_cycle:
-                self.send(self.currents(now))
+                self._send_latest(now)
             self._sent_since_cycle = False
-        msg = JointState()
+        msg = self._motor_msg  # reused: publish serialises it at once
         set_stamp(msg.header.stamp, now)
-        msg.name = self.joints
         msg.position = [m.position for m in self.motors]
         msg.velocity = [m.velocity for m in self.motors]
         msg.effort = [m.effort for m in self.motors]
@@ -257,9 +283,7 @@ class DriverNode(Node):
             for _ in range(3):
                 self.send(dict.fromkeys(self._by_esc, 0.0))
         self.bus.shutdown()
-        path = str(self.get_parameter("stats_file").value)
-        if path:
-            self.stats.write(path, {k: float(v) for k, v in self.counts.items()})
+        write_stats(self, self.stats, {k: float(v) for k, v in self.counts.items()})
 
     # --- services and diagnostics -----------------------------------------------------------
     def _on_home(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

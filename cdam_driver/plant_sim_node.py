@@ -31,7 +31,17 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from cdam_control.base_node import SENSOR_QOS, describe, finite, run, set_stamp, stamp_ns
+from cdam_control.base_node import (
+    SENSOR_QOS,
+    declare_stats,
+    describe,
+    finite,
+    live_parameters,
+    run,
+    set_stamp,
+    stamp_ns,
+    write_stats,
+)
 from cdam_control.model import Plant, PlantParams
 from cdam_control.scenarios import CURRENT_LIMIT, ENCODER_RESOLUTION, POSE
 from cdam_control.timing import LoopStats, PeriodicLoop
@@ -64,7 +74,7 @@ class PlantSimNode(Node):
         p("command_timeout", 0.05, describe("older torque commands count as zero [s]", False, 1e-4, 10.0))
         p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
         p("loop", "thread", describe("thread (absolute deadlines) | timer (executor) | none (call tick())", True))
-        p("stats_file", "", describe("write loop statistics (JSON) here on shutdown ('': no)", True))
+        declare_stats(self)
         p("seed", 0, describe("noise seed", True))
         p("interface", "virtual", describe("can mode: socketcan | virtual", True))
         p("channel", "cdam_sim", describe("can mode: CAN channel", True))
@@ -90,6 +100,12 @@ class PlantSimNode(Node):
         self.steps = 0
         self._clock_master = bool(g("publish_clock").value)
         self._sim_ns = 0
+        self.live = live_parameters(
+            self,
+            ["command_timeout", "encoder_resolution", "disturbance_amplitude", "disturbance_frequency", "noise_std"],
+        )
+        self._js = JointState()
+        self._js.name = self.joints
         self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self._clock_master else None
         self.bus: Any = None
@@ -177,25 +193,22 @@ class PlantSimNode(Node):
         if self.bus is not None:
             self.bus.shutdown()
             self.bus = None
-        path = str(self.get_parameter("stats_file").value)
-        if path:
-            self.stats.write(path, {"steps": float(self.steps)})
+        write_stats(self, self.stats, {"steps": float(self.steps)})
 
     def now_ns(self) -> int:
         return self._sim_ns if self._clock_master else self.get_clock().now().nanoseconds
 
     def _torque(self, now: int) -> list[float]:
-        if self._u_stamp is None or (now - self._u_stamp) * 1e-9 > float(self.get_parameter("command_timeout").value):
+        if self._u_stamp is None or (now - self._u_stamp) * 1e-9 > self.live["command_timeout"]:
             return [0.0, 0.0]
         return self._u
 
     def _advance(self, now: int) -> None:
-        g = self.get_parameter
-        t = self.steps * self.h
-        tau = float(g("disturbance_amplitude").value) * math.sin(
-            2 * math.pi * float(g("disturbance_frequency").value) * t
+        live = self.live
+        tau = live["disturbance_amplitude"] * math.sin(
+            2 * math.pi * live["disturbance_frequency"] * self.steps * self.h
         )
-        noise = float(g("noise_std").value)
+        noise = live["noise_std"]
         e = [tau, tau]
         if noise > 0:
             e = [tau + noise * float(self._rng.standard_normal()), tau + noise * float(self._rng.standard_normal())]
@@ -206,7 +219,7 @@ class PlantSimNode(Node):
             self._send_feedback()
 
     def measured(self) -> list[float]:
-        res = float(self.get_parameter("encoder_resolution").value)
+        res = self.live["encoder_resolution"]
         x = self.plant.x
         return [round(x[0] / res) * res, round(x[1] / res) * res] if res > 0 else [x[0], x[1]]
 
@@ -219,14 +232,15 @@ class PlantSimNode(Node):
             set_stamp(clk.clock, self._sim_ns)
             assert self.pub_clock is not None
             self.pub_clock.publish(clk)
+            self.publish_state(self._sim_ns)
         else:
-            self._advance(self.now_ns())
-        self.publish_state(self.now_ns())
+            now = self.now_ns()
+            self._advance(now)
+            self.publish_state(now)
 
     def publish_state(self, stamp: int) -> None:
-        msg = JointState()
+        msg = self._js  # reused: publish serialises it at once
         set_stamp(msg.header.stamp, stamp)
-        msg.name = self.joints
         msg.position = self.measured()
         self.pub_js.publish(msg)
 

@@ -48,7 +48,7 @@ def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, out
-    assert "shut down" in out and "Traceback" not in out
+    assert "shut down" in out and "Traceback" not in out and "shutdown:" not in out
     if name == "controller_node":
         assert "zero torque: shutting down" in out
 

@@ -1,0 +1,178 @@
+"""Benchmark: the closed loop over DDS and the virtual CAN bus, as a user runs it — `sim_rig`,
+`controller_node` and `reference_node` as three processes — in this package's design and in the
+naive rclpy pattern, one after the other in the same run. Prints figures; asserts nothing.
+
+    .venv/bin/python bench/bench_loop.py [--seconds 30] [--warmup 5] [--controller proposed]
+
+design: plant_sim and driver on loop threads with absolute deadlines, command frames sent as
+        soon as a torque command arrives, controller ticking on each joint_states message;
+naive:  every loop an executor timer (`create_timer(0.001)` under spin), the driver sending only
+        from its timer, the controller ticking on its own timer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = {
+    "design": {
+        "plant_loop": "thread",
+        "driver_loop": "thread",
+        "send_on_command": True,
+        "trigger": "joint_states",
+        "executor": "events",
+    },
+    "naive": {
+        "plant_loop": "timer",
+        "driver_loop": "timer",
+        "send_on_command": False,
+        "trigger": "timer",
+        "executor": "single",
+    },
+}
+if os.environ.get("BENCH_CONFIGS"):  # e.g. '{"x": {...}}' to try other combinations
+    CONFIGS = json.loads(os.environ["BENCH_CONFIGS"])
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: str, domain: int, tmp: Path) -> dict:
+    env = {
+        **os.environ,
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_DOMAIN_ID": str(domain),
+        "CDAM_EXECUTOR": cfg["executor"],
+    }
+    stats = {k: tmp / f"{name}-{k}.json" for k in ("plant", "driver", "controller")}
+    rig_params = tmp / f"{name}-rig.yaml"
+    rig_params.write_text(
+        f"plant_sim:\n  ros__parameters:\n    loop: {cfg['plant_loop']}\n    stats_file: {stats['plant']}\n"
+        f"    stats_seconds: {seconds}\n"
+        f"driver:\n  ros__parameters:\n    loop: {cfg['driver_loop']}\n"
+        f"    send_on_command: {str(cfg['send_on_command']).lower()}\n"
+        f"    stats_file: {stats['driver']}\n    stats_seconds: {seconds}\n"
+    )
+    py = sys.executable
+    cmds = {
+        "sim_rig": [py, "-m", "cdam_driver.sim_rig", "--ros-args", "--params-file", str(rig_params)],
+        "controller_node": [
+            py,
+            "-m",
+            "cdam_control.controller_node",
+            "--ros-args",
+            "--params-file",
+            str(ROOT / "config" / "controller_retuned.yaml"),
+            "-p",
+            f"controller:={controller}",
+            "-p",
+            f"trigger:={cfg['trigger']}",
+            "-p",
+            f"stats_file:={stats['controller']}",
+            "-p",
+            f"stats_seconds:={seconds}",
+        ],
+        "reference_node": [
+            py,
+            "-m",
+            "cdam_control.reference_node",
+            "--ros-args",
+            "-p",
+            f"repetitions:={int((warmup + seconds) / 2) + 5}",
+        ],
+    }
+    procs = {
+        k: subprocess.Popen(c, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        for k, c in cmds.items()
+    }
+    try:
+        time.sleep(warmup)
+        for k, p in procs.items():
+            if p.poll() is not None:
+                raise RuntimeError(f"{k} exited early: {p.stderr.read() if p.stderr else ''}")
+        cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
+        t0 = time.monotonic()
+        time.sleep(seconds)
+        wall = time.monotonic() - t0
+        cpu = {k: 100.0 * (cpu_seconds(p.pid) - cpu0[k]) / wall for k, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for k, p in procs.items():
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                print(f"{k} did not stop on SIGINT within 20 s: killed", file=sys.stderr)
+            if p.returncode not in (0, None):
+                err = p.stderr.read() if p.stderr else ""
+                print(f"{k} exited with {p.returncode}: {err[-500:]}", file=sys.stderr)
+    out = {"cpu_percent": cpu}
+    if os.environ.get("BENCH_DEBUG"):
+        for k, path in stats.items():
+            print(k, path.read_text() if path.exists() else "missing", file=sys.stderr)
+        for k, p in procs.items():
+            print(k, (p.stderr.read() if p.stderr else "")[-1500:], file=sys.stderr)
+    for k, path in stats.items():
+        out[k] = json.loads(path.read_text()) if path.exists() else {}
+    return out
+
+
+def fmt(v: float | None, spec: str = ".2f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--warmup", type=float, default=5.0)
+    ap.add_argument("--controller", default="proposed")
+    args = ap.parse_args()
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (name, cfg) in enumerate(CONFIGS.items()):
+            print(
+                f"running {name} for {args.seconds:g} s (+{args.warmup:g} s warm-up) ...", file=sys.stderr, flush=True
+            )
+            results[name] = run_config(name, cfg, args.seconds, args.warmup, args.controller, 150 + i, Path(tmp))
+    rows = [
+        ("controller ticks/s", "controller", "rate_hz", ".1f"),
+        ("controller period p50 [ms]", "controller", "period_p50_ms", ".3f"),
+        ("controller period p99 [ms]", "controller", "period_p99_ms", ".3f"),
+        ("controller period max [ms]", "controller", "period_max_ms", ".2f"),
+        ("deadline misses (>2 ms) /10k", "controller", "misses_per_10k", ".1f"),
+        ("joint_states stamp -> torque published p50 [ms]", "controller", "latency_p50_ms", ".3f"),
+        ("joint_states stamp -> torque published p99 [ms]", "controller", "latency_p99_ms", ".3f"),
+        ("joint_states stamp -> CAN frame p50 [ms]", "driver", "latency_p50_ms", ".3f"),
+        ("joint_states stamp -> CAN frame p99 [ms]", "driver", "latency_p99_ms", ".3f"),
+        ("plant_sim periods/s", "plant", "rate_hz", ".1f"),
+        ("plant_sim period p99 [ms]", "plant", "period_p99_ms", ".3f"),
+        ("driver cycles/s", "driver", "rate_hz", ".1f"),
+    ]
+    names = list(CONFIGS)
+    print(f"closed loop, {args.controller}, {args.seconds:g} s measured, {os.cpu_count()} cores")
+    print(f"{'figure':<50}" + "".join(f"{n:>12}" for n in names))
+    for label, who, key, spec in rows:
+        print(f"{label:<50}" + "".join(f"{fmt(results[n][who].get(key), spec):>12}" for n in names))
+    for proc in ("sim_rig", "controller_node", "reference_node"):
+        print(f"{'CPU % ' + proc:<50}" + "".join(f"{results[n]['cpu_percent'][proc]:12.1f}" for n in names))
+    if "design" in results and "naive" in results:
+        d, v = results["design"]["controller"].get("rate_hz"), results["naive"]["controller"].get("rate_hz")
+        if d and v:
+            print(f"\ntick rate design/naive: {d / v:.3f}")
+
+
+if __name__ == "__main__":
+    main()
