@@ -4,10 +4,11 @@ naive rclpy pattern, one after the other in the same run. Prints figures; assert
 
     .venv/bin/python bench/bench_loop.py [--seconds 30] [--warmup 5] [--controller proposed]
 
-design: plant_sim and driver on loop threads with absolute deadlines, command frames sent as
-        soon as a torque command arrives, controller ticking on each joint_states message;
-naive:  every loop an executor timer (`create_timer(0.001)` under spin), the driver sending only
-        from its timer, the controller ticking on its own timer.
+design: rclpy's EventsExecutor in every process; plant_sim on a loop thread with absolute
+        deadlines; the driver sending each command frame as the command arrives (its 1 kHz timer
+        only fills gaps and zeroes); the controller ticking on each joint_states message;
+naive:  the default SingleThreadedExecutor and `create_timer(0.001)` for every loop; the driver
+        sending only from its timer; the controller ticking on its own timer.
 """
 
 from __future__ import annotations

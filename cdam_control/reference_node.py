@@ -1,9 +1,11 @@
 """`reference_node`: publishes the scenario references (sine, cycloidal back and forth, step) as
 one trajectory_msgs/JointTrajectory with positions, velocities and accelerations.
 
-The trajectory is stamped with its absolute start time and republished every
-`republish_period` seconds unchanged, so a controller started later still gets it and one that
-has it already keeps following it where it is. The first point comes `lead_time` seconds after
+The trajectory is stamped with its absolute start time and published again, unchanged, whenever
+a new subscriber appears (and every `republish_period` seconds if that is set), so a controller
+started later still gets it and one that has it already keeps following it where it is. (A long
+trajectory is costly to deserialise in Python: republishing it every second would stall a 1 kHz
+controller for tens of milliseconds each time.) The first point comes `lead_time` seconds after
 the start, so the controller moves there from wherever it holds.
 """
 
@@ -49,7 +51,11 @@ class ReferenceNode(Node):
         p("repetitions", 10, describe("moves (cycloidal) or cycles (sine) to publish", True))
         p("spacing", 0.01, describe("time between trajectory points [s]", True, 1e-4, 10.0))
         p("lead_time", 1.0, describe("time from the start to the first point [s]", True, 0.0, 60.0))
-        p("republish_period", 1.0, describe("republish the same trajectory every ... s (0: once)", True, 0.0, 3600.0))
+        p(
+            "republish_period",
+            0.0,
+            describe("also republish every ... s (0: only for new subscribers)", True, 0.0, 3600.0),
+        )
         g = self.get_parameter
         joints = list(g("joints").value)
         start = tuple(float(v) for v in g("start").value)
@@ -78,11 +84,29 @@ class ReferenceNode(Node):
         self.msg = msg
         self.pub = self.create_publisher(JointTrajectory, "reference_trajectory", TRAJECTORY_PUB_QOS)
         self._stamp: int | None = None
-        self._republish = float(g("republish_period").value) > 0
+        self._republish = float(g("republish_period").value)
+        self._subscribers = 0
+        self._again: float | None = None
+        self._last_publish = 0.0
         self.publish()
-        # Republish, or retry until the clock runs (under simulated time it starts at 0).
-        self.create_timer(float(g("republish_period").value) or 0.1, self.publish)
+        # Watch for new subscribers (and retry until the clock runs: under simulated time it starts at 0).
+        self.create_timer(0.1, self._on_watch)
         self.get_logger().info(f"{g('reference').value}: {len(t)} points over {reps * period + lead:g} s")
+
+    def _on_watch(self) -> None:
+        n = self.pub.get_subscription_count()
+        now = self.get_clock().now().nanoseconds * 1e-9
+        due = self._republish > 0 and now - self._last_publish >= self._republish
+        if n > self._subscribers:
+            # Once now and once 0.5 s later: the publisher can see a new subscription before the
+            # subscriber has matched it, and a volatile subscriber gets nothing sent before that.
+            self._again = now + 0.5
+        again = self._again is not None and now >= self._again
+        if self._stamp is None or n > self._subscribers or due or again:
+            self.publish()
+            if again:
+                self._again = None
+        self._subscribers = n
 
     def publish(self) -> None:
         if self._stamp is None:
@@ -90,10 +114,9 @@ class ReferenceNode(Node):
             if now == 0:
                 return
             self._stamp = now
-        elif not self._republish:
-            return
         set_stamp(self.msg.header.stamp, self._stamp)
         self.pub.publish(self.msg)
+        self._last_publish = self.get_clock().now().nanoseconds * 1e-9
 
 
 def main(args: list[str] | None = None) -> int:

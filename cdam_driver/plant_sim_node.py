@@ -234,9 +234,8 @@ class PlantSimNode(Node):
             self.pub_clock.publish(clk)
             self.publish_state(self._sim_ns)
         else:
-            now = self.now_ns()
-            self._advance(now)
-            self.publish_state(now)
+            self._advance(self.now_ns())
+            self.publish_state(self.now_ns())  # the encoders are read now, after the period
 
     def publish_state(self, stamp: int) -> None:
         msg = self._js  # reused: publish serialises it at once

@@ -25,7 +25,11 @@ CHANNEL = "cdam_sim_rig"
 def build() -> list:
     bus = [Parameter("interface", value="virtual"), Parameter("channel", value=CHANNEL)]
     plant = PlantSimNode(parameter_overrides=[Parameter("mode", value="can"), *bus])
-    driver = DriverNode(parameter_overrides=bus)
+    # The plant runs on its own thread with absolute deadlines (it is the clock of the simulated
+    # rig); the driver here on an executor timer, sending each command frame as it arrives: two
+    # 1 kHz Python threads in one process fight for the GIL and double the latency
+    # (bench/bench_loop.py). On the rig, driver_node keeps its own thread.
+    driver = DriverNode(parameter_overrides=[*bus, Parameter("loop", value="timer")])
     return [plant, driver]
 
 
