@@ -17,6 +17,7 @@ the new one warm-started from the old one's estimates.
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 from dataclasses import dataclass
@@ -131,6 +132,9 @@ class ControllerNode(Node):
             "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
         )
         declare_stats(self)
+        lim = math.radians(150.0)
+        self.declare_parameter("joint_lower", [-lim, -lim], describe("lowest reference position per joint [rad]"))
+        self.declare_parameter("joint_upper", [lim, lim], describe("highest reference position per joint [rad]"))
         for name, params in (("proposed", d.proposed), ("ladrc", d.ladrc), ("fntsmc", d.fntsmc)):
             declare_dataclass(self, name, params, DOCS[name])
 
@@ -213,6 +217,14 @@ class ControllerNode(Node):
             )
             for name in CONTROLLERS:
                 cfg.params_for(name).check(cfg.h)
+            lo, hi = top("joint_lower"), top("joint_upper")
+            if not (
+                len(lo) == len(hi) == 2
+                and all(math.isfinite(a) and math.isfinite(b) and a < b for a, b in zip(lo, hi, strict=True))
+            ):
+                raise ParamsError(
+                    f"joint_lower/joint_upper: two finite values each, lower < upper, got {list(lo)}, {list(hi)}"
+                )
         for w in caught:
             self.get_logger().warning(str(w.message))
         return cfg
@@ -311,6 +323,7 @@ class ControllerNode(Node):
                 [list(p.velocities) for p in msg.points],
                 [list(p.accelerations) for p in msg.points],
                 start,
+                (self.get_parameter("joint_lower").value, self.get_parameter("joint_upper").value),
             )
         except TrajectoryError as exc:
             self._reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
@@ -352,7 +365,7 @@ class ControllerNode(Node):
             u = (1.0 - lam) * u_old + lam * u
             if sw.ticks_done >= sw.ticks_total:
                 self._switch = None
-        if not np.all(np.isfinite(u)):
+        if self._ctrl.faulted or (sw is not None and sw.old.faulted) or not np.all(np.isfinite(u)):
             self.counts["non_finite_output"] += 1
             self._need_reset = True
             self._zero(stamp, f"{self.cfg.controller} produced a non-finite torque; restarting it")

@@ -145,8 +145,10 @@ class JointTrajectorySampler:
         velocities: list[list[float]],
         accelerations: list[list[float]],
         start: ArrayLike,
+        limits: tuple[ArrayLike, ArrayLike] | None = None,
     ) -> JointTrajectorySampler:
-        """Validate and reorder a trajectory to `joints`; raise TrajectoryError with the reason."""
+        """Validate and reorder a trajectory to `joints`; raise TrajectoryError with the reason.
+        `limits` = (lower, upper) joint positions [rad]: a point outside is refused."""
         if len(set(joint_names)) != len(joint_names):
             raise TrajectoryError(f"duplicate joint names {joint_names}")
         unknown = [j for j in joint_names if j not in joints]
@@ -184,6 +186,15 @@ class JointTrajectorySampler:
         if acc is not None and vel is None:
             raise TrajectoryError("accelerations given without velocities")
         assert pos is not None
+        if limits is not None:
+            lo, hi = np.asarray(limits[0], dtype=float), np.asarray(limits[1], dtype=float)
+            bad = np.nonzero((pos < lo) | (pos > hi))
+            if bad[0].size:
+                k, j = int(bad[0][0]), int(bad[1][0])
+                raise TrajectoryError(
+                    f"point {k}: {joints[j]} = {pos[k, j]:.4g} rad is outside the joint limits "
+                    f"[{lo[j]:.4g}, {hi[j]:.4g}]"
+                )
         if t[0] > 0:  # reach the first point from the start position, at rest
             z = np.zeros((1, len(joints)))
             t = np.concatenate([[0.0], t])

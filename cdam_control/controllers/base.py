@@ -87,6 +87,7 @@ class Controller(ABC):
         self._sig: list[float] = [NAN] * (2 * len(SIGNALS))
         self.u = [0.0, 0.0]
         self.saturated = [False, False]
+        self.faulted = False
 
     @property
     def signals(self) -> FloatArray:
@@ -110,7 +111,12 @@ class Controller(ABC):
     def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray: ...
 
     def _saturate(self, u0: float, u1: float) -> list[float]:
+        """Clip to the limits; a NaN (overflowing gains, say) becomes zero and sets `faulted`."""
         l0, l1 = self._lim
+        self.faulted = u0 != u0 or u1 != u1
+        if self.faulted:
+            u0 = 0.0 if u0 != u0 else u0
+            u1 = 0.0 if u1 != u1 else u1
         self.saturated = [abs(u0) > l0, abs(u1) > l1]
         self.u = [min(max(u0, -l0), l0), min(max(u1, -l1), l1)]
         return self.u
