@@ -20,6 +20,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -158,7 +159,7 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
     stop = threading.Event()
     try:
         made = factory()
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, ParameterException) as exc:  # bad params file or parameter
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2

@@ -7,16 +7,38 @@ import json
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-# Enough for ~15 min at 1 kHz; older samples fall off (the soak benchmark reads windows).
-MAX_SAMPLES = 1_000_000
+# The last 2 minutes at 1 kHz, in fixed numpy rings (8 bytes a sample, ~1 MB each): the memory a
+# node uses must not grow with run time.
+MAX_SAMPLES = 120_000
 SWITCH_INTERVAL = 2e-4
+
+
+class Ring:
+    """The last `n` floats, in a preallocated array."""
+
+    def __init__(self, n: int) -> None:
+        self._a = np.empty(n)
+        self._i = 0
+        self._full = False
+
+    def append(self, v: float) -> None:
+        self._a[self._i] = v
+        self._i += 1
+        if self._i == self._a.size:
+            self._i = 0
+            self._full = True
+
+    def values(self) -> np.ndarray:
+        """Oldest first."""
+        if not self._full:
+            return self._a[: self._i].copy()
+        return np.concatenate([self._a[self._i :], self._a[: self._i]])
 
 
 class LoopStats:
@@ -24,13 +46,12 @@ class LoopStats:
 
     def __init__(self, nominal: float) -> None:
         self.nominal = nominal
-        self.periods: deque[float] = deque(maxlen=MAX_SAMPLES)
-        self.latencies: deque[float] = deque(maxlen=MAX_SAMPLES)
+        self.periods = Ring(MAX_SAMPLES)
+        self.latencies = Ring(MAX_SAMPLES)
         self.ticks = 0
         self.misses = 0
         self._first: float | None = None
         self._last: float | None = None
-        self._window_start = 0  # index into the counters for the diagnostics window
         self._window_ticks = 0
         self._window_misses = 0
 
@@ -50,8 +71,8 @@ class LoopStats:
 
     def summary(self, last: int | None = None) -> dict[str, float]:
         """Figures over all samples kept (or the `last` ones)."""
-        p = np.fromiter(self.periods, dtype=float)
-        lat = np.fromiter(self.latencies, dtype=float)
+        p = self.periods.values()
+        lat = self.latencies.values()
         if last is not None:
             p, lat = p[-last:], lat[-last:]
         out: dict[str, float] = {"ticks": float(self.ticks)}

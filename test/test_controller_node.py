@@ -234,3 +234,75 @@ def test_malformed_trajectory_is_refused_and_the_current_one_kept() -> None:
             probe.publish(JointTrajectory, "reference_trajectory", m, TRAJECTORY_PUB_QOS)
             assert spin_until(executor, lambda i=i: ctrl.counts["rejected_trajectories"] == i, 500)
             assert ctrl._traj is kept
+
+
+def test_stamps_backwards_bursts_gaps_and_joint_limits() -> None:
+    with ros_session() as (ctx, executor):
+        ctrl = ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=sim_time())
+        executor.add_node(ctrl)
+        probe = Probe(ctx, executor)
+        torque = probe.record(JointState, "torque_command")
+        assert wait_for_subscribers(executor, probe.node, "joint_states")
+        assert wait_for_subscribers(executor, ctrl, "torque_command")
+        t = 1000 * MS
+        probe.clock(t)
+        spin_until(executor, lambda: False, 20)
+
+        def send(stamp: int) -> None:
+            probe.publish(JointState, "joint_states", joint_state(stamp, [-0.6, 0.6]))
+
+        for _ in range(5):
+            t += MS
+            probe.clock(t)
+            send(t)
+            assert spin_until(executor, lambda t=t: any(stamp_ns(m.header.stamp) == t for m in torque), 300)
+        ticks = ctrl.counts["ticks"]
+        send(t - 3 * MS)  # backwards: dropped, counted, no tick
+        send(t)  # duplicate stamp: dropped too
+        assert spin_until(executor, lambda: ctrl.counts["rejected_joint_states"] == 2, 300)
+        assert ctrl.counts["ticks"] == ticks
+        for k in range(1, 6):  # a burst of five at once: each is a tick
+            send(t + k * MS)
+        assert spin_until(executor, lambda: ctrl.counts["ticks"] == ticks + 5, 300)
+        # A 100 ms gap: the watchdog zeroes, the next state restarts the controller.
+        t += 100 * MS
+        for k in range(10):
+            probe.clock(t - 90 * MS + k * 10 * MS)
+            spin_until(executor, lambda: False, 5)
+        assert ctrl._need_reset and "no valid joint_states" in ctrl._fault
+        probe.clock(t)
+        send(t)
+        assert spin_until(executor, lambda: ctrl.counts["ticks"] == ticks + 6, 300)
+        assert ctrl._fault == ""
+        # A reference beyond the joint limits (±150° by default) is refused.
+        m = JointTrajectory()
+        m.joint_names = ["joint1", "joint2"]
+        m.points = [JointTrajectoryPoint(positions=[0.0, 3.0])]
+        m.points[0].time_from_start.sec = 1
+        probe.publish(JointTrajectory, "reference_trajectory", m, TRAJECTORY_PUB_QOS)
+        assert spin_until(executor, lambda: ctrl.counts["rejected_trajectories"] == 1, 300)
+        assert ctrl._traj is None
+        bad = ctrl.set_parameters([Parameter("joint_upper", value=[-3.0, 2.6])])[0]
+        assert not bad.successful and "joint_lower/joint_upper" in bad.reason
+
+
+def test_wrongly_typed_params_file_exits_2(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    from test.rosutil import next_domain
+
+    text = (CONFIG / "controller.yaml").read_text().replace("a1: [1.5, 1.3]", "a1: fast")
+    f = tmp_path / "typed.yaml"
+    f.write_text(text)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(next_domain())}
+    proc = subprocess.run(
+        [sys.executable, "-m", "cdam_control.controller_node", "--ros-args", "--params-file", str(f)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "proposed.a1" in proc.stderr and "Traceback" not in proc.stderr
