@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from cdam_control.timing import LoopStats
+from cdam_control.timing import LoopStats, PeriodicLoop
 
 # 1 kHz topics: best effort, depth 10 (depth 1 silently drops samples when the executor is
 # late, which breaks the uniform sampling the LESO and fractional operators assume).
@@ -108,6 +108,23 @@ def live_parameters(node: Node, names: Sequence[str]) -> dict[str, Any]:
 
     node.add_post_set_parameters_callback(update)
     return values
+
+
+LOOP_KINDS = ("thread", "timer", "none")
+
+
+def start_loop(node: Node, kind: str, period: float, fn: Callable[[], None], name: str) -> PeriodicLoop | None:
+    """Run `fn` every `period`: on a thread with absolute deadlines, on an executor timer, or not
+    at all (the caller drives it, as the tests do)."""
+    if kind not in LOOP_KINDS:
+        raise ValueError(f"loop: '{kind}' is not one of {', '.join(LOOP_KINDS)}")
+    if kind == "thread":
+        loop = PeriodicLoop(period, fn, name)
+        loop.start()
+        return loop
+    if kind == "timer":
+        node.create_timer(period, fn)
+    return None
 
 
 def declare_stats(node: Node) -> None:

@@ -43,9 +43,10 @@ from cdam_control.base_node import (
     run,
     set_stamp,
     stamp_ns,
+    start_loop,
     write_stats,
 )
-from cdam_control.timing import LoopStats, PeriodicLoop
+from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import C610Error, MultiTurn, check_config, decode_feedback, encode_currents
 
@@ -129,15 +130,7 @@ class DriverNode(Node):
         self._sent_since_cycle = False
         self._send_on_command = bool(g("send_on_command").value)
         self.stats = LoopStats(self.period)
-        loop = str(g("loop").value)
-        if loop not in ("thread", "timer", "none"):
-            raise ValueError(f"loop: '{loop}' is not one of thread, timer, none")
-        self._loop: PeriodicLoop | None = None
-        if loop == "thread":
-            self._loop = PeriodicLoop(self.period, self.cycle, "c610-loop")
-            self._loop.start()
-        elif loop == "timer":
-            self.create_timer(self.period, self.cycle)
+        self._loop = start_loop(self, str(g("loop").value), self.period, self.cycle, "c610-loop")
         self.get_logger().info(
             f"{g('interface').value}:{g('channel').value}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
         )

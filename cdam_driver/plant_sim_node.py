@@ -40,11 +40,12 @@ from cdam_control.base_node import (
     run,
     set_stamp,
     stamp_ns,
+    start_loop,
     write_stats,
 )
 from cdam_control.model import Plant, PlantParams
 from cdam_control.scenarios import CURRENT_LIMIT, ENCODER_RESOLUTION, POSE
-from cdam_control.timing import LoopStats, PeriodicLoop
+from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
     COUNTS_PER_TURN,
@@ -114,15 +115,7 @@ class PlantSimNode(Node):
         else:
             self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.stats = LoopStats(self.h)
-        loop = str(g("loop").value)
-        if loop not in ("thread", "timer", "none"):
-            raise ValueError(f"loop: '{loop}' is not one of thread, timer, none")
-        self._loop: PeriodicLoop | None = None
-        if loop == "thread":
-            self._loop = PeriodicLoop(self.h, self._on_period, "plant-loop")
-            self._loop.start()
-        elif loop == "timer":
-            self.create_timer(self.h, self._on_period)
+        self._loop = start_loop(self, str(g("loop").value), self.h, self._on_period, "plant-loop")
 
     def _on_torque(self, msg: JointState) -> None:
         names = list(msg.name)
