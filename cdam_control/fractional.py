@@ -81,8 +81,11 @@ def exponential_nodes(gamma_min: float, t_min: float, memory: FractionalMemory) 
     """Log-spaced rates sⱼ such that Σ cⱼ e^(−sⱼτ) represents τ^(−γ) for τ ∈ [t_min, horizon],
     every γ ≥ gamma_min."""
     s_max = 40.0 / t_min  # e^(−40) and beyond: nothing left inside the tail
-    s_min = (memory.tol * gamma_min * math.gamma(gamma_min)) ** (1.0 / gamma_min) / memory.horizon
-    u = np.arange(math.log(s_min), math.log(s_max) + memory.node_spacing, memory.node_spacing)
+    # s_min = (tol·γΓ(γ))^(1/γ) / horizon, in logs (it underflows for small γ), and no lower than
+    # e^(−700): a tail then stays accurate for lags up to e^700 s whatever γ.
+    log_s_min = (math.log(memory.tol) + math.log(gamma_min * math.gamma(gamma_min))) / gamma_min
+    log_s_min = max(log_s_min - math.log(memory.horizon), -700.0)
+    u = np.arange(log_s_min, math.log(s_max) + memory.node_spacing, memory.node_spacing)
     return np.exp(u)
 
 

@@ -4,6 +4,7 @@ documented error types, and whatever is accepted is safe to use."""
 from __future__ import annotations
 
 import math
+import os
 import warnings
 
 import numpy as np
@@ -21,7 +22,7 @@ anyfloat = st.floats(allow_nan=True, allow_infinity=True, width=64)
 names = st.lists(st.sampled_from(["joint1", "joint2", "elbow", ""]), min_size=0, max_size=3)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", "300")), deadline=None)
 @given(
     names,
     st.lists(st.floats(-1e3, 1e3) | anyfloat, max_size=6),
@@ -50,7 +51,7 @@ def test_sampler_refuses_or_samples_finite(joint_names, times, pos, vel, acc, ts
 pair = st.tuples(anyfloat, anyfloat) | st.tuples(st.floats(0.001, 10.0), st.floats(0.001, 10.0))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", "300")), deadline=None)
 @given(st.sampled_from(["proposed", "ladrc", "fntsmc"]), st.data())
 def test_parameter_validation_only_raises_params_error(name: str, data: st.DataObject) -> None:
     cls = {"proposed": ProposedParams, "ladrc": LadrcParams, "fntsmc": FntsmcParams}[name]

@@ -81,7 +81,11 @@ class ProposedParams:
         check_pairs(
             self, p, ("m_bar", "a1", "a2", "theta1", "theta2", "theta3", "omega_o", "delta"), lambda x: x > 0, "> 0"
         )
-        check_pairs(self, p, ("b1", "b2", "c1", "c2"), lambda x: 0 < x < 1, "in (0, 1) (paper, eq 10)")
+        check_pairs(self, p, ("c1", "c2"), lambda x: 0 < x < 1, "in (0, 1) (paper, eq 10)")
+        # b₂ − 1 must stay a fractional integral of order < 1 in floating point, and b₁ + 1 < 2.
+        check_pairs(
+            self, p, ("b1", "b2"), lambda x: 1e-6 <= x <= 1 - 1e-6, "in (0, 1) (paper, eq 10), within [1e-6, 1 - 1e-6]"
+        )
         check_pairs(self, p, ("eta_min",), lambda x: x >= 0, ">= 0")
         check_pairs(self, p, ("eta_max", "eta_init"), lambda x: x > 0, "> 0")
         for i in range(2):
