@@ -148,14 +148,20 @@ def test_switching_controllers_mid_run_is_bumpless() -> None:
         assert np.all(np.sqrt(np.mean(e**2, axis=0)) < 1.0)
 
 
+def controller_alone(ctx, executor) -> tuple[ControllerNode, Probe, list[JointState]]:
+    """A controller in simulated time, and a probe that feeds it and records its torques."""
+    ctrl = ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=sim_time())
+    executor.add_node(ctrl)
+    probe = Probe(ctx, executor)
+    torque = probe.record(JointState, "torque_command")
+    assert wait_for_subscribers(executor, probe.node, "joint_states")
+    assert wait_for_subscribers(executor, ctrl, "torque_command")
+    return ctrl, probe, torque
+
+
 def test_stale_and_invalid_states_give_zero_torque_and_recover() -> None:
     with ros_session() as (ctx, executor):
-        ctrl = ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=sim_time())
-        executor.add_node(ctrl)
-        probe = Probe(ctx, executor)
-        torque = probe.record(JointState, "torque_command")
-        assert wait_for_subscribers(executor, probe.node, "joint_states")
-        assert wait_for_subscribers(executor, ctrl, "torque_command")
+        ctrl, probe, torque = controller_alone(ctx, executor)
         t = 1000 * MS
         q = [-0.6, 0.6]
 
@@ -238,12 +244,7 @@ def test_malformed_trajectory_is_refused_and_the_current_one_kept() -> None:
 
 def test_stamps_backwards_bursts_gaps_and_joint_limits() -> None:
     with ros_session() as (ctx, executor):
-        ctrl = ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=sim_time())
-        executor.add_node(ctrl)
-        probe = Probe(ctx, executor)
-        torque = probe.record(JointState, "torque_command")
-        assert wait_for_subscribers(executor, probe.node, "joint_states")
-        assert wait_for_subscribers(executor, ctrl, "torque_command")
+        ctrl, probe, torque = controller_alone(ctx, executor)
         t = 1000 * MS
         probe.clock(t)
         spin_until(executor, lambda: False, 20)
