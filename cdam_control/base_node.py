@@ -190,6 +190,8 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
 
     signal.signal(signal.SIGTERM, _term)
     signal.signal(signal.SIGINT, _term)
+    for node in nodes:
+        node.get_logger().info("running")  # from here on SIGINT/SIGTERM end it cleanly
     try:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -39,14 +40,24 @@ def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
     proc = subprocess.Popen(
         [*command(name), *ARGS.get(name, [])], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)  # type: ignore[union-attr]
+    reader.start()
     try:
-        time.sleep(2.0)  # let it come up (no handshake to wait on from outside)
-        assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
+        deadline = time.monotonic() + 60
+        nodes = 2 if name == "sim_rig" else 1
+        while sum("running" in line for line in lines) < nodes and time.monotonic() < deadline:
+            assert proc.poll() is None, "".join(lines)
+            time.sleep(0.05)
+        assert sum("running" in line for line in lines) == nodes, "".join(lines)
+        time.sleep(0.3)  # spin a little
         proc.send_signal(sig)
-        out, _ = proc.communicate(timeout=20)
+        proc.wait(timeout=20)
     finally:
         if proc.poll() is None:
             proc.kill()
+    reader.join(timeout=5)
+    out = "".join(lines)
     assert proc.returncode == 0, out
     assert "shut down" in out and "Traceback" not in out and "shutdown:" not in out
     if name == "controller_node":
