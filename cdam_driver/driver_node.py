@@ -125,6 +125,7 @@ class DriverNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.create_service(Trigger, "~/home", self._on_home)
+        self._diag_last: tuple[float, dict[str, int]] | None = None
         self.create_timer(1.0, self._on_diagnostics)
         self._send_lock = threading.Lock()
         self._sent_since_cycle = False
@@ -294,6 +295,12 @@ class DriverNode(Node):
         level = ERROR if offline else OK
         text = f"offline: {offline}" if offline else (problem or "running")
         values = [(k, str(v)) for k, v in sorted(self.counts.items())] + self.stats.window()
+        now = time.monotonic()
+        if self._diag_last is not None:
+            dt = now - self._diag_last[0]
+            for key in ("frames_in", "frames_out"):
+                values.append((f"{key}_per_s", f"{(self.counts[key] - self._diag_last[1][key]) / dt:.1f}"))
+        self._diag_last = (now, dict(self.counts))
         values += [(f"refused_{k}", str(v)) for k, v in sorted(self.refused.items())]
         values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none")]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))

@@ -398,3 +398,21 @@ def test_driver_yaml_loads() -> None:
         assert list(g("esc_ids")) == [1, 2] and g("torque_constant") == 0.18
         assert g("command_timeout") == 0.05 and g("feedback_timeout") == 0.1 and g("send_rate_hz") == 1000.0
         drv.on_shutdown()
+
+
+def test_diagnostics_report_rates_refusals_and_offline(rig: Rig) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    diags = rig.probe.record(DiagnosticArray, "/diagnostics", 10)
+    rig.cycle()
+    rig.driver._on_diagnostics()
+    rig.bus.send(can.Message(arbitration_id=0x201, data=bytes(6), is_extended_id=False))
+    for _ in range(120):  # ESC 2 silent past feedback_timeout
+        rig.cycle(fb=(1,))
+    rig.driver._on_diagnostics()
+    assert spin_until(rig.executor, lambda: len(diags) >= 2, 300)
+    st = diags[-1].status[0]
+    values = {kv.key: kv.value for kv in st.values}
+    assert st.level == DiagnosticStatus.ERROR and "joint2" in st.message  # offline
+    assert values["offline"] == "joint2" and values["refused_dlc"] == "1"
+    assert float(values["frames_out_per_s"]) > 0 and "frames_in_per_s" in values
