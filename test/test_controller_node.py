@@ -307,3 +307,19 @@ def test_wrongly_typed_params_file_exits_2(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2
     assert "proposed.a1" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_diagnostics_report_the_loop() -> None:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    with ros_session() as (ctx, executor):
+        loop = Loop(ctx, executor, "ladrc")
+        diags = loop.probe.record(DiagnosticArray, "/diagnostics", 10)
+        loop.run(0.3)
+        loop.ctrl._on_diagnostics()
+        assert spin_until(executor, lambda: any(d.status[0].name == "controller: loop" for d in diags), 300)
+        st = next(d.status[0] for d in diags if d.status[0].name == "controller: loop")
+        values = {kv.key: kv.value for kv in st.values}
+        assert st.level == DiagnosticStatus.OK and values["watchdog"] == "ok" and values["controller"] == "ladrc"
+        assert int(values["ticks_total"]) >= 290 and float(values["period_p50_ms"]) == pytest.approx(1.0, abs=1e-6)
+        assert "deadline_misses_total" in values and "latency_p99_ms" in values
