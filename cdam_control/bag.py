@@ -169,15 +169,6 @@ class _Cdr:
     def strings(self) -> list[str]:
         return [self.string() for _ in range(self.u32())]
 
-    def doubles(self) -> np.ndarray:
-        n = self.u32()
-        if n == 0:
-            return np.zeros(0)
-        self.align(8)
-        a = np.frombuffer(self.buf, dtype=np.dtype(self.end + "f8"), count=n, offset=self.pos)
-        self.pos += 8 * n
-        return a
-
     def stamp(self) -> int:
         sec = self.i32()
         nsec = self.u32()

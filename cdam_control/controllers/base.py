@@ -21,11 +21,6 @@ Pair = tuple[float, float]
 SIGNALS: tuple[str, ...] = ("e", "de", "q_hat", "dq_hat", "n_hat", "s", "eta1", "eta2", "u")
 
 
-def sig(x: FloatArray, a: float | FloatArray) -> FloatArray:
-    """sig(x)^a = |x|^a · sign(x)."""
-    return np.abs(x) ** a * np.sign(x)
-
-
 class ParamsError(ConfigError):
     """A controller parameter breaks a rule; the message names the parameter and the rule."""
 
