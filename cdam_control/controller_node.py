@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -129,6 +131,13 @@ class ControllerNode(Node):
             describe("tick on each joint_states message or on a timer: joint_states | timer", True),
         )
         self.declare_parameter(
+            "max_stamp_lead",
+            0.05,
+            describe(
+                "joint_states stamped more than this [s] ahead of the node's clock are refused", False, 0.0, 10.0
+            ),
+        )
+        self.declare_parameter(
             "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
         )
         declare_stats(self)
@@ -165,6 +174,8 @@ class ControllerNode(Node):
             "rejected_trajectories": 0,
             "non_finite_output": 0,
             "stale": 0,
+            "future_joint_states": 0,
+            "clock_jumps": 0,
         }
         self._stats = LoopStats(self.h)
         self._layout = [
@@ -185,6 +196,13 @@ class ControllerNode(Node):
         self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
         self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._max_lead_ns = round(float(self.get_parameter("max_stamp_lead").value) * 1e9)
+        # Simulated time reset or set: the ordering of stamps starts again (a backward step of
+        # the system clock has no callback; _on_joint_states catches that one itself).
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=True),
+            post_callback=lambda _jump: self._clock_jumped(),
+        )
         self._timer_trigger = trigger == "timer"
         if self._timer_trigger:
             self.create_timer(self.h, self._on_timer)
@@ -235,6 +253,8 @@ class ControllerNode(Node):
             cfg = self._config(overrides)
         except (ParamsError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if "max_stamp_lead" in overrides:
+            self._max_lead_ns = round(float(overrides["max_stamp_lead"]) * 1e9)
         self._pending = cfg
         return SetParametersResult(successful=True)
 
@@ -279,6 +299,14 @@ class ControllerNode(Node):
     def _now(self) -> int:
         return self.get_clock().now().nanoseconds
 
+    def _clock_jumped(self, now: int | None = None) -> None:
+        """The clock stepped back (or its source changed): stamps and silence are measured afresh."""
+        self.counts["clock_jumps"] += 1
+        self._last_stamp = None
+        if self._last_valid_clock is not None:
+            self._last_valid_clock = self._now() if now is None else now
+        self.get_logger().warning("clock jumped: joint_states ordering restarted", throttle_duration_sec=1.0)
+
     def _on_joint_states(self, msg: JointState) -> None:
         now = self._now()
         stamp = stamp_ns(msg.header.stamp) or now
@@ -287,6 +315,19 @@ class ControllerNode(Node):
             self._reject("rejected_joint_states", f"joint_states refused: {parsed}")
             self._zero(stamp, f"invalid joint_states: {parsed}")
             return
+        lead = stamp - now
+        if lead > self._max_lead_ns:
+            # Refused before the ordering check sees it: a stamp from the future must not make
+            # every correctly stamped message after it look "older than the previous one".
+            self.counts["future_joint_states"] += 1
+            self._reject(
+                "rejected_joint_states",
+                f"joint_states refused: stamp {lead * 1e-9:.3f} s ahead of the clock (max_stamp_lead "
+                f"{self._max_lead_ns * 1e-9:g} s)",
+            )
+            return
+        if self._last_stamp is not None and self._last_stamp - now > self._max_lead_ns:
+            self._clock_jumped(now)  # the previous stamp is now in the future: the clock went back
         if self._last_stamp is not None and stamp <= self._last_stamp:
             self._reject("rejected_joint_states", "joint_states refused: stamp not after the previous one")
             return
@@ -408,6 +449,8 @@ class ControllerNode(Node):
         if self._last_valid_clock is None:
             return  # nothing received yet: nothing was ever commanded
         now = self._now()
+        if self._last_valid_clock - now > self._max_lead_ns:
+            self._clock_jumped(now)  # clock stepped back: count the silence from now, not never
         silent = (now - self._last_valid_clock) * 1e-9
         if silent > self.cfg.state_timeout:
             self._zero(now, f"no valid joint_states for {1e3 * silent:.0f} ms")

@@ -300,7 +300,8 @@ class DriverNode(Node):
             dt = now - self._diag_last[0]
             for key in ("frames_in", "frames_out"):
                 values.append((f"{key}_per_s", f"{(self.counts[key] - self._diag_last[1][key]) / dt:.1f}"))
-        self._diag_last = (now, dict(self.counts))
+        # A Counter copy, not a dict: a key never counted yet (no frame in) must read as 0.
+        self._diag_last = (now, self.counts.copy())
         values += [(f"refused_{k}", str(v)) for k, v in sorted(self.refused.items())]
         values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none")]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))

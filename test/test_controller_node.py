@@ -287,6 +287,67 @@ def test_stamps_backwards_bursts_gaps_and_joint_limits() -> None:
         assert not bad.successful and "joint_lower/joint_upper" in bad.reason
 
 
+def test_future_stamp_and_clock_step_back_do_not_lock_the_controller_out() -> None:
+    """One joint_states stamped 1 h ahead is refused and counted; the correctly stamped ones
+    after it are all ticks. A simulated-time reset (clock steps back) restarts the ordering, and
+    the watchdog still trips on silence after the step."""
+    with ros_session() as (ctx, executor):
+        ctrl, probe, torque = controller_alone(ctx, executor)
+        t = 1000 * MS
+
+        def tick(stamp: int) -> None:
+            probe.clock(stamp)
+            probe.publish(JointState, "joint_states", joint_state(stamp, [-0.6, 0.6]))
+            assert spin_until(executor, lambda: any(stamp_ns(m.header.stamp) == stamp for m in torque), 300)
+
+        for _ in range(5):
+            t += MS
+            tick(t)
+        ticks, zeros = ctrl.counts["ticks"], ctrl.counts["zero_torque"]
+        probe.publish(JointState, "joint_states", joint_state(t + 3600 * 1000 * MS, [-0.6, 0.6]))
+        assert spin_until(executor, lambda: ctrl.counts["future_joint_states"] == 1, 300)
+        assert "ahead of the clock" in ctrl._fault or ctrl.counts["rejected_joint_states"] == 1
+        for _ in range(20):
+            t += MS
+            tick(t)
+        assert ctrl.counts["ticks"] == ticks + 20
+        assert ctrl.counts["zero_torque"] == zeros
+        assert ctrl.counts["rejected_joint_states"] == 1
+        # Simulated time reset: back by 900 ms. States stamped in the new time are ticks again.
+        t -= 900 * MS
+        probe.clock(t)
+        assert spin_until(executor, lambda: ctrl.counts["clock_jumps"] >= 1, 300)
+        ticks = ctrl.counts["ticks"]
+        for _ in range(10):
+            t += MS
+            tick(t)
+        assert ctrl.counts["ticks"] == ticks + 10
+        assert ctrl.counts["rejected_joint_states"] == 1
+        # Silence after the step is still caught by the watchdog.
+        for k in range(1, 8):
+            probe.clock(t + k * 10 * MS)
+            spin_until(executor, lambda: False, 5)
+        assert "no valid joint_states" in ctrl._fault
+
+
+def test_backward_step_without_a_jump_callback_restarts_the_ordering() -> None:
+    """A clock that steps back without telling (NTP step of the system clock): the previous
+    stamp now lies in the future, so it cannot be the reference for ordering any longer."""
+    with ros_session() as (ctx, executor):
+        ctrl, probe, torque = controller_alone(ctx, executor)
+        t = 1000 * MS
+        probe.clock(t)
+        spin_until(executor, lambda: False, 20)
+        ctrl._last_stamp = t + 3600 * 1000 * MS  # as left by a clock that has since stepped back
+        ctrl._last_valid_clock = t + 3600 * 1000 * MS
+        jumps = ctrl.counts["clock_jumps"]
+        t += MS
+        probe.clock(t)
+        probe.publish(JointState, "joint_states", joint_state(t, [-0.6, 0.6]))
+        assert spin_until(executor, lambda: any(stamp_ns(m.header.stamp) == t for m in torque), 300)
+        assert ctrl.counts["clock_jumps"] == jumps + 1 and ctrl.counts["rejected_joint_states"] == 0
+
+
 def test_wrongly_typed_params_file_exits_2(tmp_path: Path) -> None:
     import os
     import subprocess

@@ -416,3 +416,19 @@ def test_diagnostics_report_rates_refusals_and_offline(rig: Rig) -> None:
     assert st.level == DiagnosticStatus.ERROR and "joint2" in st.message  # offline
     assert values["offline"] == "joint2" and values["refused_dlc"] == "1"
     assert float(values["frames_out_per_s"]) > 0 and "frames_in_per_s" in values
+
+
+def test_diagnostics_survive_a_bus_that_never_answered(rig: Rig) -> None:
+    """No feedback frame in the first seconds (ESCs powered after the driver): the per-second
+    rates read 0, the node keeps running and reports both ESCs offline."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    diags = rig.probe.record(DiagnosticArray, "/diagnostics", 10)
+    for _ in range(3):
+        for _ in range(5):
+            rig.cycle(fb=())
+        rig.driver._on_diagnostics()
+    assert spin_until(rig.executor, lambda: len(diags) >= 3, 300)
+    values = {kv.key: kv.value for kv in diags[-1].status[0].values}
+    assert float(values["frames_in_per_s"]) == 0.0 and float(values["frames_out_per_s"]) > 0
+    assert values["offline"] == "joint1,joint2"
