@@ -133,9 +133,7 @@ class ControllerNode(Node):
         self.declare_parameter(
             "max_stamp_lead",
             0.05,
-            describe(
-                "joint_states stamped more than this [s] ahead of the node's clock are refused", False, 0.0, 10.0
-            ),
+            describe("joint_states stamped more than this [s] ahead of the node's clock are refused", False, 0.0, 10.0),
         )
         self.declare_parameter(
             "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
