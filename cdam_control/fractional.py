@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -87,6 +88,69 @@ def exponential_nodes(gamma_min: float, t_min: float, memory: FractionalMemory) 
     log_s_min = max(log_s_min - math.log(memory.horizon), -700.0)
     u = np.arange(log_s_min, math.log(s_max) + memory.node_spacing, memory.node_spacing)
     return np.exp(u)
+
+
+@njit(cache=True, nogil=True)
+def gl_push(
+    w: FloatArray,
+    g: FloatArray,
+    decay: FloatArray,
+    buf: FloatArray,
+    y: FloatArray,
+    i: int,
+    f: FloatArray,
+    out: FloatArray,
+) -> int:
+    """One sample of every operator of a bank: the sample leaving the window (buf[:, i]) enters the
+    tail filters y, f enters the window, out[s, o] = window · w[s, o] + tail · g[s, o]. Returns the
+    next ring index.
+
+    Compiled, and called by both `FractionalBank.push` and the closed loop of `fast.py`, so the two
+    sum in the same order and agree to the last bit. Every dot product is summed in index order
+    (no reassociation); the 4 × 2 bank of the proposed controller runs its eight sums side by side,
+    which gives the same sums with eight independent add chains instead of two.
+    """
+    n_sig, n_ops, L = w.shape
+    J = decay.shape[0]
+    for s in range(n_sig):
+        old = buf[s, i]
+        for j in range(J):
+            y[s, j] = y[s, j] * decay[j]
+            y[s, j] += old
+        buf[s, i] = f[s]
+        buf[s, i + L] = f[s]
+    if n_sig == 4 and n_ops == 2:
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+        for k in range(i + 1, i + 1 + L):
+            m = k - i - 1
+            v0 = buf[0, k]
+            v1 = buf[1, k]
+            v2 = buf[2, k]
+            v3 = buf[3, k]
+            a0 += w[0, 0, m] * v0
+            a1 += w[0, 1, m] * v0
+            a2 += w[1, 0, m] * v1
+            a3 += w[1, 1, m] * v1
+            a4 += w[2, 0, m] * v2
+            a5 += w[2, 1, m] * v2
+            a6 += w[3, 0, m] * v3
+            a7 += w[3, 1, m] * v3
+        out[0, 0], out[0, 1], out[1, 0], out[1, 1] = a0, a1, a2, a3
+        out[2, 0], out[2, 1], out[3, 0], out[3, 1] = a4, a5, a6, a7
+    else:
+        for s in range(n_sig):
+            for o in range(n_ops):
+                acc = 0.0
+                for m in range(L):
+                    acc += w[s, o, m] * buf[s, i + 1 + m]
+                out[s, o] = acc
+    for s in range(n_sig):
+        for o in range(n_ops):
+            tail = 0.0
+            for j in range(J):
+                tail += g[s, o, j] * y[s, j]
+            out[s, o] = out[s, o] + tail
+    return (i + 1) % L
 
 
 class FractionalBank:
@@ -148,17 +212,9 @@ class FractionalBank:
         self._i = 0
 
     def push(self, f: ArrayLike) -> FloatArray:
-        f = np.asarray(f, dtype=float)
-        i = self._i
-        L = self._L
-        # The sample at buf[:, i] is f[n − L]: it leaves the window and enters the tail filters.
-        self._y *= self._decay
-        self._y += self._buf[:, i, None]
-        self._buf[:, i] = f
-        self._buf[:, i + L] = f
-        window = self._buf[:, i + 1 : i + 1 + L]
-        self._i = (i + 1) % L
-        return (self._w @ window[:, :, None])[..., 0] + (self._g @ self._y[:, :, None])[..., 0]
+        out = np.empty(self.orders.shape)
+        self._i = gl_push(self._w, self._g, self._decay, self._buf, self._y, self._i, np.asarray(f, dtype=float), out)
+        return out
 
 
 def rl_power(alpha: float, p: float, t: ArrayLike) -> FloatArray:

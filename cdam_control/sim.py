@@ -62,14 +62,20 @@ def motor_torque(u: float, current_resolution: float = 0.0) -> float:
     return min(max(current, -CURRENT_LIMIT), CURRENT_LIMIT) * TORQUE_CONSTANT
 
 
-def simulate(
-    scenario: Scenario,
-    controller: Controller,
-    duration: float,
-    seed: int = 0,
-    plant_params: PlantParams | None = None,
-) -> Run:
-    """Run `controller` on `scenario` for `duration` seconds. Deterministic for a given seed."""
+@dataclass(frozen=True)
+class Setup:
+    """What a run starts from: tick times, the sampled reference, the external torque of every
+    period and the plant at its initial state. One place for both loops (this one and fast.py)."""
+
+    t: FloatArray
+    q_r: FloatArray
+    dq_r: FloatArray
+    ddq_r: FloatArray
+    tau: FloatArray
+    plant: Plant
+
+
+def prepare(scenario: Scenario, duration: float, seed: int = 0, plant_params: PlantParams | None = None) -> Setup:
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
     h = scenario.h
@@ -77,13 +83,31 @@ def simulate(
     t = np.arange(n) * h
     q_r, dq_r, ddq_r = scenario.reference.sample(t)
     plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
-    n_sub = plant.substeps(h)
     rng = np.random.default_rng(seed)
     tau = np.zeros((n, 2))
     if scenario.disturbance_amplitude:
         tau += scenario.disturbance_amplitude * np.sin(2.0 * math.pi * scenario.disturbance_frequency * t)[:, None]
     if scenario.noise_std:
         tau += rng.normal(0.0, scenario.noise_std, size=(n, 2))
+    plant.reset(q_r[0])
+    return Setup(t, q_r, dq_r, ddq_r, tau, plant)
+
+
+def simulate(
+    scenario: Scenario,
+    controller: Controller,
+    duration: float,
+    seed: int = 0,
+    plant_params: PlantParams | None = None,
+) -> Run:
+    """Run `controller` on `scenario` for `duration` seconds. Deterministic for a given seed.
+
+    The scalar reference loop; `fast.simulate` is the same loop compiled (and is what cdam-sim runs)."""
+    setup = prepare(scenario, duration, seed, plant_params)
+    h = scenario.h
+    t, q_r, dq_r, ddq_r, tau, plant = setup.t, setup.q_r, setup.dq_r, setup.ddq_r, setup.tau, setup.plant
+    n = len(t)
+    n_sub = plant.substeps(h)
     res = scenario.encoder_resolution
     i_res = scenario.current_resolution
 
@@ -97,7 +121,6 @@ def simulate(
     u_cmd: list[list[float]] = []
     u_app: list[list[float]] = []
     signals: list[list[float]] = []
-    plant.reset(q_r[0])
     pending = [[0.0, 0.0]] * scenario.delay_samples  # commands in flight
     controller.reset(measure(plant.x))
     step = controller.step
