@@ -60,9 +60,16 @@ def gl_weights(alpha: float, n: int) -> FloatArray:
 @dataclass(frozen=True)
 class FractionalMemory:
     """How the GL sum is bounded: exact window of `window` samples, exponential tail accurate
-    to relative `tol` for lags up to `horizon` seconds."""
+    to relative `tol` for lags up to `horizon` seconds.
 
-    window: int = 1000
+    500 samples is the shortest window measured (bench/bench_fractional.py) that keeps every
+    operator within the error bounds of test/test_fractional.py with margin (analytic
+    Riemann–Liouville values 1.3e-3 against 5e-3; 300 samples gives 7.8e-3), at about half the
+    cost of 1000: below it the weights' asymptote that the tail uses is not yet accurate enough
+    for the orders above 1 (D^(b₁+1)), whose values are small differences of large terms.
+    """
+
+    window: int = 500
     horizon: float = 3600.0
     tol: float = 1e-6
     node_spacing: float = 0.5

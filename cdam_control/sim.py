@@ -291,17 +291,30 @@ def run_cli(argv: list[str] | None = None) -> int:
         print(f"warning: {w.message}", file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
 
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tqdm.auto import tqdm
+
+    from cdam_control import fast
+
+    cases = [(sc_name, c_name) for sc_name in scenarios for c_name in controllers]
+    ctrls = [make_controller(c, cfg.params_for(c), SCENARIOS[sc].h, cfg.torque_limit) for sc, c in cases]
     runs: list[Run] = []
     records: list[dict[str, Any]] = []
-    total = len(scenarios) * len(controllers)
-    for sc_name in scenarios:
-        sc = SCENARIOS[sc_name]
-        for c_name in controllers:
-            i = len(runs) + 1
-            if total > 1:
-                print(f"[{i}/{total}] {sc_name} x {c_name} ...", file=sys.stderr, flush=True)
-            ctrl = make_controller(c_name, cfg.params_for(c_name), sc.h, cfg.torque_limit)
-            run = simulate(sc, ctrl, args.duration, seed=args.seed, plant_params=plant)
+    steps = len(cases) * (1 if args.no_bags else 2)
+    with (
+        ThreadPoolExecutor(max_workers=fast.workers_default()) as pool,
+        tqdm(total=steps, desc="cdam-sim", unit="step", delay=1.0, disable=None) as bar,
+    ):
+        # The compiled loop releases the GIL: the runs go on on every core while bags are written.
+        futures = [
+            pool.submit(fast.simulate, SCENARIOS[sc], ctrl, args.duration, args.seed, plant)
+            for (sc, _), ctrl in zip(cases, ctrls, strict=True)
+        ]
+        for (sc_name, c_name), ctrl, fut in zip(cases, ctrls, futures, strict=True):
+            bar.set_postfix_str(f"{sc_name} x {c_name}")
+            run = fut.result()
+            bar.update()
             runs.append(run)
             rec: dict[str, Any] = {
                 "scenario": sc_name,
@@ -309,7 +322,7 @@ def run_cli(argv: list[str] | None = None) -> int:
                 "rmse_deg": list(run.metrics.rmse_deg),
                 "mae_deg": list(run.metrics.mae_deg),
                 "saturation_share": [float(v) for v in np.mean(ctrl.torque_limit <= np.abs(run.u) + 1e-12, axis=0)],
-                "duration_s": float(run.t[-1] + sc.h),
+                "duration_s": float(run.t[-1] + SCENARIOS[sc_name].h),
                 "real_time_factor": run.real_time_factor,
                 "bag": None,
             }
@@ -317,6 +330,7 @@ def run_cli(argv: list[str] | None = None) -> int:
                 bag_path = out / "bags" / f"{sc_name}-{c_name}"
                 write_bag(run, bag_path, cfg.joints)
                 rec["bag"] = str(bag_path)
+                bar.update()
             records.append(rec)
     reductions_json = {}
     for sc_name in scenarios:

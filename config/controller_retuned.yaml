@@ -32,7 +32,7 @@ controller:
       # Not in the paper:
       delta: [0.05, 0.05]           # rad/s, |s| band of eq (16): ~3 deg/s of surface error
       eta_init: [1.0, 1.0]          # start at eta_min and let eq (16) raise the gain
-      frac_window: 1000             # samples of exact Grunwald-Letnikov weights (1 s)
+      frac_window: 500              # samples of exact Grunwald-Letnikov weights (0.5 s; bench/bench_fractional.py)
       frac_horizon: 3600.0          # s over which the exponential tail stays accurate
 
     ladrc:                          # ref [48]

@@ -26,7 +26,7 @@ def test_end_to_end_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert rc == 0
     captured = capsys.readouterr()
     assert "RMSE e1" in captured.out and "proposed vs ladrc" in captured.out
-    assert "[4/4] experiment x ladrc" in captured.err  # progress
+    assert "Traceback" not in captured.err
     res = json.loads((out / "results.json").read_text())
     assert [(r["scenario"], r["controller"]) for r in res["runs"]] == [
         ("sim1", "proposed"),

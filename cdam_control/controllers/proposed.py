@@ -73,7 +73,7 @@ class ProposedParams:
     # Not in the paper:
     delta: Pair = (0.05, 0.05)
     eta_init: Pair = (1.0, 1.0)
-    frac_window: int = 1000
+    frac_window: int = 500
     frac_horizon: float = 3600.0
 
     def __post_init__(self) -> None:

@@ -1,0 +1,102 @@
+"""The compiled closed loop against the scalar reference, and the batch API."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cdam_control import fast
+from cdam_control.controllers import CONTROLLERS, make_controller
+from cdam_control.model import PlantParams
+from cdam_control.params import load_controller_config
+from cdam_control.scenarios import SCENARIOS
+from cdam_control.sim import simulate
+
+
+def configs() -> dict[str, object]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {f: load_controller_config(f) for f in ("controller.yaml", "controller_retuned.yaml")}
+
+
+CFG = configs()
+
+
+@pytest.mark.parametrize("params_file", list(CFG))
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
+def test_same_run_as_the_scalar_reference(controller: str, scenario: str, params_file: str) -> None:
+    """Same scenario, gains, plant and seed: the same torques over a whole 20 s run, to ≤ 1e-9 N·m
+    (Table 1's proposed controller diverges chaotically, so this also checks the last bit)."""
+    cfg = CFG[params_file]
+    sc = SCENARIOS[scenario]
+
+    def ctrl():  # noqa: ANN202
+        return make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
+
+    ref = simulate(sc, ctrl(), 20.0, seed=3)
+    run = fast.simulate(sc, ctrl(), 20.0, seed=3)
+    assert run.u.shape == ref.u.shape == (20_000, 2)
+    assert np.max(np.abs(run.u - ref.u)) <= 1e-9
+    np.testing.assert_array_equal(run.y, ref.y)
+    np.testing.assert_allclose(run.u_applied, ref.u_applied, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.q, ref.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.signals, ref.signals, rtol=0, atol=1e-9, equal_nan=True)
+    assert run.metrics == ref.metrics
+
+
+def test_batch_figures_are_those_of_the_recorded_run() -> None:
+    cfg = CFG["controller_retuned.yaml"]
+    sc = SCENARIOS["experiment"]
+    plant = PlantParams.from_yaml()
+    soft = plant.with_(k_s=(plant.k_s[0] * 0.3, plant.k_s[1] * 0.3), payload=0.1)
+    seeds = (0, 1)
+    b = fast.batch("ladrc", [cfg.ladrc], [plant, soft], [sc], seeds, duration=2.0, progress=False)
+    assert b.rmse_deg.shape == (1, 2, 1, 2, 2) and (b.status == "ok").all()
+    for m, pl in enumerate((plant, soft)):
+        for k, seed in enumerate(seeds):
+            ctrl = make_controller("ladrc", cfg.ladrc, sc.h, cfg.torque_limit)
+            run = fast.simulate(sc, ctrl, 2.0, seed=seed, plant_params=pl)
+            np.testing.assert_allclose(b.rmse_deg[0, m, 0, k], run.metrics.rmse_deg, rtol=1e-12)
+            np.testing.assert_allclose(b.mae_deg[0, m, 0, k], run.metrics.mae_deg, rtol=1e-12)
+            sat = np.mean(ctrl.torque_limit <= np.abs(run.u) + 1e-12, axis=0)
+            np.testing.assert_allclose(b.saturation_share[0, m, 0, k], sat, rtol=1e-12)
+            tv = np.sum(np.abs(np.diff(run.u, axis=0)), axis=0) / (sc.h * (len(run.u) - 1))
+            np.testing.assert_allclose(b.torque_tv[0, m, 0, k], tv, rtol=1e-9)
+    # a softer cable with a payload is a different plant: different figures
+    assert not np.allclose(b.rmse_deg[0, 0], b.rmse_deg[0, 1])
+
+
+def test_bad_parameter_set_fails_with_its_reason_and_the_others_finish() -> None:
+    cfg = CFG["controller_retuned.yaml"]
+    good = cfg.proposed
+    sets = [
+        good,
+        {**{f: getattr(good, f) for f in good.__dataclass_fields__}, "c1": (0.85, 1.5)},
+        {**{f: getattr(good, f) for f in good.__dataclass_fields__}, "a1": (math.nan, 1.0)},
+        {"omgea_o": (1.0, 2.0)},
+    ]
+    b = fast.batch("proposed", sets, [PlantParams.from_yaml()], [SCENARIOS["sim1"]], duration=0.5, progress=False)
+    assert list(b.status[:, 0, 0, 0]) == ["ok", "failed", "failed", "failed"]
+    assert "proposed.c1" in b.reason[1, 0, 0, 0] and "in (0, 1)" in b.reason[1, 0, 0, 0]
+    assert "proposed.a1" in b.reason[2, 0, 0, 0]
+    assert "omgea_o" in b.reason[3, 0, 0, 0]
+    assert np.isfinite(b.rmse_deg[0]).all() and np.isnan(b.rmse_deg[1:]).all()
+
+
+def test_a_plant_that_blows_up_is_marked_diverged_not_scored() -> None:
+    cfg = CFG["controller_retuned.yaml"]
+    blow = replace(SCENARIOS["sim1"], name="blow", disturbance_amplitude=1e308)
+    jobs = [
+        fast.Job("fntsmc", cfg.fntsmc, blow, PlantParams.from_yaml(), duration=1.0),
+        fast.Job("fntsmc", cfg.fntsmc, SCENARIOS["sim1"], PlantParams.from_yaml(), duration=1.0),
+    ]
+    seen: list[int] = []
+    res = fast.run_jobs(jobs, progress=False, on_result=lambda i, _r: seen.append(i))
+    assert res[0].status == "diverged" and "non-finite" in res[0].reason and 0 < res[0].ticks < 1000
+    assert math.isnan(res[0].rmse_deg[0])
+    assert res[1].ok and res[1].ticks == 1000 and sorted(seen) == [0, 1]
