@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cdam_control import fast
-from cdam_control.controllers import CONTROLLERS, make_controller
+from cdam_control.controllers import CONTROLLERS, Controller, make_controller
 from cdam_control.model import PlantParams
 from cdam_control.params import load_controller_config
 from cdam_control.scenarios import SCENARIOS
@@ -35,7 +35,7 @@ def test_same_run_as_the_scalar_reference(controller: str, scenario: str, params
     cfg = CFG[params_file]
     sc = SCENARIOS[scenario]
 
-    def ctrl():  # noqa: ANN202
+    def ctrl() -> Controller:
         return make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
 
     ref = simulate(sc, ctrl(), 20.0, seed=3)
