@@ -57,6 +57,7 @@ from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
 from cdam_control.controllers.proposed import ProposedParams
 from cdam_control.params import ControllerConfig
+from cdam_control.stability import violations
 from cdam_control.timing import LoopStats
 from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
 
@@ -243,6 +244,10 @@ class ControllerNode(Node):
                 )
         for w in caught:
             self.get_logger().warning(str(w.message))
+        # Stability conditions (cdam_control/stability.py) of the set that will run: warned, not refused.
+        self.stability_warnings = violations(cfg.controller, cfg.params_for(cfg.controller), cfg.h, cfg.torque_limit)
+        for v in self.stability_warnings:
+            self.get_logger().warning(f"stability: {v}")
         return cfg
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:

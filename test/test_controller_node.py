@@ -384,3 +384,16 @@ def test_diagnostics_report_the_loop() -> None:
         assert st.level == DiagnosticStatus.OK and values["watchdog"] == "ok" and values["controller"] == "ladrc"
         assert int(values["ticks_total"]) >= 290 and float(values["period_p50_ms"]) == pytest.approx(1.0, abs=1e-6)
         assert "deadline_misses_total" in values and "latency_p99_ms" in values
+
+
+def test_a_set_that_breaks_a_stability_condition_is_warned_about_not_refused() -> None:
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=TABLE1)
+        assert node.stability_warnings == []  # the proposed controller of Table 1
+        r = node.set_parameters([Parameter("controller", value="fntsmc")])[0]
+        assert r.successful and len(node.stability_warnings) == 2
+        assert "saturated by construction" in node.stability_warnings[0]
+        r = node.set_parameters(
+            [Parameter("controller", value="ladrc"), Parameter("ladrc.omega_c", value=[1500.0, 78.0])]
+        )[0]
+        assert r.successful and len(node.stability_warnings) == 1 and "spectral radius" in node.stability_warnings[0]

@@ -1,0 +1,57 @@
+"""Stability conditions: the LADRC spectral condition against simulation, and the other checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cdam_control.controllers import FntsmcParams, Ladrc, LadrcParams, ProposedParams
+from cdam_control.stability import _leso_loop_radius, violations
+
+H = 1e-3
+
+
+def simulate_linear_loop(params: LadrcParams, steps: int = 4000) -> float:
+    """The Ladrc class on the nominal plant q̈ = u/m̄ with one sample of transport delay, far from
+    the torque limit: the largest |q| over the last 500 steps, from a 1 mrad start."""
+    c = Ladrc(params, H, (1e9, 1e9))
+    q = np.array([1e-3, 1e-3])
+    dq = np.zeros(2)
+    m = np.array(params.m_bar)
+    c.reset(np.zeros(2))
+    in_flight = np.zeros(2)
+    tail = 0.0
+    for k in range(steps):
+        u = c.step(q, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+        acc = in_flight / m
+        q = q + H * dq + 0.5 * H * H * acc
+        dq = dq + H * acc
+        in_flight = u
+        if k >= steps - 500:
+            tail = max(tail, float(np.max(np.abs(q))))
+    return tail
+
+
+@pytest.mark.parametrize(
+    ("omega_c", "omega_o", "stable"),
+    [(26.0, 380.0, True), (400.0, 380.0, True), (1500.0, 380.0, False), (1000.0, 1800.0, False), (3000.0, 100.0, False)],
+)
+def test_ladrc_spectral_condition_predicts_the_simulated_loop(omega_c: float, omega_o: float, stable: bool) -> None:
+    p = LadrcParams(omega_c=(omega_c, omega_c), omega_o=(omega_o, omega_o), m_bar=(0.01, 0.01))
+    r = _leso_loop_radius(omega_o, 0.01, H, omega_c**2, 2 * omega_c)
+    assert (r < 0.999) if stable else (r > 1.001)
+    tail = simulate_linear_loop(p)
+    if stable:
+        assert tail < 1e-4 and not violations("ladrc", p, H, (1.8, 1.8))
+    else:
+        assert tail > 1e-2 and len(violations("ladrc", p, H, (1.8, 1.8))) == 2
+
+
+def test_table_1_and_retuned_sets() -> None:
+    assert violations("ladrc", LadrcParams(), H, (1.8, 1.8)) == []
+    v = violations("fntsmc", FntsmcParams(), H, (1.8, 1.8))  # Table 1: 2.0 and 4.0 N m of switching
+    assert len(v) == 2 and "saturated by construction" in v[0] and "= 4 N m" in v[1]
+    assert violations("fntsmc", FntsmcParams(omega=(50.0, 200.0), m_bar=(0.0185, 0.0023)), H, (1.8, 1.8)) == []
+    assert violations("proposed", ProposedParams(), H, (1.8, 1.8)) == []
+    v = violations("proposed", ProposedParams(eta_min=(0.0, 1.0), eta_init=(0.5, 1.0)), H, (1.8, 1.8))
+    assert len(v) == 1 and "eta_min = 0" in v[0]
