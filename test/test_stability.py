@@ -34,7 +34,13 @@ def simulate_linear_loop(params: LadrcParams, steps: int = 4000) -> float:
 
 @pytest.mark.parametrize(
     ("omega_c", "omega_o", "stable"),
-    [(26.0, 380.0, True), (400.0, 380.0, True), (1500.0, 380.0, False), (1000.0, 1800.0, False), (3000.0, 100.0, False)],
+    [
+        (26.0, 380.0, True),
+        (400.0, 380.0, True),
+        (1500.0, 380.0, False),
+        (1000.0, 1800.0, False),
+        (3000.0, 100.0, False),
+    ],
 )
 def test_ladrc_spectral_condition_predicts_the_simulated_loop(omega_c: float, omega_o: float, stable: bool) -> None:
     p = LadrcParams(omega_c=(omega_c, omega_c), omega_o=(omega_o, omega_o), m_bar=(0.01, 0.01))
