@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "cdam-sim = cdam_control.sim:main",
+            "cdam-tune = cdam_control.tune:main",
             "cdam-analyze = cdam_control.analysis:main",
             "controller_node = cdam_control.controller_node:main",
             "reference_node = cdam_control.reference_node:main",

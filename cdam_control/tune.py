@@ -1,0 +1,903 @@
+"""`cdam-tune`: fair, robust tuning of the three controllers on a family of plants, with Optuna.
+
+Each trial is one gain set of one controller, scored over the same seeded family of plant
+variants drawn around the given plant (cable stiffness ×0.15–2, cable damping ×0.5–2, link and
+motor inertias ±30 %, payload 0–100 g, Coulomb friction ×0.5–2, cable slack 0–0.3°, start poses
+including the arm hanging straight down) and the same scenarios, every one with the rig effects
+of `experiment` (0.044° encoders, 1 mA current steps, ±10 A, one-sample delay):
+
+    score = P90 over runs of max(RMSE₁, RMSE₂) [deg]
+          + 5 °·(mean saturation share) + 0.001 °/(N·m/s)·(mean torque total variation)
+
+A run that fails or diverges counts 180° with the reason recorded. Fairness: the same sampler
+(multivariate TPE), the same budget of trials — so of plant rollouts, since every trial runs the
+whole family — the same family and seeds for every controller; every gain of each controller is
+searched (M̄/b₀ included); Table 1 and the retuned set are enqueued as the first trials; each
+controller gets `--repeats` independent studies (sampler seeds), and the best of them is kept.
+No pruning: a pruned trial would cost fewer rollouts than another.
+
+Storage: an Optuna journal file under `--out` by default; `--storage` any URL Optuna accepts
+(postgresql://…) so that workers on many machines share the studies; `--workers N` runs N local
+processes. Every worker draws its own sampler seed; `MaxTrialsCallback` caps the total; with an
+RDB, heartbeats let a worker's dead trial be retried by the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import socket
+import sys
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdam_control import fast
+from cdam_control.config import ConfigError, load_yaml
+from cdam_control.controllers import CONTROLLERS
+from cdam_control.model import PlantParams
+from cdam_control.params import ControllerConfig, load_controller_config
+from cdam_control.scenarios import CURRENT_RESOLUTION, ENCODER_RESOLUTION, POSE, SCENARIOS, Scenario
+from cdam_control.stability import violations
+from cdam_control.trajectories import Cycloidal, Sine
+
+Pair = tuple[float, float]
+HANGING: Pair = (-math.pi / 2, 0.0)  # link 1 straight down, elbow straight: no gravity torque
+POSES: tuple[Pair, ...] = (POSE, HANGING, (-0.3, 1.0))
+PARAMS_FILE = "controller_tuned.yaml"
+SIDECAR = "tuning.json"
+JOURNAL = "study.journal"
+
+
+class UsageError(Exception):
+    pass
+
+
+# --- plant family and scenarios --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Variant:
+    plant: PlantParams
+    pose: Pair
+
+
+def draw_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
+    """`n` plants around `base`, seeded; start poses cycle through POSES."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        pair = lambda lo, hi: (float(rng.uniform(lo, hi)), float(rng.uniform(lo, hi)))  # noqa: E731
+        ks = pair(math.log(0.15), math.log(2.0))
+        kd, jm, fc, sl = pair(0.5, 2.0), pair(0.7, 1.3), pair(0.5, 2.0), pair(0.0, math.radians(0.3))
+        i1, i2 = pair(0.7, 1.3)
+        plant = base.with_(
+            k_s=(base.k_s[0] * math.exp(ks[0]), base.k_s[1] * math.exp(ks[1])),
+            k_d=(base.k_d[0] * kd[0], base.k_d[1] * kd[1]),
+            i1=base.i1 * i1,
+            i2=base.i2 * i2,
+            j_m=(base.j_m[0] * jm[0], base.j_m[1] * jm[1]),
+            coulomb=(base.coulomb[0] * fc[0], base.coulomb[1] * fc[1]),
+            slack=sl,
+            payload=float(rng.uniform(0.0, 0.1)),
+        )
+        out.append(Variant(plant, POSES[i % len(POSES)]))
+    return out
+
+
+def rig_scenario(name: str, pose: Pair, payload: float) -> Scenario:
+    """Scenario `name` moved to start at `pose`, with the rig effects of `experiment` and the
+    variant's own payload and slack."""
+    base = SCENARIOS[name]
+    ref = base.reference
+    if isinstance(ref, Cycloidal):
+        ref = replace(ref, start=pose)
+    elif isinstance(ref, Sine):
+        ref = replace(ref, offset=pose)
+    return replace(
+        base,
+        name=f"{name}@({pose[0]:.2f},{pose[1]:.2f})",
+        reference=ref,
+        payload=payload,
+        slack=None,
+        encoder_resolution=ENCODER_RESOLUTION,
+        current_resolution=CURRENT_RESOLUTION,
+        delay_samples=1,
+    )
+
+
+@dataclass(frozen=True)
+class Family:
+    """The runs every trial is scored on."""
+
+    plant: PlantParams
+    variants: int = 16
+    seed: int = 0
+    scenarios: tuple[str, ...] = ("experiment", "sim1")
+    duration: float = 8.0
+
+    def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
+        return [
+            fast.Job(
+                controller, params, rig_scenario(s, v.pose, v.plant.payload), v.plant, 0, self.duration, torque_limit
+            )
+            for v in draw_variants(self.plant, self.variants, self.seed)
+            for s in self.scenarios
+        ]
+
+    def spec(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["plant"] = self.plant.as_dict()
+        return d
+
+
+@dataclass(frozen=True)
+class Objective:
+    percentile: float = 90.0
+    w_saturation: float = 5.0  # deg per unit of mean saturation share
+    w_tv: float = 1e-3  # deg per N·m/s of mean torque total variation
+    failed_rmse: float = 180.0  # deg, what a failed or diverged run counts
+
+
+def score(results: Sequence[fast.RunResult], obj: Objective) -> tuple[float, dict[str, Any]]:
+    rmse = np.array([max(r.rmse_deg) if r.ok else obj.failed_rmse for r in results])
+    ok = [r for r in results if r.ok]
+    sat = float(np.mean([np.mean(r.saturation_share) if r.ok else 1.0 for r in results]))
+    tv = float(np.mean([np.mean(r.torque_tv) for r in ok])) if ok else 0.0
+    p = float(np.percentile(rmse, obj.percentile))
+    value = p + obj.w_saturation * sat + obj.w_tv * tv
+    reasons = sorted({f"{r.status}: {r.reason}" for r in results if not r.ok})
+    return value, {
+        "rmse_p": p,
+        "saturation": sat,
+        "torque_tv": tv,
+        "not_ok": len(results) - len(ok),
+        "reasons": reasons,
+    }
+
+
+# --- search spaces ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Dim:
+    """One searched quantity; `per_joint` ones are searched for each joint (`name_1`, `name_2`)."""
+
+    name: str
+    low: float
+    high: float
+    log: bool = True
+    per_joint: bool = True
+
+
+SPACES: dict[str, tuple[Dim, ...]] = {
+    # proposed: eta_max = eta_min·eta_ratio (keeps η_min < η_max), eta_init = eta_min;
+    # frac_window and frac_horizon are numerics, not gains: kept.
+    "proposed": (
+        Dim("m_bar", 1e-3, 0.1),
+        Dim("omega_o", 20.0, 3000.0),
+        Dim("a1", 0.1, 1000.0),
+        Dim("a2", 0.1, 1000.0),
+        Dim("b1", 0.02, 0.99, log=False),
+        Dim("b2", 0.02, 0.99, log=False),
+        Dim("c1", 0.5, 0.99, log=False),
+        Dim("c2", 0.5, 0.99, log=False),
+        Dim("eta_min", 0.01, 50.0),
+        Dim("eta_ratio", 1.5, 1000.0),
+        Dim("theta1", 0.1, 1000.0),
+        Dim("theta2", 0.1, 1000.0),
+        Dim("theta3", 0.01, 5.0),
+        Dim("delta", 1e-3, 1.0),
+    ),
+    "ladrc": (Dim("omega_c", 1.0, 300.0), Dim("omega_o", 20.0, 3000.0), Dim("m_bar", 1e-3, 0.1)),
+    # fntsmc: alpha = beta + alpha_gap (keeps α > β); omega = tau_switch/m_bar, i.e. ω is read as
+    # an acceleration gain (rad/s²) whose switching torque M̄·ω is searched below the torque limit.
+    "fntsmc": (
+        Dim("beta", 1.05, 1.95, log=False),
+        Dim("alpha_gap", 0.05, 3.0),
+        Dim("k1", 0.01, 100.0),
+        Dim("k2", 1e-3, 10.0),
+        Dim("tau_switch", 1e-3, 1.8),
+        Dim("m_bar", 1e-3, 0.1),
+        Dim("velocity_cutoff_hz", 5.0, 200.0, per_joint=False),
+    ),
+}
+
+
+def space_values(controller: str, p: Any) -> dict[str, float]:
+    """A parameter set in the search space's coordinates (for enqueueing it as a trial)."""
+    if controller == "proposed":
+        v: dict[str, Any] = {f.name: getattr(p, f.name) for f in fields(p)}
+        v["eta_ratio"] = tuple(mx / max(mn, 1e-12) for mx, mn in zip(p.eta_max, p.eta_min, strict=True))
+    elif controller == "ladrc":
+        v = {f.name: getattr(p, f.name) for f in fields(p)}
+    else:
+        v = {f.name: getattr(p, f.name) for f in fields(p)}
+        v["alpha_gap"] = tuple(a - b for a, b in zip(p.alpha, p.beta, strict=True))
+        v["tau_switch"] = tuple(m * w for m, w in zip(p.m_bar, p.omega, strict=True))
+    out: dict[str, float] = {}
+    for d in SPACES[controller]:
+        vals = v[d.name] if d.per_joint else (v[d.name],)
+        for j, x in enumerate(vals):
+            key = f"{d.name}_{j + 1}" if d.per_joint else d.name
+            out[key] = float(min(max(x, d.low), d.high))  # as close as the space allows
+    return out
+
+
+def params_from_values(controller: str, values: dict[str, float], base: Any) -> Any:
+    """The controller's parameter dataclass for a point of its search space."""
+
+    def pair(name: str) -> Pair:
+        return (float(values[f"{name}_1"]), float(values[f"{name}_2"]))
+
+    if controller == "proposed":
+        eta_min = pair("eta_min")
+        ratio = pair("eta_ratio")
+        kw: dict[str, Any] = {d.name: pair(d.name) for d in SPACES["proposed"] if d.name != "eta_ratio"}
+        kw["eta_max"] = (eta_min[0] * ratio[0], eta_min[1] * ratio[1])
+        kw["eta_init"] = eta_min
+        return replace(base, **kw)
+    if controller == "ladrc":
+        return replace(base, **{d.name: pair(d.name) for d in SPACES["ladrc"]})
+    beta, gap, m, tau = pair("beta"), pair("alpha_gap"), pair("m_bar"), pair("tau_switch")
+    return replace(
+        base,
+        beta=beta,
+        alpha=(beta[0] + gap[0], beta[1] + gap[1]),
+        k1=pair("k1"),
+        k2=pair("k2"),
+        m_bar=m,
+        omega=(tau[0] / m[0], tau[1] / m[1]),
+        velocity_cutoff_hz=float(values["velocity_cutoff_hz"]),
+    )
+
+
+def suggest(trial: Any, controller: str) -> dict[str, float]:
+    out = {}
+    for d in SPACES[controller]:
+        keys = [f"{d.name}_1", f"{d.name}_2"] if d.per_joint else [d.name]
+        for k in keys:
+            out[k] = trial.suggest_float(k, d.low, d.high, log=d.log)
+    return out
+
+
+def rounded(p: Any) -> Any:
+    """A parameter set with every value at 6 significant digits (what the params file holds)."""
+    kw = {}
+    for f in fields(p):
+        v = getattr(p, f.name)
+        if isinstance(v, tuple):
+            kw[f.name] = tuple(float(f"{x:.6g}") for x in v)
+        elif isinstance(v, float):
+            kw[f.name] = float(f"{v:.6g}")
+    return replace(p, **kw)
+
+
+# --- studies ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Everything a worker needs, picklable: the study is defined by `spec()`."""
+
+    controllers: tuple[str, ...]
+    trials: int
+    repeats: int
+    seed: int
+    family: Family
+    objective: Objective
+    base_file: str
+    storage_url: str
+    study: str
+    threads: int
+    heartbeat: int = 10
+
+    def spec(self, controller: str) -> dict[str, Any]:
+        return {
+            "controller": controller,
+            "family": self.family.spec(),
+            "objective": asdict(self.objective),
+            "space": [asdict(d) for d in SPACES[controller]],
+            "seed": self.seed,
+        }
+
+    def study_name(self, controller: str, repeat: int) -> str:
+        return f"{self.study}.{controller}.{repeat}"
+
+
+def spec_hash(spec: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def make_storage(url: str, heartbeat: int = 10) -> Any:
+    import optuna
+
+    if url.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend
+
+        return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:") :]))
+    from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
+
+    kwargs: dict[str, Any] = {"pool_pre_ping": True}
+    if not url.startswith("sqlite"):
+        kwargs.update(pool_size=2, max_overflow=2)
+    from sqlalchemy.exc import IntegrityError, ProgrammingError
+
+    for attempt in range(5):
+        try:
+            with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna; we rely on them knowingly
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return RDBStorage(
+                    url,
+                    engine_kwargs=kwargs,
+                    heartbeat_interval=heartbeat,
+                    grace_period=3 * heartbeat,
+                    heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=3),
+                )
+        except (IntegrityError, ProgrammingError):  # another worker creating the schema at the same moment
+            if attempt == 4:
+                raise
+            time.sleep(0.2 * (attempt + 1))
+    raise AssertionError("unreachable")
+
+
+def open_study(setup: Setup, storage: Any, controller: str, repeat: int, sampler_seed: int) -> Any:
+    """Create or load one study; refuse one that was made for another controller or objective."""
+    import optuna
+
+    name = setup.study_name(controller, repeat)
+    sampler = optuna.samplers.TPESampler(multivariate=True, seed=sampler_seed, constant_liar=True)
+    study = optuna.create_study(
+        study_name=name, storage=storage, direction="minimize", sampler=sampler, load_if_exists=True
+    )
+    spec = setup.spec(controller)
+    held = study.user_attrs.get("spec_hash")
+    if held is None:
+        study.set_user_attr("spec_hash", spec_hash(spec))
+        study.set_user_attr("controller", controller)
+    elif held != spec_hash(spec):
+        other = study.user_attrs.get("controller", "?")
+        what = "another controller's study" if other != controller else "a study of another plant family or objective"
+        raise UsageError(f"--study: '{name}' holds {what} (controller {other}); choose another --study name")
+    return study
+
+
+def enqueue_starts(study: Any, controller: str, setup: Setup) -> None:
+    """Table 1 and the retuned set first (as close as the search space allows)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for f in ("controller.yaml", "controller_retuned.yaml"):
+            p = load_controller_config(f).params_for(controller)
+            study.enqueue_trial(space_values(controller, p), user_attrs={"start": f}, skip_if_exists=True)
+
+
+def make_objective(setup: Setup, controller: str, base: Any, torque_limit: Pair) -> Callable[[Any], float]:
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+
+    def objective(trial: Any) -> float:
+        if getattr(trial.storage, "heartbeat_interval", None):
+            # Optuna's heartbeat thread may write its first beat after this trial's first write; a
+            # worker killed in between would leave a trial without a beat, which is never found
+            # stale. One beat now, before anything else, closes that gap.
+            trial.storage.record_heartbeat(trial._trial_id)
+        trial.set_user_attr("worker", worker)
+        values = suggest(trial, controller)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                params = params_from_values(controller, values, base)
+            except ConfigError as exc:  # a point the dataclass refuses: scored, never raised
+                trial.set_user_attr("reasons", [f"failed: {exc}"])
+                return setup.objective.failed_rmse * 2
+            res = fast.run_jobs(
+                setup.family.jobs(controller, params, torque_limit), workers=setup.threads, progress=False
+            )
+        value, details = score(res, setup.objective)
+        for k, v in details.items():
+            trial.set_user_attr(k, v)
+        trial.set_user_attr("stability", violations(controller, params, 1e-3, torque_limit))
+        return value
+
+    return objective
+
+
+def worker_seed(setup: Setup, controller: str, repeat: int, index: int) -> int:
+    """Distinct per worker; reproducible for the default (embedded, one worker)."""
+    salt = f"{setup.seed}/{controller}/{repeat}/{index}"
+    if not setup.storage_url.startswith("journal:"):  # workers elsewhere: make it unique per process
+        salt += f"/{socket.gethostname()}/{os.getpid()}"
+    return int(hashlib.sha256(salt.encode()).hexdigest()[:8], 16)
+
+
+def run_worker(setup: Setup, index: int, on_trial: Callable[[str, int, Any], None] | None = None) -> None:
+    """Optimise every (controller, repeat) study until its total budget is reached."""
+    import optuna
+    from optuna.study import MaxTrialsCallback
+    from optuna.trial import TrialState
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = make_storage(setup.storage_url, setup.heartbeat)
+    cfg = base_config(setup.base_file)
+    for c in setup.controllers:
+        for r in range(setup.repeats):
+            study = open_study(setup, storage, c, r, worker_seed(setup, c, r, index))
+            done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+            if done >= setup.trials:
+                continue
+            callbacks: list[Any] = [MaxTrialsCallback(setup.trials, states=(TrialState.COMPLETE,))]
+            if on_trial is not None:
+                callbacks.append(lambda s, t, c=c, r=r: on_trial(c, r, s))
+            study.optimize(
+                make_objective(setup, c, cfg.params_for(c), cfg.torque_limit),
+                n_trials=setup.trials,
+                callbacks=callbacks,
+                gc_after_trial=False,
+            )
+
+
+def prepare_studies(setup: Setup) -> None:
+    """Create (or check) every study and enqueue its starting trials, before any worker starts."""
+    storage = make_storage(setup.storage_url, setup.heartbeat)
+    for c in setup.controllers:
+        for r in range(setup.repeats):
+            enqueue_starts(open_study(setup, storage, c, r, 0), c, setup)
+
+
+def _worker_process(setup: Setup, index: int) -> None:
+    try:
+        run_worker(setup, index)
+    except KeyboardInterrupt:
+        pass
+
+
+def base_config(path: str) -> ControllerConfig:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_controller_config(path)
+
+
+def recover_stale(setup: Setup) -> int:
+    """Embedded storage only (one command owns it): a trial left RUNNING by an interrupted or
+    killed run is failed and its point enqueued again, so nothing stays stuck."""
+    import optuna
+    from optuna.trial import TrialState
+
+    storage = make_storage(setup.storage_url, setup.heartbeat)
+    n = 0
+    for s in optuna.get_all_study_summaries(storage, include_best_trial=False):
+        study = optuna.load_study(study_name=s.study_name, storage=storage)
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+            if t.params:
+                study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
+            n += 1
+    return n
+
+
+# --- results ---------------------------------------------------------------------------------
+
+
+def completed(study: Any, budget: int) -> list[Any]:
+    """The first `budget` completed trials in completion order (workers can overshoot by one each)."""
+    from optuna.trial import TrialState
+
+    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    return sorted(done, key=lambda t: t.datetime_complete)[:budget]
+
+
+def evaluate(controller: str, params: Any, family: Family, torque_limit: Pair, threads: int) -> dict[str, Any]:
+    """Figures of one set: the nominal plant in `experiment` (20 s) and the family."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        nominal = fast.run_jobs(
+            [fast.Job(controller, params, SCENARIOS["experiment"], family.plant, 0, 20.0, torque_limit)],
+            workers=1,
+            progress=False,
+        )[0]
+        res = fast.run_jobs(family.jobs(controller, params, torque_limit), workers=threads, progress=False)
+    rmse = np.array([r.rmse_deg if r.ok else (math.inf, math.inf) for r in res])
+    return {
+        "nominal_rmse_deg": list(nominal.rmse_deg),
+        "nominal_mae_deg": list(nominal.mae_deg),
+        "nominal_status": nominal.status,
+        "family_rmse_median_deg": [float(np.median(rmse[:, j])) for j in range(2)],
+        "family_rmse_p90_deg": [float(np.percentile(rmse[:, j], 90)) for j in range(2)],
+        "family_saturation": float(np.mean([np.mean(r.saturation_share) if r.ok else 1.0 for r in res])),
+        "family_torque_tv": float(np.mean([np.mean(r.torque_tv) for r in res if r.ok]))
+        if any(r.ok for r in res)
+        else math.nan,
+        "family_not_ok": sum(not r.ok for r in res),
+    }
+
+
+def format_table(rows: list[tuple[str, dict[str, Any]]], fmt: str = "text") -> str:
+    head = [
+        "controller",
+        "score",
+        "RMSE e1",
+        "RMSE e2",
+        "MAE e1",
+        "MAE e2",
+        "fam med e1",
+        "fam med e2",
+        "fam p90 e1",
+        "fam p90 e2",
+        "saturated",
+        "TV N m/s",
+    ]
+    body = []
+    for name, e in rows:
+        cells = [e.get("score", math.nan), *e["nominal_rmse_deg"], *e["nominal_mae_deg"]]
+        cells += [*e["family_rmse_median_deg"], *e["family_rmse_p90_deg"]]
+        body.append(
+            [name, *(f"{v:.4f}" for v in cells), f"{100 * e['family_saturation']:.1f}%", f"{e['family_torque_tv']:.2f}"]
+        )
+    if fmt == "markdown":
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(r) + " |" for r in body]
+        return "\n".join(lines)
+    widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(head)]
+
+    def fmt_row(r: list[str]) -> str:
+        return "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+
+    return "\n".join([fmt_row(head), "-" * (sum(widths) + 2 * len(widths) - 2), *(fmt_row(r) for r in body)])
+
+
+def fmt_float(x: float) -> str:
+    """A YAML float that both PyYAML and the ROS parser read as a double (needs a '.')."""
+    g = f"{float(x):.6g}"
+    if "e" in g:
+        mant, exp = g.split("e")
+        return f"{mant if '.' in mant else mant + '.0'}e{exp}"
+    return g if ("." in g or "inf" in g or "nan" in g) else g + ".0"
+
+
+def yaml_value(v: Any) -> str:
+    if isinstance(v, tuple):
+        return "[" + ", ".join(yaml_value(x) for x in v) + "]"
+    if isinstance(v, bool) or isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return fmt_float(v)
+    return str(v)
+
+
+def write_params(path: Path, cfg: ControllerConfig, tuned: dict[str, Any], header: list[str]) -> None:
+    lines = [f"# {h}" if h else "#" for h in header]
+    lines += ["controller:", "  ros__parameters:"]
+    lines.append(f"    joints: [{', '.join(cfg.joints)}]")
+    lines.append(f"    rate_hz: {fmt_float(cfg.rate_hz)}")
+    lines.append(f"    controller: {cfg.controller}            # proposed | ladrc | fntsmc")
+    lines.append(f"    torque_limit: {yaml_value(tuple(float(x) for x in cfg.torque_limit))}")
+    lines.append(f"    state_timeout: {fmt_float(cfg.state_timeout)}")
+    for name in CONTROLLERS:
+        p = tuned.get(name, cfg.params_for(name))
+        lines.append("")
+        lines.append(
+            f"    {name}:"
+            + ("                       # tuned" if name in tuned else "   # not tuned: from the base file")
+        )
+        for f in fields(p):
+            lines.append(f"      {f.name}: {yaml_value(getattr(p, f.name))}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def plot_curves(curves: dict[str, list[list[float]]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for (name, runs), colour in zip(curves.items(), ("C0", "C1", "C2"), strict=False):
+        for k, y in enumerate(runs):
+            ax.plot(
+                np.arange(1, len(y) + 1),
+                y,
+                color=colour,
+                lw=1.6 if k == 0 else 0.8,
+                alpha=1 if k == 0 else 0.6,
+                label=name if k == 0 else None,
+            )
+    ax.set_xlabel("trials (each: the whole plant family)")
+    ax.set_ylabel("best score so far [deg]")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend()
+    ax.set_title("best so far vs budget, every repeat")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
+    import optuna
+
+    storage = make_storage(setup.storage_url, setup.heartbeat)
+    cfg = base_config(setup.base_file)
+    tuned: dict[str, Any] = {}
+    summary: dict[str, Any] = {}
+    curves: dict[str, list[list[float]]] = {}
+    rows = []
+    for c in setup.controllers:
+        best_val, best_trial, best_study = math.inf, None, None
+        curves[c] = []
+        stab = 0
+        n_trials = 0
+        per_repeat = []
+        for r in range(setup.repeats):
+            study = optuna.load_study(study_name=setup.study_name(c, r), storage=storage)
+            trials = completed(study, setup.trials)
+            n_trials += len(trials)
+            stab += sum(bool(t.user_attrs.get("stability")) for t in trials)
+            vals = [t.value for t in trials]
+            curves[c].append(list(np.minimum.accumulate(vals)) if vals else [])
+            if trials:
+                t = min(trials, key=lambda t: t.value)
+                per_repeat.append(t.value)
+                if t.value < best_val:
+                    best_val, best_trial, best_study = t.value, t, study
+        if best_trial is None:
+            continue
+        with warnings.catch_warnings():  # θ₂ ≤ θ₁ is the tuner's finding to report, not a load-time slip
+            warnings.simplefilter("ignore")
+            params = rounded(params_from_values(c, best_trial.params, cfg.params_for(c)))
+        tuned[c] = params
+        e = evaluate(c, params, setup.family, cfg.torque_limit, setup.threads)
+        e["score"] = best_val
+        rows.append((c, e))
+        try:
+            imp = optuna.importance.get_param_importances(
+                best_study, evaluator=optuna.importance.PedAnovaImportanceEvaluator()
+            )
+        except (RuntimeError, ValueError):
+            imp = {}
+        summary[c] = {
+            **e,
+            "best_per_repeat": per_repeat,
+            "trials": n_trials,
+            "stability_violations": stab,
+            "best_trial": {
+                "study": best_study.study_name,
+                "number": best_trial.number,
+                "start": best_trial.user_attrs.get("start"),
+            },
+            "importances": {k: float(v) for k, v in imp.items()},
+            "params": {f.name: getattr(params, f.name) for f in fields(params)},
+        }
+    print(format_table(rows, fmt))
+    for c, s in summary.items():
+        top = ", ".join(f"{k} {v:.2f}" for k, v in list(s["importances"].items())[:5])
+        print(
+            f"{c}: best of {len(s['best_per_repeat'])} repeats {', '.join(f'{v:.4f}' for v in s['best_per_repeat'])}; "
+            f"{s['stability_violations']}/{s['trials']} tried sets broke a stability condition; importances: {top}"
+        )
+    header = [
+        "Tuned by cdam-tune (cdam_control/tune.py). Provenance in tuning.json beside this file.",
+        f"Budget: {setup.trials} trials x {setup.repeats} repeats per controller; seed {setup.seed}.",
+        f"Family: {setup.family.variants} plant variants (seed {setup.family.seed}) x scenarios "
+        f"{', '.join(setup.family.scenarios)}, {setup.family.duration:g} s each, rig effects of experiment.",
+        f"Objective: P{setup.objective.percentile:g} of per-run max(RMSE) + {setup.objective.w_saturation:g} deg x "
+        f"saturation share + {setup.objective.w_tv:g} deg/(N m/s) x torque TV.",
+        *(f"{c}: score {summary[c]['score']:.4f}" for c in summary),
+    ]
+    write_params(out / PARAMS_FILE, cfg, tuned, header)
+    plot_curves(curves, out / "best_so_far.png")
+    return summary
+
+
+# --- command line ----------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="cdam-tune", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--controller", default=",".join(CONTROLLERS), help="comma-separated (default: %(default)s)")
+    ap.add_argument("--plant", default="plant.yaml", help="plant file (default: the package's %(default)s)")
+    ap.add_argument("--trials", type=int, default=100, help="trials per controller and repeat (default %(default)s)")
+    ap.add_argument("--repeats", type=int, default=3, help="independent studies per controller (default %(default)s)")
+    ap.add_argument("--out", default=None, help="output directory (resumed if it holds the same study); required")
+    ap.add_argument("--storage", default=None, help="Optuna storage URL (default: a journal file under --out)")
+    ap.add_argument("--study", default="cdam", help="study name prefix shared by workers (default %(default)s)")
+    ap.add_argument("--workers", type=int, default=1, help="local worker processes (default %(default)s)")
+    ap.add_argument(
+        "--heartbeat",
+        type=int,
+        default=10,
+        help="RDB storage: heartbeat [s] of running trials; one silent for 3 heartbeats is failed and retried",
+    )
+    ap.add_argument("--seed", type=int, default=0, help="sampler seed (default %(default)s)")
+    ap.add_argument("--variants", type=int, default=16, help="plant variants in the family (default %(default)s)")
+    ap.add_argument("--family-seed", type=int, default=0, help="seed of the plant family (default %(default)s)")
+    ap.add_argument("--scenarios", default="experiment,sim1", help="scenarios of the family (default %(default)s)")
+    ap.add_argument("--duration", type=float, default=8.0, help="seconds per run (default %(default)s)")
+    ap.add_argument("--base", default="controller_retuned.yaml", help="params file for everything not tuned")
+    ap.add_argument("--evaluate", default=None, metavar="PARAMS", help="only evaluate this params file on the family")
+    ap.add_argument("--format", choices=("text", "markdown"), default="text")
+    return ap
+
+
+def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
+    controllers = tuple(n.strip() for n in args.controller.split(",") if n.strip())
+    if not controllers or any(c not in CONTROLLERS for c in controllers):
+        raise UsageError(f"--controller: give some of {', '.join(CONTROLLERS)}, got '{args.controller}'")
+    for name in ("trials", "repeats", "workers", "variants", "heartbeat"):
+        if getattr(args, name) <= 0:
+            raise UsageError(f"--{name}: must be a positive integer, got {getattr(args, name)}")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
+    scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
+    if not scenarios or any(s not in SCENARIOS for s in scenarios):
+        raise UsageError(f"--scenarios: give some of {', '.join(SCENARIOS)}, got '{args.scenarios}'")
+    plant_path, data = load_yaml(args.plant)
+    plant = PlantParams.from_mapping(data, source=str(plant_path))
+    base_config(args.base)  # refuse a bad base file before anything starts
+    storage = args.storage or f"journal:{out / JOURNAL}"
+    threads = max(1, fast.workers_default() // args.workers)
+    family = Family(plant, args.variants, args.family_seed, scenarios, args.duration)
+    return Setup(
+        controllers,
+        args.trials,
+        args.repeats,
+        args.seed,
+        family,
+        Objective(),
+        args.base,
+        storage,
+        args.study,
+        threads,
+        heartbeat=args.heartbeat,
+    )
+
+
+def check_out(out: Path, setup: Setup) -> None:
+    """--out holds nothing, or this same study (then it is resumed)."""
+    side = out / SIDECAR
+    ident = {c: spec_hash(setup.spec(c)) for c in setup.controllers}
+    if side.exists():
+        held = json.loads(side.read_text()).get("spec_hash", {})
+        if any(held.get(c) not in (None, h) for c, h in ident.items()):
+            raise UsageError(f"--out: {out} holds a different study's files; choose a new directory")
+    elif out.exists() and any(out.iterdir()):
+        raise UsageError(f"--out: {out} holds files that are not a cdam-tune study; choose a new directory")
+
+
+def check_storage(setup: Setup) -> None:
+    try:
+        import optuna
+
+        optuna.get_all_study_summaries(make_storage(setup.storage_url, setup.heartbeat), include_best_trial=False)
+    except Exception as exc:  # any driver's connection error
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"--storage: cannot use '{setup.storage_url}': {first}") from None
+
+
+def progress_loop(setup: Setup, procs: list[Any]) -> None:
+    """Main process of --workers N: a bar over all studies with the best score so far."""
+    import optuna
+    from optuna.trial import TrialState
+    from tqdm.auto import tqdm
+
+    storage = make_storage(setup.storage_url, setup.heartbeat)
+    total = setup.trials * setup.repeats * len(setup.controllers)
+    with tqdm(total=total, desc="cdam-tune", unit="trial") as bar:
+        while any(p.is_alive() for p in procs):
+            time.sleep(1.0)
+            n, best = 0, {}
+            for s in optuna.get_all_study_summaries(storage, include_best_trial=False):
+                study = optuna.load_study(study_name=s.study_name, storage=storage)
+                done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+                n += min(len(done), setup.trials)
+                c = s.study_name.split(".")[-2]
+                if done:
+                    best[c] = min(best.get(c, math.inf), min(t.value for t in done))
+            bar.n = n
+            bar.set_postfix_str(" ".join(f"{c} {v:.3f}" for c, v in best.items()))
+            bar.refresh()
+
+
+def run_cli(argv: list[str] | None = None) -> int:
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    args = build_parser().parse_args(argv)
+    if args.out is None and not args.evaluate:
+        raise UsageError("--out: required (the directory the study and its results go to)")
+    out = Path(args.out or ".")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} is not a directory")
+    setup = parse_setup(args, out)
+    if args.evaluate:
+        cfg = base_config(args.evaluate)
+        rows = []
+        for c in setup.controllers:
+            rows.append((c, evaluate(c, cfg.params_for(c), setup.family, cfg.torque_limit, fast.workers_default())))
+        print(format_table(rows, args.format))
+        return 0
+    check_out(out, setup)
+    out.mkdir(parents=True, exist_ok=True)
+    check_storage(setup)
+    prepare_studies(setup)
+    (out / SIDECAR).write_text(
+        json.dumps(
+            {
+                "spec_hash": {c: spec_hash(setup.spec(c)) for c in setup.controllers},
+                "spec": {c: setup.spec(c) for c in setup.controllers},
+                "budget": {"trials": setup.trials, "repeats": setup.repeats},
+                "storage": setup.storage_url,
+                "study": setup.study,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    if setup.storage_url.startswith("journal:"):
+        stale = recover_stale(setup)
+        if stale:
+            print(f"cdam-tune: {stale} interrupted trial(s) failed and enqueued again", file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        if args.workers == 1:
+            from tqdm.auto import tqdm
+
+            total = setup.trials * setup.repeats * len(setup.controllers)
+            with tqdm(total=total, desc="cdam-tune", unit="trial") as bar:
+                best: dict[str, float] = {}
+
+                def on_trial(c: str, r: int, study: Any) -> None:
+                    from optuna.trial import TrialState
+
+                    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+                    best[c] = min(best.get(c, math.inf), min(t.value for t in done))
+                    bar.update(1)
+                    bar.set_postfix_str(" ".join(f"{k} {v:.3f}" for k, v in best.items()))
+
+                run_worker(setup, 0, on_trial)
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            procs = [ctx.Process(target=_worker_process, args=(setup, i)) for i in range(args.workers)]
+            for p in procs:
+                p.start()
+            try:
+                progress_loop(setup, procs)
+            finally:
+                for p in procs:
+                    p.join()
+            bad = [p.exitcode for p in procs if p.exitcode not in (0, None)]
+            if bad:
+                raise UsageError(f"--workers: {len(bad)} worker(s) failed (exit codes {bad}); run again to resume")
+    except KeyboardInterrupt:
+        print("cdam-tune: interrupted; every finished trial is kept, run the same command to resume", file=sys.stderr)
+        return 130
+    wall = time.perf_counter() - t0
+    summary = report(setup, out, args.format)
+    side = json.loads((out / SIDECAR).read_text())
+    side["results"] = summary
+    side["wall_s"] = wall
+    (out / SIDECAR).write_text(json.dumps(side, indent=2, default=float) + "\n")
+    print(f"\nwrote {out / PARAMS_FILE}, {out / SIDECAR}, {out / 'best_so_far.png'} ({wall:.0f} s)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        return run_cli(argv)
+    except (UsageError, ConfigError, ValueError) as exc:
+        print(f"cdam-tune: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # outside the trials (start-up, the report): nothing to keep
+        print("cdam-tune: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

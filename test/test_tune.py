@@ -1,0 +1,347 @@
+"""cdam-tune: the plant family, the search spaces, the objective, the embedded and the PostgreSQL
+storage with several workers, interruption and resume, and the refusals."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+from cdam_control import fast, sim, tune
+from cdam_control.model import PlantParams
+from cdam_control.params import load_controller_config
+from cdam_control.scenarios import CURRENT_RESOLUTION, ENCODER_RESOLUTION
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+SMALL = ["--variants", "2", "--duration", "0.5", "--repeats", "1"]
+
+
+def study_trials(url: str, name: str, states: tuple[TrialState, ...] = (TrialState.COMPLETE,)) -> list:
+    s = optuna.load_study(study_name=name, storage=tune.make_storage(url))
+    return s.get_trials(deepcopy=False, states=states)
+
+
+def test_family_is_seeded_and_within_its_ranges() -> None:
+    base = PlantParams.from_yaml()
+    a = tune.draw_variants(base, 30, seed=4)
+    assert a == tune.draw_variants(base, 30, seed=4) and a != tune.draw_variants(base, 30, seed=5)
+    for v in a:
+        p = v.plant
+        for j in range(2):
+            assert 0.15 <= p.k_s[j] / base.k_s[j] <= 2.0
+            assert 0.5 <= p.coulomb[j] / base.coulomb[j] <= 2.0
+            assert 0.7 <= p.j_m[j] / base.j_m[j] <= 1.3
+            assert 0.0 <= p.slack[j] <= math.radians(0.3)
+        assert 0.0 <= p.payload <= 0.1 and 0.7 <= p.i1 / base.i1 <= 1.3
+    assert {v.pose for v in a} == set(tune.POSES) and tune.HANGING in tune.POSES
+    sc = tune.rig_scenario("sim1", tune.HANGING, 0.07)
+    assert sc.encoder_resolution == ENCODER_RESOLUTION and sc.current_resolution == CURRENT_RESOLUTION
+    assert sc.delay_samples == 1 and sc.payload == 0.07 and sc.slack is None
+    q, _, _ = sc.reference.sample(np.array([0.0]))
+    np.testing.assert_allclose(q[0], tune.HANGING)
+    assert sc.plant(a[0].plant).slack == a[0].plant.slack  # the variant's slack, not the scenario's
+
+
+@pytest.mark.parametrize("controller", ["proposed", "ladrc", "fntsmc"])
+def test_search_space_round_trip(controller: str) -> None:
+    cfg = load_controller_config(CONFIG / "controller_retuned.yaml")
+    p = cfg.params_for(controller)
+    values = tune.space_values(controller, p)
+    assert set(values) == {
+        (f"{d.name}_{j}" if d.per_joint else d.name)
+        for d in tune.SPACES[controller]
+        for j in ((1, 2) if d.per_joint else (1,))
+    }
+    back = tune.params_from_values(controller, values, p)
+    for f in back.__dataclass_fields__:
+        np.testing.assert_allclose(getattr(back, f), getattr(p, f), rtol=1e-12)
+    if controller == "fntsmc":  # Table 1's switching torque M̄ω = 2.0 / 4.0 N m is clipped into the space
+        t1 = tune.space_values("fntsmc", load_controller_config(CONFIG / "controller.yaml").fntsmc)
+        assert t1["tau_switch_1"] == 1.8 and t1["tau_switch_2"] == 1.8
+
+
+def test_score_penalises_failure_saturation_and_chatter() -> None:
+    ok = fast.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (10.0, 10.0), 100)
+    sat = fast.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.5, 0.5), (10.0, 10.0), 100)
+    chat = fast.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (3000.0, 3000.0), 100)
+    bad = fast.RunResult("diverged", "plant state non-finite", *([(math.nan, math.nan)] * 4), 3)
+    obj = tune.Objective()
+    base, d = tune.score([ok] * 10, obj)
+    assert base == pytest.approx(0.5 + 1e-3 * 10.0) and d["not_ok"] == 0
+    assert tune.score([sat] * 10, obj)[0] == pytest.approx(base + 5.0 * 0.5)
+    assert tune.score([chat] * 10, obj)[0] == pytest.approx(0.5 + 3.0)
+    v, d = tune.score([ok] * 8 + [bad] * 2, obj)
+    assert math.isfinite(v) and v > 30.0 and d["not_ok"] == 2 and "diverged: plant state non-finite" in d["reasons"]
+
+
+def test_embedded_study_writes_a_params_file_both_loaders_take_and_resumes(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "t"
+    argv = ["--controller", "ladrc,fntsmc", "--trials", "4", *SMALL, "--out", str(out)]
+    assert tune.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "ladrc" in text and "fntsmc" in text and "broke a stability condition" in text
+    params = out / tune.PARAMS_FILE
+    cfg = load_controller_config(params)
+    side = __import__("json").loads((out / tune.SIDECAR).read_text())
+    assert cfg.ladrc.omega_c == tuple(side["results"]["ladrc"]["params"]["omega_c"])
+    assert cfg.proposed == load_controller_config(CONFIG / "controller_retuned.yaml").proposed  # not tuned: the base
+    body = params.read_text()
+    assert "# Budget: 4 trials x 1 repeats" in body and "ladrc:                       # tuned" in body
+    assert (out / "best_so_far.png").stat().st_size > 0 and (out / tune.SIDECAR).exists()
+    url = f"journal:{out / tune.JOURNAL}"
+    assert len(study_trials(url, "cdam.ladrc.0")) == 4
+    starts = {t.user_attrs.get("start") for t in study_trials(url, "cdam.ladrc.0")}
+    assert {"controller.yaml", "controller_retuned.yaml"} <= starts  # Table 1 and the retune enqueued
+    # the same file runs in cdam-sim unchanged
+    assert (
+        sim.main(
+            ["--params", str(params), "--duration", "0.2", "--no-bags", "--no-plots", "--out", str(tmp_path / "s")]
+        )
+        == 0
+    )
+    # a larger budget resumes the same study: 4 kept, 2 more
+    assert tune.main(["--controller", "ladrc,fntsmc", "--trials", "6", *SMALL, "--out", str(out)]) == 0
+    assert len(study_trials(url, "cdam.ladrc.0")) == 6
+    # another family into the same directory: refused
+    capsys.readouterr()
+    argv = [
+        "--controller",
+        "ladrc",
+        "--trials",
+        "6",
+        *SMALL[:-2],
+        "--repeats",
+        "1",
+        "--variants",
+        "3",
+        "--out",
+        str(out),
+    ]
+    assert tune.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"cdam-tune: error: --out: {out} holds a different study's files; choose a new directory"]
+
+
+def test_tuned_file_loads_in_controller_node(tmp_path: Path) -> None:
+    from cdam_control.controller_node import ControllerNode
+    from test.rosutil import ros_session
+
+    out = tmp_path / "t"
+    assert tune.main(["--controller", "ladrc", "--trials", "2", *SMALL, "--out", str(out)]) == 0
+    cfg = load_controller_config(out / tune.PARAMS_FILE)
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=["--ros-args", "--params-file", str(out / tune.PARAMS_FILE)])
+        assert list(node.get_parameter("ladrc.omega_c").value) == list(cfg.ladrc.omega_c)
+
+
+def bad_plant(tmp_path: Path, change: str) -> str:
+    text = (CONFIG / "plant.yaml").read_text()
+    f = tmp_path / "plant.yaml"
+    if change == "unknown":
+        text += "\nbogus: 1.0\n"
+    elif change == "negative":
+        text = text.replace("i1: 7.84e-4", "i1: -7.84e-4")
+    elif change == "zero_stiffness":
+        text = text.replace("k_s: [300.0, 300.0]", "k_s: [0.0, 300.0]")
+    elif change == "missing":
+        text = "\n".join(ln for ln in text.splitlines() if not ln.startswith("m2:"))
+    f.write_text(text)
+    return str(f)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--trials", "0"], "--trials: must be a positive integer, got 0"),
+        (["--controller", "pid"], "--controller: give some of proposed, ladrc, fntsmc"),
+        (["--plant", "PLANT:unknown"], "unknown plant parameter(s) bogus"),
+        (["--plant", "PLANT:negative"], "plant parameter 'i1' must be a positive number"),
+        (["--plant", "PLANT:zero_stiffness"], "plant parameter 'k_s' must be a list of two numbers > 0"),
+        (["--plant", "PLANT:missing"], "missing plant parameter(s) m2"),
+        (
+            ["--storage", "postgresql://cdam@127.0.0.1:1/none"],
+            "--storage: cannot use 'postgresql://cdam@127.0.0.1:1/none'",
+        ),
+        (["--storage", "nosuchdb://x"], "--storage: cannot use 'nosuchdb://x'"),
+    ],
+)
+def test_refusals_are_one_line_exit_2(extra: list[str], message: str, tmp_path: Path, capsys) -> None:
+    extra = [bad_plant(tmp_path, e.split(":")[1]) if e.startswith("PLANT:") else e for e in extra]
+    rc = tune.main(["--controller", "ladrc", "--trials", "2", *SMALL, *extra, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("cdam-tune: error: ") and message in err[0], err
+
+
+def test_study_of_another_controller_is_refused(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "o"
+    assert tune.main(["--controller", "ladrc", "--trials", "2", *SMALL, "--out", str(out)]) == 0
+    url = f"journal:{out / tune.JOURNAL}"
+    # another tool (or a typo'd --study) left a study of the name this run would use
+    other = optuna.create_study(study_name="mine.fntsmc.0", storage=tune.make_storage(url))
+    other.set_user_attr("spec_hash", "0123456789abcdef")
+    other.set_user_attr("controller", "ladrc")
+    capsys.readouterr()
+    rc = tune.main(
+        [
+            "--controller",
+            "fntsmc",
+            "--trials",
+            "2",
+            *SMALL,
+            "--study",
+            "mine",
+            "--storage",
+            url,
+            "--out",
+            str(tmp_path / "o2"),
+        ]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "'mine.fntsmc.0' holds another controller's study (controller ladrc)" in err[0]
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "cdam_control.tune", *args]
+
+
+def test_interrupted_study_keeps_its_trials_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "t"
+    argv = cli(
+        "--controller",
+        "ladrc",
+        "--trials",
+        "400",
+        "--variants",
+        "2",
+        "--duration",
+        "2",
+        "--repeats",
+        "1",
+        "--out",
+        str(out),
+    )
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    url = f"journal:{out / tune.JOURNAL}"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            if len(study_trials(url, "cdam.ladrc.0")) >= 5:
+                break
+        except (KeyError, FileNotFoundError, ValueError):
+            pass
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted; every finished trial is kept" in err, err[-3000:]
+    kept = {t.number for t in study_trials(url, "cdam.ladrc.0")}
+    assert 5 <= len(kept) < 400
+    # the same command with a budget it can finish quickly: resumed, nothing lost, nothing stuck
+    argv[argv.index("400")] = str(len(kept) + 3)
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    after = study_trials(url, "cdam.ladrc.0")
+    assert kept <= {t.number for t in after} and len(after) == len(kept) + 3
+    assert not study_trials(url, "cdam.ladrc.0", (TrialState.RUNNING,))
+
+
+# --- PostgreSQL -------------------------------------------------------------------------------
+
+PG_BIN = Path("/usr/lib/postgresql/15/bin")
+
+
+@pytest.fixture
+def postgres() -> Iterator[str]:
+    """A throw-away server on 127.0.0.1 (and a unix socket in its own temp dir), as the postgres
+    user when run as root (initdb refuses root); stopped and removed whatever the test does."""
+    if not (PG_BIN / "initdb").exists():
+        pytest.skip(f"PostgreSQL binaries not found in {PG_BIN}")
+    d = Path(tempfile.mkdtemp(prefix="cdam-pg-"))
+    as_pg: list[str] = []
+    if os.geteuid() == 0:
+        shutil.chown(d, "postgres")
+        as_pg = ["runuser", "-u", "postgres", "--"]
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    db = d / "db"
+    subprocess.run(
+        [*as_pg, str(PG_BIN / "initdb"), "-D", str(db), "-A", "trust", "-U", "cdam"], check=True, capture_output=True
+    )
+    opts = f"-k {d} -c listen_addresses=127.0.0.1 -p {port}"
+    subprocess.run(
+        [*as_pg, str(PG_BIN / "pg_ctl"), "-D", str(db), "-o", opts, "-l", str(d / "log"), "-w", "start"],
+        check=True,
+        capture_output=True,
+    )
+    try:
+        yield f"postgresql://cdam@127.0.0.1:{port}/postgres"
+    finally:
+        subprocess.run([*as_pg, str(PG_BIN / "pg_ctl"), "-D", str(db), "-m", "fast", "-w", "stop"], capture_output=True)
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def test_two_workers_on_postgresql_share_one_budget(postgres: str, tmp_path: Path) -> None:
+    """Two cdam-tune processes (as on two machines) on one study: the trials add up to the budget,
+    both did some, and each reports the same best."""
+    args = ("--controller", "ladrc", "--trials", "24", "--variants", "2", "--duration", "1", "--repeats", "1")
+    args += ("--storage", postgres, "--study", "shared")
+    procs = [
+        subprocess.Popen(
+            cli(*args, "--out", str(tmp_path / f"w{i}")), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for i in range(2)
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    done = study_trials(postgres, "shared.ladrc.0")
+    assert 24 <= len(done) <= 25  # MaxTrialsCallback: at most one in flight per other worker on top
+    assert len({t.user_attrs["worker"] for t in done}) == 2
+    assert not study_trials(postgres, "shared.ladrc.0", (TrialState.RUNNING,))
+    best = min(
+        t.value
+        for t in tune.completed(optuna.load_study(study_name="shared.ladrc.0", storage=tune.make_storage(postgres)), 24)
+    )
+    for out, _ in outs:
+        line = next(ln for ln in out.splitlines() if ln.startswith("ladrc "))
+        assert float(line.split()[1]) == pytest.approx(best, abs=5e-5)
+
+
+def test_a_dead_workers_trial_is_retried_not_stuck(postgres: str, tmp_path: Path) -> None:
+    args = ("--controller", "proposed", "--trials", "30", "--variants", "3", "--duration", "6", "--repeats", "1")
+    args += ("--storage", postgres, "--study", "hb", "--heartbeat", "1")
+    a = subprocess.Popen(cli(*args, "--out", str(tmp_path / "a")), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    victim = None
+    while time.monotonic() < deadline and victim is None:
+        time.sleep(0.1)
+        try:
+            running = study_trials(postgres, "hb.proposed.0", (TrialState.RUNNING,))
+        except KeyError:
+            continue
+        victim = next((t.number for t in running if t.user_attrs.get("worker", "").endswith(f":{a.pid}")), None)
+    assert victim is not None, "worker a never ran a trial"
+    a.send_signal(signal.SIGKILL)
+    a.wait()
+    time.sleep(3.5)  # past the grace period (3 heartbeats of 1 s): the dead worker's trial is stale
+    b = subprocess.run(cli(*args, "--out", str(tmp_path / "b")), capture_output=True, text=True, timeout=300)
+    assert b.returncode == 0, b.stderr[-2000:]
+    trials = study_trials(postgres, "hb.proposed.0", tuple(TrialState))
+    assert not [t for t in trials if t.state == TrialState.RUNNING]
+    dead = next(t for t in trials if t.number == victim)
+    assert dead.state == TrialState.FAIL
+    retried = [t for t in trials if t.system_attrs.get("failed_trial") == victim]
+    # the retry starts from the point the dead trial had drawn (all of it, or as far as it got)
+    assert retried and all(retried[0].params[k] == v for k, v in dead.params.items())
