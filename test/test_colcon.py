@@ -46,6 +46,8 @@ def test_colcon_build_installs_executables(tmp_path: Path) -> None:
     prefix = tmp_path / "install" / "cdam_control"
     exe = prefix / "lib" / "cdam_control" / "cdam-sim"
     assert exe.is_file() and os.access(exe, os.X_OK)
+    tuner = prefix / "lib" / "cdam_control" / "cdam-tune"
+    assert tuner.is_file() and os.access(tuner, os.X_OK)
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "cdam_control").is_file()
     assert (prefix / "share" / "cdam_control" / "package.xml").is_file()
     for name in ("controller.yaml", "controller_retuned.yaml", "plant.yaml"):

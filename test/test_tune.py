@@ -4,13 +4,9 @@ storage with several workers, interruption and resume, and the refusals."""
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import signal
-import socket
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,6 +20,7 @@ from cdam_control import fast, sim, tune
 from cdam_control.model import PlantParams
 from cdam_control.params import load_controller_config
 from cdam_control.scenarios import CURRENT_RESOLUTION, ENCODER_RESOLUTION
+from test import pgserver
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 SMALL = ["--variants", "2", "--duration", "0.5", "--repeats", "1"]
@@ -259,38 +256,13 @@ def test_interrupted_study_keeps_its_trials_and_resumes(tmp_path: Path) -> None:
 
 # --- PostgreSQL -------------------------------------------------------------------------------
 
-PG_BIN = Path("/usr/lib/postgresql/15/bin")
-
 
 @pytest.fixture
 def postgres() -> Iterator[str]:
-    """A throw-away server on 127.0.0.1 (and a unix socket in its own temp dir), as the postgres
-    user when run as root (initdb refuses root); stopped and removed whatever the test does."""
-    if not (PG_BIN / "initdb").exists():
-        pytest.skip(f"PostgreSQL binaries not found in {PG_BIN}")
-    d = Path(tempfile.mkdtemp(prefix="cdam-pg-"))
-    as_pg: list[str] = []
-    if os.geteuid() == 0:
-        shutil.chown(d, "postgres")
-        as_pg = ["runuser", "-u", "postgres", "--"]
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    db = d / "db"
-    subprocess.run(
-        [*as_pg, str(PG_BIN / "initdb"), "-D", str(db), "-A", "trust", "-U", "cdam"], check=True, capture_output=True
-    )
-    opts = f"-k {d} -c listen_addresses=127.0.0.1 -p {port}"
-    subprocess.run(
-        [*as_pg, str(PG_BIN / "pg_ctl"), "-D", str(db), "-o", opts, "-l", str(d / "log"), "-w", "start"],
-        check=True,
-        capture_output=True,
-    )
-    try:
-        yield f"postgresql://cdam@127.0.0.1:{port}/postgres"
-    finally:
-        subprocess.run([*as_pg, str(PG_BIN / "pg_ctl"), "-D", str(db), "-m", "fast", "-w", "stop"], capture_output=True)
-        shutil.rmtree(d, ignore_errors=True)
+    if not pgserver.available():
+        pytest.skip(f"PostgreSQL binaries not found in {pgserver.PG_BIN}")
+    with pgserver.postgres_server() as url:
+        yield url
 
 
 def test_two_workers_on_postgresql_share_one_budget(postgres: str, tmp_path: Path) -> None:
