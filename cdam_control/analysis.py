@@ -46,6 +46,7 @@ class BagSeries:
     q_r: FloatArray  # (n, J)
     q: FloatArray  # (n, J)
     u: FloatArray | None  # (n, J) or None when the bag has no torque_command
+    non_finite: int = 0  # ticks left out: a non-finite measured or reference position
     figures: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -124,6 +125,7 @@ def load_bag(path: str | Path) -> BagSeries:
         raise AnalysisError(f"{p}: 'reference_sample' holds no samples")
     joints = refs[0][1]
     rows_t, rows_r, rows_q, rows_u = [], [], [], []
+    non_finite = 0
     for stamp, names, qr in refs:
         st = states.get(stamp)
         if st is None:
@@ -133,6 +135,9 @@ def load_bag(path: str | Path) -> BagSeries:
             q = [pos[sn.index(j)] for j in joints]
             r = [qr[names.index(j)] for j in joints]
         except (ValueError, IndexError):
+            continue
+        if not all(math.isfinite(v) for v in (*q, *r)):
+            non_finite += 1  # the controller refused such a state too; it is no tracking error
             continue
         rows_t.append(stamp)
         rows_r.append(r)
@@ -155,6 +160,7 @@ def load_bag(path: str | Path) -> BagSeries:
         np.array(rows_r, dtype=float),
         np.array(rows_q, dtype=float),
         None if np.all(np.isnan(u)) else u,
+        non_finite,
     )
 
 
@@ -178,6 +184,7 @@ def analyse(
         "duration_s": float(t[keep][-1] - t[keep][0]),
         "rmse_deg": list(m.rmse_deg),
         "mae_deg": list(m.mae_deg),
+        "non_finite_ticks": bag.non_finite,
     }
     if bag.u is not None:
         u = bag.u[keep]
@@ -237,7 +244,9 @@ def render(figs: list[dict[str, Any]], fmt: str, reference: str | None) -> str:
 
     reductions = reduction_lines(figs, reference) if reference and len(figs) > 1 else []
     if fmt == "json":
-        return json.dumps({"bags": figs, "reference": reference, "reductions": reductions}, indent=2, allow_nan=True)
+        # strict JSON: a figure that cannot be computed (a torque that is NaN throughout) is null
+        doc = _finite_or_null({"bags": figs, "reference": reference, "reductions": reductions})
+        return json.dumps(doc, indent=2, allow_nan=False)
     if fmt == "csv":
         buf = io.StringIO()
         w = csv.writer(buf)
@@ -260,6 +269,16 @@ def render(figs: list[dict[str, Any]], fmt: str, reference: str | None) -> str:
     if reductions:
         lines += ["", *reductions]
     return "\n".join(lines)
+
+
+def _finite_or_null(x: Any) -> Any:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite_or_null(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite_or_null(v) for v in x]
+    return x
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -295,6 +314,11 @@ def run_cli(argv: list[str] | None = None) -> int:
     if reference not in names:
         raise AnalysisError(f"--reference: no bag named '{reference}'; bags: {', '.join(names)}")
     figs = [analyse(b, args.start, args.end, args.cutoff_hz, args.torque_limit) for b in bags]
+    for b in bags:
+        if b.non_finite:
+            print(
+                f"cdam-analyze: {b.name}: {b.non_finite} tick(s) with a non-finite position left out", file=sys.stderr
+            )
     print(render(figs, args.format, reference if len(bags) > 1 else None))
     if args.plot:
         from cdam_control.plots import Series, plot_comparison

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -245,6 +246,25 @@ def _names(text: str, accepted: dict[str, Any], what: str) -> list[str]:
     return names
 
 
+# What one tick of a recorded run holds: t, q, y, q_r, q̇_r, q̈_r, u, u_applied and the signals.
+TRACE_BYTES_PER_TICK = 8 * (1 + 7 * 2 + 2 * len(SIGNALS))
+
+
+def check_trace_memory(duration: float, runs: int, h: float = 1e-3) -> None:
+    """Refuse a run whose traces could not be held in memory (half the machine's RAM at most)."""
+    try:
+        ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return
+    need = duration / h * TRACE_BYTES_PER_TICK * runs
+    if need > ram / 2:
+        most = ram / 2 / (TRACE_BYTES_PER_TICK * runs) * h
+        raise UsageError(
+            f"--duration: {duration:g} s x {runs} run(s) needs {need / 1e9:.3g} GB for the traces; "
+            f"this machine allows at most {most:.0f} s"
+        )
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="cdam-sim",
@@ -284,12 +304,20 @@ def run_cli(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         cfg = load_controller_config(args.params)
+    check_trace_memory(args.duration, len(scenarios) * len(controllers))
     out = Path(args.out) if args.out else Path("out") / time.strftime("sim-%Y%m%d-%H%M%S")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} is not a directory")
     if out.exists() and any(out.iterdir()):
         raise UsageError(f"--out: {out} already holds files; choose a new directory (runs are never overwritten)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".write-test").touch()
+        (out / ".write-test").unlink()
+    except OSError as exc:
+        raise UsageError(f"--out: cannot write to {out} ({exc.strerror or exc})") from None
     for w in caught:  # only once every input has been accepted
         print(f"warning: {w.message}", file=sys.stderr)
-    out.mkdir(parents=True, exist_ok=True)
 
     from concurrent.futures import ThreadPoolExecutor
 

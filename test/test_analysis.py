@@ -36,7 +36,12 @@ def run_json(capsys: pytest.CaptureFixture[str], *args: str) -> dict:
 
 
 def synthetic_bag(
-    path: Path, storage: str, offset: tuple[float, float], n: int = 500, extra_topic: bool = True
+    path: Path,
+    storage: str,
+    offset: tuple[float, float],
+    n: int = 500,
+    extra_topic: bool = True,
+    nan_at: tuple[int, ...] = (),
 ) -> None:
     """A bag as `ros2 bag record` writes it: Jazzy types, CDR, leading-slash topics."""
     topics = dict(bag.TOPICS)
@@ -45,6 +50,8 @@ def synthetic_bag(
             ns = 1_000_000_000 + k * 1_000_000
             qr = [0.1 * math.sin(k * 1e-3), 0.2]
             q = [qr[0] - offset[0], qr[1] - offset[1]]
+            if k in nan_at:
+                q[1] = math.nan
             w.write("/joint_states", ns, bag.joint_state(ns, JOINTS[::-1], position=q[::-1]))  # by name
             w.write("/reference_sample", ns, bag.reference_sample(ns, JOINTS, qr, [0.0, 0.0], [0.0, 0.0]))
             w.write("/torque_command", ns, bag.joint_state(ns, JOINTS, effort=[0.1 * (-1) ** k, 1.8]))
@@ -61,6 +68,23 @@ def test_both_storage_formats(tmp_path: Path, storage: str, capsys: pytest.Captu
     np.testing.assert_allclose(b["torque_tv_per_s"], [200.0, 0.0])  # |Δu| = 0.2 each ms
     assert b["saturation_share"] == [0.0, 1.0]
     assert b["torque_power_above_cutoff"][0] > 0.99  # a Nyquist square wave
+
+
+def test_non_finite_joint_state_is_left_out_and_json_stays_strict(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    synthetic_bag(tmp_path / "a", "mcap", (0.01, -0.02), nan_at=(7, 300))
+    assert analyze([str(tmp_path / "a"), "--format", "json"]) == 0
+    cap = capsys.readouterr()
+
+    def refuse(name: str) -> float:
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    doc = json.loads(cap.out, parse_constant=refuse)  # strict: NaN/Infinity would raise
+    b = doc["bags"][0]
+    assert b["ticks"] == 498 and b["non_finite_ticks"] == 2
+    np.testing.assert_allclose(b["rmse_deg"], np.degrees([0.01, 0.02]), rtol=1e-12)
+    assert "a: 2 tick(s) with a non-finite position left out" in cap.err
 
 
 def test_window_and_reductions(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

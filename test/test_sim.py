@@ -17,6 +17,8 @@ from cdam_control.scenarios import SCENARIOS
 from cdam_control.sim import main, simulate
 from cdam_control.trajectories import Cycloidal, Sine, Step
 
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
 
 def test_end_to_end_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
@@ -92,6 +94,7 @@ def test_experiment_quantises_and_delays() -> None:
         (["--duration", "0"], "--duration: must be a positive number"),
         (["--duration", "-1"], "--duration: must be a positive number"),
         (["--duration", "nan"], "--duration: must be a positive number"),
+        (["--duration", "1e9"], "--duration: 1e+09 s x 9 run(s) needs 2.38e+06 GB for the traces"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(argv: list[str], message: str, tmp_path: Path) -> None:
@@ -127,6 +130,21 @@ def test_bad_plant_file_exits_2(tmp_path: Path) -> None:
         timeout=120,
     )
     assert proc.returncode == 2 and "malformed YAML" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_out_that_is_a_file_and_exponent_floats(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["--out", str(f), "--duration", "0.05"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"cdam-sim: error: --out: {f} is not a directory"]
+    # 3.8e2 is a float to the ROS params parser; the same file means the same to cdam-sim
+    text = (
+        (CONFIG / "controller_retuned.yaml").read_text().replace("omega_o: [250.0, 380.0]", "omega_o: [2.5e2, 3.8e2]")
+    )
+    params = tmp_path / "p.yaml"
+    params.write_text(text)
+    args = ["--params", str(params), "--scenario", "sim1", "--controller", "proposed", "--duration", "0.05"]
+    assert main([*args, "--no-bags", "--no-plots", "--out", str(tmp_path / "o")]) == 0
 
 
 def test_never_overwrites_a_previous_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
