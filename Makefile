@@ -34,8 +34,16 @@ $(STAMP): requirements.txt requirements-ros.txt requirements-dev.txt setup.py pa
 	$(PY) -m pip install -q --no-deps -e .
 	@touch $(STAMP)
 
+# Table 1 as printed, then the shipped tuned sets (config/controller_tuned.yaml) on the nominal
+# plant and, against the retuned set, on 16 plant variants the tuner never saw (family seed 1).
+HELD_OUT := --scenarios experiment --duration 20 --variants 16 --family-seed 1 --format markdown
 demo: $(STAMP)
 	$(VENV)/bin/cdam-sim --out $(DEMO_OUT)
+	$(VENV)/bin/cdam-sim --params controller_tuned.yaml --out $(DEMO_OUT)/tuned
+	@echo "held-out plant variants, controller_tuned.yaml:"
+	$(VENV)/bin/cdam-tune --evaluate controller_tuned.yaml $(HELD_OUT)
+	@echo "held-out plant variants, controller_retuned.yaml:"
+	$(VENV)/bin/cdam-tune --evaluate controller_retuned.yaml $(HELD_OUT)
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -20,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from test import pgserver  # noqa: E402
+from test import pgserver
 
 
 def run(url: str, study: str, workers: int, args: argparse.Namespace, tmp: Path) -> float:

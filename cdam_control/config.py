@@ -58,7 +58,7 @@ def load_yaml(path: str | Path) -> tuple[Path, Any]:
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc.strerror or exc})") from None
     try:
-        return p, yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader)
+        return p, yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
