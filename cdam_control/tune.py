@@ -506,6 +506,7 @@ def evaluate(controller: str, params: Any, family: Family, torque_limit: Pair, t
         res = fast.run_jobs(family.jobs(controller, params, torque_limit), workers=threads, progress=False)
     rmse = np.array([r.rmse_deg if r.ok else (math.inf, math.inf) for r in res])
     return {
+        "score": score(res, Objective())[0],
         "nominal_rmse_deg": list(nominal.rmse_deg),
         "nominal_mae_deg": list(nominal.mae_deg),
         "nominal_status": nominal.status,
@@ -653,8 +654,7 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
             warnings.simplefilter("ignore")
             params = rounded(params_from_values(c, best_trial.params, cfg.params_for(c)))
         tuned[c] = params
-        e = evaluate(c, params, setup.family, cfg.torque_limit, setup.threads)
-        e["score"] = best_val
+        e = evaluate(c, params, setup.family, cfg.torque_limit, setup.threads)  # its score: best_val, to rounding
         rows.append((c, e))
         try:
             imp = optuna.importance.get_param_importances(
@@ -673,6 +673,7 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
                 "start": best_trial.user_attrs.get("start"),
             },
             "importances": {k: float(v) for k, v in imp.items()},
+            "best_trial_score": best_val,
             "params": {f.name: getattr(params, f.name) for f in fields(params)},
         }
     print(format_table(rows, fmt))
