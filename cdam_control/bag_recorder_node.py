@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from cdam_control.bag import BagWriter
-from cdam_control.base_node import ERROR, OK, WARN, describe, diagnostic, run
+from cdam_control.base_node import ERROR, OK, WARN, check_overrides, describe, diagnostic, run
 
 KNOWN: dict[str, str] = {
     "joint_states": "sensor_msgs/msg/JointState",
@@ -90,6 +90,7 @@ class BagRecorderNode(Node):
         p("output_dir", "bags", describe("directory for the run directories", True))
         p("prefix", "run", describe("run directory name prefix", True))
         p("queue_size", 200_000, describe("messages buffered for the writer thread", True))
+        check_overrides(self)
         g = self.get_parameter
         topics = [parse_topic(str(t)) for t in g("topics").value]
         storage = str(g("storage").value)

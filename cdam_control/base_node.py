@@ -26,6 +26,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from cdam_control.config import ConfigError
 from cdam_control.timing import LoopStats, PeriodicLoop
 
 # 1 kHz topics: best effort, depth 10 (depth 1 silently drops samples when the executor is
@@ -167,34 +168,81 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
+def check_overrides(node: Node, sections: Sequence[str] = ()) -> None:
+    """Refuse parameters given to `node` (params file or `-p`) that it does not have — a misspelt
+    key, a nested one it never declared — and, for each prefix in `sections`, a section given in
+    part: a half-written set of gains never runs with the other half silently defaulted."""
+    given = set(node._parameter_overrides)
+    declared = set(node._parameters)
+    unknown = sorted(given - declared)
+    if unknown:
+        raise ConfigError(
+            f"unknown parameter(s) for node '{node.get_name()}': {', '.join(unknown)} "
+            f"(see `ros2 param list` or the README for the accepted names)"
+        )
+    for sec in sections:
+        names = {n for n in declared if n.startswith(sec + ".")}
+        got = names & given
+        if got and got != names:
+            missing = ", ".join(sorted(n.split(".", 1)[1] for n in names - got))
+            raise ConfigError(f"{sec}: a section given must be complete; missing {missing}")
+
+
+def _params_files(args: Sequence[str]) -> list[str]:
+    return [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--params-file"]
+
+
 def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None) -> int:
-    """Spin the nodes until SIGINT/SIGTERM; then call each node's `on_shutdown()` if it has one
-    (zero the motors, close the bus) before destroying it. Construction errors end with one
-    line and exit code 2."""
-    # Our own handlers, so that the context is still valid for the last (zeroing) messages.
-    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+    """Spin the nodes until SIGINT/SIGTERM, or until a node sets `exit_code`; then call each node's
+    `on_shutdown()` if it has one (zero the motors, close the bus or the bag) before destroying it.
+    Construction errors (a bad params file or parameter, an argument rcl cannot parse, a params
+    file that configures nothing of the node) end with one line and exit code 2."""
+    from rclpy._rclpy_pybind11 import RCLError
+
+    argv = sys.argv if args is None else args
     stop = threading.Event()
-    try:
-        made = factory()
-    except (ValueError, KeyError, ParameterException) as exc:  # bad params file or parameter
-        print(f"error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    nodes = made if isinstance(made, list) else [made]
-    executor = make_executor()
-    for node in nodes:
-        executor.add_node(node)
 
     def _term(signum: int, frame: Any) -> None:
         stop.set()
 
+    # Handlers first: a signal during start-up ends the node cleanly once it exists (a recorder
+    # closes its bag) instead of killing it with files half made.
     signal.signal(signal.SIGTERM, _term)
     signal.signal(signal.SIGINT, _term)
+    try:
+        # Our own handlers, so that the context is still valid for the last (zeroing) messages.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:
+        first = str(exc).split(", at /")[0]
+        print(f"error: {first}", file=sys.stderr)
+        return 2
+    try:
+        made = factory()
+        nodes = made if isinstance(made, list) else [made]
+        files = _params_files(argv)
+        for node in nodes:
+            if files and not node._parameter_overrides:
+                raise ConfigError(
+                    f"{', '.join(files)}: no parameters for node '{node.get_name()}' (expected "
+                    f"'{node.get_name()}: ros__parameters: ...'); refusing to run on defaults unasked"
+                )
+    except (ValueError, KeyError, ParameterException, OSError) as exc:  # bad params file or parameter
+        print(f"error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = make_executor()
+    for node in nodes:
+        executor.add_node(node)
     for node in nodes:
         node.get_logger().info("running")  # from here on SIGINT/SIGTERM end it cleanly
+    code = 0
     try:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
+            codes = [getattr(n, "exit_code", None) for n in nodes]
+            if any(c is not None for c in codes):
+                code = next(c for c in codes if c is not None)
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -205,8 +253,9 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
                     hook()
                 except Exception as exc:  # the node must still be destroyed
                     print(f"shutdown: {exc}", file=sys.stderr)
+                    code = code or 1
             node.get_logger().info("shut down")
             executor.remove_node(node)
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code

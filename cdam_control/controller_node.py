@@ -40,6 +40,7 @@ from cdam_control.base_node import (
     SENSOR_QOS,
     TRAJECTORY_QOS,
     WARN,
+    check_overrides,
     dataclass_values,
     declare_dataclass,
     declare_stats,
@@ -145,6 +146,7 @@ class ControllerNode(Node):
         self.declare_parameter("joint_upper", [lim, lim], describe("highest reference position per joint [rad]"))
         for name, params in (("proposed", d.proposed), ("ladrc", d.ladrc), ("fntsmc", d.fntsmc)):
             declare_dataclass(self, name, params, DOCS[name])
+        check_overrides(self, tuple(PARAM_SETS))
 
         self.cfg = self._config({})  # refuses to start on a bad params file
         trigger = self.get_parameter("trigger").value

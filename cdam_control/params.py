@@ -13,8 +13,13 @@ from cdam_control.controllers import CONTROLLERS, ParamsError, params_from_mappi
 from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
 from cdam_control.controllers.proposed import ProposedParams
+from cdam_control.scenarios import CURRENT_LIMIT, TORQUE_CONSTANT
 
 NODE_NAME = "controller"
+# What the actuator can give at the joint: C610 10 A x M2006 P36 0.18 N m/A, through the largest
+# cable reduction the driver accepts.
+MAX_TRANSMISSION = 10.0
+MAX_JOINT_TORQUE = CURRENT_LIMIT * TORQUE_CONSTANT * MAX_TRANSMISSION
 
 
 @dataclass(frozen=True)
@@ -49,6 +54,11 @@ class ControllerConfig:
             and all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in t)
         ):
             raise ParamsError(f"torque_limit: expected two positive numbers, got {t!r}")
+        if any(x > MAX_JOINT_TORQUE for x in t):
+            raise ParamsError(
+                f"torque_limit: at most {MAX_JOINT_TORQUE:g} N m per joint (the C610's 10 A x 0.18 N m/A through a "
+                f"cable reduction of at most {MAX_TRANSMISSION:g}:1), got {list(t)}"
+            )
 
     @property
     def h(self) -> float:

@@ -18,7 +18,7 @@ from builtin_interfaces.msg import Duration
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cdam_control.base_node import TRAJECTORY_PUB_QOS, describe, run, set_stamp
+from cdam_control.base_node import TRAJECTORY_PUB_QOS, check_overrides, describe, run, set_stamp
 from cdam_control.scenarios import POSE
 from cdam_control.trajectories import Cycloidal, Reference, Sine, Step, sample_reference
 
@@ -56,6 +56,7 @@ class ReferenceNode(Node):
             0.0,
             describe("also republish every ... s (0: only for new subscribers)", True, 0.0, 3600.0),
         )
+        check_overrides(self)
         g = self.get_parameter
         joints = list(g("joints").value)
         start = tuple(float(v) for v in g("start").value)

@@ -36,6 +36,7 @@ from cdam_control.base_node import (
     ERROR,
     OK,
     SENSOR_QOS,
+    check_overrides,
     declare_stats,
     describe,
     diagnostic,
@@ -46,6 +47,7 @@ from cdam_control.base_node import (
     start_loop,
     write_stats,
 )
+from cdam_control.params import MAX_TRANSMISSION
 from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import C610Error, MultiTurn, check_config, decode_feedback, encode_currents
@@ -74,8 +76,15 @@ class DriverNode(Node):
         p("joints", ["joint1", "joint2"], describe("joint names, one per ESC", True))
         p("esc_ids", [1, 2], describe("C610 ESC IDs (1-8), one per joint", True))
         p("gm6020_ids", [0], describe("GM6020 motor IDs on the same bus (0: none)", True))
-        p("torque_constant", 0.18, describe("M2006 P36 torque constant at the output [N m/A]", True, 1e-3, 10.0))
-        p("transmission_ratio", [1.0, 1.0], describe("cable reduction joint/motor output, per joint", True))
+        p("torque_constant", 0.18, describe("M2006 P36 torque constant at the output [N m/A]", True, 0.1, 0.3))
+        p(
+            "transmission_ratio",
+            [1.0, 1.0],
+            describe(
+                f"cable reduction joint/motor output per joint, {1 / MAX_TRANSMISSION:g} to {MAX_TRANSMISSION:g}",
+                True,
+            ),
+        )
         p("direction", [1, 1], describe("+1 or -1 per joint", True))
         p("current_limit", 10.0, describe("|current| limit [A], at most the C610's 10 A", False, 0.0, 10.0))
         p("command_timeout", 0.05, describe("older torque commands give zero current [s]", False, 1e-3, 10.0))
@@ -89,6 +98,7 @@ class DriverNode(Node):
         )
         p("send_on_command", True, describe("send a frame as soon as a valid command arrives (lower latency)", True))
         declare_stats(self)
+        check_overrides(self)
         g = self.get_parameter
         self.joints = [str(j) for j in g("joints").value]
         esc_ids = [int(v) for v in g("esc_ids").value]
@@ -97,6 +107,15 @@ class DriverNode(Node):
         directions = [int(v) for v in g("direction").value]
         if not (len(self.joints) == len(esc_ids) == len(ratios) == len(directions)):
             raise ValueError("joints, esc_ids, transmission_ratio and direction need one entry per joint")
+        if len(set(self.joints)) != len(self.joints) or not all(self.joints):
+            raise ValueError(f"joints: names must be distinct and non-empty, got {self.joints}")
+        if not all(1 / MAX_TRANSMISSION <= r <= MAX_TRANSMISSION for r in ratios):
+            raise ValueError(
+                f"transmission_ratio: each in [{1 / MAX_TRANSMISSION:g}, {MAX_TRANSMISSION:g}] "
+                f"(joint torque per motor output torque), got {ratios}"
+            )
+        if any(d not in (1, -1) for d in directions):
+            raise ValueError(f"direction: each +1 or -1, got {directions}")
         try:
             check_config(esc_ids, gm)
             self.motors = [

@@ -33,6 +33,7 @@ from sensor_msgs.msg import JointState
 
 from cdam_control.base_node import (
     SENSOR_QOS,
+    check_overrides,
     declare_stats,
     describe,
     finite,
@@ -84,6 +85,7 @@ class PlantSimNode(Node):
         p("transmission_ratio", [1.0, 1.0], describe("can mode: cable reduction per joint", True))
         p("direction", [1, 1], describe("can mode: +1 or -1 per joint", True))
         p("current_lag", 0.0005, describe("can mode: current-loop time constant [s]", True, 0.0, 0.1))
+        check_overrides(self)
         g = self.get_parameter
         mode = str(g("mode").value)
         if mode not in ("topic", "can"):

@@ -29,6 +29,8 @@ from cdam_control.observers import Leso, as_floats
 # ω_o·h above this makes β = e^(−ω_o h) < 0.7 % of a sample: the observer just copies the
 # measurement (all noise, no estimate), so we refuse it.
 MAX_OMEGA_H = 5.0
+# Longest exact fractional window: the sums cost ~4 µs per 1000 samples (bench/bench_fractional.py).
+MAX_FRAC_WINDOW = 5000
 
 
 def check_observer_bandwidth(prefix: str, omega_o: Pair, h: float) -> None:
@@ -95,8 +97,16 @@ class ProposedParams:
                 )
             if not self.eta_min[i] <= self.eta_init[i] <= self.eta_max[i]:
                 raise ParamsError(f"proposed.eta_init must lie in [eta_min, eta_max], got {list(self.eta_init)}")
-        if isinstance(self.frac_window, bool) or not isinstance(self.frac_window, int) or self.frac_window < 2:
-            raise ParamsError(f"proposed.frac_window: must be an integer >= 2 samples, got {self.frac_window!r}")
+        if (
+            isinstance(self.frac_window, bool)
+            or not isinstance(self.frac_window, int)
+            or not 2 <= self.frac_window <= MAX_FRAC_WINDOW
+        ):
+            raise ParamsError(
+                f"proposed.frac_window: must be an integer of 2 to {MAX_FRAC_WINDOW} samples (each tick sums "
+                f"8 x frac_window weights: {MAX_FRAC_WINDOW} costs ~20 us of the 1 ms period here), "
+                f"got {self.frac_window!r}"
+            )
         if (
             isinstance(self.frac_horizon, bool)
             or not isinstance(self.frac_horizon, (int, float))
