@@ -101,6 +101,15 @@ DOCS: dict[str, dict[str, str]] = {
 TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 
 
+def law_changes(old: ControllerConfig, new: ControllerConfig) -> bool:
+    """Does running `new` replace the law of `old` (another controller, its gains, the limit)?"""
+    return (
+        new.controller != old.controller
+        or new.torque_limit != old.torque_limit
+        or new.params_for(new.controller) != old.params_for(old.controller)
+    )
+
+
 @dataclass
 class _Switch:
     old: Controller
@@ -138,6 +147,16 @@ class ControllerNode(Node):
             describe("joint_states stamped more than this [s] ahead of the node's clock are refused", False, 0.0, 10.0),
         )
         self.declare_parameter(
+            "switch_min_interval",
+            0.25,
+            describe(
+                "a controller or gain change is refused within this time [s] of the last one (or while a blend runs)",
+                False,
+                0.0,
+                60.0,
+            ),
+        )
+        self.declare_parameter(
             "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
         )
         declare_stats(self)
@@ -157,6 +176,7 @@ class ControllerNode(Node):
         self._ctrl = self._build(self.cfg)
         self._switch: _Switch | None = None
         self._pending: ControllerConfig | None = None
+        self._last_switch: int | None = None
         self._need_reset = True
         self._traj: JointTrajectorySampler | None = None
         self._traj_start = 0
@@ -176,6 +196,9 @@ class ControllerNode(Node):
             "non_finite_output": 0,
             "stale": 0,
             "future_joint_states": 0,
+            "too_frequent_joint_states": 0,
+            "switches": 0,
+            "refused_switches": 0,
             "clock_jumps": 0,
         }
         self._stats = LoopStats(self.h)
@@ -198,6 +221,7 @@ class ControllerNode(Node):
         self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._max_lead_ns = round(float(self.get_parameter("max_stamp_lead").value) * 1e9)
+        self._min_spacing_ns = round(0.5 * self.h * 1e9)
         # Simulated time reset or set: the ordering of stamps starts again (a backward step of
         # the system clock has no callback; _on_joint_states catches that one itself).
         self._jump_handle = self.get_clock().create_jump_callback(
@@ -258,6 +282,18 @@ class ControllerNode(Node):
             cfg = self._config(overrides)
         except (ParamsError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if law_changes(self._pending or self.cfg, cfg):
+            # Bounded switch rate: each hand-over gets its blend and some time on its own.
+            gap = float(overrides.get("switch_min_interval", self.get_parameter("switch_min_interval").value))
+            since = (self._now() - self._last_switch) * 1e-9 if self._last_switch is not None else math.inf
+            if self._switch is not None or since < gap:
+                self.counts["refused_switches"] += 1
+                busy = "a blend is running" if self._switch is not None else f"the last change was {since:.3f} s ago"
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"controller/gain change refused: {busy}; at most one per switch_min_interval ({gap:g} s)",
+                )
+            self._last_switch = self._now()
         if "max_stamp_lead" in overrides:
             self._max_lead_ns = round(float(overrides["max_stamp_lead"]) * 1e9)
         self._pending = cfg
@@ -271,13 +307,9 @@ class ControllerNode(Node):
         self._pending = None
         assert new is not None
         self.cfg = new
-        changed = (
-            new.controller != old.controller
-            or new.torque_limit != old.torque_limit
-            or new.params_for(new.controller) != old.params_for(old.controller)
-        )
-        if not changed:
+        if not law_changes(old, new):
             return
+        self.counts["switches"] += 1
         ctrl = self._build(new)
         ctrl.reset(q, *self._ctrl.estimates())
         blend = round(float(self.get_parameter("switch_blend").value) / self.h)
@@ -335,6 +367,10 @@ class ControllerNode(Node):
             self._clock_jumped(now)  # the previous stamp is now in the future: the clock went back
         if self._last_stamp is not None and stamp <= self._last_stamp:
             self._reject("rejected_joint_states", "joint_states refused: stamp not after the previous one")
+            return
+        if self._last_stamp is not None and stamp - self._last_stamp < self._min_spacing_ns:
+            # The law's h is nominal: samples closer than h/2 would run it faster than it is tuned for.
+            self.counts["too_frequent_joint_states"] += 1
             return
         self._last_stamp = stamp
         age = (now - stamp) * 1e-9

@@ -148,6 +148,7 @@ class DriverNode(Node):
         self.create_timer(1.0, self._on_diagnostics)
         self._send_lock = threading.Lock()
         self._sent_since_cycle = False
+        self._pending_send = False
         self._send_on_command = bool(g("send_on_command").value)
         self.stats = LoopStats(self.period)
         self._loop = start_loop(self, str(g("loop").value), self.period, self.cycle, "c610-loop")
@@ -185,8 +186,14 @@ class DriverNode(Node):
             self.get_logger().error(f"torque_command refused, zero current: {problem}", throttle_duration_sec=1.0)
         if self._send_on_command:
             with self._send_lock:
-                self._send_latest(now)
-                self._sent_since_cycle = True
+                if self._sent_since_cycle:
+                    # At most one command frame per ESC group per period, whatever the command
+                    # rate: this one goes out with the next period's frame.
+                    self._pending_send = True
+                    self.counts["commands_coalesced"] += 1
+                else:
+                    self._send_latest(now)
+                    self._sent_since_cycle = True
 
     def _send_latest(self, now: int) -> None:
         """Send the current frame; the first time a command goes out, record its latency from the
@@ -277,9 +284,11 @@ class DriverNode(Node):
         now = self.now_ns()
         self.stats.tick(time.monotonic())
         with self._send_lock:
-            if not self._sent_since_cycle:
+            if not self._sent_since_cycle or self._pending_send:
                 self._send_latest(now)
-            self._sent_since_cycle = False
+            # a coalesced command just went out: it is this new period's frame
+            self._sent_since_cycle = self._pending_send
+            self._pending_send = False
         msg = self._motor_msg  # reused: publish serialises it at once
         set_stamp(msg.header.stamp, now)
         msg.position = [m.position for m in self.motors]

@@ -388,7 +388,9 @@ def test_diagnostics_report_the_loop() -> None:
 
 def test_a_set_that_breaks_a_stability_condition_is_warned_about_not_refused() -> None:
     with ros_session() as (ctx, _):
-        node = ControllerNode(context=ctx, cli_args=TABLE1)
+        node = ControllerNode(
+            context=ctx, cli_args=TABLE1, parameter_overrides=[Parameter("switch_min_interval", value=0.0)]
+        )
         assert node.stability_warnings == []  # the proposed controller of Table 1
         r = node.set_parameters([Parameter("controller", value="fntsmc")])[0]
         assert r.successful and len(node.stability_warnings) == 2
@@ -397,3 +399,43 @@ def test_a_set_that_breaks_a_stability_condition_is_warned_about_not_refused() -
             [Parameter("controller", value="ladrc"), Parameter("ladrc.omega_c", value=[1500.0, 78.0])]
         )[0]
         assert r.successful and len(node.stability_warnings) == 1 and "spectral radius" in node.stability_warnings[0]
+
+
+def test_switch_rate_is_bounded_and_a_switch_never_restarts_a_blend() -> None:
+    with ros_session() as (ctx, executor):
+        loop = Loop(ctx, executor, "ladrc")
+        results: list[tuple[int, bool, str]] = []
+
+        def on_tick(k: int) -> None:
+            if 500 <= k < 900:  # a careless script: a new controller every tick
+                name = ("proposed", "ladrc")[k % 2]
+                r = loop.ctrl.set_parameters([Parameter("controller", value=name)])[0]
+                results.append((k, r.successful, r.reason))
+
+        loop.run(1.2, on_tick)
+        # one change per switch_min_interval (0.25 s of simulated time): to proposed at tick 500 and
+        # back to ladrc at 751; asking for the controller that runs (or is pending) changes nothing
+        assert loop.ctrl.counts["switches"] == 2 and loop.ctrl.cfg.controller == "ladrc"
+        refused = [why for _, ok, why in results if not ok]
+        assert refused and all("at most one per switch_min_interval" in why for why in refused)
+        assert loop.ctrl.counts["refused_switches"] == len(refused)
+        e = loop.errors_deg(after_s=0.2)  # unbounded, this was 51°/7° of RMSE
+        assert np.all(np.sqrt(np.mean(e**2, axis=0)) < 1.0)
+
+
+def test_joint_states_faster_than_the_rate_do_not_tick_faster() -> None:
+    """10 kHz of joint_states (stamps 0.1 ms apart): one tick per nominal period, the rest counted."""
+    with ros_session() as (ctx, executor):
+        ctrl, probe, torque = controller_alone(ctx, executor)
+        t = 1000 * MS
+        probe.clock(t)
+        spin_until(executor, lambda: False, 20)
+        for k in range(200):  # 20 ms of joint states at 10 kHz
+            stamp = t + k * MS // 10
+            probe.clock(stamp)
+            probe.publish(JointState, "joint_states", joint_state(stamp, [-0.6, 0.6]))
+            if k % 10 == 9:
+                spin_until(executor, lambda: False, 5)
+        spin_until(executor, lambda: ctrl.counts["ticks"] + ctrl.counts["too_frequent_joint_states"] >= 190, 500)
+        assert 19 <= ctrl.counts["ticks"] <= 21
+        assert ctrl.counts["too_frequent_joint_states"] >= 170

@@ -432,3 +432,23 @@ def test_diagnostics_survive_a_bus_that_never_answered(rig: Rig) -> None:
     values = {kv.key: kv.value for kv in diags[-1].status[0].values}
     assert float(values["frames_in_per_s"]) == 0.0 and float(values["frames_out_per_s"]) > 0
     assert values["offline"] == "joint1,joint2"
+
+
+def test_a_command_flood_gives_at_most_one_frame_per_period(rig: Rig) -> None:
+    """10 torque commands per period (10 kHz): one 0x200 frame per period, carrying the latest."""
+    rig.cycle()
+    drain(rig.bus)
+    frames = 0
+    for k in range(20):
+        for j in range(10):
+            rig.command([0.1 + 0.01 * j, -0.1])
+        frames += len([f for f in drain(rig.bus) if f.arbitration_id == 0x200])
+        sent = rig.cycle()
+        frames += 1 if sent else 0
+    assert frames <= 21, frames
+    assert rig.driver.counts["commands_coalesced"] >= 20 * 9 - 1
+    # the last frame carries the latest command: 0.19 N m -> 1.0556 A -> 1056 mA
+    rig.command([0.19, -0.1])
+    rig.cycle()
+    rig.command([0.19, -0.1])
+    assert rig.cycle()[1] == 1056
