@@ -426,7 +426,7 @@ def test_switch_rate_is_bounded_and_a_switch_never_restarts_a_blend() -> None:
 def test_joint_states_faster_than_the_rate_do_not_tick_faster() -> None:
     """10 kHz of joint_states (stamps 0.1 ms apart): one tick per nominal period, the rest counted."""
     with ros_session() as (ctx, executor):
-        ctrl, probe, torque = controller_alone(ctx, executor)
+        ctrl, probe, _torque = controller_alone(ctx, executor)
         t = 1000 * MS
         probe.clock(t)
         spin_until(executor, lambda: False, 20)

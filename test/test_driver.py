@@ -439,7 +439,7 @@ def test_a_command_flood_gives_at_most_one_frame_per_period(rig: Rig) -> None:
     rig.cycle()
     drain(rig.bus)
     frames = 0
-    for k in range(20):
+    for _k in range(20):
         for j in range(10):
             rig.command([0.1 + 0.01 * j, -0.1])
         frames += len([f for f in drain(rig.bus) if f.arbitration_id == 0x200])
