@@ -102,13 +102,24 @@ class BagRecorderNode(Node):
                 types[name] = get_message(msgtype)
             except (AttributeError, ModuleNotFoundError, ValueError):
                 raise ValueError(f"topics: message type '{msgtype}' of '{name}' is not available") from None
-        self.path = new_run_dir(Path(str(g("output_dir").value)), str(g("prefix").value))
-        self.writer = BagWriter(self.path, {"/" + n: t for n, t in topics}, storage=storage)
+        prefix = str(g("prefix").value)
+        if not prefix or prefix in (".", "..") or "/" in prefix or "\\" in prefix or "\0" in prefix:
+            raise ValueError(f"prefix: '{prefix}' must be a plain name (no path separators, not '.' or '..')")
+        base = Path(str(g("output_dir").value))
+        if base.exists() and not base.is_dir():
+            raise ValueError(f"output_dir: {base} is not a directory")
+        self.path = new_run_dir(base, prefix)
+        try:
+            self.writer = BagWriter(self.path, {"/" + n: t for n, t in topics}, storage=storage)
+        except OSError as exc:
+            raise ValueError(f"output_dir: cannot write a bag under {base} ({exc.strerror or exc})") from None
         self.queue: queue.Queue[Any] = queue.Queue(maxsize=int(g("queue_size").value))
         self.received = 0
         self.per_topic: dict[str, int] = {"/" + n: 0 for n, _ in topics}
         self.dropped = 0
         self.write_errors = 0
+        self.failure = ""  # the first write error: recording stopped there
+        self.exit_code: int | None = None  # set when the node must stop (base_node.run polls it)
         self._closed = False
         for name, _ in topics:
             self.create_subscription(types[name], name, self._enqueue("/" + name), RECORD_QOS, raw=True)
@@ -120,6 +131,8 @@ class BagRecorderNode(Node):
 
     def _enqueue(self, topic: str) -> Any:
         def callback(raw: bytes) -> None:
+            if self.failure:
+                return
             self.received += 1
             self.per_topic[topic] += 1
             try:
@@ -134,12 +147,19 @@ class BagRecorderNode(Node):
             item = self.queue.get()
             if item is _STOP:
                 return
+            if self.failure:
+                continue  # recording has stopped: only drain the queue
             topic, t, raw = item
             try:
                 self.writer.write_raw(topic, t, raw)
-            except Exception as exc:  # keep recording the rest
+            except Exception as exc:  # a full disk, a removed directory: stop, close what we have
                 self.write_errors += 1
-                self.get_logger().error(f"bag write failed: {exc}", throttle_duration_sec=1.0)
+                self.failure = f"{type(exc).__name__}: {exc}"
+                self.get_logger().error(
+                    f"bag write failed, recording stopped: {self.failure}; closing {self.path} with "
+                    f"{self.writer.count} messages"
+                )
+                self.exit_code = 1
 
     def close(self) -> None:
         """Write everything received so far and close the bag (metadata.yaml)."""
@@ -148,7 +168,12 @@ class BagRecorderNode(Node):
         self._closed = True
         self.queue.put(_STOP)
         self._thread.join()
-        self.writer.close()
+        try:
+            self.writer.close()
+        except Exception as exc:  # the disk may be full for the summary too
+            self.exit_code = 1
+            self.get_logger().error(f"closing {self.path} failed: {exc}")
+            raise
         self.get_logger().info(f"closed {self.path}: {self.writer.count} messages, {self.dropped} dropped")
 
     def on_shutdown(self) -> None:

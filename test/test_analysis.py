@@ -210,6 +210,82 @@ def test_recorder_closes_the_bag_on_sigint(tmp_path: Path) -> None:
     assert "300 messages, 0 dropped" in out
 
 
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"prefix": "../../x"}, "prefix: '../../x' must be a plain name"),
+        ({"prefix": ".."}, "prefix: '..' must be a plain name"),
+        ({"output_dir": "FILE"}, "is not a directory"),
+    ],
+)
+def test_recorder_refuses_paths_it_cannot_use(params: dict[str, str], message: str, tmp_path: Path) -> None:
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    values = {"output_dir": str(tmp_path / "bags"), **params}
+    values = {k: (str(f) if v == "FILE" else v) for k, v in values.items()}
+    with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
+        BagRecorderNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+    assert not (tmp_path / "x").exists() and not (tmp_path.parent / "x").exists()
+
+
+def test_recorder_that_cannot_write_stops_and_closes_what_it_has(tmp_path: Path) -> None:
+    """A write error (a full disk here): recording stops, the bag is closed with its metadata and
+    the messages written so far, and the node asks to exit non-zero."""
+    import errno
+
+    with ros_session() as (ctx, executor):
+        rec = BagRecorderNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("output_dir", value=str(tmp_path)),
+                Parameter("topics", value=["joint_states"]),
+            ],
+        )
+        executor.add_node(rec)
+        real = rec.writer.write_raw
+
+        def write_raw(topic: str, t: int, raw: bytes) -> None:
+            if rec.writer.count >= 5:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            real(topic, t, raw)
+
+        rec.writer.write_raw = write_raw  # type: ignore[method-assign]
+        node = rclpy.create_node("sender", context=ctx)
+        executor.add_node(node)
+        pub = node.create_publisher(JointState, "joint_states", 10)
+        assert spin_until(executor, lambda: pub.get_subscription_count() == 1, 500)
+        spin_until(executor, lambda: False, 50)
+        for k in range(50):
+            m = JointState()
+            set_stamp(m.header.stamp, 1_000_000_000 + k * 1_000_000)
+            m.name, m.position = list(JOINTS), [0.0, float(k)]
+            pub.publish(m)
+            spin_until(executor, lambda: False, 2)
+        assert spin_until(executor, lambda: rec.exit_code == 1, 500)
+        assert "No space left on device" in rec.failure
+        rec.on_shutdown()
+    assert (rec.path / "metadata.yaml").is_file()
+    with Reader(rec.path) as r:
+        assert sum(1 for _ in r.messages()) == 5
+
+
+def test_recorder_stopped_during_start_up_still_closes_its_bag(tmp_path: Path) -> None:
+    domain = next_domain()
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain)}
+    cmd = [sys.executable, "-m", "cdam_control.bag_recorder_node", "--ros-args", "-p", f"output_dir:={tmp_path}"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 30
+    while not any(tmp_path.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.001)
+    proc.send_signal(signal.SIGTERM)  # the bag exists, the node may not have finished starting
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    (path,) = list(tmp_path.iterdir())
+    assert (path / "metadata.yaml").is_file(), out
+    with Reader(path) as r:
+        assert r.message_count == 0
+
+
 def digest(path: Path) -> dict[str, str]:
     return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(path.rglob("*")) if p.is_file()}
 
