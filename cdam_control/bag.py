@@ -8,14 +8,17 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+FloatArray = NDArray[np.float64]
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
@@ -174,6 +177,150 @@ class _Cdr:
         nsec = self.u32()
         self.string()  # frame_id
         return sec * 1_000_000_000 + nsec
+
+
+@dataclass(frozen=True)
+class TrajectoryColumns:
+    """A trajectory_msgs/JointTrajectory as columns: one row per point."""
+
+    stamp: int
+    joint_names: list[str]
+    times: FloatArray  # (N,) time_from_start [s]
+    positions: list[list[float]] | FloatArray  # (N, n) rows; rows may differ in length (then refused)
+    velocities: list[list[float]] | FloatArray
+    accelerations: list[list[float]] | FloatArray
+
+
+def _point(c: _Cdr) -> tuple[list[tuple[int, int, int]], int]:
+    """Walk one JointTrajectoryPoint: (count offset, data offset, count) of positions, velocities,
+    accelerations and effort, and the offset of time_from_start; leaves `c` after the point."""
+    arrays = []
+    for _ in range(4):
+        n = c.u32()
+        count_at = c.pos - 4
+        if n:
+            c.align(8)
+        arrays.append((count_at, c.pos, n))
+        c.pos += 8 * n
+    c.align(4)
+    t_at = c.pos
+    c.pos += 8
+    return arrays, t_at
+
+
+def _time(buf: bytes, end: str, at: int) -> float:
+    (sec,) = struct.unpack_from(end + "i", buf, at)
+    (nsec,) = struct.unpack_from(end + "I", buf, at + 4)
+    return sec + 1e-9 * nsec
+
+
+def parse_trajectory(raw: bytes | memoryview) -> TrajectoryColumns:
+    """A serialized JointTrajectory, read without building a Python object per point.
+
+    When the points repeat with one layout (the same array lengths; CDR's padding makes the first
+    point, or every other point, differ) — the usual case — they are read as rows of a byte
+    matrix; otherwise point by point. Raises ValueError for bytes that are not such a message."""
+    try:
+        c = _Cdr(raw)
+        stamp = c.stamp()
+        names = c.strings()
+        n = c.u32()
+        p0 = c.pos
+        starts, layouts = [], []
+        for _ in range(min(n, 7)):
+            start = c.pos
+            arrays, t_at = _point(c)
+            starts.append(start)
+            layouts.append((tuple((ca - start, da - start, m) for ca, da, m in arrays), t_at - start))
+        starts.append(c.pos)
+        if c.end == "<" and n >= 7:
+            for first in (0, 1):
+                for m in (1, 2):
+                    k_max = len(layouts) - m
+                    same = all(layouts[k] == layouts[k + m] for k in range(first, k_max))
+                    even = all(
+                        starts[k + m] - starts[k] == starts[first + m] - starts[first] for k in range(first, k_max)
+                    )
+                    if same and even:
+                        cols = _periodic(c, layouts, starts, n, first, m)
+                        if cols is not None:
+                            return TrajectoryColumns(stamp, names, *cols)
+        return _point_by_point(c, stamp, names, n, p0)
+    except (struct.error, IndexError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"not a serialized trajectory_msgs/JointTrajectory ({exc})") from None
+
+
+def _periodic(
+    c: _Cdr, layouts: list[Any], starts: list[int], n: int, first: int, period: int
+) -> tuple[FloatArray, ...] | None:
+    """Points first … first + groups·period − 1 as a byte matrix of `groups` rows, one row per
+    `period` points; the points before and after, one by one. None if a count does not match."""
+    buf = c.buf
+    base = starts[first]
+    stride = starts[first + period] - base
+    groups = (n - first) // period
+    if base + groups * stride > len(buf):
+        return None
+    block = np.frombuffer(buf, dtype=np.uint8, count=groups * stride, offset=base).reshape(groups, stride)
+    widths = [m for _, _, m in layouts[first][0][:3]]
+    cols = [np.empty((groups * period, m)) for m in widths]
+    times = np.empty(groups * period)
+    for j in range(period):  # the j-th point of every group
+        shift = starts[first + j] - base
+        arrays, t_rel = layouts[first + j]
+        for i, (ca, da, m) in enumerate(arrays):
+            counts = block[:, shift + ca : shift + ca + 4].copy().view("<u4")[:, 0]
+            if not np.all(counts == m):
+                return None
+            if i < 3 and m:
+                cols[i][j::period] = block[:, shift + da : shift + da + 8 * m].copy().view("<f8").reshape(groups, m)
+        t = block[:, shift + t_rel : shift + t_rel + 8].copy()
+        times[j::period] = t[:, :4].view("<i4")[:, 0] + 1e-9 * t[:, 4:].view("<u4")[:, 0].astype(float)
+
+    def single(at: int) -> tuple[list[FloatArray], float] | None:
+        c.pos = at
+        arrays, t_at = _point(c)
+        if [m for _, _, m in arrays[:3]] != widths:
+            return None
+        return [np.array(struct.unpack_from(f"<{m}d", buf, da)) for _, da, m in arrays[:3]], _time(buf, "<", t_at)
+
+    head = [single(starts[k]) for k in range(first)]
+    tail_at = base + groups * stride
+    tail = []
+    for _ in range(n - first - groups * period):
+        tail.append(single(tail_at))
+        tail_at = c.pos
+    if any(x is None for x in (*head, *tail)):
+        return None
+    extra_head = [x for x in head if x is not None]
+    extra_tail = [x for x in tail if x is not None]
+    if extra_head or extra_tail:
+        times = np.concatenate([[t for _, t in extra_head], times, [t for _, t in extra_tail]])
+        cols = [
+            np.vstack(
+                [
+                    np.array([r[i] for r, _ in extra_head]).reshape(len(extra_head), w),
+                    cols[i],
+                    np.array([r[i] for r, _ in extra_tail]).reshape(len(extra_tail), w),
+                ]
+            )
+            for i, w in enumerate(widths)
+        ]
+    return times, cols[0], cols[1], cols[2]
+
+
+def _point_by_point(c: _Cdr, stamp: int, names: list[str], n: int, p0: int) -> TrajectoryColumns:
+    try:
+        c.pos = p0
+        times, rows = [], ([], [], [])
+        for _ in range(n):
+            arrays, t_at = _point(c)
+            for (_, da, m), dest in zip(arrays[:3], rows, strict=True):
+                dest.append(list(struct.unpack_from(f"{c.end}{m}d", c.buf, da)))
+            times.append(_time(c.buf, c.end, t_at))
+        return TrajectoryColumns(stamp, names, np.array(times), *rows)
+    except (struct.error, IndexError) as exc:
+        raise ValueError(f"not a serialized trajectory_msgs/JointTrajectory ({exc})") from None
 
 
 def _layout(raw: bytes, first_point: bool) -> tuple[list[str], list[tuple[int, int]]] | None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import sys
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,6 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from cdam_control.bag import parse_trajectory
 from cdam_control.base_node import (
     ERROR,
     OK,
@@ -48,6 +50,7 @@ from cdam_control.base_node import (
     diagnostic,
     finite,
     is_sequence,
+    live_parameters,
     run,
     set_stamp,
     stamp_ns,
@@ -163,6 +166,19 @@ class ControllerNode(Node):
         lim = math.radians(150.0)
         self.declare_parameter("joint_lower", [-lim, -lim], describe("lowest reference position per joint [rad]"))
         self.declare_parameter("joint_upper", [lim, lim], describe("highest reference position per joint [rad]"))
+        self.declare_parameter(
+            "max_velocity", 10.0, describe("a trajectory faster than this [rad/s] is refused", False, 1e-3, 1e3)
+        )
+        self.declare_parameter(
+            "max_acceleration",
+            500.0,
+            describe("a trajectory accelerating more than this [rad/s^2] is refused", False, 1e-3, 1e6),
+        )
+        self.declare_parameter(
+            "max_reference_jump",
+            0.05,
+            describe("a trajectory starting this far [rad] from the reference in force is refused", False, 0.0, 10.0),
+        )
         for name, params in (("proposed", d.proposed), ("ladrc", d.ladrc), ("fntsmc", d.fntsmc)):
             declare_dataclass(self, name, params, DOCS[name])
         check_overrides(self, tuple(PARAM_SETS))
@@ -181,6 +197,10 @@ class ControllerNode(Node):
         self._traj: JointTrajectorySampler | None = None
         self._traj_start = 0
         self._traj_key: tuple[int, int] = (0, 0)
+        self._ready_key: tuple[int, int] = (0, 0)
+        self._traj_ready: tuple[JointTrajectorySampler, int, tuple[int, int]] | None = None
+        self._traj_jobs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trajectory")
+        self._traj_job: Future[None] | None = None
         self._hold: np.ndarray | None = None
         self._last_ref = np.zeros(2)
         self._last_state: tuple[int, list[float]] | None = None
@@ -218,9 +238,13 @@ class ControllerNode(Node):
         self.pub_state = self.create_publisher(Float64MultiArray, "controller_state", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
-        self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS)
+        self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS, raw=True)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._max_lead_ns = round(float(self.get_parameter("max_stamp_lead").value) * 1e9)
+        # read by the trajectory thread and the tick; kept current after every accepted change
+        self.live = live_parameters(
+            self, ["joint_lower", "joint_upper", "max_velocity", "max_acceleration", "max_reference_jump"]
+        )
         self._min_spacing_ns = round(0.5 * self.h * 1e9)
         # Simulated time reset or set: the ordering of stamps starts again (a backward step of
         # the system clock has no callback; _on_joint_states catches that one itself).
@@ -391,28 +415,71 @@ class ControllerNode(Node):
             return  # the watchdog zeroes
         self._tick(now, self._last_state[1], now)
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
-        stamp = stamp_ns(msg.header.stamp)
-        if stamp and self._traj is not None and (stamp, len(msg.points)) == self._traj_key:
+    def _on_trajectory(self, raw: bytes) -> None:
+        """The serialized message only: parsing and checking a long trajectory happen on the
+        trajectory thread, never on the control path (a 100,000-point message takes ~10 ms)."""
+        self._traj_job = self._traj_jobs.submit(self._prepare_trajectory, raw, self._now())
+
+    def trajectory_busy(self) -> bool:
+        """A received trajectory is still being prepared (tests in simulated time wait for it)."""
+        return self._traj_job is not None and not self._traj_job.done()
+
+    def _prepare_trajectory(self, raw: bytes, received: int) -> None:
+        try:
+            msg = parse_trajectory(raw)
+        except ValueError as exc:
+            self._reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
+            return
+        stamp, n = msg.stamp, len(msg.times)
+        if stamp and (stamp, n) in (self._traj_key, self._ready_key):
             return  # the same trajectory republished (reference_node does): nothing to replace
-        start = self._last_ref if self._traj is not None or self._hold is None else self._hold
+        lim = self.live
         try:
             traj = JointTrajectorySampler.from_points(
-                list(msg.joint_names),
+                msg.joint_names,
                 self.joints,
-                [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points],
-                [list(p.positions) for p in msg.points],
-                [list(p.velocities) for p in msg.points],
-                [list(p.accelerations) for p in msg.points],
-                start,
-                (self.get_parameter("joint_lower").value, self.get_parameter("joint_upper").value),
+                msg.times,
+                msg.positions,
+                msg.velocities,
+                msg.accelerations,
+                None,  # the lead-in starts from the reference in force when the tick takes it
+                (lim["joint_lower"], lim["joint_upper"]),
+                float(lim["max_velocity"]),
+                float(lim["max_acceleration"]),
             )
         except TrajectoryError as exc:
             self._reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
             return
-        self._traj = traj
-        self._traj_start = stamp or self._now()
-        self._traj_key = (stamp, len(msg.points))
+        self._ready_key = (stamp, n)
+        self._traj_ready = (traj, stamp or received, (stamp, n))  # taken over by the next tick
+
+    def _take_trajectory(self, stamp: int, current: np.ndarray) -> None:
+        """At a tick: start the trajectory the thread prepared, unless it begins away from the
+        reference now in force (a stale or future stamp, another start pose): a jump in the
+        reference is a step in the torque."""
+        ready, self._traj_ready = self._traj_ready, None
+        if ready is None:
+            return
+        traj, start, key = ready
+        try:
+            traj = traj.starting_from(current)
+        except TrajectoryError as exc:
+            self._ready_key = (0, 0)
+            self._reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
+            return
+        q0 = traj.sample((stamp - start) * 1e-9)[0]
+        jump = float(np.max(np.abs(q0 - current)))
+        limit = float(self.live["max_reference_jump"])
+        if jump > limit:
+            self._ready_key = (0, 0)
+            self._reject(
+                "rejected_trajectories",
+                f"reference_trajectory refused, keeping the current one: at this tick it is {jump:.4g} rad "
+                f"away from the reference in force (max_reference_jump {limit:g} rad); stamp it now (or 0) and "
+                "start it where the reference is",
+            )
+            return
+        self._traj, self._traj_start, self._traj_key = traj, start, key
 
     def _reject(self, counter: str, text: str) -> None:
         self.counts[counter] += 1
@@ -420,10 +487,12 @@ class ControllerNode(Node):
 
     # --- the tick ---------------------------------------------------------------------------
     def _reference(self, stamp: int, q: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self._traj is not None:
-            return self._traj.sample((stamp - self._traj_start) * 1e-9)
         if self._hold is None:
             self._hold = np.array(q)
+        if self._traj_ready is not None:
+            self._take_trajectory(stamp, self._last_ref if self._traj is not None else self._hold)
+        if self._traj is not None:
+            return self._traj.sample((stamp - self._traj_start) * 1e-9)
         z = np.zeros(2)
         return self._hold.copy(), z, z.copy()
 
@@ -495,6 +564,10 @@ class ControllerNode(Node):
         silent = (now - self._last_valid_clock) * 1e-9
         if silent > self.cfg.state_timeout:
             self._zero(now, f"no valid joint_states for {1e3 * silent:.0f} ms")
+
+    def destroy_node(self) -> None:
+        self._traj_jobs.shutdown(wait=True, cancel_futures=True)
+        super().destroy_node()
 
     def on_shutdown(self) -> None:
         """Publish zero torque before the node goes; write the loop statistics if asked."""

@@ -7,7 +7,8 @@ Each reference is a frozen dataclass whose `sample(t)` returns (q_r, q̇_r, q̈_
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -119,6 +120,44 @@ class TrajectoryError(ValueError):
     """A joint trajectory that cannot be followed; the message says why."""
 
 
+def check_rates(
+    joints: Sequence[str],
+    t: FloatArray,
+    pos: FloatArray,
+    vel: FloatArray | None,
+    acc: FloatArray | None,
+    max_velocity: float | None,
+    max_acceleration: float | None,
+) -> None:
+    """Refuse a trajectory faster than the limits, in its points or between them."""
+
+    def worst(a: FloatArray) -> tuple[float, int, int]:
+        k, j = np.unravel_index(int(np.argmax(np.abs(a))), a.shape)
+        return float(abs(a[k, j])), int(k), int(j)
+
+    dt = np.diff(t)[:, None]
+    vmax = ("max_velocity", max_velocity, "rad/s")
+    amax = ("max_acceleration", max_acceleration, "rad/s^2")
+    checks: list[tuple[str, FloatArray, tuple[str, float | None, str]]] = []
+    if len(t) > 1:
+        checks.append(("moves at {v} {unit} between points {k} and {k1}", np.diff(pos, axis=0) / dt, vmax))
+    if vel is not None:
+        checks.append(("has velocity {v} {unit} at point {k}", vel, vmax))
+        if len(t) > 1:
+            checks.append(
+                ("changes velocity at {v} {unit} between points {k} and {k1}", np.diff(vel, axis=0) / dt, amax)
+            )
+    if acc is not None:
+        checks.append(("has acceleration {v} {unit} at point {k}", acc, amax))
+    for text, a, (name, limit, unit) in checks:
+        if limit is None or a.size == 0:
+            continue
+        v, k, j = worst(a)
+        if not v <= limit:
+            what = text.format(v=f"{v:.4g}", unit=unit, k=k, k1=k + 1)
+            raise TrajectoryError(f"{joints[j]} {what}: above {name} {limit:g} {unit}")
+
+
 @dataclass(frozen=True)
 class JointTrajectorySampler:
     """Samples a joint trajectory (the content of a trajectory_msgs/JointTrajectory) in time.
@@ -134,21 +173,31 @@ class JointTrajectorySampler:
     positions: FloatArray  # (N, J)
     velocities: FloatArray | None = None
     accelerations: FloatArray | None = None
+    # A first point later than t = 0 is reached from `lead_in` (position, at rest); None: not
+    # yet known (`starting_from` sets it, the controller at the tick that starts the trajectory).
+    lead_in: FloatArray | None = None
+    limits: tuple[float | None, float | None] = (None, None)  # max velocity, max acceleration
+    joints: tuple[str, ...] = ()
 
     @classmethod
     def from_points(
         cls,
         joint_names: list[str],
         joints: tuple[str, ...],
-        times: list[float],
-        positions: list[list[float]],
-        velocities: list[list[float]],
-        accelerations: list[list[float]],
-        start: ArrayLike,
+        times: Sequence[float] | FloatArray,
+        positions: Sequence[Sequence[float]] | FloatArray,
+        velocities: Sequence[Sequence[float]] | FloatArray,
+        accelerations: Sequence[Sequence[float]] | FloatArray,
+        start: ArrayLike | None,
         limits: tuple[ArrayLike, ArrayLike] | None = None,
+        max_velocity: float | None = None,
+        max_acceleration: float | None = None,
     ) -> JointTrajectorySampler:
         """Validate and reorder a trajectory to `joints`; raise TrajectoryError with the reason.
-        `limits` = (lower, upper) joint positions [rad]: a point outside is refused."""
+        `limits` = (lower, upper) joint positions [rad]: a point outside is refused.
+        `max_velocity` [rad/s], `max_acceleration` [rad/s²]: a trajectory that asks for more — in
+        its points, or between them (position change over the time between points; velocity
+        change likewise; from `start` at rest to the first point) — is refused."""
         if len(set(joint_names)) != len(joint_names):
             raise TrajectoryError(f"duplicate joint names {joint_names}")
         unknown = [j for j in joint_names if j not in joints]
@@ -157,13 +206,13 @@ class JointTrajectorySampler:
         missing = [j for j in joints if j not in joint_names]
         if missing:
             raise TrajectoryError(f"joint(s) {missing} missing from joint_names")
-        if not times:
+        if len(times) == 0:
             raise TrajectoryError("no points")
         n_j = len(joint_names)
         order = [joint_names.index(j) for j in joints]
 
-        def table(rows: list[list[float]], what: str, required: bool) -> FloatArray | None:
-            lengths = {len(r) for r in rows}
+        def table(rows: Sequence[Sequence[float]] | FloatArray, what: str, required: bool) -> FloatArray | None:
+            lengths = {rows.shape[1]} if isinstance(rows, np.ndarray) and rows.ndim == 2 else {len(r) for r in rows}
             if lengths == {0} and not required:
                 return None
             if lengths != {n_j}:
@@ -195,13 +244,26 @@ class JointTrajectorySampler:
                     f"point {k}: {joints[j]} = {pos[k, j]:.4g} rad is outside the joint limits "
                     f"[{lo[j]:.4g}, {hi[j]:.4g}]"
                 )
-        if t[0] > 0:  # reach the first point from the start position, at rest
-            z = np.zeros((1, len(joints)))
-            t = np.concatenate([[0.0], t])
-            pos = np.concatenate([np.asarray(start, dtype=float)[None, :], pos])
-            vel = None if vel is None else np.concatenate([z, vel])
-            acc = None if acc is None else np.concatenate([z, acc])
-        return cls(t, pos, vel, acc)
+        check_rates(joints, t, pos, vel, acc, max_velocity, max_acceleration)
+        out = cls(t, pos, vel, acc, limits=(max_velocity, max_acceleration), joints=tuple(joints))
+        return out if start is None else out.starting_from(start)
+
+    def starting_from(self, start: ArrayLike) -> JointTrajectorySampler:
+        """The same trajectory reached from `start` (at rest) when its first point is later than
+        t = 0; the lead-in obeys the same rate limits. O(1): the points are not copied."""
+        start = np.asarray(start, dtype=float)
+        if self.times[0] <= 0:
+            return self
+        t = np.array([0.0, self.times[0]])
+        pos = np.stack([start, self.positions[0]])
+        z = np.zeros_like(start)
+        vel = None if self.velocities is None else np.stack([z, self.velocities[0]])
+        acc = None if self.accelerations is None else np.stack([z, self.accelerations[0]])
+        try:
+            check_rates(self.joints, t, pos, vel, acc, *self.limits)
+        except TrajectoryError as exc:
+            raise TrajectoryError(f"from the reference in force to the first point: {exc}") from None
+        return replace(self, lead_in=start)
 
     @property
     def duration(self) -> float:
@@ -210,21 +272,49 @@ class JointTrajectorySampler:
     def sample(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         times, pos = self.times, self.positions
         n_j = pos.shape[1]
+        z = np.zeros(n_j)
+        if t < times[0] and self.lead_in is not None:  # the lead-in from the start, at rest
+            v1 = None if self.velocities is None else self.velocities[0]
+            a1 = None if self.accelerations is None else self.accelerations[0]
+            return self._segment(0.0, float(times[0]), t, self.lead_in, pos[0], None if v1 is None else z, v1, z, a1)
         if t >= times[-1] or len(times) == 1:
-            return pos[-1].copy(), np.zeros(n_j), np.zeros(n_j)
+            return pos[-1].copy(), z, z.copy()
         if t <= times[0]:
             t = float(times[0])
         k = int(np.searchsorted(times, t, side="right")) - 1
-        t0, t1 = times[k], times[k + 1]
+        v = self.velocities
+        a = self.accelerations
+        return self._segment(
+            float(times[k]),
+            float(times[k + 1]),
+            t,
+            pos[k],
+            pos[k + 1],
+            None if v is None else v[k],
+            None if v is None else v[k + 1],
+            None if a is None else a[k],
+            None if a is None else a[k + 1],
+        )
+
+    @staticmethod
+    def _segment(
+        t0: float,
+        t1: float,
+        t: float,
+        p0: FloatArray,
+        p1: FloatArray,
+        v0: FloatArray | None,
+        v1: FloatArray | None,
+        a0: FloatArray | None,
+        a1: FloatArray | None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Linear without velocities, cubic Hermite with, quintic with accelerations too."""
+        n_j = p0.shape[0]
         T = t1 - t0
         tau = t - t0
-        p0, p1 = pos[k], pos[k + 1]
-        if self.velocities is None:
+        if v0 is None or v1 is None:
             return p0 + (p1 - p0) * (tau / T), (p1 - p0) / T, np.zeros(n_j)
-        v0, v1 = self.velocities[k], self.velocities[k + 1]
-        a0 = np.zeros(n_j) if self.accelerations is None else self.accelerations[k]
-        a1 = np.zeros(n_j) if self.accelerations is None else self.accelerations[k + 1]
-        if self.accelerations is None:  # cubic Hermite
+        if a0 is None or a1 is None:  # cubic Hermite
             c2 = (3 * (p1 - p0) - (2 * v0 + v1) * T) / T**2
             c3 = (2 * (p0 - p1) + (v0 + v1) * T) / T**3
             return (

@@ -134,6 +134,10 @@ class Loop:
                 return self.plant._u_stamp == stamp or (self.ctrl.counts["ticks"] == 0 and k < 5)
 
             spin_until(self.executor, answered, 50)
+            # The controller prepares a trajectory on its own thread, in wall time: simulated time
+            # waits for it (real time hardly notices it).
+            if self.ctrl.trajectory_busy():
+                spin_until(self.executor, lambda: not self.ctrl.trajectory_busy(), 1000)
             if on_tick is not None:
                 on_tick(k)
 

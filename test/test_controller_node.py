@@ -226,9 +226,10 @@ def test_malformed_trajectory_is_refused_and_the_current_one_kept() -> None:
 
         good = traj(["joint2", "joint1"], [0.5, 1.0], [[0.2, 0.1], [0.4, 0.3]])
         probe.publish(JointTrajectory, "reference_trajectory", good, TRAJECTORY_PUB_QOS)
-        assert spin_until(executor, lambda: ctrl._traj is not None, 500)
-        kept = ctrl._traj
-        np.testing.assert_allclose(kept.positions[-1], [0.3, 0.4])  # reordered by name
+        # prepared on the trajectory thread; the next tick would start it
+        assert spin_until(executor, lambda: ctrl._traj_ready is not None, 500)
+        kept = ctrl._traj_ready
+        np.testing.assert_allclose(kept[0].positions[-1], [0.3, 0.4])  # reordered by name
         bad = [
             traj(["joint1", "elbow"], [0.5], [[0.1, 0.2]]),
             traj(["joint1", "joint2"], [0.5, 0.5], [[0.1, 0.2], [0.1, 0.2]]),
@@ -239,7 +240,7 @@ def test_malformed_trajectory_is_refused_and_the_current_one_kept() -> None:
         for i, m in enumerate(bad, 1):
             probe.publish(JointTrajectory, "reference_trajectory", m, TRAJECTORY_PUB_QOS)
             assert spin_until(executor, lambda i=i: ctrl.counts["rejected_trajectories"] == i, 500)
-            assert ctrl._traj is kept
+            assert ctrl._traj_ready is kept and ctrl._traj is None
 
 
 def test_stamps_backwards_bursts_gaps_and_joint_limits() -> None:
@@ -436,6 +437,8 @@ def test_joint_states_faster_than_the_rate_do_not_tick_faster() -> None:
             probe.publish(JointState, "joint_states", joint_state(stamp, [-0.6, 0.6]))
             if k % 10 == 9:
                 spin_until(executor, lambda: False, 5)
-        spin_until(executor, lambda: ctrl.counts["ticks"] + ctrl.counts["too_frequent_joint_states"] >= 190, 500)
-        assert 19 <= ctrl.counts["ticks"] <= 21
-        assert ctrl.counts["too_frequent_joint_states"] >= 170
+        spin_until(executor, lambda: False, 50)
+        # best effort, depth 10: some of the 200 are overwritten before the executor takes them;
+        # of those that arrive, at most one per nominal period (1 ms of stamps) is a tick
+        ticks, fast = ctrl.counts["ticks"], ctrl.counts["too_frequent_joint_states"]
+        assert 5 <= ticks <= 21 and fast >= 2 * ticks, (ticks, fast)

@@ -1,0 +1,294 @@
+"""Hostile and careless input to the controller, driven in-process in simulated time (the node's
+callbacks called directly, its torque publisher recorded): references that jump or run too fast,
+very long trajectories, and hypothesis over sequences of joint states, clock steps and
+trajectories. The serialized-trajectory reader against rclpy's own deserialisation."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from cdam_control.bag import parse_trajectory
+from cdam_control.base_node import set_stamp
+from cdam_control.controller_node import ControllerNode
+from test.rosutil import RETUNED, ros_session
+
+MS = 1_000_000
+HOLD = [-0.6, 0.6]
+
+
+class Recorder:
+    def __init__(self) -> None:
+        self.msgs: list[tuple[int, list[float]]] = []
+
+    def publish(self, msg: JointState) -> None:
+        self.msgs.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, list(msg.effort)))
+
+
+class Driven:
+    """A controller whose time, joint states and trajectories the test hands it directly."""
+
+    def __init__(self, ctx: Any, **params: Any) -> None:
+        overrides = [Parameter("use_sim_time", value=True), *(Parameter(k, value=v) for k, v in params.items())]
+        self.node = ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=overrides)
+        self.torque = Recorder()
+        self.node.pub_torque = self.torque  # type: ignore[assignment]
+        self.clock = self.node.get_clock()
+        self.clock._set_ros_time_is_active(True)
+        self.now = 1000 * MS
+        self.set_clock(self.now)
+
+    def set_clock(self, ns: int) -> None:
+        self.now = ns
+        self.clock.set_ros_time_override(Time(nanoseconds=ns, clock_type=self.clock.clock_type))
+
+    def state(self, stamp: int, q: list[float] = HOLD, advance: bool = True) -> None:
+        if advance:
+            self.set_clock(stamp)
+        m = JointState()
+        set_stamp(m.header.stamp, stamp)
+        m.name = ["joint1", "joint2"]
+        m.position = list(q)
+        self.node._on_joint_states(m)
+
+    def ticks(self, n: int, q: list[float] = HOLD) -> None:
+        for _ in range(n):
+            self.state(self.now + MS, q)
+
+    def trajectory(self, msg: JointTrajectory) -> None:
+        self.node._on_trajectory(serialize_message(msg))
+        self.node._traj_job.result(timeout=30)
+
+
+def trajectory(
+    times: list[float], pos: list[list[float]], stamp: int = 0, vel: list[list[float]] | None = None
+) -> JointTrajectory:
+    m = JointTrajectory()
+    set_stamp(m.header.stamp, stamp)
+    m.joint_names = ["joint1", "joint2"]
+    for k, (t, p) in enumerate(zip(times, pos, strict=True)):
+        pt = JointTrajectoryPoint(positions=[float(v) for v in p])
+        if vel is not None:
+            pt.velocities = [float(v) for v in vel[k]]
+        sec = math.floor(t)
+        pt.time_from_start.sec, pt.time_from_start.nanosec = sec, round((t - sec) * 1e9)
+        m.points.append(pt)
+    return m
+
+
+def cycloid(n: int, spacing: float = 0.01) -> tuple[list[float], np.ndarray]:
+    t = np.arange(n) * spacing
+    x = t / t[-1]
+    q = np.array(HOLD) + 0.5 * (x - np.sin(2 * np.pi * x) / (2 * np.pi))[:, None]
+    return t.tolist(), q
+
+
+@pytest.fixture
+def driven():
+    with ros_session() as (ctx, _):
+        d = Driven(ctx)
+        d.ticks(5)
+        yield d
+
+
+@pytest.mark.parametrize(
+    ("case", "reason"),
+    [
+        ("stamped 10 s in the past", "away from the reference in force"),
+        ("first point at 0, stamped a year ahead, elsewhere", "away from the reference in force"),
+        ("points 1 ns and 1 rad apart", "above max_velocity"),
+        ("one point 1 ms ahead and 3.1 rad away", "above max_velocity"),
+        ("velocities of 50 rad/s", "above max_velocity"),
+    ],
+)
+def test_references_that_would_jump_are_refused(driven: Driven, case: str, reason: str) -> None:
+    t, q = cycloid(1001)
+    if case == "stamped 10 s in the past":
+        msg = trajectory(t, q, stamp=driven.now - 10_000 * MS)
+    elif case == "first point at 0, stamped a year ahead, elsewhere":
+        msg = trajectory([0.0, 1.0], [[0.0, 0.0], [0.1, 0.1]], stamp=driven.now + 365 * 86400 * 10**9)
+    elif case == "points 1 ns and 1 rad apart":
+        msg = trajectory([0.0, 1e-9], [HOLD, [HOLD[0] + 1.0, HOLD[1]]])
+    elif case == "one point 1 ms ahead and 3.1 rad away":
+        msg = trajectory([1e-3], [[2.5, 0.6]])
+    else:
+        msg = trajectory([0.0, 1.0], [HOLD, HOLD], vel=[[0.0, 0.0], [50.0, 0.0]])
+    before = driven.node.counts["rejected_trajectories"]
+    driven.trajectory(msg)
+    driven.ticks(3)
+    assert driven.node.counts["rejected_trajectories"] == before + 1
+    assert driven.node._traj is None  # the hold is kept
+    u = np.array([e for _, e in driven.torque.msgs[-3:]])
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 1.8)
+    assert driven.node._last_ref.tolist() == pytest.approx(HOLD, abs=1e-3)
+
+
+def test_a_trajectory_that_starts_at_the_reference_is_followed(driven: Driven) -> None:
+    t, q = cycloid(201)
+    driven.trajectory(trajectory(t, q.tolist()))  # stamp 0: start now; 2 s long
+    driven.ticks(2100)
+    assert driven.node._traj is not None and driven.node.counts["rejected_trajectories"] == 0
+    np.testing.assert_allclose(driven.node._last_ref, q[-1], atol=1e-9)  # held at the last point
+
+
+def test_a_100000_point_trajectory_is_taken_off_the_control_path(driven: Driven) -> None:
+    """1000 s at 100 Hz: parsed on the trajectory thread (not in the executor's callback),
+    then sampled like any other."""
+    t, q = cycloid(100_000)
+    msg = trajectory(t, q.tolist())
+    raw = serialize_message(msg)
+    driven.node._on_trajectory(raw)  # returns at once: the work is queued
+    driven.node._traj_job.result(timeout=60)
+    driven.ticks(2)
+    traj = driven.node._traj
+    assert traj is not None and len(traj.times) == 100_000
+    np.testing.assert_allclose(traj.positions, q, atol=0)
+    np.testing.assert_allclose(traj.times, t, atol=1e-9)
+
+
+# --- the serialized-trajectory reader -------------------------------------------------------
+
+point = st.builds(
+    lambda pos, vel, acc, t: (pos, vel, acc, t),
+    st.lists(st.floats(allow_nan=False, width=64), min_size=0, max_size=4),
+    st.lists(st.floats(allow_nan=False), min_size=0, max_size=3),
+    st.lists(st.floats(allow_nan=False), min_size=0, max_size=3),
+    st.tuples(st.integers(0, 2**31 - 1), st.integers(0, 999_999_999)),
+)
+
+
+@st.composite
+def trajectories(draw: Any) -> JointTrajectory:
+    m = JointTrajectory()
+    m.header.stamp.sec = draw(st.integers(0, 2**31 - 1))
+    m.header.stamp.nanosec = draw(st.integers(0, 999_999_999))
+    m.joint_names = draw(st.lists(st.text(min_size=0, max_size=5), max_size=3))
+    if draw(st.booleans()):  # uniform points: the byte-matrix path
+        pos_n, vel_n, acc_n = draw(st.integers(0, 4)), draw(st.integers(0, 3)), draw(st.integers(0, 3))
+        n = draw(st.integers(0, 40))
+        rows = [
+            (
+                [float(draw(st.floats(allow_nan=False))) for _ in range(pos_n)],
+                [1.5 * i] * vel_n,
+                [-2.0 * i] * acc_n,
+                (i, i * 1000),
+            )
+            for i in range(n)
+        ]
+    else:
+        rows = draw(st.lists(point, max_size=12))
+    for pos, vel, acc, (sec, nsec) in rows:
+        p = JointTrajectoryPoint(positions=pos, velocities=vel, accelerations=acc)
+        p.time_from_start.sec, p.time_from_start.nanosec = sec, nsec
+        m.points.append(p)
+    return m
+
+
+@given(trajectories())
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_trajectory_reader_matches_rclpy(msg: JointTrajectory) -> None:
+    c = parse_trajectory(serialize_message(msg))
+    assert c.stamp == msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    assert c.joint_names == list(msg.joint_names)
+    assert len(c.times) == len(msg.points)
+    for k, p in enumerate(msg.points):
+        assert list(map(float, c.positions[k])) == list(p.positions)
+        assert list(map(float, c.velocities[k])) == list(p.velocities)
+        assert list(map(float, c.accelerations[k])) == list(p.accelerations)
+        assert c.times[k] == pytest.approx(p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec, abs=1e-9)
+
+
+@given(st.binary(max_size=200))
+@settings(max_examples=300, deadline=None)
+def test_trajectory_reader_refuses_garbage_with_value_error(raw: bytes) -> None:
+    try:
+        parse_trajectory(raw)
+    except ValueError:
+        pass
+
+
+# --- sequences ------------------------------------------------------------------------------
+
+
+class ControllerUnderFire(RuleBasedStateMachine):
+    """Whatever the sequence of joint states (good, future, past, NaN), clock steps and
+    trajectories (good, jumping, malformed), every torque is finite and within the limit, and a
+    run of correctly stamped states after it is ticked: one bad input never locks the arm out."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.session = ros_session()
+        ctx, _ = self.session.__enter__()
+        self.d = Driven(ctx)
+
+    def teardown(self) -> None:
+        self.session.__exit__(None, None, None)
+
+    @initialize()
+    def start(self) -> None:
+        self.d.ticks(3)
+
+    @rule(n=st.integers(1, 20))
+    def good_states(self, n: int) -> None:
+        self.d.ticks(n)
+
+    @rule(lead_s=st.floats(0.06, 1e7))
+    def future_state(self, lead_s: float) -> None:
+        self.d.state(self.d.now + round(lead_s * 1e9), advance=False)
+
+    @rule(back_ms=st.integers(0, 5000))
+    def old_state(self, back_ms: int) -> None:
+        self.d.state(self.d.now - back_ms * MS, advance=False)
+
+    @rule(value=st.sampled_from([math.nan, math.inf, -math.inf]))
+    def non_finite_state(self, value: float) -> None:
+        self.d.state(self.d.now + MS, [value, 0.6])
+
+    @rule(back_ms=st.integers(1, 10_000))
+    def clock_steps_back(self, back_ms: int) -> None:
+        self.d.set_clock(max(self.d.now - back_ms * MS, MS))
+
+    @rule(
+        offset=st.floats(-0.5, 0.5),
+        duration=st.floats(1e-9, 5.0),
+        stamp_shift_s=st.floats(-20.0, 20.0),
+        n=st.integers(1, 50),
+    )
+    def trajectory(self, offset: float, duration: float, stamp_shift_s: float, n: int) -> None:
+        t = np.linspace(0.0, duration, n).tolist() if n > 1 else [duration]
+        q = [[HOLD[0] + offset * k / n, HOLD[1]] for k in range(n)]
+        stamp = max(0, self.d.now + round(stamp_shift_s * 1e9))
+        self.d.trajectory(trajectory(t, q, stamp=stamp))
+
+    @rule(raw=st.binary(max_size=64))
+    def malformed_trajectory(self, raw: bytes) -> None:
+        self.d.node._on_trajectory(raw)
+        self.d.node._traj_job.result(timeout=30)
+
+    @invariant()
+    def torques_finite_and_limited(self) -> None:
+        for _, e in self.d.torque.msgs[-50:]:
+            assert all(math.isfinite(v) and abs(v) <= 1.8 for v in e)
+
+    @invariant()
+    def not_locked_out(self) -> None:
+        before = self.d.node.counts["ticks"]
+        self.d.ticks(3)
+        assert self.d.node.counts["ticks"] == before + 3, self.d.node.counts
+
+
+ControllerUnderFire.TestCase.settings = settings(
+    max_examples=15, stateful_step_count=12, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+test_controller_under_fire = ControllerUnderFire.TestCase
