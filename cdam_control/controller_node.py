@@ -62,7 +62,7 @@ from cdam_control.controllers.ladrc import LadrcParams
 from cdam_control.controllers.proposed import ProposedParams
 from cdam_control.params import ControllerConfig
 from cdam_control.stability import violations
-from cdam_control.timing import LoopStats
+from cdam_control.timing import LoopStats, shorten_switch_interval
 from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
 
 PARAM_SETS: dict[str, type] = {"proposed": ProposedParams, "ladrc": LadrcParams, "fntsmc": FntsmcParams}
@@ -200,6 +200,7 @@ class ControllerNode(Node):
         self._ready_key: tuple[int, int] = (0, 0)
         self._traj_ready: tuple[JointTrajectorySampler, int, tuple[int, int]] | None = None
         self._traj_jobs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trajectory")
+        shorten_switch_interval()
         self._traj_job: Future[None] | None = None
         self._hold: np.ndarray | None = None
         self._last_ref = np.zeros(2)

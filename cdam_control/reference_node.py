@@ -11,11 +11,13 @@ the start, so the controller moves there from wherever it holds.
 
 from __future__ import annotations
 
+import struct
 import sys
 from typing import Any
 
 from builtin_interfaces.msg import Duration
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cdam_control.base_node import TRAJECTORY_PUB_QOS, check_overrides, describe, run, set_stamp
@@ -83,6 +85,10 @@ class ReferenceNode(Node):
                 )
             )
         self.msg = msg
+        # Serialised once, here: a 100,000-point message takes about a second to serialise, and
+        # a stamp taken before that second would tell the controller the trajectory began a
+        # second ago. Each publish patches the stamp into the bytes and sends them as they are.
+        self._raw = bytearray(serialize_message(msg))
         self.pub = self.create_publisher(JointTrajectory, "reference_trajectory", TRAJECTORY_PUB_QOS)
         self._stamp: int | None = None
         self._republish = float(g("republish_period").value)
@@ -112,11 +118,16 @@ class ReferenceNode(Node):
     def publish(self) -> None:
         if self._stamp is None:
             now = self.get_clock().now().nanoseconds
-            if now == 0:
+            if now == 0 or self.pub.get_subscription_count() == 0:
+                # the stamp is the trajectory's start: taken when someone can receive it, or the
+                # controller would get a trajectory already under way and refuse it
                 return
             self._stamp = now
         set_stamp(self.msg.header.stamp, self._stamp)
-        self.pub.publish(self.msg)
+        sec, nsec = divmod(self._stamp, 1_000_000_000)
+        # CDR: a 4-byte encapsulation header (byte 1: 1 = little endian), then header.stamp
+        self._raw[4:12] = struct.pack("<iI" if self._raw[1] == 1 else ">iI", sec, nsec)
+        self.pub.publish(bytes(self._raw))
         self._last_publish = self.get_clock().now().nanoseconds * 1e-9
 
 

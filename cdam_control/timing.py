@@ -114,6 +114,13 @@ class LoopStats:
         Path(path).write_text(json.dumps(data, indent=2) + "\n")
 
 
+def shorten_switch_interval() -> None:
+    """A thread waiting for the GIL gets it after at most SWITCH_INTERVAL instead of 5 ms: for a
+    loop thread waking for its deadline, and for a helper thread (trajectory parsing) whose
+    every numpy call gives the GIL up and must wait to get it back while the loop computes."""
+    sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL))
+
+
 class PeriodicLoop:
     """Calls `fn()` every `period` seconds from a thread, on absolute deadlines (no drift); a
     late iteration is not made up by a burst: after 10 missed periods the schedule restarts."""
@@ -126,9 +133,7 @@ class PeriodicLoop:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
-        # A thread waking for its deadline waits for the GIL up to the switch interval (5 ms by
-        # default) while another thread computes: far longer than a period.
-        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL))
+        shorten_switch_interval()
         self._thread.start()
 
     def stop(self) -> None:
