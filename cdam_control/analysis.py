@@ -308,6 +308,8 @@ def run_cli(argv: list[str] | None = None) -> int:
             raise AnalysisError(f"--{name.replace('_', '-')}: must be a finite number, got {v}")
     if args.start is not None and args.end is not None and args.end <= args.start:
         raise AnalysisError(f"--end ({args.end}) must be after --start ({args.start})")
+    if args.plot and Path(args.plot).exists() and not Path(args.plot).is_dir():
+        raise AnalysisError(f"--plot: {args.plot} is not a directory")
     bags = [load_bag(b) for b in args.bags]
     names = [b.name for b in bags]
     reference = args.reference or names[0]
@@ -324,7 +326,10 @@ def run_cli(argv: list[str] | None = None) -> int:
         from cdam_control.plots import Series, plot_comparison
 
         out = Path(args.plot)
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise AnalysisError(f"--plot: cannot create {out} ({exc.strerror or exc})") from None
         series = [
             Series(b.name, (b.t_ns - b.t_ns[0]) * 1e-9, b.q_r, b.q, b.u if b.u is not None else np.zeros_like(b.q))
             for b in bags

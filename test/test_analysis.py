@@ -314,6 +314,7 @@ def test_bad_input_one_line_exit_2(tmp_path: Path) -> None:
         ([str(tmp_path / "nooverlap")], "no 'reference_sample' stamp matches a 'joint_states' stamp"),
         ([str(tmp_path / "good"), "--reference", "other"], "--reference: no bag named 'other'"),
         ([str(tmp_path / "good"), "--start", "5"], "no ticks between --start and --end"),
+        ([str(tmp_path / "good"), "--plot", str(tmp_path / "file.txt")], "--plot: "),
     ]
     for argv, message in cases:
         proc = subprocess.run(
