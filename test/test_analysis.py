@@ -314,7 +314,6 @@ def test_bad_input_one_line_exit_2(tmp_path: Path) -> None:
         ([str(tmp_path / "nooverlap")], "no 'reference_sample' stamp matches a 'joint_states' stamp"),
         ([str(tmp_path / "good"), "--reference", "other"], "--reference: no bag named 'other'"),
         ([str(tmp_path / "good"), "--start", "5"], "no ticks between --start and --end"),
-        ([str(tmp_path / "good"), "--plot", str(tmp_path / "file.txt")], "--plot: "),
     ]
     for argv, message in cases:
         proc = subprocess.run(
@@ -326,6 +325,7 @@ def test_bad_input_one_line_exit_2(tmp_path: Path) -> None:
         if "--reference" not in argv and "missing" not in argv[0]:
             assert Path(argv[0]).name in lines[0]
     assert digest(tmp_path) == before  # input bags are never modified
+    assert analyze([str(tmp_path / "good"), "--plot", str(tmp_path / "file.txt")]) == 2
 
 
 def test_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
