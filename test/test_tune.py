@@ -3,6 +3,7 @@ storage with several workers, interruption and resume, and the refusals."""
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import subprocess
@@ -286,9 +287,9 @@ def test_two_workers_on_postgresql_share_one_budget(postgres: str, tmp_path: Pat
         t.value
         for t in tune.completed(optuna.load_study(study_name="shared.ladrc.0", storage=tune.make_storage(postgres)), 24)
     )
-    for out, _ in outs:
-        line = next(ln for ln in out.splitlines() if ln.startswith("ladrc "))
-        assert float(line.split()[1]) == pytest.approx(best, abs=5e-5)
+    for i in range(2):  # each worker's report reads the whole study: both find the best
+        side = json.loads((tmp_path / f"w{i}" / tune.SIDECAR).read_text())
+        assert side["results"]["ladrc"]["best_trial_score"] == best
 
 
 def test_a_dead_workers_trial_is_retried_not_stuck(postgres: str, tmp_path: Path) -> None:
