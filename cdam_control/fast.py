@@ -42,6 +42,7 @@ from cdam_control.controllers import SIGNALS, Controller, Fntsmc, Ladrc, Propose
 from cdam_control.fractional import gl_push
 from cdam_control.model import Plant, PlantParams
 from cdam_control.scenarios import CURRENT_LIMIT, TORQUE_CONSTANT, Scenario
+from cdam_control.sim import Run, Setup, prepare  # sim imports this module only inside its CLI
 
 FloatArray = NDArray[np.float64]
 
@@ -439,10 +440,8 @@ def simulate(
     duration: float,
     seed: int = 0,
     plant_params: PlantParams | None = None,
-) -> Any:
+) -> Run:
     """`sim.simulate` on the compiled kernel: the same `Run`, every tick recorded."""
-    from cdam_control.sim import Run, prepare
-
     setup = prepare(scenario, duration, seed, plant_params)
     pk = pack(scenario, controller, setup.plant, setup.plant.x)
     start = time.perf_counter()
@@ -525,11 +524,9 @@ class _Inputs:
     """References and disturbances, built once per (scenario, duration, seed) and shared."""
 
     def __init__(self) -> None:
-        self._cache: dict[tuple[Any, ...], Any] = {}
+        self._cache: dict[tuple[Any, ...], Setup] = {}
 
-    def get(self, job: Job) -> Any:
-        from cdam_control.sim import prepare
-
+    def get(self, job: Job) -> Setup:
         key = (job.scenario, job.duration, job.seed, job.plant)
         if key not in self._cache:
             self._cache[key] = prepare(job.scenario, job.duration, job.seed, job.plant)
