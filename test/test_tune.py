@@ -221,7 +221,7 @@ def test_interrupted_study_keeps_its_trials_and_resumes(tmp_path: Path) -> None:
         "--controller",
         "ladrc",
         "--trials",
-        "400",
+        "4000",
         "--variants",
         "2",
         "--duration",
@@ -231,23 +231,28 @@ def test_interrupted_study_keeps_its_trials_and_resumes(tmp_path: Path) -> None:
         "--out",
         str(out),
     )
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # stderr to a file: the progress bar would fill a pipe nobody reads while we poll
+    log = (tmp_path / "stderr.txt").open("w")
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log, text=True)
     url = f"journal:{out / tune.JOURNAL}"
     deadline = time.monotonic() + 60
+    last: Exception | None = None
     while time.monotonic() < deadline:
         try:
             if len(study_trials(url, "cdam.ladrc.0")) >= 5:
                 break
-        except (KeyError, FileNotFoundError, ValueError):
-            pass
+        except Exception as exc:  # not there yet (no directory, no file, no study)
+            last = exc
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "interrupted; every finished trial is kept" in err, err[-3000:]
+    proc.wait(timeout=60)
+    log.close()
+    err = (tmp_path / "stderr.txt").read_text()
+    assert proc.returncode == 130 and "interrupted; every finished trial is kept" in err, (last, err[-3000:])
     kept = {t.number for t in study_trials(url, "cdam.ladrc.0")}
-    assert 5 <= len(kept) < 400
+    assert 5 <= len(kept) < 4000
     # the same command with a budget it can finish quickly: resumed, nothing lost, nothing stuck
-    argv[argv.index("400")] = str(len(kept) + 3)
+    argv[argv.index("4000")] = str(len(kept) + 3)
     done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     after = study_trials(url, "cdam.ladrc.0")
