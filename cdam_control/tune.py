@@ -30,6 +30,7 @@ import json
 import math
 import multiprocessing
 import os
+import signal
 import socket
 import sys
 import time
@@ -890,6 +891,9 @@ def run_cli(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Ctrl-C ends a study cleanly even when a shell started us with SIGINT ignored (a background
+    # job): the finished trials are in the storage, the same command resumes.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return run_cli(argv)
     except (UsageError, ConfigError, ValueError) as exc:

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -198,7 +198,9 @@ def trajectories(draw: Any) -> JointTrajectory:
 @given(trajectories())
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_trajectory_reader_matches_rclpy(msg: JointTrajectory) -> None:
-    c = parse_trajectory(serialize_message(msg))
+    raw = serialize_message(msg)
+    msg = deserialize_message(raw, JointTrajectory)  # what is on the wire (C strings end at a NUL)
+    c = parse_trajectory(raw)
     assert c.stamp == msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
     assert c.joint_names == list(msg.joint_names)
     assert len(c.times) == len(msg.points)
