@@ -24,21 +24,31 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+DESIGN = {
+    "plant_loop": "thread",
+    "driver_loop": "thread",
+    "send_on_command": True,
+    "trigger": "joint_states",
+    "executor": "events",
+    "thread_priority": 0,
+    "recorder": False,
+}
+NAIVE = {
+    "plant_loop": "timer",
+    "driver_loop": "timer",
+    "send_on_command": False,
+    "trigger": "timer",
+    "executor": "single",
+    "thread_priority": 0,
+    "recorder": False,
+}
 CONFIGS = {
-    "design": {
-        "plant_loop": "thread",
-        "driver_loop": "thread",
-        "send_on_command": True,
-        "trigger": "joint_states",
-        "executor": "events",
-    },
-    "naive": {
-        "plant_loop": "timer",
-        "driver_loop": "timer",
-        "send_on_command": False,
-        "trigger": "timer",
-        "executor": "single",
-    },
+    "design": DESIGN,
+    "naive": NAIVE,
+    "design-rt": {**DESIGN, "thread_priority": 50},
+    "design+rec": {**DESIGN, "recorder": True},
+    "naive+rec": {**NAIVE, "recorder": True},
+    "design-rt+rec": {**DESIGN, "thread_priority": 50, "recorder": True},
 }
 if os.environ.get("BENCH_CONFIGS"):  # e.g. '{"x": {...}}' to try other combinations
     CONFIGS = json.loads(os.environ["BENCH_CONFIGS"])
@@ -56,13 +66,14 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
         "ROS_DOMAIN_ID": str(domain),
         "CDAM_EXECUTOR": cfg["executor"],
     }
-    stats = {k: tmp / f"{name}-{k}.json" for k in ("plant", "driver", "controller")}
+    stats = {k: tmp / f"{name}-{k}.json" for k in ("plant", "driver", "controller", "observer")}
     rig_params = tmp / f"{name}-rig.yaml"
     rig_params.write_text(
         f"plant_sim:\n  ros__parameters:\n    loop: {cfg['plant_loop']}\n    stats_file: {stats['plant']}\n"
         f"    stats_seconds: {seconds}\n"
         f"driver:\n  ros__parameters:\n    loop: {cfg['driver_loop']}\n"
         f"    send_on_command: {str(cfg['send_on_command']).lower()}\n"
+        f"    thread_priority: {cfg['thread_priority']}\n"
         f"    stats_file: {stats['driver']}\n    stats_seconds: {seconds}\n"
     )
     py = sys.executable
@@ -83,7 +94,10 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
             f"stats_file:={stats['controller']}",
             "-p",
             f"stats_seconds:={seconds}",
+            "-p",
+            f"thread_priority:={cfg['thread_priority']}",
         ],
+        "observer": [py, str(Path(__file__)), "--observe", str(stats["observer"]), "--warmup", str(warmup)],
         "reference_node": [
             py,
             "-m",
@@ -93,6 +107,15 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
             f"repetitions:={int((warmup + seconds) / 2) + 5}",
         ],
     }
+    if cfg.get("recorder"):
+        cmds["bag_recorder_node"] = [
+            py,
+            "-m",
+            "cdam_control.bag_recorder_node",
+            "--ros-args",
+            "-p",
+            f"output_dir:={tmp / (name + '-bags')}",
+        ]
     procs = {
         k: subprocess.Popen(c, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         for k, c in cmds.items()
@@ -131,6 +154,48 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
     return out
 
 
+def observe(path: Path, warmup: float) -> None:
+    """A third process: torque_command as any other node sees it — rate, and the time from the
+    stamp (the joint state it was computed from) to its arrival here. Written on SIGINT."""
+    import numpy as np
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from cdam_control.base_node import SENSOR_QOS, make_executor, stamp_ns
+
+    rclpy.init()
+    node = Node("bench_observer")
+    arrivals: list[int] = []
+    delays: list[int] = []
+    start = time.time_ns() + int(warmup * 1e9)
+
+    def on_torque(msg: JointState) -> None:
+        now = time.time_ns()
+        if now >= start:
+            arrivals.append(now)
+            delays.append(now - stamp_ns(msg.header.stamp))
+
+    node.create_subscription(JointState, "torque_command", on_torque, SENSOR_QOS)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    ex = make_executor()
+    ex.add_node(node)
+    while not stop:
+        ex.spin_once(timeout_sec=0.05)
+    a, d = np.array(arrivals), np.array(delays) * 1e-6
+    gaps = np.diff(a) * 1e-6 if a.size > 1 else np.zeros(1)
+    span = (a[-1] - a[0]) * 1e-9 if a.size > 1 else 1.0
+    out = {
+        "rate_hz": float((a.size - 1) / span) if a.size > 1 else 0.0,
+        "latency_p50_ms": float(np.percentile(d, 50)) if d.size else None,
+        "latency_p99_ms": float(np.percentile(d, 99)) if d.size else None,
+        "gaps_over_2ms_per_10k": float(1e4 * np.sum(gaps > 2.0) / max(gaps.size, 1)),
+    }
+    path.write_text(json.dumps(out))
+    rclpy.shutdown()
+
+
 def fmt(v: float | None, spec: str = ".2f") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -140,10 +205,16 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--warmup", type=float, default=5.0)
     ap.add_argument("--controller", default="proposed")
+    ap.add_argument("--configs", default=",".join(CONFIGS), help="which of: %(default)s")
+    ap.add_argument("--observe", default=None, help=argparse.SUPPRESS)  # the third-process view
     args = ap.parse_args()
+    if args.observe:
+        observe(Path(args.observe), args.warmup)
+        return
+    configs = {k: CONFIGS[k] for k in args.configs.split(",")}
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for i, (name, cfg) in enumerate(CONFIGS.items()):
+        for i, (name, cfg) in enumerate(configs.items()):
             print(
                 f"running {name} for {args.seconds:g} s (+{args.warmup:g} s warm-up) ...", file=sys.stderr, flush=True
             )
@@ -161,14 +232,20 @@ def main() -> None:
         ("plant_sim periods/s", "plant", "rate_hz", ".1f"),
         ("plant_sim period p99 [ms]", "plant", "period_p99_ms", ".3f"),
         ("driver cycles/s", "driver", "rate_hz", ".1f"),
+        ("third process: torque_command/s", "observer", "rate_hz", ".1f"),
+        ("third process: stamp -> arrival p50 [ms]", "observer", "latency_p50_ms", ".3f"),
+        ("third process: stamp -> arrival p99 [ms]", "observer", "latency_p99_ms", ".3f"),
+        ("third process: gaps > 2 ms /10k", "observer", "gaps_over_2ms_per_10k", ".1f"),
     ]
-    names = list(CONFIGS)
+    names = list(configs)
     print(f"closed loop, {args.controller}, {args.seconds:g} s measured, {os.cpu_count()} cores")
-    print(f"{'figure':<50}" + "".join(f"{n:>12}" for n in names))
+    print(f"{'figure':<50}" + "".join(f"{n:>14}" for n in names))
     for label, who, key, spec in rows:
-        print(f"{label:<50}" + "".join(f"{fmt(results[n][who].get(key), spec):>12}" for n in names))
-    for proc in ("sim_rig", "controller_node", "reference_node"):
-        print(f"{'CPU % ' + proc:<50}" + "".join(f"{results[n]['cpu_percent'][proc]:12.1f}" for n in names))
+        print(f"{label:<50}" + "".join(f"{fmt(results[n][who].get(key), spec):>14}" for n in names))
+    for proc in ("sim_rig", "controller_node", "reference_node", "bag_recorder_node"):
+        print(
+            f"{'CPU % ' + proc:<50}" + "".join(f"{fmt(results[n]['cpu_percent'].get(proc), '.1f'):>14}" for n in names)
+        )
     if "design" in results and "naive" in results:
         d, v = results["design"]["controller"].get("rate_hz"), results["naive"]["controller"].get("rate_hz")
         if d and v:

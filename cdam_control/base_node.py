@@ -20,14 +20,15 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from cdam_control.config import ConfigError
-from cdam_control.timing import LoopStats, PeriodicLoop
+from cdam_control.timing import LoopStats, PeriodicLoop, Realtime
 
 # 1 kHz topics: best effort, depth 10 (depth 1 silently drops samples when the executor is
 # late, which breaks the uniform sampling the LESO and fractional operators assume).
@@ -114,18 +115,54 @@ def live_parameters(node: Node, names: Sequence[str]) -> dict[str, Any]:
 LOOP_KINDS = ("thread", "timer", "none")
 
 
-def start_loop(node: Node, kind: str, period: float, fn: Callable[[], None], name: str) -> PeriodicLoop | None:
+def start_loop(
+    node: Node, kind: str, period: float, fn: Callable[[], None], name: str, realtime: Realtime | None = None
+) -> PeriodicLoop | None:
     """Run `fn` every `period`: on a thread with absolute deadlines, on an executor timer, or not
-    at all (the caller drives it, as the tests do)."""
+    at all (the caller drives it, as the tests do). `realtime` applies to the thread that runs
+    `fn`: the loop thread, or the executor's (this one) for a timer."""
     if kind not in LOOP_KINDS:
         raise ValueError(f"loop: '{kind}' is not one of {', '.join(LOOP_KINDS)}")
     if kind == "thread":
-        loop = PeriodicLoop(period, fn, name)
+        loop = PeriodicLoop(period, fn, name, None if realtime is None else lambda: apply_realtime(node, realtime))
         loop.start()
         return loop
+    if realtime is not None:
+        apply_realtime(node, realtime)
     if kind == "timer":
         node.create_timer(period, fn)
     return None
+
+
+def declare_realtime(node: Node) -> Realtime:
+    """ros2_control's real-time parameters (README "Real-time settings"), validated once."""
+    node.declare_parameter(
+        "thread_priority",
+        0,
+        ParameterDescriptor(
+            description="SCHED_FIFO priority of the loop thread, 1-99 (0: normal scheduling); refused -> warning",
+            read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
+        ),
+    )
+    node.declare_parameter(
+        "cpu_affinity",
+        Parameter.Type.INTEGER_ARRAY,
+        ParameterDescriptor(description="CPUs the loop thread may run on (unset or []: all)", read_only=True),
+    )
+    node.declare_parameter("lock_memory", False, describe("mlockall the process memory (no paging)", True))
+    g = node.get_parameter
+    try:
+        cpus = g("cpu_affinity").value
+    except ParameterUninitializedException:  # not given: all CPUs
+        cpus = None
+    return Realtime(int(g("thread_priority").value), tuple(int(c) for c in (cpus or ())), bool(g("lock_memory").value))
+
+
+def apply_realtime(node: Node, rt: Realtime) -> None:
+    """Apply `rt` to the calling thread, logging what the system refused."""
+    for w in rt.apply():
+        node.get_logger().warning(w)
 
 
 def declare_stats(node: Node) -> None:

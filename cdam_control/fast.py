@@ -360,6 +360,33 @@ def closed_loop(
 # --- packing the reference objects -----------------------------------------------------------
 
 
+def plant_vector(plant: Plant) -> FloatArray:
+    """The kernel's P for a reference plant (its constants, as `Plant` computed them)."""
+    inertia_gravity = [plant._a, plant._b, plant._d, plant._g1, plant._g2]
+    return np.array(
+        [*inertia_gravity, *plant._ks, *plant._kd, *plant._slack, *plant._j, *plant._dm, *plant._fc, plant._vc]
+    )
+
+
+class CompiledPlant(Plant):
+    """`model.Plant` whose `step` runs the compiled RK4 (the same arithmetic, test/test_fast.py),
+    ~40x faster and without the GIL: for plant_sim_node, whose loop thread shares a process with
+    the driver's."""
+
+    def __init__(self, params: PlantParams, substep_limit: float = 0.2) -> None:
+        super().__init__(params, substep_limit)
+        self._P = plant_vector(self)
+        self._xa = np.zeros(8)
+
+    def step(self, u: Any, tau_ext: Any = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None) -> list[float]:
+        n = self.substeps(h) if n_sub is None else n_sub
+        xa = self._xa
+        xa[:] = self.x
+        _plant_step(self._P, xa, float(u[0]), float(u[1]), float(tau_ext[0]), float(tau_ext[1]), float(h), int(n))
+        self.x = xa.tolist()
+        return self.x
+
+
 @dataclass(frozen=True)
 class Packed:
     """Everything one run hands to the kernel, taken from the reference objects."""
@@ -381,10 +408,7 @@ _NO_FRACTIONAL = (np.zeros((4, 2, 1)), np.zeros((4, 2, 1)), np.zeros(1))
 
 def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[float]) -> Packed:
     """The kernel's arrays for `controller` on `plant` under `scenario`'s rig effects."""
-    inertia_gravity = [plant._a, plant._b, plant._d, plant._g1, plant._g2]
-    P = np.array(
-        [*inertia_gravity, *plant._ks, *plant._kd, *plant._slack, *plant._j, *plant._dm, *plant._fc, plant._vc]
-    )
+    P = plant_vector(plant)
     lim = controller.torque_limit
     resolutions = [scenario.encoder_resolution, scenario.current_resolution]
     R = np.array([controller.h, *resolutions, lim[0], lim[1], TORQUE_CONSTANT, CURRENT_LIMIT])

@@ -4,10 +4,12 @@ statistics that the nodes report on /diagnostics and write to a stats file on sh
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -114,6 +116,61 @@ class LoopStats:
         Path(path).write_text(json.dumps(data, indent=2) + "\n")
 
 
+@dataclass(frozen=True)
+class Realtime:
+    """ros2_control's real-time conventions for a loop thread. `thread_priority` 1–99: SCHED_FIFO
+    at that priority (0: normal scheduling); `cpu_affinity`: the CPUs the thread may run on (empty:
+    all); `lock_memory`: mlockall(MCL_CURRENT | MCL_FUTURE), so that no page fault stalls a period."""
+
+    thread_priority: int = 0
+    cpu_affinity: tuple[int, ...] = ()
+    lock_memory: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.thread_priority, bool) or not 0 <= self.thread_priority <= 99:
+            raise ValueError(
+                f"thread_priority: 0 (normal scheduling) or 1 to 99 (SCHED_FIFO), got {self.thread_priority}"
+            )
+        n = os.cpu_count() or 1
+        bad = [c for c in self.cpu_affinity if not 0 <= c < n]
+        if bad or len(set(self.cpu_affinity)) != len(self.cpu_affinity):
+            raise ValueError(
+                f"cpu_affinity: distinct CPUs of 0 to {n - 1} (this machine), got {list(self.cpu_affinity)}"
+            )
+
+    def apply(self) -> list[str]:
+        """Apply to the calling thread (and, for memory, the process); returns one warning per
+        setting the system refused, which then stays at its default."""
+        warnings: list[str] = []
+        if self.cpu_affinity:
+            try:
+                os.sched_setaffinity(0, self.cpu_affinity)
+            except OSError as exc:
+                warnings.append(f"cpu_affinity {list(self.cpu_affinity)} refused ({exc.strerror}): running on all CPUs")
+        if self.thread_priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.thread_priority))
+            except (OSError, AttributeError) as exc:
+                why = getattr(exc, "strerror", None) or exc
+                warnings.append(
+                    f"thread_priority {self.thread_priority} (SCHED_FIFO) refused ({why}): normal scheduling. "
+                    "Allow it with `ulimit -r 99` / an rtprio entry in /etc/security/limits.conf, or CAP_SYS_NICE"
+                )
+        if self.lock_memory:
+            import ctypes
+            import ctypes.util
+
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            mcl_current, mcl_future = 1, 2
+            if libc.mlockall(mcl_current | mcl_future) != 0:
+                err = ctypes.get_errno()
+                warnings.append(
+                    f"lock_memory refused ({os.strerror(err)}): memory may be paged. "
+                    "Allow it with `ulimit -l unlimited` / a memlock entry in /etc/security/limits.conf"
+                )
+        return warnings
+
+
 def shorten_switch_interval() -> None:
     """A thread waiting for the GIL gets it after at most SWITCH_INTERVAL instead of 5 ms: for a
     loop thread waking for its deadline, and for a helper thread (trajectory parsing) whose
@@ -125,9 +182,12 @@ class PeriodicLoop:
     """Calls `fn()` every `period` seconds from a thread, on absolute deadlines (no drift); a
     late iteration is not made up by a burst: after 10 missed periods the schedule restarts."""
 
-    def __init__(self, period: float, fn: Callable[[], None], name: str) -> None:
+    def __init__(
+        self, period: float, fn: Callable[[], None], name: str, setup: Callable[[], None] | None = None
+    ) -> None:
         self.period = period
         self.fn = fn
+        self.setup = setup  # run first in the loop thread (real-time settings apply per thread)
         self.overruns = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -142,6 +202,8 @@ class PeriodicLoop:
             self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
+        if self.setup is not None:
+            self.setup()
         next_t = time.monotonic()
         while not self._stop.is_set():
             self.fn()

@@ -37,6 +37,7 @@ from cdam_control.base_node import (
     OK,
     SENSOR_QOS,
     check_overrides,
+    declare_realtime,
     declare_stats,
     describe,
     diagnostic,
@@ -98,6 +99,7 @@ class DriverNode(Node):
         )
         p("send_on_command", True, describe("send a frame as soon as a valid command arrives (lower latency)", True))
         declare_stats(self)
+        realtime = declare_realtime(self)
         check_overrides(self)
         g = self.get_parameter
         self.joints = [str(j) for j in g("joints").value]
@@ -151,7 +153,7 @@ class DriverNode(Node):
         self._pending_send = False
         self._send_on_command = bool(g("send_on_command").value)
         self.stats = LoopStats(self.period)
-        self._loop = start_loop(self, str(g("loop").value), self.period, self.cycle, "c610-loop")
+        self._loop = start_loop(self, str(g("loop").value), self.period, self.cycle, "c610-loop", realtime)
         self.get_logger().info(
             f"{g('interface').value}:{g('channel').value}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
         )

@@ -44,7 +44,8 @@ from cdam_control.base_node import (
     start_loop,
     write_stats,
 )
-from cdam_control.model import Plant, PlantParams
+from cdam_control.fast import CompiledPlant
+from cdam_control.model import PlantParams
 from cdam_control.scenarios import CURRENT_LIMIT, ENCODER_RESOLUTION, POSE
 from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
@@ -93,7 +94,7 @@ class PlantSimNode(Node):
         self.joints = [str(j) for j in g("joints").value]
         self.h = 1.0 / float(g("rate_hz").value)
         params = PlantParams.from_yaml(str(g("plant_file").value)).with_(payload=float(g("payload").value))
-        self.plant = Plant(params)
+        self.plant = CompiledPlant(params)  # the RK4 without the GIL: the driver thread runs meanwhile
         self.n_sub = self.plant.substeps(self.h)
         self.plant.reset([float(v) for v in g("initial_position").value])
         self._rng = np.random.default_rng(int(g("seed").value))

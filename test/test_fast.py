@@ -100,3 +100,17 @@ def test_a_plant_that_blows_up_is_marked_diverged_not_scored() -> None:
     assert res[0].status == "diverged" and "non-finite" in res[0].reason and 0 < res[0].ticks < 1000
     assert math.isnan(res[0].rmse_deg[0])
     assert res[1].ok and res[1].ticks == 1000 and sorted(seen) == [0, 1]
+
+
+def test_compiled_plant_steps_as_the_reference() -> None:
+    """plant_sim_node's plant: the same states as model.Plant, bit for bit, under random inputs."""
+    from cdam_control.model import Plant
+
+    rng = np.random.default_rng(7)
+    params = PlantParams.from_yaml().with_(slack=(0.004, 0.002), payload=0.05)
+    ref, fast_plant = Plant(params), fast.CompiledPlant(params)
+    for p in (ref, fast_plant):
+        p.reset((-0.6, 0.6))
+    for _ in range(3000):
+        u, e = rng.uniform(-1.8, 1.8, 2), rng.normal(0.0, 0.1, 2)
+        assert fast_plant.step(u, e, 1e-3) == ref.step(u, e, 1e-3)
