@@ -104,6 +104,7 @@ DOCS: dict[str, dict[str, str]] = {
     },
 }
 TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
+TICK_BURST = 3.0  # ticks a run of closely stamped joint_states may have before the rate bound
 
 
 def law_changes(old: ControllerConfig, new: ControllerConfig) -> bool:
@@ -249,7 +250,9 @@ class ControllerNode(Node):
         self.live = live_parameters(
             self, ["joint_lower", "joint_upper", "max_velocity", "max_acceleration", "max_reference_jump"]
         )
-        self._min_spacing_ns = round(0.5 * self.h * 1e9)
+        self._h_ns = self.h * 1e9
+        self._tokens = TICK_BURST
+        self._bucket_stamp = 0  # the last stamp the rate bound counted
         # Simulated time reset or set: the ordering of stamps starts again (a backward step of
         # the system clock has no callback; _on_joint_states catches that one itself).
         self._jump_handle = self.get_clock().create_jump_callback(
@@ -369,6 +372,8 @@ class ControllerNode(Node):
         """The clock stepped back (or its source changed): stamps and silence are measured afresh."""
         self.counts["clock_jumps"] += 1
         self._last_stamp = None
+        self._tokens = TICK_BURST
+        self._bucket_stamp = 0
         if self._last_valid_clock is not None:
             self._last_valid_clock = self._now() if now is None else now
         self.get_logger().warning("clock jumped: joint_states ordering restarted", throttle_duration_sec=1.0)
@@ -397,10 +402,17 @@ class ControllerNode(Node):
         if self._last_stamp is not None and stamp <= self._last_stamp:
             self._reject("rejected_joint_states", "joint_states refused: stamp not after the previous one")
             return
-        if self._last_stamp is not None and stamp - self._last_stamp < self._min_spacing_ns:
-            # The law's h is nominal: samples closer than h/2 would run it faster than it is tuned for.
+        if self._last_stamp is not None:
+            # A token bucket over stamp time: a tick per nominal period on average, a burst of a
+            # few for jitter (a late encoder read followed by an on-time one is normal); a flood
+            # would run the law, whose h is nominal, many times faster than it is tuned for.
+            since = stamp - max(self._last_stamp, self._bucket_stamp)
+            self._tokens = min(TICK_BURST, self._tokens + since / self._h_ns)
+        self._bucket_stamp = stamp
+        if self._tokens < 1.0:
             self.counts["too_frequent_joint_states"] += 1
             return
+        self._tokens -= 1.0
         self._last_stamp = stamp
         age = (now - stamp) * 1e-9
         if age > self.cfg.state_timeout:

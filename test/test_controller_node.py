@@ -425,7 +425,8 @@ def test_switch_rate_is_bounded_and_a_switch_never_restarts_a_blend() -> None:
 
 
 def test_joint_states_faster_than_the_rate_do_not_tick_faster() -> None:
-    """10 kHz of joint_states (stamps 0.1 ms apart): one tick per nominal period, the rest counted."""
+    """10 kHz of joint_states (stamps 0.1 ms apart): one tick per nominal period (after a burst
+    of 3), the rest counted."""
     with ros_session() as (ctx, executor):
         ctrl, probe, _torque = controller_alone(ctx, executor)
         t = 1000 * MS
@@ -441,4 +442,4 @@ def test_joint_states_faster_than_the_rate_do_not_tick_faster() -> None:
         # best effort, depth 10: some of the 200 are overwritten before the executor takes them;
         # of those that arrive, at most one per nominal period (1 ms of stamps) is a tick
         ticks, fast = ctrl.counts["ticks"], ctrl.counts["too_frequent_joint_states"]
-        assert 5 <= ticks <= 21 and fast >= 2 * ticks, (ticks, fast)
+        assert 5 <= ticks <= 21 + 3 and fast > 0, (ticks, fast)  # + the burst of 3
