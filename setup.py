@@ -15,7 +15,6 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
     ],
-    package_data={PACKAGE: ["../config/*.yaml"]},
     python_requires=">=3.10",
     install_requires=["numpy", "PyYAML", "python-can", "rosbags", "matplotlib", "numba", "tqdm", "optuna"],
     extras_require={"postgresql": ["psycopg[binary]"]},
@@ -34,6 +33,7 @@ setup(
             "plant_sim_node = cdam_driver.plant_sim_node:main",
             "driver_node = cdam_driver.driver_node:main",
             "sim_rig = cdam_driver.sim_rig:main",
+            "bag_recorder_node = cdam_control.bag_recorder_node:main",
         ],
     },
 )

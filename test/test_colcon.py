@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -46,8 +47,13 @@ def test_colcon_build_installs_executables(tmp_path: Path) -> None:
     prefix = tmp_path / "install" / "cdam_control"
     exe = prefix / "lib" / "cdam_control" / "cdam-sim"
     assert exe.is_file() and os.access(exe, os.X_OK)
-    tuner = prefix / "lib" / "cdam_control" / "cdam-tune"
-    assert tuner.is_file() and os.access(tuner, os.X_OK)
+    # every executable the README runs with `ros2 run cdam_control <exe>`, and every console script
+    readme = re.findall(r"ros2 run cdam_control ([\w-]+)", (ROOT / "README.md").read_text())
+    scripts = re.findall(r'"([\w-]+) = cdam_', (ROOT / "setup.py").read_text())
+    assert {"bag_recorder_node", "controller_node", "driver_node"} <= set(readme)
+    for name in sorted(set(readme) | set(scripts)):
+        exe_n = prefix / "lib" / "cdam_control" / name
+        assert exe_n.is_file() and os.access(exe_n, os.X_OK), name
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "cdam_control").is_file()
     assert (prefix / "share" / "cdam_control" / "package.xml").is_file()
     for name in ("controller.yaml", "controller_retuned.yaml", "plant.yaml"):
