@@ -1,5 +1,5 @@
 """rosbag2 files through the `rosbags` library (no ROS needed): the package's topics, their
-message types, and builders for the messages as DESIGN.md §3 defines them.
+message types, and builders for the messages as docs/design.md §2 defines them.
 
 Topic names in bags carry the leading slash, as `ros2 bag record` writes them.
 """

@@ -1,4 +1,4 @@
-"""`controller_node`: the joint-space controller as a ROS 2 node (DESIGN.md §3).
+"""`controller_node`: the joint-space controller as a ROS 2 node (docs/design.md §2).
 
 Subscribes `joint_states` and `reference_trajectory`; publishes `torque_command`,
 `reference_sample`, `controller_state` and `/diagnostics`. One tick per `joint_states` message

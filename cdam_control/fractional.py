@@ -1,7 +1,7 @@
 """Fractional-order operators for the FONTSM surface and control law (eqs 10–12, 18).
 
 Riemann–Liouville operators from t₀ = the last reset, evaluated one sample at a time by the
-Grünwald–Letnikov sum (DESIGN.md §4)
+Grünwald–Letnikov sum (docs/design.md §4, item 6)
 
     D^α f(tₙ) ≈ h^(−α) Σₖ wₖ f(tₙ₋ₖ),   w₀ = 1,  wₖ = wₖ₋₁ (1 − (α + 1)/k),
 

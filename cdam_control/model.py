@@ -3,7 +3,7 @@
     M(q)q̈ + C(q,q̇)q̇ + G(q) + τ_ext = τ_c,        τ_c = K_s·dz(θ − q) + K_d(θ̇ − q̇)
     Jθ̈ + Dθ̇ + F_c·tanh(θ̇/v_c) + τ_c = u
 
-for a planar two-link arm in the vertical plane (Spong's M, C, G; DESIGN.md §5). All motor-side
+for a planar two-link arm in the vertical plane (Spong's M, C, G; docs/design.md §5). All motor-side
 quantities (θ, J, D, F_c, u) are referred to the joint through the transmission. `dz` is the
 cable-slack dead zone of half-width `slack` (the cable transmits nothing while it is slack,
 which is where the paper's largest errors occur, at joint reversal); Coulomb friction is

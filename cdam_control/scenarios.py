@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from cdam_control.model import PlantParams
 from cdam_control.trajectories import Cycloidal, Reference, Sine
 
-# M2006 P36 through the C610 (DESIGN.md §6).
+# M2006 P36 through the C610 (docs/design.md §6).
 TORQUE_CONSTANT = 0.18  # N·m/A at the output shaft
 CURRENT_LIMIT = 10.0  # A
 CURRENT_RESOLUTION = 1e-3  # A

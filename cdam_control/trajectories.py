@@ -56,7 +56,7 @@ class Sine:
 
 @dataclass(frozen=True)
 class Cycloidal:
-    """Cycloidal moves of `delta` in `period` seconds each (DESIGN.md §5):
+    """Cycloidal moves of `delta` in `period` seconds each (docs/design.md §5):
 
         q = q₀ + Δq(τ/T − sin(2πτ/T)/2π),  q̇ = Δq/T·(1 − cos(2πτ/T)),  q̈ = 2πΔq/T²·sin(2πτ/T)
 

@@ -1,7 +1,7 @@
 """RoboMaster C610 (M2006 P36) CAN protocol, as a pure codec: bytes in, numbers out.
 
 No python-can here: a `Frame` is the codec's own view of a classic CAN frame, so the codec is
-tested without a bus and the driver converts at its edge (DESIGN.md §6):
+tested without a bus and the driver converts at its edge (docs/design.md §6):
 
 * command 0x200 → ESC IDs 1–4, 0x1FF → IDs 5–8; ESC k uses bytes 2(k−1) (high) and 2(k−1)+1
   (low), int16 big-endian, −10000…10000 ↔ −10…10 A (1 mA per unit);

@@ -1,5 +1,5 @@
 # Controller parameters: Table 1 of the paper, exactly as printed, plus the values the paper
-# leaves open (DESIGN.md section 4, errata 3), each marked "not in the paper".
+# leaves open (docs/design.md, section 4, item 5), each marked "not in the paper".
 # Load with: ros2 run cdam_control controller_node --ros-args --params-file config/controller.yaml
 # Per-joint lists are in the order of `joints`.
 controller:

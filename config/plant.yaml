@@ -18,7 +18,7 @@ i1: 7.84e-4
 i2: 4.65e-4
 g: 9.81
 
-# Cable stiffness K_s ~ 2 r^2 EA / L (DESIGN.md section 5): 1.5 mm pretensioned steel rope
+# Cable stiffness K_s ~ 2 r^2 EA / L (docs/design.md, section 5): 1.5 mm pretensioned steel rope
 # (EA ~ 180 kN with a 0.5 fill factor), 15 mm pulleys, 0.3 m runs: ~300 N m/rad. (A softer
 # 1 mm rope on 12 mm pulleys gives 40-75 N m/rad, a 10-20 Hz mode that none of the controllers
 # tolerates at their published observer bandwidths.)

@@ -1,4 +1,4 @@
-"""C610 codec: DESIGN.md §6 byte vectors, round trips, saturation, refusals, fuzzing."""
+"""C610 codec: docs/design.md §6 byte vectors, round trips, saturation, refusals, fuzzing."""
 
 from __future__ import annotations
 

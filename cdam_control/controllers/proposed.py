@@ -10,7 +10,7 @@ Per joint i, with the LESO estimates q̂, q̂̇, N̂ (eq 9):
     φ = q̈_r + a₁D^{b₁+1}[sig(e)^{c₁}] + a₂D^{b₂}[sig(e)^{c₂}] + η̂₁sig(s)^{0.5} + η̂₂∫sgn(s)dt
     u = M̄·φ + N̂                                                                   (18), (19)
 
-Eq (19) as printed uses s₁ and η̂₂₁ for joint 2; it means s₂, η̂₁₂, η̂₂₂ (DESIGN.md §4, erratum 2).
+Eq (19) as printed uses s₁ and η̂₂₁ for joint 2; it means s₂, η̂₁₂, η̂₂₂ (docs/design.md §4, erratum 2).
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ class ThetaOrderWarning(UserWarning):
 
 @dataclass(frozen=True)
 class ProposedParams:
-    """Table 1 (proposed) plus the values the paper leaves open (DESIGN.md §4, erratum 3)."""
+    """Table 1 (proposed) plus the values the paper leaves open (docs/design.md §4, item 5)."""
 
     m_bar: Pair = (0.01, 0.04)
     a1: Pair = (1.5, 1.3)
