@@ -51,7 +51,7 @@ from cdam_control.base_node import (
 from cdam_control.params import MAX_TRANSMISSION
 from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
-from cdam_driver.c610 import C610Error, MultiTurn, check_config, decode_feedback, encode_currents
+from cdam_driver.c610 import COMMAND_IDS, C610Error, MultiTurn, check_config, decode_feedback, encode_currents
 
 
 @dataclass
@@ -248,7 +248,7 @@ class DriverNode(Node):
                 return taken
             self.counts["frames_in"] += 1
             frame = to_frame(msg)
-            if not frame.is_error_frame and frame.arbitration_id in (0x200, 0x1FF) and not frame.is_extended_id:
+            if not frame.is_error_frame and frame.arbitration_id in COMMAND_IDS and not frame.is_extended_id:
                 continue  # another host's command frames (or our own echo): not feedback
             try:
                 fb = decode_feedback(frame, self._by_esc)

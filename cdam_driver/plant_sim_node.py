@@ -50,6 +50,7 @@ from cdam_control.scenarios import CURRENT_LIMIT, ENCODER_RESOLUTION, POSE
 from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
+    COMMAND_IDS,
     COUNTS_PER_TURN,
     GEAR_RATIO,
     C610Error,
@@ -152,7 +153,7 @@ class PlantSimNode(Node):
             if msg is None:
                 return
             frame = to_frame(msg)
-            if frame.arbitration_id not in (0x200, 0x1FF):
+            if frame.arbitration_id not in COMMAND_IDS:
                 continue  # feedback of other ESCs
             try:
                 ma = decode_command(frame)
