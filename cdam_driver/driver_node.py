@@ -130,6 +130,7 @@ class DriverNode(Node):
         self.kt = float(g("torque_constant").value)
         self.period = 1.0 / float(g("send_rate_hz").value)
         self.bus = open_bus(str(g("interface").value), str(g("channel").value))
+        self._closed = False
         self.now_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
         self._lock = threading.Lock()
         self._torque = [0.0] * len(self.motors)
@@ -299,7 +300,11 @@ class DriverNode(Node):
         self.pub_motor.publish(msg)
 
     def on_shutdown(self) -> None:
-        """Stop the loop, send zero current to every ESC, close the bus (shutdown)."""
+        """Stop the loop, send zero current to every ESC, close the bus (shutdown). Once: the
+        executables call it, and destroy_node() does for nodes composed in one process."""
+        if self._closed:
+            return
+        self._closed = True
         if self._loop is not None:
             self._loop.stop()
         with self._send_lock:
@@ -308,6 +313,10 @@ class DriverNode(Node):
                 self.send(dict.fromkeys(self._by_esc, 0.0))
         self.bus.shutdown()
         write_stats(self, self.stats, {k: float(v) for k, v in self.counts.items()})
+
+    def destroy_node(self) -> None:
+        self.on_shutdown()  # no loop thread may outlive its node, and the bus is released
+        super().destroy_node()
 
     # --- services and diagnostics -----------------------------------------------------------
     def _on_home(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

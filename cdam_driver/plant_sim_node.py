@@ -192,6 +192,10 @@ class PlantSimNode(Node):
             self.bus = None
         write_stats(self, self.stats, {"steps": float(self.steps)})
 
+    def destroy_node(self) -> None:
+        self.on_shutdown()  # the loop thread stops with its node; the bus is released
+        super().destroy_node()
+
     def now_ns(self) -> int:
         return self._sim_ns if self._clock_master else self.get_clock().now().nanoseconds
 

@@ -452,3 +452,29 @@ def test_a_command_flood_gives_at_most_one_frame_per_period(rig: Rig) -> None:
     rig.cycle()
     rig.command([0.19, -0.1])
     assert rig.cycle()[1] == 1056
+
+
+def test_destroy_node_stops_the_loop_and_releases_the_bus() -> None:
+    """Nodes composed in one process (no executable's shutdown path): destroy_node() leaves no
+    loop thread running and the bus closed, after zero current went out."""
+    import threading
+
+    with ros_session() as (ctx, _executor):
+        ch = channel()
+        bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
+        drv = DriverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("interface", value="virtual"),
+                Parameter("channel", value=ch),
+                Parameter("loop", value="thread"),
+            ],
+        )
+        assert any(t.name == "c610-loop" for t in threading.enumerate())
+        drv.destroy_node()
+        assert not any(t.name == "c610-loop" and t.is_alive() for t in threading.enumerate())
+        frames = drain(bus)
+        last = currents(frames[-1:])
+        assert last[1] == 0 and last[2] == 0
+        drv.destroy_node()  # twice is harmless
+        bus.shutdown()
