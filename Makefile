@@ -14,7 +14,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 57
 export MPLBACKEND := Agg
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test test-fast lint bench clean
 
 venv: $(STAMP)
 
@@ -47,6 +47,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# The pure tests (no DDS, no servers, no subprocesses): seconds.
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not ros and not slow"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -26,6 +26,7 @@ def configs() -> dict[str, object]:
 CFG = configs()
 
 
+@pytest.mark.slow  # 18 runs of the scalar loop, 20 s each
 @pytest.mark.parametrize("params_file", list(CFG))
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 @pytest.mark.parametrize("controller", list(CONTROLLERS))
