@@ -33,6 +33,7 @@ import os
 import signal
 import socket
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -419,6 +420,22 @@ def worker_seed(setup: Setup, controller: str, repeat: int, index: int) -> int:
     return int(hashlib.sha256(salt.encode()).hexdigest()[:8], 16)
 
 
+# Ctrl-C: the first stops the study after the running trial (an interrupt inside Optuna's storage
+# code can leave a journal lock behind); a second one interrupts at once.
+STOP = threading.Event()
+
+
+def _on_sigint(signum: int, frame: Any) -> None:
+    if STOP.is_set():
+        raise KeyboardInterrupt
+    STOP.set()
+
+
+def _stop_if_asked(study: Any, trial: Any) -> None:
+    if STOP.is_set():
+        study.stop()
+
+
 def run_worker(setup: Setup, index: int, on_trial: Callable[[str, int, Any], None] | None = None) -> None:
     """Optimise every (controller, repeat) study until its total budget is reached."""
     import optuna
@@ -430,11 +447,13 @@ def run_worker(setup: Setup, index: int, on_trial: Callable[[str, int, Any], Non
     cfg = base_config(setup.base_file)
     for c in setup.controllers:
         for r in range(setup.repeats):
+            if STOP.is_set():
+                return
             study = open_study(setup, storage, c, r, worker_seed(setup, c, r, index))
             done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
             if done >= setup.trials:
                 continue
-            callbacks: list[Any] = [MaxTrialsCallback(setup.trials, states=(TrialState.COMPLETE,))]
+            callbacks: list[Any] = [MaxTrialsCallback(setup.trials, states=(TrialState.COMPLETE,)), _stop_if_asked]
             if on_trial is not None:
                 callbacks.append(lambda s, t, c=c, r=r: on_trial(c, r, s))
             study.optimize(
@@ -454,6 +473,7 @@ def prepare_studies(setup: Setup) -> None:
 
 
 def _worker_process(setup: Setup, index: int) -> None:
+    signal.signal(signal.SIGINT, _on_sigint)
     try:
         run_worker(setup, index)
     except KeyboardInterrupt:
@@ -878,6 +898,8 @@ def run_cli(argv: list[str] | None = None) -> int:
             if bad:
                 raise UsageError(f"--workers: {len(bad)} worker(s) failed (exit codes {bad}); run again to resume")
     except KeyboardInterrupt:
+        STOP.set()
+    if STOP.is_set():
         print("cdam-tune: interrupted; every finished trial is kept, run the same command to resume", file=sys.stderr)
         return 130
     wall = time.perf_counter() - t0
@@ -891,9 +913,10 @@ def run_cli(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    # Ctrl-C ends a study cleanly even when a shell started us with SIGINT ignored (a background
-    # job): the finished trials are in the storage, the same command resumes.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # Ctrl-C ends a study cleanly (after the running trial), also when a shell started us with
+    # SIGINT ignored (a background job): the finished trials are in the storage, the same
+    # command resumes.
+    signal.signal(signal.SIGINT, _on_sigint)
     try:
         return run_cli(argv)
     except (UsageError, ConfigError, ValueError) as exc:
