@@ -16,6 +16,25 @@ from cdam_control.controllers.proposed import ProposedParams
 from cdam_control.scenarios import CURRENT_LIMIT, TORQUE_CONSTANT
 
 NODE_NAME = "controller"
+# Parameters of controller_node that do not change the offline loop (timing, input checks,
+# real-time settings): cdam-sim accepts a node's params file with them and leaves them to the
+# node. test_controller_node checks that this is exactly what the node declares besides the set.
+NODE_ONLY = (
+    "trigger",
+    "switch_blend",
+    "switch_min_interval",
+    "max_stamp_lead",
+    "joint_lower",
+    "joint_upper",
+    "max_velocity",
+    "max_acceleration",
+    "max_reference_jump",
+    "stats_file",
+    "stats_seconds",
+    "thread_priority",
+    "cpu_affinity",
+    "lock_memory",
+)
 # What the actuator can give at the joint: C610 10 A x M2006 P36 0.18 N m/A, through the largest
 # cable reduction the driver accepts.
 MAX_TRANSMISSION = 10.0
@@ -82,12 +101,13 @@ def load_controller_config(path: str | Path = "controller.yaml") -> ControllerCo
         for name, pcls in (("proposed", ProposedParams), ("ladrc", LadrcParams), ("fntsmc", FntsmcParams)):
             if name in params:
                 kwargs[name] = params_from_mapping(pcls, params.pop(name), name)
+        for name in NODE_ONLY:
+            params.pop(name, None)
         known = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
         unknown = sorted(set(params) - known)
         if unknown:
-            raise ParamsError(
-                f"unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(known | set(CONTROLLERS)))}"
-            )
+            accepted = ", ".join(sorted(known | set(CONTROLLERS) | set(NODE_ONLY)))
+            raise ParamsError(f"unknown parameter(s) {', '.join(unknown)}; accepted: {accepted}")
         for k, v in params.items():
             kwargs[k] = tuple(v) if isinstance(v, list) else v
         cfg = ControllerConfig(**kwargs)

@@ -443,3 +443,29 @@ def test_joint_states_faster_than_the_rate_do_not_tick_faster() -> None:
         # of those that arrive, at most one per nominal period (1 ms of stamps) is a tick
         ticks, fast = ctrl.counts["ticks"], ctrl.counts["too_frequent_joint_states"]
         assert 5 <= ticks <= 21 + 3 and fast > 0, (ticks, fast)  # + the burst of 3
+
+
+def test_the_node_declares_exactly_the_set_and_the_node_only_parameters(tmp_path: Path) -> None:
+    """One list of what the node has beyond the parameter set: cdam-sim accepts the node's file."""
+    from cdam_control.params import NODE_ONLY, load_controller_config
+
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=RETUNED)
+        names = set(node._parameters) - {"use_sim_time", "start_type_description_service"}  # rclpy's own
+    sets = {n for n in names if n.split(".")[0] in ("proposed", "ladrc", "fntsmc")}
+    top = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
+    assert names - sets - top == set(NODE_ONLY)
+    text = (
+        (CONFIG / "controller_retuned.yaml")
+        .read_text()
+        .replace(
+            "    state_timeout: 0.02             # s",
+            "    state_timeout: 0.02\n    switch_blend: 0.1\n    max_velocity: 5.0\n    trigger: timer",
+        )
+    )
+    f = tmp_path / "node.yaml"
+    f.write_text(text)
+    assert load_controller_config(f).state_timeout == 0.02
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=["--ros-args", "--params-file", str(f)])
+        assert node.get_parameter("max_velocity").value == 5.0
