@@ -16,7 +16,18 @@ PG_BIN = Path(os.environ.get("CDAM_PG_BIN", "/usr/lib/postgresql/15/bin"))
 
 
 def available() -> bool:
-    return (PG_BIN / "initdb").exists() and (PG_BIN / "pg_ctl").exists()
+    """The binaries, and (as root, where initdb refuses to run) a `postgres` user and runuser."""
+    if not ((PG_BIN / "initdb").exists() and (PG_BIN / "pg_ctl").exists()):
+        return False
+    if os.geteuid() == 0:
+        import pwd
+
+        try:
+            pwd.getpwnam("postgres")
+        except KeyError:
+            return False
+        return shutil.which("runuser") is not None
+    return True
 
 
 @contextmanager

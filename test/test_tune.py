@@ -266,7 +266,7 @@ def test_interrupted_study_keeps_its_trials_and_resumes(tmp_path: Path) -> None:
 @pytest.fixture
 def postgres() -> Iterator[str]:
     if not pgserver.available():
-        pytest.skip(f"PostgreSQL binaries not found in {pgserver.PG_BIN}")
+        pytest.skip(f"PostgreSQL binaries not found in {pgserver.PG_BIN} (or, as root, no postgres user)")
     with pgserver.postgres_server() as url:
         yield url
 
