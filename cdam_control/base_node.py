@@ -273,12 +273,13 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
     for node in nodes:
         node.get_logger().info("running")  # from here on SIGINT/SIGTERM end it cleanly
     code = 0
+    watched = [n for n in nodes if hasattr(n, "exit_code")]  # the recorder: not the 1 kHz nodes
     try:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
-            codes = [getattr(n, "exit_code", None) for n in nodes]
-            if any(c is not None for c in codes):
-                code = next(c for c in codes if c is not None)
+            asked = [n.exit_code for n in watched if n.exit_code is not None]
+            if asked:
+                code = asked[0]
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

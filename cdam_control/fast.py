@@ -29,7 +29,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any
 
@@ -611,8 +611,6 @@ def run_jobs(
         tqdm(total=len(jobs), unit="run", disable=progress is False if progress is not None else None) as bar,
     ):
         futures = {pool.submit(_run_job, j, inputs): i for i, j in enumerate(jobs)}
-        from concurrent.futures import as_completed
-
         for fut in as_completed(futures):
             i = futures[fut]
             results[i] = fut.result()

@@ -558,7 +558,7 @@ def format_table(rows: list[tuple[str, dict[str, Any]]], fmt: str = "text") -> s
     ]
     body = []
     for name, e in rows:
-        cells = [e.get("score", math.nan), *e["nominal_rmse_deg"], *e["nominal_mae_deg"]]
+        cells = [e["score"], *e["nominal_rmse_deg"], *e["nominal_mae_deg"]]
         cells += [*e["family_rmse_median_deg"], *e["family_rmse_p90_deg"]]
         body.append(
             [name, *(f"{v:.4f}" for v in cells), f"{100 * e['family_saturation']:.1f}%", f"{e['family_torque_tv']:.2f}"]
