@@ -78,7 +78,7 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
     )
     py = sys.executable
     cmds = {
-        "sim_rig": [py, "-m", "cdam_driver.sim_rig", "--ros-args", "--params-file", str(rig_params)],
+        "sim_rig": [py, "-m", "cdam_control.sim_rig", "--ros-args", "--params-file", str(rig_params)],
         "controller_node": [
             py,
             "-m",

@@ -41,7 +41,7 @@ def main() -> None:
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
         cmds = {
-            "sim_rig": [py, "-m", "cdam_driver.sim_rig"],
+            "sim_rig": [py, "-m", "cdam_control.sim_rig"],
             "controller_node": [
                 py,
                 "-m",

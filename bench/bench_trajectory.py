@@ -63,7 +63,7 @@ def main() -> None:
         ctrl_cmd += [str(ROOT / "config" / "controller_tuned.yaml"), "-p", f"stats_file:={stats}"]
         ctrl_cmd += ["-p", f"stats_seconds:={args.seconds}"]
         procs = [
-            subprocess.Popen([py, "-m", "cdam_driver.sim_rig"], env=env, stderr=subprocess.DEVNULL),
+            subprocess.Popen([py, "-m", "cdam_control.sim_rig"], env=env, stderr=subprocess.DEVNULL),
             subprocess.Popen(ctrl_cmd, env=env, stderr=subprocess.PIPE, text=True),
         ]
         # The trajectory is built and serialised here, before the window, and published as bytes

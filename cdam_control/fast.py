@@ -41,7 +41,8 @@ from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, Fntsmc, Ladrc, Proposed, make_controller
 from cdam_control.fractional import gl_push
 from cdam_control.model import Plant, PlantParams
-from cdam_control.scenarios import CURRENT_LIMIT, TORQUE_CONSTANT, Scenario
+from cdam_control.rig import CURRENT_LIMIT, TORQUE_CONSTANT
+from cdam_control.scenarios import Scenario
 from cdam_control.sim import Run, Setup, prepare  # sim imports this module only inside its CLI
 
 FloatArray = NDArray[np.float64]
@@ -143,7 +144,7 @@ def _quantise(x: float, res: float) -> float:
 
 @njit(cache=True, nogil=True, inline="always")
 def _motor_torque(u: float, R: FloatArray) -> float:
-    """`sim.motor_torque`: 1 mA steps (when set), ±10 A."""
+    """`rig.motor_torque`: current steps (when set), ±limit."""
     current = u / R[5]
     if R[2] > 0.0:
         current = np.rint(current / R[2]) * R[2]

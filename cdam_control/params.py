@@ -13,7 +13,7 @@ from cdam_control.controllers import CONTROLLERS, ParamsError, params_from_mappi
 from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
 from cdam_control.controllers.proposed import ProposedParams
-from cdam_control.scenarios import CURRENT_LIMIT, TORQUE_CONSTANT
+from cdam_control.rig import CURRENT_LIMIT, TORQUE_CONSTANT
 
 NODE_NAME = "controller"
 # Parameters of controller_node that do not change the offline loop (timing, input checks,

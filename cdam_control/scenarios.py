@@ -16,13 +16,8 @@ import math
 from dataclasses import dataclass, replace
 
 from cdam_control.model import PlantParams
+from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
 from cdam_control.trajectories import Cycloidal, Reference, Sine
-
-# M2006 P36 through the C610 (docs/design.md §6).
-TORQUE_CONSTANT = 0.18  # N·m/A at the output shaft
-CURRENT_LIMIT = 10.0  # A
-CURRENT_RESOLUTION = 1e-3  # A
-ENCODER_RESOLUTION = math.radians(0.044)  # AMT102-V at the joint
 
 # Arm pose around which the references move: link 1 ~34° below horizontal, elbow bent 34°.
 POSE = (-0.6, 0.6)
@@ -42,6 +37,18 @@ class Scenario:
     current_resolution: float = 0.0  # A; 0 = ideal
     delay_samples: int = 0
     h: float = 1e-3
+
+    @property
+    def effects(self) -> RigEffects:
+        """The scenario's sensing, actuation and external torques, as rig.Rig plays them."""
+        return RigEffects(
+            encoder_resolution=self.encoder_resolution,
+            current_resolution=self.current_resolution,
+            delay_samples=self.delay_samples,
+            disturbance_amplitude=self.disturbance_amplitude,
+            disturbance_frequency=self.disturbance_frequency,
+            noise_std=self.noise_std,
+        )
 
     def plant(self, base: PlantParams) -> PlantParams:
         changes: dict[str, object] = {"payload": self.payload}

@@ -23,7 +23,8 @@ from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
 from cdam_control.metrics import TrackingMetrics, reduction, tracking_metrics
 from cdam_control.model import Plant, PlantParams
-from cdam_control.scenarios import CURRENT_LIMIT, SCENARIOS, TORQUE_CONSTANT, Scenario
+from cdam_control.rig import ExternalTorque, Rig
+from cdam_control.scenarios import SCENARIOS, Scenario
 
 FloatArray = NDArray[np.float64]
 JOINTS = ("joint1", "joint2")
@@ -55,14 +56,6 @@ class Run:
         return float(self.t[-1] + (self.t[1] - self.t[0])) / self.wall_time if self.wall_time > 0 else math.inf
 
 
-def motor_torque(u: float, current_resolution: float = 0.0) -> float:
-    """Torque the C610 + M2006 deliver for a commanded torque: 1 mA steps, ±10 A."""
-    current = u / TORQUE_CONSTANT
-    if current_resolution > 0:
-        current = round(current / current_resolution) * current_resolution
-    return min(max(current, -CURRENT_LIMIT), CURRENT_LIMIT) * TORQUE_CONSTANT
-
-
 @dataclass(frozen=True)
 class Setup:
     """What a run starts from: tick times, the sampled reference, the external torque of every
@@ -84,12 +77,7 @@ def prepare(scenario: Scenario, duration: float, seed: int = 0, plant_params: Pl
     t = np.arange(n) * h
     q_r, dq_r, ddq_r = scenario.reference.sample(t)
     plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
-    rng = np.random.default_rng(seed)
-    tau = np.zeros((n, 2))
-    if scenario.disturbance_amplitude:
-        tau += scenario.disturbance_amplitude * np.sin(2.0 * math.pi * scenario.disturbance_frequency * t)[:, None]
-    if scenario.noise_std:
-        tau += rng.normal(0.0, scenario.noise_std, size=(n, 2))
+    tau = ExternalTorque(scenario.effects, h, seed).block(n)
     plant.reset(q_r[0])
     return Setup(t, q_r, dq_r, ddq_r, tau, plant)
 
@@ -106,38 +94,25 @@ def simulate(
     The scalar reference loop; `fast.simulate` is the same loop compiled (and is what cdam-sim runs)."""
     setup = prepare(scenario, duration, seed, plant_params)
     h = scenario.h
-    t, q_r, dq_r, ddq_r, tau, plant = setup.t, setup.q_r, setup.dq_r, setup.ddq_r, setup.tau, setup.plant
+    t, q_r, dq_r, ddq_r, plant = setup.t, setup.q_r, setup.dq_r, setup.ddq_r, setup.plant
     n = len(t)
-    n_sub = plant.substeps(h)
-    res = scenario.encoder_resolution
-    i_res = scenario.current_resolution
-
-    def measure(x: list[float]) -> list[float]:
-        return [round(x[0] / res) * res, round(x[1] / res) * res] if res > 0 else [x[0], x[1]]
+    rig = Rig(plant, scenario.effects, h, seed)  # draws the τ_ext stream that prepare() drew for fast.py
 
     # The loop runs on Python floats and lists; arrays are built once at the end.
-    qr_l, dqr_l, ddqr_l, tau_l = q_r.tolist(), dq_r.tolist(), ddq_r.tolist(), tau.tolist()
+    qr_l, dqr_l, ddqr_l = q_r.tolist(), dq_r.tolist(), ddq_r.tolist()
     q_true: list[list[float]] = []
     y_meas: list[list[float]] = []
     u_cmd: list[list[float]] = []
     u_app: list[list[float]] = []
     signals: list[list[float]] = []
-    pending = [[0.0, 0.0]] * scenario.delay_samples  # commands in flight
-    controller.reset(measure(plant.x))
+    controller.reset(rig.measured())
     step = controller.step
-    plant_step = plant.step
     start = time.perf_counter()
     for k in range(n):
         x = plant.x
-        y = measure(x)
+        y = rig.measured()
         u = step(y, qr_l[k], dqr_l[k], ddqr_l[k]).tolist()
-        if pending:
-            pending.append(u)
-            u_now = pending.pop(0)
-        else:
-            u_now = u
-        ua = [motor_torque(u_now[0], i_res), motor_torque(u_now[1], i_res)]
-        plant_step(ua, tau_l[k], h, n_sub)
+        ua = rig.step(u)
         q_true.append([x[0], x[1]])
         y_meas.append(y)
         u_cmd.append(u)

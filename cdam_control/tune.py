@@ -48,7 +48,8 @@ from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS
 from cdam_control.model import PlantParams
 from cdam_control.params import ControllerConfig, load_controller_config
-from cdam_control.scenarios import CURRENT_RESOLUTION, ENCODER_RESOLUTION, POSE, SCENARIOS, Scenario
+from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
+from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_control.stability import violations
 from cdam_control.trajectories import Cycloidal, Sine
 

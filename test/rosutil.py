@@ -22,8 +22,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cdam_control.base_node import SENSOR_QOS, set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
+from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode
-from cdam_driver.plant_sim_node import PlantSimNode
 
 _DOMAINS = itertools.count()
 

@@ -17,10 +17,10 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cdam_control.base_node import set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
+from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode
 from cdam_driver.c610 import Feedback, encode_feedback
 from cdam_driver.driver_node import DriverNode
-from cdam_driver.plant_sim_node import PlantSimNode
 from test.rosutil import Probe, ros_session, sim_time, spin_until, wait_for_subscribers
 
 MS = 1_000_000

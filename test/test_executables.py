@@ -17,9 +17,9 @@ from test.rosutil import next_domain
 EXECUTABLES = {
     "controller_node": "cdam_control.controller_node",
     "reference_node": "cdam_control.reference_node",
-    "plant_sim_node": "cdam_driver.plant_sim_node",
+    "plant_sim_node": "cdam_control.plant_sim_node",
     "driver_node": "cdam_driver.driver_node",
-    "sim_rig": "cdam_driver.sim_rig",
+    "sim_rig": "cdam_control.sim_rig",
     "bag_recorder_node": "cdam_control.bag_recorder_node",
 }
 ARGS = {

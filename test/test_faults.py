@@ -17,9 +17,9 @@ from sensor_msgs.msg import JointState
 
 from cdam_control.base_node import SENSOR_QOS
 from cdam_control.controller_node import ControllerNode
+from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode
 from cdam_driver.driver_node import DriverNode
-from cdam_driver.plant_sim_node import PlantSimNode
 from test.rosutil import ros_session, sim_time, spin_until, wait_for_subscribers
 
 MS = 1_000_000

@@ -20,7 +20,7 @@ from optuna.trial import TrialState
 from cdam_control import fast, sim, tune
 from cdam_control.model import PlantParams
 from cdam_control.params import load_controller_config
-from cdam_control.scenarios import CURRENT_RESOLUTION, ENCODER_RESOLUTION
+from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
 from test import pgserver
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"

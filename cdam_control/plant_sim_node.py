@@ -1,16 +1,24 @@
-"""`plant_sim_node`: plays the rig (cdam_control.model) in real time or in simulated time.
+"""`plant_sim_node`: plays the rig (cdam_control.model behind cdam_control.rig, the code
+`cdam-sim` runs) in real time or in simulated time.
+
+`scenario: sim1 | sim2 | experiment` takes that scenario's rig — payload, cable slack,
+disturbances, encoder and current steps, transport delay — as the defaults of the parameters
+below (a parameter given explicitly wins); with the same seed and the same torques in, topic
+mode then gives the joint angles `cdam-sim` computes (test/test_rig.py).
 
 `mode: can`: plays two C610 ESCs and M2006 P36 motors on a CAN bus instead of the topic: reads
 command frames (0x200/0x1FF) for its `esc_ids`, applies the current through a first-order
 current loop (`current_lag`), 1 mA steps and ±10 A, and each period sends feedback frames
 (rotor angle before the 36:1 gearbox, rotor rpm, current) from the motor-side state of the
 model. Like an ESC whose host went quiet, it keeps the last current: the driver must zero it.
+The bus itself is the transport delay here; `delay_samples` and `current_resolution` are for
+topic mode.
 
 `mode: topic`: subscribes `torque_command` (joint torque, matched by name), integrates the plant
 with the torque held over each period, and publishes `joint_states` as the joint encoders would
-(0.044° quantisation by default). A command older than `command_timeout` counts as zero torque,
-as the driver would make it. Scenario disturbances (τ_d amplitude/frequency, Gaussian torque
-noise, payload) are parameters.
+(0.044° quantisation by default). The torque goes through the rig's actuation as in `cdam-sim`:
+`delay_samples` periods late, in `current_resolution` steps, within ±10 A. A command older
+than `command_timeout` counts as zero torque, as the driver would make it.
 
 Each period (a loop thread with absolute deadlines; `loop: timer` uses an executor timer instead,
 `loop: none` leaves it to the caller's `tick()`, as the tests do) it integrates one period and
@@ -26,7 +34,6 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -46,7 +53,8 @@ from cdam_control.base_node import (
 )
 from cdam_control.fast import CompiledPlant
 from cdam_control.model import PlantParams
-from cdam_control.scenarios import CURRENT_LIMIT, ENCODER_RESOLUTION, POSE
+from cdam_control.rig import ENCODER_RESOLUTION, TORQUE_CONSTANT, Esc, Rig, RigEffects
+from cdam_control.scenarios import POSE, SCENARIOS
 from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
@@ -65,16 +73,26 @@ class PlantSimNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant_sim", **kwargs)
         p = self.declare_parameter
+        scenarios = ", ".join(SCENARIOS)
+        name = str(p("scenario", "", describe(f"'' or one of {scenarios}: the rig's defaults", True)).value)
+        if name and name not in SCENARIOS:
+            raise ValueError(f"scenario: '{name}' is not one of {scenarios} (or '' for the parameters alone)")
+        sc = SCENARIOS.get(name)
+        fx = sc.effects if sc is not None else RigEffects(encoder_resolution=ENCODER_RESOLUTION)
         p("mode", "topic", describe("topic (torque_command in, joint_states out) | can", True))
         p("joints", ["joint1", "joint2"], describe("joint names", True))
         p("rate_hz", 1000.0, describe("simulation and encoder rate [Hz]", True, 1.0, 1e4))
         p("plant_file", "plant.yaml", describe("plant parameters (a bare name: the package's config/)", True))
         p("initial_position", list(POSE), describe("link angles at start [rad]", True))
-        p("payload", 0.0, describe("end-effector payload [kg]", True, 0.0, 1.0))
-        p("disturbance_amplitude", 0.0, describe("tau_d = A sin(2 pi f t) on both joints [N m]", False, 0.0, 10.0))
-        p("disturbance_frequency", 1.0, describe("f of tau_d [Hz]", False, 0.0, 1000.0))
-        p("noise_std", 0.0, describe("Gaussian torque noise per period [N m]", False, 0.0, 10.0))
-        p("encoder_resolution", ENCODER_RESOLUTION, describe("joint encoder step [rad] (0: ideal)", False, 0.0, 1.0))
+        p("payload", sc.payload if sc else 0.0, describe("end-effector payload [kg]", True, 0.0, 1.0))
+        amp, freq = fx.disturbance_amplitude, fx.disturbance_frequency
+        p("disturbance_amplitude", amp, describe("tau_d = A sin(2 pi f t) on both joints [N m]", False, 0.0, 10.0))
+        p("disturbance_frequency", freq, describe("f of tau_d [Hz]", False, 0.0, 1000.0))
+        p("noise_std", fx.noise_std, describe("Gaussian torque noise per period [N m]", False, 0.0, 10.0))
+        enc = fx.encoder_resolution
+        p("encoder_resolution", enc, describe("joint encoder step [rad] (0: ideal)", False, 0.0, 1.0))
+        p("current_resolution", fx.current_resolution, describe("topic mode: ESC current step [A]", True, 0.0, 1.0))
+        p("delay_samples", fx.delay_samples, describe("topic mode: periods from command to current", True))
         p("command_timeout", 0.05, describe("older torque commands count as zero [s]", False, 1e-4, 10.0))
         p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
         p("loop", "thread", describe("thread (absolute deadlines) | timer (executor) | none (call tick())", True))
@@ -83,7 +101,8 @@ class PlantSimNode(Node):
         p("interface", "virtual", describe("can mode: socketcan | virtual", True))
         p("channel", "cdam_sim", describe("can mode: CAN channel", True))
         p("esc_ids", [1, 2], describe("can mode: C610 IDs played, one per joint", True))
-        p("torque_constant", 0.18, describe("can mode: M2006 P36 torque constant [N m/A]", True, 1e-3, 10.0))
+        kt = describe("M2006 P36 torque constant [N m/A]", True, 1e-3, 10.0)
+        p("torque_constant", TORQUE_CONSTANT, kt)
         p("transmission_ratio", [1.0, 1.0], describe("can mode: cable reduction per joint", True))
         p("direction", [1, 1], describe("can mode: +1 or -1 per joint", True))
         p("current_lag", 0.0005, describe("can mode: current-loop time constant [s]", True, 0.0, 0.1))
@@ -94,21 +113,24 @@ class PlantSimNode(Node):
             raise ValueError(f"mode: '{mode}' is not one of topic, can")
         self.joints = [str(j) for j in g("joints").value]
         self.h = 1.0 / float(g("rate_hz").value)
-        params = PlantParams.from_yaml(str(g("plant_file").value)).with_(payload=float(g("payload").value))
+        params = PlantParams.from_yaml(str(g("plant_file").value))
+        if sc is not None:
+            params = sc.plant(params)
+        params = params.with_(payload=float(g("payload").value))
         self.plant = CompiledPlant(params)  # the RK4 without the GIL: the driver thread runs meanwhile
-        self.n_sub = self.plant.substeps(self.h)
         self.plant.reset([float(v) for v in g("initial_position").value])
-        self._rng = np.random.default_rng(int(g("seed").value))
+        delay = int(g("delay_samples").value)
+        if not 0 <= delay <= 100:
+            raise ValueError(f"delay_samples: {delay} is not within [0, 100]")
+        self.rig = Rig(self.plant, self._effects(), self.h, int(g("seed").value))
+        self.add_post_set_parameters_callback(lambda _: self.rig.set_effects(self._effects()))
         self._u = [0.0, 0.0]
         self._u_stamp: int | None = None
         self.rejected = 0
         self.steps = 0
         self._clock_master = bool(g("publish_clock").value)
         self._sim_ns = 0
-        self.live = live_parameters(
-            self,
-            ["command_timeout", "encoder_resolution", "disturbance_amplitude", "disturbance_frequency", "noise_std"],
-        )
+        self.live = live_parameters(self, ["command_timeout"])
         self._js = JointState()
         self._js.name = self.joints
         self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
@@ -141,9 +163,7 @@ class PlantSimNode(Node):
         self.ratio = [float(v) for v in g("transmission_ratio").value]
         self.direction = [int(v) for v in g("direction").value]
         lag = float(g("current_lag").value)
-        self._lag = 1.0 if lag == 0 else 1.0 - math.exp(-self.h / lag)
-        self.current_target = [0.0, 0.0]  # A, what the last command frame asked
-        self.current = [0.0, 0.0]  # A, what the current loop delivers
+        self.escs = [Esc(self.h, lag, self.rig.effects.current_limit) for _ in self.esc_ids]
         self.frames_refused = 0
         self.bus = open_bus(str(g("interface").value), str(g("channel").value))
 
@@ -162,17 +182,16 @@ class PlantSimNode(Node):
                 continue
             for i, esc in enumerate(self.esc_ids):
                 if esc in ma:
-                    self.current_target[i] = ma[esc] * 1e-3
+                    self.escs[i].target = ma[esc] * 1e-3
 
     def _can_torque(self) -> list[float]:
         self._read_commands()
-        tau = []
-        for i in range(2):
-            c = self.current[i] + self._lag * (self.current_target[i] - self.current[i])
-            c = min(max(round(c * 1000.0) * 1e-3, -CURRENT_LIMIT), CURRENT_LIMIT)
-            self.current[i] = c
-            tau.append(self.direction[i] * c * self.kt * self.ratio[i])
-        return tau
+        return [self.direction[i] * self.escs[i].step() * self.kt * self.ratio[i] for i in range(2)]
+
+    @property
+    def current(self) -> list[float]:
+        """The currents the simulated ESCs deliver [A] (CAN mode)."""
+        return [e.current for e in self.escs]
 
     def _send_feedback(self) -> None:
         x = self.plant.x
@@ -181,7 +200,7 @@ class PlantSimNode(Node):
             angle = math.floor(rotor / (2 * math.pi) * COUNTS_PER_TURN) % COUNTS_PER_TURN
             rpm = self.direction[i] * x[6 + i] * self.ratio[i] * GEAR_RATIO * 60.0 / (2 * math.pi)
             rpm_i = max(-32768, min(32767, round(rpm)))
-            frame = encode_feedback(Feedback(esc, angle, rpm_i, round(self.current[i] * 1000.0)))
+            frame = encode_feedback(Feedback(esc, angle, rpm_i, round(self.escs[i].current * 1000.0)))
             self.bus.send(to_message(frame))
 
     def on_shutdown(self) -> None:
@@ -204,25 +223,28 @@ class PlantSimNode(Node):
             return [0.0, 0.0]
         return self._u
 
-    def _advance(self, now: int) -> None:
-        live = self.live
-        tau = live["disturbance_amplitude"] * math.sin(
-            2 * math.pi * live["disturbance_frequency"] * self.steps * self.h
+    def _effects(self) -> RigEffects:
+        g = self.get_parameter
+        return RigEffects(
+            encoder_resolution=float(g("encoder_resolution").value),
+            current_resolution=float(g("current_resolution").value),
+            delay_samples=int(g("delay_samples").value),
+            disturbance_amplitude=float(g("disturbance_amplitude").value),
+            disturbance_frequency=float(g("disturbance_frequency").value),
+            noise_std=float(g("noise_std").value),
         )
-        noise = live["noise_std"]
-        e = [tau, tau]
-        if noise > 0:
-            e = [tau + noise * float(self._rng.standard_normal()), tau + noise * float(self._rng.standard_normal())]
-        u = self._can_torque() if self.bus is not None else self._torque(now)
-        self.plant.step(u, e, self.h, self.n_sub)
+
+    def _advance(self, now: int) -> None:
+        if self.bus is not None:
+            self.rig.advance(self._can_torque())
+        else:
+            self.rig.step(self._torque(now))
         self.steps += 1
         if self.bus is not None:
             self._send_feedback()
 
     def measured(self) -> list[float]:
-        res = self.live["encoder_resolution"]
-        x = self.plant.x
-        return [round(x[0] / res) * res, round(x[1] / res) * res] if res > 0 else [x[0], x[1]]
+        return self.rig.measured()
 
     def tick(self) -> None:
         """One period: integrate with the held torque, then publish the encoders."""

@@ -16,8 +16,8 @@ import sys
 from rclpy.parameter import Parameter
 
 from cdam_control.base_node import run
+from cdam_control.plant_sim_node import PlantSimNode
 from cdam_driver.driver_node import DriverNode
-from cdam_driver.plant_sim_node import PlantSimNode
 
 CHANNEL = "cdam_sim_rig"
 

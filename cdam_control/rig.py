@@ -1,0 +1,184 @@
+"""The rig around the plant: what the joint encoders read, what the C610 + M2006 deliver, the
+transport delay and the external torques. ROS-free, and the one model of them: `cdam-sim`
+(`sim.simulate`, whose compiled twin `fast.closed_loop` is held to it bit for bit) and
+`plant_sim_node` in both modes run this code.
+
+One period of the rig, as the controller sees it (docs/design.md §3):
+
+    y_k = Q_enc(q_k)                                encoders (AMT102-V: 0.044°)
+    u_k = controller(y_k, ...)                      the controller's command
+    i   = clamp(Q_1mA(u_{k-d} / K_t), ±10 A)        ESC current (d = delay_samples)
+    x_{k+1} = RK4(x_k, K_t·i, τ_ext,k)              plant, eqs (1)–(2), input held over h
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cdam_control.config import ConfigError
+
+FloatArray = NDArray[np.float64]
+
+# M2006 P36 through the C610 (docs/design.md §6).
+TORQUE_CONSTANT = 0.18  # N·m/A at the output shaft
+CURRENT_LIMIT = 10.0  # A
+CURRENT_RESOLUTION = 1e-3  # A
+ENCODER_RESOLUTION = math.radians(0.044)  # AMT102-V at the joint
+
+
+@dataclass(frozen=True)
+class RigEffects:
+    """Sensing, actuation and external torques of a rig (a scenario's, or plant_sim_node's
+    parameters). Zero resolutions mean ideal sensors/actuators."""
+
+    encoder_resolution: float = 0.0  # rad
+    current_resolution: float = 0.0  # A
+    delay_samples: int = 0  # periods between a command and the current it sets
+    disturbance_amplitude: float = 0.0  # N·m, τ_d = A·sin(2π f t) on both joints
+    disturbance_frequency: float = 1.0  # Hz
+    noise_std: float = 0.0  # N·m, Gaussian, a new sample each period
+    current_limit: float = CURRENT_LIMIT  # A
+    torque_constant: float = TORQUE_CONSTANT  # N·m/A
+
+    def __post_init__(self) -> None:
+        for name in ("encoder_resolution", "current_resolution", "disturbance_amplitude", "noise_std"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"rig: '{name}' must be a number >= 0, got {v!r}")
+        for name in ("disturbance_frequency",):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"rig: '{name}' must be a number >= 0, got {v!r}")
+        for name in ("current_limit", "torque_constant"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"rig: '{name}' must be a positive number, got {v!r}")
+        if not (isinstance(self.delay_samples, int) and 0 <= self.delay_samples <= 100):
+            raise ConfigError(f"rig: 'delay_samples' must be an integer in [0, 100], got {self.delay_samples!r}")
+
+
+def encoders(x: list[float], resolution: float) -> list[float]:
+    """The joint encoders' reading of the link angles x[0], x[1] (round to the nearest step)."""
+    if resolution > 0:
+        return [round(x[0] / resolution) * resolution, round(x[1] / resolution) * resolution]
+    return [x[0], x[1]]
+
+
+def motor_torque(
+    u: float,
+    current_resolution: float = 0.0,
+    current_limit: float = CURRENT_LIMIT,
+    torque_constant: float = TORQUE_CONSTANT,
+) -> float:
+    """Torque the C610 + M2006 deliver for a commanded torque: current steps, ±limit."""
+    current = u / torque_constant
+    if current_resolution > 0:
+        current = round(current / current_resolution) * current_resolution
+    return min(max(current, -current_limit), current_limit) * torque_constant
+
+
+class Esc:
+    """The C610's current loop as the CAN-mode simulator plays it: a first-order lag of time
+    constant `lag` towards the commanded current, delivered in 1 mA steps within ±limit."""
+
+    def __init__(self, h: float, lag: float, current_limit: float = CURRENT_LIMIT) -> None:
+        if not (math.isfinite(lag) and lag >= 0):
+            raise ConfigError(f"rig: current-loop lag must be >= 0 s, got {lag!r}")
+        self.alpha = 1.0 if lag == 0 else 1.0 - math.exp(-h / lag)
+        self.limit = current_limit
+        self.target = 0.0  # A, what the last command frame asked
+        self.current = 0.0  # A, what the loop delivers
+
+    def step(self) -> float:
+        c = self.current + self.alpha * (self.target - self.current)
+        self.current = min(max(round(c * 1000.0) * 1e-3, -self.limit), self.limit)
+        return self.current
+
+
+class ExternalTorque:
+    """τ_ext of every period, drawn in blocks: the same numbers for one block of n as for n
+    blocks of one (sin of k·h, then the Gaussian draws in period order)."""
+
+    def __init__(self, effects: RigEffects, h: float, seed: int = 0) -> None:
+        self.effects = effects
+        self.h = h
+        self.k = 0
+        self.rng = np.random.default_rng(seed)
+
+    def block(self, n: int) -> FloatArray:
+        e = self.effects
+        tau = np.zeros((n, 2))
+        if e.disturbance_amplitude:
+            t = (self.k + np.arange(n)) * self.h
+            tau += e.disturbance_amplitude * np.sin(2.0 * math.pi * e.disturbance_frequency * t)[:, None]
+        if e.noise_std:
+            tau += self.rng.normal(0.0, e.noise_std, size=(n, 2))
+        self.k += n
+        return tau
+
+
+class PlantLike(Protocol):
+    x: list[float]
+
+    def step(self, u: list[float], tau_ext: list[float], h: float, n_sub: int | None = None) -> list[float]: ...
+
+    def substeps(self, h: float) -> int: ...
+
+
+class Rig:
+    """A plant (model.Plant or fast.CompiledPlant) behind the rig's sensors and actuators,
+    stepped one period at a time. `measured()` is y_k; `step(u_k)` applies the delayed,
+    quantised, limited command and the period's external torque, and returns the joint torque
+    the motors produced."""
+
+    BLOCK = 1000
+
+    def __init__(self, plant: PlantLike, effects: RigEffects, h: float, seed: int = 0) -> None:
+        self.plant = plant
+        self.effects = effects
+        self.h = h
+        self.n_sub = plant.substeps(h)
+        self.external = ExternalTorque(effects, h, seed)
+        self._tau: list[list[float]] = []
+        self._pending: deque[list[float]] = deque([[0.0, 0.0]] * effects.delay_samples)
+
+    def set_effects(self, effects: RigEffects) -> None:
+        """New sensing/disturbance settings from the next period on (a live parameter change);
+        the transport delay keeps its length."""
+        if effects.delay_samples != self.effects.delay_samples:
+            raise ConfigError("rig: delay_samples cannot change while the rig runs")
+        self.external.k -= len(self._tau)  # the periods drawn ahead are drawn again, with the new settings
+        self._tau = []
+        self.effects = self.external.effects = effects
+
+    def measured(self) -> list[float]:
+        return encoders(self.plant.x, self.effects.encoder_resolution)
+
+    def next_external(self) -> list[float]:
+        if not self._tau:
+            self._tau = self.external.block(self.BLOCK).tolist()[::-1]
+        return self._tau.pop()
+
+    def actuate(self, u: list[float]) -> list[float]:
+        """The joint torque the ESCs deliver for command u (after the transport delay)."""
+        if self._pending:
+            self._pending.append(u)
+            u = self._pending.popleft()
+        e = self.effects
+        res, lim, kt = e.current_resolution, e.current_limit, e.torque_constant
+        return [motor_torque(u[0], res, lim, kt), motor_torque(u[1], res, lim, kt)]
+
+    def advance(self, torque: list[float]) -> None:
+        """Integrate one period with the joint torque held and this period's τ_ext."""
+        self.plant.step(torque, self.next_external(), self.h, self.n_sub)
+
+    def step(self, u: list[float]) -> list[float]:
+        applied = self.actuate(u)
+        self.advance(applied)
+        return applied
