@@ -26,6 +26,7 @@
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <!-- No rosdep keys: install with pip (requirements.txt): rosbags, optuna, psycopg[binary]. -->
 

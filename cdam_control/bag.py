@@ -27,6 +27,7 @@ FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 TOPICS: dict[str, str] = {
     "/joint_states": JOINT_STATE,
     "/torque_command": JOINT_STATE,
+    "/motor_states": JOINT_STATE,
     "/reference_sample": JOINT_TRAJECTORY,
     "/controller_state": FLOAT64_MULTI_ARRAY,
 }

@@ -326,8 +326,8 @@ def closed_loop(
         ua0 = _motor_torque(w0, R)
         ua1 = _motor_torque(w1, R)
         if rec:
-            rec_q[k, 0] = x[0]
-            rec_q[k, 1] = x[1]
+            for i in range(8):
+                rec_q[k, i] = x[i]
             rec_y[k, 0] = y0
             rec_y[k, 1] = y1
             rec_u[k, 0] = u0
@@ -448,7 +448,7 @@ def run_packed(
     pk: Packed, qr: FloatArray, dqr: FloatArray, ddqr: FloatArray, tau: FloatArray, record: bool
 ) -> tuple[int, int, FloatArray, tuple[FloatArray, ...]]:
     n = qr.shape[0] if record else 0
-    recs = (np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2 * len(SIGNALS))))
+    recs = (np.zeros((n, 8)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2 * len(SIGNALS))))
     metrics = np.zeros(N_METRICS)
     done, status = closed_loop(
         pk.kind, pk.P, pk.n_sub, pk.R, pk.delay, pk.C, pk.W, pk.G, pk.DEC, pk.x0, qr, dqr, ddqr, tau, metrics, *recs
@@ -470,18 +470,18 @@ def simulate(
     setup = prepare(scenario, duration, seed, plant_params)
     pk = pack(scenario, controller, setup.plant, setup.plant.x)
     start = time.perf_counter()
-    done, status, _metrics, (q, y, u, ua, sig) = run_packed(
+    done, status, _metrics, (x, y, u, ua, sig) = run_packed(
         pk, setup.q_r, setup.dq_r, setup.ddq_r, setup.tau, record=True
     )
     wall = time.perf_counter() - start
     if status != 0:  # keep what was simulated; the rest of the trace is the state that blew up
-        q, y, u, ua, sig = (a[:done] for a in (q, y, u, ua, sig))
-    n = len(q)
+        x, y, u, ua, sig = (a[:done] for a in (x, y, u, ua, sig))
+    n = len(x)
     return Run(
         scenario.name,
         controller.name,
         setup.t[:n],
-        q,
+        x[:, :2],
         y,
         setup.q_r[:n],
         setup.dq_r[:n],
@@ -489,6 +489,7 @@ def simulate(
         u,
         ua,
         sig.reshape(n, len(SIGNALS), 2),
+        x[:, 4:],
         wall,
     )
 

@@ -29,7 +29,6 @@ other nodes run with `use_sim_time: true`.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from typing import Any
@@ -53,14 +52,13 @@ from cdam_control.base_node import (
 )
 from cdam_control.fast import CompiledPlant
 from cdam_control.model import PlantParams
-from cdam_control.rig import ENCODER_RESOLUTION, TORQUE_CONSTANT, Esc, Rig, RigEffects
+from cdam_control.rig import ENCODER_RESOLUTION, TORQUE_CONSTANT, Esc, Rig, RigEffects, rotor_counts, rotor_rpm
 from cdam_control.scenarios import POSE, SCENARIOS
 from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
     COMMAND_IDS,
     COUNTS_PER_TURN,
-    GEAR_RATIO,
     C610Error,
     Feedback,
     check_config,
@@ -196,11 +194,9 @@ class PlantSimNode(Node):
     def _send_feedback(self) -> None:
         x = self.plant.x
         for i, esc in enumerate(self.esc_ids):
-            rotor = self.direction[i] * x[4 + i] * self.ratio[i] * GEAR_RATIO  # rad, before the gearbox
-            angle = math.floor(rotor / (2 * math.pi) * COUNTS_PER_TURN) % COUNTS_PER_TURN
-            rpm = self.direction[i] * x[6 + i] * self.ratio[i] * GEAR_RATIO * 60.0 / (2 * math.pi)
-            rpm_i = max(-32768, min(32767, round(rpm)))
-            frame = encode_feedback(Feedback(esc, angle, rpm_i, round(self.escs[i].current * 1000.0)))
+            angle = int(rotor_counts(x[4 + i], self.ratio[i], self.direction[i])) % COUNTS_PER_TURN
+            rpm = int(rotor_rpm(x[6 + i], self.ratio[i], self.direction[i]))
+            frame = encode_feedback(Feedback(esc, angle, rpm, round(self.escs[i].current * 1000.0)))
             self.bus.send(to_message(frame))
 
     def on_shutdown(self) -> None:

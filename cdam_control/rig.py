@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
+from cdam_driver.c610 import COUNTS_PER_TURN, GEAR_RATIO
 
 FloatArray = NDArray[np.float64]
 
@@ -81,6 +82,29 @@ def motor_torque(
     if current_resolution > 0:
         current = round(current / current_resolution) * current_resolution
     return min(max(current, -current_limit), current_limit) * torque_constant
+
+
+def rotor_counts(theta: FloatArray, ratio: float = 1.0, direction: int = 1) -> NDArray[np.int64]:
+    """The C610's rotor angle reading for motor-side joint angles θ, not wrapped (the frame
+    carries it modulo 8192): θ · transmission · 36 gearbox, in 8192 counts per rotor turn."""
+    rotor = direction * np.asarray(theta, dtype=float) * ratio * GEAR_RATIO
+    return np.floor(rotor / (2 * math.pi) * COUNTS_PER_TURN).astype(np.int64)
+
+
+def rotor_rpm(dtheta: FloatArray, ratio: float = 1.0, direction: int = 1) -> NDArray[np.int64]:
+    """The C610's rotor speed reading [rpm, int16] for motor-side joint velocities θ̇."""
+    rpm = direction * np.asarray(dtheta, dtype=float) * ratio * GEAR_RATIO * 60.0 / (2 * math.pi)
+    return np.clip(np.round(rpm), -32768, 32767).astype(np.int64)
+
+
+def motor_states(motor: FloatArray, applied: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """What driver_node publishes on `motor_states` for a recorded run (transmission 1,
+    direction +1): position from the rotor counts, zero at the first sample; velocity from the
+    rpm; effort = the torque of the delivered current. `motor` is (n, 4) θ₁, θ₂, θ̇₁, θ̇₂."""
+    counts = rotor_counts(motor[:, :2])
+    position = (counts - counts[0]) * (2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO))
+    velocity = rotor_rpm(motor[:, 2:]) * (2.0 * math.pi / 60.0 / GEAR_RATIO)
+    return position, velocity, np.asarray(applied, dtype=float)
 
 
 class Esc:

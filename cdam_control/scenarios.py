@@ -2,6 +2,9 @@
 
 * `sim1`: sinusoidal references, τ_d = 0.1·sin(2πt) N·m on both joints, no payload.
 * `sim2`: cycloidal references (back and forth), Gaussian torque noise σ = 0.1 N·m, 50 g payload.
+* `identify` (not one of the paper's): a multisine excitation about the pose for system
+  identification (cdam-identify), with the experiment's sensing and actuation; the cable slack
+  is the plant file's.
 * `experiment`: the ground rig: cycloidal references, joint-encoder quantisation (AMT102-V,
   0.044°), C610 current resolution (1 mA) and saturation (±10 A), one-sample transport delay,
   cable slack at reversal; Coulomb friction as in every case.
@@ -17,7 +20,7 @@ from dataclasses import dataclass, replace
 
 from cdam_control.model import PlantParams
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
-from cdam_control.trajectories import Cycloidal, Reference, Sine
+from cdam_control.trajectories import Cycloidal, Multisine, Reference, Sine
 
 # Arm pose around which the references move: link 1 ~34° below horizontal, elbow bent 34°.
 POSE = (-0.6, 0.6)
@@ -81,4 +84,15 @@ SCENARIOS: dict[str, Scenario] = {
         current_resolution=CURRENT_RESOLUTION,
         delay_samples=1,
     ),
+    "identify": Scenario(
+        name="identify",
+        description="multisine excitation (0.2-2 Hz, +-0.35 rad) with the experiment's sensing and actuation",
+        reference=Multisine(offset=POSE, amplitude=(0.35, 0.35), band=(0.2, 2.0), period=10.0),
+        encoder_resolution=ENCODER_RESOLUTION,
+        current_resolution=CURRENT_RESOLUTION,
+        delay_samples=1,
+    ),
 }
+
+# The cases the paper reports (Table 2), which cdam-sim runs by default.
+PAPER_SCENARIOS = ("sim1", "sim2", "experiment")

@@ -23,8 +23,8 @@ from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
 from cdam_control.metrics import TrackingMetrics, reduction, tracking_metrics
 from cdam_control.model import Plant, PlantParams
-from cdam_control.rig import ExternalTorque, Rig
-from cdam_control.scenarios import SCENARIOS, Scenario
+from cdam_control.rig import ExternalTorque, Rig, motor_states
+from cdam_control.scenarios import PAPER_SCENARIOS, SCENARIOS, Scenario
 
 FloatArray = NDArray[np.float64]
 JOINTS = ("joint1", "joint2")
@@ -45,6 +45,7 @@ class Run:
     u: FloatArray  # (n, 2) commanded torque (torque_command)
     u_applied: FloatArray  # (n, 2) torque the motors produced over the following period
     signals: FloatArray  # (n, len(SIGNALS), 2)
+    motor: FloatArray  # (n, 4) true motor side θ₁, θ₂, θ̇₁, θ̇₂ at the tick (what the C610s sense)
     wall_time: float
     metrics: TrackingMetrics = field(init=False)
 
@@ -100,7 +101,7 @@ def simulate(
 
     # The loop runs on Python floats and lists; arrays are built once at the end.
     qr_l, dqr_l, ddqr_l = q_r.tolist(), dq_r.tolist(), ddq_r.tolist()
-    q_true: list[list[float]] = []
+    x_true: list[list[float]] = []
     y_meas: list[list[float]] = []
     u_cmd: list[list[float]] = []
     u_app: list[list[float]] = []
@@ -113,18 +114,19 @@ def simulate(
         y = rig.measured()
         u = step(y, qr_l[k], dqr_l[k], ddqr_l[k]).tolist()
         ua = rig.step(u)
-        q_true.append([x[0], x[1]])
+        x_true.append(x)
         y_meas.append(y)
         u_cmd.append(u)
         u_app.append(ua)
         signals.append(controller.signal_values())
     wall = time.perf_counter() - start
     sig = np.array(signals).reshape(n, len(SIGNALS), 2)
+    xs = np.array(x_true)
     return Run(
         scenario.name,
         controller.name,
         t,
-        np.array(q_true),
+        xs[:, :2],
         np.array(y_meas),
         q_r,
         dq_r,
@@ -132,6 +134,7 @@ def simulate(
         np.array(u_cmd),
         np.array(u_app),
         sig,
+        xs[:, 4:],
         wall,
     )
 
@@ -146,9 +149,11 @@ def write_bag(run: Run, path: Path, joints: tuple[str, ...] = JOINTS) -> int:
 
     layout = bag.state_layout(SIGNALS, joints)
     stamps = np.round(run.t * 1e9).astype(np.int64)
+    m_pos, m_vel, m_eff = motor_states(run.motor, run.u_applied)
     with bag.BagWriter(path, bag.TOPICS) as w:
         for k, ns in enumerate(stamps.tolist()):
             w.write("/joint_states", ns, bag.joint_state(ns, joints, position=run.y[k]))
+            w.write("/motor_states", ns, bag.joint_state(ns, joints, m_pos[k], m_vel[k], m_eff[k]))
             w.write("/reference_sample", ns, bag.reference_sample(ns, joints, run.q_r[k], run.dq_r[k], run.ddq_r[k]))
             w.write("/torque_command", ns, bag.joint_state(ns, joints, effort=run.u[k]))
             w.write("/controller_state", ns, bag.controller_state(layout, run.signals[k]))
@@ -246,7 +251,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulate the paper's scenarios with the proposed controller and its baselines; "
         "print a Table-2 style comparison and write plots, results.json and one rosbag per run.",
     )
-    ap.add_argument("--scenario", default=",".join(SCENARIOS), help="comma-separated: %(default)s")
+    ap.add_argument(
+        "--scenario",
+        default=",".join(PAPER_SCENARIOS),
+        help=f"comma-separated, of {', '.join(SCENARIOS)} (default: %(default)s)",
+    )
     ap.add_argument("--controller", default=",".join(CONTROLLERS), help="comma-separated: %(default)s")
     ap.add_argument("--duration", type=float, default=20.0, help="seconds per run (default %(default)s)")
     ap.add_argument("--seed", type=int, default=0, help="noise seed (default %(default)s)")

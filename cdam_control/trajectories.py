@@ -1,4 +1,4 @@
-"""Joint reference trajectories: sine, cycloidal (back and forth), step.
+"""Joint reference trajectories: sine, cycloidal (back and forth), step, multisine (excitation).
 
 Each reference is a frozen dataclass whose `sample(t)` returns (q_r, q̇_r, q̈_r) at the times t
 (a number or an array), each of shape t.shape + (2,). Times are seconds from the start.
@@ -114,6 +114,57 @@ class Step:
         q = np.array(self.start) + np.array(self.delta) * (t >= self.t_step)
         z = np.zeros_like(q)
         return q, z, z.copy()
+
+
+@dataclass(frozen=True)
+class Multisine:
+    """An excitation for identification: on each joint, equal-amplitude sines at the harmonics
+    of 1/period within `band` [Hz], with Schroeder phases φ_k = −πk(k−1)/K (a low crest factor),
+    scaled so that the joint moves at most ±amplitude about `offset`. Joint 1 takes the even
+    harmonics and joint 2 the odd ones, so the two inputs are uncorrelated over a period.
+    Periodic in `period`, with exact velocity and acceleration."""
+
+    offset: Pair
+    amplitude: Pair
+    band: Pair = (0.2, 2.0)
+    period: float = 10.0
+
+    def __post_init__(self) -> None:
+        _pair("offset", self.offset)
+        _pair("amplitude", self.amplitude)
+        _pair("band", self.band, positive=True)
+        if not (isinstance(self.period, (int, float)) and math.isfinite(self.period) and self.period > 0):
+            raise ValueError(f"period: expected a number > 0, got {self.period!r}")
+        lo, hi = self.band
+        if not lo < hi:
+            raise ValueError(f"band: expected low < high [Hz], got {self.band!r}")
+        if any(len(h) == 0 for h in self.harmonics()):
+            raise ValueError(f"band: {self.band!r} Hz holds no harmonic of 1/period = {1 / self.period:g} Hz per joint")
+
+    def harmonics(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        lo, hi = self.band
+        k = np.arange(max(1, math.ceil(lo * self.period)), math.floor(hi * self.period) + 1)
+        return k[k % 2 == 0], k[k % 2 == 1]
+
+    def _terms(self, joint: int) -> tuple[FloatArray, FloatArray, float]:
+        k = self.harmonics()[joint]
+        n = len(k)
+        phase = -math.pi * np.arange(1, n + 1) * np.arange(n) / n
+        w = 2.0 * math.pi * k / self.period
+        grid = np.linspace(0.0, self.period, 20 * int(k.max()) + 1)
+        peak = float(np.abs(np.sin(np.outer(grid, w) + phase).sum(axis=1)).max())
+        return w, phase, self.amplitude[joint] / peak
+
+    def sample(self, t: ArrayLike) -> Sample:
+        t = np.asarray(t, dtype=float)
+        out = [np.zeros((*t.shape, 2)) for _ in range(3)]
+        for j in range(2):
+            w, phase, a = self._terms(j)
+            ph = t[..., None] * w + phase
+            out[0][..., j] = self.offset[j] + a * np.sin(ph).sum(axis=-1)
+            out[1][..., j] = a * (w * np.cos(ph)).sum(axis=-1)
+            out[2][..., j] = -a * (w * w * np.sin(ph)).sum(axis=-1)
+        return out[0], out[1], out[2]
 
 
 class TrajectoryError(ValueError):

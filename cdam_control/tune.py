@@ -51,7 +51,7 @@ from cdam_control.params import ControllerConfig, load_controller_config
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_control.stability import violations
-from cdam_control.trajectories import Cycloidal, Sine
+from cdam_control.trajectories import Cycloidal, Multisine, Sine
 
 Pair = tuple[float, float]
 HANGING: Pair = (-math.pi / 2, 0.0)  # link 1 straight down, elbow straight: no gravity torque
@@ -104,7 +104,7 @@ def rig_scenario(name: str, pose: Pair, payload: float) -> Scenario:
     ref = base.reference
     if isinstance(ref, Cycloidal):
         ref = replace(ref, start=pose)
-    elif isinstance(ref, Sine):
+    elif isinstance(ref, (Sine, Multisine)):
         ref = replace(ref, offset=pose)
     return replace(
         base,

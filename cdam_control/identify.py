@@ -1,0 +1,785 @@
+"""`cdam-identify BAG [BAG ...] --out plant.yaml`: the plant of model.py from a recorded run.
+
+The data: `joint_states` (link angles q, the joint encoders), `motor_states` (motor-side angle θ
+and the torque of the delivered current u, from the C610 feedback) and, where `motor_states`
+carries no effort, `torque_command`. Every signal goes through the same zero-phase low-pass
+(Butterworth, `--cutoff`), is differentiated, and is decimated to about four samples per cutoff
+period, the usual practice of robot identification (the filter is linear, so eqs (1)–(2) hold
+for the filtered signals up to the products of the Coriolis terms).
+
+Two linear least-squares fits, both linear in the parameters (numpy):
+
+1. Eliminating the cable torque between eqs (1) and (2) gives, per joint,
+       u = J θ̈ + D θ̇ + F_c tanh(θ̇/v_c) + M(q) q̈ + C(q, q̇) q̇ + G(q),
+   linear in J, D, F_c and the base parameters a, d, g₁, g₂ of M, C, G (docs/design.md §5);
+   b = m₂l₁l_c2 is tied to g₂ = m₂l_c2·g through the measured link length l₁ (b = g₂l₁/g).
+   The effective inertias M̄ᵢ = Jᵢ + Mᵢᵢ(pose) (the controllers' M̄ = 1/b₀) are well determined
+   even where J and the link inertia are not told apart (θ̈ ≈ q̈ below the cable mode).
+2. With the cable torque τ_c = u − Jθ̈ − Dθ̇ − F_c tanh(θ̇/v_c) from fit 1, the cable's deflection
+   θ − q = τ_c/K_s − (K_d/K_s)(θ̇ − q̇) + offset (+ slack · sgn τ_c when the tension reverses),
+   linear in the compliance 1/K_s (the deflection carries the noise, τ_c is the regressor).
+
+Standard errors come from the residuals of the decimated fit. A parameter whose relative
+standard error exceeds 50 % (or that comes out non-physical) is reported as not identifiable and
+keeps the prior's value in the written file. Validation on the held-out end of each bag: the
+identified plant is simulated from the measured state every `--window` seconds with the
+recorded torques, and VAF = 1 − var(y − ŷ)/var(y) per joint is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cdam_control.config import ConfigError, load_yaml
+from cdam_control.model import Plant, PlantParams
+from cdam_control.scenarios import POSE
+
+FloatArray = NDArray[np.float64]
+FORMATS = ("text", "markdown", "json")
+ANGLES = ("joint", "motor")
+MIN_SECONDS = 10.0
+NOT_IDENTIFIABLE_RSE = 0.5
+SPLIT_CORRELATION = 0.9
+TAUT_SHARE = 0.05
+
+
+class IdentifyError(Exception):
+    """A bag that cannot be identified from; the message names the bag and the problem."""
+
+
+@dataclass
+class Recording:
+    """One bag on a uniform time grid: link angle q, motor angle θ (relative: zero at start-up),
+    the joint torque u the motors produced; `y` is the raw joint-encoder reading."""
+
+    path: Path
+    dt: float
+    q: FloatArray  # (n, 2) the angle the identification takes as the link angle
+    theta: FloatArray | None  # (n, 2) motor side, or None for a rig without joint encoders
+    u: FloatArray  # (n, 2) about each state's instant (the mean of the held torques either side)
+    angle: str
+    u_held: FloatArray | None = None  # (n, 2) the torque held from each instant on (for simulation)
+
+
+# --- reading ---------------------------------------------------------------------------------
+
+
+def _series(reader: Any, conn: Any, joints: list[str], path: Path, what: int) -> tuple[FloatArray, FloatArray]:
+    """(stamps [s], values (n, 2)) of one JointState topic; `what` 0/1/2 = position/velocity/effort."""
+    from cdam_control.bag import read_batch
+
+    blobs = [bytes(raw) for _, _, raw in reader.messages(connections=[conn])]
+    batch = read_batch(blobs, first_point=False)
+    if batch is None:  # several layouts: the generic deserialiser
+        batch = []
+        for b in blobs:
+            m = reader.deserialize(b, conn.msgtype)
+            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            batch.append((st, list(m.name), [m.position, m.velocity, m.effort]))
+    t, rows = [], []
+    for st, names, arrays in batch:
+        missing = [j for j in joints if j not in names]
+        if missing:
+            raise IdentifyError(
+                f"{path}: '{conn.topic}' names joints {', '.join(names)}; asked for {', '.join(joints)} (--joints)"
+            )
+        arr = arrays[what]
+        if len(arr) != len(names):
+            continue
+        t.append(st * 1e-9)
+        rows.append([float(arr[names.index(j)]) for j in joints])
+    return np.array(t), np.array(rows).reshape(-1, 2)
+
+
+def load_recording(path: str | Path, joints: list[str], angle: str = "joint") -> Recording:
+    from rosbags.highlevel import AnyReader
+
+    from cdam_control.bag import TYPESTORE
+
+    p = Path(path)
+    if not (p.is_dir() and (p / "metadata.yaml").is_file()):
+        raise IdentifyError(f"{p}: not a rosbag2 directory (give the directory that holds metadata.yaml)")
+    try:
+        with AnyReader([p], default_typestore=TYPESTORE) as reader:
+            conns = {c.topic.lstrip("/"): c for c in reader.connections}
+            need = ["motor_states"] + (["joint_states"] if angle == "joint" else [])
+            missing = [n for n in need if n not in conns]
+            if missing:
+                raise IdentifyError(
+                    f"{p}: no '{', '.join(missing)}' topic (has: {', '.join(sorted(conns)) or 'none'}); "
+                    + ("joint_states and motor_states are needed" if angle == "joint" else "motor_states is needed")
+                )
+            t_m, theta = _series(reader, conns["motor_states"], joints, p, 0)
+            _, effort = _series(reader, conns["motor_states"], joints, p, 2)
+            if effort.shape[0] != t_m.shape[0] or not np.any(effort):
+                if "torque_command" not in conns:
+                    raise IdentifyError(f"{p}: 'motor_states' carries no effort and there is no 'torque_command'")
+                t_u, u_raw = _series(reader, conns["torque_command"], joints, p, 2)
+            else:
+                t_u, u_raw = t_m, effort
+            if angle == "joint":
+                t_q, q_raw = _series(reader, conns["joint_states"], joints, p, 0)
+            else:
+                t_q, q_raw = t_m, theta
+    except IdentifyError:
+        raise
+    except Exception as exc:  # rosbags raises several types for damaged files
+        raise IdentifyError(f"{p}: unreadable or truncated bag ({type(exc).__name__}: {exc})") from None
+    for name, t in (("joint/motor states", t_q), ("motor_states", t_m), ("torque", t_u)):
+        if len(t) < 2:
+            raise IdentifyError(f"{p}: '{name}' holds fewer than two samples")
+    good = np.all(np.isfinite(q_raw), axis=1)
+    t_q, q_raw = t_q[good], q_raw[good]
+    dt = round(float(np.median(np.diff(t_q))), 9)  # stamps are integer nanoseconds
+    if not dt > 0:
+        raise IdentifyError(f"{p}: the joint-state stamps do not increase")
+    start, end = max(t_q[0], t_m[0], t_u[0]), min(t_q[-1], t_m[-1], t_u[-1])
+    if end - start < MIN_SECONDS:
+        raise IdentifyError(
+            f"{p}: too short: {max(end - start, 0):.1f} s of overlapping data, at least {MIN_SECONDS:g} s"
+        )
+    grid = start + dt * np.arange(int((end - start) / dt + 1e-6) + 1)
+    q = np.column_stack([np.interp(grid, t_q, q_raw[:, j]) for j in range(2)])
+    th = np.column_stack([np.interp(grid, t_m, theta[:, j]) for j in range(2)])
+    # A torque sample holds until the next one: the torque about a state's instant is the mean
+    # of the periods either side, the held samples read half a period earlier.
+    dt_u = float(np.median(np.diff(t_u)))
+    u = np.column_stack([np.interp(grid - 0.5 * dt_u, t_u, u_raw[:, j]) for j in range(2)])
+    held = u_raw[np.clip(np.searchsorted(t_u, grid + 1e-6 * dt, side="right") - 1, 0, len(t_u) - 1)]
+    if not np.all(np.isfinite(u)):
+        raise IdentifyError(f"{p}: non-finite torques")
+    return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held)
+
+
+# --- the fit ---------------------------------------------------------------------------------
+
+
+@dataclass
+class Estimate:
+    name: str
+    value: float
+    se: float
+    unit: str
+    identifiable: bool = True
+    note: str = ""
+
+    @property
+    def rse(self) -> float:
+        return self.se / abs(self.value) if self.value else math.inf
+
+
+@dataclass
+class Identified:
+    params: PlantParams  # what the file holds: fitted values where identifiable, the prior's elsewhere
+    estimates: list[Estimate]
+    m_bar: tuple[float, float]
+    vaf: tuple[float, float] = (math.nan, math.nan)
+    nrmse: tuple[float, float] = (math.nan, math.nan)
+    samples: int = 0
+    bags: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    validation: list[tuple[FloatArray, FloatArray, FloatArray]] = field(default_factory=list)  # t, y, ŷ
+
+
+@dataclass
+class Filtered:
+    q: FloatArray
+    dq: FloatArray
+    ddq: FloatArray
+    th: FloatArray | None
+    dth: FloatArray | None
+    ddth: FloatArray | None
+    u: FloatArray
+
+
+def filtered(rec: Recording, cutoff: float, sl: slice) -> Filtered:
+    """The angles low-passed at `cutoff` and differentiated, the torque low-passed."""
+
+    def f(x: FloatArray) -> FloatArray:
+        return lowpass(x[sl], cutoff, rec.dt)
+
+    def d(x: FloatArray) -> FloatArray:
+        return np.gradient(x, rec.dt, axis=0)
+
+    q = f(rec.q)
+    dq = d(q)
+    th = dth = ddth = None
+    if rec.theta is not None:
+        th = f(rec.theta)
+        dth = d(th)
+        ddth = d(dth)
+    return Filtered(q, dq, d(dq), th, dth, ddth, f(rec.u))
+
+
+def base_parameters(p: PlantParams) -> tuple[float, float, float, float, float]:
+    """(a, b, d, g₁, g₂) of M, C, G (model.Plant's constants)."""
+    pl = Plant(p)
+    return pl._a, pl._b, pl._d, pl._g1, pl._g2
+
+
+def effective_inertia(p: PlantParams, pose: tuple[float, float] = POSE) -> tuple[float, float]:
+    """M̄ᵢ = Jᵢ + Mᵢᵢ(q₂ of the pose): what a controller's M̄ (b₀ = 1/M̄) should be."""
+    a, b, d, _, _ = base_parameters(p)
+    return p.j_m[0] + a + 2.0 * b * math.cos(pose[1]), p.j_m[1] + d
+
+
+def _lstsq(X: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Least squares with column scaling; (estimate, standard errors, residuals, correlation
+    matrix of the estimates)."""
+    scale = np.linalg.norm(X, axis=0)
+    scale[scale == 0] = 1.0
+    Xs = X / scale
+    beta_s, *_ = np.linalg.lstsq(Xs, y, rcond=None)
+    r = y - Xs @ beta_s
+    dof = max(len(y) - X.shape[1], 1)
+    cov = (r @ r / dof) * np.linalg.pinv(Xs.T @ Xs)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    corr = cov / np.maximum(np.outer(sd, sd), 1e-300)
+    return beta_s / scale, sd / scale, r, corr
+
+
+RIGID_NAMES = ("j_m1", "d_m1", "coulomb1", "j_m2", "d_m2", "coulomb2", "a", "d", "g1", "g2")
+
+
+def lowpass(x: FloatArray, cutoff: float, dt: float) -> FloatArray:
+    """Zero-phase 4th-order Butterworth along time."""
+    from scipy.signal import butter, sosfiltfilt
+
+    return np.asarray(sosfiltfilt(butter(4, cutoff, fs=1.0 / dt, output="sos"), x, axis=0))
+
+
+def _rigid_rows(fl: Filtered, vc: float, l1_over_g: float) -> tuple[FloatArray, FloatArray]:
+    """Regressor of fit 1 (eqs (1)+(2) with τ_c eliminated): the rows of joint 1, of joint 2."""
+    q1, q2 = fl.q[:, 0], fl.q[:, 1]
+    dq1, dq2 = fl.dq[:, 0], fl.dq[:, 1]
+    a1, a2 = fl.ddq[:, 0], fl.ddq[:, 1]
+    th_d = fl.dq if fl.dth is None else fl.dth
+    th_dd = fl.ddq if fl.ddth is None else fl.ddth
+    c2, s2, c12 = np.cos(q2), np.sin(q2), np.cos(q1 + q2)
+    yb1 = 2 * c2 * a1 + c2 * a2 - s2 * (2 * dq1 * dq2 + dq2 * dq2)
+    yb2 = c2 * a1 + s2 * dq1 * dq1
+    z = np.zeros_like(q1)
+    fr1, fr2 = np.tanh(th_d[:, 0] / vc), np.tanh(th_d[:, 1] / vc)
+    row1 = [th_dd[:, 0], th_d[:, 0], fr1, z, z, z, a1, a2, np.cos(q1), c12 + l1_over_g * yb1]
+    row2 = [z, z, z, th_dd[:, 1], th_d[:, 1], fr2, z, a1 + a2, z, c12 + l1_over_g * yb2]
+    return np.column_stack(row1), np.column_stack(row2)
+
+
+def fit(
+    recs: list[Recording],
+    prior: PlantParams,
+    cutoff: float = 15.0,
+    validate: float = 0.3,
+    window: float = 0.5,
+) -> Identified:
+    if not 0.0 <= validate < 0.9:
+        raise IdentifyError(f"--validate: a share of each bag in [0, 0.9), got {validate}")
+    l1_over_g = prior.l1 / prior.g
+    vc = prior.coulomb_velocity
+    # Parallel filtering: the columns are built from lightly smoothed signals (for the
+    # derivatives), then every column and the torque pass the same low-pass, so the nonlinear
+    # columns (Coulomb, Coriolis) see the filter exactly as the torque does.
+    parts: list[dict[str, FloatArray]] = []
+    for rec in recs:
+        n = len(rec.q)
+        n_fit = round(n * (1.0 - validate))
+        edge = min(round(0.5 / rec.dt), n_fit // 10)  # filter transients at both ends
+        pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, n_fit))
+        X1, X2 = _rigid_rows(pre, vc, l1_over_g)
+        cols = {"X1": X1, "X2": X2, "u": rec.u[:n_fit]}
+        if pre.th is not None and pre.dth is not None:
+            cols["defl"] = pre.th - pre.q
+            cols["relv"] = pre.dth - pre.dq
+        step = max(1, int(1.0 / (rec.dt * 4.0 * cutoff)))
+        keep = slice(edge, n_fit - edge, step)
+        parts.append({k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()})
+    notes: list[str] = []
+    # Fit 1: inertia, friction, gravity (two-step weighted least squares, one weight per joint).
+    X = np.vstack([np.vstack([pt["X1"], pt["X2"]]) for pt in parts])
+    y = np.concatenate([np.concatenate([pt["u"][:, 0], pt["u"][:, 1]]) for pt in parts])
+    halves = np.concatenate([np.r_[np.zeros(len(pt["u"])), np.ones(len(pt["u"]))] for pt in parts]).astype(bool)
+    beta, se, r, _ = _lstsq(X, y)
+    w = np.where(halves, 1.0 / max(r[halves].std(), 1e-12), 1.0 / max(r[~halves].std(), 1e-12))
+    beta, se, r, corr = _lstsq(X * w[:, None], y * w)
+    est = dict(zip(RIGID_NAMES, zip(beta, se, strict=True), strict=True))
+    # J and the link inertia are told apart only by the cable's deflection (θ̈ − q̈): where their
+    # estimates are this correlated, only the sum is identified, and the prior's J is kept.
+    split = [abs(corr[0, 6]) < SPLIT_CORRELATION, abs(corr[3, 7]) < SPLIT_CORRELATION]
+    j_used = [beta[0] if split[0] else prior.j_m[0], beta[3] if split[1] else prior.j_m[1]]
+    prior_base = base_parameters(prior)
+    # Fit 2: the cable, per joint.
+    cable: dict[str, tuple[float, float]] = {}
+    if recs[0].theta is None:
+        notes.append("no joint encoders (--angle motor): the cable's stiffness, damping and slack are not identifiable")
+    else:
+        for i in range(2):
+            cols_i, rows = [], []
+            for pt in parts:
+                Xi = pt["X1"] if i == 0 else pt["X2"]
+                c0 = 3 * i
+                motor = j_used[i] * Xi[:, c0] + beta[c0 + 1] * Xi[:, c0 + 1] + beta[c0 + 2] * Xi[:, c0 + 2]
+                tc = pt["u"][:, i] - motor
+                cols_i.append(np.column_stack([tc, pt["relv"][:, i], np.ones_like(tc), np.sign(tc)]))
+                rows.append(pt["defl"][:, i])
+            cols = cols_i
+            C, defl = np.vstack(cols), np.concatenate(rows)
+            bag_of = np.concatenate([np.full(len(pt["u"]), k) for k, pt in enumerate(parts)])
+            # Near zero tension the cable may be slack (it transmits nothing, whatever its
+            # deflection): those samples say nothing of K_s and would bias it.
+            taut = np.abs(C[:, 0]) >= TAUT_SHARE * np.percentile(np.abs(C[:, 0]), 99)
+            C, defl, bag_of = C[taut], defl[taut], bag_of[taut]
+            sign_share = min(np.mean(C[:, 3] > 0), np.mean(C[:, 3] < 0))
+            with_slack = sign_share >= 0.01
+            # one offset per bag: the motor angle's zero is wherever the rig started
+            offs = [(bag_of == k).astype(float) for k in range(len(parts))]
+            C = np.column_stack([C[:, :2], *offs, *([C[:, 3]] if with_slack else [])])
+            b, s, _, _ = _lstsq(C, defl)
+            comp, comp_se = b[0], s[0]
+            if comp > 0:
+                ks = 1.0 / comp
+                cable[f"k_s{i + 1}"] = (ks, comp_se / comp**2)
+                # A mode's damping shows only in data around the mode: not below it.
+                inertia = j_used[i] + (beta[6] if i == 0 else beta[7])
+                f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(inertia, 1e-9))) / (2 * math.pi)
+                if cutoff >= f_mode:
+                    cable[f"k_d{i + 1}"] = (-b[1] * ks, s[1] * ks)
+                else:
+                    cable[f"k_d{i + 1}"] = (math.nan, math.inf)
+                    notes.append(
+                        f"joint {i + 1}: the cable mode (~{f_mode:.0f} Hz) lies above the {cutoff:g} Hz the fit "
+                        "sees, so the cable damping is not identifiable"
+                    )
+            else:
+                cable[f"k_s{i + 1}"] = (math.nan, math.inf)
+                cable[f"k_d{i + 1}"] = (math.nan, math.inf)
+            if with_slack:
+                cable[f"slack{i + 1}"] = (b[-1], s[-1])
+            else:
+                cable[f"slack{i + 1}"] = (math.nan, math.inf)
+                notes.append(f"joint {i + 1}: the cable tension never reverses, so its slack is not identifiable")
+            for k in range(len(parts)):  # θ_rel − q at zero cable torque, per bag
+                cable[f"offset{i + 1}.{k}"] = (float(b[2 + k]), float(s[2 + k]))
+    return _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, validate, window)
+
+
+def _assemble(
+    est: dict[str, tuple[float, float]],
+    cable: dict[str, tuple[float, float]],
+    split: list[bool],
+    prior: PlantParams,
+    prior_base: tuple[float, float, float, float, float],
+    recs: list[Recording],
+    notes: list[str],
+    cutoff: float,
+    validate: float,
+    window: float,
+) -> Identified:
+    units = {
+        "j_m": "kg m^2",
+        "d_m": "N m s/rad",
+        "coulomb": "N m",
+        "a": "kg m^2",
+        "d": "kg m^2",
+        "g1": "N m",
+        "g2": "N m",
+        "k_s": "N m/rad",
+        "k_d": "N m s/rad",
+        "slack": "rad",
+    }
+    estimates: list[Estimate] = []
+
+    def add(name: str, v: float, s: float, positive: bool = True) -> Estimate:
+        e = Estimate(name, float(v), float(s), units[name if name in units else name[:-1]])
+        e.identifiable = math.isfinite(v) and (v > 0 if positive else v >= 0) and e.rse <= NOT_IDENTIFIABLE_RSE
+        if not e.identifiable:
+            e.note = "not identifiable" + ("" if math.isfinite(v) and v > 0 else " (non-physical estimate)")
+        estimates.append(e)
+        return e
+
+    fitted = {n: add(n, *est[n]) for n in RIGID_NAMES}
+    for n, (v, s) in cable.items():
+        if not n.startswith("offset"):
+            fitted[n] = add(n, v, s)
+    # The effective inertias: a sum whose parts may not be told apart.
+    a_t = fitted["a"].value + fitted["j_m1"].value
+    d_t = fitted["d"].value + fitted["j_m2"].value
+    pair_ok = [math.isfinite(a_t) and a_t > 0, math.isfinite(d_t) and d_t > 0]
+    if not all(pair_ok):
+        raise IdentifyError(f"{recs[0].path}: the fitted inertias are not positive; the run does not excite the arm")
+
+    def pick(name: str, prior_v: float) -> float:
+        e = fitted.get(name)
+        return e.value if e is not None and e.identifiable else prior_v
+
+    # J and the link inertia: where the split is not identified, the prior's J and the rest to the link.
+    j1 = pick("j_m1", prior.j_m[0])
+    j2 = pick("j_m2", prior.j_m[1])
+    for i, (name, link) in enumerate((("j_m1", "a"), ("j_m2", "d"))):
+        if split[i] and fitted[name].identifiable and fitted[link].identifiable:
+            continue
+        for n in (name, link):
+            fitted[n].identifiable = False
+            fitted[n].note = "not identifiable apart (only J + M_ii is)"
+        notes.append(f"joint {i + 1}: motor and link inertia are not told apart; their sum is (the prior's J kept)")
+        if i == 0:
+            j1 = min(prior.j_m[0], 0.5 * a_t)
+        else:
+            j2 = min(prior.j_m[1], 0.5 * d_t)
+    a_v, d_v = a_t - j1, d_t - j2
+    g1 = pick("g1", prior_base[3])
+    g2 = pick("g2", prior_base[4])
+    physical = _physical(prior, a_v, d_v, g1, g2)
+    ks = (pick("k_s1", prior.k_s[0]), pick("k_s2", prior.k_s[1]))
+    kd = (pick("k_d1", prior.k_d[0]), pick("k_d2", prior.k_d[1]))
+    slack = tuple(max(0.0, pick(f"slack{i + 1}", prior.slack[i])) for i in range(2))
+    params = prior.with_(
+        **physical,
+        j_m=(j1, j2),
+        d_m=(pick("d_m1", prior.d_m[0]), pick("d_m2", prior.d_m[1])),
+        coulomb=(pick("coulomb1", prior.coulomb[0]), pick("coulomb2", prior.coulomb[1])),
+        k_s=ks,
+        k_d=kd,
+        slack=slack,
+        payload=0.0,
+    )
+    ident = Identified(params, estimates, effective_inertia(params), notes=notes)
+    ident.samples = sum(len(r.q) for r in recs)
+    ident.bags = [str(r.path) for r in recs]
+    if validate > 0:
+        offsets = [
+            (cable.get(f"offset1.{k}", (0.0, 0.0))[0], cable.get(f"offset2.{k}", (0.0, 0.0))[0])
+            for k in range(len(recs))
+        ]
+        ident.vaf, ident.nrmse, ident.validation = validation(params, recs, validate, window, cutoff, offsets)
+    return ident
+
+
+def _physical(prior: PlantParams, a: float, d: float, g1: float, g2: float) -> dict[str, float]:
+    """Masses, centres of mass and inertias that give the base parameters (a, b = g₂l₁/g, d, g₁,
+    g₂) with the prior's link lengths; the centres of mass move inwards where the prior's would
+    need a negative inertia. The dynamics depend on the base parameters only."""
+    g, l1 = prior.g, prior.l1
+    if not (g2 > 0 and d > 0 and g1 > 0 and a > d):
+        raise IdentifyError(
+            f"the fitted inertia and gravity terms are not physical (a = {a:.3g}, d = {d:.3g}, g1 = {g1:.3g}, "
+            f"g2 = {g2:.3g}); the run does not excite the arm enough"
+        )
+    s2 = g2 / g  # m₂·l_c2
+    # m₂ enters a and g₁ through l₁: the prior's l_c2 where that leaves room for link 1.
+    m2 = min(s2 / prior.lc2, 0.9 * g1 / (g * l1), 0.9 * (a - d) / l1**2)
+    lc2 = s2 / m2
+    if lc2 > min(prior.l2, 0.95 * d / s2):
+        raise IdentifyError(
+            f"the fitted link-2 terms are not physical for l1 = {l1:g} m, l2 = {prior.l2:g} m of the prior "
+            f"(d = {d:.3g}, g2 = {g2:.3g}, g1 = {g1:.3g})"
+        )
+    i2 = d - s2 * lc2
+    s1 = g1 / g - m2 * l1  # m₁·l_c1
+    rest = a - d - m2 * l1**2  # I₁ + m₁·l_c1²
+    lc1 = min(prior.lc1, 0.95 * rest / s1)
+    m1 = s1 / lc1
+    i1 = rest - s1 * lc1
+    return {"m1": m1, "m2": m2, "lc1": lc1, "lc2": lc2, "i1": i1, "i2": i2}
+
+
+# --- validation ------------------------------------------------------------------------------
+
+
+def validation(
+    params: PlantParams,
+    recs: list[Recording],
+    share: float,
+    window: float,
+    cutoff: float,
+    offsets: list[tuple[float, float]],
+) -> tuple[tuple[float, float], tuple[float, float], list[tuple[FloatArray, FloatArray, FloatArray]]]:
+    """Simulate `params` from the measured state every `window` s of each bag's held-out end with
+    the recorded torques; VAF [%] and NRMSE [% of the range] per joint of the angle y."""
+    from cdam_control.fast import CompiledPlant
+
+    ys, yhats, traces = [], [], []
+    for rec, off in zip(recs, offsets, strict=True):
+        n = len(rec.q)
+        start = round(n * (1.0 - share))
+        fl = filtered(rec, cutoff, slice(0, n))
+        plant = CompiledPlant(params)
+        n_sub = plant.substeps(rec.dt)
+        per = max(2, round(window / rec.dt))
+        u_sim = rec.u if rec.u_held is None else rec.u_held
+        y_all, yh_all = [], []
+        for k0 in range(start, n - 1, per):
+            k1 = min(k0 + per, n)
+            q0 = fl.q[k0]
+            if fl.th is not None and fl.dth is not None:
+                th0 = [fl.th[k0, 0] - off[0], fl.th[k0, 1] - off[1]]
+                dth0 = list(fl.dth[k0])
+            else:
+                plant.reset(q0, fl.dq[k0], rec.u[k0])
+                th0, dth0 = plant.x[4:6], plant.x[6:8]
+            plant.x = [float(q0[0]), float(q0[1]), float(fl.dq[k0, 0]), float(fl.dq[k0, 1]), *th0, *dth0]
+            sim = np.empty((k1 - k0, 2))
+            for k in range(k0, k1):
+                sim[k - k0] = plant.x[0:2] if rec.theta is not None else plant.x[4:6]
+                plant.step(u_sim[k], (0.0, 0.0), rec.dt, n_sub)
+                if not all(math.isfinite(v) for v in plant.x):
+                    sim[k - k0 :] = np.nan
+                    break
+            y_all.append(rec.q[k0:k1])
+            yh_all.append(sim)
+        y, yh = np.vstack(y_all), np.vstack(yh_all)
+        ys.append(y)
+        yhats.append(yh)
+        traces.append((np.arange(start, start + len(y)) * rec.dt, y, yh))
+    y, yh = np.vstack(ys), np.vstack(yhats)
+    err = y - yh
+    vaf = tuple(float(100.0 * (1.0 - np.nanvar(err[:, j]) / np.var(y[:, j]))) for j in range(2))
+    span = np.ptp(y, axis=0)
+    nrmse = tuple(float(100.0 * np.sqrt(np.nanmean(err[:, j] ** 2)) / span[j]) for j in range(2))
+    return vaf, nrmse, traces  # type: ignore[return-value]
+
+
+# --- checks on the data ----------------------------------------------------------------------
+
+
+def check_excitation(rec: Recording, torque_limit: float, resolution: float) -> None:
+    span = np.ptp(rec.q, axis=0)
+    if np.any(span < 20 * resolution):
+        raise IdentifyError(
+            f"{rec.path}: no excitation: the joints move {np.degrees(span).round(3).tolist()} deg "
+            f"(at least 20 encoder steps, {math.degrees(20 * resolution):.2f} deg, are needed)"
+        )
+    saturated = np.mean(np.abs(rec.u) >= torque_limit * 0.999, axis=0)
+    if np.any(saturated > 0.5):
+        raise IdentifyError(
+            f"{rec.path}: the torque is at the limit {torque_limit:g} N m most of the time "
+            f"({(100 * saturated).round(0).tolist()} % of samples); the fit needs the torque the rig produced"
+        )
+
+
+# --- output ----------------------------------------------------------------------------------
+
+
+def _fmt(e: Estimate) -> tuple[str, str, str]:
+    if not e.identifiable:
+        return e.name, "not identifiable", e.unit
+    return e.name, f"{e.value:.4g} ± {e.se:.2g}", e.unit
+
+
+def render(ident: Identified, fmt: str) -> str:
+    if fmt == "json":
+        return json.dumps(as_json(ident), indent=2, allow_nan=False)
+    rows = [_fmt(e) for e in ident.estimates]
+    rows += [(f"m_bar{i + 1}", f"{ident.m_bar[i]:.4g}", "kg m^2") for i in range(2)]
+    rows += [(f"vaf{i + 1}", f"{ident.vaf[i]:.1f}", "%") for i in range(2)]
+    rows += [(f"nrmse{i + 1}", f"{ident.nrmse[i]:.2f}", "%") for i in range(2)]
+    if fmt == "markdown":
+        lines = ["| parameter | estimate (± standard error) | unit |", "|---|---|---|"]
+        lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    else:
+        lines = [f"{'parameter':<10} {'estimate (± standard error)':<28} unit", "-" * 48]
+        lines += [f"{a:<10} {b:<28} {c}" for a, b, c in rows]
+    lines += [f"note: {n}" for n in ident.notes]
+    return "\n".join(lines)
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def as_json(ident: Identified) -> dict[str, Any]:
+    return {
+        "estimates": {
+            e.name: {"value": _finite(e.value), "se": _finite(e.se), "unit": e.unit, "identifiable": e.identifiable}
+            for e in ident.estimates
+        },
+        "m_bar": list(ident.m_bar),
+        "vaf_pct": [_finite(v) for v in ident.vaf],
+        "nrmse_pct": [_finite(v) for v in ident.nrmse],
+        "notes": ident.notes,
+        "bags": ident.bags,
+        "plant": {k: (list(v) if isinstance(v, tuple) else v) for k, v in ident.params.as_dict().items()},
+    }
+
+
+def plant_yaml(ident: Identified, settings: str) -> str:
+    """The plant file: loads in cdam-sim --plant, plant_sim_node plant_file:= and cdam-tune --plant."""
+    by = {e.name: e for e in ident.estimates}
+
+    def comment(*names: str) -> str:
+        parts = []
+        for n in names:
+            e = by.get(n)
+            if e is None:
+                parts.append(f"{n}: prior")
+            elif e.identifiable:
+                parts.append(f"{n} = {e.value:.4g} ± {e.se:.2g}")
+            else:
+                parts.append(f"{n}: not identifiable, prior kept")
+        return "  # " + "; ".join(parts)
+
+    p = ident.params
+    lines = [
+        "# Plant identified by cdam-identify (cdam_control/model.py, eqs (1)-(2)); SI units, joint side.",
+        f"# From: {', '.join(ident.bags)} ({ident.samples} samples; {settings})",
+        f"# Held-out fit: VAF {ident.vaf[0]:.1f} % / {ident.vaf[1]:.1f} %, "
+        f"NRMSE {ident.nrmse[0]:.2f} % / {ident.nrmse[1]:.2f} % (joint 1 / 2).",
+        f"# Effective inertias M_bar = J + M_ii(pose): {ident.m_bar[0]:.5g}, {ident.m_bar[1]:.5g} kg m^2 "
+        "(the controllers' m_bar).",
+        "# Link lengths, g and coulomb_velocity are the prior's; masses, centres of mass and inertias",
+        "# reproduce the identified base parameters (a, b = g2 l1/g, d, g1, g2).",
+        *[f"# note: {n}" for n in ident.notes],
+        f"l1: {p.l1!r}",
+        f"l2: {p.l2!r}",
+        f"m1: {p.m1:.6g}" + comment("g1"),
+        f"m2: {p.m2:.6g}" + comment("g2"),
+        f"lc1: {p.lc1:.6g}",
+        f"lc2: {p.lc2:.6g}",
+        f"i1: {p.i1:.6g}" + comment("a"),
+        f"i2: {p.i2:.6g}" + comment("d"),
+        f"g: {p.g!r}",
+        f"k_s: [{p.k_s[0]:.6g}, {p.k_s[1]:.6g}]" + comment("k_s1", "k_s2"),
+        f"k_d: [{p.k_d[0]:.6g}, {p.k_d[1]:.6g}]" + comment("k_d1", "k_d2"),
+        f"j_m: [{p.j_m[0]:.6g}, {p.j_m[1]:.6g}]" + comment("j_m1", "j_m2"),
+        f"d_m: [{p.d_m[0]:.6g}, {p.d_m[1]:.6g}]" + comment("d_m1", "d_m2"),
+        f"coulomb: [{p.coulomb[0]:.6g}, {p.coulomb[1]:.6g}]" + comment("coulomb1", "coulomb2"),
+        f"coulomb_velocity: {p.coulomb_velocity!r}",
+        f"slack: [{p.slack[0]:.6g}, {p.slack[1]:.6g}]" + comment("slack1", "slack2"),
+        "payload: 0.0  # any payload carried during the run is part of m2, lc2, i2",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def plot(ident: Identified, recs: list[Recording], out: Path, cutoff: float) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.signal import coherence, csd, welch
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for t, y, yh in ident.validation[:1]:
+        for j in range(2):
+            axes[j].plot(t, np.degrees(y[:, j]), lw=0.8, label="measured")
+            axes[j].plot(t, np.degrees(yh[:, j]), lw=0.8, ls="--", label="identified plant, recorded torques")
+            axes[j].set_ylabel(f"q{j + 1} [deg]")
+            axes[j].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(f"held-out validation: VAF {ident.vaf[0]:.1f} % / {ident.vaf[1]:.1f} %")
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(out / "validation.png", dpi=120)
+    plt.close(fig)
+    written.append(out / "validation.png")
+    rec = recs[0]
+    if rec.theta is not None:
+        fs = 1.0 / rec.dt
+        fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+        for j in range(2):
+            defl = rec.theta[:, j] - rec.q[:, j]
+            f, puu = welch(rec.u[:, j], fs=fs, nperseg=4096)
+            _, pud = csd(rec.u[:, j], defl, fs=fs, nperseg=4096)
+            _, coh = coherence(rec.u[:, j], defl, fs=fs, nperseg=4096)
+            axes[0, j].loglog(f[1:], np.abs(pud[1:] / puu[1:]), lw=0.8)
+            axes[0, j].loglog(f[1:], np.full(len(f) - 1, 1.0 / ident.params.k_s[j]), ls="--", label="1/K_s")
+            axes[0, j].set_title(f"joint {j + 1}: torque -> cable deflection")
+            axes[0, j].set_ylabel("|H| [rad/(N m)]")
+            axes[0, j].legend(fontsize=8)
+            axes[1, j].semilogx(f[1:], coh[1:], lw=0.8)
+            axes[1, j].set_ylabel("coherence")
+            axes[1, j].set_xlabel("f [Hz]")
+            axes[1, j].set_ylim(0, 1.05)
+        fig.tight_layout()
+        fig.savefig(out / "cable_frequency_response.png", dpi=120)
+        plt.close(fig)
+        written.append(out / "cable_frequency_response.png")
+    return written
+
+
+# --- command line ----------------------------------------------------------------------------
+
+
+class UsageError(Exception):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="cdam-identify",
+        description="Identify the plant of model.py (inertias, friction, gravity, cable) from recorded bags "
+        "(joint_states, motor_states, torque_command) and write a plant file.",
+    )
+    ap.add_argument("bags", nargs="+", help="rosbag2 directories")
+    ap.add_argument("--out", required=True, help="plant file to write (must not exist)")
+    ap.add_argument("--prior", default="plant.yaml", help="plant whose lengths and unidentified values are kept")
+    ap.add_argument("--joints", default="joint1,joint2", help="the two joint names, comma-separated")
+    ap.add_argument("--angle", choices=ANGLES, default="joint", help="link angle from joint encoders or motors")
+    ap.add_argument("--cutoff", type=float, default=15.0, help="low-pass cutoff [Hz] (default %(default)s)")
+    ap.add_argument("--validate", type=float, default=0.3, help="held-out share of each bag (default %(default)s)")
+    ap.add_argument(
+        "--window",
+        type=float,
+        default=0.5,
+        help="validation: simulate from the measured state every ... s (%(default)s)",
+    )
+    ap.add_argument("--torque-limit", type=float, default=1.8, help="the run's torque limit [N m]")
+    ap.add_argument("--encoder-resolution", type=float, default=math.radians(0.044), help="[rad]")
+    ap.add_argument("--format", choices=FORMATS, default="text")
+    ap.add_argument("--plot", default=None, help="directory for validation and frequency-response plots")
+    return ap
+
+
+def run_cli(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    joints = [j.strip() for j in args.joints.split(",") if j.strip()]
+    if len(joints) != 2:
+        raise UsageError(f"--joints: give two joint names, got '{args.joints}'")
+    if not (math.isfinite(args.cutoff) and args.cutoff > 0):
+        raise UsageError(f"--cutoff: a positive frequency in Hz, got {args.cutoff}")
+    out = Path(args.out)
+    if out.exists():
+        raise UsageError(f"--out: {out} exists (a plant file is never overwritten)")
+    prior_path, data = load_yaml(args.prior)
+    prior = PlantParams.from_mapping(data, source=str(prior_path))
+    recs = []
+    for b in args.bags:
+        rec = load_recording(b, joints, args.angle)
+        if args.cutoff >= 0.25 / rec.dt:
+            raise UsageError(f"--cutoff: {args.cutoff} Hz must be below a quarter of the sample rate")
+        check_excitation(rec, args.torque_limit, args.encoder_resolution)
+        recs.append(rec)
+    ident = fit(recs, prior, args.cutoff, args.validate, args.window)
+    settings = f"cutoff {args.cutoff:g} Hz, angle from {args.angle}, last {args.validate:g} of each bag held out"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(plant_yaml(ident, settings))
+    PlantParams.from_yaml(out)  # what was written loads
+    print(render(ident, args.format))
+    if args.plot:
+        for p in plot(ident, recs, Path(args.plot), args.cutoff):
+            print(f"wrote {p}", file=sys.stderr)
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        return run_cli(argv)
+    except (UsageError, IdentifyError, ConfigError) as exc:
+        print(f"cdam-identify: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cdam-identify: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
