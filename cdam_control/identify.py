@@ -15,9 +15,11 @@ Two linear least-squares fits, both linear in the parameters (numpy):
    b = m₂l₁l_c2 is tied to g₂ = m₂l_c2·g through the measured link length l₁ (b = g₂l₁/g).
    The effective inertias M̄ᵢ = Jᵢ + Mᵢᵢ(pose) (the controllers' M̄ = 1/b₀) are well determined
    even where J and the link inertia are not told apart (θ̈ ≈ q̈ below the cable mode).
-2. With the cable torque τ_c = u − Jθ̈ − Dθ̇ − F_c tanh(θ̇/v_c) from fit 1, the cable's deflection
+2. With the cable torque τ_c = M(q)q̈ + C(q, q̇)q̇ + G(q) from fit 1, the cable's deflection
    θ − q = τ_c/K_s − (K_d/K_s)(θ̇ − q̇) + offset (+ slack · sgn τ_c when the tension reverses),
-   linear in the compliance 1/K_s (the deflection carries the noise, τ_c is the regressor).
+   linear in the compliance 1/K_s (the deflection carries the noise, τ_c is the regressor),
+   on the samples where the cable is taut (|τ_c| ≥ 20 % of its range: near zero tension a
+   slack cable's deflection says nothing of K_s).
 
 Standard errors come from the residuals of the decimated fit. A parameter whose relative
 standard error exceeds 50 % (or that comes out non-physical) is reported as not identifiable and
@@ -49,7 +51,7 @@ ANGLES = ("joint", "motor")
 MIN_SECONDS = 10.0
 NOT_IDENTIFIABLE_RSE = 0.5
 SPLIT_CORRELATION = 0.9
-TAUT_SHARE = 0.05
+TAUT_SHARE = 0.2
 
 
 class IdentifyError(Exception):
@@ -315,6 +317,8 @@ def fit(
     # estimates are this correlated, only the sum is identified, and the prior's J is kept.
     split = [abs(corr[0, 6]) < SPLIT_CORRELATION, abs(corr[3, 7]) < SPLIT_CORRELATION]
     j_used = [beta[0] if split[0] else prior.j_m[0], beta[3] if split[1] else prior.j_m[1]]
+    link_beta = beta[6:].copy()  # a, d, g1, g2 with a = (J1 + a) − J1 used
+    link_beta[0] = beta[0] + beta[6] - j_used[0]
     prior_base = base_parameters(prior)
     # Fit 2: the cable, per joint.
     cable: dict[str, tuple[float, float]] = {}
@@ -325,9 +329,7 @@ def fit(
             cols_i, rows = [], []
             for pt in parts:
                 Xi = pt["X1"] if i == 0 else pt["X2"]
-                c0 = 3 * i
-                motor = j_used[i] * Xi[:, c0] + beta[c0 + 1] * Xi[:, c0 + 1] + beta[c0 + 2] * Xi[:, c0 + 2]
-                tc = pt["u"][:, i] - motor
+                tc = Xi[:, 6:] @ link_beta  # M q̈ + C q̇ + G: no friction model in it
                 cols_i.append(np.column_stack([tc, pt["relv"][:, i], np.ones_like(tc), np.sign(tc)]))
                 rows.append(pt["defl"][:, i])
             cols = cols_i
