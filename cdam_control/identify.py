@@ -42,8 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError, load_yaml
-from cdam_control.model import Plant, PlantParams
-from cdam_control.scenarios import POSE
+from cdam_control.model import PlantParams, base_parameters, effective_inertia
 
 FloatArray = NDArray[np.float64]
 FORMATS = ("text", "markdown", "json")
@@ -102,7 +101,13 @@ def _series(reader: Any, conn: Any, joints: list[str], path: Path, what: int) ->
     return np.array(t), np.array(rows).reshape(-1, 2)
 
 
-def load_recording(path: str | Path, joints: list[str], angle: str = "joint") -> Recording:
+def load_recording(
+    path: str | Path, joints: list[str], angle: str = "joint", joint_offsets: tuple[float, float] | None = None
+) -> Recording:
+    """`angle` "joint": q from joint_states (joint encoders), θ from motor_states. "motor" (a
+    rig without joint encoders): q is the motor-side angle, from motor_states + `joint_offsets`
+    (the joint angles at start-up) when given, else from joint_states as driver_node publishes
+    them for such a rig (publish_joint_states)."""
     from rosbags.highlevel import AnyReader
 
     from cdam_control.bag import TYPESTORE
@@ -113,12 +118,17 @@ def load_recording(path: str | Path, joints: list[str], angle: str = "joint") ->
     try:
         with AnyReader([p], default_typestore=TYPESTORE) as reader:
             conns = {c.topic.lstrip("/"): c for c in reader.connections}
-            need = ["motor_states"] + (["joint_states"] if angle == "joint" else [])
+            from_joint_states = angle == "joint" or joint_offsets is None
+            need = ["motor_states"] + (["joint_states"] if from_joint_states else [])
             missing = [n for n in need if n not in conns]
             if missing:
+                hint = (
+                    "joint_states and motor_states are needed"
+                    if angle == "joint"
+                    else "with --angle motor, give --joint-offsets or record the driver's joint_states"
+                )
                 raise IdentifyError(
-                    f"{p}: no '{', '.join(missing)}' topic (has: {', '.join(sorted(conns)) or 'none'}); "
-                    + ("joint_states and motor_states are needed" if angle == "joint" else "motor_states is needed")
+                    f"{p}: no '{', '.join(missing)}' topic (has: {', '.join(sorted(conns)) or 'none'}); {hint}"
                 )
             t_m, theta = _series(reader, conns["motor_states"], joints, p, 0)
             _, effort = _series(reader, conns["motor_states"], joints, p, 2)
@@ -128,10 +138,11 @@ def load_recording(path: str | Path, joints: list[str], angle: str = "joint") ->
                 t_u, u_raw = _series(reader, conns["torque_command"], joints, p, 2)
             else:
                 t_u, u_raw = t_m, effort
-            if angle == "joint":
+            if from_joint_states:
                 t_q, q_raw = _series(reader, conns["joint_states"], joints, p, 0)
             else:
-                t_q, q_raw = t_m, theta
+                assert joint_offsets is not None
+                t_q, q_raw = t_m, theta + np.asarray(joint_offsets, dtype=float)
     except IdentifyError:
         raise
     except Exception as exc:  # rosbags raises several types for damaged files
@@ -220,18 +231,6 @@ def filtered(rec: Recording, cutoff: float, sl: slice) -> Filtered:
         dth = d(th)
         ddth = d(dth)
     return Filtered(q, dq, d(dq), th, dth, ddth, f(rec.u))
-
-
-def base_parameters(p: PlantParams) -> tuple[float, float, float, float, float]:
-    """(a, b, d, g₁, g₂) of M, C, G (model.Plant's constants)."""
-    pl = Plant(p)
-    return pl._a, pl._b, pl._d, pl._g1, pl._g2
-
-
-def effective_inertia(p: PlantParams, pose: tuple[float, float] = POSE) -> tuple[float, float]:
-    """M̄ᵢ = Jᵢ + Mᵢᵢ(q₂ of the pose): what a controller's M̄ (b₀ = 1/M̄) should be."""
-    a, b, d, _, _ = base_parameters(p)
-    return p.j_m[0] + a + 2.0 * b * math.cos(pose[1]), p.j_m[1] + d
 
 
 def _lstsq(X: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -724,7 +723,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", required=True, help="plant file to write (must not exist)")
     ap.add_argument("--prior", default="plant.yaml", help="plant whose lengths and unidentified values are kept")
     ap.add_argument("--joints", default="joint1,joint2", help="the two joint names, comma-separated")
-    ap.add_argument("--angle", choices=ANGLES, default="joint", help="link angle from joint encoders or motors")
+    ap.add_argument(
+        "--angle",
+        choices=ANGLES,
+        default="joint",
+        help="joint: joint encoders in joint_states; motor: a rig without them (default %(default)s)",
+    )
+    ap.add_argument(
+        "--joint-offsets",
+        default=None,
+        help="with --angle motor: the joint angles at start-up [rad], 'q1,q2' (else joint_states is used)",
+    )
     ap.add_argument("--cutoff", type=float, default=15.0, help="low-pass cutoff [Hz] (default %(default)s)")
     ap.add_argument("--validate", type=float, default=0.3, help="held-out share of each bag (default %(default)s)")
     ap.add_argument(
@@ -752,9 +761,19 @@ def run_cli(argv: list[str] | None = None) -> int:
         raise UsageError(f"--out: {out} exists (a plant file is never overwritten)")
     prior_path, data = load_yaml(args.prior)
     prior = PlantParams.from_mapping(data, source=str(prior_path))
+    offsets = None
+    if args.joint_offsets is not None:
+        try:
+            offsets = tuple(float(v) for v in args.joint_offsets.split(","))
+        except ValueError:
+            offsets = ()
+        if len(offsets) != 2 or not all(math.isfinite(v) for v in offsets) or args.angle != "motor":
+            raise UsageError(
+                f"--joint-offsets: two angles [rad] 'q1,q2', with --angle motor; got '{args.joint_offsets}'"
+            )
     recs = []
     for b in args.bags:
-        rec = load_recording(b, joints, args.angle)
+        rec = load_recording(b, joints, args.angle, offsets)  # type: ignore[arg-type]
         if args.cutoff >= 0.25 / rec.dt:
             raise UsageError(f"--cutoff: {args.cutoff} Hz must be below a quarter of the sample rate")
         check_excitation(rec, args.torque_limit, args.encoder_resolution)

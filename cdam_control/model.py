@@ -224,6 +224,20 @@ class Plant:
         c12 = math.cos(q1 + q2)
         return np.array([self._g1 * math.cos(q1) + self._g2 * c12, self._g2 * c12])
 
+    def rigid_torque(self, q: FloatArray, dq: FloatArray, ddq: FloatArray) -> FloatArray:
+        """u = (M(q) + J)q̈ + C(q, q̇)q̇ + G(q) + Dq̇ + F_c tanh(q̇/v_c) for a stiff cable: the
+        motor torque a motion needs (arrays of shape (n, 2))."""
+        q1, q2, dq1, dq2, a1, a2 = q[:, 0], q[:, 1], dq[:, 0], dq[:, 1], ddq[:, 0], ddq[:, 1]
+        c2, s2, c12 = np.cos(q2), np.sin(q2), np.cos(q1 + q2)
+        m11, m12 = self._a + 2 * self._b * c2, self._d + self._b * c2
+        h = -self._b * s2
+        u1 = m11 * a1 + m12 * a2 + h * (2 * dq1 * dq2 + dq2 * dq2) + self._g1 * np.cos(q1) + self._g2 * c12
+        u2 = m12 * a1 + self._d * a2 - h * dq1 * dq1 + self._g2 * c12
+        out = np.column_stack([u1, u2])
+        for i, dqi, ai in ((0, dq1, a1), (1, dq2, a2)):
+            out[:, i] += self._j[i] * ai + self._dm[i] * dqi + self._fc[i] * np.tanh(dqi / self._vc)
+        return out
+
     def flex_frequency(self) -> float:
         """Highest joint-flexibility frequency ω_flex = √(K(1/J + 1/M_min)) [rad/s], with
         M_min = M₂₂, the smallest link inertia any joint sees within |q₂| ≤ 150°."""
@@ -292,3 +306,15 @@ class Plant:
         # fmt: on
         self.x = [x0, x1, x2, x3, x4, x5, x6, x7]
         return self.x
+
+
+def base_parameters(p: PlantParams) -> tuple[float, float, float, float, float]:
+    """(a, b, d, g₁, g₂) of M, C, G (model.Plant's constants)."""
+    pl = Plant(p)
+    return pl._a, pl._b, pl._d, pl._g1, pl._g2
+
+
+def effective_inertia(p: PlantParams, pose: Pair = (-0.6, 0.6)) -> tuple[float, float]:
+    """M̄ᵢ = Jᵢ + Mᵢᵢ(q₂ of the pose): what a controller's M̄ (b₀ = 1/M̄) should be."""
+    a, b, d, _, _ = base_parameters(p)
+    return p.j_m[0] + a + 2.0 * b * math.cos(pose[1]), p.j_m[1] + d

@@ -91,6 +91,7 @@ class PlantSimNode(Node):
         p("encoder_resolution", enc, describe("joint encoder step [rad] (0: ideal)", False, 0.0, 1.0))
         p("current_resolution", fx.current_resolution, describe("topic mode: ESC current step [A]", True, 0.0, 1.0))
         p("delay_samples", fx.delay_samples, describe("topic mode: periods from command to current", True))
+        p("encoders", True, describe("publish joint_states (false: a rig without joint encoders)", True))
         p("command_timeout", 0.05, describe("older torque commands count as zero [s]", False, 1e-4, 10.0))
         p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
         p("loop", "thread", describe("thread (absolute deadlines) | timer (executor) | none (call tick())", True))
@@ -131,7 +132,7 @@ class PlantSimNode(Node):
         self.live = live_parameters(self, ["command_timeout"])
         self._js = JointState()
         self._js.name = self.joints
-        self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
+        self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS) if g("encoders").value else None
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self._clock_master else None
         self.bus: Any = None
         if mode == "can":
@@ -257,6 +258,8 @@ class PlantSimNode(Node):
             self.publish_state(self.now_ns())  # the encoders are read now, after the period
 
     def publish_state(self, stamp: int) -> None:
+        if self.pub_js is None:
+            return
         msg = self._js  # reused: publish serialises it at once
         set_stamp(msg.header.stamp, stamp)
         msg.position = self.measured()

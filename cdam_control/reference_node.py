@@ -1,5 +1,8 @@
-"""`reference_node`: publishes the scenario references (sine, cycloidal back and forth, step) as
-one trajectory_msgs/JointTrajectory with positions, velocities and accelerations.
+"""`reference_node`: publishes the scenario references (sine, cycloidal back and forth, step) or
+an identification excitation (multisine: per-joint amplitude, `band`, period) as one
+trajectory_msgs/JointTrajectory with positions, velocities and accelerations. A reference that
+would leave [joint_lower, joint_upper] or need more than `torque_limit` on `plant_file`
+(rigid-cable inverse dynamics) is refused before anything is published, with the reason.
 
 The trajectory is stamped with its absolute start time and published again, unchanged, whenever
 a new subscriber appears (and every `republish_period` seconds if that is set), so a controller
@@ -11,6 +14,7 @@ the start, so the controller moves there from wherever it holds.
 
 from __future__ import annotations
 
+import math
 import struct
 import sys
 from typing import Any
@@ -21,13 +25,31 @@ from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cdam_control.base_node import TRAJECTORY_PUB_QOS, check_overrides, describe, run, set_stamp
+from cdam_control.model import Plant, PlantParams
 from cdam_control.scenarios import POSE
-from cdam_control.trajectories import Cycloidal, Reference, Sine, Step, sample_reference
+from cdam_control.trajectories import (
+    Cycloidal,
+    Multisine,
+    Reference,
+    Sine,
+    Step,
+    TrajectoryError,
+    check_motion,
+    sample_reference,
+)
 
-KINDS = ("cycloidal", "sine", "step")
+KINDS = ("cycloidal", "sine", "step", "multisine")
 
 
-def build_reference(kind: str, start: tuple[float, float], amplitude: tuple[float, float], period: float) -> Reference:
+def build_reference(
+    kind: str,
+    start: tuple[float, float],
+    amplitude: tuple[float, float],
+    period: float,
+    band: tuple[float, float] = (0.2, 2.0),
+) -> Reference:
+    if kind == "multisine":
+        return Multisine(offset=start, amplitude=amplitude, band=band, period=period)
     if kind == "sine":
         return Sine(offset=start, amplitude=amplitude, period=(period, period))
     if kind == "cycloidal":
@@ -50,7 +72,13 @@ class ReferenceNode(Node):
             2.0,
             describe("seconds per move (cycloidal) or per cycle (sine); step at period/2", True, 1e-3, 1e4),
         )
-        p("repetitions", 10, describe("moves (cycloidal) or cycles (sine) to publish", True))
+        p("repetitions", 10, describe("moves (cycloidal) or cycles (sine, multisine) to publish", True))
+        p("band", [0.2, 2.0], describe("multisine: lowest and highest frequency [Hz]", True))
+        lim = math.radians(150.0)
+        p("joint_lower", [-lim, -lim], describe("a reference below this [rad] is refused before it starts", True))
+        p("joint_upper", [lim, lim], describe("a reference above this [rad] is refused before it starts", True))
+        p("torque_limit", [1.8, 1.8], describe("a reference needing more [N m] on plant_file is refused", True))
+        p("plant_file", "plant.yaml", describe("plant for the torque check (a bare name: the package's config/)", True))
         p("spacing", 0.01, describe("time between trajectory points [s]", True, 1e-4, 10.0))
         p("lead_time", 1.0, describe("time from the start to the first point [s]", True, 0.0, 60.0))
         p(
@@ -69,8 +97,21 @@ class ReferenceNode(Node):
         if reps < 1:
             raise ValueError(f"repetitions must be >= 1, got {reps}")
         period = float(g("period").value)
-        ref = build_reference(str(g("reference").value), start, amplitude, period)  # type: ignore[arg-type]
+        band = tuple(float(v) for v in g("band").value)
+        if len(band) != 2:
+            raise ValueError(f"band: two frequencies [Hz], got {list(band)}")
+        ref = build_reference(str(g("reference").value), start, amplitude, period, band)  # type: ignore[arg-type]
         t, (q, dq, ddq) = sample_reference(ref, reps * period, float(g("spacing").value))
+        # Refused before anything moves: the range, and the torque the plant model says it takes.
+        plant = Plant(PlantParams.from_yaml(str(g("plant_file").value)))
+        lower, upper = list(g("joint_lower").value), list(g("joint_upper").value)
+        limit = list(g("torque_limit").value)
+        if len(lower) != 2 or len(upper) != 2 or len(limit) != 2:
+            raise ValueError("joint_lower, joint_upper and torque_limit need two entries each")
+        try:
+            check_motion(t, q, plant.rigid_torque(q, dq, ddq), lower, upper, limit)
+        except TrajectoryError as exc:
+            raise ValueError(f"reference refused: {exc}") from None
         lead = float(g("lead_time").value)
         msg = JointTrajectory()
         msg.joint_names = joints

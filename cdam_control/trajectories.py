@@ -171,6 +171,34 @@ class TrajectoryError(ValueError):
     """A joint trajectory that cannot be followed; the message says why."""
 
 
+def check_motion(
+    t: FloatArray,
+    q: FloatArray,
+    torque: FloatArray,
+    lower: Sequence[float],
+    upper: Sequence[float],
+    torque_limit: Sequence[float],
+) -> None:
+    """Refuse a motion that leaves [lower, upper] or needs more than the torque limit (`torque`:
+    what the plant model says the motion takes), naming the joint, the time and the figure."""
+    for j in range(q.shape[1]):
+        for bad, what, bound in (
+            (q[:, j] < lower[j], "below joint_lower", lower[j]),
+            (q[:, j] > upper[j], "above joint_upper", upper[j]),
+        ):
+            if np.any(bad):
+                k = int(np.argmax(bad))
+                raise TrajectoryError(
+                    f"joint {j + 1} would go {what} ({q[k, j]:.3f} rad at t = {t[k]:.2f} s; bound {bound:.3f} rad)"
+                )
+        k = int(np.argmax(np.abs(torque[:, j])))
+        if abs(torque[k, j]) > torque_limit[j]:
+            raise TrajectoryError(
+                f"joint {j + 1} would need {abs(torque[k, j]):.2f} N m at t = {t[k]:.2f} s "
+                f"(torque_limit {torque_limit[j]:g} N m on the plant model): lower the amplitude or the band"
+            )
+
+
 def check_rates(
     joints: Sequence[str],
     t: FloatArray,

@@ -46,7 +46,7 @@ import numpy as np
 from cdam_control import fast
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS
-from cdam_control.model import PlantParams
+from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.params import ControllerConfig, load_controller_config
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
@@ -375,12 +375,19 @@ def open_study(setup: Setup, storage: Any, controller: str, repeat: int, sampler
 
 
 def enqueue_starts(study: Any, controller: str, setup: Setup) -> None:
-    """Table 1 and the retuned set first (as close as the search space allows)."""
+    """Table 1, the retuned and the shipped tuned sets first, and the tuned set with M̄ matched to
+    the family's plant (its effective inertias: a plant from cdam-identify starts there), as
+    close as the search space allows."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for f in ("controller.yaml", "controller_retuned.yaml"):
+        for f in ("controller.yaml", "controller_retuned.yaml", "controller_tuned.yaml"):
             p = load_controller_config(f).params_for(controller)
             study.enqueue_trial(space_values(controller, p), user_attrs={"start": f}, skip_if_exists=True)
+        tuned = load_controller_config("controller_tuned.yaml").params_for(controller)
+        m_bar = effective_inertia(setup.family.plant)
+        matched = replace(tuned, m_bar=m_bar)
+        attrs = {"start": f"controller_tuned.yaml, m_bar = {m_bar[0]:.4g}, {m_bar[1]:.4g} (the plant's)"}
+        study.enqueue_trial(space_values(controller, matched), user_attrs=attrs, skip_if_exists=True)
 
 
 def make_objective(setup: Setup, controller: str, base: Any, torque_limit: Pair) -> Callable[[Any], float]:

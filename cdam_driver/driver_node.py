@@ -7,6 +7,10 @@ would keep sending the last current if this process stalled). Feedback frames be
 `motor_states` (position, velocity, effort in joint units; the position is zero at start-up or
 after `~/home`, the rotor encoder not being absolute).
 
+With `publish_joint_states: true` (a rig without joint encoders) it also publishes
+`joint_states` from the motor feedback: position = motor-side angle + `joint_offsets` (the joint
+angles at start-up or `~/home`), stamped with the oldest feedback it holds.
+
 Zero current goes out when the command is older than `command_timeout`, non-finite or names an
 unknown joint; to a motor whose feedback has been missing for `feedback_timeout` (marked
 offline, ERROR diagnostic, until feedback returns); while `enabled` is false; and on shutdown,
@@ -98,6 +102,16 @@ class DriverNode(Node):
             describe("thread (absolute deadlines) | timer (an executor timer) | none (call cycle())", True),
         )
         p("send_on_command", True, describe("send a frame as soon as a valid command arrives (lower latency)", True))
+        p(
+            "publish_joint_states",
+            False,
+            describe("a rig without joint encoders: also publish joint_states from the motor feedback", True),
+        )
+        p(
+            "joint_offsets",
+            [0.0, 0.0],
+            describe("with publish_joint_states: joint angle at start-up or home [rad]", True),
+        )
         declare_stats(self)
         realtime = declare_realtime(self)
         check_overrides(self)
@@ -127,6 +141,9 @@ class DriverNode(Node):
         except C610Error as exc:
             raise ValueError(str(exc)) from None
         self._by_esc = {m.esc_id: m for m in self.motors}
+        self.joint_offsets = [float(v) for v in g("joint_offsets").value]
+        if len(self.joint_offsets) != len(self.motors) or not all(math.isfinite(v) for v in self.joint_offsets):
+            raise ValueError(f"joint_offsets: one finite angle [rad] per joint, got {self.joint_offsets}")
         self.kt = float(g("torque_constant").value)
         self.period = 1.0 / float(g("send_rate_hz").value)
         self.bus = open_bus(str(g("interface").value), str(g("channel").value))
@@ -144,6 +161,11 @@ class DriverNode(Node):
         self._motor_msg = JointState()
         self._motor_msg.name = self.joints
         self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
+        self.pub_joints = None
+        if bool(g("publish_joint_states").value):
+            self._joint_msg = JointState()
+            self._joint_msg.name = self.joints
+            self.pub_joints = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.create_service(Trigger, "~/home", self._on_home)
@@ -298,6 +320,15 @@ class DriverNode(Node):
         msg.velocity = [m.velocity for m in self.motors]
         msg.effort = [m.effort for m in self.motors]
         self.pub_motor.publish(msg)
+        if self.pub_joints is not None and all(m.last_feedback is not None for m in self.motors):
+            # The motor side through the cable, offset to the joint's angle at start-up, stamped
+            # with the oldest feedback in it: a silent ESC ages the stamp, and the controller's
+            # state watchdog sees it as it would silent joint encoders; a repeat is dropped there.
+            js = self._joint_msg
+            set_stamp(js.header.stamp, min(int(m.last_feedback or 0) for m in self.motors))
+            js.position = [m.position + off for m, off in zip(self.motors, self.joint_offsets, strict=True)]
+            js.velocity = msg.velocity
+            self.pub_joints.publish(js)
 
     def on_shutdown(self) -> None:
         """Stop the loop, send zero current to every ESC, close the bus (shutdown). Once: the

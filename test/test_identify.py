@@ -1,0 +1,197 @@
+"""cdam_control.identify: the excitation, the fit against a known plant, and every refusal."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdam_control import bag, identify
+from cdam_control.controllers import make_controller
+from cdam_control.fast import simulate
+from cdam_control.model import Plant, PlantParams, effective_inertia
+from cdam_control.params import load_controller_config
+from cdam_control.sim import write_bag
+from cdam_control.trajectories import Multisine, TrajectoryError, check_motion
+from cdam_control.tune import draw_variants, rig_scenario
+
+JOINTS = ["joint1", "joint2"]
+
+
+def test_multisine_is_periodic_bounded_and_its_derivatives_are_exact() -> None:
+    ref = Multisine(offset=(-0.6, 0.6), amplitude=(0.3, 0.2), band=(0.2, 2.0), period=10.0)
+    t = np.arange(0.0, 20.0, 1e-3)
+    q, dq, ddq = ref.sample(t)
+    assert np.allclose(np.abs(q - (-0.6, 0.6)).max(axis=0), (0.3, 0.2), rtol=1e-3)
+    assert np.allclose(q[:10000], q[10000:20000], atol=1e-12)  # periodic
+    assert np.allclose(np.gradient(q, 1e-3, axis=0)[5:-5], dq[5:-5], atol=1e-4)
+    assert np.allclose(np.gradient(dq, 1e-3, axis=0)[5:-5], ddq[5:-5], atol=1e-3)
+    even, odd = ref.harmonics()
+    assert set(even.tolist()).isdisjoint(odd.tolist())
+    assert abs(np.corrcoef(q[:10000, 0], q[:10000, 1])[0, 1]) < 1e-9  # uncorrelated inputs
+    with pytest.raises(ValueError, match="band"):
+        Multisine(offset=(0, 0), amplitude=(0.1, 0.1), band=(0.01, 0.05), period=10.0)
+
+
+def test_rigid_torque_is_the_plant_at_rest_and_in_motion() -> None:
+    plant = Plant(PlantParams.from_yaml())
+    q = np.array([[-0.6, 0.6], [0.1, -0.4]])
+    zero = np.zeros_like(q)
+    assert np.allclose(plant.rigid_torque(q, zero, zero), [plant.gravity(*row) for row in q])
+    # with the torque it names, the arm (stiff cable) accelerates as asked
+    stiff = Plant(PlantParams.from_yaml().with_(k_s=(2e5, 2e5), k_d=(5.0, 5.0), coulomb=(0.0, 0.0)))
+    ddq = np.array([[3.0, -2.0]])
+    u = stiff.rigid_torque(q[:1], zero[:1], ddq)[0]
+    stiff.reset(q[0], u=u - np.array(stiff._j) * ddq[0])  # the cables carry what the links need
+    x0 = list(stiff.x)
+    stiff.step(u, (0.0, 0.0), 1e-4)
+    acc = (np.array(stiff.x[2:4]) - np.array(x0[2:4])) / 1e-4
+    assert np.allclose(acc, ddq[0], rtol=0.05)
+
+
+def test_check_motion_refuses_range_and_torque() -> None:
+    t = np.arange(3) * 0.1
+    q = np.array([[0.0, 0.0], [0.5, 0.0], [1.2, 0.0]])
+    torque = np.array([[0.1, 0.1], [2.5, 0.1], [0.1, 0.1]])
+    with pytest.raises(TrajectoryError, match="joint 1 would go above joint_upper"):
+        check_motion(t, q, torque * 0, [-1, -1], [1, 1], [1.8, 1.8])
+    with pytest.raises(TrajectoryError, match=r"joint 1 would need 2.50 N m at t = 0.10 s"):
+        check_motion(t, q, torque, [-2, -2], [2, 2], [1.8, 1.8])
+    check_motion(t, q, torque, [-2, -2], [2, 2], [3.0, 3.0])
+
+
+def _excitation_bag(tmp: Path, plant: PlantParams, pose: tuple[float, float], duration: float, seed: int) -> Path:
+    sc = rig_scenario("identify", pose, plant.payload)
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), duration, seed, plant)
+    path = tmp / f"excite-{seed}"
+    write_bag(run, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def drawn(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[PlantParams, tuple[float, float], Path]]:
+    """Three plants drawn like cdam-tune's family, each with a 30 s excitation bag."""
+    tmp = tmp_path_factory.mktemp("identify")
+    out = []
+    for i, v in enumerate(draw_variants(PlantParams.from_yaml(), 3, seed=11)):
+        truth = rig_scenario("identify", v.pose, v.plant.payload).plant(v.plant)
+        out.append((truth, v.pose, _excitation_bag(tmp, v.plant, v.pose, 30.0, i)))
+    return out
+
+
+def test_identifies_drawn_plants_within_the_targets(drawn: list) -> None:
+    prior = PlantParams.from_yaml()
+    for truth, pose, path in drawn:
+        rec = identify.load_recording(path, JOINTS)
+        ident = identify.fit([rec], prior)
+        got, want = effective_inertia(ident.params, pose), effective_inertia(truth, pose)
+        for j in range(2):
+            assert got[j] == pytest.approx(want[j], rel=0.10), f"M_bar{j + 1} of {path.name}"
+            assert ident.params.coulomb[j] == pytest.approx(truth.coulomb[j], rel=0.30)
+            assert ident.vaf[j] >= 90.0
+        est = {e.name: e for e in ident.estimates}
+        assert est["k_s1"].identifiable and est["k_s1"].value == pytest.approx(truth.k_s[0], rel=0.2)
+        assert not est["k_d1"].identifiable  # the cable mode lies far above the 15 Hz the fit sees
+
+
+def test_cli_writes_a_plant_file_the_simulator_loads(drawn: list, tmp_path: Path, capsys) -> None:
+    _, _, path = drawn[0]
+    out = tmp_path / "rig.yaml"
+    assert identify.main([str(path), "--out", str(out), "--format", "json", "--plot", str(tmp_path / "plots")]) == 0
+    import json
+
+    report = json.loads(capsys.readouterr().out)
+    assert report["vaf_pct"][0] >= 90 and report["estimates"]["k_d1"]["identifiable"] is False
+    plant = PlantParams.from_yaml(out)
+    assert effective_inertia(plant) == pytest.approx(report["m_bar"], rel=1e-4)
+    text = out.read_text()
+    assert "k_d1: not identifiable, prior kept" in text and "VAF" in text
+    assert (tmp_path / "plots" / "validation.png").stat().st_size > 0
+    assert (tmp_path / "plots" / "cable_frequency_response.png").stat().st_size > 0
+    # the file runs in the simulator unchanged
+    from cdam_control import sim
+
+    assert (
+        sim.main(
+            [
+                "--scenario",
+                "sim1",
+                "--controller",
+                "ladrc",
+                "--duration",
+                "0.5",
+                "--plant",
+                str(out),
+                "--params",
+                "controller_tuned.yaml",
+                "--out",
+                str(tmp_path / "sim"),
+                "--no-bags",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
+
+
+def test_motor_angle_only_identifies_the_inertias_and_says_the_cable_is_not(tmp_path: Path) -> None:
+    """Without joint encoders the motor angle stands for the link's: close for a stiff, taut
+    cable (a soft or slack one makes the two differ, and the held-out VAF shows it)."""
+    pose = (-0.6, 0.6)
+    truth = PlantParams.from_yaml().with_(k_s=(600.0, 600.0), payload=0.05)
+    path = _excitation_bag(tmp_path, truth, pose, 30.0, 5)
+    rec = identify.load_recording(path, JOINTS, angle="motor", joint_offsets=pose)  # the rig starts at the pose
+    ident = identify.fit([rec], PlantParams.from_yaml())
+    assert rec.theta is None
+    est = {e.name: e for e in ident.estimates}
+    assert "k_s1" not in est and any("no joint encoders" in n for n in ident.notes)
+    got, want = effective_inertia(ident.params, pose), effective_inertia(truth, pose)
+    assert got == pytest.approx(want, rel=0.10)
+    assert all(math.isfinite(v) for v in ident.vaf)  # reported; the prior cable (300, truth 600) costs joint 2
+
+
+# --- refusals: one line, exit 2 --------------------------------------------------------------
+
+
+def _write(path: Path, n: int, q_fn, u_fn, topics: dict[str, str] | None = None, names=JOINTS) -> Path:
+    topics = topics or {"/joint_states": bag.JOINT_STATE, "/motor_states": bag.JOINT_STATE}
+    with bag.BagWriter(path, topics) as w:
+        for k in range(n):
+            ns = 1_000_000_000 + k * 1_000_000
+            q = q_fn(k * 1e-3)
+            if "/joint_states" in topics:
+                w.write("/joint_states", ns, bag.joint_state(ns, names, position=q))
+            if "/motor_states" in topics:
+                w.write("/motor_states", ns, bag.joint_state(ns, names, q, [0.0, 0.0], u_fn(k * 1e-3)))
+    return path
+
+
+def _refused(capsys, argv: list[str]) -> str:
+    assert identify.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("cdam-identify: error: ")
+    return err[0]
+
+
+def test_refusals(tmp_path: Path, capsys) -> None:
+    moving = lambda t: [0.3 * math.sin(3 * t), 0.3 * math.cos(2 * t)]  # noqa: E731
+    torque = lambda t: [0.1 * math.sin(3 * t), 0.1]  # noqa: E731
+    out = str(tmp_path / "p.yaml")
+    no_motor = _write(tmp_path / "a", 12000, moving, torque, {"/joint_states": bag.JOINT_STATE})
+    assert "no 'motor_states' topic" in _refused(capsys, [str(no_motor), "--out", out])
+    short = _write(tmp_path / "b", 3000, moving, torque)
+    assert "too short: 3.0 s" in _refused(capsys, [str(short), "--out", out])
+    rest = _write(tmp_path / "c", 12000, lambda t: [-0.6, 0.6], torque)
+    assert "no excitation" in _refused(capsys, [str(rest), "--out", out])
+    sat = _write(tmp_path / "d", 12000, moving, lambda t: [1.8, -1.8])
+    assert "at the limit" in _refused(capsys, [str(sat), "--out", out])
+    other = _write(tmp_path / "e", 12000, moving, torque, names=["shoulder", "elbow"])
+    assert "names joints shoulder, elbow; asked for joint1, joint2" in _refused(capsys, [str(other), "--out", out])
+    assert "not a rosbag2 directory" in _refused(capsys, [str(tmp_path / "none"), "--out", out])
+    (tmp_path / "p.yaml").write_text("x: 1\n")
+    assert "exists" in _refused(capsys, [str(short), "--out", out])
+    assert "--joints" in _refused(capsys, [str(short), "--out", str(tmp_path / "q.yaml"), "--joints", "a"])
+    assert not (tmp_path / "q.yaml").exists()
