@@ -82,7 +82,13 @@ class PlantSimNode(Node):
         p("rate_hz", 1000.0, describe("simulation and encoder rate [Hz]", True, 1.0, 1e4))
         p("plant_file", "plant.yaml", describe("plant parameters (a bare name: the package's config/)", True))
         p("initial_position", list(POSE), describe("link angles at start [rad]", True))
-        p("payload", sc.payload if sc else 0.0, describe("end-effector payload [kg]", True, 0.0, 1.0))
+        file_plant = PlantParams.from_yaml(str(self.get_parameter("plant_file").value))
+        carried = sc.payload if sc else file_plant.payload
+        p(
+            "payload",
+            carried,
+            describe("end-effector payload [kg] (default: the scenario's, else the file's)", True, 0.0, 1.0),
+        )
         amp, freq = fx.disturbance_amplitude, fx.disturbance_frequency
         p("disturbance_amplitude", amp, describe("tau_d = A sin(2 pi f t) on both joints [N m]", False, 0.0, 10.0))
         p("disturbance_frequency", freq, describe("f of tau_d [Hz]", False, 0.0, 1000.0))
@@ -112,7 +118,7 @@ class PlantSimNode(Node):
             raise ValueError(f"mode: '{mode}' is not one of topic, can")
         self.joints = [str(j) for j in g("joints").value]
         self.h = 1.0 / float(g("rate_hz").value)
-        params = PlantParams.from_yaml(str(g("plant_file").value))
+        params = file_plant
         if sc is not None:
             params = sc.plant(params)
         params = params.with_(payload=float(g("payload").value))

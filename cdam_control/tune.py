@@ -375,19 +375,26 @@ def open_study(setup: Setup, storage: Any, controller: str, repeat: int, sampler
 
 
 def enqueue_starts(study: Any, controller: str, setup: Setup) -> None:
-    """Table 1, the retuned and the shipped tuned sets first, and the tuned set with M̄ matched to
-    the family's plant (its effective inertias: a plant from cdam-identify starts there), as
-    close as the search space allows."""
+    """Table 1, the retuned and the shipped tuned sets first, and the tuned set with M̄ scaled by
+    the family plant's effective inertias over the package plant's (a plant from cdam-identify
+    starts there: the tuned gains were found together with their M̄, so the ratio carries over,
+    not the value), as close as the search space allows."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for f in ("controller.yaml", "controller_retuned.yaml", "controller_tuned.yaml"):
             p = load_controller_config(f).params_for(controller)
             study.enqueue_trial(space_values(controller, p), user_attrs={"start": f}, skip_if_exists=True)
         tuned = load_controller_config("controller_tuned.yaml").params_for(controller)
-        m_bar = effective_inertia(setup.family.plant)
-        matched = replace(tuned, m_bar=m_bar)
-        attrs = {"start": f"controller_tuned.yaml, m_bar = {m_bar[0]:.4g}, {m_bar[1]:.4g} (the plant's)"}
-        study.enqueue_trial(space_values(controller, matched), user_attrs=attrs, skip_if_exists=True)
+        ratio = [
+            a / b
+            for a, b in zip(
+                effective_inertia(setup.family.plant), effective_inertia(PlantParams.from_yaml()), strict=True
+            )
+        ]
+        if any(abs(r - 1.0) > 1e-3 for r in ratio):
+            scaled = replace(tuned, m_bar=tuple(m * r for m, r in zip(tuned.m_bar, ratio, strict=True)))
+            attrs = {"start": f"controller_tuned.yaml, m_bar x ({ratio[0]:.3g}, {ratio[1]:.3g}) for this plant"}
+            study.enqueue_trial(space_values(controller, scaled), user_attrs=attrs, skip_if_exists=True)
 
 
 def make_objective(setup: Setup, controller: str, base: Any, torque_limit: Pair) -> Callable[[Any], float]:

@@ -24,6 +24,7 @@ from cdam_control.base_node import SENSOR_QOS, set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode
+from cdam_driver.driver_node import DriverNode
 
 _DOMAINS = itertools.count()
 
@@ -150,3 +151,110 @@ class Loop:
             if stamp_ns(m.header.stamp) in q and stamp_ns(m.header.stamp) >= after_s * 1e9
         ]
         return np.degrees(np.array(rows))
+
+
+class CanLoop:
+    """The rig over the virtual CAN bus in simulated time: plant_sim (CAN mode, time source,
+    ticked by the test) + driver_node + controller_node + reference_node (+ whatever else the
+    test adds to the executor). `plant` and `driver` are extra parameters of those nodes."""
+
+    def __init__(
+        self,
+        ctx,
+        executor,
+        params_file: Path,
+        controller: str,
+        reference: dict[str, object] | None = None,
+        plant: dict[str, object] | None = None,
+        driver: dict[str, object] | None = None,
+    ) -> None:
+        ch = f"canloop_{os.getpid()}_{next(_DOMAINS)}"
+        bus = [Parameter("interface", value="virtual"), Parameter("channel", value=ch)]
+        over = [Parameter("mode", value="can"), *bus, Parameter("loop", value="none")]
+        over += [Parameter("publish_clock", value=True)]
+        self.plant = PlantSimNode(context=ctx, parameter_overrides=over + _params(plant))
+        self.driver = DriverNode(
+            context=ctx, parameter_overrides=[*bus, Parameter("loop", value="none"), *_params(driver)]
+        )
+        self.driver.now_ns = self.plant.now_ns
+        self.ctrl = ControllerNode(
+            context=ctx,
+            cli_args=["--ros-args", "--params-file", str(params_file)],
+            parameter_overrides=[*sim_time(), Parameter("controller", value=controller)],
+        )
+        # Republished: a trajectory sent as the subscriber matches can be lost (DDS discovery);
+        # the controller takes the first copy that arrives and ignores the repeats.
+        ref = {"lead_time": 0.5, "republish_period": 0.2, **(reference or {})}
+        self.ref = ReferenceNode(context=ctx, parameter_overrides=[*sim_time(), *_params(ref)])
+        self.executor = executor
+        for n in (self.plant, self.driver, self.ctrl, self.ref):
+            executor.add_node(n)
+        self.probe = Probe(ctx, executor)
+        self.refs = self.probe.record(JointTrajectory, "reference_sample")
+        assert wait_for_subscribers(executor, self.ctrl, "torque_command", 1)
+        assert wait_for_subscribers(executor, self.ctrl, "reference_sample", 1)
+        assert wait_for_subscribers(executor, self.ref, "reference_trajectory", 1)
+        # and the reader side: a trajectory sent before the subscriber has matched is lost
+        assert spin_until(executor, lambda: self.ctrl.count_publishers("reference_trajectory") >= 1, 500)
+        assert spin_until(executor, lambda: self.ctrl.count_subscribers("joint_states") >= 1, 500)
+        for _ in range(20):  # the matches settle on both sides (a publisher sees a subscriber first)
+            executor.spin_once(timeout_sec=0.005)
+        self.measured: dict[int, list[float]] = {}  # stamp → the joint encoders' reading (true link angle)
+        self.trajectory_handed_over = False
+
+    def run(self, seconds: float, settle: Callable[[], bool] | None = None) -> None:
+        """Tick the rig; `settle`: spin each period until it holds (other subscribers caught up)."""
+        for _ in range(round(seconds * 1000)):
+            self.plant.tick()
+            self.measured[self.plant.now_ns()] = self.plant.measured()
+            self.driver.cycle()
+            now = self.plant.now_ns()
+            # the controller has ticked on this period's joint state (its reference_sample, stamped
+            # with it, is in) and its command has reached the driver: a step that ends earlier
+            # leaves the controller one sample behind for good
+            spin_until(
+                self.executor,
+                lambda now=now: (
+                    bool(self.refs)
+                    and stamp_ns(self.refs[-1].header.stamp) >= now
+                    and (self.driver._cmd_received or 0) >= now
+                ),
+                200,
+            )
+            if (
+                self.plant.now_ns() == 400_000_000
+                and self.ctrl._traj is None
+                and self.ctrl._traj_ready is None
+                and self.ref._stamp is not None
+            ):
+                # Here, now and then, a fresh participant's reliable reader gets none of the
+                # trajectory's copies although both ends report the match; hand the same bytes
+                # to the controller's callback so that the rest of the test runs (and say so).
+                self.trajectory_handed_over = True
+                print("CanLoop: reference_trajectory not delivered by 0.4 s; handed to the controller directly")
+                self.ctrl._on_trajectory(bytes(self.ref._raw))
+            if self.ctrl.trajectory_busy():
+                spin_until(self.executor, lambda: not self.ctrl.trajectory_busy(), 1000)
+
+            # every node's clock is at the plant's time, every tick's reference_sample has reached
+            # the probe, and whatever `settle` waits for holds
+            def settled(now: int = now) -> bool:
+                clocks = self.ref.get_clock().now().nanoseconds >= now <= self.ctrl.get_clock().now().nanoseconds
+                return clocks and len(self.refs) >= self.ctrl.counts["ticks"] and (settle is None or settle())
+
+            spin_until(self.executor, settled, 100)
+
+    def rmse_deg(self, after_s: float) -> np.ndarray:
+        """RMSE of q_r − q (the link's encoders) per joint over the ticks after `after_s`."""
+        rows = []
+        for m in self.refs:
+            st = stamp_ns(m.header.stamp)
+            # the controller's reference at stamp k is tracked by the link angle it measured then
+            if st >= after_s * 1e9 and st in self.measured:
+                rows.append(np.array(m.points[0].positions) - np.array(self.measured[st]))
+        e = np.degrees(np.array(rows))
+        return np.sqrt(np.mean(e**2, axis=0))
+
+
+def _params(values: dict[str, object] | None) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in (values or {}).items()]

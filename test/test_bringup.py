@@ -1,0 +1,122 @@
+"""Bringing up a new rig, end to end, over the virtual CAN bus in simulated time: record an
+excitation with bag_recorder_node, identify the plant from the bag, tune on what was identified,
+run the tuned gains on the same rig; and the rig without joint encoders."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.parameter import Parameter
+
+from cdam_control import identify, tune
+from cdam_control.bag_recorder_node import BagRecorderNode
+from cdam_control.model import PlantParams, effective_inertia
+from cdam_control.scenarios import POSE
+from test.rosutil import CONFIG, CanLoop, ros_session
+
+SHIPPED = CONFIG / "controller_tuned.yaml"
+
+
+def drawn_plant(seed: int) -> PlantParams:
+    """A rig built differently from the package's: cable, inertias, motor, friction, payload
+    drawn within physical ranges."""
+    rng = np.random.default_rng(seed)
+    base = PlantParams.from_yaml()
+    u = lambda lo, hi: float(rng.uniform(lo, hi))  # noqa: E731
+    return base.with_(
+        k_s=(base.k_s[0] * u(0.3, 2.0), base.k_s[1] * u(0.3, 2.0)),
+        i1=base.i1 * u(1.5, 3.0),
+        i2=base.i2 * u(1.5, 3.0),
+        m2=base.m2 * u(1.2, 1.6),
+        j_m=(base.j_m[0] * u(0.7, 1.3), base.j_m[1] * u(0.7, 1.3)),
+        coulomb=(base.coulomb[0] * u(0.5, 2.0), base.coulomb[1] * u(0.5, 2.0)),
+        payload=u(0.10, 0.15),
+    )
+
+
+def write_plant(p: PlantParams, path: Path) -> Path:
+    path.write_text(yaml.safe_dump({k: list(v) if isinstance(v, tuple) else v for k, v in p.as_dict().items()}))
+    return path
+
+
+CYCLOIDAL = {"start": list(POSE), "amplitude": [0.8, 0.8], "period": 2.0, "repetitions": 4, "spacing": 0.05}
+
+
+def tracking(params_file: Path, plant_file: Path, seconds: float = 5.0) -> np.ndarray:
+    with ros_session() as (ctx, executor):
+        loop = CanLoop(ctx, executor, params_file, "ladrc", CYCLOIDAL, {"plant_file": str(plant_file)})
+        loop.run(seconds)
+        q_r = np.array([m.points[0].positions for m in loop.refs])
+        moved = np.ptp(q_r, axis=0)
+        assert np.all(moved > 0.7), f"the reference did not run: {moved}, {loop.ctrl.counts}"
+        return loop.rmse_deg(after_s=1.0)
+
+
+@pytest.mark.slow
+def test_bring_up_a_new_rig(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    truth = drawn_plant(3)
+    rig = write_plant(truth, tmp_path / "truth.yaml")
+    # 1. the excitation, recorded as on the rig
+    excitation = {"reference": "multisine", "start": list(POSE), "amplitude": [0.3, 0.3], "period": 10.0}
+    excitation |= {"band": [0.2, 2.0], "repetitions": 3, "lead_time": 1.0}
+    with ros_session() as (ctx, executor):
+        topics = ["joint_states", "torque_command", "motor_states"]
+        rec = BagRecorderNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("output_dir", value=str(tmp_path)),
+                Parameter("prefix", value="excite"),
+                Parameter("topics", value=topics),
+            ],
+        )
+        executor.add_node(rec)
+        loop = CanLoop(ctx, executor, SHIPPED, "ladrc", excitation, {"plant_file": str(rig)})
+        n = rec.per_topic
+
+        def recorded() -> bool:
+            steps, ticks = loop.plant.steps, loop.ctrl.counts["ticks"]
+            return n["/joint_states"] >= steps and n["/motor_states"] >= steps and n["/torque_command"] >= ticks
+
+        loop.run(24.0, settle=recorded)
+        assert rec.dropped == 0
+        rec.close()
+        bag = rec.path
+    # 2. identification from the bag
+    plant_file = tmp_path / "identified.yaml"
+    assert identify.main([str(bag), "--out", str(plant_file)]) == 0
+    print(capsys.readouterr().out)
+    got = effective_inertia(PlantParams.from_yaml(plant_file))
+    want = effective_inertia(truth)
+    assert got == pytest.approx(want, rel=0.10), (got, want)
+    # 3. tuning on the identified plant, a small budget
+    out = tmp_path / "tuned"
+    argv = ["--plant", str(plant_file), "--controller", "ladrc", "--trials", "12", "--repeats", "1"]
+    argv += ["--variants", "4", "--duration", "4", "--out", str(out)]
+    assert tune.main(argv) == 0
+    capsys.readouterr()
+    # 4. the tuned gains on the same rig track better than the shipped ones
+    shipped, tuned = tracking(SHIPPED, rig), tracking(out / "controller_tuned.yaml", rig)
+    print(f"RMSE [deg] on the new rig: shipped {shipped.round(3)}, after bring-up {tuned.round(3)}")
+    assert tuned.max() < shipped.max()
+
+
+def test_rig_without_joint_encoders_closes_the_loop_over_can() -> None:
+    """joint_states from the C610 feedback (driver_node publish_joint_states), no encoders."""
+    with ros_session() as (ctx, executor):
+        loop = CanLoop(
+            ctx,
+            executor,
+            SHIPPED,
+            "ladrc",
+            CYCLOIDAL,
+            {"encoders": False, "initial_position": list(POSE)},
+            {"publish_joint_states": True, "joint_offsets": list(POSE)},
+        )
+        assert loop.plant.pub_js is None and loop.driver.pub_joints is not None
+        loop.run(3.0)
+        rmse = loop.rmse_deg(after_s=1.0)
+        assert loop.ctrl.counts["ticks"] > 2900
+    assert rmse.max() < 1.0, rmse
