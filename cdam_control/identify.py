@@ -136,8 +136,10 @@ def load_recording(
                 if "torque_command" not in conns:
                     raise IdentifyError(f"{p}: 'motor_states' carries no effort and there is no 'torque_command'")
                 t_u, u_raw = _series(reader, conns["torque_command"], joints, p, 2)
+                measured = False
             else:
                 t_u, u_raw = t_m, effort
+                measured = True
             if from_joint_states:
                 t_q, q_raw = _series(reader, conns["joint_states"], joints, p, 0)
             else:
@@ -163,11 +165,14 @@ def load_recording(
     grid = start + dt * np.arange(int((end - start) / dt + 1e-6) + 1)
     q = np.column_stack([np.interp(grid, t_q, q_raw[:, j]) for j in range(2)])
     th = np.column_stack([np.interp(grid, t_m, theta[:, j]) for j in range(2)])
-    # A torque sample holds until the next one: the torque about a state's instant is the mean
-    # of the periods either side, the held samples read half a period earlier.
+    # The torque about a state's instant is the mean of the held torques either side. A
+    # command (torque_command) holds from its stamp on; a measured current (motor_states, the
+    # C610's feedback) is what flowed over the period before its stamp.
     dt_u = float(np.median(np.diff(t_u)))
-    u = np.column_stack([np.interp(grid - 0.5 * dt_u, t_u, u_raw[:, j]) for j in range(2)])
-    held = u_raw[np.clip(np.searchsorted(t_u, grid + 1e-6 * dt, side="right") - 1, 0, len(t_u) - 1)]
+    lead = 0.5 * dt_u if measured else -0.5 * dt_u
+    u = np.column_stack([np.interp(grid + lead, t_u, u_raw[:, j]) for j in range(2)])
+    after = grid + (dt_u if measured else 0.0) + 1e-6 * dt
+    held = u_raw[np.clip(np.searchsorted(t_u, after, side="right") - 1, 0, len(t_u) - 1)]
     if not np.all(np.isfinite(u)):
         raise IdentifyError(f"{p}: non-finite torques")
     return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held)

@@ -100,11 +100,14 @@ def rotor_rpm(dtheta: FloatArray, ratio: float = 1.0, direction: int = 1) -> NDA
 def motor_states(motor: FloatArray, applied: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """What driver_node publishes on `motor_states` for a recorded run (transmission 1,
     direction +1): position from the rotor counts, zero at the first sample; velocity from the
-    rpm; effort = the torque of the delivered current. `motor` is (n, 4) θ₁, θ₂, θ̇₁, θ̇₂."""
+    rpm; effort = the torque of the current the ESC reports, the one that flowed over the period
+    before (`applied[k]` flows over period k). `motor` is (n, 4) θ₁, θ₂, θ̇₁, θ̇₂."""
     counts = rotor_counts(motor[:, :2])
     position = (counts - counts[0]) * (2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO))
     velocity = rotor_rpm(motor[:, 2:]) * (2.0 * math.pi / 60.0 / GEAR_RATIO)
-    return position, velocity, np.asarray(applied, dtype=float)
+    applied = np.asarray(applied, dtype=float)
+    effort = np.vstack([np.zeros((1, applied.shape[1])), applied[:-1]])
+    return position, velocity, effort
 
 
 class Esc:

@@ -74,8 +74,10 @@ class Variant:
     pose: Pair
 
 
-def draw_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
-    """`n` plants around `base`, seeded; start poses cycle through POSES."""
+def draw_variants(base: PlantParams, n: int, seed: int, spread: float = 1.0) -> list[Variant]:
+    """`n` plants around `base`, seeded; start poses cycle through POSES. `spread` scales every
+    range (on a log scale for the factors): 1 is the family for a rig known only roughly; a
+    rig identified from its own data (cdam-identify) is known better, e.g. 0.25."""
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
@@ -83,15 +85,16 @@ def draw_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
         ks = pair(math.log(0.15), math.log(2.0))
         kd, jm, fc, sl = pair(0.5, 2.0), pair(0.7, 1.3), pair(0.5, 2.0), pair(0.0, math.radians(0.3))
         i1, i2 = pair(0.7, 1.3)
+        f = (lambda x: x) if spread == 1.0 else (lambda x: math.exp(spread * math.log(x)))
         plant = base.with_(
-            k_s=(base.k_s[0] * math.exp(ks[0]), base.k_s[1] * math.exp(ks[1])),
-            k_d=(base.k_d[0] * kd[0], base.k_d[1] * kd[1]),
-            i1=base.i1 * i1,
-            i2=base.i2 * i2,
-            j_m=(base.j_m[0] * jm[0], base.j_m[1] * jm[1]),
-            coulomb=(base.coulomb[0] * fc[0], base.coulomb[1] * fc[1]),
-            slack=sl,
-            payload=float(rng.uniform(0.0, 0.1)),
+            k_s=(base.k_s[0] * math.exp(spread * ks[0]), base.k_s[1] * math.exp(spread * ks[1])),
+            k_d=(base.k_d[0] * f(kd[0]), base.k_d[1] * f(kd[1])),
+            i1=base.i1 * f(i1),
+            i2=base.i2 * f(i2),
+            j_m=(base.j_m[0] * f(jm[0]), base.j_m[1] * f(jm[1])),
+            coulomb=(base.coulomb[0] * f(fc[0]), base.coulomb[1] * f(fc[1])),
+            slack=(base.slack[0] + spread * sl[0], base.slack[1] + spread * sl[1]),
+            payload=base.payload + spread * float(rng.uniform(0.0, 0.1)),  # on top of the plant's
         )
         out.append(Variant(plant, POSES[i % len(POSES)]))
     return out
@@ -127,13 +130,14 @@ class Family:
     seed: int = 0
     scenarios: tuple[str, ...] = ("experiment", "sim1")
     duration: float = 8.0
+    spread: float = 1.0
 
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
         return [
             fast.Job(
                 controller, params, rig_scenario(s, v.pose, v.plant.payload), v.plant, 0, self.duration, torque_limit
             )
-            for v in draw_variants(self.plant, self.variants, self.seed)
+            for v in draw_variants(self.plant, self.variants, self.seed, self.spread)
             for s in self.scenarios
         ]
 
@@ -754,6 +758,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--seed", type=int, default=0, help="sampler seed (default %(default)s)")
     ap.add_argument("--variants", type=int, default=16, help="plant variants in the family (default %(default)s)")
+    ap.add_argument(
+        "--spread",
+        type=float,
+        default=1.0,
+        help="scale of the family's ranges around --plant: 1 for a rig known roughly, less for an identified one",
+    )
     ap.add_argument("--family-seed", type=int, default=0, help="seed of the plant family (default %(default)s)")
     ap.add_argument("--scenarios", default="experiment,sim1", help="scenarios of the family (default %(default)s)")
     ap.add_argument("--duration", type=float, default=8.0, help="seconds per run (default %(default)s)")
@@ -780,7 +790,9 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
     base_config(args.base)  # refuse a bad base file before anything starts
     storage = args.storage or f"journal:{out / JOURNAL}"
     threads = max(1, fast.workers_default() // args.workers)
-    family = Family(plant, args.variants, args.family_seed, scenarios, args.duration)
+    if not (math.isfinite(args.spread) and 0.0 <= args.spread <= 1.0):
+        raise UsageError(f"--spread: a number in [0, 1], got {args.spread}")
+    family = Family(plant, args.variants, args.family_seed, scenarios, args.duration, args.spread)
     return Setup(
         controllers,
         args.trials,

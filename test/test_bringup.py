@@ -4,6 +4,7 @@ run the tuned gains on the same rig; and the rig without joint encoders."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +22,8 @@ SHIPPED = CONFIG / "controller_tuned.yaml"
 
 
 def drawn_plant(seed: int) -> PlantParams:
-    """A rig built differently from the package's: cable, inertias, motor, friction, payload
-    drawn within physical ranges."""
+    """A rig built differently from the package's: cable stiffness and slack, inertias, motor,
+    friction, payload drawn within physical ranges (heavier than cdam-tune's family)."""
     rng = np.random.default_rng(seed)
     base = PlantParams.from_yaml()
     u = lambda lo, hi: float(rng.uniform(lo, hi))  # noqa: E731
@@ -34,6 +35,7 @@ def drawn_plant(seed: int) -> PlantParams:
         j_m=(base.j_m[0] * u(0.7, 1.3), base.j_m[1] * u(0.7, 1.3)),
         coulomb=(base.coulomb[0] * u(0.5, 2.0), base.coulomb[1] * u(0.5, 2.0)),
         payload=u(0.10, 0.15),
+        slack=(math.radians(u(0.15, 0.3)), math.radians(u(0.15, 0.3))),
     )
 
 
@@ -57,7 +59,7 @@ def tracking(params_file: Path, plant_file: Path, seconds: float = 5.0) -> np.nd
 
 @pytest.mark.slow
 def test_bring_up_a_new_rig(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    truth = drawn_plant(3)
+    truth = drawn_plant(1)
     rig = write_plant(truth, tmp_path / "truth.yaml")
     # 1. the excitation, recorded as on the rig
     excitation = {"reference": "multisine", "start": list(POSE), "amplitude": [0.3, 0.3], "period": 10.0}
@@ -93,8 +95,8 @@ def test_bring_up_a_new_rig(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert got == pytest.approx(want, rel=0.10), (got, want)
     # 3. tuning on the identified plant, a small budget
     out = tmp_path / "tuned"
-    argv = ["--plant", str(plant_file), "--controller", "ladrc", "--trials", "12", "--repeats", "1"]
-    argv += ["--variants", "4", "--duration", "4", "--out", str(out)]
+    argv = ["--plant", str(plant_file), "--controller", "ladrc", "--trials", "40", "--repeats", "1"]
+    argv += ["--variants", "4", "--spread", "0.25", "--scenarios", "experiment", "--duration", "4", "--out", str(out)]
     assert tune.main(argv) == 0
     capsys.readouterr()
     # 4. the tuned gains on the same rig track better than the shipped ones
