@@ -47,6 +47,7 @@ def test_end_to_end_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]
             "/joint_states": 300,
             "/torque_command": 300,
             "/reference_sample": 300,
+            "/motor_states": 300,
             "/controller_state": 300,
         }
         q, qr, stamps_js, stamps_ref = [], [], [], []
