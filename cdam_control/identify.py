@@ -317,6 +317,15 @@ def fit(
     w = np.where(halves, 1.0 / max(r[halves].std(), 1e-12), 1.0 / max(r[~halves].std(), 1e-12))
     beta, se, r, corr = _lstsq(X * w[:, None], y * w)
     est = dict(zip(RIGID_NAMES, zip(beta, se, strict=True), strict=True))
+    # A term whose torque stays below the fit's residual is swamped by what the model misses
+    # (its standard error, which assumes the model exact, would not say so).
+    resid = y - X @ beta
+    rms_r = [float(np.sqrt(np.mean(resid[~halves] ** 2))), float(np.sqrt(np.mean(resid[halves] ** 2)))]
+    small = {
+        name: float(np.sqrt(np.mean((beta[c] * X[(~halves) if c < 3 else halves, c]) ** 2))) < rms_r[c >= 3]
+        for c, name in enumerate(RIGID_NAMES[:6])
+        if name.startswith("d_m")
+    }
     # J and the link inertia are told apart only by the cable's deflection (θ̈ − q̈): where their
     # estimates are this correlated, only the sum is identified, and the prior's J is kept.
     split = [abs(corr[0, 6]) < SPLIT_CORRELATION, abs(corr[3, 7]) < SPLIT_CORRELATION]
@@ -374,6 +383,10 @@ def fit(
                 notes.append(f"joint {i + 1}: the cable tension never reverses, so its slack is not identifiable")
             for k in range(len(parts)):  # θ_rel − q at zero cable torque, per bag
                 cable[f"offset{i + 1}.{k}"] = (float(b[2 + k]), float(s[2 + k]))
+    for name, swamped in small.items():
+        if swamped:
+            est[name] = (est[name][0], math.inf)  # reported as not identifiable
+            notes.append(f"{name}: its torque is below the fit's residual, so it is not identifiable from this run")
     return _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, validate, window)
 
 
