@@ -70,3 +70,29 @@ def test_driver_without_a_bus_exits_2_with_one_line() -> None:
     proc = subprocess.run([*command("driver_node"), *args], env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "cannot open socketcan bus 'no_such_can9'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_reference_node_refuses_an_excitation_beyond_the_torque_limit() -> None:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    args = ["--ros-args", "-p", "reference:=multisine", "-p", "period:=10.0", "-p", "amplitude:=[0.6, 0.6]"]
+    args += ["-p", "band:=[0.2, 4.0]"]
+    proc = subprocess.run([*command("reference_node"), *args], env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "reference refused: joint 1 would need" in proc.stderr and "torque_limit 1.8 N m" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_cdam_identify_refuses_a_bag_without_motor_states(tmp_path: Path) -> None:
+    from cdam_control import bag
+
+    path = tmp_path / "no_motor"
+    with bag.BagWriter(path, {"/joint_states": bag.JOINT_STATE}) as w:
+        w.write("/joint_states", 1, bag.joint_state(1, ["joint1", "joint2"], position=[0.0, 0.0]))
+    exe = Path(sys.executable).with_name("cdam-identify")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "cdam_control.identify"]
+    proc = subprocess.run([*cmd, str(path), "--out", str(tmp_path / "p.yaml")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        f"cdam-identify: error: {path}: no 'motor_states' topic (has: joint_states); "
+        "joint_states and motor_states are needed"
+    )
