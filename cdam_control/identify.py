@@ -710,13 +710,18 @@ def plot(ident: Identified, recs: list[Recording], out: Path, cutoff: float) -> 
             _, coh = coherence(rec.u[:, j], defl, fs=fs, nperseg=4096)
             axes[0, j].loglog(f[1:], np.abs(pud[1:] / puu[1:]), lw=0.8)
             axes[0, j].loglog(f[1:], np.full(len(f) - 1, 1.0 / ident.params.k_s[j]), ls="--", label="1/K_s")
-            axes[0, j].set_title(f"joint {j + 1}: torque -> cable deflection")
+            axes[0, j].set_title(f"joint {j + 1}: torque -> cable deflection (closed loop)", fontsize=9)
             axes[0, j].set_ylabel("|H| [rad/(N m)]")
             axes[0, j].legend(fontsize=8)
             axes[1, j].semilogx(f[1:], coh[1:], lw=0.8)
             axes[1, j].set_ylabel("coherence")
             axes[1, j].set_xlabel("f [Hz]")
             axes[1, j].set_ylim(0, 1.05)
+        fig.suptitle(
+            "u -> theta - q from the run: in closed loop the controller feeds the encoder steps back, "
+            "so read |H| where the coherence is high and below the cable mode",
+            fontsize=8,
+        )
         fig.tight_layout()
         fig.savefig(out / "cable_frequency_response.png", dpi=120)
         plt.close(fig)

@@ -379,26 +379,28 @@ def open_study(setup: Setup, storage: Any, controller: str, repeat: int, sampler
 
 
 def enqueue_starts(study: Any, controller: str, setup: Setup) -> None:
-    """Table 1, the retuned and the shipped tuned sets first, and the tuned set with M̄ scaled by
-    the family plant's effective inertias over the package plant's (a plant from cdam-identify
-    starts there: the tuned gains were found together with their M̄, so the ratio carries over,
-    not the value), as close as the search space allows."""
+    """Table 1 and the retuned set first (as close as the search space allows). For a plant other
+    than the package's (a rig brought up with cdam-identify) also the shipped tuned set, as it is
+    and with M̄ scaled by the plant's effective inertias over the package plant's: the tuned
+    gains were found together with their M̄, so the ratio carries over, not the value. (Not for
+    the package plant: the study that produced the tuned set does not start from it.)"""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for f in ("controller.yaml", "controller_retuned.yaml", "controller_tuned.yaml"):
+        package = PlantParams.from_yaml()
+        files = ["controller.yaml", "controller_retuned.yaml"]
+        other_plant = setup.family.plant != package
+        if other_plant:
+            files.append("controller_tuned.yaml")
+        for f in files:
             p = load_controller_config(f).params_for(controller)
             study.enqueue_trial(space_values(controller, p), user_attrs={"start": f}, skip_if_exists=True)
+        if not other_plant:
+            return
         tuned = load_controller_config("controller_tuned.yaml").params_for(controller)
-        ratio = [
-            a / b
-            for a, b in zip(
-                effective_inertia(setup.family.plant), effective_inertia(PlantParams.from_yaml()), strict=True
-            )
-        ]
-        if any(abs(r - 1.0) > 1e-3 for r in ratio):
-            scaled = replace(tuned, m_bar=tuple(m * r for m, r in zip(tuned.m_bar, ratio, strict=True)))
-            attrs = {"start": f"controller_tuned.yaml, m_bar x ({ratio[0]:.3g}, {ratio[1]:.3g}) for this plant"}
-            study.enqueue_trial(space_values(controller, scaled), user_attrs=attrs, skip_if_exists=True)
+        ratio = [a / b for a, b in zip(effective_inertia(setup.family.plant), effective_inertia(package), strict=True)]
+        scaled = replace(tuned, m_bar=tuple(m * r for m, r in zip(tuned.m_bar, ratio, strict=True)))
+        attrs = {"start": f"controller_tuned.yaml, m_bar x ({ratio[0]:.3g}, {ratio[1]:.3g}) for this plant"}
+        study.enqueue_trial(space_values(controller, scaled), user_attrs=attrs, skip_if_exists=True)
 
 
 def make_objective(setup: Setup, controller: str, base: Any, torque_limit: Pair) -> Callable[[Any], float]:
