@@ -55,6 +55,7 @@ test-fast: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/python -m mypy
 
 bench: $(STAMP)
 	$(PY) bench/bench_controllers.py

@@ -106,7 +106,7 @@ def load_bag(path: str | Path) -> BagSeries:
             for conn in wanted:
                 blobs = raws[conn.id]
                 is_ref = conn.id == ref.id
-                batch = read_batch(blobs, first_point=is_ref)
+                batch: list[Any] | None = read_batch(blobs, first_point=is_ref)
                 if is_ref:
                     if batch is None:
                         batch = [_reference(reader, b, conn.msgtype) for b in blobs]

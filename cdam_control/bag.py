@@ -313,7 +313,8 @@ def _periodic(
 def _point_by_point(c: _Cdr, stamp: int, names: list[str], n: int, p0: int) -> TrajectoryColumns:
     try:
         c.pos = p0
-        times, rows = [], ([], [], [])
+        times: list[float] = []
+        rows: tuple[list[Any], list[Any], list[Any]] = ([], [], [])
         for _ in range(n):
             arrays, t_at = _point(c)
             for (_, da, m), dest in zip(arrays[:3], rows, strict=True):

@@ -345,8 +345,7 @@ def fit(
                 tc = Xi[:, 6:] @ link_beta  # M q̈ + C q̇ + G: no friction model in it
                 cols_i.append(np.column_stack([tc, pt["relv"][:, i], np.ones_like(tc), np.sign(tc)]))
                 rows.append(pt["defl"][:, i])
-            cols = cols_i
-            C, defl = np.vstack(cols), np.concatenate(rows)
+            C, defl = np.vstack(cols_i), np.concatenate(rows)
             bag_of = np.concatenate([np.full(len(pt["u"]), k) for k, pt in enumerate(parts)])
             # Near zero tension the cable may be slack (it transmits nothing, whatever its
             # deflection): those samples say nothing of K_s and would bias it.

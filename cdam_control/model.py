@@ -19,18 +19,19 @@ numpy's per-call overhead, which matters at 1 kHz.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError, load_yaml
 
 FloatArray = NDArray[np.float64]
 Pair = tuple[float, float]
+Vector = Sequence[float] | FloatArray  # a per-joint value: a list, a tuple or an array
 
 
 @dataclass(frozen=True)
@@ -99,7 +100,7 @@ class PlantParams:
         missing = [n for n in required if n not in data]
         if missing:
             raise ConfigError(f"{source}: missing plant parameter(s) {', '.join(missing)}")
-        kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
+        kwargs: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
         return cls(**kwargs)
 
     @classmethod
@@ -263,21 +264,19 @@ class Plant:
         return float(kin + pot + spring)
 
     # --- integration -------------------------------------------------------------------
-    def reset(self, q: ArrayLike, dq: ArrayLike = (0.0, 0.0), u: ArrayLike | None = None) -> None:
+    def reset(self, q: Vector, dq: Vector = (0.0, 0.0), u: Vector | None = None) -> None:
         """Start at rest-consistent state: link at q, cables pre-deflected to carry u (default:
         the gravity torque, so the arm starts in static equilibrium)."""
-        q = [float(v) for v in q]
-        dq = [float(v) for v in dq]
-        hold = self.gravity(q[0], q[1]) if u is None else np.asarray(u, dtype=float)
+        q_l = [float(v) for v in q]
+        dq_l = [float(v) for v in dq]
+        hold = self.gravity(q_l[0], q_l[1]) if u is None else np.asarray(u, dtype=float)
         theta = []
         for i in range(2):
             t = float(hold[i]) / self._ks[i]
-            theta.append(q[i] + t + math.copysign(self._slack[i], t) if t != 0.0 else q[i])
-        self.x = [q[0], q[1], dq[0], dq[1], theta[0], theta[1], dq[0], dq[1]]
+            theta.append(q_l[i] + t + math.copysign(self._slack[i], t) if t != 0.0 else q_l[i])
+        self.x = [q_l[0], q_l[1], dq_l[0], dq_l[1], theta[0], theta[1], dq_l[0], dq_l[1]]
 
-    def step(
-        self, u: ArrayLike, tau_ext: ArrayLike = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None
-    ) -> list[float]:
+    def step(self, u: Vector, tau_ext: Vector = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None) -> list[float]:
         u1, u2 = float(u[0]), float(u[1])
         e1, e2 = float(tau_ext[0]), float(tau_ext[1])
         n = self.substeps(h) if n_sub is None else n_sub

@@ -21,12 +21,14 @@ All arrays are per joint (vectorised); the observer knows nothing of ROS.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
+
+from cdam_control.model import Vector
 
 FloatArray = NDArray[np.float64]
 
 
-def leso_gains(omega_o: ArrayLike, h: float) -> FloatArray:
+def leso_gains(omega_o: Vector, h: float) -> FloatArray:
     """Current-observer gains L_c (shape (n, 3)) for a triple discrete pole at e^(−ω_o h)."""
     beta = np.exp(-np.asarray(omega_o, dtype=float) * h)
     return np.stack([1.0 - beta**3, 1.5 * (1.0 - beta) ** 2 * (1.0 + beta) / h, (1.0 - beta) ** 3 / h**2], axis=-1)
@@ -40,9 +42,9 @@ def leso_error_matrix(omega_o: float, h: float) -> FloatArray:
     return (np.eye(3) - lc[:, None] @ c) @ phi
 
 
-def as_floats(x: ArrayLike) -> list[float]:
+def as_floats(x: Vector) -> list[float]:
     """A per-joint vector as a list of Python floats (cheaper than numpy for two joints)."""
-    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]  # type: ignore[union-attr]
+    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
 
 class Leso:
@@ -52,7 +54,7 @@ class Leso:
     faster than numpy's per-call overhead (bench/bench_controllers.py).
     """
 
-    def __init__(self, omega_o: ArrayLike, m_bar: ArrayLike, h: float) -> None:
+    def __init__(self, omega_o: Vector, m_bar: Vector, h: float) -> None:
         self.h = float(h)
         self.set_gains(omega_o, m_bar)
         n = len(self.m_bar)
@@ -60,14 +62,14 @@ class Leso:
         self.dq = [0.0] * n
         self.x3 = [0.0] * n
 
-    def set_gains(self, omega_o: ArrayLike, m_bar: ArrayLike) -> None:
+    def set_gains(self, omega_o: Vector, m_bar: Vector) -> None:
         self.omega_o = as_floats(omega_o)
         self.m_bar = as_floats(m_bar)
         self.b0 = [1.0 / m for m in self.m_bar]
         lc = leso_gains(self.omega_o, self.h)
         self._l1, self._l2, self._l3 = lc[:, 0].tolist(), lc[:, 1].tolist(), lc[:, 2].tolist()
 
-    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
+    def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         n = len(self.m_bar)
         self.q = as_floats(q)
         self.dq = [0.0] * n if dq is None else as_floats(dq)
@@ -78,7 +80,7 @@ class Leso:
         """Lumped-disturbance estimate N̂ = −M̄·x̂₃."""
         return [-m * x for m, x in zip(self.m_bar, self.x3, strict=True)]
 
-    def update(self, y: ArrayLike, u_prev: ArrayLike) -> None:
+    def update(self, y: Vector, u_prev: Vector) -> None:
         """One sample: predict with the torque held over the last period, correct with y."""
         h = self.h
         y = as_floats(y)

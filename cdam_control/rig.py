@@ -103,10 +103,10 @@ def motor_states(motor: FloatArray, applied: FloatArray) -> tuple[FloatArray, Fl
     rpm; effort = the torque of the current the ESC reports, the one that flowed over the period
     before (`applied[k]` flows over period k). `motor` is (n, 4) θ₁, θ₂, θ̇₁, θ̇₂."""
     counts = rotor_counts(motor[:, :2])
-    position = (counts - counts[0]) * (2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO))
-    velocity = rotor_rpm(motor[:, 2:]) * (2.0 * math.pi / 60.0 / GEAR_RATIO)
-    applied = np.asarray(applied, dtype=float)
-    effort = np.vstack([np.zeros((1, applied.shape[1])), applied[:-1]])
+    position = (counts - counts[0]).astype(np.float64) * (2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO))
+    velocity = rotor_rpm(motor[:, 2:]).astype(np.float64) * (2.0 * math.pi / 60.0 / GEAR_RATIO)
+    flowed = np.asarray(applied, dtype=np.float64)
+    effort: FloatArray = np.vstack([np.zeros((1, flowed.shape[1])), flowed[:-1]])
     return position, velocity, effort
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 from cdam_control.model import PlantParams
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
@@ -54,7 +55,7 @@ class Scenario:
         )
 
     def plant(self, base: PlantParams) -> PlantParams:
-        changes: dict[str, object] = {"payload": self.payload}
+        changes: dict[str, Any] = {"payload": self.payload}
         if self.slack is not None:
             changes["slack"] = self.slack
         return replace(base, **changes)

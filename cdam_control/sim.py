@@ -75,7 +75,7 @@ def prepare(scenario: Scenario, duration: float, seed: int = 0, plant_params: Pl
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
     h = scenario.h
     n = max(1, round(duration / h))
-    t = np.arange(n) * h
+    t = np.arange(n, dtype=np.float64) * h
     q_r, dq_r, ddq_r = scenario.reference.sample(t)
     plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
     tau = ExternalTorque(scenario.effects, h, seed).block(n)

@@ -150,7 +150,7 @@ class Multisine:
         k = self.harmonics()[joint]
         n = len(k)
         phase = -math.pi * np.arange(1, n + 1) * np.arange(n) / n
-        w = 2.0 * math.pi * k / self.period
+        w: FloatArray = 2.0 * math.pi * k.astype(np.float64) / self.period
         grid = np.linspace(0.0, self.period, 20 * int(k.max()) + 1)
         peak = float(np.abs(np.sin(np.outer(grid, w) + phase).sum(axis=1)).max())
         return w, phase, self.amplitude[joint] / peak
@@ -416,5 +416,5 @@ class JointTrajectorySampler:
 def sample_reference(ref: Reference, duration: float, spacing: float) -> tuple[FloatArray, Sample]:
     """Points of `ref` every `spacing` seconds over [0, duration], for a JointTrajectory."""
     n = max(2, math.floor(duration / spacing + 1e-9) + 1)
-    t = np.arange(n) * spacing
+    t = np.arange(n, dtype=np.float64) * spacing
     return t, ref.sample(t)

@@ -279,7 +279,7 @@ def suggest(trial: Any, controller: str) -> dict[str, float]:
 
 def rounded(p: Any) -> Any:
     """A parameter set with every value at 6 significant digits (what the params file holds)."""
-    kw = {}
+    kw: dict[str, Any] = {}
     for f in fields(p):
         v = getattr(p, f.name)
         if isinstance(v, tuple):
@@ -698,6 +698,7 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
         tuned[c] = params
         e = evaluate(c, params, setup.family, cfg.torque_limit, setup.threads)  # its score: best_val, to rounding
         rows.append((c, e))
+        assert best_study is not None
         try:
             imp = optuna.importance.get_param_importances(
                 best_study, evaluator=optuna.importance.PedAnovaImportanceEvaluator()
@@ -843,14 +844,15 @@ def progress_loop(setup: Setup, procs: list[Any]) -> None:
     with tqdm(total=total, desc="cdam-tune", unit="trial") as bar:
         while any(p.is_alive() for p in procs):
             time.sleep(1.0)
-            n, best = 0, {}
+            n = 0
+            best: dict[str, float] = {}
             for s in optuna.get_all_study_summaries(storage, include_best_trial=False):
                 study = optuna.load_study(study_name=s.study_name, storage=storage)
                 done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
                 n += min(len(done), setup.trials)
                 c = s.study_name.split(".")[-2]
                 if done:
-                    best[c] = min(best.get(c, math.inf), min(t.value for t in done))
+                    best[c] = min(best.get(c, math.inf), *(t.value for t in done if t.value is not None))
             bar.n = n
             bar.set_postfix_str(" ".join(f"{c} {v:.3f}" for c, v in best.items()))
             bar.refresh()

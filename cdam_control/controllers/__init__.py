@@ -5,12 +5,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from numpy.typing import ArrayLike
-
 from cdam_control.controllers.base import SIGNALS, Controller, ParamsError, params_from_mapping
 from cdam_control.controllers.fntsmc import Fntsmc, FntsmcParams
 from cdam_control.controllers.ladrc import Ladrc, LadrcParams
 from cdam_control.controllers.proposed import Proposed, ProposedParams
+from cdam_control.model import Vector
 
 CONTROLLERS: dict[str, tuple[type[Controller], type]] = {
     "proposed": (Proposed, ProposedParams),
@@ -19,7 +18,7 @@ CONTROLLERS: dict[str, tuple[type[Controller], type]] = {
 }
 
 
-def make_controller(name: str, params: Any, h: float, torque_limit: ArrayLike) -> Controller:
+def make_controller(name: str, params: Any, h: float, torque_limit: Vector) -> Controller:
     """Build controller `name` from its parameter dataclass (or a mapping of its parameters)."""
     if name not in CONTROLLERS:
         raise ParamsError(f"unknown controller '{name}'; accepted: {', '.join(CONTROLLERS)}")

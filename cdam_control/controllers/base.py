@@ -9,9 +9,10 @@ from dataclasses import fields
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
+from cdam_control.model import Vector
 
 FloatArray = NDArray[np.float64]
 Pair = tuple[float, float]
@@ -68,7 +69,7 @@ class Controller(ABC):
 
     name: ClassVar[str]
 
-    def __init__(self, params: Any, h: float, torque_limit: ArrayLike) -> None:
+    def __init__(self, params: Any, h: float, torque_limit: Vector) -> None:
         if not (h > 0 and math.isfinite(h)):
             raise ParamsError(f"sample time must be positive, got {h!r}")
         params.check(h)  # the rules that depend on the sample time
@@ -94,7 +95,7 @@ class Controller(ABC):
         return self._sig
 
     @abstractmethod
-    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
+    def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         """Start from a measured position; `dq`, `n_hat` warm-start the estimates (e.g. from
         the controller this one replaces), zero when not given."""
 
@@ -103,7 +104,7 @@ class Controller(ABC):
         """(velocity estimate, lumped-disturbance estimate N̂), None where there is none."""
 
     @abstractmethod
-    def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray: ...
+    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector) -> FloatArray: ...
 
     def _saturate(self, u0: float, u1: float) -> list[float]:
         """Clip to the limits; a NaN (overflowing gains, say) becomes zero and sets `faulted`."""

@@ -17,9 +17,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from cdam_control.controllers.base import NAN, Controller, FloatArray, Pair, ParamsError, check_pairs
+from cdam_control.model import Vector
 from cdam_control.observers import as_floats
 
 
@@ -53,13 +53,13 @@ class FntsmcParams:
 class Fntsmc(Controller):
     name = "fntsmc"
 
-    def __init__(self, params: FntsmcParams, h: float, torque_limit: ArrayLike) -> None:
+    def __init__(self, params: FntsmcParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
         self._lp = 1.0 - math.exp(-2.0 * math.pi * params.velocity_cutoff_hz * h)
         self._q_prev = [0.0, 0.0]
         self._dq = [0.0, 0.0]
 
-    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
+    def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         self._q_prev = as_floats(q)
         self._dq = [0.0, 0.0] if dq is None else as_floats(dq)
         self.u = [0.0, 0.0]
@@ -67,7 +67,7 @@ class Fntsmc(Controller):
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
         return list(self._dq), None
 
-    def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
+    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector) -> FloatArray:
         p = self.params
         y, qr, dqr, ddqr = as_floats(q), as_floats(q_r), as_floats(dq_r), as_floats(ddq_r)
         e = [0.0, 0.0]

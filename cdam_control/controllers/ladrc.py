@@ -14,10 +14,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from cdam_control.controllers.base import NAN, Controller, FloatArray, Pair, check_pairs
 from cdam_control.controllers.proposed import check_observer_bandwidth
+from cdam_control.model import Vector
 from cdam_control.observers import Leso, as_floats
 
 
@@ -37,20 +37,20 @@ class LadrcParams:
 class Ladrc(Controller):
     name = "ladrc"
 
-    def __init__(self, params: LadrcParams, h: float, torque_limit: ArrayLike) -> None:
+    def __init__(self, params: LadrcParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
         self.leso = Leso(params.omega_o, params.m_bar, h)
         self._kp = [w * w for w in params.omega_c]
         self._kd = [2.0 * w for w in params.omega_c]
 
-    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
+    def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         self.leso.reset(q, dq, n_hat)
         self.u = [0.0, 0.0]
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
         return list(self.leso.dq), self.leso.n_hat
 
-    def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
+    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector) -> FloatArray:
         leso = self.leso
         leso.update(q, self.u)
         qr, dqr, ddqr = as_floats(q_r), as_floats(dq_r), as_floats(ddq_r)

@@ -20,10 +20,10 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from cdam_control.controllers.base import Controller, FloatArray, Pair, ParamsError, check_pairs
 from cdam_control.fractional import FractionalBank, FractionalMemory
+from cdam_control.model import Vector
 from cdam_control.observers import Leso, as_floats
 
 # ω_o·h above this makes β = e^(−ω_o h) < 0.7 % of a sample: the observer just copies the
@@ -132,7 +132,7 @@ class Proposed(Controller):
 
     name = "proposed"
 
-    def __init__(self, params: ProposedParams, h: float, torque_limit: ArrayLike) -> None:
+    def __init__(self, params: ProposedParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
         p = params
         self.leso = Leso(p.omega_o, p.m_bar, h)
@@ -144,7 +144,7 @@ class Proposed(Controller):
         self.eta1 = list(p.eta_init)
         self.int_sgn = [0.0, 0.0]
 
-    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, n_hat: ArrayLike | None = None) -> None:
+    def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         self.leso.reset(q, dq, n_hat)
         self.fractional.reset()
         self.eta1 = list(self.params.eta_init)
@@ -154,7 +154,7 @@ class Proposed(Controller):
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
         return list(self.leso.dq), self.leso.n_hat
 
-    def step(self, q: ArrayLike, q_r: ArrayLike, dq_r: ArrayLike, ddq_r: ArrayLike) -> FloatArray:
+    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector) -> FloatArray:
         h = self.h
         p = self.params
         leso = self.leso
