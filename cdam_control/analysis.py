@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdam_control.bag import read_batch
+from cdam_control.cli import run_main
 from cdam_control.metrics import reduction, total_variation_rate, tracking_metrics
 
 FloatArray = NDArray[np.float64]
@@ -340,11 +341,7 @@ def run_cli(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        return run_cli(argv)
-    except AnalysisError as exc:
-        print(f"cdam-analyze: error: {exc}", file=sys.stderr)
-        return 2
+    return run_main("cdam-analyze", run_cli, argv, (AnalysisError,))
 
 
 if __name__ == "__main__":

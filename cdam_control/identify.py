@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.model import PlantParams, base_parameters, effective_inertia
 
@@ -731,10 +732,6 @@ def plot(ident: Identified, recs: list[Recording], out: Path, cutoff: float) -> 
 # --- command line ----------------------------------------------------------------------------
 
 
-class UsageError(Exception):
-    pass
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="cdam-identify",
@@ -814,14 +811,7 @@ def run_cli(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        return run_cli(argv)
-    except (UsageError, IdentifyError, ConfigError) as exc:
-        print(f"cdam-identify: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("cdam-identify: interrupted", file=sys.stderr)
-        return 130
+    return run_main("cdam-identify", run_cli, argv, (UsageError, IdentifyError, ConfigError))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
 from cdam_control.metrics import TrackingMetrics, reduction, tracking_metrics
@@ -212,10 +213,6 @@ def reductions(rs: list[Run]) -> list[str]:
 # --- command line ----------------------------------------------------------------------------
 
 
-class UsageError(Exception):
-    pass
-
-
 def _names(text: str, accepted: dict[str, Any], what: str) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
@@ -371,14 +368,7 @@ def run_cli(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        return run_cli(argv)
-    except (UsageError, ConfigError, ValueError, FileExistsError) as exc:
-        print(f"cdam-sim: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("cdam-sim: interrupted", file=sys.stderr)
-        return 130
+    return run_main("cdam-sim", run_cli, argv, (UsageError, ConfigError, ValueError, FileExistsError))
 
 
 if __name__ == "__main__":

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from cdam_control import fast
+from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS
 from cdam_control.model import PlantParams, effective_inertia
@@ -59,10 +60,6 @@ POSES: tuple[Pair, ...] = (POSE, HANGING, (-0.3, 1.0))
 PARAMS_FILE = "controller_tuned.yaml"
 SIDECAR = "tuning.json"
 JOURNAL = "study.journal"
-
-
-class UsageError(Exception):
-    pass
 
 
 # --- plant family and scenarios --------------------------------------------------------------
@@ -948,14 +945,8 @@ def main(argv: list[str] | None = None) -> int:
     # SIGINT ignored (a background job): the finished trials are in the storage, the same
     # command resumes.
     signal.signal(signal.SIGINT, _on_sigint)
-    try:
-        return run_cli(argv)
-    except (UsageError, ConfigError, ValueError) as exc:
-        print(f"cdam-tune: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:  # outside the trials (start-up, the report): nothing to keep
-        print("cdam-tune: interrupted", file=sys.stderr)
-        return 130
+    # a Ctrl-C outside the trials (start-up, the report) has nothing to keep: exit 130
+    return run_main("cdam-tune", run_cli, argv, (UsageError, ConfigError, ValueError))
 
 
 if __name__ == "__main__":
