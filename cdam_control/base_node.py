@@ -73,11 +73,12 @@ def ros_value(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
 
 
-def declare_dataclass(node: Node, prefix: str, obj: Any, docs: dict[str, str]) -> None:
-    """Declare `prefix.field` for every field of a parameter dataclass, with its value."""
+def declare_dataclass(node: Node, prefix: str, obj: Any) -> None:
+    """Declare `prefix.field` for every field of a parameter dataclass, with its value and the
+    description written once, in the field's metadata ("doc")."""
     for f in fields(obj):
         v = getattr(obj, f.name)
-        desc = ParameterDescriptor(description=docs.get(f.name, f"{prefix}.{f.name}"))
+        desc = ParameterDescriptor(description=f.metadata.get("doc", f"{prefix}.{f.name}"))
         if isinstance(v, int) and not isinstance(v, bool):
             desc.integer_range = [IntegerRange(from_value=2, to_value=1_000_000, step=1)]
         node.declare_parameter(f"{prefix}.{f.name}", ros_value(v), desc)

@@ -12,6 +12,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,8 +25,10 @@ from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
 from cdam_control.metrics import TrackingMetrics, reduction, tracking_metrics
 from cdam_control.model import Plant, PlantParams
+from cdam_control.params import ControllerConfig
 from cdam_control.rig import ExternalTorque, Rig, motor_states
 from cdam_control.scenarios import PAPER_SCENARIOS, SCENARIOS, Scenario
+from cdam_control.supervisor import Supervisor
 
 FloatArray = NDArray[np.float64]
 JOINTS = ("joint1", "joint2")
@@ -101,19 +104,26 @@ def simulate(
     rig = Rig(plant, scenario.effects, h, seed)  # draws the τ_ext stream that prepare() drew for fast.py
 
     # The loop runs on Python floats and lists; arrays are built once at the end.
-    qr_l, dqr_l, ddqr_l = q_r.tolist(), dq_r.tolist(), ddq_r.tolist()
     x_true: list[list[float]] = []
     y_meas: list[list[float]] = []
     u_cmd: list[list[float]] = []
     u_app: list[list[float]] = []
     signals: list[list[float]] = []
     controller.reset(rig.measured())
-    step = controller.step
+    # The node's supervisor with the scenario's reference: restarts, blends and non-finite
+    # handling as on the rig (a valid run never trips them: the law's torques unchanged).
+    with warnings.catch_warnings():  # the unused default gain sets' own remarks
+        warnings.simplefilter("ignore")
+        limit = (float(controller.torque_limit[0]), float(controller.torque_limit[1]))
+        cfg = ControllerConfig(controller=controller.name, rate_hz=1.0 / h, torque_limit=limit)
+    track = Supervisor(cfg, law=controller).track
+    stamps = np.round(t * 1e9).astype(np.int64).tolist()
+    qr_a, dqr_a, ddqr_a = list(q_r), list(dq_r), list(ddq_r)
     start = time.perf_counter()
     for k in range(n):
         x = plant.x
         y = rig.measured()
-        u = step(y, qr_l[k], dqr_l[k], ddqr_l[k]).tolist()
+        u = track(stamps[k], y, qr_a[k], dqr_a[k], ddqr_a[k]).u.tolist()
         ua = rig.step(u)
         x_true.append(x)
         y_meas.append(y)
@@ -271,7 +281,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_cli(argv: list[str] | None = None) -> int:
-    import warnings
 
     from cdam_control.params import load_controller_config
 

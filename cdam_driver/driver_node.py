@@ -56,6 +56,7 @@ from cdam_control.params import MAX_TRANSMISSION
 from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import COMMAND_IDS, C610Error, MultiTurn, check_config, decode_feedback, encode_currents
+from cdam_driver.currents import MotorLink, command_fresh, esc_currents, motor_online
 
 
 @dataclass
@@ -141,6 +142,7 @@ class DriverNode(Node):
         except C610Error as exc:
             raise ValueError(str(exc)) from None
         self._by_esc = {m.esc_id: m for m in self.motors}
+        self._links = [MotorLink(m.esc_id, m.direction, m.ratio) for m in self.motors]
         self.joint_offsets = [float(v) for v in g("joint_offsets").value]
         if len(self.joint_offsets) != len(self.motors) or not all(math.isfinite(v) for v in self.joint_offsets):
             raise ValueError(f"joint_offsets: one finite angle [rad] per joint, got {self.joint_offsets}")
@@ -241,18 +243,14 @@ class DriverNode(Node):
             float(live["feedback_timeout"]),
         )
         with self._lock:
-            fresh = self._cmd_received is not None and (now - self._cmd_received) * 1e-9 <= self._timeout()
+            fresh = command_fresh(self._cmd_received, now, self._timeout())
             if not fresh and not self._cmd_problem:
                 self._cmd_problem = "command timed out"
-            torque = list(self._torque) if fresh and not self._cmd_problem else [0.0] * len(self.motors)
-        out = {}
-        for m, tau in zip(self.motors, torque, strict=True):
-            m.online = m.last_feedback is not None and (now - m.last_feedback) * 1e-9 <= fb_timeout
-            amps = m.direction * tau / (self.kt * m.ratio) if (enabled and m.online) else 0.0
-            if abs(amps) > limit:
-                self.counts["saturated"] += 1
-                amps = math.copysign(limit, amps)
-            out[m.esc_id] = amps
+            torque = list(self._torque) if fresh and not self._cmd_problem else None
+        for m in self.motors:
+            m.online = motor_online(m.last_feedback, now, fb_timeout)
+        out, clipped = esc_currents(torque, self._links, [m.online for m in self.motors], self.kt, limit, enabled)
+        self.counts["saturated"] += clipped
         return out
 
     # --- the bus ----------------------------------------------------------------------------

@@ -223,8 +223,8 @@ class CanLoop:
             )
             if (
                 self.plant.now_ns() == 400_000_000
-                and self.ctrl._traj is None
-                and self.ctrl._traj_ready is None
+                and self.ctrl.sup.traj is None
+                and self.ctrl.sup.traj_ready is None
                 and self.ref._stamp is not None
             ):
                 # Here, now and then, a fresh participant's reliable reader gets none of the

@@ -115,7 +115,7 @@ def test_closed_loop_tracks_cycloidal(controller: str, bound: float) -> None:
     with ros_session() as (ctx, executor):
         loop = Loop(ctx, executor, controller)
         loop.run(3.2)
-        assert loop.ctrl._traj is not None, "the reference trajectory did not arrive"
+        assert loop.ctrl.sup.traj is not None, "the reference trajectory did not arrive"
         e = loop.errors_deg(after_s=0.2)
         assert len(e) > 2500
         rmse = np.sqrt(np.mean(e**2, axis=0))
@@ -191,12 +191,12 @@ def test_stale_and_invalid_states_give_zero_torque_and_recover() -> None:
         ):
             t += 60 * MS
             assert list(send(t, pos, names=names).effort) == [0.0, 0.0]
-        assert ctrl.counts["rejected_joint_states"] == 3 and ctrl._fault
+        assert ctrl.counts["rejected_joint_states"] == 3 and ctrl.sup.fault
         # Valid data again: the controller restarts from it and commands torque again.
         for _ in range(5):
             t += MS
             cmd = send(t, [q[0] + 0.01, q[1]])
-        assert abs(cmd.effort[0]) > 1e-3 and ctrl._fault == ""
+        assert abs(cmd.effort[0]) > 1e-3 and ctrl.sup.fault == ""
         # Silence: the watchdog zeroes within state_timeout plus one watchdog period.
         n = len(torque)
         silent_from = t
@@ -227,8 +227,8 @@ def test_malformed_trajectory_is_refused_and_the_current_one_kept() -> None:
         good = traj(["joint2", "joint1"], [0.5, 1.0], [[0.2, 0.1], [0.4, 0.3]])
         probe.publish(JointTrajectory, "reference_trajectory", good, TRAJECTORY_PUB_QOS)
         # prepared on the trajectory thread; the next tick would start it
-        assert spin_until(executor, lambda: ctrl._traj_ready is not None, 500)
-        kept = ctrl._traj_ready
+        assert spin_until(executor, lambda: ctrl.sup.traj_ready is not None, 500)
+        kept = ctrl.sup.traj_ready
         np.testing.assert_allclose(kept[0].positions[-1], [0.3, 0.4])  # reordered by name
         bad = [
             traj(["joint1", "elbow"], [0.5], [[0.1, 0.2]]),
@@ -240,7 +240,7 @@ def test_malformed_trajectory_is_refused_and_the_current_one_kept() -> None:
         for i, m in enumerate(bad, 1):
             probe.publish(JointTrajectory, "reference_trajectory", m, TRAJECTORY_PUB_QOS)
             assert spin_until(executor, lambda i=i: ctrl.counts["rejected_trajectories"] == i, 500)
-            assert ctrl._traj_ready is kept and ctrl._traj is None
+            assert ctrl.sup.traj_ready is kept and ctrl.sup.traj is None
 
 
 def test_stamps_backwards_bursts_gaps_and_joint_limits() -> None:
@@ -271,11 +271,11 @@ def test_stamps_backwards_bursts_gaps_and_joint_limits() -> None:
         for k in range(10):
             probe.clock(t - 90 * MS + k * 10 * MS)
             spin_until(executor, lambda: False, 5)
-        assert ctrl._need_reset and "no valid joint_states" in ctrl._fault
+        assert ctrl.sup.need_reset and "no valid joint_states" in ctrl.sup.fault
         probe.clock(t)
         send(t)
         assert spin_until(executor, lambda: ctrl.counts["ticks"] == ticks + 6, 300)
-        assert ctrl._fault == ""
+        assert ctrl.sup.fault == ""
         # A reference beyond the joint limits (±150° by default) is refused.
         m = JointTrajectory()
         m.joint_names = ["joint1", "joint2"]
@@ -283,7 +283,7 @@ def test_stamps_backwards_bursts_gaps_and_joint_limits() -> None:
         m.points[0].time_from_start.sec = 1
         probe.publish(JointTrajectory, "reference_trajectory", m, TRAJECTORY_PUB_QOS)
         assert spin_until(executor, lambda: ctrl.counts["rejected_trajectories"] == 1, 300)
-        assert ctrl._traj is None
+        assert ctrl.sup.traj is None
         bad = ctrl.set_parameters([Parameter("joint_upper", value=[-3.0, 2.6])])[0]
         assert not bad.successful and "joint_lower/joint_upper" in bad.reason
 
@@ -307,7 +307,7 @@ def test_future_stamp_and_clock_step_back_do_not_lock_the_controller_out() -> No
         ticks, zeros = ctrl.counts["ticks"], ctrl.counts["zero_torque"]
         probe.publish(JointState, "joint_states", joint_state(t + 3600 * 1000 * MS, [-0.6, 0.6]))
         assert spin_until(executor, lambda: ctrl.counts["future_joint_states"] == 1, 300)
-        assert "ahead of the clock" in ctrl._fault or ctrl.counts["rejected_joint_states"] == 1
+        assert "ahead of the clock" in ctrl.sup.fault or ctrl.counts["rejected_joint_states"] == 1
         for _ in range(20):
             t += MS
             tick(t)
@@ -328,7 +328,7 @@ def test_future_stamp_and_clock_step_back_do_not_lock_the_controller_out() -> No
         for k in range(1, 8):
             probe.clock(t + k * 10 * MS)
             spin_until(executor, lambda: False, 5)
-        assert "no valid joint_states" in ctrl._fault
+        assert "no valid joint_states" in ctrl.sup.fault
 
 
 def test_backward_step_without_a_jump_callback_restarts_the_ordering() -> None:
@@ -339,8 +339,8 @@ def test_backward_step_without_a_jump_callback_restarts_the_ordering() -> None:
         t = 1000 * MS
         probe.clock(t)
         spin_until(executor, lambda: False, 20)
-        ctrl._last_stamp = t + 3600 * 1000 * MS  # as left by a clock that has since stepped back
-        ctrl._last_valid_clock = t + 3600 * 1000 * MS
+        ctrl.sup.last_stamp = t + 3600 * 1000 * MS  # as left by a clock that has since stepped back
+        ctrl.sup.last_valid_clock = t + 3600 * 1000 * MS
         jumps = ctrl.counts["clock_jumps"]
         t += MS
         probe.clock(t)

@@ -190,3 +190,16 @@ def test_controller_config_rules() -> None:
         ControllerConfig(joints=("a", "a"))
     with pytest.raises(ParamsError, match="torque_limit"):
         ControllerConfig(torque_limit=(1.0, -1.0))
+
+
+def test_every_gain_is_described_once_in_its_dataclass() -> None:
+    """The parameter schema: type, default, rule (__post_init__/check) and description in one
+    place; controller_node declares its descriptors from it."""
+    from dataclasses import fields
+
+    from cdam_control.controller_node import PARAM_SETS
+
+    for name, cls in PARAM_SETS.items():
+        for f in fields(cls):
+            doc = f.metadata.get("doc", "")
+            assert doc and len(doc) > 5, f"{name}.{f.name} has no description"

@@ -178,7 +178,7 @@ def test_dropped_commands_keep_the_loop_alive(stack: Stack, share: float) -> Non
     stack.run(300)
     # Gaps of dropped commands are far shorter than command_timeout: never zeroed, still tracking.
     assert stack.first_zero_after(t0) is None
-    assert stack.driver.counts["commands"] > 0 and stack.ctrl._fault == ""
+    assert stack.driver.counts["commands"] > 0 and stack.ctrl.sup.fault == ""
 
 
 def test_delayed_commands(stack: Stack) -> None:

@@ -128,18 +128,18 @@ def test_references_that_would_jump_are_refused(driven: Driven, case: str, reaso
     driven.trajectory(msg)
     driven.ticks(3)
     assert driven.node.counts["rejected_trajectories"] == before + 1
-    assert driven.node._traj is None  # the hold is kept
+    assert driven.node.sup.traj is None  # the hold is kept
     u = np.array([e for _, e in driven.torque.msgs[-3:]])
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 1.8)
-    assert driven.node._last_ref.tolist() == pytest.approx(HOLD, abs=1e-3)
+    assert driven.node.sup.last_ref.tolist() == pytest.approx(HOLD, abs=1e-3)
 
 
 def test_a_trajectory_that_starts_at_the_reference_is_followed(driven: Driven) -> None:
     t, q = cycloid(201)
     driven.trajectory(trajectory(t, q.tolist()))  # stamp 0: start now; 2 s long
     driven.ticks(2100)
-    assert driven.node._traj is not None and driven.node.counts["rejected_trajectories"] == 0
-    np.testing.assert_allclose(driven.node._last_ref, q[-1], atol=1e-9)  # held at the last point
+    assert driven.node.sup.traj is not None and driven.node.counts["rejected_trajectories"] == 0
+    np.testing.assert_allclose(driven.node.sup.last_ref, q[-1], atol=1e-9)  # held at the last point
 
 
 def test_a_100000_point_trajectory_is_taken_off_the_control_path(driven: Driven) -> None:
@@ -151,7 +151,7 @@ def test_a_100000_point_trajectory_is_taken_off_the_control_path(driven: Driven)
     driven.node._on_trajectory(raw)  # returns at once: the work is queued
     driven.node._traj_job.result(timeout=60)
     driven.ticks(2)
-    traj = driven.node._traj
+    traj = driven.node.sup.traj
     assert traj is not None and len(traj.times) == 100_000
     np.testing.assert_allclose(traj.positions, q, atol=0)
     np.testing.assert_allclose(traj.times, t, atol=1e-9)

@@ -14,7 +14,7 @@ expected to chatter.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,13 +25,17 @@ from cdam_control.observers import as_floats
 
 @dataclass(frozen=True)
 class FntsmcParams:
-    alpha: Pair = (3.5, 4.0)
-    beta: Pair = (1.6, 1.6)
-    k1: Pair = (2.0, 2.0)
-    k2: Pair = (1.0, 1.0)
-    omega: Pair = (200.0, 100.0)
-    m_bar: Pair = (0.01, 0.04)
-    velocity_cutoff_hz: float = 50.0
+    alpha: Pair = field(default=(3.5, 4.0), metadata={"doc": "α of s = e + k1 sig(e)^α + k2 sig(ė)^β, > beta"})
+    beta: Pair = field(default=(1.6, 1.6), metadata={"doc": "β, 1 < beta < 2"})
+    k1: Pair = field(default=(2.0, 2.0), metadata={"doc": "k₁, > 0"})
+    k2: Pair = field(default=(1.0, 1.0), metadata={"doc": "k₂, > 0"})
+    omega: Pair = field(
+        default=(200.0, 100.0), metadata={"doc": "switching gain ω [rad/s^2] (torque m_bar*omega), > 0"}
+    )
+    m_bar: Pair = field(default=(0.01, 0.04), metadata={"doc": "inertia estimate [kg m^2], > 0 (not in the paper)"})
+    velocity_cutoff_hz: float = field(
+        default=50.0, metadata={"doc": "cut-off of the filtered difference for ė [Hz], below Nyquist"}
+    )
 
     def __post_init__(self) -> None:
         check_pairs(self, "fntsmc", ("k1", "k2", "omega", "m_bar"), lambda x: x > 0, "> 0")

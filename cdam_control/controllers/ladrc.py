@@ -11,7 +11,7 @@ exposed as `ladrc.m_bar`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,9 +23,11 @@ from cdam_control.observers import Leso, as_floats
 
 @dataclass(frozen=True)
 class LadrcParams:
-    omega_c: Pair = (26.0, 78.0)
-    omega_o: Pair = (380.0, 160.0)
-    m_bar: Pair = (0.01, 0.04)
+    omega_c: Pair = field(
+        default=(26.0, 78.0), metadata={"doc": "controller bandwidth ω_c [rad/s]: k_p = ω_c², k_d = 2ω_c, > 0"}
+    )
+    omega_o: Pair = field(default=(380.0, 160.0), metadata={"doc": "LESO bandwidth ω_o [rad/s], 0 < omega_o*h <= 5"})
+    m_bar: Pair = field(default=(0.01, 0.04), metadata={"doc": "b₀ = 1/m_bar [kg m^2], > 0 (not in the paper)"})
 
     def __post_init__(self) -> None:
         check_pairs(self, "ladrc", ("omega_c", "omega_o", "m_bar"), lambda x: x > 0, "> 0")

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -59,24 +59,39 @@ class ThetaOrderWarning(UserWarning):
 class ProposedParams:
     """Table 1 (proposed) plus the values the paper leaves open (docs/design.md §4, item 5)."""
 
-    m_bar: Pair = (0.01, 0.04)
-    a1: Pair = (1.5, 1.3)
-    a2: Pair = (1.5, 1.0)
-    b1: Pair = (0.05, 0.5)
-    b2: Pair = (0.99, 0.7)
-    c1: Pair = (0.85, 0.7)
-    c2: Pair = (0.99, 0.7)
-    eta_max: Pair = (100.0, 80.0)
-    eta_min: Pair = (1.0, 1.0)
-    theta1: Pair = (60.0, 80.0)
-    theta2: Pair = (30.0, 30.0)
-    theta3: Pair = (0.5, 0.5)
-    omega_o: Pair = (1800.0, 1300.0)
+    m_bar: Pair = field(
+        default=(0.01, 0.04), metadata={"doc": "M̄, diagonal inertia estimate [kg m^2] per joint (eq 4), > 0"}
+    )
+    a1: Pair = field(default=(1.5, 1.3), metadata={"doc": "a₁ of the FONTSM surface (eq 10), > 0"})
+    a2: Pair = field(default=(1.5, 1.0), metadata={"doc": "a₂ of the FONTSM surface (eq 10), > 0"})
+    b1: Pair = field(
+        default=(0.05, 0.5), metadata={"doc": "b₁, fractional order of the derivative term (eq 10), 0 < b1 < 1"}
+    )
+    b2: Pair = field(
+        default=(0.99, 0.7), metadata={"doc": "b₂, order of the D^(b2-1) integral term (eq 10), 0 < b2 < 1"}
+    )
+    c1: Pair = field(default=(0.85, 0.7), metadata={"doc": "c₁, exponent of sig(e) (eq 10), 0 < c1 < 1"})
+    c2: Pair = field(default=(0.99, 0.7), metadata={"doc": "c₂, exponent of sig(e) (eq 10), 0 < c2 < 1"})
+    eta_max: Pair = field(default=(100.0, 80.0), metadata={"doc": "η₁max of the adaptive law (eq 16), > eta_min"})
+    eta_min: Pair = field(default=(1.0, 1.0), metadata={"doc": "η₁min of the adaptive law (eq 16), >= 0"})
+    theta1: Pair = field(default=(60.0, 80.0), metadata={"doc": "θ₁, adaptation rate (eq 16) [1/s], > 0"})
+    theta2: Pair = field(
+        default=(30.0, 30.0),
+        metadata={"doc": "θ₂, decrease rate inside the band (eq 16) [1/s], > 0 (the text wants > theta1)"},
+    )
+    theta3: Pair = field(default=(0.5, 0.5), metadata={"doc": "θ₃, η̂₂ = θ₃ η̂₁ (eq 17), > 0"})
+    omega_o: Pair = field(
+        default=(1800.0, 1300.0), metadata={"doc": "LESO bandwidth ω_o [rad/s] (eq 9), 0 < omega_o*h <= 5"}
+    )
     # Not in the paper:
-    delta: Pair = (0.05, 0.05)
-    eta_init: Pair = (1.0, 1.0)
-    frac_window: int = 500
-    frac_horizon: float = 3600.0
+    delta: Pair = field(default=(0.05, 0.05), metadata={"doc": "Δ, |s| band of eq 16 [rad/s], > 0 (not in the paper)"})
+    eta_init: Pair = field(default=(1.0, 1.0), metadata={"doc": "initial η̂₁, in [eta_min, eta_max] (not in the paper)"})
+    frac_window: int = field(
+        default=500, metadata={"doc": "exact Grünwald–Letnikov window [samples], >= 2 (not in the paper)"}
+    )
+    frac_horizon: float = field(
+        default=3600.0, metadata={"doc": "lag up to which the fractional tail is accurate [s], > 0 (not in the paper)"}
+    )
 
     def __post_init__(self) -> None:
         p = "proposed"

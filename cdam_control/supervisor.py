@@ -1,0 +1,333 @@
+"""The controller's supervisor, ROS-free: everything between a joint state and a torque besides
+the law itself. controller_node is its shell (messages in, commands out, parameters, logs).
+
+- joint states: refused when malformed (length mismatch, duplicate or missing joints,
+  non-finite), stamped in the future (beyond `max_lead_ns`), not after the previous one, or
+  faster than the rate (a token bucket over stamp time, bursts of TICK_BURST); zero torque when
+  stale (older than `state_timeout`) or when none came for `state_timeout` (the watchdog);
+- the reference: hold the first measured position until a trajectory is taken; a prepared
+  trajectory starts at a tick only if it begins where the reference in force is
+  (`max_reference_jump`);
+- the law: a fresh start from the measured state after any zero; a change of controller or
+  gains blends from the old law to the new over `blend_ticks`, the new one warm-started from
+  the old one's estimates; a non-finite output gives zero and a restart.
+
+Times are integer nanoseconds; every decision is a `Command` the caller publishes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cdam_control.controllers import Controller, make_controller
+from cdam_control.params import ControllerConfig
+from cdam_control.timing import LoopStats
+from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
+
+FloatArray = NDArray[np.float64]
+TICK_BURST = 3.0  # ticks a run of closely stamped joint_states may have before the rate bound
+COUNTERS = (
+    "ticks",
+    "zero_torque",
+    "saturated",
+    "rejected_joint_states",
+    "rejected_trajectories",
+    "non_finite_output",
+    "stale",
+    "future_joint_states",
+    "too_frequent_joint_states",
+    "switches",
+    "refused_switches",
+    "clock_jumps",
+)
+
+
+def law_changes(old: ControllerConfig, new: ControllerConfig) -> bool:
+    """Does running `new` replace the law of `old` (another controller, its gains, the limit)?"""
+    return (
+        new.controller != old.controller
+        or new.torque_limit != old.torque_limit
+        or new.params_for(new.controller) != old.params_for(old.controller)
+    )
+
+
+@dataclass
+class Command:
+    """One torque command: the law's (with the reference it tracked) or zero (with why)."""
+
+    stamp: int
+    u: FloatArray
+    q_r: FloatArray | None = None
+    dq_r: FloatArray | None = None
+    ddq_r: FloatArray | None = None
+    reason: str = ""  # non-empty: zero torque, and why
+
+    @property
+    def zero(self) -> bool:
+        return bool(self.reason)
+
+
+@dataclass
+class _Switch:
+    old: Controller
+    ticks_total: int
+    ticks_done: int = 0
+
+
+def build(cfg: ControllerConfig) -> Controller:
+    return make_controller(cfg.controller, cfg.params_for(cfg.controller), cfg.h, cfg.torque_limit)
+
+
+@dataclass
+class Supervisor:
+    cfg: ControllerConfig
+    max_lead_ns: int = 50_000_000
+    max_reference_jump: float = 0.05
+    # (kind, text): kind "rejected" and "zero" are errors, "zero_info", "warning", "info"
+    log: Callable[[str, str], None] = lambda kind, text: None
+    counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(COUNTERS, 0))
+    fault: str = "waiting for joint_states"
+
+    law: Controller | None = None  # the controller to supervise (default: built from cfg)
+
+    def __post_init__(self) -> None:
+        self.ctrl = self.law if self.law is not None else build(self.cfg)
+        self.stats = LoopStats(self.cfg.h)
+        self.switch: _Switch | None = None
+        self.pending: tuple[ControllerConfig, int] | None = None
+        self.need_reset = True
+        self.traj: JointTrajectorySampler | None = None
+        self.traj_start = 0
+        self.traj_key: tuple[int, int] = (0, 0)
+        self.ready_key: tuple[int, int] = (0, 0)
+        self.traj_ready: tuple[JointTrajectorySampler, int, tuple[int, int]] | None = None
+        self.hold: FloatArray | None = None
+        self.last_ref = np.zeros(2)
+        self.last_state: tuple[int, list[float]] | None = None
+        self.last_valid_clock: int | None = None
+        self.last_stamp: int | None = None
+        self.tokens = TICK_BURST
+        self.bucket_stamp = 0  # the last stamp the rate bound counted
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return self.cfg.joints
+
+    # --- configuration ----------------------------------------------------------------------
+    def request(self, cfg: ControllerConfig, blend_ticks: int) -> None:
+        """Run `cfg` from the next tick on (blending over `blend_ticks` if the law changes)."""
+        self.pending = (cfg, blend_ticks)
+
+    def _apply_pending(self, q: list[float]) -> None:
+        assert self.pending is not None
+        (new, blend), old = self.pending, self.cfg
+        self.pending = None
+        self.cfg = new
+        if not law_changes(old, new):
+            return
+        self.counts["switches"] += 1
+        ctrl = build(new)
+        ctrl.reset(q, *self.ctrl.estimates())
+        if not self.need_reset and blend > 0:
+            self.switch = _Switch(self.ctrl, blend)
+        self.ctrl = ctrl
+        self.log("info", f"now running {new.controller} (blend over {blend} ticks)")
+
+    # --- joint states -----------------------------------------------------------------------
+    def parse_state(self, names: list[str], positions: list[float]) -> list[float] | str:
+        """The positions in `joints` order, or why they are refused."""
+        if len(positions) != len(names):
+            return f"{len(names)} names but {len(positions)} positions"
+        if len(set(names)) != len(names):
+            return f"duplicate joint names {names}"
+        missing = [j for j in self.joints if j not in names]
+        if missing:
+            return f"joint(s) {missing} missing"
+        q = [float(positions[names.index(j)]) for j in self.joints]
+        if not all(np.isfinite(q)):
+            return f"non-finite position {q}"
+        return q
+
+    def clock_jumped(self, now: int) -> None:
+        """The clock stepped back (or its source changed): stamps and silence are measured afresh."""
+        self.counts["clock_jumps"] += 1
+        self.last_stamp = None
+        self.tokens = TICK_BURST
+        self.bucket_stamp = 0
+        if self.last_valid_clock is not None:
+            self.last_valid_clock = now
+        self.log("warning", "clock jumped: joint_states ordering restarted")
+
+    def reject(self, counter: str, text: str) -> None:
+        self.counts[counter] += 1
+        self.log("rejected", text)
+
+    def on_joint_state(
+        self, stamp: int, names: list[str], positions: list[float], now: int, tick: bool = True
+    ) -> Command | None:
+        """A joint state at `now` (clock) stamped `stamp`: a command to publish, or None (dropped,
+        or kept for the timer when `tick` is false)."""
+        parsed = self.parse_state(names, positions)
+        if isinstance(parsed, str):
+            self.reject("rejected_joint_states", f"joint_states refused: {parsed}")
+            return self.zero(stamp, f"invalid joint_states: {parsed}")
+        lead = stamp - now
+        if lead > self.max_lead_ns:
+            # Refused before the ordering check sees it: a stamp from the future must not make
+            # every correctly stamped message after it look "older than the previous one".
+            self.counts["future_joint_states"] += 1
+            self.reject(
+                "rejected_joint_states",
+                f"joint_states refused: stamp {lead * 1e-9:.3f} s ahead of the clock (max_stamp_lead "
+                f"{self.max_lead_ns * 1e-9:g} s)",
+            )
+            return None
+        if self.last_stamp is not None and self.last_stamp - now > self.max_lead_ns:
+            self.clock_jumped(now)  # the previous stamp is now in the future: the clock went back
+        if self.last_stamp is not None and stamp <= self.last_stamp:
+            self.reject("rejected_joint_states", "joint_states refused: stamp not after the previous one")
+            return None
+        if self.last_stamp is not None:
+            # A token bucket over stamp time: a tick per nominal period on average, a burst of a
+            # few for jitter (a late encoder read followed by an on-time one is normal); a flood
+            # would run the law, whose h is nominal, many times faster than it is tuned for.
+            since = stamp - max(self.last_stamp, self.bucket_stamp)
+            self.tokens = min(TICK_BURST, self.tokens + since / (self.cfg.h * 1e9))
+        self.bucket_stamp = stamp
+        if self.tokens < 1.0:
+            self.counts["too_frequent_joint_states"] += 1
+            return None
+        self.tokens -= 1.0
+        self.last_stamp = stamp
+        age = (now - stamp) * 1e-9
+        if age > self.cfg.state_timeout:
+            self.counts["stale"] += 1
+            return self.zero(stamp, f"stale joint_states ({1e3 * age:.1f} ms old)")
+        self.last_state = (stamp, parsed)
+        self.last_valid_clock = now
+        return self.tick(stamp, parsed, now) if tick else None
+
+    def on_timer(self, now: int) -> Command | None:
+        """A tick of the fixed-rate trigger: the law on the latest valid state."""
+        if self.last_state is None or self.last_valid_clock is None:
+            return None
+        if (now - self.last_valid_clock) * 1e-9 > self.cfg.state_timeout:
+            return None  # the watchdog zeroes
+        return self.tick(now, self.last_state[1], now)
+
+    def on_watchdog(self, now: int) -> Command | None:
+        if self.last_valid_clock is None:
+            return None  # nothing received yet: nothing was ever commanded
+        if self.last_valid_clock - now > self.max_lead_ns:
+            self.clock_jumped(now)  # clock stepped back: count the silence from now, not never
+        silent = (now - self.last_valid_clock) * 1e-9
+        if silent > self.cfg.state_timeout:
+            return self.zero(now, f"no valid joint_states for {1e3 * silent:.0f} ms")
+        return None
+
+    # --- the reference ----------------------------------------------------------------------
+    def known_trajectory(self, stamp: int, n: int) -> bool:
+        """The trajectory is the one followed or ready (a republished copy)."""
+        return bool(stamp) and (stamp, n) in (self.traj_key, self.ready_key)
+
+    def offer(self, traj: JointTrajectorySampler, start: int, key: tuple[int, int]) -> None:
+        """A prepared trajectory, taken over by the next tick (from any thread)."""
+        self.ready_key = key
+        self.traj_ready = (traj, start, key)
+
+    def _take_trajectory(self, stamp: int, current: FloatArray) -> None:
+        """At a tick: start the prepared trajectory, unless it begins away from the reference now
+        in force (a stale or future stamp, another start pose): a jump in the reference is a
+        step in the torque."""
+        ready, self.traj_ready = self.traj_ready, None
+        if ready is None:
+            return
+        traj, start, key = ready
+        try:
+            traj = traj.starting_from(current)
+        except TrajectoryError as exc:
+            self.ready_key = (0, 0)
+            self.reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
+            return
+        q0 = traj.sample((stamp - start) * 1e-9)[0]
+        jump = float(np.max(np.abs(q0 - current)))
+        limit = float(self.max_reference_jump)
+        if jump > limit:
+            self.ready_key = (0, 0)
+            self.reject(
+                "rejected_trajectories",
+                f"reference_trajectory refused, keeping the current one: at this tick it is {jump:.4g} rad "
+                f"away from the reference in force (max_reference_jump {limit:g} rad); stamp it now (or 0) and "
+                "start it where the reference is",
+            )
+            return
+        self.traj, self.traj_start, self.traj_key = traj, start, key
+
+    def reference(self, stamp: int, q: list[float]) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if self.hold is None:
+            self.hold = np.array(q)
+        if self.traj_ready is not None:
+            self._take_trajectory(stamp, self.last_ref if self.traj is not None else self.hold)
+        if self.traj is not None:
+            return self.traj.sample((stamp - self.traj_start) * 1e-9)
+        z = np.zeros(2)
+        return self.hold.copy(), z, z.copy()
+
+    # --- the tick ---------------------------------------------------------------------------
+    def tick(self, stamp: int, q: list[float], now: int) -> Command:
+        """The law on a valid state, tracking the reference in force (hold or trajectory)."""
+        self.stats.tick(now * 1e-9)
+        self.counts["ticks"] += 1
+        if self.pending is not None:
+            self._apply_pending(q)
+        if self.need_reset:
+            self.ctrl.reset(q)
+            self.switch = None
+            self.need_reset = False
+        q_r, dq_r, ddq_r = self.reference(stamp, q)
+        self.last_ref = q_r
+        return self._law(stamp, q, q_r, dq_r, ddq_r)
+
+    def track(self, stamp: int, q: list[float], q_r: FloatArray, dq_r: FloatArray, ddq_r: FloatArray) -> Command:
+        """The law on a valid state with the reference given (cdam-sim: the scenario's)."""
+        self.counts["ticks"] += 1
+        if self.pending is not None:
+            self._apply_pending(q)
+        if self.need_reset:
+            self.ctrl.reset(q)
+            self.switch = None
+            self.need_reset = False
+        self.last_ref = q_r
+        return self._law(stamp, q, q_r, dq_r, ddq_r)
+
+    def _law(self, stamp: int, q: list[float], q_r: FloatArray, dq_r: FloatArray, ddq_r: FloatArray) -> Command:
+        u = self.ctrl.step(q, q_r, dq_r, ddq_r)
+        sw = self.switch
+        if sw is not None:
+            u_old = sw.old.step(q, q_r, dq_r, ddq_r)
+            sw.ticks_done += 1
+            lam = sw.ticks_done / sw.ticks_total
+            u = (1.0 - lam) * u_old + lam * u
+            if sw.ticks_done >= sw.ticks_total:
+                self.switch = None
+        if self.ctrl.faulted or (sw is not None and sw.old.faulted) or not np.all(np.isfinite(u)):
+            self.counts["non_finite_output"] += 1
+            self.need_reset = True
+            return self.zero(stamp, f"{self.cfg.controller} produced a non-finite torque; restarting it")
+        if any(self.ctrl.saturated):
+            self.counts["saturated"] += 1
+        self.fault = ""
+        return Command(stamp, u, q_r, dq_r, ddq_r)
+
+    def zero(self, stamp: int, reason: str, fault: bool = True) -> Command:
+        """Zero torque now, and a fresh start of the controller when valid data returns."""
+        self.counts["zero_torque"] += 1
+        self.need_reset = True
+        if reason != self.fault:
+            self.log("zero" if fault else "zero_info", f"zero torque: {reason}")
+        self.fault = reason
+        return Command(stamp, np.zeros(len(self.joints)), reason=reason)

@@ -1,0 +1,119 @@
+"""cdam_control.supervisor without DDS: hold, refusals, stale and silent input, restarts, the
+switch blend, non-finite output, the trajectory hand-over. Times in integer nanoseconds."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cdam_control.controllers import make_controller
+from cdam_control.params import load_controller_config
+from cdam_control.supervisor import TICK_BURST, Supervisor
+from cdam_control.trajectories import JointTrajectorySampler
+
+MS = 1_000_000
+J = ["joint1", "joint2"]
+HOLD = [-0.6, 0.6]
+
+
+@pytest.fixture
+def sup() -> Supervisor:
+    cfg = replace(load_controller_config("controller_retuned.yaml"), controller="ladrc")
+    return Supervisor(cfg)
+
+
+def feed(sup: Supervisor, n: int, t0: int = 0, q=HOLD, age: int = 0):
+    """n joint states 1 ms apart, each received `age` ns after its stamp."""
+    out = []
+    for k in range(n):
+        st = t0 + (k + 1) * MS
+        out.append(sup.on_joint_state(st, J, list(q), st + age))
+    return out
+
+
+def test_holds_the_first_position_until_a_trajectory(sup: Supervisor) -> None:
+    cmds = feed(sup, 50)
+    assert all(c is not None and not c.zero for c in cmds)
+    assert all(np.allclose(c.q_r, HOLD) and np.allclose(c.dq_r, 0) for c in cmds)
+    assert sup.counts["ticks"] == 50 and sup.fault == ""
+    # the law as it runs on its own, from the same start: the supervisor adds nothing
+    ctrl = make_controller("ladrc", sup.cfg.params_for("ladrc"), sup.cfg.h, sup.cfg.torque_limit)
+    ctrl.reset(HOLD)
+    u = [ctrl.step(HOLD, np.array(HOLD), np.zeros(2), np.zeros(2)) for _ in range(50)]
+    np.testing.assert_array_equal(np.array([c.u for c in cmds]), np.array(u))
+
+
+def test_bad_states_give_zero_and_a_restart(sup: Supervisor) -> None:
+    feed(sup, 5)
+    for names, pos, why in (
+        (J, [0.1], "2 names but 1 positions"),
+        (["joint1", "joint1"], [0.1, 0.2], "duplicate joint names"),
+        (["joint1", "elbow"], [0.1, 0.2], "missing"),
+        (J, [math.nan, 0.2], "non-finite position"),
+    ):
+        cmd = sup.on_joint_state(10 * MS, names, pos, 10 * MS)
+        assert cmd is not None and cmd.zero and why in cmd.reason and not np.any(cmd.u)
+        assert sup.need_reset
+    assert sup.counts["rejected_joint_states"] == 4 and sup.counts["zero_torque"] == 4
+
+
+def test_ordering_future_stamps_and_the_rate_bound(sup: Supervisor) -> None:
+    feed(sup, 3)
+    assert sup.on_joint_state(2 * MS, J, HOLD, 4 * MS) is None  # not after the previous one
+    assert sup.on_joint_state(900 * MS, J, HOLD, 4 * MS) is None  # 0.9 s ahead of the clock
+    assert sup.counts["future_joint_states"] == 1 and sup.counts["rejected_joint_states"] == 2
+    # a flood: stamps 1 µs apart get at most the burst, then one per nominal period
+    ticks = sup.counts["ticks"]
+    for k in range(200):
+        sup.on_joint_state(10 * MS + k * 1000, J, HOLD, 10 * MS + k * 1000)
+    assert sup.counts["ticks"] - ticks <= TICK_BURST + 1
+    assert sup.counts["too_frequent_joint_states"] >= 195
+
+
+def test_stale_state_and_silence_give_zero_then_a_fresh_start(sup: Supervisor) -> None:
+    feed(sup, 5)
+    cmd = sup.on_joint_state(6 * MS, J, HOLD, 6 * MS + 30 * MS)  # 30 ms old, timeout 20 ms
+    assert cmd is not None and cmd.zero and "stale" in cmd.reason and sup.counts["stale"] == 1
+    assert sup.on_watchdog(6 * MS + 10 * MS) is None  # the last valid one is 10 ms old
+    z = sup.on_watchdog(5 * MS + 25 * MS)
+    assert z is not None and z.zero and "no valid joint_states for 25 ms" in z.reason
+    restarted = sup.on_joint_state(40 * MS, J, [-0.5, 0.5], 40 * MS)
+    assert restarted is not None and not restarted.zero and not sup.need_reset and sup.fault == ""
+    assert np.allclose(restarted.q_r, HOLD)  # the hold is the first position, kept
+
+
+def test_a_gain_change_blends_from_the_old_law(sup: Supervisor) -> None:
+    feed(sup, 20)
+    new = replace(sup.cfg, controller="proposed")
+    sup.request(new, 10)
+    cmds = feed(sup, 15, t0=20 * MS)
+    assert sup.cfg.controller == "proposed" and sup.counts["switches"] == 1
+    assert sup.switch is None  # the blend is over after 10 ticks
+    assert all(not c.zero for c in cmds)
+
+
+def test_non_finite_output_gives_zero_and_a_restart(sup: Supervisor) -> None:
+    feed(sup, 3)
+    sup.ctrl.step = lambda *a: np.array([math.nan, 0.0])  # type: ignore[method-assign]
+    cmd = sup.on_joint_state(4 * MS, J, HOLD, 4 * MS)
+    assert cmd is not None and cmd.zero and "non-finite" in cmd.reason
+    assert sup.counts["non_finite_output"] == 1 and sup.need_reset
+
+
+def test_a_trajectory_starts_only_where_the_reference_is(sup: Supervisor) -> None:
+    feed(sup, 3)
+    t = np.array([0.0, 1.0, 2.0])
+    far = np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2]])
+    traj = JointTrajectorySampler.from_points(J, tuple(J), t, far, np.zeros((3, 2)), np.zeros((3, 2)), None)
+    sup.offer(traj, 0, (1, 3))  # started at t = 0: now it is 4 ms in, 0.6 rad from the hold
+    feed(sup, 1, t0=3 * MS)
+    assert sup.traj is None and sup.counts["rejected_trajectories"] == 1
+    near = np.array(HOLD) + np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2]])
+    traj = JointTrajectorySampler.from_points(J, tuple(J), t, near, np.zeros((3, 2)), np.zeros((3, 2)), None)
+    sup.offer(traj, 5 * MS, (5 * MS, 3))
+    cmd = feed(sup, 1, t0=4 * MS)[0]
+    assert sup.traj is not None and cmd is not None and np.allclose(cmd.q_r, HOLD)
+    assert sup.known_trajectory(5 * MS, 3)  # a republished copy is recognised
