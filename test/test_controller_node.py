@@ -469,3 +469,21 @@ def test_the_node_declares_exactly_the_set_and_the_node_only_parameters(tmp_path
     with ros_session() as (ctx, _):
         node = ControllerNode(context=ctx, cli_args=["--ros-args", "--params-file", str(f)])
         assert node.get_parameter("max_velocity").value == 5.0
+
+
+def test_every_parameter_is_documented() -> None:
+    """The README names every node-level parameter; every gain is in config/controller.yaml (which
+    the README names) and carries its description (the dataclass's metadata) as its descriptor."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    table1 = (CONFIG / "controller.yaml").read_text()
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=RETUNED)
+        names = set(node._parameters) - {"use_sim_time", "start_type_description_service"}
+        descriptors = {n: node.describe_parameter(n).description for n in names}
+    for n in sorted(names):
+        section, _, key = n.rpartition(".")
+        if section in ("proposed", "ladrc", "fntsmc"):
+            assert f"{key}:" in table1, f"{n} is not in config/controller.yaml"
+            assert descriptors[n] and descriptors[n] != n, f"{n} has no description"
+        else:
+            assert f"`{n}`" in readme, f"README does not name the parameter `{n}`"
