@@ -838,7 +838,7 @@ def progress_loop(setup: Setup, procs: list[Any]) -> None:
 
     storage = make_storage(setup.storage_url, setup.heartbeat)
     total = setup.trials * setup.repeats * len(setup.controllers)
-    with tqdm(total=total, desc="cdam-tune", unit="trial") as bar:
+    with tqdm(total=total, desc="cdam-tune", unit="trial", disable=None) as bar:
         while any(p.is_alive() for p in procs):
             time.sleep(1.0)
             n = 0
@@ -900,7 +900,7 @@ def run_cli(argv: list[str] | None = None) -> int:
             from tqdm.auto import tqdm
 
             total = setup.trials * setup.repeats * len(setup.controllers)
-            with tqdm(total=total, desc="cdam-tune", unit="trial") as bar:
+            with tqdm(total=total, desc="cdam-tune", unit="trial", disable=None) as bar:
                 best: dict[str, float] = {}
 
                 def on_trial(c: str, r: int, study: Any) -> None:
