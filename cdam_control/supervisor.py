@@ -281,19 +281,19 @@ class Supervisor:
     def tick(self, stamp: int, q: list[float], now: int) -> Command:
         """The law on a valid state, tracking the reference in force (hold or trajectory)."""
         self.stats.tick(now * 1e-9)
-        self.counts["ticks"] += 1
-        if self.pending is not None:
-            self._apply_pending(q)
-        if self.need_reset:
-            self.ctrl.reset(q)
-            self.switch = None
-            self.need_reset = False
+        self._start_tick(q)
         q_r, dq_r, ddq_r = self.reference(stamp, q)
         self.last_ref = q_r
         return self._law(stamp, q, q_r, dq_r, ddq_r)
 
     def track(self, stamp: int, q: list[float], q_r: FloatArray, dq_r: FloatArray, ddq_r: FloatArray) -> Command:
         """The law on a valid state with the reference given (cdam-sim: the scenario's)."""
+        self._start_tick(q)
+        self.last_ref = q_r
+        return self._law(stamp, q, q_r, dq_r, ddq_r)
+
+    def _start_tick(self, q: list[float]) -> None:
+        """A requested configuration takes over; after a zero the law starts afresh at q."""
         self.counts["ticks"] += 1
         if self.pending is not None:
             self._apply_pending(q)
@@ -301,8 +301,6 @@ class Supervisor:
             self.ctrl.reset(q)
             self.switch = None
             self.need_reset = False
-        self.last_ref = q_r
-        return self._law(stamp, q, q_r, dq_r, ddq_r)
 
     def _law(self, stamp: int, q: list[float], q_r: FloatArray, dq_r: FloatArray, ddq_r: FloatArray) -> Command:
         u = self.ctrl.step(q, q_r, dq_r, ddq_r)
