@@ -7,6 +7,7 @@ The only rclpy code outside the nodes themselves; the math modules never import 
 from __future__ import annotations
 
 import array
+import gc
 import math
 import os
 import signal
@@ -271,6 +272,10 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
     executor = make_executor()
     for node in nodes:
         executor.add_node(node)
+    # What start-up built (messages, trajectories, numba's dispatchers) stays: out of the
+    # collector's sight, so that a full collection in a period walks only what the loop made.
+    gc.collect()
+    gc.freeze()
     for node in nodes:
         node.get_logger().info("running")  # from here on SIGINT/SIGTERM end it cleanly
     code = 0
