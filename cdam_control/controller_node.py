@@ -337,7 +337,7 @@ class ControllerNode(Node):
         self.pub_ref.publish(ref)
         st.data = self.sup.ctrl.signal_values()
         self.pub_state.publish(st)
-        self._stats.latency((self._now() - cmd.stamp) * 1e-9)  # joint_states stamp -> torque published
+        self._stats.latency((self._now() - cmd.age_from) * 1e-9)  # joint_states stamp -> torque published
 
     def _on_watchdog(self) -> None:
         cmd = self.sup.on_watchdog(self._now())

@@ -65,6 +65,12 @@ class Command:
     dq_r: FloatArray | None = None
     ddq_r: FloatArray | None = None
     reason: str = ""  # non-empty: zero torque, and why
+    measured: int | None = None  # stamp of the joint state it was computed from (default: stamp)
+
+    @property
+    def age_from(self) -> int:
+        """The measurement instant this command answers (for the latency statistics)."""
+        return self.stamp if self.measured is None else self.measured
 
     @property
     def zero(self) -> bool:
@@ -217,7 +223,9 @@ class Supervisor:
             return None
         if (now - self.last_valid_clock) * 1e-9 > self.cfg.state_timeout:
             return None  # the watchdog zeroes
-        return self.tick(now, self.last_state[1], now)
+        cmd = self.tick(now, self.last_state[1], now)
+        cmd.measured = self.last_state[0]  # the tick's stamp is its time; the data are this old
+        return cmd
 
     def on_watchdog(self, now: int) -> Command | None:
         if self.last_valid_clock is None:
