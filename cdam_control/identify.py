@@ -456,7 +456,10 @@ def _assemble(
     a_v, d_v = a_t - j1, d_t - j2
     g1 = pick("g1", prior_base[3])
     g2 = pick("g2", prior_base[4])
-    physical = _physical(prior, a_v, d_v, g1, g2)
+    try:
+        physical = _physical(prior, a_v, d_v, g1, g2)
+    except IdentifyError as exc:
+        raise IdentifyError(f"{', '.join(str(r.path) for r in recs)}: {exc}") from None
     ks = (pick("k_s1", prior.k_s[0]), pick("k_s2", prior.k_s[1]))
     kd = (pick("k_d1", prior.k_d[0]), pick("k_d2", prior.k_d[1]))
     slack = tuple(max(0.0, pick(f"slack{i + 1}", prior.slack[i])) for i in range(2))
