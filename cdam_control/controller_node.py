@@ -259,6 +259,8 @@ class ControllerNode(Node):
         return self.sup.cfg
 
     def _log(self, kind: str, text: str) -> None:
+        # One call site per kind: rclpy throttles per call site, so a refusal and a zero within
+        # the same second are both logged.
         log = self.get_logger()
         if kind == "rejected":
             log.error(text, throttle_duration_sec=1.0)

@@ -75,8 +75,8 @@ class Recording:
 # --- reading ---------------------------------------------------------------------------------
 
 
-def _series(reader: Any, conn: Any, joints: list[str], path: Path, what: int) -> tuple[FloatArray, FloatArray]:
-    """(stamps [s], values (n, 2)) of one JointState topic; `what` 0/1/2 = position/velocity/effort."""
+def _decode(reader: Any, conn: Any) -> list[tuple[int, list[str], list[Any]]]:
+    """Every message of one JointState topic as (stamp [ns], names, [position, velocity, effort])."""
     from cdam_control.bag import read_batch
 
     blobs = [bytes(raw) for _, _, raw in reader.messages(connections=[conn])]
@@ -87,6 +87,13 @@ def _series(reader: Any, conn: Any, joints: list[str], path: Path, what: int) ->
             m = reader.deserialize(b, conn.msgtype)
             st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
             batch.append((st, list(m.name), [m.position, m.velocity, m.effort]))
+    return batch
+
+
+def _series(
+    batch: list[tuple[int, list[str], list[Any]]], conn: Any, joints: list[str], path: Path, what: int
+) -> tuple[FloatArray, FloatArray]:
+    """(stamps [s], values (n, 2)) of a decoded topic; `what` 0/1/2 = position/velocity/effort."""
     t, rows = [], []
     for st, names, arrays in batch:
         missing = [j for j in joints if j not in names]
@@ -131,18 +138,19 @@ def load_recording(
                 raise IdentifyError(
                     f"{p}: no '{', '.join(missing)}' topic (has: {', '.join(sorted(conns)) or 'none'}); {hint}"
                 )
-            t_m, theta = _series(reader, conns["motor_states"], joints, p, 0)
-            _, effort = _series(reader, conns["motor_states"], joints, p, 2)
+            motor = _decode(reader, conns["motor_states"])
+            t_m, theta = _series(motor, conns["motor_states"], joints, p, 0)
+            _, effort = _series(motor, conns["motor_states"], joints, p, 2)
             if effort.shape[0] != t_m.shape[0] or not np.any(effort):
                 if "torque_command" not in conns:
                     raise IdentifyError(f"{p}: 'motor_states' carries no effort and there is no 'torque_command'")
-                t_u, u_raw = _series(reader, conns["torque_command"], joints, p, 2)
+                t_u, u_raw = _series(_decode(reader, conns["torque_command"]), conns["torque_command"], joints, p, 2)
                 measured = False
             else:
                 t_u, u_raw = t_m, effort
                 measured = True
             if from_joint_states:
-                t_q, q_raw = _series(reader, conns["joint_states"], joints, p, 0)
+                t_q, q_raw = _series(_decode(reader, conns["joint_states"]), conns["joint_states"], joints, p, 0)
             else:
                 assert joint_offsets is not None
                 t_q, q_raw = t_m, theta + np.asarray(joint_offsets, dtype=float)
@@ -217,11 +225,10 @@ class Filtered:
     th: FloatArray | None
     dth: FloatArray | None
     ddth: FloatArray | None
-    u: FloatArray
 
 
 def filtered(rec: Recording, cutoff: float, sl: slice) -> Filtered:
-    """The angles low-passed at `cutoff` and differentiated, the torque low-passed."""
+    """The angles low-passed at `cutoff` and differentiated."""
 
     def f(x: FloatArray) -> FloatArray:
         return lowpass(x[sl], cutoff, rec.dt)
@@ -236,7 +243,7 @@ def filtered(rec: Recording, cutoff: float, sl: slice) -> Filtered:
         th = f(rec.theta)
         dth = d(th)
         ddth = d(dth)
-    return Filtered(q, dq, d(dq), th, dth, ddth, f(rec.u))
+    return Filtered(q, dq, d(dq), th, dth, ddth)
 
 
 def _lstsq(X: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -363,8 +370,8 @@ def fit(
                 ks = 1.0 / comp
                 cable[f"k_s{i + 1}"] = (ks, comp_se / comp**2)
                 # A mode's damping shows only in data around the mode: not below it.
-                inertia = j_used[i] + (beta[6] if i == 0 else beta[7])
-                f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(inertia, 1e-9))) / (2 * math.pi)
+                link = link_beta[0] if i == 0 else link_beta[1]  # a or d: the link side of the cable
+                f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(link, 1e-9))) / (2 * math.pi)
                 if cutoff >= f_mode:
                     cable[f"k_d{i + 1}"] = (-b[1] * ks, s[1] * ks)
                 else:

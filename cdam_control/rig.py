@@ -178,6 +178,8 @@ class Rig:
     def set_effects(self, effects: RigEffects) -> None:
         """New sensing/disturbance settings from the next period on (a live parameter change);
         the transport delay keeps its length."""
+        if effects == self.effects:
+            return  # another parameter changed: the stream goes on as drawn
         if effects.delay_samples != self.effects.delay_samples:
             raise ConfigError("rig: delay_samples cannot change while the rig runs")
         self.external.k -= len(self._tau)  # the periods drawn ahead are drawn again, with the new settings

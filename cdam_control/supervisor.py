@@ -17,6 +17,7 @@ Times are integer nanoseconds; every decision is a `Command` the caller publishe
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -154,7 +155,7 @@ class Supervisor:
         if missing:
             return f"joint(s) {missing} missing"
         q = [float(positions[names.index(j)]) for j in self.joints]
-        if not all(np.isfinite(q)):
+        if not all(math.isfinite(v) for v in q):  # per tick: cheaper than numpy for two values
             return f"non-finite position {q}"
         return q
 
