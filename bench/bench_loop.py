@@ -31,6 +31,7 @@ DESIGN = {
     "trigger": "joint_states",
     "executor": "events",
     "thread_priority": 0,
+    "cpu_dma_latency": 0,
     "recorder": False,
 }
 NAIVE = {
@@ -40,6 +41,7 @@ NAIVE = {
     "trigger": "timer",
     "executor": "single",
     "thread_priority": 0,
+    "cpu_dma_latency": -1,
     "recorder": False,
 }
 CONFIGS = {
@@ -74,6 +76,7 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
         f"driver:\n  ros__parameters:\n    loop: {cfg['driver_loop']}\n"
         f"    send_on_command: {str(cfg['send_on_command']).lower()}\n"
         f"    thread_priority: {cfg['thread_priority']}\n"
+        f"    cpu_dma_latency: {cfg['cpu_dma_latency']}\n"
         f"    stats_file: {stats['driver']}\n    stats_seconds: {seconds}\n"
     )
     py = sys.executable
@@ -96,6 +99,8 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
             f"stats_seconds:={seconds}",
             "-p",
             f"thread_priority:={cfg['thread_priority']}",
+            "-p",
+            f"cpu_dma_latency:={cfg['cpu_dma_latency']}",
         ],
         "observer": [py, str(Path(__file__)), "--observe", str(stats["observer"]), "--warmup", str(warmup)],
         "reference_node": [

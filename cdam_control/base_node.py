@@ -153,12 +153,25 @@ def declare_realtime(node: Node) -> Realtime:
         ParameterDescriptor(description="CPUs the loop thread may run on (unset or []: all)", read_only=True),
     )
     node.declare_parameter("lock_memory", False, describe("mlockall the process memory (no paging)", True))
+    node.declare_parameter(
+        "cpu_dma_latency",
+        -1,
+        ParameterDescriptor(
+            description="PM QoS: no CPU idle state slower to leave than this [us] while running (-1: no request)",
+            read_only=True,
+        ),
+    )
     g = node.get_parameter
     try:
         cpus = g("cpu_affinity").value
     except ParameterUninitializedException:  # not given: all CPUs
         cpus = None
-    return Realtime(int(g("thread_priority").value), tuple(int(c) for c in (cpus or ())), bool(g("lock_memory").value))
+    return Realtime(
+        int(g("thread_priority").value),
+        tuple(int(c) for c in (cpus or ())),
+        bool(g("lock_memory").value),
+        int(g("cpu_dma_latency").value),
+    )
 
 
 def apply_realtime(node: Node, rt: Realtime) -> None:

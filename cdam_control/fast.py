@@ -378,6 +378,8 @@ class CompiledPlant(Plant):
         super().__init__(params, substep_limit)
         self._P = plant_vector(self)
         self._xa = np.zeros(8)
+        # compiled (or loaded) now, at start-up: see FractionalBank.__init__
+        _plant_step(self._P, np.zeros(8), 0.0, 0.0, 0.0, 0.0, 1e-3, 1)
 
     def step(self, u: Any, tau_ext: Any = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None) -> list[float]:
         n = self.substeps(h) if n_sub is None else n_sub

@@ -120,11 +120,16 @@ class LoopStats:
 class Realtime:
     """ros2_control's real-time conventions for a loop thread. `thread_priority` 1–99: SCHED_FIFO
     at that priority (0: normal scheduling); `cpu_affinity`: the CPUs the thread may run on (empty:
-    all); `lock_memory`: mlockall(MCL_CURRENT | MCL_FUTURE), so that no page fault stalls a period."""
+    all); `lock_memory`: mlockall(MCL_CURRENT | MCL_FUTURE), so that no page fault stalls a period;
+    `cpu_dma_latency` ≥ 0: the PM QoS request that cyclictest makes — while the process runs, no
+    CPU enters an idle state slower to leave than this many µs (-1: no request). A loop that
+    sleeps most of each period otherwise wakes on a CPU that halted and runs its callback several
+    times slower (bench/trace_loop.py)."""
 
     thread_priority: int = 0
     cpu_affinity: tuple[int, ...] = ()
     lock_memory: bool = False
+    cpu_dma_latency: int = -1
 
     def __post_init__(self) -> None:
         if isinstance(self.thread_priority, bool) or not 0 <= self.thread_priority <= 99:
@@ -136,6 +141,10 @@ class Realtime:
         if bad or len(set(self.cpu_affinity)) != len(self.cpu_affinity):
             raise ValueError(
                 f"cpu_affinity: distinct CPUs of 0 to {n - 1} (this machine), got {list(self.cpu_affinity)}"
+            )
+        if isinstance(self.cpu_dma_latency, bool) or not -1 <= self.cpu_dma_latency <= MAX_DMA_LATENCY_US:
+            raise ValueError(
+                f"cpu_dma_latency: -1 (no request) or 0 to {MAX_DMA_LATENCY_US} µs, got {self.cpu_dma_latency}"
             )
 
     def apply(self) -> list[str]:
@@ -168,7 +177,34 @@ class Realtime:
                     f"lock_memory refused ({os.strerror(err)}): memory may be paged. "
                     "Allow it with `ulimit -l unlimited` / a memlock entry in /etc/security/limits.conf"
                 )
+        if self.cpu_dma_latency >= 0:
+            w = request_cpu_latency(self.cpu_dma_latency)
+            if w:
+                warnings.append(w)
         return warnings
+
+
+MAX_DMA_LATENCY_US = 2_000_000_000
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+_latency_requests: dict[tuple[str, int], int] = {}  # (file, µs) -> descriptor: the request lasts while open
+
+
+def request_cpu_latency(us: int, path: str = CPU_DMA_LATENCY) -> str:
+    """Ask the kernel's PM QoS to keep every CPU out of idle states whose exit latency exceeds `us`
+    µs, for the life of this process (the file stays open; closing it withdraws the request).
+    Returns a warning when refused, else ''. A second request for the same value reuses the first."""
+    if (path, us) in _latency_requests:
+        return ""
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as exc:
+        return (
+            f"cpu_dma_latency {us} refused ({exc.strerror}: {path}): CPUs may enter deep idle states. "
+            "It needs write access to that file (root, or a udev rule giving it to a group)"
+        )
+    os.write(fd, int(us).to_bytes(4, sys.byteorder, signed=True))
+    _latency_requests[path, us] = fd
+    return ""
 
 
 def shorten_switch_interval() -> None:

@@ -10,7 +10,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 
 from cdam_control.controller_node import ControllerNode
-from cdam_control.timing import PeriodicLoop, Realtime
+from cdam_control.timing import PeriodicLoop, Realtime, request_cpu_latency
 from test.rosutil import RETUNED, ros_session
 
 
@@ -21,6 +21,8 @@ from test.rosutil import RETUNED, ros_session
         ({"thread_priority": -1}, "thread_priority"),
         ({"cpu_affinity": (os.cpu_count() or 1,)}, "cpu_affinity: distinct CPUs of 0 to"),
         ({"cpu_affinity": (0, 0)}, "cpu_affinity: distinct CPUs"),
+        ({"cpu_dma_latency": -2}, r"cpu_dma_latency: -1 \(no request\) or 0 to"),
+        ({"cpu_dma_latency": True}, "cpu_dma_latency"),
     ],
 )
 def test_settings_are_refused_with_a_reason(kwargs: dict, message: str) -> None:
@@ -77,3 +79,20 @@ def test_controller_node_refuses_bad_settings_and_applies_good_ones() -> None:
             return os.sched_getaffinity(0)
 
         assert in_thread(make) == {0}
+
+
+def test_cpu_latency_request_is_written_once_and_held_open(tmp_path) -> None:
+    qos = tmp_path / "cpu_dma_latency"
+    qos.write_bytes(b"")
+    assert request_cpu_latency(0, str(qos)) == ""
+    assert qos.read_bytes() == (0).to_bytes(4, "little", signed=True)
+    qos.write_bytes(b"")
+    assert request_cpu_latency(0, str(qos)) == ""  # the same request again: nothing more written
+    assert qos.read_bytes() == b""
+    assert request_cpu_latency(20, str(qos)) == ""  # another value: a request of its own
+    assert qos.read_bytes() == (20).to_bytes(4, "little", signed=True)
+
+
+def test_cpu_latency_request_refused_is_a_warning(tmp_path) -> None:
+    w = request_cpu_latency(0, str(tmp_path / "missing" / "cpu_dma_latency"))
+    assert w.startswith("cpu_dma_latency 0 refused (No such file or directory")
