@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DESIGN = {
     "plant_loop": "thread",
-    "driver_loop": "thread",
+    "driver_loop": "lockstep",
     "send_on_command": True,
     "trigger": "joint_states",
     "executor": "events",
@@ -73,7 +73,7 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
     rig_params.write_text(
         f"plant_sim:\n  ros__parameters:\n    loop: {cfg['plant_loop']}\n    stats_file: {stats['plant']}\n"
         f"    stats_seconds: {seconds}\n"
-        f"driver:\n  ros__parameters:\n    loop: {cfg['driver_loop']}\n"
+        f"driver:\n  ros__parameters:\n"
         f"    send_on_command: {str(cfg['send_on_command']).lower()}\n"
         f"    thread_priority: {cfg['thread_priority']}\n"
         f"    cpu_dma_latency: {cfg['cpu_dma_latency']}\n"
@@ -81,7 +81,16 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
     )
     py = sys.executable
     cmds = {
-        "sim_rig": [py, "-m", "cdam_control.sim_rig", "--ros-args", "--params-file", str(rig_params)],
+        "sim_rig": [
+            py,
+            "-m",
+            "cdam_control.sim_rig",
+            "--driver-loop",
+            cfg["driver_loop"],
+            "--ros-args",
+            "--params-file",
+            str(rig_params),
+        ],
         "controller_node": [
             py,
             "-m",

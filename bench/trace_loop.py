@@ -84,7 +84,8 @@ def _install(out: Path) -> None:
     wrap(ControllerNode, "_on_watchdog", "ctrl_watchdog", none)
     wrap(ControllerNode, "_on_diagnostics", "ctrl_diag", none)
     wrap(ControllerNode, "_on_trajectory", "ctrl_traj", none)
-    wrap(PlantSimNode, "_on_period", "plant", lambda self, _a: stamp_ns(self._js.header.stamp))
+    wrap(PlantSimNode, "_on_period", "plant_period", none)
+    wrap(PlantSimNode, "publish_state", "plant", lambda _self, a: int(a[0]))
     wrap(DriverNode, "_on_torque", "drv_torque", msg_stamp)
     wrap(DriverNode, "cycle", "drv_cycle", none)
     wrap(DriverNode, "_on_diagnostics", "drv_diag", none)
@@ -166,14 +167,17 @@ def run(seconds: float, warmup: float, config: str, perf: bool, tmp: Path) -> tu
     rig = tmp / "rig.yaml"
     rig.write_text(
         f"plant_sim:\n  ros__parameters:\n    loop: {cfg['plant_loop']}\n"
-        f"driver:\n  ros__parameters:\n    loop: {cfg['driver_loop']}\n"
+        f"driver:\n  ros__parameters:\n"
         f"    send_on_command: {str(cfg['send_on_command']).lower()}\n"
         f"    thread_priority: {cfg['thread_priority']}\n"
         f"    cpu_dma_latency: {cfg['cpu_dma_latency']}\n"
     )
     py, me = sys.executable, str(Path(__file__))
     mods = {
-        "sim_rig": ("cdam_control.sim_rig", ["--ros-args", "--params-file", str(rig)]),
+        "sim_rig": (
+            "cdam_control.sim_rig",
+            ["--driver-loop", cfg["driver_loop"], "--ros-args", "--params-file", str(rig)],
+        ),
         "controller": (
             "cdam_control.controller_node",
             [
@@ -241,6 +245,7 @@ def analyse(traces: dict, top: int) -> None:
     import numpy as np
 
     rig, ctrl = traces["sim_rig"]["records"], traces["controller"]["records"]
+    # the sample's stamp -> joint_states published; the period began before the stamp was taken
     plant = {r[3]: r for r in rig if r[0] == "plant"}
     c_js = {r[3]: r for r in ctrl if r[0] == "ctrl_js"}
     drv = {r[3]: r for r in rig if r[0] == "drv_torque" and r[3]}

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 from rclpy.node import Node
@@ -103,7 +104,7 @@ class PlantSimNode(Node):
         p("loop", "thread", describe("thread (absolute deadlines) | timer (executor) | none (call tick())", True))
         declare_stats(self)
         p("seed", 0, describe("noise seed", True))
-        p("interface", "virtual", describe("can mode: socketcan | virtual", True))
+        p("interface", "virtual", describe("can mode: socketcan | virtual | inprocess", True))
         p("channel", "cdam_sim", describe("can mode: CAN channel", True))
         p("esc_ids", [1, 2], describe("can mode: C610 IDs played, one per joint", True))
         kt = describe("M2006 P36 torque constant [N m/A]", True, 1e-3, 10.0)
@@ -146,6 +147,8 @@ class PlantSimNode(Node):
         else:
             self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.stats = LoopStats(self.h)
+        # Called at the end of every period, on the loop's thread (sim_rig: the driver's cycle).
+        self.after_period: Callable[[], None] | None = None
         self._loop = start_loop(self, str(g("loop").value), self.h, self._on_period, "plant-loop")
 
     def _on_torque(self, msg: JointState) -> None:
@@ -274,6 +277,8 @@ class PlantSimNode(Node):
     def _on_period(self) -> None:
         self.stats.tick(time.monotonic())
         self.tick()
+        if self.after_period is not None:
+            self.after_period()
 
 
 def main(args: list[str] | None = None) -> int:

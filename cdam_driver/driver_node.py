@@ -77,7 +77,7 @@ class DriverNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("driver", **kwargs)
         p = self.declare_parameter
-        p("interface", "socketcan", describe("socketcan | virtual", True))
+        p("interface", "socketcan", describe("socketcan | virtual | inprocess", True))
         p("channel", "can0", describe("CAN channel", True))
         p("joints", ["joint1", "joint2"], describe("joint names, one per ESC", True))
         p("esc_ids", [1, 2], describe("C610 ESC IDs (1-8), one per joint", True))
@@ -214,8 +214,8 @@ class DriverNode(Node):
         if self._send_on_command:
             with self._send_lock:
                 if self._sent_since_cycle:
-                    # At most one command frame per ESC group per period, whatever the command
-                    # rate: this one goes out with the next period's frame.
+                    # One frame per period goes out as its command arrives; a second command in
+                    # the same period goes out with the period's own frame, at the next cycle.
                     self._pending_send = True
                     self.counts["commands_coalesced"] += 1
                 else:
@@ -309,8 +309,10 @@ class DriverNode(Node):
         with self._send_lock:
             if not self._sent_since_cycle or self._pending_send:
                 self._send_latest(now)
-            # a coalesced command just went out: it is this new period's frame
-            self._sent_since_cycle = self._pending_send
+            # The coalesced command that just went out closed the last period: the next command
+            # goes out as it arrives. (Counting it as this period's frame delayed every later
+            # command by a period for good whenever commands came once a period, after the cycle.)
+            self._sent_since_cycle = False
             self._pending_send = False
         msg = self._motor_msg  # reused: publish serialises it at once
         set_stamp(msg.header.stamp, now)

@@ -2,7 +2,7 @@
 # ros2 run cdam_control driver_node --ros-args --params-file config/driver.yaml
 driver:
   ros__parameters:
-    interface: socketcan          # socketcan | virtual (in-process test bus)
+    interface: socketcan          # socketcan | virtual | inprocess (test buses within one process)
     channel: can0
     joints: [joint1, joint2]
     esc_ids: [1, 2]               # C610 IDs (set with the ESC's button), one per joint

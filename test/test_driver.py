@@ -434,8 +434,9 @@ def test_diagnostics_survive_a_bus_that_never_answered(rig: Rig) -> None:
     assert values["offline"] == "joint1,joint2"
 
 
-def test_a_command_flood_gives_at_most_one_frame_per_period(rig: Rig) -> None:
-    """10 torque commands per period (10 kHz): one 0x200 frame per period, carrying the latest."""
+def test_a_command_flood_gives_at_most_two_frames_per_period(rig: Rig) -> None:
+    """10 torque commands per period (10 kHz): the first goes out as it arrives, the rest are
+    coalesced into the period's own frame, which carries the latest."""
     rig.cycle()
     drain(rig.bus)
     frames = 0
@@ -445,13 +446,29 @@ def test_a_command_flood_gives_at_most_one_frame_per_period(rig: Rig) -> None:
         frames += len([f for f in drain(rig.bus) if f.arbitration_id == 0x200])
         sent = rig.cycle()
         frames += 1 if sent else 0
-    assert frames <= 21, frames
+    assert frames <= 2 * 20 + 1, frames
     assert rig.driver.counts["commands_coalesced"] >= 20 * 9 - 1
     # the last frame carries the latest command: 0.19 N m -> 1.0556 A -> 1056 mA
     rig.command([0.19, -0.1])
     rig.cycle()
     rig.command([0.19, -0.1])
     assert rig.cycle()[1] == 1056
+
+
+def test_after_a_coalesced_command_the_next_goes_out_as_it_arrives(rig: Rig) -> None:
+    """Two commands in one period, then one a period arriving after each cycle (a driver whose
+    cycle runs in step with the encoders): each of those goes out at once, none a period late."""
+    rig.cycle()
+    drain(rig.bus)
+    rig.command([0.1, 0.0])
+    rig.command([0.2, 0.0])  # coalesced
+    assert rig.cycle()[1] == round(0.2 / 0.18 * 1000)  # the period's frame carries it
+    for k in range(5):
+        rig.command([0.3 + 0.01 * k, 0.0])
+        sent = currents(drain(rig.bus))
+        assert sent.get(1) == round((0.3 + 0.01 * k) / 0.18 * 1000), (k, sent)
+        assert rig.cycle() == {}  # nothing more this period
+    assert rig.driver.counts["commands_coalesced"] == 1
 
 
 def test_destroy_node_stops_the_loop_and_releases_the_bus() -> None:
