@@ -370,3 +370,118 @@ def read_batch(raws: list[bytes], first_point: bool) -> list[tuple[int, list[str
     stamps = (sec * 1_000_000_000 + nsec).tolist()
     cols = [block[:, off : off + 8 * n].copy().view("<f8") for off, n in arrays]
     return [(stamps[i], names, [c[i] for c in cols]) for i in range(len(raws))]
+
+
+# --- 1 kHz messages without message objects ------------------------------------------------
+# rclpy converts a message object to C and back on every publish and take (~5–12 µs a message
+# hot, three to five times that on a CPU whose caches the other processes of the loop took).
+# The loop's messages keep one layout, so a serialized template is rewritten in place to send,
+# and a received message that shares the last one's layout is read at its offsets.
+
+
+class Template:
+    """A serialized message whose stamp (bytes 4–12: a Header first) and double arrays at
+    `arrays` ((offset, count) each) are rewritten for each message sent."""
+
+    __slots__ = ("_raw", "arrays", "stamped")
+
+    def __init__(self, raw: bytes, arrays: Sequence[tuple[int, int]], stamped: bool = True) -> None:
+        if raw[:4] != b"\x00\x01\x00\x00":
+            raise ValueError("a template must be little-endian CDR")
+        self._raw = bytes(raw)
+        self.arrays = tuple(arrays)
+        self.stamped = stamped
+
+    def fill(self, stamp_ns: int, *values: Sequence[float]) -> bytes:
+        """The message with this stamp and these arrays (each of the template's length)."""
+        buf = bytearray(self._raw)
+        if self.stamped:
+            sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+            struct.pack_into("<iI", buf, 4, sec, nsec)
+        for (off, n), v in zip(self.arrays, values, strict=True):
+            if len(v) != n:
+                raise ValueError(f"template array at {off}: {len(v)} values for {n}")
+            struct.pack_into(f"<{n}d", buf, off, *v)
+        return bytes(buf)
+
+
+def joint_state_template(names: Sequence[str], n_position: int, n_velocity: int, n_effort: int) -> Template:
+    raw = TYPESTORE.serialize_cdr(
+        joint_state(0, names, np.zeros(n_position), np.zeros(n_velocity), np.zeros(n_effort)), JOINT_STATE
+    )
+    lay = _layout(bytes(raw), first_point=False)
+    assert lay is not None
+    return Template(bytes(raw), [a for a in lay[1] if a[1]])  # filled with the non-empty arrays, in order
+
+
+def reference_template(names: Sequence[str]) -> Template:
+    """reference_sample: positions, velocities, accelerations of one point."""
+    z = np.zeros(len(names))
+    raw = bytes(TYPESTORE.serialize_cdr(reference_sample(0, names, z, z, z), JOINT_TRAJECTORY))
+    lay = _layout(raw, first_point=True)
+    assert lay is not None
+    return Template(raw, lay[1][:3])
+
+
+def state_template(fields: Sequence[str], joints: Sequence[str]) -> Template:
+    """controller_state: the data array is the message's last field."""
+    n = len(fields) * len(joints)
+    raw = bytes(
+        TYPESTORE.serialize_cdr(controller_state(state_layout(fields, joints), np.zeros(n)), FLOAT64_MULTI_ARRAY)
+    )
+    return Template(raw, [(len(raw) - 8 * n, n)], stamped=False)
+
+
+class JointStateReader:
+    """Stamp, names and positions of serialized sensor_msgs/JointState messages. A message is
+    parsed field by field the first time its layout is seen; the next ones with the same bytes
+    outside the stamp and the arrays (frame_id, names, counts) are read at its offsets. Anything
+    that is not a JointState raises ValueError."""
+
+    __slots__ = ("_fixed", "_names", "_pos", "_size")
+
+    def __init__(self) -> None:
+        self._size = -1
+        self._fixed: tuple[tuple[int, int, bytes], ...] = ()
+        self._names: list[str] = []
+        self._pos = (0, 0)
+
+    def read(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
+        if len(raw) == self._size and all(raw[a:b] == part for a, b, part in self._fixed):
+            sec, nsec = struct.unpack_from("<iI", raw, 4)
+            off, n = self._pos
+            return sec * 1_000_000_000 + nsec, self._names, struct.unpack_from(f"<{n}d", raw, off)
+        return self._parse(raw)
+
+    def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
+        spans = [(0, 4)]  # the bytes that carry meaning besides stamp and arrays (not padding)
+        try:
+            c = _Cdr(raw)
+            stamp = c.stamp()
+            spans.append((12, c.pos))  # frame_id
+            c.align(4)
+            spans.append((c.pos, c.pos + 4))
+            names = []
+            for _ in range(c.u32()):
+                c.align(4)
+                at = c.pos
+                names.append(c.string())
+                spans.append((at, c.pos))
+            arrays = []
+            for _ in range(3):
+                c.align(4)
+                spans.append((c.pos, c.pos + 4))
+                n = c.u32()
+                if n:
+                    c.align(8)
+                if c.pos + 8 * n > len(c.buf):
+                    raise ValueError(f"an array of {n} doubles runs past the end ({len(c.buf)} bytes)")
+                arrays.append((c.pos, n))
+                c.pos += 8 * n
+            position = struct.unpack_from(f"{c.end}{arrays[0][1]}d", c.buf, arrays[0][0])
+        except (struct.error, IndexError, UnicodeDecodeError, ValueError) as exc:
+            raise ValueError(f"not a serialized sensor_msgs/JointState ({exc})") from None
+        if c.end == "<":  # the layout of the next ones
+            self._fixed = tuple((a, b, bytes(raw[a:b])) for a, b in spans if b > a)
+            self._size, self._names, self._pos = len(raw), names, arrays[0]
+        return stamp, names, position

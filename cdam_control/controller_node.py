@@ -31,10 +31,16 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
 
-from cdam_control.bag import parse_trajectory
+from cdam_control.bag import (
+    JointStateReader,
+    joint_state_template,
+    parse_trajectory,
+    reference_template,
+    state_template,
+)
 from cdam_control.base_node import (
     ERROR,
     OK,
@@ -52,8 +58,6 @@ from cdam_control.base_node import (
     is_sequence,
     live_parameters,
     run,
-    set_stamp,
-    stamp_ns,
     write_stats,
 )
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
@@ -147,22 +151,20 @@ class ControllerNode(Node):
         self._traj_jobs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trajectory")
         shorten_switch_interval()
         self._traj_job: Future[None] | None = None
-        self._layout = [
-            MultiArrayDimension(label=",".join(SIGNALS), size=len(SIGNALS), stride=2 * len(SIGNALS)),
-            MultiArrayDimension(label=",".join(self.joints), size=2, stride=2),
-        ]
 
-        cmd, ref, point, st = JointState(), JointTrajectory(), JointTrajectoryPoint(), Float64MultiArray()
-        cmd.name = list(self.joints)
-        ref.joint_names = list(self.joints)
-        ref.points = [point]
-        st.layout.dim = self._layout
-        self._msgs = (cmd, ref, point, st)
         self.pub_torque = self.create_publisher(JointState, "torque_command", SENSOR_QOS)
         self.pub_ref = self.create_publisher(JointTrajectory, "reference_sample", SENSOR_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, "controller_state", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
+        # Serialized in and out on the 1 kHz path (bag.JointStateReader, bag.Template): no message
+        # objects to build and convert on each tick; anything unusual takes the ordinary way.
+        self._js_reader = JointStateReader()
+        self._tpl = (
+            joint_state_template(self.joints, 0, 0, len(self.joints)),
+            reference_template(self.joints),
+            state_template(SIGNALS, self.joints),
+        )
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS, raw=True)
         self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS, raw=True)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.sup.max_lead_ns = round(float(self.get_parameter("max_stamp_lead").value) * 1e9)
@@ -275,11 +277,14 @@ class ControllerNode(Node):
         return self.get_clock().now().nanoseconds
 
     # --- inputs -----------------------------------------------------------------------------
-    def _on_joint_states(self, msg: JointState) -> None:
+    def _on_joint_states(self, raw: bytes) -> None:
         now = self._now()
-        cmd = self.sup.on_joint_state(
-            stamp_ns(msg.header.stamp) or now, list(msg.name), list(msg.position), now, not self._timer_trigger
-        )
+        try:
+            stamp, names, position = self._js_reader.read(raw)
+        except ValueError as exc:
+            self._emit(self.sup.undecodable(now, str(exc)))
+            return
+        cmd = self.sup.on_joint_state(stamp or now, names, position, now, not self._timer_trigger)
         if cmd is not None:
             self._emit(cmd)
 
@@ -327,18 +332,12 @@ class ControllerNode(Node):
 
     def _emit(self, cmd: Command) -> None:
         """Publish a command: the law's with its reference and signals, or zero torque."""
-        # The messages are built once and reused: publish serialises them at once.
-        msg, ref, point, st = self._msgs
-        set_stamp(msg.header.stamp, cmd.stamp)
-        msg.effort = cmd.u.tolist()
-        self.pub_torque.publish(msg)
+        torque, ref, state = self._tpl
+        self.pub_torque.publish(torque.fill(cmd.stamp, cmd.u.tolist()))
         if cmd.zero or cmd.q_r is None or cmd.dq_r is None or cmd.ddq_r is None:
             return
-        set_stamp(ref.header.stamp, cmd.stamp)
-        point.positions, point.velocities, point.accelerations = cmd.q_r.tolist(), cmd.dq_r.tolist(), cmd.ddq_r.tolist()
-        self.pub_ref.publish(ref)
-        st.data = self.sup.ctrl.signal_values()
-        self.pub_state.publish(st)
+        self.pub_ref.publish(ref.fill(cmd.stamp, cmd.q_r.tolist(), cmd.dq_r.tolist(), cmd.ddq_r.tolist()))
+        self.pub_state.publish(state.fill(0, self.sup.ctrl.signal_values()))
         self._stats.latency((self._now() - cmd.age_from) * 1e-9)  # joint_states stamp -> torque published
 
     def _on_watchdog(self) -> None:

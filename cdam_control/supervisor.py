@@ -18,7 +18,7 @@ Times are integer nanoseconds; every decision is a `Command` the caller publishe
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -145,7 +145,7 @@ class Supervisor:
         self.log("info", f"now running {new.controller} (blend over {blend} ticks)")
 
     # --- joint states -----------------------------------------------------------------------
-    def parse_state(self, names: list[str], positions: list[float]) -> list[float] | str:
+    def parse_state(self, names: Sequence[str], positions: Sequence[float]) -> list[float] | str:
         """The positions in `joints` order, or why they are refused."""
         if len(positions) != len(names):
             return f"{len(names)} names but {len(positions)} positions"
@@ -173,8 +173,13 @@ class Supervisor:
         self.counts[counter] += 1
         self.log("rejected", text)
 
+    def undecodable(self, now: int, reason: str) -> Command:
+        """A joint_states message that could not be read at all: refused, zero torque."""
+        self.reject("rejected_joint_states", f"joint_states refused: {reason}")
+        return self.zero(now, f"invalid joint_states: {reason}")
+
     def on_joint_state(
-        self, stamp: int, names: list[str], positions: list[float], now: int, tick: bool = True
+        self, stamp: int, names: Sequence[str], positions: Sequence[float], now: int, tick: bool = True
     ) -> Command | None:
         """A joint state at `now` (clock) stamped `stamp`: a command to publish, or None (dropped,
         or kept for the timer when `tick` is false)."""

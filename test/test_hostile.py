@@ -32,7 +32,8 @@ class Recorder:
     def __init__(self) -> None:
         self.msgs: list[tuple[int, list[float]]] = []
 
-    def publish(self, msg: JointState) -> None:
+    def publish(self, raw: bytes) -> None:  # the controller publishes serialized messages
+        msg = deserialize_message(raw, JointState)
         self.msgs.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, list(msg.effort)))
 
 
@@ -60,7 +61,7 @@ class Driven:
         set_stamp(m.header.stamp, stamp)
         m.name = ["joint1", "joint2"]
         m.position = list(q)
-        self.node._on_joint_states(m)
+        self.node._on_joint_states(serialize_message(m))  # as the raw subscription hands it
 
     def ticks(self, n: int, q: list[float] = HOLD) -> None:
         for _ in range(n):
@@ -100,6 +101,18 @@ def driven():
         d = Driven(ctx)
         d.ticks(5)
         yield d
+
+
+def test_a_joint_state_that_cannot_be_read_gives_zero_torque(driven: Driven) -> None:
+    """Bytes on joint_states that are no JointState (a raw publisher): refused, zero torque, and
+    the next good state is ticked."""
+    before = driven.node.counts["rejected_joint_states"]
+    driven.node._on_joint_states(b"\x00\x01\x00\x00garbage")
+    assert driven.node.counts["rejected_joint_states"] == before + 1
+    assert driven.torque.msgs[-1][1] == [0.0, 0.0]
+    ticks = driven.node.counts["ticks"]
+    driven.ticks(3)
+    assert driven.node.counts["ticks"] > ticks
 
 
 @pytest.mark.parametrize(
