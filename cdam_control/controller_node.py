@@ -338,7 +338,7 @@ class ControllerNode(Node):
             return
         self.pub_ref.publish(ref.fill(cmd.stamp, cmd.q_r.tolist(), cmd.dq_r.tolist(), cmd.ddq_r.tolist()))
         self.pub_state.publish(state.fill(0, self.sup.ctrl.signal_values()))
-        self._stats.latency((self._now() - cmd.age_from) * 1e-9)  # joint_states stamp -> torque published
+        self._stats.latency((self._now() - cmd.stamp) * 1e-9)  # joint_states stamp -> torque published
 
     def _on_watchdog(self) -> None:
         cmd = self.sup.on_watchdog(self._now())

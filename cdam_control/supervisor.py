@@ -66,12 +66,6 @@ class Command:
     dq_r: FloatArray | None = None
     ddq_r: FloatArray | None = None
     reason: str = ""  # non-empty: zero torque, and why
-    measured: int | None = None  # stamp of the joint state it was computed from (default: stamp)
-
-    @property
-    def age_from(self) -> int:
-        """The measurement instant this command answers (for the latency statistics)."""
-        return self.stamp if self.measured is None else self.measured
 
     @property
     def zero(self) -> bool:
@@ -229,9 +223,10 @@ class Supervisor:
             return None
         if (now - self.last_valid_clock) * 1e-9 > self.cfg.state_timeout:
             return None  # the watchdog zeroes
-        cmd = self.tick(now, self.last_state[1], now)
-        cmd.measured = self.last_state[0]  # the tick's stamp is its time; the data are this old
-        return cmd
+        # Stamped, and its reference sampled, at the joint state it uses, as every command is
+        # (docs/design.md §2): cdam-analyze pairs it with that state, the driver and any other
+        # reader see how old the data are. The tick's own time goes to the period statistics.
+        return self.tick(self.last_state[0], self.last_state[1], now)
 
     def on_watchdog(self, now: int) -> Command | None:
         if self.last_valid_clock is None:

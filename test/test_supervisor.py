@@ -119,10 +119,11 @@ def test_a_trajectory_starts_only_where_the_reference_is(sup: Supervisor) -> Non
     assert sup.known_trajectory(5 * MS, 3)  # a republished copy is recognised
 
 
-def test_a_timer_tick_says_how_old_its_data_are(sup: Supervisor) -> None:
+def test_a_timer_tick_is_stamped_with_the_joint_state_it_used(sup: Supervisor) -> None:
     assert sup.on_joint_state(1 * MS, J, HOLD, 1 * MS, tick=False) is None  # kept for the timer
     cmd = sup.on_timer(3 * MS)
-    assert cmd is not None and cmd.stamp == 3 * MS and cmd.measured == 1 * MS and cmd.age_from == 1 * MS
+    assert cmd is not None and cmd.stamp == 1 * MS  # how old its data are, not when it ran
+    assert sup.stats.summary()["ticks"] == 1
     assert sup.on_timer(30 * MS) is None  # 29 ms old: the watchdog's to zero
     event = sup.on_joint_state(31 * MS, J, HOLD, 31 * MS)
-    assert event is not None and event.age_from == 31 * MS
+    assert event is not None and event.stamp == 31 * MS
