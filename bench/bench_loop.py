@@ -5,10 +5,14 @@ naive rclpy pattern, one after the other in the same run. Prints figures; assert
     .venv/bin/python bench/bench_loop.py [--seconds 30] [--warmup 5] [--controller proposed]
 
 design: rclpy's EventsExecutor in every process; plant_sim on a loop thread with absolute
-        deadlines; the driver sending each command frame as the command arrives (its 1 kHz timer
-        only fills gaps and zeroes); the controller ticking on each joint_states message;
+        deadlines and the driver's cycle right after each period on it (sim_rig's default);
+        the driver sending each command frame as the command arrives; the controller ticking
+        on each joint_states message; controller and driver holding `cpu_dma_latency: 0`;
 naive:  the default SingleThreadedExecutor and `create_timer(0.001)` for every loop; the driver
-        sending only from its timer; the controller ticking on its own timer.
+        sending only from its timer; the controller ticking on its own timer; no PM QoS.
+Both run the same simulated rig (plant, in-process CAN bus) and the same node code otherwise.
++rec adds bag_recorder_node recording all topics (a fourth process); -rt: SCHED_FIFO 50 for
+controller and driver; -nopm: the design without the PM QoS request.
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ CONFIGS = {
     "design+rec": {**DESIGN, "recorder": True},
     "naive+rec": {**NAIVE, "recorder": True},
     "design-rt+rec": {**DESIGN, "thread_priority": 50, "recorder": True},
+    "design-nopm": {**DESIGN, "cpu_dma_latency": -1},  # without the PM QoS request
 }
 if os.environ.get("BENCH_CONFIGS"):  # e.g. '{"x": {...}}' to try other combinations
     CONFIGS = json.loads(os.environ["BENCH_CONFIGS"])

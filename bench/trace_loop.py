@@ -27,6 +27,7 @@ import importlib
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -70,6 +71,9 @@ def _install(out: Path) -> None:
     from cdam_control.base_node import stamp_ns
 
     def msg_stamp(_self, a):  # type: ignore[no-untyped-def]
+        if a and isinstance(a[0], bytes) and len(a[0]) >= 12:  # a raw subscription's payload
+            sec, nsec = struct.unpack_from("<iI", a[0], 4)
+            return sec * 1_000_000_000 + nsec
         return stamp_ns(a[0].header.stamp) if a and hasattr(a[0], "header") else 0
 
     def none(_self, _a):  # type: ignore[no-untyped-def]

@@ -72,6 +72,15 @@ def test_driver_without_a_bus_exits_2_with_one_line() -> None:
     assert "cannot open socketcan bus 'no_such_can9'" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_sim_rig_refuses_an_unknown_driver_loop() -> None:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    proc = subprocess.run(
+        [*command("sim_rig"), "--driver-loop", "fast"], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2
+    assert "--driver-loop: invalid choice: 'fast'" in proc.stderr and "Traceback" not in proc.stderr
+
+
 def test_reference_node_refuses_an_excitation_beyond_the_torque_limit() -> None:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
     args = ["--ros-args", "-p", "reference:=multisine", "-p", "period:=10.0", "-p", "amplitude:=[0.6, 0.6]"]
