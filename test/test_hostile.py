@@ -22,6 +22,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from cdam_control.bag import parse_trajectory
 from cdam_control.base_node import set_stamp
 from cdam_control.controller_node import ControllerNode
+from cdam_control.supervisor import Supervisor
 from test.rosutil import RETUNED, ros_session
 
 MS = 1_000_000
@@ -101,6 +102,24 @@ def driven():
         d = Driven(ctx)
         d.ticks(5)
         yield d
+
+
+def test_the_node_publishes_the_supervisors_torques_bit_for_bit() -> None:
+    """What the node sends through its serialized path is exactly what the supervisor computes
+    for the same joint states (the wire adds and loses nothing)."""
+    with ros_session() as (ctx, _):
+        d = Driven(ctx)
+        ref = Supervisor(d.node.cfg, max_lead_ns=d.node.sup.max_lead_ns)
+        want = []
+        for k in range(300):
+            stamp = d.now + MS
+            q = [HOLD[0] + 0.05 * math.sin(0.01 * k), HOLD[1] - 0.03 * math.cos(0.02 * k) + 1e-17 * k]
+            d.state(stamp, q)
+            cmd = ref.on_joint_state(stamp, ["joint1", "joint2"], q, stamp)
+            assert cmd is not None
+            want.append((cmd.stamp, cmd.u.tolist()))
+        assert d.torque.msgs == want
+        assert any(u != [0.0, 0.0] for _, u in want)
 
 
 def test_a_joint_state_that_cannot_be_read_gives_zero_torque(driven: Driven) -> None:
