@@ -66,13 +66,20 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: str, domain: int, tmp: Path) -> dict:
-    env = {
+def loop_env(cfg: dict, domain: int) -> dict[str, str]:
+    return {
         **os.environ,
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
         "ROS_DOMAIN_ID": str(domain),
         "CDAM_EXECUTOR": cfg["executor"],
     }
+
+
+def node_commands(
+    cfg: dict, name: str, seconds: float, warmup: float, controller: str, tmp: Path
+) -> tuple[dict[str, tuple[str, list[str]]], dict[str, Path]]:
+    """(module, arguments) of each node process of configuration `cfg`, and the stats files
+    they write on shutdown."""
     stats = {k: tmp / f"{name}-{k}.json" for k in ("plant", "driver", "controller", "observer")}
     rig_params = tmp / f"{name}-rig.yaml"
     rig_params.write_text(
@@ -84,57 +91,58 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
         f"    cpu_dma_latency: {cfg['cpu_dma_latency']}\n"
         f"    stats_file: {stats['driver']}\n    stats_seconds: {seconds}\n"
     )
-    py = sys.executable
     cmds = {
-        "sim_rig": [
-            py,
-            "-m",
+        "sim_rig": (
             "cdam_control.sim_rig",
-            "--driver-loop",
-            cfg["driver_loop"],
-            "--ros-args",
-            "--params-file",
-            str(rig_params),
-        ],
-        "controller_node": [
-            py,
-            "-m",
+            ["--driver-loop", cfg["driver_loop"], "--ros-args", "--params-file", str(rig_params)],
+        ),
+        "controller_node": (
             "cdam_control.controller_node",
-            "--ros-args",
-            "--params-file",
-            str(ROOT / "config" / "controller_retuned.yaml"),
-            "-p",
-            f"controller:={controller}",
-            "-p",
-            f"trigger:={cfg['trigger']}",
-            "-p",
-            f"stats_file:={stats['controller']}",
-            "-p",
-            f"stats_seconds:={seconds}",
-            "-p",
-            f"thread_priority:={cfg['thread_priority']}",
-            "-p",
-            f"cpu_dma_latency:={cfg['cpu_dma_latency']}",
-        ],
-        "observer": [py, str(Path(__file__)), "--observe", str(stats["observer"]), "--warmup", str(warmup)],
-        "reference_node": [
-            py,
-            "-m",
+            [
+                "--ros-args",
+                "--params-file",
+                str(ROOT / "config" / "controller_retuned.yaml"),
+                *("-p", f"controller:={controller}", "-p", f"trigger:={cfg['trigger']}"),
+                *("-p", f"stats_file:={stats['controller']}", "-p", f"stats_seconds:={seconds}"),
+                *("-p", f"thread_priority:={cfg['thread_priority']}"),
+                *("-p", f"cpu_dma_latency:={cfg['cpu_dma_latency']}"),
+            ],
+        ),
+        "reference_node": (
             "cdam_control.reference_node",
-            "--ros-args",
-            "-p",
-            f"repetitions:={int((warmup + seconds) / 2) + 5}",
-        ],
+            ["--ros-args", "-p", f"repetitions:={int((warmup + seconds) / 2) + 5}"],
+        ),
     }
     if cfg.get("recorder"):
-        cmds["bag_recorder_node"] = [
-            py,
-            "-m",
+        cmds["bag_recorder_node"] = (
             "cdam_control.bag_recorder_node",
-            "--ros-args",
-            "-p",
-            f"output_dir:={tmp / (name + '-bags')}",
-        ]
+            ["--ros-args", "-p", f"output_dir:={tmp / (name + '-bags')}"],
+        )
+    return cmds, stats
+
+
+def stop(procs: dict[str, subprocess.Popen]) -> None:
+    """SIGINT to every process still running, SIGKILL after 20 s; what did not end well is said."""
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for k, p in procs.items():
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            print(f"{k} did not stop on SIGINT within 20 s: killed", file=sys.stderr)
+        if p.returncode not in (0, None):
+            err = p.stderr.read() if p.stderr else ""
+            print(f"{k} exited with {p.returncode}: {err[-500:]}", file=sys.stderr)
+
+
+def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: str, domain: int, tmp: Path) -> dict:
+    env = loop_env(cfg, domain)
+    nodes, stats = node_commands(cfg, name, seconds, warmup, controller, tmp)
+    py = sys.executable
+    cmds = {k: [py, "-m", mod, *args] for k, (mod, args) in nodes.items()}
+    cmds["observer"] = [py, str(Path(__file__)), "--observe", str(stats["observer"]), "--warmup", str(warmup)]
     procs = {
         k: subprocess.Popen(c, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         for k, c in cmds.items()
@@ -150,18 +158,7 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
         wall = time.monotonic() - t0
         cpu = {k: 100.0 * (cpu_seconds(p.pid) - cpu0[k]) / wall for k, p in procs.items()}
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for k, p in procs.items():
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                print(f"{k} did not stop on SIGINT within 20 s: killed", file=sys.stderr)
-            if p.returncode not in (0, None):
-                err = p.stderr.read() if p.stderr else ""
-                print(f"{k} exited with {p.returncode}: {err[-500:]}", file=sys.stderr)
+        stop(procs)
     out = {"cpu_percent": cpu}
     if os.environ.get("BENCH_DEBUG"):
         for k, path in stats.items():

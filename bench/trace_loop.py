@@ -26,7 +26,6 @@ import gc
 import importlib
 import json
 import os
-import signal
 import struct
 import subprocess
 import sys
@@ -159,54 +158,20 @@ def traced_main(out: str, module: str, argv: list[str]) -> None:
 
 # --- the run ------------------------------------------------------------------------------
 def run(seconds: float, warmup: float, config: str, perf: bool, tmp: Path) -> tuple[dict, str]:
-    from bench_loop import CONFIGS
+    from bench_loop import CONFIGS, loop_env, node_commands, stop
 
-    cfg = CONFIGS[config]
-    env = {
-        **os.environ,
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "ROS_DOMAIN_ID": "171",
-        "CDAM_EXECUTOR": cfg["executor"],
-    }
-    rig = tmp / "rig.yaml"
-    rig.write_text(
-        f"plant_sim:\n  ros__parameters:\n    loop: {cfg['plant_loop']}\n"
-        f"driver:\n  ros__parameters:\n"
-        f"    send_on_command: {str(cfg['send_on_command']).lower()}\n"
-        f"    thread_priority: {cfg['thread_priority']}\n"
-        f"    cpu_dma_latency: {cfg['cpu_dma_latency']}\n"
-    )
+    nodes, _ = node_commands(CONFIGS[config], config, seconds, warmup, "proposed", tmp)
+    nodes.pop("bag_recorder_node", None)
     py, me = sys.executable, str(Path(__file__))
-    mods = {
-        "sim_rig": (
-            "cdam_control.sim_rig",
-            ["--driver-loop", cfg["driver_loop"], "--ros-args", "--params-file", str(rig)],
-        ),
-        "controller": (
-            "cdam_control.controller_node",
-            [
-                "--ros-args",
-                "--params-file",
-                str(ROOT / "config" / "controller_retuned.yaml"),
-                "-p",
-                f"trigger:={cfg['trigger']}",
-                "-p",
-                f"thread_priority:={cfg['thread_priority']}",
-                "-p",
-                f"cpu_dma_latency:={cfg['cpu_dma_latency']}",
-            ],
-        ),
-        "reference": ("cdam_control.reference_node", ["--ros-args", "-p", f"repetitions:={int(seconds + warmup)}"]),
-    }
     procs = {
         k: subprocess.Popen(
-            [py, me, "--wrap", str(tmp / f"{k}.json"), m, *a],
-            env=env,
+            [py, me, "--wrap", str(tmp / f"{k}.json"), mod, *args],
+            env=loop_env(CONFIGS[config], 171),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
         )
-        for k, (m, a) in mods.items()
+        for k, (mod, args) in nodes.items()
     }
     sched = ""
     try:
@@ -230,16 +195,8 @@ def run(seconds: float, warmup: float, config: str, perf: bool, tmp: Path) -> tu
             time.sleep(seconds)
         t1 = time.time_ns()
     finally:
-        for p in procs.values():
-            p.send_signal(signal.SIGINT)
-        for k, p in procs.items():
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-            if p.returncode:
-                print(f"{k}: exit {p.returncode}: {(p.stderr.read() if p.stderr else '')[-800:]}", file=sys.stderr)
-    traces = {k: json.loads((tmp / f"{k}.json").read_text()) for k in mods}
+        stop(procs)
+    traces = {k: json.loads((tmp / f"{k}.json").read_text()) for k in nodes}
     for tr in traces.values():
         tr["records"] = [r for r in tr["records"] if t0 <= r[1] <= t1]
     return traces, sched
@@ -248,7 +205,7 @@ def run(seconds: float, warmup: float, config: str, perf: bool, tmp: Path) -> tu
 def analyse(traces: dict, top: int) -> None:
     import numpy as np
 
-    rig, ctrl = traces["sim_rig"]["records"], traces["controller"]["records"]
+    rig, ctrl = traces["sim_rig"]["records"], traces["controller_node"]["records"]
     # the sample's stamp -> joint_states published; the period began before the stamp was taken
     plant = {r[3]: r for r in rig if r[0] == "plant"}
     c_js = {r[3]: r for r in ctrl if r[0] == "ctrl_js"}
@@ -299,7 +256,7 @@ def analyse(traces: dict, top: int) -> None:
                 f"  {who:<11}{kind:<26}{len(rs):7d}  wall p50 {np.median(w):7.1f} p99 {np.percentile(w, 99):8.1f} us"
                 f"  cpu p50 {np.median(c):7.1f} p99 {np.percentile(c, 99):8.1f} us"
             )
-    names = {**traces["sim_rig"]["threads"], **traces["controller"]["threads"]}
+    names = {**traces["sim_rig"]["threads"], **traces["controller_node"]["threads"]}
 
     def during(records: list, lo: int, hi: int) -> str:
         hits = [r for r in records if r[2] > lo and r[1] < hi]

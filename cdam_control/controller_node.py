@@ -157,7 +157,8 @@ class ControllerNode(Node):
         self.pub_state = self.create_publisher(Float64MultiArray, "controller_state", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # Serialized in and out on the 1 kHz path (bag.JointStateReader, bag.Template): no message
-        # objects to build and convert on each tick; anything unusual takes the ordinary way.
+        # objects to build and convert on each tick. A joint state of a layout not seen before is
+        # parsed field by field; bytes that are no JointState are refused (zero torque).
         self._js_reader = JointStateReader()
         self._tpl = (
             joint_state_template(self.joints, 0, 0, len(self.joints)),
