@@ -49,6 +49,8 @@ def main() -> None:
                 "--ros-args",
                 "--params-file",
                 str(ROOT / "config" / "controller_retuned.yaml"),
+                "-p",
+                "cpu_dma_latency:=0",  # the PM QoS request is system-wide: one holder covers sim_rig too
             ],
             "reference_node": [
                 py,
