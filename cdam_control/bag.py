@@ -433,14 +433,18 @@ def state_template(fields: Sequence[str], joints: Sequence[str]) -> Template:
 
 
 class JointStateReader:
-    """Stamp, names and positions of serialized sensor_msgs/JointState messages. A message is
-    parsed field by field the first time its layout is seen; the next ones with the same bytes
-    outside the stamp and the arrays (frame_id, names, counts) are read at its offsets. Anything
-    that is not a JointState raises ValueError."""
+    """Stamp, names and one array (`field`: position, velocity or effort) of serialized
+    sensor_msgs/JointState messages. A message is parsed field by field the first time its
+    layout is seen; the next ones with the same bytes outside the stamp and the arrays (frame_id,
+    names, counts) are read at its offsets. Anything that is not a JointState raises ValueError."""
 
-    __slots__ = ("_fixed", "_names", "_pos", "_size")
+    FIELDS = ("position", "velocity", "effort")
+    __slots__ = ("_field", "_fixed", "_names", "_pos", "_size")
 
-    def __init__(self) -> None:
+    def __init__(self, field: str = "position") -> None:
+        if field not in self.FIELDS:
+            raise ValueError(f"field: '{field}' is not one of {', '.join(self.FIELDS)}")
+        self._field = self.FIELDS.index(field)
         self._size = -1
         self._fixed: tuple[tuple[int, int, bytes], ...] = ()
         self._names: list[str] = []
@@ -478,10 +482,11 @@ class JointStateReader:
                     raise ValueError(f"an array of {n} doubles runs past the end ({len(c.buf)} bytes)")
                 arrays.append((c.pos, n))
                 c.pos += 8 * n
-            position = struct.unpack_from(f"{c.end}{arrays[0][1]}d", c.buf, arrays[0][0])
+            off, n = arrays[self._field]
+            values = struct.unpack_from(f"{c.end}{n}d", c.buf, off)
         except (struct.error, IndexError, UnicodeDecodeError, ValueError) as exc:
             raise ValueError(f"not a serialized sensor_msgs/JointState ({exc})") from None
         if c.end == "<":  # the layout of the next ones
             self._fixed = tuple((a, b, bytes(raw[a:b])) for a, b in spans if b > a)
-            self._size, self._names, self._pos = len(raw), names, arrays[0]
-        return stamp, names, position
+            self._size, self._names, self._pos = len(raw), names, arrays[self._field]
+        return stamp, names, values

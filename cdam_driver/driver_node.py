@@ -36,6 +36,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from cdam_control.bag import JointStateReader
 from cdam_control.base_node import (
     ERROR,
     OK,
@@ -48,7 +49,6 @@ from cdam_control.base_node import (
     live_parameters,
     run,
     set_stamp,
-    stamp_ns,
     start_loop,
     write_stats,
 )
@@ -169,7 +169,8 @@ class DriverNode(Node):
             self._joint_msg.name = self.joints
             self.pub_joints = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
+        self._cmd_reader = JointStateReader("effort")
+        self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS, raw=True)
         self.create_service(Trigger, "~/home", self._on_home)
         self._diag_last: tuple[float, dict[str, int]] | None = None
         self.create_timer(1.0, self._on_diagnostics)
@@ -184,19 +185,25 @@ class DriverNode(Node):
         )
 
     # --- commands ---------------------------------------------------------------------------
-    def _on_torque(self, msg: JointState) -> None:
+    def _on_torque(self, raw: bytes) -> None:
+        """A serialized torque_command (read at its offsets when its layout is the last one's)."""
         now = self.now_ns()
-        names = list(msg.name)
-        problem = ""
-        if len(msg.effort) != len(names):
-            problem = f"{len(names)} names but {len(msg.effort)} efforts"
+        try:
+            stamp, names, effort = self._cmd_reader.read(raw)
+            problem = ""
+        except ValueError as exc:
+            stamp, names, effort, problem = 0, [], (), str(exc)
+        if problem:
+            pass
+        elif len(effort) != len(names):
+            problem = f"{len(names)} names but {len(effort)} efforts"
         elif any(n not in self.joints for n in names) or any(j not in names for j in self.joints):
             problem = f"joint names {names} do not match {self.joints}"
         else:
-            tau = [float(msg.effort[names.index(j)]) for j in self.joints]
+            tau = [float(effort[names.index(j)]) for j in self.joints]
             if not all(math.isfinite(v) for v in tau):
                 problem = f"non-finite effort {tau}"
-            elif stamp_ns(msg.header.stamp) and (now - stamp_ns(msg.header.stamp)) * 1e-9 > self._timeout():
+            elif stamp and (now - stamp) * 1e-9 > self._timeout():
                 problem = "stale stamp"
         with self._lock:
             if problem:
@@ -206,7 +213,7 @@ class DriverNode(Node):
             else:
                 self._torque = tau
                 self._cmd_received = now
-                self._cmd_stamp = stamp_ns(msg.header.stamp)
+                self._cmd_stamp = stamp
                 self._cmd_problem = ""
                 self.counts["commands"] += 1
         if problem:

@@ -71,6 +71,17 @@ def test_joint_state_reader_takes_the_same_layout_by_its_offsets() -> None:
     assert reader.read(serialize_message(m))[1] == ["joint1", "jointX"]
 
 
+def test_the_reader_takes_the_array_it_is_asked_for() -> None:
+    m = JointState(name=["joint1", "joint2"], position=[0.1, 0.2], velocity=[1.0, 2.0], effort=[3.0, 4.0])
+    raw = serialize_message(m)
+    for field, want in (("position", (0.1, 0.2)), ("velocity", (1.0, 2.0)), ("effort", (3.0, 4.0))):
+        reader = JointStateReader(field)
+        assert reader.read(raw)[2] == want
+        assert reader.read(raw)[2] == want  # the second time at the offsets
+    with pytest.raises(ValueError, match="field: 'torque' is not one of position, velocity, effort"):
+        JointStateReader("torque")
+
+
 @given(st.binary(max_size=200))
 @settings(max_examples=300, deadline=None)
 def test_joint_state_reader_refuses_garbage_with_value_error(raw: bytes) -> None:

@@ -434,6 +434,18 @@ def test_diagnostics_survive_a_bus_that_never_answered(rig: Rig) -> None:
     assert values["offline"] == "joint1,joint2"
 
 
+def test_bytes_that_are_no_joint_state_give_zero_current(rig: Rig) -> None:
+    rig.cycle()
+    rig.command([0.18, 0.0])
+    assert rig.cycle()[1] == 1000
+    refused = rig.driver.counts["commands_refused"]
+    rig.driver._on_torque(b"\x00\x01\x00\x00not a joint state")
+    assert rig.driver.counts["commands_refused"] == refused + 1
+    assert rig.cycle() == {1: 0, 2: 0, 3: 0, 4: 0}
+    rig.command([0.18, 0.0])  # a valid command again: current again
+    assert rig.cycle()[1] == 1000
+
+
 def test_a_command_flood_gives_at_most_two_frames_per_period(rig: Rig) -> None:
     """10 torque commands per period (10 kHz): the first goes out as it arrives, the rest are
     coalesced into the period's own frame, which carries the latest."""
