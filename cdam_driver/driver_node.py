@@ -190,21 +190,10 @@ class DriverNode(Node):
         now = self.now_ns()
         try:
             stamp, names, effort = self._cmd_reader.read(raw)
-            problem = ""
         except ValueError as exc:
-            stamp, names, effort, problem = 0, [], (), str(exc)
-        if problem:
-            pass
-        elif len(effort) != len(names):
-            problem = f"{len(names)} names but {len(effort)} efforts"
-        elif any(n not in self.joints for n in names) or any(j not in names for j in self.joints):
-            problem = f"joint names {names} do not match {self.joints}"
+            stamp, tau, problem = 0, [], str(exc)
         else:
-            tau = [float(effort[names.index(j)]) for j in self.joints]
-            if not all(math.isfinite(v) for v in tau):
-                problem = f"non-finite effort {tau}"
-            elif stamp and (now - stamp) * 1e-9 > self._timeout():
-                problem = "stale stamp"
+            tau, problem = self._command(stamp, names, effort, now)
         with self._lock:
             if problem:
                 self._torque = [0.0] * len(self.motors)  # in doubt: zero until a valid command
@@ -228,6 +217,19 @@ class DriverNode(Node):
                 else:
                     self._send_latest(now)
                     self._sent_since_cycle = True
+
+    def _command(self, stamp: int, names: list[str], effort: tuple[float, ...], now: int) -> tuple[list[float], str]:
+        """The torque per joint of a command, or why it is refused ('' when it is not)."""
+        if len(effort) != len(names):
+            return [], f"{len(names)} names but {len(effort)} efforts"
+        if any(n not in self.joints for n in names) or any(j not in names for j in self.joints):
+            return [], f"joint names {names} do not match {self.joints}"
+        tau = [float(effort[names.index(j)]) for j in self.joints]
+        if not all(math.isfinite(v) for v in tau):
+            return [], f"non-finite effort {tau}"
+        if stamp and (now - stamp) * 1e-9 > self._timeout():
+            return [], "stale stamp"
+        return tau, ""
 
     def _send_latest(self, now: int) -> None:
         """Send the current frame; the first time a command goes out, record its latency from the
