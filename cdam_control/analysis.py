@@ -74,20 +74,20 @@ def _reference(reader: Any, raw: bytes, msgtype: str) -> tuple[int, list[str], l
     return _stamp(m), list(m.joint_names), [m.points[0].positions] if m.points else None
 
 
-def load_bag(path: str | Path) -> BagSeries:
-    from rosbags.highlevel import AnyReader
+def _warn(text: str) -> None:
+    print(f"warning: {text}", file=sys.stderr)
 
-    from cdam_control.bag import TYPESTORE
+
+def load_bag(path: str | Path) -> BagSeries:
+    from cdam_control.bag import open_bag
 
     p = Path(path)
     if not p.exists():
         raise AnalysisError(f"{p}: no such file or directory")
-    if p.is_dir() and not (p / "metadata.yaml").is_file():
-        raise AnalysisError(f"{p}: not a rosbag2 directory (no metadata.yaml)")
     if not p.is_dir():
         raise AnalysisError(f"{p}: not a rosbag2 directory (give the directory that holds metadata.yaml)")
     try:
-        with AnyReader([p], default_typestore=TYPESTORE) as reader:
+        with open_bag(p, _warn) as reader:
             conns = {c.topic: c for c in reader.connections}
             js, ref, tq = (
                 _topic(conns, "joint_states"),

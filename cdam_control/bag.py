@@ -44,6 +44,15 @@ _MultiArrayLayout = _T["std_msgs/msg/MultiArrayLayout"]
 _MultiArrayDimension = _T["std_msgs/msg/MultiArrayDimension"]
 
 _EMPTY = np.zeros(0, dtype=np.float64)
+NS = 1_000_000_000
+
+
+def stamp_value(sec: int, nanosec: int) -> int:
+    """A received builtin_interfaces/Time as ns; a non-normalised one (nanosec ≥ 1e9, which an
+    ordinary message can carry) raises ValueError: written back it would not fit an int32."""
+    if nanosec >= NS:
+        raise ValueError(f"stamp not normalised: nanosec {nanosec} ≥ 1e9 (sec {sec})")
+    return sec * NS + nanosec
 
 
 def header(stamp_ns: int, frame_id: str = "") -> Any:
@@ -177,7 +186,7 @@ class _Cdr:
         sec = self.i32()
         nsec = self.u32()
         self.string()  # frame_id
-        return sec * 1_000_000_000 + nsec
+        return stamp_value(sec, nsec)
 
 
 @dataclass(frozen=True)
@@ -453,8 +462,10 @@ class JointStateReader:
     def read(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
         if len(raw) == self._size and all(raw[a:b] == part for a, b, part in self._fixed):
             sec, nsec = struct.unpack_from("<iI", raw, 4)
+            if nsec >= NS:
+                raise ValueError(f"not a valid sensor_msgs/JointState (stamp nanosec {nsec} ≥ 1e9)")
             off, n = self._pos
-            return sec * 1_000_000_000 + nsec, self._names, struct.unpack_from(f"<{n}d", raw, off)
+            return sec * NS + nsec, self._names, struct.unpack_from(f"<{n}d", raw, off)
         return self._parse(raw)
 
     def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
@@ -490,3 +501,115 @@ class JointStateReader:
             self._fixed = tuple((a, b, bytes(raw[a:b])) for a, b in spans if b > a)
             self._size, self._names, self._pos = len(raw), names, arrays[self._field]
         return stamp, names, values
+
+
+# --- reading a bag, including one that was never closed ----------------------------------------
+# A recorder killed or stopped by a full disk leaves its MCAP without summary or footer, and no
+# metadata.yaml. Its complete chunks still hold every message they were given; `open_bag` reads
+# them by scanning the records from the start, as `ros2 bag reindex` does, and stops at the first
+# incomplete record. Nothing is written: the damaged bag stays as it is.
+
+
+@dataclass(frozen=True)
+class ScannedConnection:
+    """What the readers use of a rosbags Connection."""
+
+    id: int
+    topic: str
+    msgtype: str
+
+
+class ScannedMcap:
+    """The messages of an MCAP file that has no summary, read record by record (uncompressed or
+    zstd/lz4 chunks, as rosbags and rosbag2 write them). `complete` is False when the file ends
+    inside a record (the messages before it are all read)."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.rosbag2.storage_mcap import decompress
+
+        self.path = path
+        data = path.read_bytes()
+        if data[:8] != b"\x89MCAP0\r\n":
+            raise ValueError(f"{path}: not an MCAP file")
+        self.connections: list[ScannedConnection] = []
+        self._msgs: list[tuple[int, int, bytes]] = []  # (channel id, log time, data)
+        schemas: dict[int, str] = {}
+        self.complete = False
+
+        def records(buf: bytes, pos: int, end: int) -> Any:
+            while pos + 9 <= end:
+                op = buf[pos]
+                (n,) = struct.unpack_from("<Q", buf, pos + 1)
+                if pos + 9 + n > end:
+                    return
+                yield op, buf[pos + 9 : pos + 9 + n]
+                pos += 9 + n
+
+        def string(rec: bytes, at: int) -> tuple[str, int]:
+            (n,) = struct.unpack_from("<I", rec, at)
+            return rec[at + 4 : at + 4 + n].decode(), at + 4 + n
+
+        def take(op: int, rec: bytes) -> None:
+            if op == 0x03:  # schema
+                (sid,) = struct.unpack_from("<H", rec, 0)
+                schemas[sid] = string(rec, 2)[0]
+            elif op == 0x04:  # channel
+                cid, sid = struct.unpack_from("<HH", rec, 0)
+                topic, _ = string(rec, 4)
+                if all(c.id != cid for c in self.connections):
+                    self.connections.append(ScannedConnection(cid, topic, schemas.get(sid, "")))
+            elif op == 0x05:  # message
+                cid, _seq, log_time = struct.unpack_from("<HIQ", rec, 0)
+                self._msgs.append((cid, log_time, rec[22:]))
+
+        for op, rec in records(data, 8, len(data)):
+            if op == 0x06:  # chunk: its records, decompressed
+                _t0, _t1, size, crc = struct.unpack_from("<QQQI", rec, 0)
+                kind, at = string(rec, 28)
+                (n,) = struct.unpack_from("<Q", rec, at)
+                inner = decompress(rec[at + 8 : at + 8 + n], kind, size, crc)
+                for op2, rec2 in records(inner, 0, len(inner)):
+                    take(op2, rec2)
+            elif op == 0x02:  # footer: the file is whole
+                self.complete = True
+            else:
+                take(op, rec)
+        self.message_count = len(self._msgs)
+
+    def messages(self, connections: Sequence[ScannedConnection] = ()) -> Any:
+        by_id = {c.id: c for c in connections or self.connections}
+        for cid, t, raw in self._msgs:
+            conn = by_id.get(cid)
+            if conn is not None:
+                yield conn, t, raw
+
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        return TYPESTORE.deserialize_cdr(raw, msgtype)
+
+    def __enter__(self) -> ScannedMcap:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+
+def open_bag(path: Path, warn: Any = None) -> Any:
+    """A reader of the rosbag2 directory `path` (rosbags' AnyReader, as a context manager). A
+    directory without metadata.yaml that holds one MCAP file is read by scanning it (a bag
+    whose recorder died or whose disk filled up); `warn` is told so. Raises ValueError when
+    `path` is neither."""
+    from rosbags.highlevel import AnyReader
+
+    if (path / "metadata.yaml").is_file():
+        return AnyReader([path], default_typestore=TYPESTORE)
+    mcaps = sorted(path.glob("*.mcap")) if path.is_dir() else []
+    if len(mcaps) != 1:
+        raise ValueError(f"{path}: not a rosbag2 directory (no metadata.yaml, and not one .mcap file to scan)")
+    scanned = ScannedMcap(mcaps[0])
+    if warn is not None:
+        state = "complete" if scanned.complete else "cut short; read up to the last whole chunk"
+        warn(
+            f"{path}: no metadata.yaml (the recording was not closed); read {scanned.message_count} messages "
+            f"by scanning {mcaps[0].name} ({state})"
+        )
+    return scanned

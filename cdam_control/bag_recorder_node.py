@@ -172,7 +172,10 @@ class BagRecorderNode(Node):
             self.writer.close()
         except Exception as exc:  # the disk may be full for the summary too
             self.exit_code = 1
-            self.get_logger().error(f"closing {self.path} failed: {exc}")
+            self.get_logger().error(
+                f"closing {self.path} failed: {exc}; no metadata.yaml was written, but every complete "
+                "chunk is kept: cdam-analyze and cdam-identify read the bag by scanning its MCAP"
+            )
             raise
         self.get_logger().info(f"closed {self.path}: {self.writer.count} messages, {self.dropped} dropped")
 

@@ -64,13 +64,17 @@ from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
 from cdam_control.controllers.proposed import ProposedParams
-from cdam_control.params import ControllerConfig
+from cdam_control.params import MAX_STATE_TIMEOUT, ControllerConfig
 from cdam_control.stability import violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.timing import shorten_switch_interval
 from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
 
 PARAM_SETS: dict[str, type] = {"proposed": ProposedParams, "ladrc": LadrcParams, "fntsmc": FntsmcParams}
+# Input checks that are safety rules, bounded so that no runtime change defeats them: one
+# accepted early stamp never outlasts the watchdog, and switches stay at most one per 20 ms.
+MAX_STAMP_LEAD = 0.2
+MIN_SWITCH_INTERVAL = 0.02
 TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 
 
@@ -91,7 +95,13 @@ class ControllerNode(Node):
         self.declare_parameter(
             "state_timeout",
             d.state_timeout,
-            describe("joint_states older than this [s] give zero torque", False, 1e-4, 10.0),
+            describe(
+                f"joint_states older than this [s] give zero torque; a safety function: "
+                f"at most {MAX_STATE_TIMEOUT:g} s",
+                False,
+                1e-4,
+                MAX_STATE_TIMEOUT,
+            ),
         )
         self.declare_parameter(
             "trigger",
@@ -101,15 +111,23 @@ class ControllerNode(Node):
         self.declare_parameter(
             "max_stamp_lead",
             0.05,
-            describe("joint_states stamped more than this [s] ahead of the node's clock are refused", False, 0.0, 10.0),
+            describe(
+                f"joint_states stamped more than this [s] ahead of the node's clock are refused; at most "
+                f"{MAX_STAMP_LEAD:g} s",
+                False,
+                0.0,
+                MAX_STAMP_LEAD,
+            ),
         )
         self.declare_parameter(
             "switch_min_interval",
             0.25,
             describe(
-                "a controller or gain change is refused within this time [s] of the last one (or while a blend runs)",
+                "a controller or gain change is refused within this time [s] of the last one (or while a blend "
+                f"runs); at least {MIN_SWITCH_INTERVAL:g} s, and a request is checked against the interval in "
+                "force before it",
                 False,
-                0.0,
+                MIN_SWITCH_INTERVAL,
                 60.0,
             ),
         )
@@ -237,8 +255,10 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         sup = self.sup
         if law_changes(sup.pending[0] if sup.pending else sup.cfg, cfg):
-            # Bounded switch rate: each hand-over gets its blend and some time on its own.
-            gap = float(overrides.get("switch_min_interval", self.get_parameter("switch_min_interval").value))
+            # Bounded switch rate: each hand-over gets its blend and some time on its own. The
+            # request is held to the rule in force before it (its own new interval would let it
+            # lift the bound it is checked against).
+            gap = float(self.get_parameter("switch_min_interval").value)
             since = (self._now() - self._last_switch) * 1e-9 if self._last_switch is not None else math.inf
             if sup.switch is not None or since < gap:
                 self.counts["refused_switches"] += 1
@@ -252,7 +272,7 @@ class ControllerNode(Node):
             sup.max_lead_ns = round(float(overrides["max_stamp_lead"]) * 1e9)
         if "max_reference_jump" in overrides:
             sup.max_reference_jump = float(overrides["max_reference_jump"])
-        blend = float(overrides.get("switch_blend", self.get_parameter("switch_blend").value))
+        blend = float(self.get_parameter("switch_blend").value)  # likewise: the blend in force
         sup.request(cfg, round(blend / self.h))
         return SetParametersResult(successful=True)
 

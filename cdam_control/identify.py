@@ -116,15 +116,13 @@ def load_recording(
     rig without joint encoders): q is the motor-side angle, from motor_states + `joint_offsets`
     (the joint angles at start-up) when given, else from joint_states as driver_node publishes
     them for such a rig (publish_joint_states)."""
-    from rosbags.highlevel import AnyReader
-
-    from cdam_control.bag import TYPESTORE
+    from cdam_control.bag import open_bag
 
     p = Path(path)
-    if not (p.is_dir() and (p / "metadata.yaml").is_file()):
+    if not p.is_dir():
         raise IdentifyError(f"{p}: not a rosbag2 directory (give the directory that holds metadata.yaml)")
     try:
-        with AnyReader([p], default_typestore=TYPESTORE) as reader:
+        with open_bag(p, lambda text: print(f"warning: {text}", file=sys.stderr)) as reader:
             conns = {c.topic.lstrip("/"): c for c in reader.connections}
             from_joint_states = angle == "joint" or joint_offsets is None
             need = ["motor_states"] + (["joint_states"] if from_joint_states else [])

@@ -40,6 +40,9 @@ NODE_ONLY = (
 # cable reduction the driver accepts.
 MAX_TRANSMISSION = 10.0
 MAX_JOINT_TORQUE = CURRENT_LIMIT * TORQUE_CONSTANT * MAX_TRANSMISSION
+# The stale-state rule stays a safety function: the law never runs on (and the watchdog never
+# waits for) joint states older than this [s].
+MAX_STATE_TIMEOUT = 0.2
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,10 @@ class ControllerConfig:
             and all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in t)
         ):
             raise ParamsError(f"torque_limit: expected two positive numbers, got {t!r}")
+        if self.state_timeout > MAX_STATE_TIMEOUT:
+            raise ParamsError(
+                f"state_timeout: at most {MAX_STATE_TIMEOUT:g} s (a safety function), got {self.state_timeout!r}"
+            )
         if any(x > MAX_JOINT_TORQUE for x in t):
             raise ParamsError(
                 f"torque_limit: at most {MAX_JOINT_TORQUE:g} N m per joint (the C610's 10 A x 0.18 N m/A through a "

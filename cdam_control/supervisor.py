@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -111,6 +111,7 @@ class Supervisor:
         self.last_state: tuple[int, list[float]] | None = None
         self.last_valid_clock: int | None = None
         self.last_stamp: int | None = None
+        self.last_arrival = 0  # the clock when the last state was taken
         self.tokens = TICK_BURST
         self.bucket_stamp = 0  # the last stamp the rate bound counted
 
@@ -120,8 +121,18 @@ class Supervisor:
 
     # --- configuration ----------------------------------------------------------------------
     def request(self, cfg: ControllerConfig, blend_ticks: int) -> None:
-        """Run `cfg` from the next tick on (blending over `blend_ticks` if the law changes)."""
-        self.pending = (cfg, blend_ticks)
+        """Run `cfg`. What is no law (the state timeout, the gains of a controller not running)
+        holds at once, so that a change is in force even while no state is valid; a new law
+        takes over at the next tick (blending over `blend_ticks`), which needs a measured state."""
+        base = self.pending[0] if self.pending is not None else self.cfg
+        if law_changes(base, cfg):
+            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout)
+            self.pending = (cfg, blend_ticks)
+        elif self.pending is not None:
+            self.pending = (cfg, self.pending[1])
+            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout)
+        else:
+            self.cfg = cfg
 
     def _apply_pending(self, q: list[float]) -> None:
         assert self.pending is not None
@@ -180,7 +191,8 @@ class Supervisor:
         parsed = self.parse_state(names, positions)
         if isinstance(parsed, str):
             self.reject("rejected_joint_states", f"joint_states refused: {parsed}")
-            return self.zero(stamp, f"invalid joint_states: {parsed}")
+            # Stamped with the clock: a refused message's stamp is not evidence of anything.
+            return self.zero(now, f"invalid joint_states: {parsed}")
         lead = stamp - now
         if lead > self.max_lead_ns:
             # Refused before the ordering check sees it: a stamp from the future must not make
@@ -194,14 +206,18 @@ class Supervisor:
             return None
         if self.last_stamp is not None and self.last_stamp - now > self.max_lead_ns:
             self.clock_jumped(now)  # the previous stamp is now in the future: the clock went back
-        if self.last_stamp is not None and stamp <= self.last_stamp:
-            self.reject("rejected_joint_states", "joint_states refused: stamp not after the previous one")
-            return None
         if self.last_stamp is not None:
+            # After a state stamped ahead of the clock (within max_lead_ns), the ones after it
+            # are ordered by arrival until the clock passes it: one early stamp must not refuse
+            # the correctly stamped states after it for as long as it leads (past the watchdog).
+            floor = self.last_arrival if self.last_stamp > now else self.last_stamp
+            if stamp <= floor or stamp == self.last_stamp:
+                self.reject("rejected_joint_states", "joint_states refused: stamp not after the previous one")
+                return None
             # A token bucket over stamp time: a tick per nominal period on average, a burst of a
             # few for jitter (a late encoder read followed by an on-time one is normal); a flood
             # would run the law, whose h is nominal, many times faster than it is tuned for.
-            since = stamp - max(self.last_stamp, self.bucket_stamp)
+            since = max(0, stamp - max(self.last_stamp, self.bucket_stamp))
             self.tokens = min(TICK_BURST, self.tokens + since / (self.cfg.h * 1e9))
         self.bucket_stamp = stamp
         if self.tokens < 1.0:
@@ -209,6 +225,7 @@ class Supervisor:
             return None
         self.tokens -= 1.0
         self.last_stamp = stamp
+        self.last_arrival = now
         age = (now - stamp) * 1e-9
         if age > self.cfg.state_timeout:
             self.counts["stale"] += 1

@@ -7,6 +7,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+# The timeouts that zero the current stay safety functions: a runtime change cannot make the
+# last current outlive a dead controller (or a silent ESC) by more than this [s].
+MAX_COMMAND_TIMEOUT = 0.2
+MAX_FEEDBACK_TIMEOUT = 0.2
+MAX_STAMP_LEAD = 0.2
+
 
 @dataclass(frozen=True)
 class MotorLink:
@@ -15,6 +21,37 @@ class MotorLink:
     esc_id: int
     direction: int
     ratio: float
+
+
+STALE = "stale stamp"
+
+
+def check_command(
+    stamp: int,
+    names: Sequence[str],
+    effort: Sequence[float],
+    joints: Sequence[str],
+    now: int,
+    timeout: float,
+    max_lead: float,
+) -> tuple[list[float], str]:
+    """The torque per joint (in `joints` order) of a torque_command stamped `stamp` [ns] that
+    arrives at `now`, or why it is refused ('' when it is not; `STALE` when it is older than
+    `timeout` [s]). A stamp of 0 is unstamped: its age is not checked."""
+    if len(effort) != len(names):
+        return [], f"{len(names)} names but {len(effort)} efforts"
+    if len(set(names)) != len(names):
+        return [], f"duplicate joint names {list(names)}"
+    if set(names) != set(joints):
+        return [], f"joint names {list(names)} do not match {list(joints)}"
+    tau = [float(effort[names.index(j)]) for j in joints]
+    if not all(math.isfinite(v) for v in tau):
+        return [], f"non-finite effort {tau}"
+    if stamp and (now - stamp) * 1e-9 > timeout:
+        return [], STALE
+    if stamp and (stamp - now) * 1e-9 > max_lead:
+        return [], f"stamp {(stamp - now) * 1e-9:.3f} s ahead of the clock (max_stamp_lead {max_lead:g} s)"
+    return tau, ""
 
 
 def command_fresh(received: int | None, now: int, timeout: float) -> bool:

@@ -56,7 +56,17 @@ from cdam_control.params import MAX_TRANSMISSION
 from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import COMMAND_IDS, C610Error, MultiTurn, check_config, decode_feedback, encode_currents
-from cdam_driver.currents import MotorLink, command_fresh, esc_currents, motor_online
+from cdam_driver.currents import (
+    MAX_COMMAND_TIMEOUT,
+    MAX_FEEDBACK_TIMEOUT,
+    MAX_STAMP_LEAD,
+    STALE,
+    MotorLink,
+    check_command,
+    command_fresh,
+    esc_currents,
+    motor_online,
+)
 
 
 @dataclass
@@ -93,8 +103,37 @@ class DriverNode(Node):
         )
         p("direction", [1, 1], describe("+1 or -1 per joint", True))
         p("current_limit", 10.0, describe("|current| limit [A], at most the C610's 10 A", False, 0.0, 10.0))
-        p("command_timeout", 0.05, describe("older torque commands give zero current [s]", False, 1e-3, 10.0))
-        p("feedback_timeout", 0.1, describe("a motor silent this long [s] is offline: zero current", False, 1e-3, 10.0))
+        p(
+            "command_timeout",
+            0.05,
+            describe(
+                f"older torque commands give zero current [s]; a safety function: at most {MAX_COMMAND_TIMEOUT:g} s",
+                False,
+                1e-3,
+                MAX_COMMAND_TIMEOUT,
+            ),
+        )
+        p(
+            "feedback_timeout",
+            0.1,
+            describe(
+                f"a motor silent this long [s] is offline: zero current; at most {MAX_FEEDBACK_TIMEOUT:g} s",
+                False,
+                1e-3,
+                MAX_FEEDBACK_TIMEOUT,
+            ),
+        )
+        p(
+            "max_stamp_lead",
+            0.05,
+            describe(
+                "torque commands stamped more than this [s] ahead of the clock are refused; "
+                f"at most {MAX_STAMP_LEAD:g} s",
+                False,
+                0.0,
+                MAX_STAMP_LEAD,
+            ),
+        )
         p("send_rate_hz", 1000.0, describe("command frames per second", True, 1.0, 2000.0))
         p("enabled", True, describe("false: send zero current (deactivated)"))
         p(
@@ -154,12 +193,15 @@ class DriverNode(Node):
         self._lock = threading.Lock()
         self._torque = [0.0] * len(self.motors)
         self._cmd_received: int | None = None
-        self._cmd_stamp = 0
+        self._cmd_stamp = 0  # of the command not yet sent (its latency is measured once)
+        self._cmd_in_force = 0  # of the command in force
         self._cmd_problem = "no command yet"
         self.counts: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()
         self.last_currents: dict[int, float] = {}
-        self.live = live_parameters(self, ["command_timeout", "enabled", "current_limit", "feedback_timeout"])
+        self.live = live_parameters(
+            self, ["command_timeout", "enabled", "current_limit", "feedback_timeout", "max_stamp_lead"]
+        )
         self._motor_msg = JointState()
         self._motor_msg.name = self.joints
         self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
@@ -193,8 +235,15 @@ class DriverNode(Node):
         except ValueError as exc:
             stamp, tau, problem = 0, [], str(exc)
         else:
-            tau, problem = self._command(stamp, names, effort, now)
+            tau, problem = check_command(
+                stamp, names, effort, self.joints, now, self._timeout(), float(self.live["max_stamp_lead"])
+            )
         with self._lock:
+            holds = not self._cmd_problem and command_fresh(self._cmd_received, now, self._timeout())
+            if holds and stamp and (problem == STALE or (not problem and stamp < self._cmd_in_force)):
+                # Late: the command in force is fresher and still holds; the timeout zeroes it.
+                self.counts["commands_late"] += 1
+                return
             if problem:
                 self._torque = [0.0] * len(self.motors)  # in doubt: zero until a valid command
                 self._cmd_problem = problem
@@ -203,6 +252,7 @@ class DriverNode(Node):
                 self._torque = tau
                 self._cmd_received = now
                 self._cmd_stamp = stamp
+                self._cmd_in_force = stamp
                 self._cmd_problem = ""
                 self.counts["commands"] += 1
         if problem:
@@ -217,19 +267,6 @@ class DriverNode(Node):
                 else:
                     self._send_latest(now)
                     self._sent_since_cycle = True
-
-    def _command(self, stamp: int, names: list[str], effort: tuple[float, ...], now: int) -> tuple[list[float], str]:
-        """The torque per joint of a command, or why it is refused ('' when it is not)."""
-        if len(effort) != len(names):
-            return [], f"{len(names)} names but {len(effort)} efforts"
-        if any(n not in self.joints for n in names) or any(j not in names for j in self.joints):
-            return [], f"joint names {names} do not match {self.joints}"
-        tau = [float(effort[names.index(j)]) for j in self.joints]
-        if not all(math.isfinite(v) for v in tau):
-            return [], f"non-finite effort {tau}"
-        if stamp and (now - stamp) * 1e-9 > self._timeout():
-            return [], "stale stamp"
-        return tau, ""
 
     def _send_latest(self, now: int) -> None:
         """Send the current frame; the first time a command goes out, record its latency from the

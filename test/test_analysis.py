@@ -332,3 +332,31 @@ def test_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     synthetic_bag(tmp_path / "a", "mcap", (0.01, 0.01))
     assert analyze([str(tmp_path / "a"), "--plot", str(tmp_path / "plots")]) == 0
     assert (tmp_path / "plots" / "comparison.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("cut", [None, 0.7])
+def test_a_bag_never_closed_is_read_by_scanning_its_mcap(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], cut: float | None
+) -> None:
+    """A recorder whose disk filled up (or that was killed) leaves no metadata.yaml, and maybe a
+    cut-off MCAP: cdam-analyze reads every complete chunk by scanning, and says so."""
+    whole = tmp_path / "whole"
+    synthetic_bag(whole, "mcap", (0.01, -0.02), n=9000)
+    want = run_json(capsys, str(whole))["bags"][0]
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    mcap = next(whole.glob("*.mcap"))
+    data = mcap.read_bytes()
+    (broken / mcap.name).write_bytes(data if cut is None else data[: int(cut * len(data))])
+    assert analyze([str(broken), "--format", "json"]) == 0
+    cap = capsys.readouterr()
+    got, err = json.loads(cap.out)["bags"][0], cap.err
+    assert "no metadata.yaml" in err
+    if cut is None:
+        assert {k: v for k, v in got.items() if k not in ("name", "path")} == {
+            k: v for k, v in want.items() if k not in ("name", "path")
+        }
+        assert "(complete)" in err
+    else:
+        assert 0 < got["ticks"] < want["ticks"]
+        assert got["rmse_deg"] == pytest.approx(want["rmse_deg"], rel=1e-6)

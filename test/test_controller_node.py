@@ -11,6 +11,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -389,13 +390,19 @@ def test_diagnostics_report_the_loop() -> None:
 
 def test_a_set_that_breaks_a_stability_condition_is_warned_about_not_refused() -> None:
     with ros_session() as (ctx, _):
-        node = ControllerNode(
-            context=ctx, cli_args=TABLE1, parameter_overrides=[Parameter("switch_min_interval", value=0.0)]
-        )
+        node = ControllerNode(context=ctx, cli_args=TABLE1, parameter_overrides=sim_time())
+        clock = node.get_clock()
+        clock._set_ros_time_is_active(True)
+
+        def at(seconds: float) -> None:  # the switch bound holds in the node's time
+            clock.set_ros_time_override(Time(nanoseconds=round(seconds * 1e9), clock_type=clock.clock_type))
+
+        at(10.0)
         assert node.stability_warnings == []  # the proposed controller of Table 1
         r = node.set_parameters([Parameter("controller", value="fntsmc")])[0]
         assert r.successful and len(node.stability_warnings) == 2
         assert "saturated by construction" in node.stability_warnings[0]
+        at(11.0)
         r = node.set_parameters(
             [Parameter("controller", value="ladrc"), Parameter("ladrc.omega_c", value=[1500.0, 78.0])]
         )[0]

@@ -83,10 +83,11 @@ class Rig:
         set_stamp(m.header.stamp, self.t if stamp is None else stamp)
         m.name = list(names)
         m.effort = effort
-        before = self.driver.counts["commands"] + self.driver.counts["commands_refused"]
+        c = self.driver.counts
+        before = c["commands"] + c["commands_refused"] + c["commands_late"]
         self.probe.publish(JointState, "torque_command", m)
         assert spin_until(
-            self.executor, lambda: self.driver.counts["commands"] + self.driver.counts["commands_refused"] > before, 300
+            self.executor, lambda: c["commands"] + c["commands_refused"] + c["commands_late"] > before, 300
         )
 
     def cycle(self, fb: tuple[int, ...] = (1, 2), dt: int = MS) -> dict[int, int]:
@@ -172,7 +173,8 @@ def test_stopped_commands_give_zero_within_timeout_plus_two_periods(rig: Rig) ->
         ([0.1, math.inf], ("joint1", "joint2"), 0),
         ([0.1, 0.1], ("joint1", "elbow"), 0),
         ([0.1], ("joint1", "joint2"), 0),
-        ([0.1, 0.1], ("joint1", "joint2"), 80),
+        ([0.1, 0.1, 0.1], ("joint1", "joint1", "joint2"), 0),  # duplicate names: not "the first wins"
+        ([0.1, 0.1], ("joint1", "joint2"), -3_600_000),  # stamped an hour ahead
     ],
 )
 def test_bad_commands_give_zero(rig: Rig, effort: list[float], names: tuple[str, ...], age: int) -> None:
@@ -507,3 +509,39 @@ def test_destroy_node_stops_the_loop_and_releases_the_bus() -> None:
         assert last[1] == 0 and last[2] == 0
         drv.destroy_node()  # twice is harmless
         bus.shutdown()
+
+
+def test_a_late_command_is_ignored_while_a_fresher_one_holds(rig: Rig) -> None:
+    """A command stamped older than the one in force (or than command_timeout) while that one
+    still holds: ignored and counted, the current goes on; the timeout still zeroes."""
+    rig.cycle()
+    rig.command([0.18, 0.18])
+    assert rig.cycle()[1] == 1000
+    rig.command([0.36, 0.36], stamp=rig.t - 80 * MS)  # older than command_timeout
+    rig.command([0.36, 0.36], stamp=rig.t - 5 * MS)  # older than the command in force
+    assert rig.cycle()[1] == 1000
+    assert rig.driver.counts["commands_late"] == 2 and rig.driver.counts["commands_refused"] == 0
+    for _ in range(60):  # no newer command: the timeout zeroes as before
+        sent = rig.cycle()
+    assert sent == {1: 0, 2: 0, 3: 0, 4: 0}
+    rig.command([0.36, 0.36], stamp=rig.t - 80 * MS)  # stale, and nothing holds: refused
+    assert rig.cycle() == {1: 0, 2: 0, 3: 0, 4: 0} and rig.driver.counts["commands_refused"] == 1
+
+
+@pytest.mark.parametrize("name", ["command_timeout", "feedback_timeout"])
+def test_the_safety_timeouts_cannot_be_raised_past_their_bound(rig: Rig, name: str) -> None:
+    """A timeout raised to 10 s would keep the last current on for 10 s after the controller died."""
+    r = rig.driver.set_parameters([Parameter(name, value=10.0)])[0]
+    assert not r.successful
+    assert rig.driver.get_parameter(name).value <= 0.2
+    assert rig.driver.set_parameters([Parameter(name, value=0.2)])[0].successful
+    with ros_session() as (ctx, _), pytest.raises(Exception, match=name):
+        DriverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("interface", value="virtual"),
+                Parameter("channel", value=channel()),
+                Parameter("loop", value="none"),
+                Parameter(name, value=1.0),
+            ],
+        )

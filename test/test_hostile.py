@@ -326,3 +326,37 @@ ControllerUnderFire.TestCase.settings = settings(
     max_examples=15, stateful_step_count=12, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
 test_controller_under_fire = ControllerUnderFire.TestCase
+
+
+# --- round two: stamps, parameters, safety rules ---------------------------------------------
+
+
+def _raw_state(sec: int, nanosec: int, names: list[str], q: list[float]) -> bytes:
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+    m.name, m.position = names, q
+    return serialize_message(m)
+
+
+@pytest.mark.parametrize(
+    ("names", "q"),
+    [
+        (["joint1", "joint2"], [math.nan, 0.6]),
+        (["joint1"], [0.1]),
+        (["joint1", "joint2"], [0.1]),
+        (["joint1", "joint2"], [-0.6, 0.6]),  # valid, but the stamp is not
+    ],
+)
+def test_a_non_normalised_stamp_is_refused_and_the_zero_is_stamped_by_the_clock(
+    driven: Driven, names: list[str], q: list[float]
+) -> None:
+    """sec = 2^31-1, nanosec = 2^32-1 on an invalid (or valid) joint state: the node replies zero
+    torque stamped with its own clock, and keeps running (it used to raise struct.error)."""
+    before = driven.node.counts["rejected_joint_states"]
+    driven.node._on_joint_states(_raw_state(2**31 - 1, 2**32 - 1, names, q))
+    assert driven.node.counts["rejected_joint_states"] == before + 1
+    stamp, u = driven.torque.msgs[-1]
+    assert u == [0.0, 0.0] and stamp == driven.now
+    ticks = driven.node.counts["ticks"]
+    driven.ticks(3)
+    assert driven.node.counts["ticks"] == ticks + 3
