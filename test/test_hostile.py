@@ -360,3 +360,136 @@ def test_a_non_normalised_stamp_is_refused_and_the_zero_is_stamped_by_the_clock(
     ticks = driven.node.counts["ticks"]
     driven.ticks(3)
     assert driven.node.counts["ticks"] == ticks + 3
+
+
+def test_a_state_timeout_fix_holds_though_every_state_was_stale(driven: Driven) -> None:
+    """state_timeout set below the delivery latency makes every state stale; setting it back must
+    hold at once (it used to wait for a tick that stale states never give)."""
+    assert driven.node.set_parameters([Parameter("state_timeout", value=1e-4)])[0].successful
+    for _ in range(20):
+        driven.set_clock(driven.now + MS)
+        driven.state(driven.now - 2 * MS, advance=False)  # 2 ms old: stale at 0.1 ms
+    assert driven.torque.msgs[-1][1] == [0.0, 0.0] and driven.node.counts["stale"] >= 15
+    assert driven.node.set_parameters([Parameter("state_timeout", value=0.02)])[0].successful
+    assert driven.node.cfg.state_timeout == 0.02
+    ticks = driven.node.counts["ticks"]
+    for _ in range(20):
+        driven.set_clock(driven.now + MS)
+        driven.state(driven.now - 2 * MS, advance=False)
+    assert driven.node.counts["ticks"] == ticks + 20
+    assert driven.node.sup.fault == ""  # the law runs: no zero command
+
+
+def test_a_switch_request_is_held_to_the_interval_in_force_before_it(driven: Driven) -> None:
+    """Setting switch_min_interval (and switch_blend) in the same request as a switch must not
+    lift the bound that request is checked against."""
+    assert driven.node.set_parameters([Parameter("controller", value="ladrc")])[0].successful
+    driven.ticks(30)  # 30 ms later: inside the 0.25 s in force
+    r = driven.node.set_parameters_atomically(
+        [
+            Parameter("controller", value="fntsmc"),
+            Parameter("switch_min_interval", value=0.02),
+            Parameter("switch_blend", value=0.0),
+        ]
+    )
+    assert not r.successful and "switch_min_interval (0.25 s)" in r.reason
+    assert driven.node.get_parameter("switch_min_interval").value == 0.25
+    r = driven.node.set_parameters([Parameter("switch_min_interval", value=0.0)])[0]
+    assert not r.successful  # no interval below 20 ms
+    driven.ticks(250)
+    assert driven.node.set_parameters([Parameter("controller", value="fntsmc")])[0].successful
+
+
+def test_one_early_stamp_does_not_lock_out_the_states_after_it(driven: Driven) -> None:
+    """A state stamped 45 ms ahead (within the default max_stamp_lead) is taken; the correctly
+    stamped states after it are taken too (they used to be refused for 45 ms, past the 20 ms
+    watchdog); a repeat of it is refused."""
+    driven.state(driven.now + 45 * MS, advance=False)
+    driven.state(driven.now + 45 * MS, advance=False)
+    rejected = driven.node.counts["rejected_joint_states"]
+    zeros = driven.node.counts["zero_torque"]
+    ticks = driven.node.counts["ticks"]
+    driven.ticks(60)
+    assert driven.node.counts["ticks"] == ticks + 60
+    assert driven.node.counts["rejected_joint_states"] == rejected and driven.node.counts["zero_torque"] == zeros
+    assert rejected >= 1  # the repeat
+    r = driven.node.set_parameters([Parameter("max_stamp_lead", value=10.0)])[0]
+    assert not r.successful and driven.node.get_parameter("max_stamp_lead").value == 0.05
+
+
+def test_state_timeout_is_bounded_as_a_safety_function(driven: Driven) -> None:
+    assert not driven.node.set_parameters([Parameter("state_timeout", value=10.0)])[0].successful
+    assert driven.node.cfg.state_timeout == 0.02
+
+
+PARAMETER_VALUES: dict[str, list[Any]] = {  # inside and outside every bound
+    "state_timeout": [1e-4, 0.005, 0.02, 0.1, 0.2, 0.5, 10.0, -1.0],
+    "max_stamp_lead": [0.0, 0.01, 0.05, 0.2, 1.0, 10.0],
+    "switch_min_interval": [0.0, 0.01, 0.02, 0.1, 0.25, 5.0],
+    "switch_blend": [0.0, 0.01, 0.05, 1.0, 10.0],
+    "controller": ["proposed", "ladrc", "fntsmc", "pid"],
+}
+
+
+class ParametersUnderFire(RuleBasedStateMachine):
+    """Whatever sequence of parameter requests (single or atomic, valid or not) and joint states:
+    the safety rules stay in force. Every value in force is within its bound, a change that was
+    accepted is in force at once, and no two switches are closer than the interval in force
+    before the second."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.session = ros_session()
+        ctx, _ = self.session.__enter__()
+        self.d = Driven(ctx)
+        self.switch_times: list[tuple[int, float]] = []
+
+    def teardown(self) -> None:
+        self.session.__exit__(None, None, None)
+
+    @initialize()
+    def start(self) -> None:
+        self.d.ticks(3)
+
+    @rule(n=st.integers(1, 120))
+    def good_states(self, n: int) -> None:
+        self.d.ticks(n)
+
+    @rule(changes=st.dictionaries(st.sampled_from(sorted(PARAMETER_VALUES)), st.integers(0, 100), min_size=1))
+    def request(self, changes: dict[str, int]) -> None:
+        node = self.d.node
+        params = [Parameter(n, value=PARAMETER_VALUES[n][k % len(PARAMETER_VALUES[n])]) for n, k in changes.items()]
+        gap_before = node.get_parameter("switch_min_interval").value
+        law_before = (node.sup.pending[0] if node.sup.pending else node.cfg).controller
+        r = node.set_parameters_atomically(params)
+        if r.successful:
+            for p in params:
+                assert node.get_parameter(p.name).value == p.value
+            if "state_timeout" in changes:
+                assert node.cfg.state_timeout == node.get_parameter("state_timeout").value  # in force now
+            now_law = (node.sup.pending[0] if node.sup.pending else node.cfg).controller
+            if now_law != law_before:
+                self.switch_times.append((self.d.now, gap_before))
+
+    @invariant()
+    def bounds_hold(self) -> None:
+        g = self.d.node.get_parameter
+        assert 0 < g("state_timeout").value <= 0.2 and self.d.node.cfg.state_timeout <= 0.2
+        assert 0 <= g("max_stamp_lead").value <= 0.2 and self.d.node.sup.max_lead_ns <= 200 * MS
+        assert g("switch_min_interval").value >= 0.02
+
+    @invariant()
+    def switches_are_spaced(self) -> None:
+        for (t0, _), (t1, gap) in zip(self.switch_times, self.switch_times[1:], strict=False):
+            assert (t1 - t0) * 1e-9 >= gap
+
+    @invariant()
+    def torques_finite_and_limited(self) -> None:
+        for _, e in self.d.torque.msgs[-50:]:
+            assert all(math.isfinite(v) and abs(v) <= 1.8 for v in e)
+
+
+ParametersUnderFire.TestCase.settings = settings(
+    max_examples=15, stateful_step_count=15, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+test_parameters_under_fire = ParametersUnderFire.TestCase
