@@ -52,6 +52,19 @@ MIN_SECONDS = 10.0
 NOT_IDENTIFIABLE_RSE = 0.5
 SPLIT_CORRELATION = 0.9
 TAUT_SHARE = 0.2
+# Acceptance: the inertial torque of the run against the fit's residual (per joint), and the
+# held-out VAF. Measured on model.py plants in closed loop: one slow sine of 0.05 rad passes a
+# VAF test (gravity dominates, 99 %) at 4.3x / 0.8x with M_bar 26 % / 12 % off; of 0.3 rad,
+# 7.3x / 3.1x and 4 % off; the identify scenario's multisine 84x / 47x and 0.1-0.4 % off; a
+# motor-angle-only fit of it (the cable deflection unmodelled) 8.5x on joint 2 and within 10 %.
+MIN_INERTIAL_EXCITATION = 5.0
+MIN_VAF = 90.0
+MIN_WINDOW = 0.05
+EXCITE_MORE = (
+    "excite more: a larger amplitude or a band up to 2 Hz (the bring-up excitation, or "
+    "`cdam-sim --scenario identify`), the prior's measured link lengths (--prior), the payload carried "
+    "during the run in the prior, and no disturbance dominating the band"
+)
 
 
 class IdentifyError(Exception):
@@ -292,7 +305,10 @@ def fit(
     cutoff: float = 15.0,
     validate: float = 0.3,
     window: float = 0.5,
+    force: bool = False,
 ) -> Identified:
+    """Fit the plant to `recs`. Raises IdentifyError for a run that cannot determine it (too
+    little inertial excitation, a non-physical fit), unless `force`."""
     if not 0.0 <= validate < 0.9:
         raise IdentifyError(f"--validate: a share of each bag in [0, 0.9), got {validate}")
     l1_over_g = prior.l1 / prior.g
@@ -323,6 +339,11 @@ def fit(
     w = np.where(halves, 1.0 / max(r[halves].std(), 1e-12), 1.0 / max(r[~halves].std(), 1e-12))
     beta, se, r, corr = _lstsq(X * w[:, None], y * w)
     est = dict(zip(RIGID_NAMES, zip(beta, se, strict=True), strict=True))
+    # The effective inertias J + M_ii are the sums the controllers use; their standard errors
+    # (from the estimates' covariance: J and the link inertia are strongly anti-correlated).
+    for name, (i, j) in (("m_sum1", (0, 6)), ("m_sum2", (3, 7))):
+        var = se[i] ** 2 + se[j] ** 2 + 2.0 * corr[i, j] * se[i] * se[j]
+        est[name] = (float(beta[i] + beta[j]), float(math.sqrt(max(var, 0.0))))
     # A term whose torque stays below the fit's residual is swamped by what the model misses
     # (its standard error, which assumes the model exact, would not say so).
     resid = y - X @ beta
@@ -332,6 +353,19 @@ def fit(
         for c, name in enumerate(RIGID_NAMES[:6])
         if name.startswith("d_m")
     }
+    # The inertial torque the run shows against what the model leaves unexplained: below a
+    # few times the residual, the inertias are set by the model's errors, not by the data.
+    qdd = np.concatenate([np.concatenate([pt["X1"][:, 6], pt["X1"][:, 7]]) for pt in parts])
+    inertial = [
+        float(np.sqrt(np.mean((est["m_sum1"][0] * qdd[~halves]) ** 2))),
+        float(np.sqrt(np.mean((est["m_sum2"][0] * qdd[halves]) ** 2))),
+    ]
+    excitation = [inertial[0] / max(rms_r[0], 1e-12), inertial[1] / max(rms_r[1], 1e-12)]
+    notes_pre = [
+        f"joint {i + 1}: the run's inertial torque is {excitation[i]:.1f}x the fit's residual"
+        for i in range(2)
+        if excitation[i] < MIN_INERTIAL_EXCITATION
+    ]
     # J and the link inertia are told apart only by the cable's deflection (θ̈ − q̈): where their
     # estimates are this correlated, only the sum is identified, and the prior's J is kept.
     split = [abs(corr[0, 6]) < SPLIT_CORRELATION, abs(corr[3, 7]) < SPLIT_CORRELATION]
@@ -392,6 +426,14 @@ def fit(
         if swamped:
             est[name] = (est[name][0], math.inf)  # reported as not identifiable
             notes.append(f"{name}: its torque is below the fit's residual, so it is not identifiable from this run")
+    if notes_pre and not force:
+        raise IdentifyError(
+            f"{', '.join(str(r.path) for r in recs)}: the run does not excite the inertias: "
+            + "; ".join(notes_pre)
+            + f" (at least {MIN_INERTIAL_EXCITATION:g}x is needed, else the model's errors set M_bar); "
+            + EXCITE_MORE
+        )
+    notes += [n + " (below the threshold; written with --force)" for n in notes_pre]
     return _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, validate, window)
 
 
@@ -498,7 +540,7 @@ def _physical(prior: PlantParams, a: float, d: float, g1: float, g2: float) -> d
     if not (g2 > 0 and d > 0 and g1 > 0 and a > d):
         raise IdentifyError(
             f"the fitted inertia and gravity terms are not physical (a = {a:.3g}, d = {d:.3g}, g1 = {g1:.3g}, "
-            f"g2 = {g2:.3g}); the run does not excite the arm enough"
+            f"g2 = {g2:.3g}); {EXCITE_MORE}"
         )
     s2 = g2 / g  # m₂·l_c2
     # m₂ enters a and g₁ through l₁: the prior's l_c2 where that leaves room for link 1.
@@ -507,7 +549,7 @@ def _physical(prior: PlantParams, a: float, d: float, g1: float, g2: float) -> d
     if lc2 > min(prior.l2, 0.95 * d / s2):
         raise IdentifyError(
             f"the fitted link-2 terms are not physical for l1 = {l1:g} m, l2 = {prior.l2:g} m of the prior "
-            f"(d = {d:.3g}, g2 = {g2:.3g}, g1 = {g1:.3g})"
+            f"(d = {d:.3g}, g2 = {g2:.3g}, g1 = {g1:.3g}); {EXCITE_MORE}"
         )
     i2 = d - s2 * lc2
     s1 = g1 / g - m2 * l1  # m₁·l_c1
@@ -649,8 +691,10 @@ def plant_yaml(ident: Identified, settings: str) -> str:
                 parts.append(f"{n}: prior")
             elif e.identifiable:
                 parts.append(f"{n} = {e.value:.4g} ± {e.se:.2g}")
+            elif e.note.startswith("not identifiable apart"):
+                parts.append(f"{n}: only the sum J + M_ii is identified; split with the prior's J")
             else:
-                parts.append(f"{n}: not identifiable, prior kept")
+                parts.append(f"{n}: not identifiable, the prior's {n} used")
         return "  # " + "; ".join(parts)
 
     p = ident.params
@@ -769,6 +813,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.5,
         help="validation: simulate from the measured state every ... s (%(default)s)",
     )
+    ap.add_argument(
+        "--force",
+        action="store_true",
+        help=f"write the plant even when the run's inertial excitation is below {MIN_INERTIAL_EXCITATION:g}x the "
+        f"residual or the held-out VAF below {MIN_VAF:g} %% (the file says so)",
+    )
     ap.add_argument("--torque-limit", type=float, default=1.8, help="the run's torque limit [N m]")
     ap.add_argument("--encoder-resolution", type=float, default=math.radians(0.044), help="[rad]")
     ap.add_argument("--format", choices=FORMATS, default="text")
@@ -781,6 +831,8 @@ def run_cli(argv: list[str] | None = None) -> int:
     joints = [j.strip() for j in args.joints.split(",") if j.strip()]
     if len(joints) != 2:
         raise UsageError(f"--joints: give two joint names, got '{args.joints}'")
+    if not (math.isfinite(args.window) and args.window >= MIN_WINDOW):
+        raise UsageError(f"--window: at least {MIN_WINDOW:g} s of simulation per validation window, got {args.window}")
     if not (math.isfinite(args.cutoff) and args.cutoff > 0):
         raise UsageError(f"--cutoff: a positive frequency in Hz, got {args.cutoff}")
     out = Path(args.out)
@@ -805,7 +857,16 @@ def run_cli(argv: list[str] | None = None) -> int:
             raise UsageError(f"--cutoff: {args.cutoff} Hz must be below a quarter of the sample rate")
         check_excitation(rec, args.torque_limit, args.encoder_resolution)
         recs.append(rec)
-    ident = fit(recs, prior, args.cutoff, args.validate, args.window)
+    ident = fit(recs, prior, args.cutoff, args.validate, args.window, args.force)
+    poor = [f"joint {i + 1}: {v:.1f} %" for i, v in enumerate(ident.vaf) if not v >= MIN_VAF]
+    if poor and args.validate > 0:
+        if not args.force:
+            raise IdentifyError(
+                f"{', '.join(ident.bags)}: the identified plant does not reproduce the held-out data (VAF "
+                f"{', '.join(poor)}; at least {MIN_VAF:g} % is needed); no plant file written. {EXCITE_MORE}; "
+                "or --force to write it anyway"
+            )
+        ident.notes.append(f"held-out VAF below {MIN_VAF:g} % ({', '.join(poor)}): written with --force")
     settings = f"cutoff {args.cutoff:g} Hz, angle from {args.angle}, last {args.validate:g} of each bag held out"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(plant_yaml(ident, settings))

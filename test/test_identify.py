@@ -108,7 +108,8 @@ def test_cli_writes_a_plant_file_the_simulator_loads(drawn: list, tmp_path: Path
     plant = PlantParams.from_yaml(out)
     assert effective_inertia(plant) == pytest.approx(report["m_bar"], rel=1e-4)
     text = out.read_text()
-    assert "k_d1: not identifiable, prior kept" in text and "VAF" in text
+    assert "k_d1: not identifiable, the prior's k_d1 used" in text and "VAF" in text
+    assert "prior kept" not in text  # (it said so of values it had changed)
     assert (tmp_path / "plots" / "validation.png").stat().st_size > 0
     assert (tmp_path / "plots" / "cable_frequency_response.png").stat().st_size > 0
     # the file runs in the simulator unchanged
@@ -195,3 +196,27 @@ def test_refusals(tmp_path: Path, capsys) -> None:
     assert "exists" in _refused(capsys, [str(short), "--out", out])
     assert "--joints" in _refused(capsys, [str(short), "--out", str(tmp_path / "q.yaml"), "--joints", "a"])
     assert not (tmp_path / "q.yaml").exists()
+
+
+def test_a_run_that_does_not_excite_the_inertias_is_refused_unless_forced(tmp_path: Path, capsys) -> None:
+    """A closed-loop run of one slow, small sine: gravity dominates, the held-out VAF reads
+    99 %, but M_bar came out 26 % / 12 % off (written, exit 0). Now refused, no file, unless
+    --force, which writes it and says so; --window 0 (VAF 100 % by construction) is refused."""
+    from dataclasses import replace
+
+    from cdam_control.trajectories import Sine
+
+    plant = PlantParams.from_yaml()
+    sc = rig_scenario("identify", (-0.6, 0.6), 0.0)
+    sc = replace(sc, reference=Sine(offset=(-0.6, 0.6), amplitude=(0.05, 0.05), period=(4.0, 4.0)))
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 30.0, 1, plant)
+    path = tmp_path / "slow-sine"
+    write_bag(run, path)
+    out = tmp_path / "p.yaml"
+    why = _refused(capsys, [str(path), "--out", str(out)])
+    assert "does not excite the inertias" in why and "excite more" in why and not out.exists()
+    assert "--window" in _refused(capsys, [str(path), "--out", str(out), "--window", "0"])
+    assert "--window" in _refused(capsys, [str(path), "--out", str(out), "--window", "-1"])
+    assert identify.main([str(path), "--out", str(out), "--force"]) == 0
+    assert "written with --force" in out.read_text()
