@@ -45,6 +45,7 @@ _MultiArrayDimension = _T["std_msgs/msg/MultiArrayDimension"]
 
 _EMPTY = np.zeros(0, dtype=np.float64)
 NS = 1_000_000_000
+MAX_JOINT_NAMES = 64  # a JointState naming more is refused before its names are read
 
 
 def stamp_value(sec: int, nanosec: int) -> int:
@@ -224,7 +225,7 @@ def _time(buf: bytes, end: str, at: int) -> float:
     return sec + 1e-9 * nsec
 
 
-def parse_trajectory(raw: bytes | memoryview) -> TrajectoryColumns:
+def parse_trajectory(raw: bytes | memoryview, max_points: int | None = None) -> TrajectoryColumns:
     """A serialized JointTrajectory, read without building a Python object per point.
 
     When the points repeat with one layout (the same array lengths; CDR's padding makes the first
@@ -235,6 +236,8 @@ def parse_trajectory(raw: bytes | memoryview) -> TrajectoryColumns:
         stamp = c.stamp()
         names = c.strings()
         n = c.u32()
+        if max_points is not None and n > max_points:
+            raise ValueError(f"{n:,} points; at most {max_points:,} in one trajectory")
         p0 = c.pos
         starts, layouts = [], []
         for _ in range(min(n, 7)):
@@ -477,7 +480,10 @@ class JointStateReader:
             c.align(4)
             spans.append((c.pos, c.pos + 4))
             names = []
-            for _ in range(c.u32()):
+            count = c.u32()
+            if count > MAX_JOINT_NAMES:  # refused before parsing: the parse time grows with it
+                raise ValueError(f"{count:,} joint names; at most {MAX_JOINT_NAMES}")
+            for _ in range(count):
                 c.align(4)
                 at = c.pos
                 names.append(c.string())

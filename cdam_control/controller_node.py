@@ -68,7 +68,7 @@ from cdam_control.params import MAX_STATE_TIMEOUT, ControllerConfig
 from cdam_control.stability import violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.timing import shorten_switch_interval
-from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
+from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 
 PARAM_SETS: dict[str, type] = {"proposed": ProposedParams, "ladrc": LadrcParams, "fntsmc": FntsmcParams}
 # Input checks that are safety rules, bounded so that no runtime change defeats them: one
@@ -325,7 +325,7 @@ class ControllerNode(Node):
 
     def _prepare_trajectory(self, raw: bytes, received: int) -> None:
         try:
-            msg = parse_trajectory(raw)
+            msg = parse_trajectory(raw, MAX_TRAJECTORY_POINTS)
         except ValueError as exc:
             self.sup.reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
             return

@@ -26,8 +26,10 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cdam_control.base_node import TRAJECTORY_PUB_QOS, check_overrides, describe, run, set_stamp
 from cdam_control.model import Plant, PlantParams
+from cdam_control.params import MAX_JOINT_TORQUE
 from cdam_control.scenarios import POSE
 from cdam_control.trajectories import (
+    MAX_TRAJECTORY_POINTS,
     Cycloidal,
     Multisine,
     Reference,
@@ -77,7 +79,15 @@ class ReferenceNode(Node):
         lim = math.radians(150.0)
         p("joint_lower", [-lim, -lim], describe("a reference below this [rad] is refused before it starts", True))
         p("joint_upper", [lim, lim], describe("a reference above this [rad] is refused before it starts", True))
-        p("torque_limit", [1.8, 1.8], describe("a reference needing more [N m] on plant_file is refused", True))
+        p(
+            "torque_limit",
+            [1.8, 1.8],
+            describe(
+                f"a reference needing more [N m] on plant_file is refused; each in (0, {MAX_JOINT_TORQUE:g}] "
+                "(what the actuators can give); set it to the controller's torque_limit",
+                True,
+            ),
+        )
         p("plant_file", "plant.yaml", describe("plant for the torque check (a bare name: the package's config/)", True))
         p("spacing", 0.01, describe("time between trajectory points [s]", True, 1e-4, 10.0))
         p("lead_time", 1.0, describe("time from the start to the first point [s]", True, 0.0, 60.0))
@@ -100,14 +110,26 @@ class ReferenceNode(Node):
         band = tuple(float(v) for v in g("band").value)
         if len(band) != 2:
             raise ValueError(f"band: two frequencies [Hz], got {list(band)}")
+        spacing = float(g("spacing").value)
+        points = reps * period / spacing
+        if points > MAX_TRAJECTORY_POINTS:
+            raise ValueError(
+                f"repetitions x period / spacing = {points:.3g} points; at most {MAX_TRAJECTORY_POINTS:,} in one "
+                "trajectory (fewer repetitions, or a coarser spacing)"
+            )
         ref = build_reference(str(g("reference").value), start, amplitude, period, band)  # type: ignore[arg-type]
-        t, (q, dq, ddq) = sample_reference(ref, reps * period, float(g("spacing").value))
+        t, (q, dq, ddq) = sample_reference(ref, reps * period, spacing)
         # Refused before anything moves: the range, and the torque the plant model says it takes.
         plant = Plant(PlantParams.from_yaml(str(g("plant_file").value)))
         lower, upper = list(g("joint_lower").value), list(g("joint_upper").value)
         limit = list(g("torque_limit").value)
         if len(lower) != 2 or len(upper) != 2 or len(limit) != 2:
             raise ValueError("joint_lower, joint_upper and torque_limit need two entries each")
+        if not all(isinstance(x, (int, float)) and 0 < x <= MAX_JOINT_TORQUE for x in limit):
+            raise ValueError(
+                f"torque_limit: each in (0, {MAX_JOINT_TORQUE:g}] N m (the C610 through the largest cable reduction; "
+                f"the controller's own limit is at most that), got {limit}"
+            )
         try:
             check_motion(t, q, plant.rigid_torque(q, dq, ddq), lower, upper, limit)
         except TrajectoryError as exc:

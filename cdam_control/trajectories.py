@@ -167,6 +167,11 @@ class Multisine:
         return out[0], out[1], out[2]
 
 
+# One trajectory message holds at most this many points: 2000 s at 100 Hz (the controller
+# refuses a longer one before parsing it; reference_node before building it).
+MAX_TRAJECTORY_POINTS = 200_000
+
+
 class TrajectoryError(ValueError):
     """A joint trajectory that cannot be followed; the message says why."""
 

@@ -493,3 +493,32 @@ ParametersUnderFire.TestCase.settings = settings(
     max_examples=15, stateful_step_count=15, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
 test_parameters_under_fire = ParametersUnderFire.TestCase
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"torque_limit": [1e9, 1e9], "reference": "multisine"}, r"torque_limit: each in \(0, 18\]"),
+        ({"torque_limit": [0.0, 1.8]}, "torque_limit: each in"),
+        ({"repetitions": 1_000_000_000}, "at most 200,000 in one trajectory"),
+    ],
+)
+def test_reference_node_refuses_what_no_controller_could_follow(params: dict[str, Any], message: str) -> None:
+    from cdam_control.reference_node import ReferenceNode
+
+    with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
+        ReferenceNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+
+
+def test_a_joint_state_naming_thousands_of_joints_is_refused_before_its_names_are_read(driven: Driven) -> None:
+    before = driven.node.counts["rejected_joint_states"]
+    driven.node._on_joint_states(_raw_state(1, 0, [""] * 60_000, [0.0] * 60_000))
+    assert driven.node.counts["rejected_joint_states"] == before + 1
+    assert driven.torque.msgs[-1][1] == [0.0, 0.0] and "joint names; at most 64" in driven.node.sup.fault
+
+
+def test_a_trajectory_of_too_many_points_is_refused_before_it_is_parsed(driven: Driven) -> None:
+    t, q = cycloid(200_001)
+    before = driven.node.counts["rejected_trajectories"]
+    driven.trajectory(trajectory(t, q.tolist()))
+    assert driven.node.counts["rejected_trajectories"] == before + 1 and driven.node.sup.traj is None
