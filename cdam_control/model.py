@@ -34,9 +34,33 @@ Pair = tuple[float, float]
 Vector = Sequence[float] | FloatArray  # a per-joint value: a list, a tuple or an array
 
 
+# What an arm of this package can be (SI units): generous for a bench-scale rig, and far below
+# what overflows the dynamics (a link of 1e10 m used to be simulated; of 1e300 m, overflow).
+PLANT_UPPER_BOUNDS: dict[str, float] = {
+    "m1": 50.0,
+    "m2": 50.0,
+    "l1": 5.0,
+    "l2": 5.0,
+    "lc1": 5.0,
+    "lc2": 5.0,
+    "i1": 50.0,
+    "i2": 50.0,
+    "g": 30.0,
+    "k_s": 1e6,
+    "k_d": 1e4,
+    "j_m": 10.0,
+    "d_m": 100.0,
+    "coulomb": 100.0,
+    "coulomb_velocity": 10.0,
+    "slack": 0.5,
+    "payload": 50.0,
+}
+
+
 @dataclass(frozen=True)
 class PlantParams:
-    """Plant parameters (SI units, joint side). Defaults live in config/plant.yaml."""
+    """Plant parameters (SI units, joint side). Defaults live in config/plant.yaml; each value
+    has a sign rule and an upper bound (`PLANT_UPPER_BOUNDS`)."""
 
     m1: float
     m2: float
@@ -57,6 +81,15 @@ class PlantParams:
     payload: float = 0.0
 
     def __post_init__(self) -> None:
+        self._check_signs()
+        for name, top in PLANT_UPPER_BOUNDS.items():
+            v = getattr(self, name)
+            if any(x > top for x in (v if isinstance(v, tuple) else (v,))):
+                raise ConfigError(
+                    f"plant parameter '{name}' must be at most {top:g} (a bench-scale arm of this package), got {v!r}"
+                )
+
+    def _check_signs(self) -> None:
         positive = ("m1", "m2", "l1", "l2", "lc1", "lc2", "i1", "i2", "coulomb_velocity")
         for name in positive:
             v = getattr(self, name)

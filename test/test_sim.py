@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -176,3 +177,47 @@ def test_references() -> None:
     np.testing.assert_allclose(q, [[0, 0], [0.1, 0.2]])
     with pytest.raises(ValueError, match="period"):
         Cycloidal(start=(0.0, 0.0), delta=(1.0, 1.0), period=0.0)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ("l1: 1.0e10", "plant parameter 'l1' must be at most 5"),
+        ("l1: 1.0e300", "plant parameter 'l1' must be at most 5"),
+        ("k_s: [1.0e12, 300.0]", "plant parameter 'k_s' must be at most 1e+06"),
+    ],
+)
+def test_a_plant_out_of_any_rig_is_refused(change: str, message: str, tmp_path: Path) -> None:
+    """cdam-sim and cdam-tune used to simulate an arm of 1e10 m (and overflow at 1e300 m)."""
+    from cdam_control.config import ConfigError
+    from cdam_control.model import PlantParams
+
+    key = change.split(":")[0]
+    lines = [ln for ln in (CONFIG / "plant.yaml").read_text().splitlines() if not ln.startswith(f"{key}:")]
+    plant = tmp_path / "plant.yaml"
+    plant.write_text("\n".join([*lines, change]) + "\n")
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        PlantParams.from_yaml(plant)
+    proc = subprocess.run(
+        [sys.executable, "-m", "cdam_control.sim", "--plant", str(plant), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_partial_gain_section_is_refused_as_controller_node_refuses_it(tmp_path: Path) -> None:
+    """The omega_o lines removed: cdam-sim filled them in from Table 1 and diverged (28 deg / 64 deg)."""
+    src = (CONFIG / "controller_tuned.yaml").read_text().splitlines()
+    cut = [ln for ln in src if not ln.strip().startswith("omega_o:")]
+    assert len(cut) < len(src)
+    params = tmp_path / "partial.yaml"
+    params.write_text("\n".join(cut) + "\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "cdam_control.sim", "--params", str(params), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "a section given must be complete; missing omega_o" in proc.stderr

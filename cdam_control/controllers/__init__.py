@@ -26,7 +26,7 @@ def make_controller(name: str, params: Any, h: float, torque_limit: Vector) -> C
     if params is None:
         params = pcls()
     elif not isinstance(params, pcls):
-        params = params_from_mapping(pcls, params, name)
+        params = params_from_mapping(pcls, params, name, complete=False)
     return cls(params, h, torque_limit)
 
 

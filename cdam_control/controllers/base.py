@@ -38,14 +38,19 @@ def check_pairs(
                 raise ParamsError(f"{prefix}.{name}: every value must be {text}, got {list(v)}")
 
 
-def params_from_mapping(cls: type, data: Any, prefix: str) -> Any:
-    """Build a frozen parameter dataclass from a YAML/ROS mapping, refusing unknown keys."""
+def params_from_mapping(cls: type, data: Any, prefix: str, complete: bool = True) -> Any:
+    """Build a frozen parameter dataclass from a YAML/ROS mapping, refusing unknown keys and,
+    when `complete`, a section given in part (as controller_node does): half a set of gains
+    never runs with the other half silently taken from Table 1."""
     if not isinstance(data, dict):
         raise ParamsError(f"{prefix}: expected a mapping of parameters, got {type(data).__name__}")
     names = {f.name for f in fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
         raise ParamsError(f"{prefix}: unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(names))}")
+    missing = sorted(names - set(data))
+    if complete and missing:
+        raise ParamsError(f"{prefix}: a section given must be complete; missing {', '.join(missing)}")
     kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
     try:
         return cls(**kwargs)
