@@ -30,6 +30,7 @@ import json
 import math
 import multiprocessing
 import os
+import shutil
 import signal
 import socket
 import sys
@@ -716,7 +717,15 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
             "best_trial_score": best_val,
             "params": {f.name: getattr(params, f.name) for f in fields(params)},
         }
+    # The file runs the best-scoring of the sets tuned here (it would otherwise keep the base
+    # file's controller, which may be one not tuned at all).
+    chosen = min(summary, key=lambda c: summary[c]["score"]) if summary else cfg.controller
     print(format_table(rows, fmt))
+    for c, s in summary.items():
+        print(
+            f"{c}: best trial scored {s['best_trial_score']:.4f}; the set written (rounded to the file's digits) "
+            f"scores {s['score']:.4f}, which the table shows"
+        )
     for c, s in summary.items():
         top = ", ".join(f"{k} {v:.2f}" for k, v in list(s["importances"].items())[:5])
         print(
@@ -731,8 +740,11 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
         f"Objective: P{setup.objective.percentile:g} of per-run max(RMSE) + {setup.objective.w_saturation:g} deg x "
         f"saturation share + {setup.objective.w_tv:g} deg/(N m/s) x torque TV.",
         *(f"{c}: score {summary[c]['score']:.4f}" for c in summary),
+        f"controller: {chosen}, the best-scoring set tuned here (the base file runs {cfg.controller}).",
     ]
-    write_params(out / PARAMS_FILE, cfg, tuned, header)
+    if chosen != cfg.controller:
+        print(f"controller: {chosen} (the best-scoring set tuned here; the base file ran {cfg.controller})")
+    write_params(out / PARAMS_FILE, replace(cfg, controller=chosen), tuned, header)
     plot_curves(curves, out / "best_so_far.png")
     return summary
 
@@ -816,6 +828,12 @@ def check_out(out: Path, setup: Setup) -> None:
         held = json.loads(side.read_text()).get("spec_hash", {})
         if any(held.get(c) not in (None, h) for c, h in ident.items()):
             raise UsageError(f"--out: {out} holds a different study's files; choose a new directory")
+        if set(held) != set(ident):
+            raise UsageError(
+                f"--out: {out} holds a study of {', '.join(sorted(held)) or 'nothing'}, not of "
+                f"{', '.join(sorted(ident))}; resume it with --controller {','.join(sorted(held))}, or choose a new "
+                "directory (its results would be overwritten)"
+            )
     elif out.exists() and any(out.iterdir()):
         raise UsageError(f"--out: {out} holds files that are not a cdam-tune study; choose a new directory")
 
@@ -828,6 +846,21 @@ def check_storage(setup: Setup) -> None:
     except Exception as exc:  # any driver's connection error
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UsageError(f"--storage: cannot use '{setup.storage_url}': {first}") from None
+
+
+def trials_done(setup: Setup) -> int:
+    """Completed trials already in the studies (a resumed study's bar starts there)."""
+    import optuna
+    from optuna.trial import TrialState
+
+    storage = make_storage(setup.storage_url, setup.heartbeat)
+    names = {setup.study_name(c, r) for c in setup.controllers for r in range(setup.repeats)}
+    n = 0
+    for s in optuna.get_all_study_summaries(storage, include_best_trial=False):
+        if s.study_name in names:
+            study = optuna.load_study(study_name=s.study_name, storage=storage)
+            n += min(len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))), setup.trials)
+    return n
 
 
 def progress_loop(setup: Setup, procs: list[Any]) -> None:
@@ -874,8 +907,14 @@ def run_cli(argv: list[str] | None = None) -> int:
         print(format_table(rows, args.format))
         return 0
     check_out(out, setup)
+    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    check_storage(setup)
+    try:
+        check_storage(setup)
+    except UsageError:
+        if made:  # nothing of ours is left behind for a storage that could not be used
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     prepare_studies(setup)
     (out / SIDECAR).write_text(
         json.dumps(
@@ -900,7 +939,7 @@ def run_cli(argv: list[str] | None = None) -> int:
             from tqdm.auto import tqdm
 
             total = setup.trials * setup.repeats * len(setup.controllers)
-            with tqdm(total=total, desc="cdam-tune", unit="trial", disable=None) as bar:
+            with tqdm(total=total, initial=trials_done(setup), desc="cdam-tune", unit="trial", disable=None) as bar:
                 best: dict[str, float] = {}
 
                 def on_trial(c: str, r: int, study: Any) -> None:

@@ -140,6 +140,8 @@ def test_tuned_file_loads_in_controller_node(tmp_path: Path) -> None:
     out = tmp_path / "t"
     assert tune.main(["--controller", "ladrc", "--trials", "2", *SMALL, "--out", str(out)]) == 0
     cfg = load_controller_config(out / tune.PARAMS_FILE)
+    assert cfg.controller == "ladrc"  # the set tuned, not the base file's (untuned) proposed
+    assert "controller: ladrc, the best-scoring set tuned here" in (out / tune.PARAMS_FILE).read_text()
     with ros_session() as (ctx, _):
         node = ControllerNode(context=ctx, cli_args=["--ros-args", "--params-file", str(out / tune.PARAMS_FILE)])
         assert list(node.get_parameter("ladrc.omega_c").value) == list(cfg.ladrc.omega_c)
@@ -181,6 +183,22 @@ def test_refusals_are_one_line_exit_2(extra: list[str], message: str, tmp_path: 
     rc = tune.main(["--controller", "ladrc", "--trials", "2", *SMALL, *extra, "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("cdam-tune: error: ") and message in err[0], err
+    assert not (tmp_path / "o").exists()  # nothing left behind
+
+
+def test_out_holding_another_controllers_study_is_refused(tmp_path: Path, capsys) -> None:
+    """--out of a LADRC study given to an FNTSMC run: it used to run and overwrite that study's
+    tuning.json and controller_tuned.yaml."""
+    out = tmp_path / "o"
+    assert tune.main(["--controller", "ladrc", "--trials", "2", *SMALL, "--out", str(out)]) == 0
+    before = (out / tune.PARAMS_FILE).read_text(), (out / tune.SIDECAR).read_text()
+    args = tune.build_parser().parse_args(["--controller", "ladrc", "--trials", "5", *SMALL, "--out", str(out)])
+    assert tune.trials_done(tune.parse_setup(args, out)) == 2  # where a resumed run's bar starts
+    capsys.readouterr()
+    assert tune.main(["--controller", "fntsmc", "--trials", "2", *SMALL, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds a study of ladrc, not of fntsmc; resume it with --controller ladrc" in err[0]
+    assert ((out / tune.PARAMS_FILE).read_text(), (out / tune.SIDECAR).read_text()) == before
 
 
 def test_study_of_another_controller_is_refused(tmp_path: Path, capsys) -> None:
