@@ -79,7 +79,7 @@ def _warn(text: str) -> None:
 
 
 def load_bag(path: str | Path) -> BagSeries:
-    from cdam_control.bag import open_bag
+    from cdam_control.bag import NotABagError, open_bag
 
     p = Path(path)
     if not p.exists():
@@ -120,6 +120,8 @@ def load_bag(path: str | Path) -> BagSeries:
                     target.update({st: (n, arr[0 if is_js else 2]) for st, n, arr in batch})
     except AnalysisError:
         raise
+    except NotABagError as exc:
+        raise AnalysisError(str(exc)) from None
     except Exception as exc:  # rosbags raises several types for damaged files
         raise AnalysisError(f"{p}: unreadable or truncated bag ({type(exc).__name__}: {exc})") from None
     if not refs:
@@ -309,6 +311,16 @@ def run_cli(argv: list[str] | None = None) -> int:
             raise AnalysisError(f"--{name.replace('_', '-')}: must be a finite number, got {v}")
     if args.start is not None and args.end is not None and args.end <= args.start:
         raise AnalysisError(f"--end ({args.end}) must be after --start ({args.start})")
+    if not args.cutoff_hz > 0:
+        raise AnalysisError(f"--cutoff-hz: a positive frequency, got {args.cutoff_hz}")
+    if not args.torque_limit > 0:
+        raise AnalysisError(f"--torque-limit: a positive torque [N m], got {args.torque_limit}")
+    seen: dict[Path, str] = {}
+    for b in args.bags:
+        key = Path(b).resolve()
+        if key in seen:
+            raise AnalysisError(f"{b}: given twice (also as {seen[key]}); each bag is compared once")
+        seen[key] = b
     if args.plot and Path(args.plot).exists() and not Path(args.plot).is_dir():
         raise AnalysisError(f"--plot: {args.plot} is not a directory")
     bags = [load_bag(b) for b in args.bags]

@@ -599,18 +599,22 @@ class ScannedMcap:
         pass
 
 
+class NotABagError(ValueError):
+    """A path that is no rosbag2 directory (the message says why)."""
+
+
 def open_bag(path: Path, warn: Any = None) -> Any:
     """A reader of the rosbag2 directory `path` (rosbags' AnyReader, as a context manager). A
     directory without metadata.yaml that holds one MCAP file is read by scanning it (a bag
     whose recorder died or whose disk filled up); `warn` is told so. Raises ValueError when
-    `path` is neither."""
+    `path` is neither (NotABagError)."""
     from rosbags.highlevel import AnyReader
 
     if (path / "metadata.yaml").is_file():
         return AnyReader([path], default_typestore=TYPESTORE)
     mcaps = sorted(path.glob("*.mcap")) if path.is_dir() else []
     if len(mcaps) != 1:
-        raise ValueError(f"{path}: not a rosbag2 directory (no metadata.yaml, and not one .mcap file to scan)")
+        raise NotABagError(f"{path}: not a rosbag2 directory (no metadata.yaml, and not one .mcap file to scan)")
     scanned = ScannedMcap(mcaps[0])
     if warn is not None:
         state = "complete" if scanned.complete else "cut short; read up to the last whole chunk"

@@ -105,6 +105,9 @@ class BagRecorderNode(Node):
         prefix = str(g("prefix").value)
         if not prefix or prefix in (".", "..") or "/" in prefix or "\\" in prefix or "\0" in prefix:
             raise ValueError(f"prefix: '{prefix}' must be a plain name (no path separators, not '.' or '..')")
+        size = int(g("queue_size").value)
+        if size < 1:  # queue.Queue takes 0 (and less) as unbounded
+            raise ValueError(f"queue_size: at least 1 message, got {size}")
         base = Path(str(g("output_dir").value))
         if base.exists() and not base.is_dir():
             raise ValueError(f"output_dir: {base} is not a directory")
@@ -113,7 +116,7 @@ class BagRecorderNode(Node):
             self.writer = BagWriter(self.path, {"/" + n: t for n, t in topics}, storage=storage)
         except OSError as exc:
             raise ValueError(f"output_dir: cannot write a bag under {base} ({exc.strerror or exc})") from None
-        self.queue: queue.Queue[Any] = queue.Queue(maxsize=int(g("queue_size").value))
+        self.queue: queue.Queue[Any] = queue.Queue(maxsize=size)
         self.received = 0
         self.per_topic: dict[str, int] = {"/" + n: 0 for n, _ in topics}
         self.dropped = 0

@@ -15,6 +15,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import fields
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -252,6 +253,19 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
     from rclpy._rclpy_pybind11 import RCLError
 
     argv = sys.argv if args is None else args
+    # The nodes take no arguments of their own: everything before --ros-args is a mistake (rcl
+    # would read `name:=value` there as a deprecated remap, or ignore it).
+    stray = list(argv[1 : argv.index("--ros-args") if "--ros-args" in argv else len(argv)])
+    if stray:
+        # `node name:=value` without --ros-args is no parameter: it would run on the defaults.
+        name = Path(argv[0]).name if argv else "node"
+        given = " ".join(f"-p {a}" if ":=" in a else a for a in stray)
+        print(
+            f"error: unknown argument(s) {' '.join(stray)}: parameters go after --ros-args, as in "
+            f"`{name} --ros-args {given}`",
+            file=sys.stderr,
+        )
+        return 2
     stop = threading.Event()
 
     def _term(signum: int, frame: Any) -> None:

@@ -63,7 +63,7 @@ from cdam_control.base_node import (
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
-from cdam_control.controllers.proposed import ProposedParams
+from cdam_control.controllers.proposed import ProposedParams, ThetaOrderWarning
 from cdam_control.params import MAX_STATE_TIMEOUT, ControllerConfig
 from cdam_control.stability import violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
@@ -239,8 +239,9 @@ class ControllerNode(Node):
                 raise ParamsError(
                     f"joint_lower/joint_upper: two finite values each, lower < upper, got {list(lo)}, {list(hi)}"
                 )
-        for w in caught:
-            self.get_logger().warning(str(w.message))
+        for w in caught:  # a remark on a set that does not run is no warning
+            if cfg.controller == "proposed" or not issubclass(w.category, ThetaOrderWarning):
+                self.get_logger().warning(str(w.message))
         # Stability conditions (cdam_control/stability.py) of the set that will run: warned, not refused.
         self.stability_warnings = violations(cfg.controller, cfg.params_for(cfg.controller), cfg.h, cfg.torque_limit)
         for v in self.stability_warnings:

@@ -129,7 +129,7 @@ def load_recording(
     rig without joint encoders): q is the motor-side angle, from motor_states + `joint_offsets`
     (the joint angles at start-up) when given, else from joint_states as driver_node publishes
     them for such a rig (publish_joint_states)."""
-    from cdam_control.bag import open_bag
+    from cdam_control.bag import NotABagError, open_bag
 
     p = Path(path)
     if not p.is_dir():
@@ -167,6 +167,8 @@ def load_recording(
                 t_q, q_raw = t_m, theta + np.asarray(joint_offsets, dtype=float)
     except IdentifyError:
         raise
+    except NotABagError as exc:
+        raise IdentifyError(str(exc)) from None
     except Exception as exc:  # rosbags raises several types for damaged files
         raise IdentifyError(f"{p}: unreadable or truncated bag ({type(exc).__name__}: {exc})") from None
     for name, t in (("joint/motor states", t_q), ("motor_states", t_m), ("torque", t_u)):

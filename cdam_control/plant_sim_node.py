@@ -150,6 +150,7 @@ class PlantSimNode(Node):
         # Called at the end of every period, on the loop's thread (sim_rig: the driver's cycle).
         self.after_period: Callable[[], None] | None = None
         self._loop = start_loop(self, str(g("loop").value), self.h, self._on_period, "plant-loop")
+        self.get_logger().info(f"{mode} mode, plant {g('plant_file').value}, {1 / self.h:g} Hz")
 
     def _on_torque(self, msg: JointState) -> None:
         names = list(msg.name)

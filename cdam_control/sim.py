@@ -282,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_cli(argv: list[str] | None = None) -> int:
 
+    from cdam_control.controllers.proposed import ThetaOrderWarning
     from cdam_control.params import load_controller_config
 
     args = build_parser().parse_args(argv)
@@ -306,8 +307,9 @@ def run_cli(argv: list[str] | None = None) -> int:
         (out / ".write-test").unlink()
     except OSError as exc:
         raise UsageError(f"--out: cannot write to {out} ({exc.strerror or exc})") from None
-    for w in caught:  # only once every input has been accepted
-        print(f"warning: {w.message}", file=sys.stderr)
+    for w in caught:  # only once every input has been accepted, and of the controllers that run
+        if "proposed" in controllers or not issubclass(w.category, ThetaOrderWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
 
     from concurrent.futures import ThreadPoolExecutor
 

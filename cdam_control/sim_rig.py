@@ -27,9 +27,27 @@ CHANNEL = "cdam_sim_rig"
 DRIVER_LOOPS = ("lockstep", "timer", "thread")
 
 
+DESCRIPTION = (
+    "The simulated rig: driver_node and the CAN-mode plant simulator (plant_sim) in one process, on one "
+    "in-process CAN bus. Run controller_node and reference_node beside it as on the rig."
+)
+EPILOG = (
+    "Parameters go after --ros-args, prefixed with the node they belong to: "
+    "sim_rig --ros-args -p plant_sim:plant_file:=rig.yaml -p plant_sim:encoders:=false -p driver:enabled:=true"
+)
+
+
 def build(driver_loop: str = "lockstep") -> list:
     bus = [Parameter("interface", value="inprocess"), Parameter("channel", value=CHANNEL)]
     plant = PlantSimNode(parameter_overrides=[Parameter("mode", value="can"), *bus])
+    try:
+        return _with_driver(plant, bus, driver_loop)
+    except BaseException:
+        plant.destroy_node()  # its loop thread must not outlive a start-up that failed
+        raise
+
+
+def _with_driver(plant: PlantSimNode, bus: list[Parameter], driver_loop: str) -> list:
     # lockstep: the plant runs on its own thread with absolute deadlines (it is the clock of the
     # simulated rig) and the driver's cycle right after each period on that thread, reading the
     # feedback just sent: one 1 kHz Python thread, not two fighting for the GIL, and one wake-up
@@ -45,7 +63,7 @@ def build(driver_loop: str = "lockstep") -> list:
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
     ros_at = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    ap = argparse.ArgumentParser(prog="sim_rig", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="sim_rig", description=DESCRIPTION, epilog=EPILOG)
     ap.add_argument(
         "--driver-loop",
         choices=DRIVER_LOOPS,
@@ -53,7 +71,7 @@ def main(args: list[str] | None = None) -> int:
         help="the driver's cycle: after each plant period (default), on an executor timer, or on its own thread",
     )
     opts = ap.parse_args(argv[1:ros_at])
-    return run(lambda: build(opts.driver_loop), argv)
+    return run(lambda: build(opts.driver_loop), [argv[0], *argv[ros_at:]])
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ d_m: [5.0e-4, 5.0e-4]
 coulomb: [0.03, 0.03]
 coulomb_velocity: 0.01
 # Cable slack at reversal, half-width of the dead band [rad]. Zero here (the paper's
-# simulations use an elastic joint); the `experiment` scenario sets 0.15 deg.
+# simulations use an elastic joint); the `experiment` scenario sets 0.25 deg.
 slack: [0.0, 0.0]
 # Point mass at the end effector [kg]; the `sim2` scenario carries 50 g.
 payload: 0.0

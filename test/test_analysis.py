@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -216,9 +217,11 @@ def test_recorder_closes_the_bag_on_sigint(tmp_path: Path) -> None:
         ({"prefix": "../../x"}, "prefix: '../../x' must be a plain name"),
         ({"prefix": ".."}, "prefix: '..' must be a plain name"),
         ({"output_dir": "FILE"}, "is not a directory"),
+        ({"queue_size": 0}, "queue_size: at least 1 message, got 0"),  # it ran unbounded
+        ({"queue_size": -5}, "queue_size: at least 1 message, got -5"),
     ],
 )
-def test_recorder_refuses_paths_it_cannot_use(params: dict[str, str], message: str, tmp_path: Path) -> None:
+def test_recorder_refuses_paths_it_cannot_use(params: dict[str, Any], message: str, tmp_path: Path) -> None:
     f = tmp_path / "a_file"
     f.write_text("x")
     values = {"output_dir": str(tmp_path / "bags"), **params}
@@ -226,6 +229,7 @@ def test_recorder_refuses_paths_it_cannot_use(params: dict[str, str], message: s
     with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
         BagRecorderNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
     assert not (tmp_path / "x").exists() and not (tmp_path.parent / "x").exists()
+    assert not (tmp_path / "bags").exists() or not any((tmp_path / "bags").iterdir())  # no bag begun
 
 
 def test_recorder_that_cannot_write_stops_and_closes_what_it_has(tmp_path: Path) -> None:
@@ -307,13 +311,17 @@ def test_bad_input_one_line_exit_2(tmp_path: Path) -> None:
     before = digest(tmp_path)
     cases = [
         ([str(tmp_path / "missing")], "no such file or directory"),
-        ([str(tmp_path / "plain")], "not a rosbag2 directory (no metadata.yaml)"),
+        ([str(tmp_path / "plain")], "not a rosbag2 directory (no metadata.yaml, and not one .mcap file to scan)"),
         ([str(tmp_path / "file.txt")], "not a rosbag2 directory"),
         ([str(tmp_path / "trunc")], "unreadable or truncated bag"),
         ([str(tmp_path / "notopic")], "no 'joint_states' topic"),
         ([str(tmp_path / "nooverlap")], "no 'reference_sample' stamp matches a 'joint_states' stamp"),
         ([str(tmp_path / "good"), "--reference", "other"], "--reference: no bag named 'other'"),
         ([str(tmp_path / "good"), "--start", "5"], "no ticks between --start and --end"),
+        ([str(tmp_path / "good"), "--cutoff-hz", "-3"], "--cutoff-hz: a positive frequency"),
+        ([str(tmp_path / "good"), "--torque-limit", "0"], "--torque-limit: a positive torque"),
+        ([str(tmp_path / "good"), "--torque-limit", "-1"], "--torque-limit: a positive torque"),
+        ([str(tmp_path / "good"), str(tmp_path / "sub" / ".." / "good")], "given twice"),
     ]
     for argv, message in cases:
         proc = subprocess.run(
@@ -322,7 +330,7 @@ def test_bad_input_one_line_exit_2(tmp_path: Path) -> None:
         assert proc.returncode == 2, (argv, proc.stderr)
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr, (argv, proc.stderr)
-        if "--reference" not in argv and "missing" not in argv[0]:
+        if not any(a.startswith("--") for a in argv) and "missing" not in argv[0]:
             assert Path(argv[0]).name in lines[0]
     assert digest(tmp_path) == before  # input bags are never modified
     assert analyze([str(tmp_path / "good"), "--plot", str(tmp_path / "file.txt")]) == 2

@@ -105,3 +105,65 @@ def test_cdam_identify_refuses_a_bag_without_motor_states(tmp_path: Path) -> Non
         f"cdam-identify: error: {path}: no 'motor_states' topic (has: joint_states); "
         "joint_states and motor_states are needed"
     )
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+
+
+def test_parameters_without_ros_args_are_refused_with_the_form_that_works() -> None:
+    """`plant_sim_node plant_file:=x encoders:=false` ran on the defaults and exited 0."""
+    proc = subprocess.run(
+        [*command("plant_sim_node"), "plant_file:=x.yaml", "encoders:=false"],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "parameters go after --ros-args" in proc.stderr
+    assert "--ros-args -p plant_file:=x.yaml -p encoders:=false" in proc.stderr
+
+
+def test_sim_rig_takes_a_plant_by_node_prefix_and_refuses_an_unprefixed_one(tmp_path: Path) -> None:
+    plant = tmp_path / "rig.yaml"
+    plant.write_text((Path(__file__).resolve().parents[1] / "config" / "plant.yaml").read_text())
+    proc = subprocess.run(
+        [*command("sim_rig"), "--ros-args", "-p", f"plant_file:={plant}"],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr  # the plant loop stopped too
+    assert "unknown parameter(s) for node 'driver': plant_file" in proc.stderr
+    proc = subprocess.Popen(
+        [*command("sim_rig"), "--ros-args", "-p", f"plant_sim:plant_file:={plant}"],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert proc.stdout is not None
+    lines = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        lines.append(line)
+        if "running" in line or not line:
+            break
+    proc.send_signal(signal.SIGINT)
+    out = "".join(lines) + proc.communicate(timeout=30)[0]
+    assert proc.returncode == 0 and str(plant) in out and "Traceback" not in out, out
+    helped = subprocess.run([*command("sim_rig"), "--help"], capture_output=True, text=True, timeout=60).stdout
+    assert "plant_sim:plant_file:=" in helped and "so that" not in helped
+
+
+def test_ctrl_c_while_a_node_is_still_importing_ends_without_a_traceback() -> None:
+    proc = subprocess.Popen(
+        command("controller_node"), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    time.sleep(0.3)  # inside the imports (numba, rclpy: seconds)
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=60)[0]
+    assert "Traceback" not in out and proc.returncode in (0, 130), out

@@ -221,3 +221,19 @@ def test_a_partial_gain_section_is_refused_as_controller_node_refuses_it(tmp_pat
         timeout=120,
     )
     assert proc.returncode == 2 and "a section given must be complete; missing omega_o" in proc.stderr
+
+
+def test_the_theta_order_remark_is_only_for_runs_of_the_proposed_controller(tmp_path: Path) -> None:
+    def run(controller: str) -> str:
+        args = ["--params", "controller.yaml", "--controller", controller, "--scenario", "sim1", "--duration", "0.05"]
+        args += ["--no-bags", "--no-plots", "--out", str(tmp_path / controller)]
+        proc = subprocess.run(
+            [sys.executable, "-m", "cdam_control.sim", *args],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert proc.returncode == 0, proc.stderr
+        return proc.stderr
+
+    assert "theta2" in run("proposed") and "theta2" not in run("ladrc")
