@@ -405,6 +405,13 @@ def make_objective(setup: Setup, controller: str, base: Any, torque_limit: Pair)
     worker = f"{socket.gethostname()}:{os.getpid()}"
 
     def objective(trial: Any) -> float:
+        IN_OBJECTIVE.set()
+        try:
+            return _objective(trial)
+        finally:
+            IN_OBJECTIVE.clear()
+
+    def _objective(trial: Any) -> float:
         if getattr(trial.storage, "heartbeat_interval", None):
             # Optuna's heartbeat thread may write its first beat after this trial's first write; a
             # worker killed in between would leave a trial without a beat, which is never found
@@ -439,13 +446,16 @@ def worker_seed(setup: Setup, controller: str, repeat: int, index: int) -> int:
     return int(hashlib.sha256(salt.encode()).hexdigest()[:8], 16)
 
 
-# Ctrl-C: the first stops the study after the running trial (an interrupt inside Optuna's storage
-# code can leave a journal lock behind); a second one interrupts at once.
+# Ctrl-C: the first stops the study after the running trial; a second one interrupts the running
+# trial's simulation (Optuna records it as failed). Never elsewhere: an interrupt inside Optuna's
+# own bookkeeping can leave a journal lock behind, and one while it tells a trial's result ends in
+# its UnboundLocalError traceback (seen with --workers 2).
 STOP = threading.Event()
+IN_OBJECTIVE = threading.Event()
 
 
 def _on_sigint(signum: int, frame: Any) -> None:
-    if STOP.is_set():
+    if STOP.is_set() and IN_OBJECTIVE.is_set():
         raise KeyboardInterrupt
     STOP.set()
 
@@ -491,8 +501,12 @@ def prepare_studies(setup: Setup) -> None:
             enqueue_starts(open_study(setup, storage, c, r, 0), c, setup)
 
 
+def _on_sigint_worker(signum: int, frame: Any) -> None:
+    STOP.set()  # a worker finishes its trial: the terminal's second Ctrl-C reaches it too
+
+
 def _worker_process(setup: Setup, index: int) -> None:
-    signal.signal(signal.SIGINT, _on_sigint)
+    signal.signal(signal.SIGINT, _on_sigint_worker)
     try:
         run_worker(setup, index)
     except KeyboardInterrupt:
@@ -961,7 +975,10 @@ def run_cli(argv: list[str] | None = None) -> int:
             finally:
                 for p in procs:
                     p.join()
-            bad = [p.exitcode for p in procs if p.exitcode not in (0, None)]
+            # A worker ending on SIGINT after a Ctrl-C: the terminal's second Ctrl-C reached it
+            # while it exited (Python restores the default handler then); it stopped as asked.
+            asked = STOP.is_set()
+            bad = [p.exitcode for p in procs if p.exitcode not in (0, None) and not (asked and p.exitcode == -2)]
             if bad:
                 raise UsageError(f"--workers: {len(bad)} worker(s) failed (exit codes {bad}); run again to resume")
     except KeyboardInterrupt:

@@ -341,3 +341,19 @@ def test_a_dead_workers_trial_is_retried_not_stuck(postgres: str, tmp_path: Path
     retried = [t for t in trials if t.system_attrs.get("failed_trial") == victim]
     # the retry starts from the point the dead trial had drawn (all of it, or as far as it got)
     assert retried and all(retried[0].params[k] == v for k, v in dead.params.items())
+
+
+def test_a_second_ctrl_c_interrupts_only_the_running_simulation() -> None:
+    """Two quick Ctrl-C ended in Optuna's UnboundLocalError traceback when the second landed in
+    its bookkeeping (after the objective returned): only the objective is interrupted now."""
+    tune.STOP.clear()
+    try:
+        tune._on_sigint(2, None)
+        assert tune.STOP.is_set()
+        tune._on_sigint(2, None)  # outside the objective: no exception in Optuna's code
+        tune.IN_OBJECTIVE.set()
+        with pytest.raises(KeyboardInterrupt):
+            tune._on_sigint(2, None)
+    finally:
+        tune.IN_OBJECTIVE.clear()
+        tune.STOP.clear()
