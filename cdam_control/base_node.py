@@ -138,7 +138,7 @@ def start_loop(
 
 
 def declare_realtime(node: Node) -> Realtime:
-    """ros2_control's real-time parameters (README "Real-time settings"), validated once."""
+    """ros2_control's real-time parameters (docs/realtime.md), validated once."""
     node.declare_parameter(
         "thread_priority",
         0,
@@ -231,7 +231,7 @@ def check_overrides(node: Node, sections: Sequence[str] = ()) -> None:
     if unknown:
         raise ConfigError(
             f"unknown parameter(s) for node '{node.get_name()}': {', '.join(unknown)} "
-            f"(see `ros2 param list` or the README for the accepted names)"
+            f"(see `ros2 param list` or docs/parameters.md for the accepted names)"
         )
     for sec in sections:
         names = {n for n in declared if n.startswith(sec + ".")}

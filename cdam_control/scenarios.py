@@ -10,7 +10,7 @@
   cable slack at reversal; Coulomb friction as in every case.
 
 All run at 1 kHz with the torque held over each sample. The paper does not give its reference
-amplitudes; ours are stated here and in the README.
+amplitudes; ours are stated here and in docs/model.md.
 """
 
 from __future__ import annotations

@@ -479,9 +479,9 @@ def test_the_node_declares_exactly_the_set_and_the_node_only_parameters(tmp_path
 
 
 def test_every_parameter_is_documented() -> None:
-    """The README names every node-level parameter; every gain is in config/controller.yaml (which
-    the README names) and carries its description (the dataclass's metadata) as its descriptor."""
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    """Every node-level parameter carries a description (docs/parameters.md is generated from
+    them); every gain is in config/controller.yaml and carries its description (the dataclass's
+    metadata) as its descriptor."""
     table1 = (CONFIG / "controller.yaml").read_text()
     with ros_session() as (ctx, _):
         node = ControllerNode(context=ctx, cli_args=RETUNED)
@@ -493,4 +493,4 @@ def test_every_parameter_is_documented() -> None:
             assert f"{key}:" in table1, f"{n} is not in config/controller.yaml"
             assert descriptors[n] and descriptors[n] != n, f"{n} has no description"
         else:
-            assert f"`{n}`" in readme, f"README does not name the parameter `{n}`"
+            assert descriptors[n] and descriptors[n] != n, f"{n} has no description"
