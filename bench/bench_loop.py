@@ -7,12 +7,14 @@ naive rclpy pattern, one after the other in the same run. Prints figures; assert
 design: rclpy's EventsExecutor in every process; plant_sim on a loop thread with absolute
         deadlines and the driver's cycle right after each period on it (sim_rig's default);
         the driver sending each command frame as the command arrives; the controller ticking
-        on each joint_states message; controller and driver holding `cpu_dma_latency: 0`;
+        on each joint_states message; the nodes' real-time profile as shipped (SCHED_FIFO 50,
+        memory locked, PM QoS 0: nothing given on the command line);
 naive:  the default SingleThreadedExecutor and `create_timer(0.001)` for every loop; the driver
-        sending only from its timer; the controller ticking on its own timer; no PM QoS.
+        sending only from its timer; the controller ticking on its own timer; no real-time profile.
 Both run the same simulated rig (plant, in-process CAN bus) and the same node code otherwise.
-+rec adds bag_recorder_node recording all topics (a fourth process); -rt: SCHED_FIFO 50 for
-controller and driver; -nopm: the design without the PM QoS request.
++rec adds bag_recorder_node recording all topics (a fourth process); +load runs a CPU hog on
+every core (stress-ng --cpu N, or busy Python loops); -nort: the design with the real-time
+profile off; -nopm: the profile without the PM QoS request.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -34,9 +37,9 @@ DESIGN = {
     "send_on_command": True,
     "trigger": "joint_states",
     "executor": "events",
-    "thread_priority": 0,
-    "cpu_dma_latency": 0,
+    "realtime": "shipped",  # the nodes' defaults: SCHED_FIFO 50, memory locked, PM QoS 0
     "recorder": False,
+    "load": False,
 }
 NAIVE = {
     "plant_loop": "timer",
@@ -44,18 +47,28 @@ NAIVE = {
     "send_on_command": False,
     "trigger": "timer",
     "executor": "single",
-    "thread_priority": 0,
-    "cpu_dma_latency": -1,
+    "realtime": "off",
     "recorder": False,
+    "load": False,
 }
 CONFIGS = {
     "design": DESIGN,
     "naive": NAIVE,
-    "design-rt": {**DESIGN, "thread_priority": 50},
+    "design-nort": {**DESIGN, "realtime": "off"},  # the design without the real-time profile
+    "design-nopm": {**DESIGN, "realtime": "nopm"},  # the profile without the PM QoS request
     "design+rec": {**DESIGN, "recorder": True},
     "naive+rec": {**NAIVE, "recorder": True},
-    "design-rt+rec": {**DESIGN, "thread_priority": 50, "recorder": True},
-    "design-nopm": {**DESIGN, "cpu_dma_latency": -1},  # without the PM QoS request
+    "design+load": {**DESIGN, "load": True},
+    "naive+load": {**NAIVE, "load": True},
+    "design-nort+load": {**DESIGN, "realtime": "off", "load": True},
+    "design+rec+load": {**DESIGN, "recorder": True, "load": True},
+    "naive+rec+load": {**NAIVE, "recorder": True, "load": True},
+}
+# What each "realtime" setting gives the controller, driver and plant_sim (none: the shipped defaults).
+REALTIME = {
+    "shipped": {},
+    "off": {"thread_priority": 0, "lock_memory": False, "cpu_dma_latency": -1},
+    "nopm": {"cpu_dma_latency": -1},
 }
 if os.environ.get("BENCH_CONFIGS"):  # e.g. '{"x": {...}}' to try other combinations
     CONFIGS = json.loads(os.environ["BENCH_CONFIGS"])
@@ -81,14 +94,14 @@ def node_commands(
     """(module, arguments) of each node process of configuration `cfg`, and the stats files
     they write on shutdown."""
     stats = {k: tmp / f"{name}-{k}.json" for k in ("plant", "driver", "controller", "observer")}
+    rt = REALTIME[cfg["realtime"]]
+    rt_lines = "".join(f"    {k}: {str(v).lower()}\n" for k, v in rt.items())
     rig_params = tmp / f"{name}-rig.yaml"
     rig_params.write_text(
         f"plant_sim:\n  ros__parameters:\n    loop: {cfg['plant_loop']}\n    stats_file: {stats['plant']}\n"
-        f"    stats_seconds: {seconds}\n"
+        f"    stats_seconds: {seconds}\n{rt_lines}"
         f"driver:\n  ros__parameters:\n"
-        f"    send_on_command: {str(cfg['send_on_command']).lower()}\n"
-        f"    thread_priority: {cfg['thread_priority']}\n"
-        f"    cpu_dma_latency: {cfg['cpu_dma_latency']}\n"
+        f"    send_on_command: {str(cfg['send_on_command']).lower()}\n{rt_lines}"
         f"    stats_file: {stats['driver']}\n    stats_seconds: {seconds}\n"
     )
     cmds = {
@@ -104,8 +117,7 @@ def node_commands(
                 str(ROOT / "config" / "controller_retuned.yaml"),
                 *("-p", f"controller:={controller}", "-p", f"trigger:={cfg['trigger']}"),
                 *("-p", f"stats_file:={stats['controller']}", "-p", f"stats_seconds:={seconds}"),
-                *("-p", f"thread_priority:={cfg['thread_priority']}"),
-                *("-p", f"cpu_dma_latency:={cfg['cpu_dma_latency']}"),
+                *(a for k, v in rt.items() for a in ("-p", f"{k}:={str(v).lower()}")),
             ],
         ),
         "reference_node": (
@@ -119,6 +131,15 @@ def node_commands(
             ["--ros-args", "-p", f"output_dir:={tmp / (name + '-bags')}"],
         )
     return cmds, stats
+
+
+def start_hogs() -> list[subprocess.Popen]:
+    """Work on every core beside the loop, as a rig computer's cameras and planners would make:
+    `stress-ng --cpu N` (Debian's stress-ng) where installed, else N pure-Python busy loops."""
+    n = os.cpu_count() or 1
+    if shutil.which("stress-ng"):
+        return [subprocess.Popen(["stress-ng", "--cpu", str(n), "--quiet"], stdout=subprocess.DEVNULL)]
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
 
 
 def stop(procs: dict[str, subprocess.Popen]) -> None:
@@ -143,6 +164,7 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
     py = sys.executable
     cmds = {k: [py, "-m", mod, *args] for k, (mod, args) in nodes.items()}
     cmds["observer"] = [py, str(Path(__file__)), "--observe", str(stats["observer"]), "--warmup", str(warmup)]
+    hogs = start_hogs() if cfg.get("load") else []
     procs = {
         k: subprocess.Popen(c, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         for k, c in cmds.items()
@@ -159,6 +181,9 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
         cpu = {k: 100.0 * (cpu_seconds(p.pid) - cpu0[k]) / wall for k, p in procs.items()}
     finally:
         stop(procs)
+        for h in hogs:
+            h.kill()
+            h.wait()
     out = {"cpu_percent": cpu}
     if os.environ.get("BENCH_DEBUG"):
         for k, path in stats.items():

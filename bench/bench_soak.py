@@ -48,9 +48,7 @@ def main() -> None:
                 "cdam_control.controller_node",
                 "--ros-args",
                 "--params-file",
-                str(ROOT / "config" / "controller_retuned.yaml"),
-                "-p",
-                "cpu_dma_latency:=0",  # the PM QoS request is system-wide: one holder covers sim_rig too
+                str(ROOT / "config" / "controller_retuned.yaml"),  # the real-time profile as shipped
             ],
             "reference_node": [
                 py,

@@ -122,26 +122,33 @@ def start_loop(
     node: Node, kind: str, period: float, fn: Callable[[], None], name: str, realtime: Realtime | None = None
 ) -> PeriodicLoop | None:
     """Run `fn` every `period`: on a thread with absolute deadlines, on an executor timer, or not
-    at all (the caller drives it, as the tests do). `realtime` applies to the thread that runs
-    `fn`: the loop thread, or the executor's (this one) for a timer."""
+    at all (the caller drives it, as the tests do). `realtime` applies to the loop thread; for a
+    timer, to the executor's thread, which `run` sets up (`executor_realtime`)."""
     if kind not in LOOP_KINDS:
         raise ValueError(f"loop: '{kind}' is not one of {', '.join(LOOP_KINDS)}")
     if kind == "thread":
-        loop = PeriodicLoop(period, fn, name, None if realtime is None else lambda: apply_realtime(node, realtime))
+        setup = None if realtime is None else lambda: log_refusals(node, realtime.apply_thread())
+        loop = PeriodicLoop(period, fn, name, setup)
         loop.start()
         return loop
-    if realtime is not None:
-        apply_realtime(node, realtime)
     if kind == "timer":
         node.create_timer(period, fn)
     return None
 
 
+# The real-time profile is on by default, as ros2_control's controller_manager has it: SCHED_FIFO
+# 50 for the loop, the process's memory locked, and the PM QoS request that keeps CPUs out of
+# deep idle states. Each is tried at start; a refusal is one warning naming the missing right and
+# how to grant it, and the node runs on (docs/realtime.md).
+REALTIME_DEFAULTS = Realtime(thread_priority=50, lock_memory=True, cpu_dma_latency=0)
+
+
 def declare_realtime(node: Node) -> Realtime:
     """ros2_control's real-time parameters (docs/realtime.md), validated once."""
+    d = REALTIME_DEFAULTS
     node.declare_parameter(
         "thread_priority",
-        0,
+        d.thread_priority,
         ParameterDescriptor(
             description="SCHED_FIFO priority of the loop thread, 1-99 (0: normal scheduling); refused -> warning",
             read_only=True,
@@ -153,12 +160,15 @@ def declare_realtime(node: Node) -> Realtime:
         Parameter.Type.INTEGER_ARRAY,
         ParameterDescriptor(description="CPUs the loop thread may run on (unset or []: all)", read_only=True),
     )
-    node.declare_parameter("lock_memory", False, describe("mlockall the process memory (no paging)", True))
+    node.declare_parameter(
+        "lock_memory", d.lock_memory, describe("mlockall the process memory (no paging); refused -> warning", True)
+    )
     node.declare_parameter(
         "cpu_dma_latency",
-        -1,
+        d.cpu_dma_latency,
         ParameterDescriptor(
-            description="PM QoS: no CPU idle state slower to leave than this [us] while running (-1: no request)",
+            description="PM QoS: no CPU idle state slower to leave than this [us] while running (-1: no request); "
+            "system-wide while held; refused -> warning",
             read_only=True,
         ),
     )
@@ -175,9 +185,8 @@ def declare_realtime(node: Node) -> Realtime:
     )
 
 
-def apply_realtime(node: Node, rt: Realtime) -> None:
-    """Apply `rt` to the calling thread, logging what the system refused."""
-    for w in rt.apply():
+def log_refusals(node: Node, warnings: list[str]) -> None:
+    for w in warnings:
         node.get_logger().warning(w)
 
 
@@ -296,6 +305,14 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    # The real-time profile of what this process runs: the memory lock and the PM QoS request
+    # once for the process, priority and affinity for this thread where a node ticks on it.
+    for node in nodes:
+        rt = getattr(node, "realtime", None)
+        if rt is not None:
+            log_refusals(node, rt.apply_process())
+            if getattr(node, "ticks_on_executor", False):
+                log_refusals(node, rt.apply_thread())
     executor = make_executor()
     for node in nodes:
         executor.add_node(node)

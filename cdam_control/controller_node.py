@@ -47,7 +47,6 @@ from cdam_control.base_node import (
     SENSOR_QOS,
     TRAJECTORY_QOS,
     WARN,
-    apply_realtime,
     check_overrides,
     dataclass_values,
     declare_dataclass,
@@ -135,7 +134,8 @@ class ControllerNode(Node):
             "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
         )
         declare_stats(self)
-        realtime = declare_realtime(self)
+        self.realtime = declare_realtime(self)  # applied by base_node.run: ticks run on its thread
+        self.ticks_on_executor = True
         lim = math.radians(150.0)
         self.declare_parameter("joint_lower", [-lim, -lim], describe("lowest reference position per joint [rad]"))
         self.declare_parameter("joint_upper", [lim, lim], describe("highest reference position per joint [rad]"))
@@ -203,7 +203,6 @@ class ControllerNode(Node):
             self.create_timer(self.h, self._on_timer)
         self._watchdog_period = min(self.cfg.state_timeout / 4.0, 0.005)
         self.create_timer(self._watchdog_period, self._on_watchdog)
-        apply_realtime(self, realtime)  # this thread spins the executor, so it runs the ticks
         self._diag_period = 1.0
         self.create_timer(self._diag_period, self._on_diagnostics)
         self.get_logger().info(

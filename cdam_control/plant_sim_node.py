@@ -41,6 +41,7 @@ from sensor_msgs.msg import JointState
 from cdam_control.base_node import (
     SENSOR_QOS,
     check_overrides,
+    declare_realtime,
     declare_stats,
     describe,
     finite,
@@ -103,6 +104,7 @@ class PlantSimNode(Node):
         p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
         p("loop", "thread", describe("thread (absolute deadlines) | timer (executor) | none (call tick())", True))
         declare_stats(self)
+        self.realtime = declare_realtime(self)
         p("seed", 0, describe("noise seed", True))
         p("interface", "virtual", describe("can mode: socketcan | virtual | inprocess", True))
         p("channel", "cdam_sim", describe("can mode: CAN channel", True))
@@ -149,7 +151,9 @@ class PlantSimNode(Node):
         self.stats = LoopStats(self.h)
         # Called at the end of every period, on the loop's thread (sim_rig: the driver's cycle).
         self.after_period: Callable[[], None] | None = None
-        self._loop = start_loop(self, str(g("loop").value), self.h, self._on_period, "plant-loop")
+        loop = str(g("loop").value)
+        self.ticks_on_executor = loop == "timer"  # base_node.run sets that thread up
+        self._loop = start_loop(self, loop, self.h, self._on_period, "plant-loop", self.realtime)
         self.get_logger().info(f"{mode} mode, plant {g('plant_file').value}, {1 / self.h:g} Hz")
 
     def _on_torque(self, msg: JointState) -> None:

@@ -148,8 +148,12 @@ class Realtime:
             )
 
     def apply(self) -> list[str]:
-        """Apply to the calling thread (and, for memory, the process); returns one warning per
-        setting the system refused, which then stays at its default."""
+        """Apply to the calling thread and the process; one warning per refused setting."""
+        return self.apply_thread() + self.apply_process()
+
+    def apply_thread(self) -> list[str]:
+        """Affinity and priority of the calling thread (a loop thread, or the executor's); returns
+        one warning per setting the system refused, which then stays at its default."""
         warnings: list[str] = []
         if self.cpu_affinity:
             try:
@@ -165,6 +169,12 @@ class Realtime:
                     f"thread_priority {self.thread_priority} (SCHED_FIFO) refused ({why}): normal scheduling. "
                     "Allow it with `ulimit -r 99` / an rtprio entry in /etc/security/limits.conf, or CAP_SYS_NICE"
                 )
+        return warnings
+
+    def apply_process(self) -> list[str]:
+        """What holds for the whole process: the memory lock and the PM QoS request (made once per
+        process, by the executable; never by a node built inside a test or another program)."""
+        warnings: list[str] = []
         if self.lock_memory:
             import ctypes
             import ctypes.util
@@ -175,7 +185,8 @@ class Realtime:
                 err = ctypes.get_errno()
                 warnings.append(
                     f"lock_memory refused ({os.strerror(err)}): memory may be paged. "
-                    "Allow it with `ulimit -l unlimited` / a memlock entry in /etc/security/limits.conf"
+                    "Allow it with `ulimit -l unlimited` / a memlock entry in /etc/security/limits.conf, "
+                    "or CAP_IPC_LOCK"
                 )
         if self.cpu_dma_latency >= 0:
             w = request_cpu_latency(self.cpu_dma_latency)

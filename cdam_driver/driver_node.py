@@ -153,7 +153,7 @@ class DriverNode(Node):
             describe("with publish_joint_states: joint angle at start-up or home [rad]", True),
         )
         declare_stats(self)
-        realtime = declare_realtime(self)
+        self.realtime = declare_realtime(self)
         check_overrides(self)
         g = self.get_parameter
         self.joints = [str(j) for j in g("joints").value]
@@ -221,7 +221,9 @@ class DriverNode(Node):
         self._pending_send = False
         self._send_on_command = bool(g("send_on_command").value)
         self.stats = LoopStats(self.period)
-        self._loop = start_loop(self, str(g("loop").value), self.period, self.cycle, "c610-loop", realtime)
+        loop = str(g("loop").value)
+        self.ticks_on_executor = loop == "timer"  # base_node.run sets that thread up
+        self._loop = start_loop(self, loop, self.period, self.cycle, "c610-loop", self.realtime)
         self.get_logger().info(
             f"{g('interface').value}:{g('channel').value}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
         )

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import threading
+import time
+from pathlib import Path
 
 import pytest
 from rclpy.exceptions import ParameterException
@@ -73,12 +77,60 @@ def test_controller_node_refuses_bad_settings_and_applies_good_ones() -> None:
             ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=[Parameter("thread_priority", value=150)])
         with pytest.raises(ValueError, match="cpu_affinity"):
             ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=[Parameter("cpu_affinity", value=[64])])
+        # built inside another program (a test, a composed process): nothing of the profile is applied
+        before = os.sched_getscheduler(0), os.sched_getaffinity(0), _locked_kb(os.getpid())
+        node = ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=[Parameter("cpu_affinity", value=[0])])
+        assert node.realtime.cpu_affinity == (0,) and node.realtime.thread_priority == 50
+        assert (os.sched_getscheduler(0), os.sched_getaffinity(0), _locked_kb(os.getpid())) == before
 
-        def make() -> set:
-            ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=[Parameter("cpu_affinity", value=[0])])
-            return os.sched_getaffinity(0)
 
-        assert in_thread(make) == {0}
+def _locked_kb(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmLck:"):
+            return int(line.split()[1])
+    return 0
+
+
+@pytest.mark.parametrize("exe", ["controller_node", "sim_rig"])
+def test_the_executables_run_the_real_time_profile_by_default(exe: str) -> None:
+    """As shipped (no real-time parameter given): SCHED_FIFO 50 for the thread that ticks, the
+    memory locked, the PM QoS request held; each refusal one warning that says how to grant it."""
+    from test.test_executables import _env, command
+
+    proc = subprocess.Popen(
+        [*command(exe), *(["--ros-args", "--params-file", RETUNED[-1]] if exe == "controller_node" else [])],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert proc.stdout is not None
+    lines = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        lines.append(line)
+        if "running" in line or not line:
+            break
+    try:
+        out = "".join(lines)
+        threads = [int(t) for t in os.listdir(f"/proc/{proc.pid}/task")]
+        fifo = [t for t in threads if os.sched_getscheduler(t) == os.SCHED_FIFO]
+        if "thread_priority 50 (SCHED_FIFO) refused" in out:
+            assert "ulimit -r 99" in out and not fifo
+        else:
+            assert fifo and all(os.sched_getparam(t).sched_priority == 50 for t in fifo)
+            if exe == "controller_node":
+                assert proc.pid in fifo  # the executor's thread: it runs the ticks
+        if "lock_memory refused" in out:
+            assert "ulimit -l unlimited" in out
+        else:
+            assert _locked_kb(proc.pid) > 0
+        assert "cpu_dma_latency 0 refused" in out or os.path.exists("/dev/cpu_dma_latency")
+    finally:
+        proc.send_signal(signal.SIGINT)
+        rest = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 0 and "Traceback" not in rest
 
 
 def test_cpu_latency_request_is_written_once_and_held_open(tmp_path) -> None:
