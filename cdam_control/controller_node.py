@@ -74,6 +74,9 @@ PARAM_SETS: dict[str, type] = {"proposed": ProposedParams, "ladrc": LadrcParams,
 # accepted early stamp never outlasts the watchdog, and switches stay at most one per 20 ms.
 MAX_STAMP_LEAD = 0.2
 MIN_SWITCH_INTERVAL = 0.02
+# Parameter set requests per second (the node's clock) the node validates (a token bucket).
+PARAM_RATE = 10.0
+PARAM_BURST = 20.0
 TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 
 
@@ -185,6 +188,7 @@ class ControllerNode(Node):
         )
         self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS, raw=True)
         self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS, raw=True)
+        self._param_tokens, self._param_time = PARAM_BURST, self._now() * 1e-9
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.sup.max_lead_ns = round(float(self.get_parameter("max_stamp_lead").value) * 1e9)
         # read by the trajectory thread and the tick; kept current after every accepted change
@@ -248,6 +252,19 @@ class ControllerNode(Node):
         return cfg
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        # Requests are validated on the thread that ticks (each builds and checks the whole set,
+        # 0.4-0.8 ms): a flood of them is bounded before any of that work.
+        now = self._now() * 1e-9
+        self._param_tokens = min(PARAM_BURST, self._param_tokens + max(now - self._param_time, 0.0) * PARAM_RATE)
+        self._param_time = now
+        if self._param_tokens < 1.0:
+            self.counts["refused_parameter_requests"] += 1
+            return SetParametersResult(
+                successful=False,
+                reason=f"parameter change refused: more than {PARAM_RATE:g} requests per second (bursts of "
+                f"{PARAM_BURST:g}) would take the control loop's time; nothing changed, send it again",
+            )
+        self._param_tokens -= 1.0
         overrides = {p.name: p.value for p in params}
         try:
             cfg = self._config(overrides)

@@ -43,6 +43,7 @@ COUNTERS = (
     "too_frequent_joint_states",
     "switches",
     "refused_switches",
+    "refused_parameter_requests",
     "clock_jumps",
 )
 

@@ -175,6 +175,16 @@ class Realtime:
         """What holds for the whole process: the memory lock and the PM QoS request (made once per
         process, by the executable; never by a node built inside a test or another program)."""
         warnings: list[str] = []
+        if self.thread_priority:
+            # The threads the process runs besides the loop (DDS's receive threads carry the loop's
+            # messages) at the same priority, as `chrt -f` would start it; threads made later
+            # inherit it from their creator. A refusal is the thread setting's own warning.
+            for tid in _threads():
+                try:
+                    if os.sched_getscheduler(tid) == os.SCHED_OTHER:
+                        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.thread_priority))
+                except (OSError, AttributeError):
+                    break
         if self.lock_memory:
             import ctypes
             import ctypes.util
@@ -193,6 +203,13 @@ class Realtime:
             if w:
                 warnings.append(w)
         return warnings
+
+
+def _threads() -> list[int]:
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # not Linux
+        return []
 
 
 MAX_DMA_LATENCY_US = 2_000_000_000

@@ -421,12 +421,16 @@ def test_switch_rate_is_bounded_and_a_switch_never_restarts_a_blend() -> None:
                 results.append((k, r.successful, r.reason))
 
         loop.run(1.2, on_tick)
-        # one change per switch_min_interval (0.25 s of simulated time): to proposed at tick 500 and
-        # back to ladrc at 751; asking for the controller that runs (or is pending) changes nothing
-        assert loop.ctrl.counts["switches"] == 2 and loop.ctrl.cfg.controller == "ladrc"
+        # one change per switch_min_interval (0.25 s of simulated time), and at most 10 requests a
+        # second validated after a burst of 20: to proposed at tick 500, then at most one more
+        # switch in the 0.4 s; every other request refused by one rule or the other
+        switches = loop.ctrl.counts["switches"]
+        assert 1 <= switches <= 2 and loop.ctrl.cfg.controller == ("proposed", "ladrc")[switches - 1]
         refused = [why for _, ok, why in results if not ok]
-        assert refused and all("at most one per switch_min_interval" in why for why in refused)
-        assert loop.ctrl.counts["refused_switches"] == len(refused)
+        by_interval = [why for why in refused if "at most one per switch_min_interval" in why]
+        by_rate = [why for why in refused if "more than 10 requests per second" in why]
+        assert by_interval and by_rate and len(by_interval) + len(by_rate) == len(refused)
+        assert loop.ctrl.counts["refused_switches"] == len(by_interval)
         e = loop.errors_deg(after_s=0.2)  # unbounded, this was 51°/7° of RMSE
         assert np.all(np.sqrt(np.mean(e**2, axis=0)) < 1.0)
 

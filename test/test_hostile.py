@@ -522,3 +522,18 @@ def test_a_trajectory_of_too_many_points_is_refused_before_it_is_parsed(driven: 
     before = driven.node.counts["rejected_trajectories"]
     driven.trajectory(trajectory(t, q.tolist()))
     assert driven.node.counts["rejected_trajectories"] == before + 1 and driven.node.sup.traj is None
+
+
+def test_a_flood_of_parameter_requests_is_bounded_before_it_is_validated(driven: Driven) -> None:
+    """500 requests took the control thread's time (the loop fell to 732-846 ticks/s): past a
+    burst of 20, at most 10 a second are validated; the rest are refused at once, nothing changed."""
+    results = []
+    for k in range(500):  # one a tick: 1000 per second
+        results.append(driven.node.set_parameters([Parameter("max_velocity", value=5.0 + k * 1e-3)])[0])
+        driven.ticks(1)
+    ok = [k for k, r in enumerate(results) if r.successful]
+    assert ok[:20] == list(range(20)) and len(ok) == 20 + 4  # the burst, then 10 per second
+    refused = [r.reason for r in results if not r.successful]
+    assert all("more than 10 requests per second" in why for why in refused)
+    assert driven.node.counts["refused_parameter_requests"] == len(refused)
+    assert driven.node.get_parameter("max_velocity").value == pytest.approx(5.0 + ok[-1] * 1e-3)
