@@ -147,10 +147,6 @@ class Realtime:
                 f"cpu_dma_latency: -1 (no request) or 0 to {MAX_DMA_LATENCY_US} µs, got {self.cpu_dma_latency}"
             )
 
-    def apply(self) -> list[str]:
-        """Apply to the calling thread and the process; one warning per refused setting."""
-        return self.apply_thread() + self.apply_process()
-
     def apply_thread(self) -> list[str]:
         """Affinity and priority of the calling thread (a loop thread, or the executor's); returns
         one warning per setting the system refused, which then stays at its default."""
@@ -181,7 +177,8 @@ class Realtime:
             # inherit it from their creator. A refusal is the thread setting's own warning.
             for tid in _threads():
                 try:
-                    if os.sched_getscheduler(tid) == os.SCHED_OTHER:
+                    fifo = os.sched_getscheduler(tid) in (os.SCHED_FIFO, os.SCHED_RR)
+                    if not fifo or os.sched_getparam(tid).sched_priority < self.thread_priority:
                         os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.thread_priority))
                 except (OSError, AttributeError):
                     break

@@ -46,7 +46,7 @@ def test_affinity_and_priority_apply_to_the_calling_thread_only() -> None:
     before = os.sched_getaffinity(0)
 
     def run() -> tuple:
-        warnings = Realtime(thread_priority=10, cpu_affinity=(0,)).apply()
+        warnings = Realtime(thread_priority=10, cpu_affinity=(0,)).apply_thread()
         return warnings, os.sched_getaffinity(0), os.sched_getscheduler(0)
 
     warnings, cpus, policy = in_thread(run)
@@ -62,7 +62,7 @@ def test_affinity_and_priority_apply_to_the_calling_thread_only() -> None:
 def test_loop_thread_runs_its_setup_first() -> None:
     seen: list = []
     loop = PeriodicLoop(
-        0.001, lambda: seen.append(os.sched_getaffinity(0)), "t", lambda: Realtime(cpu_affinity=(0,)).apply()
+        0.001, lambda: seen.append(os.sched_getaffinity(0)), "t", lambda: Realtime(cpu_affinity=(0,)).apply_thread()
     )
     loop.start()
     while len(seen) < 3:
@@ -119,7 +119,8 @@ def test_the_executables_run_the_real_time_profile_by_default(exe: str) -> None:
         if "thread_priority 50 (SCHED_FIFO) refused" in out:
             assert "ulimit -r 99" in out and not fifo
         else:
-            assert fifo and all(os.sched_getparam(t).sched_priority == 50 for t in fifo)
+            # every thread: DDS's receive threads carry the loop's messages (as `chrt -f 50` would run it)
+            assert set(fifo) == set(threads) and all(os.sched_getparam(t).sched_priority == 50 for t in fifo)
             if exe == "controller_node":
                 assert proc.pid in fifo  # the executor's thread: it runs the ticks
         if "lock_memory refused" in out:
