@@ -280,13 +280,13 @@ def main() -> None:
     ]
     names = list(configs)
     print(f"closed loop, {args.controller}, {args.seconds:g} s measured, {os.cpu_count()} cores")
-    print(f"{'figure':<50}" + "".join(f"{n:>14}" for n in names))
+    width = {n: max(14, len(n) + 2) for n in names}
+    print(f"{'figure':<50}" + "".join(f"{n:>{width[n]}}" for n in names))
     for label, who, key, spec in rows:
-        print(f"{label:<50}" + "".join(f"{fmt(results[n][who].get(key), spec):>14}" for n in names))
+        print(f"{label:<50}" + "".join(f"{fmt(results[n][who].get(key), spec):>{width[n]}}" for n in names))
     for proc in ("sim_rig", "controller_node", "reference_node", "bag_recorder_node"):
-        print(
-            f"{'CPU % ' + proc:<50}" + "".join(f"{fmt(results[n]['cpu_percent'].get(proc), '.1f'):>14}" for n in names)
-        )
+        cpu = "".join(f"{fmt(results[n]['cpu_percent'].get(proc), '.1f'):>{width[n]}}" for n in names)
+        print(f"{'CPU % ' + proc:<50}" + cpu)
     if "design" in results and "naive" in results:
         d, v = results["design"]["controller"].get("rate_hz"), results["naive"]["controller"].get("rate_hz")
         if d and v:
