@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, Fntsmc, Ladrc, Proposed, make_controller
 from cdam_control.fractional import gl_push
-from cdam_control.model import Plant, PlantParams
+from cdam_control.model import Plant, PlantParams, plant_step
 from cdam_control.rig import CURRENT_LIMIT, TORQUE_CONSTANT
 from cdam_control.scenarios import Scenario
 from cdam_control.sim import Run, Setup, prepare  # sim imports this module only inside its CLI
@@ -62,73 +62,6 @@ N_METRICS = 8  # Σe² (2), max|e| (2), saturated ticks (2), Σ|Δu| (2)
 
 
 # --- the kernel ------------------------------------------------------------------------------
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _derivative(P: FloatArray, x: FloatArray, u1: float, u2: float, e1: float, e2: float, out: FloatArray) -> None:
-    """ẋ = f(x, u, τ_ext) of eqs (1)–(2): `model._derivative_fn`, operation for operation."""
-    a, b, d, g1c, g2c = P[0], P[1], P[2], P[3], P[4]
-    q1, q2, dq1, dq2, t1, t2, dt1, dt2 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
-    c2 = math.cos(q2)
-    m11 = a + 2.0 * b * c2
-    m12 = d + b * c2
-    hh = -b * math.sin(q2)
-    cq1 = hh * dq2 * dq1 + hh * (dq1 + dq2) * dq2
-    cq2 = -hh * dq1 * dq1
-    g2 = g2c * math.cos(q1 + q2)
-    g1 = g1c * math.cos(q1) + g2
-    s1 = t1 - q1
-    if s1 > P[9]:
-        tc1 = P[5] * (s1 - P[9]) + P[7] * (dt1 - dq1)
-    elif s1 < -P[9]:
-        tc1 = P[5] * (s1 + P[9]) + P[7] * (dt1 - dq1)
-    else:
-        tc1 = 0.0
-    s2 = t2 - q2
-    if s2 > P[10]:
-        tc2 = P[6] * (s2 - P[10]) + P[8] * (dt2 - dq2)
-    elif s2 < -P[10]:
-        tc2 = P[6] * (s2 + P[10]) + P[8] * (dt2 - dq2)
-    else:
-        tc2 = 0.0
-    r1 = tc1 - cq1 - g1 - e1
-    r2 = tc2 - cq2 - g2 - e2
-    det = m11 * d - m12 * m12
-    vc = P[17]
-    out[0] = dq1
-    out[1] = dq2
-    out[2] = (d * r1 - m12 * r2) / det
-    out[3] = (m11 * r2 - m12 * r1) / det
-    out[4] = dt1
-    out[5] = dt2
-    out[6] = (u1 - P[13] * dt1 - P[15] * math.tanh(dt1 / vc) - tc1) / P[11]
-    out[7] = (u2 - P[14] * dt2 - P[16] * math.tanh(dt2 / vc) - tc2) / P[12]
-
-
-@njit(cache=True, nogil=True)
-def _plant_step(P: FloatArray, x: FloatArray, u1: float, u2: float, e1: float, e2: float, h: float, n: int) -> None:
-    """RK4 over h with the input held, n substeps: `model.Plant.step`."""
-    dt = h / n
-    half = 0.5 * dt
-    sixth = dt / 6.0
-    ka = np.empty(8)
-    kb = np.empty(8)
-    kc = np.empty(8)
-    kd = np.empty(8)
-    xt = np.empty(8)
-    for _ in range(n):
-        _derivative(P, x, u1, u2, e1, e2, ka)
-        for i in range(8):
-            xt[i] = x[i] + half * ka[i]
-        _derivative(P, xt, u1, u2, e1, e2, kb)
-        for i in range(8):
-            xt[i] = x[i] + half * kb[i]
-        _derivative(P, xt, u1, u2, e1, e2, kc)
-        for i in range(8):
-            xt[i] = x[i] + dt * kc[i]
-        _derivative(P, xt, u1, u2, e1, e2, kd)
-        for i in range(8):
-            x[i] += sixth * (ka[i] + 2.0 * (kb[i] + kc[i]) + kd[i])
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -351,7 +284,7 @@ def closed_loop(
             metrics[7] += abs(u1 - u_last1)
         u_last0 = u0
         u_last1 = u1
-        _plant_step(P, x, ua0, ua1, tau[k, 0], tau[k, 1], h, n_sub)
+        plant_step(P, x, ua0, ua1, tau[k, 0], tau[k, 1], h, n_sub)
         for i in range(8):
             if not math.isfinite(x[i]):
                 return k + 1, 1
@@ -359,35 +292,6 @@ def closed_loop(
 
 
 # --- packing the reference objects -----------------------------------------------------------
-
-
-def plant_vector(plant: Plant) -> FloatArray:
-    """The kernel's P for a reference plant (its constants, as `Plant` computed them)."""
-    inertia_gravity = [plant._a, plant._b, plant._d, plant._g1, plant._g2]
-    return np.array(
-        [*inertia_gravity, *plant._ks, *plant._kd, *plant._slack, *plant._j, *plant._dm, *plant._fc, plant._vc]
-    )
-
-
-class CompiledPlant(Plant):
-    """`model.Plant` whose `step` runs the compiled RK4 (the same arithmetic, test/test_fast.py),
-    ~40x faster and without the GIL: for plant_sim_node, whose loop thread shares a process with
-    the driver's."""
-
-    def __init__(self, params: PlantParams, substep_limit: float = 0.2) -> None:
-        super().__init__(params, substep_limit)
-        self._P = plant_vector(self)
-        self._xa = np.zeros(8)
-        # compiled (or loaded) now, at start-up: see FractionalBank.__init__
-        _plant_step(self._P, np.zeros(8), 0.0, 0.0, 0.0, 0.0, 1e-3, 1)
-
-    def step(self, u: Any, tau_ext: Any = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None) -> list[float]:
-        n = self.substeps(h) if n_sub is None else n_sub
-        xa = self._xa
-        xa[:] = self.x
-        _plant_step(self._P, xa, float(u[0]), float(u[1]), float(tau_ext[0]), float(tau_ext[1]), float(h), int(n))
-        self.x = xa.tolist()
-        return self.x
 
 
 @dataclass(frozen=True)
@@ -411,7 +315,7 @@ _NO_FRACTIONAL = (np.zeros((4, 2, 1)), np.zeros((4, 2, 1)), np.zeros(1))
 
 def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[float]) -> Packed:
     """The kernel's arrays for `controller` on `plant` under `scenario`'s rig effects."""
-    P = plant_vector(plant)
+    P = plant.constants
     lim = controller.torque_limit
     resolutions = [scenario.encoder_resolution, scenario.current_resolution]
     R = np.array([controller.h, *resolutions, lim[0], lim[1], TORQUE_CONSTANT, CURRENT_LIMIT])

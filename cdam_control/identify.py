@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 
 from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
-from cdam_control.model import PlantParams, base_parameters, effective_inertia
+from cdam_control.model import Plant, PlantParams, base_parameters, effective_inertia
 
 FloatArray = NDArray[np.float64]
 FORMATS = ("text", "markdown", "json")
@@ -575,14 +575,12 @@ def validation(
 ) -> tuple[tuple[float, float], tuple[float, float], list[tuple[FloatArray, FloatArray, FloatArray]]]:
     """Simulate `params` from the measured state every `window` s of each bag's held-out end with
     the recorded torques; VAF [%] and NRMSE [% of the range] per joint of the angle y."""
-    from cdam_control.fast import CompiledPlant
-
     ys, yhats, traces = [], [], []
     for rec, off in zip(recs, offsets, strict=True):
         n = len(rec.q)
         start = round(n * (1.0 - share))
         fl = filtered(rec, cutoff, slice(0, n))
-        plant = CompiledPlant(params)
+        plant = Plant(params)
         n_sub = plant.substeps(rec.dt)
         per = max(2, round(window / rec.dt))
         u_sim = rec.u if rec.u_held is None else rec.u_held

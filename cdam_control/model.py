@@ -19,12 +19,13 @@ numpy's per-call overhead, which matters at 1 kHz.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError, load_yaml
@@ -155,71 +156,75 @@ class PlantParams:
         return m, lc, i
 
 
-def _derivative_fn(
-    a: float,
-    b: float,
-    d: float,
-    g1c: float,
-    g2c: float,
-    ks: Pair,
-    kd: Pair,
-    slack: Pair,
-    j: Pair,
-    dm: Pair,
-    fc: Pair,
-    vc: float,
-) -> Callable[[list[float], float, float, float, float], list[float]]:
-    """ẋ = f(x, u, τ_ext) of eqs (1)–(2), with the parameters bound as closure constants (the
-    hot path of cdam-sim: attribute look-ups cost as much as the arithmetic)."""
-    cos, sin, tanh = math.cos, math.sin, math.tanh
-    ks1, ks2 = ks
-    kd1, kd2 = kd
-    b1, b2 = slack
-    j1, j2 = j
-    dm1, dm2 = dm
-    fc1, fc2 = fc
+@njit(cache=True, nogil=True, inline="always")
+def derivative(P: FloatArray, x: FloatArray, u1: float, u2: float, e1: float, e2: float, out: FloatArray) -> None:
+    """ẋ = f(x, u, τ_ext) of eqs (1)–(2) into `out`; `P` is `Plant.constants`:
+    a, b, d, g₁, g₂ (M = [[a + 2b cos q₂, d + b cos q₂], [d + b cos q₂, d]], G), K_s (2), K_d (2),
+    slack (2), J (2), D (2), F_c (2), v_c. x = q₁, q₂, q̇₁, q̇₂, θ₁, θ₂, θ̇₁, θ̇₂."""
+    a, b, d, g1c, g2c = P[0], P[1], P[2], P[3], P[4]
+    q1, q2, dq1, dq2, t1, t2, dt1, dt2 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
+    c2 = math.cos(q2)
+    m11 = a + 2.0 * b * c2
+    m12 = d + b * c2
+    hh = -b * math.sin(q2)
+    # C(q, q̇) q̇ with C = [[h q̇₂, h(q̇₁ + q̇₂)], [−h q̇₁, 0]]
+    cq1 = hh * dq2 * dq1 + hh * (dq1 + dq2) * dq2
+    cq2 = -hh * dq1 * dq1
+    g2 = g2c * math.cos(q1 + q2)
+    g1 = g1c * math.cos(q1) + g2
+    # cable torque K_s·dz(θ − q) + K_d(θ̇ − q̇), transmitted only while the cable is taut
+    s1 = t1 - q1
+    if s1 > P[9]:
+        tc1 = P[5] * (s1 - P[9]) + P[7] * (dt1 - dq1)
+    elif s1 < -P[9]:
+        tc1 = P[5] * (s1 + P[9]) + P[7] * (dt1 - dq1)
+    else:
+        tc1 = 0.0
+    s2 = t2 - q2
+    if s2 > P[10]:
+        tc2 = P[6] * (s2 - P[10]) + P[8] * (dt2 - dq2)
+    elif s2 < -P[10]:
+        tc2 = P[6] * (s2 + P[10]) + P[8] * (dt2 - dq2)
+    else:
+        tc2 = 0.0
+    r1 = tc1 - cq1 - g1 - e1
+    r2 = tc2 - cq2 - g2 - e2
+    det = m11 * d - m12 * m12
+    vc = P[17]
+    out[0] = dq1
+    out[1] = dq2
+    out[2] = (d * r1 - m12 * r2) / det
+    out[3] = (m11 * r2 - m12 * r1) / det
+    out[4] = dt1
+    out[5] = dt2
+    out[6] = (u1 - P[13] * dt1 - P[15] * math.tanh(dt1 / vc) - tc1) / P[11]
+    out[7] = (u2 - P[14] * dt2 - P[16] * math.tanh(dt2 / vc) - tc2) / P[12]
 
-    def f(x: list[float], u1: float, u2: float, e1: float, e2: float) -> list[float]:
-        q1, q2, dq1, dq2, t1, t2, dt1, dt2 = x
-        c2 = cos(q2)
-        m11 = a + 2.0 * b * c2
-        m12 = d + b * c2
-        hh = -b * sin(q2)
-        # C(q, q̇) q̇ with C = [[h q̇₂, h(q̇₁ + q̇₂)], [−h q̇₁, 0]]
-        cq1 = hh * dq2 * dq1 + hh * (dq1 + dq2) * dq2
-        cq2 = -hh * dq1 * dq1
-        g2 = g2c * cos(q1 + q2)
-        g1 = g1c * cos(q1) + g2
-        # cable torque K_s·dz(θ − q) + K_d(θ̇ − q̇), transmitted only while the cable is taut
-        s1 = t1 - q1
-        if s1 > b1:
-            tc1 = ks1 * (s1 - b1) + kd1 * (dt1 - dq1)
-        elif s1 < -b1:
-            tc1 = ks1 * (s1 + b1) + kd1 * (dt1 - dq1)
-        else:
-            tc1 = 0.0
-        s2 = t2 - q2
-        if s2 > b2:
-            tc2 = ks2 * (s2 - b2) + kd2 * (dt2 - dq2)
-        elif s2 < -b2:
-            tc2 = ks2 * (s2 + b2) + kd2 * (dt2 - dq2)
-        else:
-            tc2 = 0.0
-        r1 = tc1 - cq1 - g1 - e1
-        r2 = tc2 - cq2 - g2 - e2
-        det = m11 * d - m12 * m12
-        return [
-            dq1,
-            dq2,
-            (d * r1 - m12 * r2) / det,
-            (m11 * r2 - m12 * r1) / det,
-            dt1,
-            dt2,
-            (u1 - dm1 * dt1 - fc1 * tanh(dt1 / vc) - tc1) / j1,
-            (u2 - dm2 * dt2 - fc2 * tanh(dt2 / vc) - tc2) / j2,
-        ]
 
-    return f
+@njit(cache=True, nogil=True)
+def plant_step(P: FloatArray, x: FloatArray, u1: float, u2: float, e1: float, e2: float, h: float, n: int) -> None:
+    """RK4 over h with the input held, n substeps, in place on `x` (`Plant.step`)."""
+    dt = h / n
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    ka = np.empty(8)
+    kb = np.empty(8)
+    kc = np.empty(8)
+    kd = np.empty(8)
+    xt = np.empty(8)
+    for _ in range(n):
+        derivative(P, x, u1, u2, e1, e2, ka)
+        for i in range(8):
+            xt[i] = x[i] + half * ka[i]
+        derivative(P, xt, u1, u2, e1, e2, kb)
+        for i in range(8):
+            xt[i] = x[i] + half * kb[i]
+        derivative(P, xt, u1, u2, e1, e2, kc)
+        for i in range(8):
+            xt[i] = x[i] + dt * kc[i]
+        derivative(P, xt, u1, u2, e1, e2, kd)
+        for i in range(8):
+            x[i] += sixth * (ka[i] + 2.0 * (kb[i] + kc[i]) + kd[i])
 
 
 class Plant:
@@ -243,9 +248,14 @@ class Plant:
         self._vc = p.coulomb_velocity
         self._slack = p.slack
         self.substep_limit = substep_limit
-        self.derivative = _derivative_fn(
-            self._a, self._b, self._d, self._g1, self._g2, p.k_s, p.k_d, p.slack, p.j_m, p.d_m, p.coulomb, self._vc
-        )
+        # The constants `derivative` and `plant_step` take (one copy of the dynamics for the class,
+        # cdam-sim's compiled loop and plant_sim_node).
+        inertia_gravity = [self._a, self._b, self._d, self._g1, self._g2]
+        cable_motor = [*p.k_s, *p.k_d, *p.slack, *p.j_m, *p.d_m, *p.coulomb, self._vc]
+        self.constants = np.array(inertia_gravity + cable_motor)
+        self._xa = np.zeros(8)
+        # compiled (or loaded from numba's cache) now, at start-up, not in a 1 kHz period
+        plant_step(self.constants, self._xa, 0.0, 0.0, 0.0, 0.0, 1e-3, 1)
         self.x = [0.0] * 8
 
     # --- model terms -------------------------------------------------------------------
@@ -310,33 +320,13 @@ class Plant:
         self.x = [q_l[0], q_l[1], dq_l[0], dq_l[1], theta[0], theta[1], dq_l[0], dq_l[1]]
 
     def step(self, u: Vector, tau_ext: Vector = (0.0, 0.0), h: float = 1e-3, n_sub: int | None = None) -> list[float]:
-        u1, u2 = float(u[0]), float(u[1])
-        e1, e2 = float(tau_ext[0]), float(tau_ext[1])
+        """Advance by h with u and τ_ext held (RK4, `substeps(h)` of them unless `n_sub`), compiled
+        and without the GIL: plant_sim's loop thread shares its process with the driver's."""
         n = self.substeps(h) if n_sub is None else n_sub
-        dt = h / n
-        half = 0.5 * dt
-        sixth = dt / 6.0
-        f = self.derivative
-        x0, x1, x2, x3, x4, x5, x6, x7 = self.x
-        # fmt: off
-        for _ in range(n):  # RK4, unrolled: this loop is most of cdam-sim's time
-            a = f([x0, x1, x2, x3, x4, x5, x6, x7], u1, u2, e1, e2)
-            b = f([x0 + half * a[0], x1 + half * a[1], x2 + half * a[2], x3 + half * a[3],
-                   x4 + half * a[4], x5 + half * a[5], x6 + half * a[6], x7 + half * a[7]], u1, u2, e1, e2)
-            c = f([x0 + half * b[0], x1 + half * b[1], x2 + half * b[2], x3 + half * b[3],
-                   x4 + half * b[4], x5 + half * b[5], x6 + half * b[6], x7 + half * b[7]], u1, u2, e1, e2)
-            d = f([x0 + dt * c[0], x1 + dt * c[1], x2 + dt * c[2], x3 + dt * c[3],
-                   x4 + dt * c[4], x5 + dt * c[5], x6 + dt * c[6], x7 + dt * c[7]], u1, u2, e1, e2)
-            x0 += sixth * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
-            x1 += sixth * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
-            x2 += sixth * (a[2] + 2.0 * (b[2] + c[2]) + d[2])
-            x3 += sixth * (a[3] + 2.0 * (b[3] + c[3]) + d[3])
-            x4 += sixth * (a[4] + 2.0 * (b[4] + c[4]) + d[4])
-            x5 += sixth * (a[5] + 2.0 * (b[5] + c[5]) + d[5])
-            x6 += sixth * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
-            x7 += sixth * (a[7] + 2.0 * (b[7] + c[7]) + d[7])
-        # fmt: on
-        self.x = [x0, x1, x2, x3, x4, x5, x6, x7]
+        xa = self._xa
+        xa[:] = self.x
+        plant_step(self.constants, xa, float(u[0]), float(u[1]), float(tau_ext[0]), float(tau_ext[1]), float(h), int(n))
+        self.x = xa.tolist()
         return self.x
 
 

@@ -52,8 +52,7 @@ from cdam_control.base_node import (
     start_loop,
     write_stats,
 )
-from cdam_control.fast import CompiledPlant
-from cdam_control.model import PlantParams
+from cdam_control.model import Plant, PlantParams
 from cdam_control.rig import ENCODER_RESOLUTION, TORQUE_CONSTANT, Esc, Rig, RigEffects, rotor_counts, rotor_rpm
 from cdam_control.scenarios import POSE, SCENARIOS
 from cdam_control.timing import LoopStats
@@ -125,7 +124,7 @@ class PlantSimNode(Node):
         if sc is not None:
             params = sc.plant(params)
         params = params.with_(payload=float(g("payload").value))
-        self.plant = CompiledPlant(params)  # the RK4 without the GIL: the driver thread runs meanwhile
+        self.plant = Plant(params)  # compiled, without the GIL: the driver thread runs meanwhile
         self.plant.reset([float(v) for v in g("initial_position").value])
         delay = int(g("delay_samples").value)
         if not 0 <= delay <= 100:

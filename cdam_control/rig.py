@@ -159,7 +159,7 @@ class PlantLike(Protocol):
 
 
 class Rig:
-    """A plant (model.Plant or fast.CompiledPlant) behind the rig's sensors and actuators,
+    """A plant (model.Plant) behind the rig's sensors and actuators,
     stepped one period at a time. `measured()` is y_k; `step(u_k)` applies the delayed,
     quantised, limited command and the period's external torque, and returns the joint torque
     the motors produced."""

@@ -103,15 +103,25 @@ def test_a_plant_that_blows_up_is_marked_diverged_not_scored() -> None:
     assert res[1].ok and res[1].ticks == 1000 and sorted(seen) == [0, 1]
 
 
-def test_compiled_plant_steps_as_the_reference() -> None:
-    """plant_sim_node's plant: the same states as model.Plant, bit for bit, under random inputs."""
-    from cdam_control.model import Plant
+def test_the_plant_steps_as_the_unrolled_rk4_of_its_derivative() -> None:
+    """model.plant_step is RK4 of model.derivative (one copy of eqs (1)-(2) for the class, the
+    compiled loop and plant_sim): checked against RK4 written here over `derivative` itself."""
+    from cdam_control.model import Plant, derivative
 
     rng = np.random.default_rng(7)
     params = PlantParams.from_yaml().with_(slack=(0.004, 0.002), payload=0.05)
-    ref, fast_plant = Plant(params), fast.CompiledPlant(params)
-    for p in (ref, fast_plant):
-        p.reset((-0.6, 0.6))
-    for _ in range(3000):
+    plant = Plant(params)
+    plant.reset((-0.6, 0.6))
+    x = np.array(plant.x)
+    n, h = plant.substeps(1e-3), 1e-3
+    k = [np.empty(8) for _ in range(4)]
+    for _ in range(300):
         u, e = rng.uniform(-1.8, 1.8, 2), rng.normal(0.0, 0.1, 2)
-        assert fast_plant.step(u, e, 1e-3) == ref.step(u, e, 1e-3)
+        dt = h / n
+        for _ in range(n):
+            derivative(plant.constants, x, u[0], u[1], e[0], e[1], k[0])
+            derivative(plant.constants, x + 0.5 * dt * k[0], u[0], u[1], e[0], e[1], k[1])
+            derivative(plant.constants, x + 0.5 * dt * k[1], u[0], u[1], e[0], e[1], k[2])
+            derivative(plant.constants, x + dt * k[2], u[0], u[1], e[0], e[1], k[3])
+            x = x + dt / 6.0 * (k[0] + 2.0 * (k[1] + k[2]) + k[3])
+        np.testing.assert_allclose(plant.step(u, e, h), x, rtol=1e-12, atol=1e-12)
