@@ -41,7 +41,7 @@ from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, Fntsmc, Ladrc, Proposed, make_controller
 from cdam_control.fractional import gl_push
 from cdam_control.model import Plant, PlantParams, plant_step
-from cdam_control.rig import CURRENT_LIMIT, TORQUE_CONSTANT
+from cdam_control.rig import CURRENT_LIMIT, TORQUE_CONSTANT, motor_torque, quantise
 from cdam_control.scenarios import Scenario
 from cdam_control.sim import Run, Setup, prepare  # sim imports this module only inside its CLI
 
@@ -67,21 +67,6 @@ N_METRICS = 8  # Σe² (2), max|e| (2), saturated ticks (2), Σ|Δu| (2)
 @njit(cache=True, nogil=True, inline="always")
 def _sig(x: float, p: float) -> float:
     return math.copysign(abs(x) ** p, x)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _quantise(x: float, res: float) -> float:
-    # np.rint rounds half to even, as Python's round() does in the reference
-    return np.rint(x / res) * res if res > 0.0 else x
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _motor_torque(u: float, R: FloatArray) -> float:
-    """`rig.motor_torque`: current steps (when set), ±limit."""
-    current = u / R[5]
-    if R[2] > 0.0:
-        current = np.rint(current / R[2]) * R[2]
-    return min(max(current, -R[6]), R[6]) * R[5]
 
 
 @njit(cache=True, nogil=True)
@@ -156,8 +141,8 @@ def closed_loop(
     for m in range(N_METRICS):
         metrics[m] = 0.0
     # reset(measure(x)): estimates from the measured position, the rest zero
-    y0 = _quantise(x[0], enc)
-    y1 = _quantise(x[1], enc)
+    y0 = quantise(x[0], enc)
+    y1 = quantise(x[1], enc)
     S[0] = y0
     S[1] = y1
     S[12] = y0
@@ -169,8 +154,8 @@ def closed_loop(
     u_last1 = 0.0
     sig = np.full(18, nan)
     for k in range(n):
-        y0 = _quantise(x[0], enc)
-        y1 = _quantise(x[1], enc)
+        y0 = quantise(x[0], enc)
+        y1 = quantise(x[1], enc)
         if kind == 2:  # FNTSMC, `controllers.fntsmc.Fntsmc.step`
             for i in range(2):
                 y = y0 if i == 0 else y1
@@ -256,8 +241,8 @@ def closed_loop(
         else:
             w0 = u0
             w1 = u1
-        ua0 = _motor_torque(w0, R)
-        ua1 = _motor_torque(w1, R)
+        ua0 = motor_torque(w0, R[2], R[6], R[5])
+        ua1 = motor_torque(w1, R[2], R[6], R[5])
         if rec:
             for i in range(8):
                 rec_q[k, i] = x[i]

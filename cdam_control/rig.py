@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
@@ -64,13 +65,18 @@ class RigEffects:
             raise ConfigError(f"rig: 'delay_samples' must be an integer in [0, 100], got {self.delay_samples!r}")
 
 
+@njit(cache=True, nogil=True)
+def quantise(x: float, resolution: float) -> float:
+    """A reading in steps of `resolution` (0: exact); half to even, as Python's round()."""
+    return np.rint(x / resolution) * resolution if resolution > 0.0 else x
+
+
 def encoders(x: list[float], resolution: float) -> list[float]:
     """The joint encoders' reading of the link angles x[0], x[1] (round to the nearest step)."""
-    if resolution > 0:
-        return [round(x[0] / resolution) * resolution, round(x[1] / resolution) * resolution]
-    return [x[0], x[1]]
+    return [quantise(x[0], resolution), quantise(x[1], resolution)]
 
 
+@njit(cache=True, nogil=True)
 def motor_torque(
     u: float,
     current_resolution: float = 0.0,
@@ -79,8 +85,8 @@ def motor_torque(
 ) -> float:
     """Torque the C610 + M2006 deliver for a commanded torque: current steps, ±limit."""
     current = u / torque_constant
-    if current_resolution > 0:
-        current = round(current / current_resolution) * current_resolution
+    if current_resolution > 0.0:
+        current = np.rint(current / current_resolution) * current_resolution
     return min(max(current, -current_limit), current_limit) * torque_constant
 
 
