@@ -347,7 +347,8 @@ def run_cli(argv: list[str] | None = None) -> int:
             Series(b.name, (b.t_ns - b.t_ns[0]) * 1e-9, b.q_r, b.q, b.u if b.u is not None else np.zeros_like(b.q))
             for b in bags
         ]
-        plot_comparison(series, "tracking, errors, control efforts", out / "comparison.png")
+        limit = (args.torque_limit, args.torque_limit)
+        plot_comparison(series, "tracking, errors, control efforts", out / "comparison.png", limit)
         print(f"\nwrote {out / 'comparison.png'}", file=sys.stderr)
     return 0
 

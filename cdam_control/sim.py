@@ -171,12 +171,12 @@ def write_bag(run: Run, path: Path, joints: tuple[str, ...] = JOINTS) -> int:
         return w.count
 
 
-def plot_scenario(runs: list[Run], path: Path) -> None:
+def plot_scenario(runs: list[Run], path: Path, torque_limit: tuple[float, float] | None = None) -> None:
     """Tracking, errors and torques per joint for every controller of one scenario (Figs 6/7/9)."""
     from cdam_control.plots import Series, plot_comparison
 
     series = [Series(r.controller, r.t, r.q_r, r.y, r.u) for r in runs]
-    plot_comparison(series, f"{runs[0].scenario}: tracking, errors, control efforts", path)
+    plot_comparison(series, f"{runs[0].scenario}: tracking, errors, control efforts", path, torque_limit)
 
 
 def format_table(runs: list[Run]) -> str:
@@ -357,7 +357,7 @@ def run_cli(argv: list[str] | None = None) -> int:
         rs = [r for r in runs if r.scenario == sc_name]
         reductions_json[sc_name] = reduction_figures(rs)
         if not args.no_plots:
-            plot_scenario(rs, out / f"{sc_name}.png")
+            plot_scenario(rs, out / f"{sc_name}.png", cfg.torque_limit)
     result = {
         "runs": records,
         "reductions": reductions_json,
