@@ -20,7 +20,8 @@ venv: $(STAMP)
 
 # A sourced system ROS 2 (rclpy importable) is used through --system-site-packages;
 # otherwise the Jazzy wheels come from requirements-ros.txt.
-$(STAMP): requirements.txt requirements-ros.txt requirements-dev.txt setup.py package.xml
+# (a new package directory: its __init__.py is newer than the stamp, and the editable install learns of it)
+$(STAMP): requirements.txt requirements-ros.txt requirements-dev.txt setup.py package.xml $(wildcard */__init__.py)
 	@if $(PYTHON) -c "import rclpy" >/dev/null 2>&1; then \
 		echo "rclpy found: using the system ROS 2"; \
 		$(PYTHON) -m venv --system-site-packages $(VENV); \

@@ -203,7 +203,7 @@ def observe(path: Path, warmup: float) -> None:
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from cdam_control.base_node import SENSOR_QOS, make_executor, stamp_ns
+    from cdam_common.node import SENSOR_QOS, make_executor, stamp_ns
 
     rclpy.init()
     node = Node("bench_observer")

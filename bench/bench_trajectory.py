@@ -48,7 +48,7 @@ def main() -> None:
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
-    from cdam_control.base_node import SENSOR_QOS, TRAJECTORY_PUB_QOS
+    from cdam_common.node import SENSOR_QOS, TRAJECTORY_PUB_QOS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--points", type=int, default=100_000)

@@ -67,7 +67,7 @@ def _install(out: Path) -> None:
 
         setattr(cls, meth, traced)
 
-    from cdam_control.base_node import stamp_ns
+    from cdam_common.node import stamp_ns
 
     def msg_stamp(_self, a):  # type: ignore[no-untyped-def]
         if a and isinstance(a[0], bytes) and len(a[0]) >= 12:  # a raw subscription's payload

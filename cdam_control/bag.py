@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from cdam_common.wire import Cdr, Template
+
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 FloatArray = NDArray[np.float64]
 
@@ -44,16 +46,6 @@ _MultiArrayLayout = _T["std_msgs/msg/MultiArrayLayout"]
 _MultiArrayDimension = _T["std_msgs/msg/MultiArrayDimension"]
 
 _EMPTY = np.zeros(0, dtype=np.float64)
-NS = 1_000_000_000
-MAX_JOINT_NAMES = 64  # a JointState naming more is refused before its names are read
-
-
-def stamp_value(sec: int, nanosec: int) -> int:
-    """A received builtin_interfaces/Time as ns; a non-normalised one (nanosec ≥ 1e9, which an
-    ordinary message can carry) raises ValueError: written back it would not fit an int32."""
-    if nanosec >= NS:
-        raise ValueError(f"stamp not normalised: nanosec {nanosec} ≥ 1e9 (sec {sec})")
-    return sec * NS + nanosec
 
 
 def header(stamp_ns: int, frame_id: str = "") -> Any:
@@ -149,47 +141,6 @@ class BagWriter:
 # matrix. Anything else returns None and the caller takes the typestore.
 
 
-class _Cdr:
-    __slots__ = ("buf", "end", "pos")
-
-    def __init__(self, raw: bytes | memoryview) -> None:
-        self.buf = bytes(raw)
-        if len(self.buf) < 4 or self.buf[0] != 0 or self.buf[1] not in (0, 1):
-            raise ValueError("not a CDR payload")
-        self.end = "<" if self.buf[1] == 1 else ">"
-        self.pos = 4
-
-    def align(self, n: int) -> None:
-        self.pos += (-(self.pos - 4)) % n
-
-    def u32(self) -> int:
-        self.align(4)
-        (v,) = struct.unpack_from(self.end + "I", self.buf, self.pos)
-        self.pos += 4
-        return v
-
-    def i32(self) -> int:
-        self.align(4)
-        (v,) = struct.unpack_from(self.end + "i", self.buf, self.pos)
-        self.pos += 4
-        return v
-
-    def string(self) -> str:
-        n = self.u32()
-        s = self.buf[self.pos : self.pos + n - 1].decode()
-        self.pos += n
-        return s
-
-    def strings(self) -> list[str]:
-        return [self.string() for _ in range(self.u32())]
-
-    def stamp(self) -> int:
-        sec = self.i32()
-        nsec = self.u32()
-        self.string()  # frame_id
-        return stamp_value(sec, nsec)
-
-
 @dataclass(frozen=True)
 class TrajectoryColumns:
     """A trajectory_msgs/JointTrajectory as columns: one row per point."""
@@ -202,7 +153,7 @@ class TrajectoryColumns:
     accelerations: list[list[float]] | FloatArray
 
 
-def _point(c: _Cdr) -> tuple[list[tuple[int, int, int]], int]:
+def _point(c: Cdr) -> tuple[list[tuple[int, int, int]], int]:
     """Walk one JointTrajectoryPoint: (count offset, data offset, count) of positions, velocities,
     accelerations and effort, and the offset of time_from_start; leaves `c` after the point."""
     arrays = []
@@ -232,7 +183,7 @@ def parse_trajectory(raw: bytes | memoryview, max_points: int | None = None) -> 
     point, or every other point, differ) — the usual case — they are read as rows of a byte
     matrix; otherwise point by point. Raises ValueError for bytes that are not such a message."""
     try:
-        c = _Cdr(raw)
+        c = Cdr(raw)
         stamp = c.stamp()
         names = c.strings()
         n = c.u32()
@@ -264,7 +215,7 @@ def parse_trajectory(raw: bytes | memoryview, max_points: int | None = None) -> 
 
 
 def _periodic(
-    c: _Cdr, layouts: list[Any], starts: list[int], n: int, first: int, period: int
+    c: Cdr, layouts: list[Any], starts: list[int], n: int, first: int, period: int
 ) -> tuple[FloatArray, ...] | None:
     """Points first … first + groups·period − 1 as a byte matrix of `groups` rows, one row per
     `period` points; the points before and after, one by one. None if a count does not match."""
@@ -322,7 +273,7 @@ def _periodic(
     return times, cols[0], cols[1], cols[2]
 
 
-def _point_by_point(c: _Cdr, stamp: int, names: list[str], n: int, p0: int) -> TrajectoryColumns:
+def _point_by_point(c: Cdr, stamp: int, names: list[str], n: int, p0: int) -> TrajectoryColumns:
     try:
         c.pos = p0
         times: list[float] = []
@@ -340,7 +291,7 @@ def _point_by_point(c: _Cdr, stamp: int, names: list[str], n: int, p0: int) -> T
 def _layout(raw: bytes, first_point: bool) -> tuple[list[str], list[tuple[int, int]]] | None:
     """Names and (offset, count) of the double arrays of one little-endian message (JointState:
     position, velocity, effort; JointTrajectory: the first point's four arrays), or None."""
-    c = _Cdr(raw)
+    c = Cdr(raw)
     if c.end != "<":
         return None
     c.stamp()
@@ -384,37 +335,7 @@ def read_batch(raws: list[bytes], first_point: bool) -> list[tuple[int, list[str
     return [(stamps[i], names, [c[i] for c in cols]) for i in range(len(raws))]
 
 
-# --- 1 kHz messages without message objects ------------------------------------------------
-# rclpy converts a message object to C and back on every publish and take (~5–12 µs a message
-# hot, three to five times that on a CPU whose caches the other processes of the loop took).
-# The loop's messages keep one layout, so a serialized template is rewritten in place to send,
-# and a received message that shares the last one's layout is read at its offsets.
-
-
-class Template:
-    """A serialized message whose stamp (bytes 4–12: a Header first) and double arrays at
-    `arrays` ((offset, count) each) are rewritten for each message sent."""
-
-    __slots__ = ("_raw", "arrays", "stamped")
-
-    def __init__(self, raw: bytes, arrays: Sequence[tuple[int, int]], stamped: bool = True) -> None:
-        if raw[:4] != b"\x00\x01\x00\x00":
-            raise ValueError("a template must be little-endian CDR")
-        self._raw = bytes(raw)
-        self.arrays = tuple(arrays)
-        self.stamped = stamped
-
-    def fill(self, stamp_ns: int, *values: Sequence[float]) -> bytes:
-        """The message with this stamp and these arrays (each of the template's length)."""
-        buf = bytearray(self._raw)
-        if self.stamped:
-            sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-            struct.pack_into("<iI", buf, 4, sec, nsec)
-        for (off, n), v in zip(self.arrays, values, strict=True):
-            if len(v) != n:
-                raise ValueError(f"template array at {off}: {len(v)} values for {n}")
-            struct.pack_into(f"<{n}d", buf, off, *v)
-        return bytes(buf)
+# --- templates of the loop's messages (cdam_common.wire.Template) ------------------------------
 
 
 def joint_state_template(names: Sequence[str], n_position: int, n_velocity: int, n_effort: int) -> Template:
@@ -442,71 +363,6 @@ def state_template(fields: Sequence[str], joints: Sequence[str]) -> Template:
         TYPESTORE.serialize_cdr(controller_state(state_layout(fields, joints), np.zeros(n)), FLOAT64_MULTI_ARRAY)
     )
     return Template(raw, [(len(raw) - 8 * n, n)], stamped=False)
-
-
-class JointStateReader:
-    """Stamp, names and one array (`field`: position, velocity or effort) of serialized
-    sensor_msgs/JointState messages. A message is parsed field by field the first time its
-    layout is seen; the next ones with the same bytes outside the stamp and the arrays (frame_id,
-    names, counts) are read at its offsets. Anything that is not a JointState raises ValueError."""
-
-    FIELDS = ("position", "velocity", "effort")
-    __slots__ = ("_field", "_fixed", "_names", "_pos", "_size")
-
-    def __init__(self, field: str = "position") -> None:
-        if field not in self.FIELDS:
-            raise ValueError(f"field: '{field}' is not one of {', '.join(self.FIELDS)}")
-        self._field = self.FIELDS.index(field)
-        self._size = -1
-        self._fixed: tuple[tuple[int, int, bytes], ...] = ()
-        self._names: list[str] = []
-        self._pos = (0, 0)
-
-    def read(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
-        if len(raw) == self._size and all(raw[a:b] == part for a, b, part in self._fixed):
-            sec, nsec = struct.unpack_from("<iI", raw, 4)
-            if nsec >= NS:
-                raise ValueError(f"not a valid sensor_msgs/JointState (stamp nanosec {nsec} ≥ 1e9)")
-            off, n = self._pos
-            return sec * NS + nsec, self._names, struct.unpack_from(f"<{n}d", raw, off)
-        return self._parse(raw)
-
-    def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
-        spans = [(0, 4)]  # the bytes that carry meaning besides stamp and arrays (not padding)
-        try:
-            c = _Cdr(raw)
-            stamp = c.stamp()
-            spans.append((12, c.pos))  # frame_id
-            c.align(4)
-            spans.append((c.pos, c.pos + 4))
-            names = []
-            count = c.u32()
-            if count > MAX_JOINT_NAMES:  # refused before parsing: the parse time grows with it
-                raise ValueError(f"{count:,} joint names; at most {MAX_JOINT_NAMES}")
-            for _ in range(count):
-                c.align(4)
-                at = c.pos
-                names.append(c.string())
-                spans.append((at, c.pos))
-            arrays = []
-            for _ in range(3):
-                c.align(4)
-                spans.append((c.pos, c.pos + 4))
-                n = c.u32()
-                if n:
-                    c.align(8)
-                if c.pos + 8 * n > len(c.buf):
-                    raise ValueError(f"an array of {n} doubles runs past the end ({len(c.buf)} bytes)")
-                arrays.append((c.pos, n))
-                c.pos += 8 * n
-            off, n = arrays[self._field]
-            values = struct.unpack_from(f"{c.end}{n}d", c.buf, off)
-        except (struct.error, IndexError, UnicodeDecodeError, ValueError) as exc:
-            raise ValueError(f"not a serialized sensor_msgs/JointState ({exc})") from None
-        if c.end == "<":  # the layout of the next ones
-            self._fixed = tuple((a, b, bytes(raw[a:b])) for a, b in spans if b > a)
-            self._size, self._names, self._pos = len(raw), names, arrays[self._field]
-        return stamp, names, values
 
 
 # --- reading a bag, including one that was never closed ----------------------------------------

@@ -22,8 +22,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from cdam_common.node import ERROR, OK, WARN, check_overrides, describe, diagnostic, run
 from cdam_control.bag import BagWriter
-from cdam_control.base_node import ERROR, OK, WARN, check_overrides, describe, diagnostic, run
 
 KNOWN: dict[str, str] = {
     "joint_states": "sensor_msgs/msg/JointState",
@@ -122,7 +122,7 @@ class BagRecorderNode(Node):
         self.dropped = 0
         self.write_errors = 0
         self.failure = ""  # the first write error: recording stopped there
-        self.exit_code: int | None = None  # set when the node must stop (base_node.run polls it)
+        self.exit_code: int | None = None  # set when the node must stop (cdam_common.node.run polls it)
         self._closed = False
         for name, _ in topics:
             self.create_subscription(types[name], name, self._enqueue("/" + name), RECORD_QOS, raw=True)

@@ -9,6 +9,10 @@ from typing import Any
 
 import yaml
 
+from cdam_common.errors import ConfigError
+
+__all__ = ["ConfigError", "load_yaml"]
+
 PACKAGE = "cdam_control"
 
 
@@ -22,10 +26,6 @@ _Loader.add_implicit_resolver(
     re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
     list("-+0123456789."),
 )
-
-
-class ConfigError(ValueError):
-    """A configuration file or value is missing, malformed or out of range."""
 
 
 def config_dir() -> Path:

@@ -34,14 +34,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from cdam_control.bag import (
-    JointStateReader,
-    joint_state_template,
-    parse_trajectory,
-    reference_template,
-    state_template,
-)
-from cdam_control.base_node import (
+from cdam_common.node import (
     ERROR,
     OK,
     SENSOR_QOS,
@@ -59,6 +52,14 @@ from cdam_control.base_node import (
     run,
     write_stats,
 )
+from cdam_common.timing import shorten_switch_interval
+from cdam_common.wire import JointStateReader
+from cdam_control.bag import (
+    joint_state_template,
+    parse_trajectory,
+    reference_template,
+    state_template,
+)
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
@@ -66,7 +67,6 @@ from cdam_control.controllers.proposed import ProposedParams, ThetaOrderWarning
 from cdam_control.params import MAX_STATE_TIMEOUT, ControllerConfig
 from cdam_control.stability import violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
-from cdam_control.timing import shorten_switch_interval
 from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 
 PARAM_SETS: dict[str, type] = {"proposed": ProposedParams, "ladrc": LadrcParams, "fntsmc": FntsmcParams}
@@ -137,7 +137,7 @@ class ControllerNode(Node):
             "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
         )
         declare_stats(self)
-        self.realtime = declare_realtime(self)  # applied by base_node.run: ticks run on its thread
+        self.realtime = declare_realtime(self)  # applied by cdam_common.node.run: ticks run on its thread
         self.ticks_on_executor = True
         lim = math.radians(150.0)
         self.declare_parameter("joint_lower", [-lim, -lim], describe("lowest reference position per joint [rad]"))

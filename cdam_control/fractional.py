@@ -209,7 +209,7 @@ class FractionalBank:
         self._y = np.zeros((n_sig, self._s.size))
         self._i = 0
         # The first call of a compiled function builds numba's typing registry (~55,000 Python
-        # objects): here, at start-up, before a node freezes what start-up made (base_node.run),
+        # objects): here, at start-up, before a node freezes what start-up made (cdam_common.node.run),
         # not in the first period, where every later full collection would walk them (10–15 ms).
         gl_push(w, g, self._decay, self._buf.copy(), self._y.copy(), 0, np.zeros(n_sig), np.empty((n_sig, n_ops)))
 

@@ -13,7 +13,7 @@ from cdam_control.controllers import CONTROLLERS, ParamsError, params_from_mappi
 from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
 from cdam_control.controllers.proposed import ProposedParams
-from cdam_control.rig import CURRENT_LIMIT, TORQUE_CONSTANT
+from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT
 
 NODE_NAME = "controller"
 # Parameters of controller_node that do not change the offline loop (timing, input checks,
@@ -38,7 +38,6 @@ NODE_ONLY = (
 )
 # What the actuator can give at the joint: C610 10 A x M2006 P36 0.18 N m/A, through the largest
 # cable reduction the driver accepts.
-MAX_TRANSMISSION = 10.0
 MAX_JOINT_TORQUE = CURRENT_LIMIT * TORQUE_CONSTANT * MAX_TRANSMISSION
 # The stale-state rule stays a safety function: the law never runs on (and the watchdog never
 # waits for) joint states older than this [s].

@@ -38,7 +38,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from cdam_control.base_node import (
+from cdam_common.node import (
     SENSOR_QOS,
     check_overrides,
     declare_realtime,
@@ -52,14 +52,15 @@ from cdam_control.base_node import (
     start_loop,
     write_stats,
 )
+from cdam_common.timing import LoopStats
 from cdam_control.model import Plant, PlantParams
-from cdam_control.rig import ENCODER_RESOLUTION, TORQUE_CONSTANT, Esc, Rig, RigEffects, rotor_counts, rotor_rpm
+from cdam_control.rig import ENCODER_RESOLUTION, Esc, Rig, RigEffects, rotor_counts, rotor_rpm
 from cdam_control.scenarios import POSE, SCENARIOS
-from cdam_control.timing import LoopStats
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
     COMMAND_IDS,
     COUNTS_PER_TURN,
+    TORQUE_CONSTANT,
     C610Error,
     Feedback,
     check_config,
@@ -151,7 +152,7 @@ class PlantSimNode(Node):
         # Called at the end of every period, on the loop's thread (sim_rig: the driver's cycle).
         self.after_period: Callable[[], None] | None = None
         loop = str(g("loop").value)
-        self.ticks_on_executor = loop == "timer"  # base_node.run sets that thread up
+        self.ticks_on_executor = loop == "timer"  # cdam_common.node.run sets that thread up
         self._loop = start_loop(self, loop, self.h, self._on_period, "plant-loop", self.realtime)
         self.get_logger().info(f"{mode} mode, plant {g('plant_file').value}, {1 / self.h:g} Hz")
 

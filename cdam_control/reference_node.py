@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cdam_control.base_node import TRAJECTORY_PUB_QOS, check_overrides, describe, run, set_stamp
+from cdam_common.node import TRAJECTORY_PUB_QOS, check_overrides, describe, run, set_stamp
 from cdam_control.model import Plant, PlantParams
 from cdam_control.params import MAX_JOINT_TORQUE
 from cdam_control.scenarios import POSE

@@ -23,13 +23,11 @@ from numba import njit
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
-from cdam_driver.c610 import COUNTS_PER_TURN, GEAR_RATIO
+from cdam_driver.c610 import COUNTS_PER_TURN, CURRENT_LIMIT, GEAR_RATIO, TORQUE_CONSTANT
 
 FloatArray = NDArray[np.float64]
 
 # M2006 P36 through the C610 (docs/design.md §6).
-TORQUE_CONSTANT = 0.18  # N·m/A at the output shaft
-CURRENT_LIMIT = 10.0  # A
 CURRENT_RESOLUTION = 1e-3  # A
 ENCODER_RESOLUTION = math.radians(0.044)  # AMT102-V at the joint
 

@@ -17,7 +17,7 @@ import sys
 
 from rclpy.parameter import Parameter
 
-from cdam_control.base_node import run
+from cdam_common.node import run
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_driver.driver_node import DriverNode
 

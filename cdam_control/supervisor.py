@@ -24,9 +24,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from cdam_common.timing import LoopStats
 from cdam_control.controllers import Controller, make_controller
 from cdam_control.params import ControllerConfig
-from cdam_control.timing import LoopStats
 from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
 
 FloatArray = NDArray[np.float64]

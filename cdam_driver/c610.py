@@ -16,8 +16,12 @@ import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-COUNTS_PER_TURN = 8192
-GEAR_RATIO = 36.0
+COUNTS_PER_TURN = 8192  # rotor encoder counts per rotor turn
+GEAR_RATIO = 36.0  # M2006 P36 gearbox
+TORQUE_CONSTANT = 0.18  # N·m/A at the M2006 P36's output shaft
+CURRENT_LIMIT = 10.0  # A, the C610's
+# The largest cable reduction (joint torque per motor output torque) the driver accepts.
+MAX_TRANSMISSION = 10.0
 MAX_CURRENT_MA = 10_000
 COMMAND_ID_LOW = 0x200  # ESC IDs 1–4
 COMMAND_ID_HIGH = 0x1FF  # ESC IDs 5–8

@@ -1,5 +1,6 @@
-"""The driver's current rules, ROS-free: what each C610 is told, from the latest command and the
-state of the motors. driver_node applies them every period and on every command."""
+"""The driver's rules, ROS-free: which torque command holds, what each C610 is told from it and
+the state of the motors, when a command frame goes out, and what the feedback means at the
+joint. driver_node applies them every period and on every command."""
 
 from __future__ import annotations
 
@@ -85,3 +86,37 @@ def esc_currents(
             amps = math.copysign(limit, amps)
         out[link.esc_id] = amps
     return out, clipped
+
+
+def joint_effort(current_ma: int, link: MotorLink, torque_constant: float) -> float:
+    """The joint torque [N·m] of a C610's measured current (its feedback frame, in mA)."""
+    return link.direction * current_ma * 1e-3 * torque_constant * link.ratio
+
+
+class FrameRule:
+    """When a command frame goes out. The first command of a period goes out as it arrives (the
+    lowest latency); a second one in the same period goes out with the period's own frame, at the
+    next cycle; a cycle after which no command came sends the latest (or zero) itself. The
+    coalesced frame closes its period: counting it as the next period's delayed every later
+    command by a period, for good, whenever commands came once a period after the cycle."""
+
+    __slots__ = ("pending", "sent_since_cycle")
+
+    def __init__(self) -> None:
+        self.sent_since_cycle = False
+        self.pending = False
+
+    def on_command(self) -> bool:
+        """A valid command arrived: True to send it now, False if it waits for the cycle."""
+        if self.sent_since_cycle:
+            self.pending = True
+            return False
+        self.sent_since_cycle = True
+        return True
+
+    def on_cycle(self) -> bool:
+        """The period's cycle: True if it sends a frame."""
+        send = not self.sent_since_cycle or self.pending
+        self.sent_since_cycle = False
+        self.pending = False
+        return send

@@ -36,8 +36,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from cdam_control.bag import JointStateReader
-from cdam_control.base_node import (
+from cdam_common.node import (
     ERROR,
     OK,
     SENSOR_QOS,
@@ -52,19 +51,31 @@ from cdam_control.base_node import (
     start_loop,
     write_stats,
 )
-from cdam_control.params import MAX_TRANSMISSION
-from cdam_control.timing import LoopStats
+from cdam_common.timing import LoopStats
+from cdam_common.wire import JointStateReader
 from cdam_driver.bus import open_bus, to_frame, to_message
-from cdam_driver.c610 import COMMAND_IDS, C610Error, MultiTurn, check_config, decode_feedback, encode_currents
+from cdam_driver.c610 import (
+    COMMAND_IDS,
+    CURRENT_LIMIT,
+    MAX_TRANSMISSION,
+    TORQUE_CONSTANT,
+    C610Error,
+    MultiTurn,
+    check_config,
+    decode_feedback,
+    encode_currents,
+)
 from cdam_driver.currents import (
     MAX_COMMAND_TIMEOUT,
     MAX_FEEDBACK_TIMEOUT,
     MAX_STAMP_LEAD,
     STALE,
+    FrameRule,
     MotorLink,
     check_command,
     command_fresh,
     esc_currents,
+    joint_effort,
     motor_online,
 )
 
@@ -92,7 +103,11 @@ class DriverNode(Node):
         p("joints", ["joint1", "joint2"], describe("joint names, one per ESC", True))
         p("esc_ids", [1, 2], describe("C610 ESC IDs (1-8), one per joint", True))
         p("gm6020_ids", [0], describe("GM6020 motor IDs on the same bus (0: none)", True))
-        p("torque_constant", 0.18, describe("M2006 P36 torque constant at the output [N m/A]", True, 0.1, 0.3))
+        p(
+            "torque_constant",
+            TORQUE_CONSTANT,
+            describe("M2006 P36 torque constant at the output [N m/A]", True, 0.1, 0.3),
+        )
         p(
             "transmission_ratio",
             [1.0, 1.0],
@@ -102,7 +117,11 @@ class DriverNode(Node):
             ),
         )
         p("direction", [1, 1], describe("+1 or -1 per joint", True))
-        p("current_limit", 10.0, describe("|current| limit [A], at most the C610's 10 A", False, 0.0, 10.0))
+        p(
+            "current_limit",
+            CURRENT_LIMIT,
+            describe(f"|current| limit [A], at most the C610's {CURRENT_LIMIT:g} A", False, 0.0, CURRENT_LIMIT),
+        )
         p(
             "command_timeout",
             0.05,
@@ -182,6 +201,7 @@ class DriverNode(Node):
             raise ValueError(str(exc)) from None
         self._by_esc = {m.esc_id: m for m in self.motors}
         self._links = [MotorLink(m.esc_id, m.direction, m.ratio) for m in self.motors]
+        self._index = {m.esc_id: i for i, m in enumerate(self.motors)}
         self.joint_offsets = [float(v) for v in g("joint_offsets").value]
         if len(self.joint_offsets) != len(self.motors) or not all(math.isfinite(v) for v in self.joint_offsets):
             raise ValueError(f"joint_offsets: one finite angle [rad] per joint, got {self.joint_offsets}")
@@ -217,12 +237,11 @@ class DriverNode(Node):
         self._diag_last: tuple[float, dict[str, int]] | None = None
         self.create_timer(1.0, self._on_diagnostics)
         self._send_lock = threading.Lock()
-        self._sent_since_cycle = False
-        self._pending_send = False
+        self._frames = FrameRule()
         self._send_on_command = bool(g("send_on_command").value)
         self.stats = LoopStats(self.period)
         loop = str(g("loop").value)
-        self.ticks_on_executor = loop == "timer"  # base_node.run sets that thread up
+        self.ticks_on_executor = loop == "timer"  # cdam_common.node.run sets that thread up
         self._loop = start_loop(self, loop, self.period, self.cycle, "c610-loop", self.realtime)
         self.get_logger().info(
             f"{g('interface').value}:{g('channel').value}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
@@ -261,14 +280,10 @@ class DriverNode(Node):
             self.get_logger().error(f"torque_command refused, zero current: {problem}", throttle_duration_sec=1.0)
         if self._send_on_command:
             with self._send_lock:
-                if self._sent_since_cycle:
-                    # One frame per period goes out as its command arrives; a second command in
-                    # the same period goes out with the period's own frame, at the next cycle.
-                    self._pending_send = True
-                    self.counts["commands_coalesced"] += 1
-                else:
+                if self._frames.on_command():
                     self._send_latest(now)
-                    self._sent_since_cycle = True
+                else:
+                    self.counts["commands_coalesced"] += 1
 
     def _send_latest(self, now: int) -> None:
         """Send the current frame; the first time a command goes out, record its latency from the
@@ -327,7 +342,7 @@ class DriverNode(Node):
             m = self._by_esc[fb.esc_id]
             m.position = m.counter.update(fb.angle)
             m.velocity = m.counter.velocity(fb.rpm)
-            m.effort = m.direction * fb.current_ma * 1e-3 * self.kt * m.ratio
+            m.effort = joint_effort(fb.current_ma, self._links[self._index[fb.esc_id]], self.kt)
             m.last_feedback = now
             taken += 1
 
@@ -355,13 +370,8 @@ class DriverNode(Node):
         now = self.now_ns()
         self.stats.tick(time.monotonic())
         with self._send_lock:
-            if not self._sent_since_cycle or self._pending_send:
+            if self._frames.on_cycle():
                 self._send_latest(now)
-            # The coalesced command that just went out closed the last period: the next command
-            # goes out as it arrives. (Counting it as this period's frame delayed every later
-            # command by a period for good whenever commands came once a period, after the cycle.)
-            self._sent_since_cycle = False
-            self._pending_send = False
         msg = self._motor_msg  # reused: publish serialises it at once
         set_stamp(msg.header.stamp, now)
         msg.position = [m.position for m in self.motors]

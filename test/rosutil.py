@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from cdam_control.base_node import SENSOR_QOS, set_stamp, stamp_ns
+from cdam_common.node import SENSOR_QOS, set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode

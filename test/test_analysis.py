@@ -21,10 +21,10 @@ from rclpy.parameter import Parameter
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
 
+from cdam_common.node import set_stamp
 from cdam_control import bag
 from cdam_control.analysis import main as analyze
 from cdam_control.bag_recorder_node import BagRecorderNode
-from cdam_control.base_node import set_stamp
 from cdam_control.sim import main as sim
 from test.rosutil import Loop, next_domain, ros_session, spin_until
 

@@ -15,7 +15,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cdam_control.base_node import TRAJECTORY_PUB_QOS, set_stamp, stamp_ns
+from cdam_common.node import TRAJECTORY_PUB_QOS, set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
 from cdam_control.controllers import ParamsError
 from test.rosutil import RETUNED, Loop, Probe, ros_session, sim_time, spin_until, wait_for_subscribers

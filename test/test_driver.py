@@ -15,7 +15,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from cdam_control.base_node import set_stamp, stamp_ns
+from cdam_common.node import set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode

@@ -15,7 +15,7 @@ import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from cdam_control.base_node import SENSOR_QOS
+from cdam_common.node import SENSOR_QOS
 from cdam_control.controller_node import ControllerNode
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode

@@ -19,8 +19,8 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from cdam_common.node import set_stamp
 from cdam_control.bag import parse_trajectory
-from cdam_control.base_node import set_stamp
 from cdam_control.controller_node import ControllerNode
 from cdam_control.supervisor import Supervisor
 from test.rosutil import RETUNED, ros_session

@@ -13,8 +13,8 @@ import pytest
 from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 
+from cdam_common.timing import PeriodicLoop, Realtime, request_cpu_latency
 from cdam_control.controller_node import ControllerNode
-from cdam_control.timing import PeriodicLoop, Realtime, request_cpu_latency
 from test.rosutil import RETUNED, ros_session
 
 

@@ -11,7 +11,7 @@ import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from cdam_control.base_node import set_stamp
+from cdam_common.node import set_stamp
 from cdam_control.config import ConfigError
 from cdam_control.controllers import make_controller
 from cdam_control.model import Plant, PlantParams

@@ -29,8 +29,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from cdam_control.config import ConfigError
-from cdam_control.timing import LoopStats, PeriodicLoop, Realtime
+from cdam_common.errors import ConfigError
+from cdam_common.timing import LoopStats, PeriodicLoop, Realtime
 
 # 1 kHz topics: best effort, depth 10 (depth 1 silently drops samples when the executor is
 # late, which breaks the uniform sampling the LESO and fractional operators assume).
