@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -94,7 +94,7 @@ class Motor:
     online: bool = False
 
 
-class DriverNode(Node):
+class DriverNode(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("driver", **kwargs)
         p = self.declare_parameter
@@ -171,6 +171,11 @@ class DriverNode(Node):
             [0.0, 0.0],
             describe("with publish_joint_states: joint angle at start-up or home [rad]", True),
         )
+        p(
+            "autostart",
+            True,
+            describe("configure and activate at start, as `ros2 run` expects (false: wait for the lifecycle)", True),
+        )
         declare_stats(self)
         self.realtime = declare_realtime(self)
         check_overrides(self)
@@ -207,8 +212,11 @@ class DriverNode(Node):
             raise ValueError(f"joint_offsets: one finite angle [rad] per joint, got {self.joint_offsets}")
         self.kt = float(g("torque_constant").value)
         self.period = 1.0 / float(g("send_rate_hz").value)
-        self.bus = open_bus(str(g("interface").value), str(g("channel").value))
+        self._interface, self._channel = str(g("interface").value), str(g("channel").value)
         self._closed = False
+        self.bus: Any = None  # opened by configure, closed by cleanup and shutdown
+        self._active = False  # sending (activate) or not
+        self._configure_error = ""
         self.now_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
         self._lock = threading.Lock()
         self._torque = [0.0] * len(self.motors)
@@ -240,16 +248,83 @@ class DriverNode(Node):
         self._frames = FrameRule()
         self._send_on_command = bool(g("send_on_command").value)
         self.stats = LoopStats(self.period)
-        loop = str(g("loop").value)
-        self.ticks_on_executor = loop == "timer"  # cdam_common.node.run sets that thread up
-        self._loop = start_loop(self, loop, self.period, self.cycle, "c610-loop", self.realtime)
+        self._loop_kind = str(g("loop").value)
+        self.ticks_on_executor = self._loop_kind == "timer"  # cdam_common.node.run sets that thread up
+        self._loop: Any = None
+        if self._loop_kind == "timer":  # one timer for the node's life: it cycles while active
+            start_loop(self, "timer", self.period, self._on_timer, "c610-loop")
+        elif self._loop_kind not in ("thread", "none"):
+            start_loop(self, self._loop_kind, self.period, self.cycle, "c610-loop")  # refuses it
         self.get_logger().info(
-            f"{g('interface').value}:{g('channel').value}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
+            f"{self._interface}:{self._channel}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
         )
+        if bool(g("autostart").value):
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise ValueError(self._configure_error)
+            self.trigger_activate()
+
+    # --- the lifecycle (ros2_control's hardware components: configure opens, activate sends) ----
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        """Open the bus."""
+        try:
+            self.bus = open_bus(self._interface, self._channel)
+        except (ValueError, OSError) as exc:
+            self._configure_error = str(exc)
+            self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        """Start sending: commands take effect, the loop runs."""
+        with self._lock:  # a command from before activation is not one to act on
+            self._cmd_received, self._cmd_problem = None, "no command since activation"
+        self._active = True
+        if self._loop_kind == "thread":
+            self._loop = start_loop(self, "thread", self.period, self.cycle, "c610-loop", self.realtime)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        """Zero current to every ESC, then stop sending; the bus stays open."""
+        self._stop_sending()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        """Close the bus."""
+        self._close_bus()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        """An error in any transition: zero current, the bus closed, back to unconfigured."""
+        self._stop_sending()
+        self._close_bus()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_sending(self) -> None:
+        self._active = False
+        if self._loop is not None:
+            self._loop.stop()
+            self._loop = None
+        if self.bus is not None:
+            with self._send_lock:
+                for _ in range(3):
+                    self.send(dict.fromkeys(self._by_esc, 0.0))
+
+    def _close_bus(self) -> None:
+        if self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None
+
+    def _on_timer(self) -> None:
+        if self._active:
+            self.cycle()
 
     # --- commands ---------------------------------------------------------------------------
     def _on_torque(self, raw: bytes) -> None:
-        """A serialized torque_command (read at its offsets when its layout is the last one's)."""
+        """A serialized torque_command (read at its offsets when its layout is the last one's);
+        ignored unless the driver is active."""
+        if not self._active:
+            self.counts["commands_while_inactive"] += 1
+            return
         now = self.now_ns()
         try:
             stamp, names, effort = self._cmd_reader.read(raw)
@@ -365,12 +440,15 @@ class DriverNode(Node):
 
     def cycle(self) -> None:
         """One period: take feedback, send the command frame unless a command already went out
-        since the last period, publish motor_states."""
+        since the last period (and only while active), publish motor_states. Nothing without a
+        bus (unconfigured)."""
+        if self.bus is None:
+            return
         self.receive()
         now = self.now_ns()
         self.stats.tick(time.monotonic())
         with self._send_lock:
-            if self._frames.on_cycle():
+            if self._frames.on_cycle() and self._active:
                 self._send_latest(now)
         msg = self._motor_msg  # reused: publish serialises it at once
         set_stamp(msg.header.stamp, now)
@@ -388,20 +466,18 @@ class DriverNode(Node):
             js.velocity = msg.velocity
             self.pub_joints.publish(js)
 
-    def on_shutdown(self) -> None:
-        """Stop the loop, send zero current to every ESC, close the bus (shutdown). Once: the
-        executables call it, and destroy_node() does for nodes composed in one process."""
+    def on_shutdown(self, state: State | None = None) -> TransitionCallbackReturn:
+        """Shutdown, from any state (the lifecycle's transition, the executable's end, or
+        destroy_node): zero current to every ESC, the bus closed, the statistics written. Once."""
         if self._closed:
-            return
+            return TransitionCallbackReturn.SUCCESS
         self._closed = True
-        if self._loop is not None:
-            self._loop.stop()
         with self._send_lock:
             self._send_on_command = False
-            for _ in range(3):
-                self.send(dict.fromkeys(self._by_esc, 0.0))
-        self.bus.shutdown()
+        self._stop_sending()
+        self._close_bus()
         write_stats(self, self.stats, {k: float(v) for k, v in self.counts.items()})
+        return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self) -> None:
         self.on_shutdown()  # no loop thread may outlive its node, and the bus is released
@@ -431,7 +507,8 @@ class DriverNode(Node):
         # A Counter copy, not a dict: a key never counted yet (no frame in) must read as 0.
         self._diag_last = (now, self.counts.copy())
         values += [(f"refused_{k}", str(v)) for k, v in sorted(self.refused.items())]
-        values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none")]
+        lifecycle = "active" if self._active else ("inactive" if self.bus is not None else "unconfigured")
+        values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none"), ("lifecycle", lifecycle)]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))
 
 

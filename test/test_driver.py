@@ -545,3 +545,106 @@ def test_the_safety_timeouts_cannot_be_raised_past_their_bound(rig: Rig, name: s
                 Parameter(name, value=1.0),
             ],
         )
+
+
+def test_every_lifecycle_transition_over_its_service_and_the_current_in_each_state() -> None:
+    """driver_node as a managed node (ros2_control's hardware components): unconfigured sends
+    nothing and holds no bus; configure opens it, inactive sends no command frame; activate
+    sends; deactivate sends zero and stops, keeping the bus; cleanup closes it; shutdown sends
+    zero from any state. Driven through /driver/change_state as `ros2 lifecycle set` would."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    with ros_session() as (ctx, executor):
+        ch = channel()
+        bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
+        driver = DriverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("interface", value="virtual"),
+                Parameter("channel", value=ch),
+                Parameter("loop", value="none"),
+                Parameter("autostart", value=False),
+            ],
+        )
+        clock = [10_000 * MS]
+        driver.now_ns = lambda: clock[0]
+        executor.add_node(driver)
+        probe = Probe(ctx, executor)
+        change_client = probe.node.create_client(ChangeState, "/driver/change_state")
+        state_client = probe.node.create_client(GetState, "/driver/get_state")
+        assert spin_until(executor, lambda: change_client.service_is_ready() and state_client.service_is_ready(), 500)
+        assert wait_for_subscribers(executor, probe.node, "torque_command")
+
+        def call(client: object, request: object) -> object:
+            fut = client.call_async(request)  # type: ignore[attr-defined]
+            assert spin_until(executor, fut.done, 500)
+            return fut.result()
+
+        def change(transition: int) -> bool:
+            return bool(call(change_client, ChangeState.Request(transition=Transition(id=transition))).success)
+
+        def state() -> str:
+            return str(call(state_client, GetState.Request()).current_state.label)
+
+        def command(u: float) -> None:
+            c = driver.counts
+            before = c["commands"] + c["commands_refused"] + c["commands_while_inactive"]
+            m = JointState()
+            set_stamp(m.header.stamp, clock[0])
+            m.name, m.effort = ["joint1", "joint2"], [u, u]
+            probe.publish(JointState, "torque_command", m)
+            assert spin_until(
+                executor, lambda: c["commands"] + c["commands_refused"] + c["commands_while_inactive"] > before, 300
+            )
+
+        def period() -> dict[int, int]:
+            for esc in (1, 2):
+                bus.send(feedback(esc))
+            clock[0] += MS
+            driver.cycle()
+            return currents(drain(bus))
+
+        zero = {1: 0, 2: 0, 3: 0, 4: 0}
+        assert state() == "unconfigured" and driver.bus is None and period() == {}
+        assert change(Transition.TRANSITION_CONFIGURE) and state() == "inactive" and driver.bus is not None
+        command(0.18)  # inactive: not acted on
+        assert driver.counts["commands_while_inactive"] == 1 and period() == {}
+        assert change(Transition.TRANSITION_ACTIVATE) and state() == "active"
+        period()  # the ESCs report: online
+        command(0.18)
+        assert period() == {1: 1000, 2: 1000, 3: 0, 4: 0}
+        assert change(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
+        assert currents(drain(bus)) == zero  # zero current went out on deactivation
+        command(0.18)
+        assert period() == {} and driver.bus is not None  # no frame while inactive; the bus kept
+        assert change(Transition.TRANSITION_ACTIVATE)
+        period()
+        command(0.36)
+        assert period()[1] == 2000
+        assert change(Transition.TRANSITION_DEACTIVATE) and change(Transition.TRANSITION_CLEANUP)
+        assert state() == "unconfigured" and driver.bus is None
+        assert change(Transition.TRANSITION_CONFIGURE) and change(Transition.TRANSITION_ACTIVATE)
+        period()
+        command(0.18)
+        assert period()[1] == 1000
+        assert change(Transition.TRANSITION_ACTIVE_SHUTDOWN) and state() == "finalized"
+        assert currents(drain(bus)) == zero and driver.bus is None
+        bus.shutdown()
+
+
+def test_a_driver_that_cannot_open_its_bus_refuses_configure_and_stays_unconfigured() -> None:
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    with ros_session() as (ctx, _):
+        driver = DriverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("channel", value="no_such_can9"),
+                Parameter("loop", value="none"),
+                Parameter("autostart", value=False),
+            ],
+        )
+        assert driver.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert driver._state_machine.current_state[1] == "unconfigured"
+        assert "cannot open socketcan bus 'no_such_can9'" in driver._configure_error and driver.bus is None
