@@ -28,7 +28,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -80,7 +80,7 @@ PARAM_BURST = 20.0
 TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 
 
-class ControllerNode(Node):
+class ControllerNode(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("controller", **kwargs)
         with warnings.catch_warnings():  # Table 1's own warning is logged once the file is read
@@ -155,6 +155,11 @@ class ControllerNode(Node):
             0.05,
             describe("a trajectory starting this far [rad] from the reference in force is refused", False, 0.0, 10.0),
         )
+        self.declare_parameter(
+            "autostart",
+            True,
+            describe("configure and activate at start, as `ros2 run` expects (false: wait for the lifecycle)", True),
+        )
         for name, params in (("proposed", d.proposed), ("ladrc", d.ladrc), ("fntsmc", d.fntsmc)):
             declare_dataclass(self, name, params)
         check_overrides(self, tuple(PARAM_SETS))
@@ -166,8 +171,8 @@ class ControllerNode(Node):
         self.joints = cfg.joints
         self.h = cfg.h
         self.sup = Supervisor(cfg, log=self._log)
-        self.counts = self.sup.counts
-        self._stats = self.sup.stats
+        self._active = False  # publishing (activate) or not
+        self._loaded_at_start = True  # the gains just loaded: configure need not load them again
         self._last_switch: int | None = None
         self._traj_jobs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trajectory")
         shorten_switch_interval()
@@ -212,6 +217,58 @@ class ControllerNode(Node):
         self.get_logger().info(
             f"{self.cfg.controller} at {self.cfg.rate_hz:g} Hz, joints {list(self.joints)}, trigger {trigger}"
         )
+        if bool(self.get_parameter("autostart").value):
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # --- the lifecycle (ros2_control's controllers: configure loads the gains, activate runs) ---
+    @property
+    def counts(self) -> dict[str, int]:
+        return self.sup.counts
+
+    @property
+    def _stats(self) -> Any:
+        return self.sup.stats
+
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        """Load the gains: the parameter set as it stands, validated, in a fresh supervisor."""
+        if self._loaded_at_start:
+            self._loaded_at_start = False
+            return TransitionCallbackReturn.SUCCESS
+        try:
+            cfg = self._config({})
+        except (ParamsError, TypeError, ValueError) as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        old = self.sup
+        self.sup = Supervisor(
+            cfg, max_lead_ns=old.max_lead_ns, max_reference_jump=old.max_reference_jump, log=self._log
+        )
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        """Run: each joint state is a tick again, starting afresh from the measured state."""
+        self.sup.need_reset = True
+        self._active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        """Zero torque, then silence (joint states are not ticks while inactive)."""
+        self._zero_and_stop("deactivated")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._loaded_at_start = False  # the next configure loads the gains again
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        self._zero_and_stop("lifecycle error")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _zero_and_stop(self, why: str) -> None:
+        if self._active:
+            self._emit(self.sup.zero(self._now(), why, fault=False))
+        self._active = False
 
     # --- parameters -------------------------------------------------------------------------
     def _config(self, overrides: dict[str, Any]) -> ControllerConfig:
@@ -316,6 +373,8 @@ class ControllerNode(Node):
 
     # --- inputs -----------------------------------------------------------------------------
     def _on_joint_states(self, raw: bytes) -> None:
+        if not self._active:
+            return
         now = self._now()
         try:
             stamp, names, position = self._js_reader.read(raw)
@@ -327,6 +386,8 @@ class ControllerNode(Node):
             self._emit(cmd)
 
     def _on_timer(self) -> None:
+        if not self._active:
+            return
         cmd = self.sup.on_timer(self._now())
         if cmd is not None:
             self._emit(cmd)
@@ -379,6 +440,8 @@ class ControllerNode(Node):
         self._stats.latency((self._now() - cmd.stamp) * 1e-9)  # joint_states stamp -> torque published
 
     def _on_watchdog(self) -> None:
+        if not self._active:
+            return
         cmd = self.sup.on_watchdog(self._now())
         if cmd is not None:
             self._emit(cmd)
@@ -387,10 +450,13 @@ class ControllerNode(Node):
         self._traj_jobs.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
 
-    def on_shutdown(self) -> None:
-        """Publish zero torque before the node goes; write the loop statistics if asked."""
+    def on_shutdown(self, state: State | None = None) -> TransitionCallbackReturn:
+        """Shutdown from any state (the lifecycle's, or the executable's end): zero torque before
+        the node goes, and the loop statistics written if asked."""
         self._emit(self.sup.zero(self._now(), "shutting down", fault=False))
+        self._active = False
         write_stats(self, self._stats, {k: float(v) for k, v in self.counts.items()})
+        return TransitionCallbackReturn.SUCCESS
 
     def _on_diagnostics(self) -> None:
         fault = self.sup.fault

@@ -11,6 +11,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -498,3 +499,61 @@ def test_every_parameter_is_documented() -> None:
             assert descriptors[n] and descriptors[n] != n, f"{n} has no description"
         else:
             assert descriptors[n] and descriptors[n] != n, f"{n} has no description"
+
+
+def test_every_lifecycle_transition_over_its_service_and_the_torque_in_each_state() -> None:
+    """controller_node as a managed node (ros2_control's controllers): configure loads the gains
+    (a changed parameter set is what runs next), activate ticks, deactivate publishes zero torque
+    and then nothing, shutdown publishes zero from any state."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    with ros_session() as (ctx, executor):
+        node = ControllerNode(
+            context=ctx, cli_args=RETUNED, parameter_overrides=[*sim_time(), Parameter("autostart", value=False)]
+        )
+        executor.add_node(node)
+        sent: list[list[float]] = []
+        node.pub_torque = type("P", (), {"publish": lambda self, raw: sent.append(_effort(raw))})()
+        clock = node.get_clock()
+        clock._set_ros_time_is_active(True)
+        t = [1000 * MS]
+        probe = Probe(ctx, executor)
+        change_client = probe.node.create_client(ChangeState, "/controller/change_state")
+        state_client = probe.node.create_client(GetState, "/controller/get_state")
+        assert spin_until(executor, lambda: change_client.service_is_ready() and state_client.service_is_ready(), 500)
+
+        def call(client: object, request: object) -> object:
+            fut = client.call_async(request)  # type: ignore[attr-defined]
+            assert spin_until(executor, fut.done, 500)
+            return fut.result()
+
+        def change(transition: int) -> bool:
+            return bool(call(change_client, ChangeState.Request(transition=Transition(id=transition))).success)
+
+        def state() -> str:
+            return str(call(state_client, GetState.Request()).current_state.label)
+
+        def ticks(n: int) -> int:
+            before = len(sent)
+            for _ in range(n):
+                t[0] += MS
+                clock.set_ros_time_override(Time(nanoseconds=t[0], clock_type=clock.clock_type))
+                node._on_joint_states(serialize_message(joint_state(t[0], [-0.5, 0.7])))
+            return len(sent) - before
+
+        assert state() == "unconfigured" and ticks(5) == 0
+        assert change(Transition.TRANSITION_CONFIGURE) and state() == "inactive" and ticks(5) == 0
+        assert change(Transition.TRANSITION_ACTIVATE) and state() == "active" and ticks(5) == 5
+        assert change(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
+        assert sent[-1] == [0.0, 0.0] and ticks(5) == 0  # zero torque on deactivation, then nothing
+        assert node.set_parameters([Parameter("controller", value="ladrc")])[0].successful
+        assert change(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
+        assert change(Transition.TRANSITION_CONFIGURE) and node.cfg.controller == "ladrc"  # the gains reloaded
+        assert change(Transition.TRANSITION_ACTIVATE) and ticks(3) == 3
+        assert change(Transition.TRANSITION_ACTIVE_SHUTDOWN) and state() == "finalized"
+        assert sent[-1] == [0.0, 0.0] and ticks(3) == 0
+
+
+def _effort(raw: bytes) -> list[float]:
+    return list(deserialize_message(raw, JointState).effort)
