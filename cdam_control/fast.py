@@ -85,14 +85,33 @@ def _leso_update(C: FloatArray, S: FloatArray, y0: float, y1: float, h: float) -
 
 
 @njit(cache=True, nogil=True)
-def _saturate(S: FloatArray, u0: float, u1: float, R: FloatArray) -> None:
-    """`Controller._saturate`: NaN → 0, clip to the limits; the result is held in S[6:8]."""
+def _saturate(S: FloatArray, u0: float, u1: float, R: FloatArray) -> bool:
+    """`Controller._saturate`: NaN → 0, clip to the limits; the result is held in S[6:8].
+    Returns whether a NaN came in (the controller's `faulted`)."""
+    faulted = u0 != u0 or u1 != u1
     if u0 != u0:
         u0 = 0.0
     if u1 != u1:
         u1 = 0.0
     S[6] = min(max(u0, -R[3]), R[3])
     S[7] = min(max(u1, -R[4]), R[4])
+    return faulted
+
+
+@njit(cache=True, nogil=True)
+def _reset(kind: int, C: FloatArray, S: FloatArray, buf: FloatArray, yt: FloatArray, y0: float, y1: float) -> None:
+    """`Controller.reset(measured)`: estimates from the measured position, the rest zero (and the
+    fractional memory empty); the proposed controller's η̂₁ at its initial value."""
+    S[:] = 0.0
+    S[0] = y0
+    S[1] = y1
+    S[12] = y0
+    S[13] = y1
+    if kind == 0:
+        S[8] = C[_C_EINIT]
+        S[9] = C[_C_EINIT + 1]
+    buf[:, :] = 0.0
+    yt[:, :] = 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -141,22 +160,19 @@ def closed_loop(
     rp = 0
     for m in range(N_METRICS):
         metrics[m] = 0.0
-    # reset(measure(x)): estimates from the measured position, the rest zero
-    y0 = quantise(x[0], enc)
-    y1 = quantise(x[1], enc)
-    S[0] = y0
-    S[1] = y1
-    S[12] = y0
-    S[13] = y1
-    if kind == 0:
-        S[8] = C[_C_EINIT]
-        S[9] = C[_C_EINIT + 1]
+    # reset(measure(x)) at the first tick, and after a NaN torque at the next one (the supervisor's
+    # rule: zero torque on that tick, then a fresh start from the measured state)
+    restart = True
     u_last0 = 0.0
     u_last1 = 0.0
     sig = np.full(18, nan)
     for k in range(n):
         y0 = quantise(x[0], enc)
         y1 = quantise(x[1], enc)
+        if restart:
+            _reset(kind, C, S, buf, yt, y0, y1)
+            fi = 0
+            restart = False
         if kind == 2:  # FNTSMC, `controllers.fntsmc.Fntsmc.step`
             for i in range(2):
                 y = y0 if i == 0 else y1
@@ -178,7 +194,7 @@ def closed_loop(
                 f[i] = C[_F_M + i] * (ddqr[k, i] + eq + C[_F_OMEGA + i] * sgn)
             S[12] = y0
             S[13] = y1
-            _saturate(S, f[0], f[1], R)
+            faulted = _saturate(S, f[0], f[1], R)
         else:
             _leso_update(C, S, y0, y1, h)
             e0 = qr[k, 0] - S[0]
@@ -192,7 +208,7 @@ def closed_loop(
             if kind == 1:  # LADRC, `controllers.ladrc.Ladrc.step`
                 v0 = C[_C_M] * (C[_C_KP] * e0 + C[_C_KD] * de0 + ddqr[k, 0] - S[4])
                 v1 = C[_C_M + 1] * (C[_C_KP + 1] * e1 + C[_C_KD + 1] * de1 + ddqr[k, 1] - S[5])
-                _saturate(S, v0, v1, R)
+                faulted = _saturate(S, v0, v1, R)
             else:  # proposed, `controllers.proposed.Proposed.step`
                 f[0] = _sig(e0, C[_C_C1])
                 f[1] = _sig(e1, C[_C_C1 + 1])
@@ -227,11 +243,15 @@ def closed_loop(
                         v0 = C[_C_M] * phi + nh0
                     else:
                         v1 = C[_C_M + 1] * phi + nh1
-                _saturate(S, v0, v1, R)
+                faulted = _saturate(S, v0, v1, R)
         u0 = S[6]
         u1 = S[7]
         sig[16] = u0
         sig[17] = u1
+        if faulted:  # `Supervisor._law`: zero torque, and a restart at the next tick
+            u0 = 0.0
+            u1 = 0.0
+            restart = True
         # rig: commands in flight, then the ESC
         if delay > 0:
             w0 = ring[rp, 0]

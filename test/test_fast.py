@@ -125,3 +125,36 @@ def test_the_plant_steps_as_the_unrolled_rk4_of_its_derivative() -> None:
             derivative(plant.constants, x + dt * k[2], u[0], u[1], e[0], e[1], k[3])
             x = x + dt / 6.0 * (k[0] + 2.0 * (k[1] + k[2]) + k[3])
         np.testing.assert_allclose(plant.step(u, e, h), x, rtol=1e-12, atol=1e-12)
+
+
+class _NanFeedforward:
+    """A reference whose acceleration is NaN for two ticks: every law's torque is NaN there."""
+
+    def __init__(self, base: object) -> None:
+        self.base = base
+
+    def sample(self, t: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, dq, ddq = self.base.sample(t)  # type: ignore[attr-defined]
+        ddq = np.array(ddq, dtype=float, copy=True)
+        tt = np.asarray(t, dtype=float)
+        ddq[(tt >= 1.0) & (tt < 1.0015)] = np.nan
+        return q, dq, ddq
+
+
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
+def test_a_nan_torque_gives_zero_and_a_restart_in_both_paths(controller: str) -> None:
+    """The supervisor's rule, in the scalar loop and the compiled one alike: a NaN torque is
+    zero on that tick and the controller restarts from the measured state at the next (the
+    kernel used to zero it and carry on with the state it had)."""
+    cfg = CFG["controller_retuned.yaml"]
+    sc = replace(SCENARIOS["sim1"], reference=_NanFeedforward(SCENARIOS["sim1"].reference))
+
+    def ctrl() -> Controller:
+        return make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
+
+    ref = simulate(sc, ctrl(), 2.0, seed=3)
+    run = fast.simulate(sc, ctrl(), 2.0, seed=3)
+    k = round(1.0 / sc.h)
+    assert np.all(ref.u[k : k + 2] == 0.0) and np.all(np.isfinite(ref.u))
+    assert np.max(np.abs(run.u - ref.u)) <= 1e-9
+    np.testing.assert_allclose(run.q, ref.q, rtol=0, atol=1e-9)
