@@ -42,8 +42,8 @@ from cdam_control.controllers import SIGNALS, Controller, Fntsmc, Ladrc, Propose
 from cdam_control.fractional import gl_push
 from cdam_control.model import Plant, PlantParams, plant_step
 from cdam_control.rig import motor_torque, quantise
+from cdam_control.runs import Run, Setup, prepare
 from cdam_control.scenarios import Scenario
-from cdam_control.sim import Run, Setup, prepare  # sim imports this module only inside its CLI
 from cdam_driver.c610 import CURRENT_LIMIT, TORQUE_CONSTANT
 
 FloatArray = NDArray[np.float64]

@@ -13,78 +13,26 @@ import os
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from cdam_control import fast
 from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
-from cdam_control.metrics import TrackingMetrics, reduction, tracking_metrics
-from cdam_control.model import Plant, PlantParams
+from cdam_control.metrics import reduction
+from cdam_control.model import PlantParams
 from cdam_control.params import ControllerConfig
-from cdam_control.rig import ExternalTorque, Rig, motor_states
+from cdam_control.rig import Rig, motor_states
+from cdam_control.runs import Run, prepare
 from cdam_control.scenarios import PAPER_SCENARIOS, SCENARIOS, Scenario
 from cdam_control.supervisor import Supervisor
 
 FloatArray = NDArray[np.float64]
 JOINTS = ("joint1", "joint2")
-
-
-@dataclass
-class Run:
-    """Everything one closed-loop run produced, sampled at the controller ticks."""
-
-    scenario: str
-    controller: str
-    t: FloatArray  # (n,) tick times [s]
-    q: FloatArray  # (n, 2) true link angle at the tick
-    y: FloatArray  # (n, 2) measured link angle (what joint_states carries)
-    q_r: FloatArray
-    dq_r: FloatArray
-    ddq_r: FloatArray
-    u: FloatArray  # (n, 2) commanded torque (torque_command)
-    u_applied: FloatArray  # (n, 2) torque the motors produced over the following period
-    signals: FloatArray  # (n, len(SIGNALS), 2)
-    motor: FloatArray  # (n, 4) true motor side θ₁, θ₂, θ̇₁, θ̇₂ at the tick (what the C610s sense)
-    wall_time: float
-    metrics: TrackingMetrics = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.metrics = tracking_metrics(self.q_r, self.y)
-
-    @property
-    def real_time_factor(self) -> float:
-        return float(self.t[-1] + (self.t[1] - self.t[0])) / self.wall_time if self.wall_time > 0 else math.inf
-
-
-@dataclass(frozen=True)
-class Setup:
-    """What a run starts from: tick times, the sampled reference, the external torque of every
-    period and the plant at its initial state. One place for both loops (this one and fast.py)."""
-
-    t: FloatArray
-    q_r: FloatArray
-    dq_r: FloatArray
-    ddq_r: FloatArray
-    tau: FloatArray
-    plant: Plant
-
-
-def prepare(scenario: Scenario, duration: float, seed: int = 0, plant_params: PlantParams | None = None) -> Setup:
-    if not (duration > 0 and math.isfinite(duration)):
-        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
-    h = scenario.h
-    n = max(1, round(duration / h))
-    t = np.arange(n, dtype=np.float64) * h
-    q_r, dq_r, ddq_r = scenario.reference.sample(t)
-    plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
-    tau = ExternalTorque(scenario.effects, h, seed).block(n)
-    plant.reset(q_r[0])
-    return Setup(t, q_r, dq_r, ddq_r, tau, plant)
 
 
 def simulate(
@@ -314,8 +262,6 @@ def run_cli(argv: list[str] | None = None) -> int:
     from concurrent.futures import ThreadPoolExecutor
 
     from tqdm.auto import tqdm
-
-    from cdam_control import fast
 
     cases = [(sc_name, c_name) for sc_name in scenarios for c_name in controllers]
     ctrls = [make_controller(c, cfg.params_for(c), SCENARIOS[sc].h, cfg.torque_limit) for sc, c in cases]
