@@ -328,19 +328,19 @@ def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[
     W, G, DEC = _NO_FRACTIONAL
     if isinstance(controller, Fntsmc):
         p = controller.params
-        C = np.array([*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, controller._lp])
+        C = np.array([*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, controller.velocity_filter])
     else:
         leso = controller.leso  # type: ignore[attr-defined]
-        c = [*leso.m_bar, *leso.b0, *leso._l1, *leso._l2, *leso._l3]
+        c = [*leso.m_bar, *leso.b0, *(g for col in leso.gains for g in col)]
         if isinstance(controller, Ladrc):
-            c += [*controller._kp, *controller._kd]
+            c += [g for col in controller.gains for g in col]
         else:
             assert isinstance(controller, Proposed)
             p = controller.params
             c += [*p.a1, *p.a2, *p.c1, *p.c2, *p.eta_min, *p.eta_max, *p.theta1, *p.theta2, *p.theta3]
             c += [*p.delta, *p.eta_init]
             bank = controller.fractional
-            W, G, DEC = bank._w, bank._g, bank._decay
+            W, G, DEC = bank.weights
         C = np.array(c, dtype=float)
     return Packed(
         KINDS[type(controller)],

@@ -217,6 +217,11 @@ class FractionalBank:
     def n_nodes(self) -> int:
         return int(self._s.size)
 
+    @property
+    def weights(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(window weights (k, 2, L), tail weights (k, 2, J), node decays (J,)): what `gl_push` takes."""
+        return self._w, self._g, self._decay
+
     def reset(self) -> None:
         self._buf.fill(0.0)
         self._y.fill(0.0)

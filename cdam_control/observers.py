@@ -69,6 +69,11 @@ class Leso:
         lc = leso_gains(self.omega_o, self.h)
         self._l1, self._l2, self._l3 = lc[:, 0].tolist(), lc[:, 1].tolist(), lc[:, 2].tolist()
 
+    @property
+    def gains(self) -> tuple[list[float], list[float], list[float]]:
+        """The current-observer gains L_c (l₁, l₂, l₃), per joint."""
+        return self._l1, self._l2, self._l3
+
     def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         n = len(self.m_bar)
         self.q = as_floats(q)

@@ -63,6 +63,11 @@ class Fntsmc(Controller):
         self._q_prev = [0.0, 0.0]
         self._dq = [0.0, 0.0]
 
+    @property
+    def velocity_filter(self) -> float:
+        """The filtered difference's coefficient: q̇ += λ((q − q_prev)/h − q̇), λ = 1 − e^(−2π f_c h)."""
+        return self._lp
+
     def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         self._q_prev = as_floats(q)
         self._dq = [0.0, 0.0] if dq is None else as_floats(dq)

@@ -45,6 +45,11 @@ class Ladrc(Controller):
         self._kp = [w * w for w in params.omega_c]
         self._kd = [2.0 * w for w in params.omega_c]
 
+    @property
+    def gains(self) -> tuple[list[float], list[float]]:
+        """(k_p, k_d) per joint: ω_c², 2ω_c."""
+        return self._kp, self._kd
+
     def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         self.leso.reset(q, dq, n_hat)
         self.u = [0.0, 0.0]
