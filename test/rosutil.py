@@ -258,3 +258,49 @@ class CanLoop:
 
 def _params(values: dict[str, object] | None) -> list[Parameter]:
     return [Parameter(k, value=v) for k, v in (values or {}).items()]
+
+
+def start_until_running(cmd: list[str], env: dict[str, str], timeout: float = 60.0) -> tuple[Any, str]:
+    """Start an executable and read its output until it logs "running" (or ends): the process,
+    and what it printed so far."""
+    import subprocess
+    import time
+
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert proc.stdout is not None
+    lines = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        lines.append(line)
+        if "running" in line or not line:
+            break
+    return proc, "".join(lines)
+
+
+class Lifecycle:
+    """A managed node's lifecycle services, called as `ros2 lifecycle set` would."""
+
+    def __init__(self, probe: Probe, executor: SingleThreadedExecutor, node: str) -> None:
+        from lifecycle_msgs.srv import ChangeState, GetState
+
+        self.executor = executor
+        self._change = probe.node.create_client(ChangeState, f"/{node}/change_state")
+        self._get = probe.node.create_client(GetState, f"/{node}/get_state")
+        assert spin_until(executor, lambda: self._change.service_is_ready() and self._get.service_is_ready(), 500)
+
+    def _call(self, client: Any, request: Any) -> Any:
+        fut = client.call_async(request)
+        assert spin_until(self.executor, fut.done, 500)
+        return fut.result()
+
+    def change(self, transition: int) -> bool:
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        return bool(self._call(self._change, ChangeState.Request(transition=Transition(id=transition))).success)
+
+    def state(self) -> str:
+        from lifecycle_msgs.srv import GetState
+
+        return str(self._call(self._get, GetState.Request()).current_state.label)

@@ -19,7 +19,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from cdam_common.node import TRAJECTORY_PUB_QOS, set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
 from cdam_control.controllers import ParamsError
-from test.rosutil import RETUNED, Loop, Probe, ros_session, sim_time, spin_until, wait_for_subscribers
+from test.rosutil import RETUNED, Lifecycle, Loop, Probe, ros_session, sim_time, spin_until, wait_for_subscribers
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 TABLE1 = ["--ros-args", "--params-file", str(CONFIG / "controller.yaml")]
@@ -506,7 +506,6 @@ def test_every_lifecycle_transition_over_its_service_and_the_torque_in_each_stat
     (a changed parameter set is what runs next), activate ticks, deactivate publishes zero torque
     and then nothing, shutdown publishes zero from any state."""
     from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState, GetState
 
     with ros_session() as (ctx, executor):
         node = ControllerNode(
@@ -519,20 +518,8 @@ def test_every_lifecycle_transition_over_its_service_and_the_torque_in_each_stat
         clock._set_ros_time_is_active(True)
         t = [1000 * MS]
         probe = Probe(ctx, executor)
-        change_client = probe.node.create_client(ChangeState, "/controller/change_state")
-        state_client = probe.node.create_client(GetState, "/controller/get_state")
-        assert spin_until(executor, lambda: change_client.service_is_ready() and state_client.service_is_ready(), 500)
-
-        def call(client: object, request: object) -> object:
-            fut = client.call_async(request)  # type: ignore[attr-defined]
-            assert spin_until(executor, fut.done, 500)
-            return fut.result()
-
-        def change(transition: int) -> bool:
-            return bool(call(change_client, ChangeState.Request(transition=Transition(id=transition))).success)
-
-        def state() -> str:
-            return str(call(state_client, GetState.Request()).current_state.label)
+        life = Lifecycle(probe, executor, "controller")
+        change, state = life.change, life.state
 
         def ticks(n: int) -> int:
             before = len(sent)

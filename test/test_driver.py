@@ -21,7 +21,7 @@ from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode
 from cdam_driver.c610 import Feedback, encode_feedback
 from cdam_driver.driver_node import DriverNode
-from test.rosutil import Probe, ros_session, sim_time, spin_until, wait_for_subscribers
+from test.rosutil import Lifecycle, Probe, ros_session, sim_time, spin_until, wait_for_subscribers
 
 MS = 1_000_000
 _CHANNELS = itertools.count()
@@ -553,7 +553,6 @@ def test_every_lifecycle_transition_over_its_service_and_the_current_in_each_sta
     sends; deactivate sends zero and stops, keeping the bus; cleanup closes it; shutdown sends
     zero from any state. Driven through /driver/change_state as `ros2 lifecycle set` would."""
     from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState, GetState
 
     with ros_session() as (ctx, executor):
         ch = channel()
@@ -571,21 +570,9 @@ def test_every_lifecycle_transition_over_its_service_and_the_current_in_each_sta
         driver.now_ns = lambda: clock[0]
         executor.add_node(driver)
         probe = Probe(ctx, executor)
-        change_client = probe.node.create_client(ChangeState, "/driver/change_state")
-        state_client = probe.node.create_client(GetState, "/driver/get_state")
-        assert spin_until(executor, lambda: change_client.service_is_ready() and state_client.service_is_ready(), 500)
+        life = Lifecycle(probe, executor, "driver")
+        change, state = life.change, life.state
         assert wait_for_subscribers(executor, probe.node, "torque_command")
-
-        def call(client: object, request: object) -> object:
-            fut = client.call_async(request)  # type: ignore[attr-defined]
-            assert spin_until(executor, fut.done, 500)
-            return fut.result()
-
-        def change(transition: int) -> bool:
-            return bool(call(change_client, ChangeState.Request(transition=Transition(id=transition))).success)
-
-        def state() -> str:
-            return str(call(state_client, GetState.Request()).current_state.label)
 
         def command(u: float) -> None:
             c = driver.counts

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from test.rosutil import next_domain
+from test.rosutil import next_domain, start_until_running
 
 EXECUTABLES = {
     "controller_node": "cdam_control.controller_node",
@@ -137,23 +137,9 @@ def test_sim_rig_takes_a_plant_by_node_prefix_and_refuses_an_unprefixed_one(tmp_
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr  # the plant loop stopped too
     assert "unknown parameter(s) for node 'driver': plant_file" in proc.stderr
-    proc = subprocess.Popen(
-        [*command("sim_rig"), "--ros-args", "-p", f"plant_sim:plant_file:={plant}"],
-        env=_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    assert proc.stdout is not None
-    lines = []
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        lines.append(line)
-        if "running" in line or not line:
-            break
+    proc, out = start_until_running([*command("sim_rig"), "--ros-args", "-p", f"plant_sim:plant_file:={plant}"], _env())
     proc.send_signal(signal.SIGINT)
-    out = "".join(lines) + proc.communicate(timeout=30)[0]
+    out += proc.communicate(timeout=30)[0]
     assert proc.returncode == 0 and str(plant) in out and "Traceback" not in out, out
     helped = subprocess.run([*command("sim_rig"), "--help"], capture_output=True, text=True, timeout=60).stdout
     assert "plant_sim:plant_file:=" in helped and "so that" not in helped

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -15,7 +13,7 @@ from rclpy.parameter import Parameter
 
 from cdam_common.timing import PeriodicLoop, Realtime, request_cpu_latency
 from cdam_control.controller_node import ControllerNode
-from test.rosutil import RETUNED, ros_session
+from test.rosutil import RETUNED, ros_session, start_until_running
 
 
 @pytest.mark.parametrize(
@@ -97,23 +95,9 @@ def test_the_executables_run_the_real_time_profile_by_default(exe: str) -> None:
     memory locked, the PM QoS request held; each refusal one warning that says how to grant it."""
     from test.test_executables import _env, command
 
-    proc = subprocess.Popen(
-        [*command(exe), *(["--ros-args", "--params-file", RETUNED[-1]] if exe == "controller_node" else [])],
-        env=_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    assert proc.stdout is not None
-    lines = []
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        lines.append(line)
-        if "running" in line or not line:
-            break
+    args = ["--ros-args", "--params-file", RETUNED[-1]] if exe == "controller_node" else []
+    proc, out = start_until_running([*command(exe), *args], _env())
     try:
-        out = "".join(lines)
         threads = [int(t) for t in os.listdir(f"/proc/{proc.pid}/task")]
         fifo = [t for t in threads if os.sched_getscheduler(t) == os.SCHED_FIFO]
         if "thread_priority 50 (SCHED_FIFO) refused" in out:
