@@ -76,13 +76,15 @@ def ros_value(v: Any) -> Any:
 
 
 def declare_dataclass(node: Node, prefix: str, obj: Any) -> None:
-    """Declare `prefix.field` for every field of a parameter dataclass, with its value and the
-    description written once, in the field's metadata ("doc")."""
+    """Declare `prefix.field` for every field of a parameter dataclass, with its value, the
+    description and (for an integer) the range written once, in the field's metadata ("doc",
+    "range"); the dataclass's own check enforces the same range."""
     for f in fields(obj):
         v = getattr(obj, f.name)
         desc = ParameterDescriptor(description=f.metadata.get("doc", f"{prefix}.{f.name}"))
         if isinstance(v, int) and not isinstance(v, bool):
-            desc.integer_range = [IntegerRange(from_value=2, to_value=1_000_000, step=1)]
+            lo, hi = f.metadata["range"]  # every integer field states its range
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
         node.declare_parameter(f"{prefix}.{f.name}", ros_value(v), desc)
 
 

@@ -544,3 +544,13 @@ def test_every_lifecycle_transition_over_its_service_and_the_torque_in_each_stat
 
 def _effort(raw: bytes) -> list[float]:
     return list(deserialize_message(raw, JointState).effort)
+
+
+def test_frac_windows_descriptor_states_the_rule_its_dataclass_enforces() -> None:
+    """The descriptor said 2-1,000,000 while the rule is <= 5000: a value between was refused with
+    another reason than the one `ros2 param describe` gave."""
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=RETUNED)
+        r = node.describe_parameter("proposed.frac_window").integer_range[0]
+        assert (r.from_value, r.to_value) == (2, 5000)
+        assert not node.set_parameters([Parameter("proposed.frac_window", value=6000)])[0].successful

@@ -87,7 +87,11 @@ class ProposedParams:
     delta: Pair = field(default=(0.05, 0.05), metadata={"doc": "Δ, |s| band of eq 16 [rad/s], > 0 (not in the paper)"})
     eta_init: Pair = field(default=(1.0, 1.0), metadata={"doc": "initial η̂₁, in [eta_min, eta_max] (not in the paper)"})
     frac_window: int = field(
-        default=500, metadata={"doc": "exact Grünwald–Letnikov window [samples], >= 2 (not in the paper)"}
+        default=500,
+        metadata={
+            "doc": f"exact Grünwald–Letnikov window [samples], 2 to {MAX_FRAC_WINDOW} (not in the paper)",
+            "range": (2, MAX_FRAC_WINDOW),
+        },
     )
     frac_horizon: float = field(
         default=3600.0, metadata={"doc": "lag up to which the fractional tail is accurate [s], > 0 (not in the paper)"}
