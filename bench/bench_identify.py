@@ -42,7 +42,7 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for i, v in enumerate(tqdm(draw_variants(base, args.plants, args.seed), desc="plants")):
-            sc = rig_scenario("identify", v.pose, v.plant.payload)
+            sc = rig_scenario("identify", v.pose)
             ctrl = make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit)
             run = fast.simulate(sc, ctrl, args.duration, seed=i, plant_params=v.plant)
             truth = sc.plant(v.plant)

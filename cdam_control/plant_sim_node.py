@@ -85,11 +85,11 @@ class PlantSimNode(Node):
         p("plant_file", "plant.yaml", describe("plant parameters (a bare name: the package's config/)", True))
         p("initial_position", list(POSE), describe("link angles at start [rad]", True))
         file_plant = PlantParams.from_yaml(str(self.get_parameter("plant_file").value))
-        carried = sc.payload if sc else file_plant.payload
+        carried = file_plant.payload + (sc.payload if sc else 0.0)
         p(
             "payload",
             carried,
-            describe("end-effector payload [kg] (default: the scenario's, else the file's)", True, 0.0, 1.0),
+            describe("end-effector payload [kg] (default: the file's plus the scenario's)", True, 0.0, 1.0),
         )
         amp, freq = fx.disturbance_amplitude, fx.disturbance_frequency
         p("disturbance_amplitude", amp, describe("tau_d = A sin(2 pi f t) on both joints [N m]", False, 0.0, 10.0))

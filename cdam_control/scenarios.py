@@ -55,10 +55,23 @@ class Scenario:
         )
 
     def plant(self, base: PlantParams) -> PlantParams:
-        changes: dict[str, Any] = {"payload": self.payload}
+        """`base` with this scenario's rig on top: its payload and slack are added to the plant's
+        (a plant file's 30 g payload stays in every scenario; sim2 carries 50 g more), never
+        put in their place."""
+        changes: dict[str, Any] = {"payload": base.payload + self.payload}
         if self.slack is not None:
-            changes["slack"] = self.slack
+            changes["slack"] = (base.slack[0] + self.slack[0], base.slack[1] + self.slack[1])
         return replace(base, **changes)
+
+    def adds(self, base: PlantParams) -> str:
+        """What this scenario adds to `base` where `base` has its own (for the output), or ''."""
+        parts = []
+        if self.payload and base.payload:
+            parts.append(f"payload {base.payload:g} kg (plant) + {self.payload:g} kg (scenario)")
+        if self.slack is not None and any(base.slack):
+            s = [f"{math.degrees(b):.3g}+{math.degrees(x):.3g}" for b, x in zip(base.slack, self.slack, strict=True)]
+            parts.append(f"slack {', '.join(s)} deg (plant + scenario)")
+        return f"{self.name}: " + "; ".join(parts) if parts else ""
 
 
 SCENARIOS: dict[str, Scenario] = {

@@ -258,6 +258,10 @@ def run_cli(argv: list[str] | None = None) -> int:
     for w in caught:  # only once every input has been accepted, and of the controllers that run
         if "proposed" in controllers or not issubclass(w.category, ThetaOrderWarning):
             print(f"warning: {w.message}", file=sys.stderr)
+    for sc_name in scenarios:  # a scenario adds to the plant file's payload and slack: say so
+        note = SCENARIOS[sc_name].adds(plant)
+        if note:
+            print(f"note: {note}", file=sys.stderr)
 
     from concurrent.futures import ThreadPoolExecutor
 

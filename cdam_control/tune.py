@@ -98,9 +98,9 @@ def draw_variants(base: PlantParams, n: int, seed: int, spread: float = 1.0) -> 
     return out
 
 
-def rig_scenario(name: str, pose: Pair, payload: float) -> Scenario:
-    """Scenario `name` moved to start at `pose`, with the rig effects of `experiment` and the
-    variant's own payload and slack."""
+def rig_scenario(name: str, pose: Pair) -> Scenario:
+    """Scenario `name` moved to start at `pose`, with the rig effects of `experiment`; the
+    variant's plant carries its own payload and slack (the scenario adds none)."""
     base = SCENARIOS[name]
     ref = base.reference
     if isinstance(ref, Cycloidal):
@@ -111,7 +111,7 @@ def rig_scenario(name: str, pose: Pair, payload: float) -> Scenario:
         base,
         name=f"{name}@({pose[0]:.2f},{pose[1]:.2f})",
         reference=ref,
-        payload=payload,
+        payload=0.0,
         slack=None,
         encoder_resolution=ENCODER_RESOLUTION,
         current_resolution=CURRENT_RESOLUTION,
@@ -132,9 +132,7 @@ class Family:
 
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
         return [
-            fast.Job(
-                controller, params, rig_scenario(s, v.pose, v.plant.payload), v.plant, 0, self.duration, torque_limit
-            )
+            fast.Job(controller, params, rig_scenario(s, v.pose), v.plant, 0, self.duration, torque_limit)
             for v in draw_variants(self.plant, self.variants, self.seed, self.spread)
             for s in self.scenarios
         ]

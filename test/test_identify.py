@@ -63,7 +63,7 @@ def test_check_motion_refuses_range_and_torque() -> None:
 
 
 def _excitation_bag(tmp: Path, plant: PlantParams, pose: tuple[float, float], duration: float, seed: int) -> Path:
-    sc = rig_scenario("identify", pose, plant.payload)
+    sc = rig_scenario("identify", pose)
     cfg = load_controller_config("controller_tuned.yaml")
     run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), duration, seed, plant)
     path = tmp / f"excite-{seed}"
@@ -77,7 +77,7 @@ def drawn(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[PlantParams, t
     tmp = tmp_path_factory.mktemp("identify")
     out = []
     for i, v in enumerate(draw_variants(PlantParams.from_yaml(), 3, seed=11)):
-        truth = rig_scenario("identify", v.pose, v.plant.payload).plant(v.plant)
+        truth = rig_scenario("identify", v.pose).plant(v.plant)
         out.append((truth, v.pose, _excitation_bag(tmp, v.plant, v.pose, 30.0, i)))
     return out
 
@@ -207,7 +207,7 @@ def test_a_run_that_does_not_excite_the_inertias_is_refused_unless_forced(tmp_pa
     from cdam_control.trajectories import Sine
 
     plant = PlantParams.from_yaml()
-    sc = rig_scenario("identify", (-0.6, 0.6), 0.0)
+    sc = rig_scenario("identify", (-0.6, 0.6))
     sc = replace(sc, reference=Sine(offset=(-0.6, 0.6), amplitude=(0.05, 0.05), period=(4.0, 4.0)))
     cfg = load_controller_config("controller_tuned.yaml")
     run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 30.0, 1, plant)

@@ -237,3 +237,31 @@ def test_the_theta_order_remark_is_only_for_runs_of_the_proposed_controller(tmp_
         return proc.stderr
 
     assert "theta2" in run("proposed") and "theta2" not in run("ladrc")
+
+
+def test_a_scenario_adds_to_the_plant_files_payload_and_slack(tmp_path: Path) -> None:
+    """A plant file's 30 g payload used to be replaced by the scenario's (0 in sim1, identify and
+    experiment; 50 g in sim2), and its slack by experiment's."""
+    import math
+
+    from cdam_control.model import PlantParams
+    from cdam_control.runs import prepare
+
+    base = PlantParams.from_yaml().with_(payload=0.03, slack=(math.radians(0.1), math.radians(0.1)))
+    assert prepare(SCENARIOS["sim1"], 0.01, 0, base).plant.params.payload == pytest.approx(0.03)
+    assert prepare(SCENARIOS["sim2"], 0.01, 0, base).plant.params.payload == pytest.approx(0.08)
+    exp = prepare(SCENARIOS["experiment"], 0.01, 0, base).plant.params
+    assert exp.payload == pytest.approx(0.03) and exp.slack == pytest.approx((math.radians(0.35),) * 2)
+    lines = [ln for ln in (CONFIG / "plant.yaml").read_text().splitlines() if not ln.startswith(("payload", "slack"))]
+    plant = tmp_path / "plant.yaml"
+    plant.write_text("\n".join([*lines, "payload: 0.03", "slack: [0.0017, 0.0017]"]) + "\n")
+    args = ["--plant", str(plant), "--scenario", "sim2,experiment", "--duration", "0.05", "--no-bags", "--no-plots"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "cdam_control.sim", *args, "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "note: sim2: payload 0.03 kg (plant) + 0.05 kg (scenario)" in proc.stderr
+    assert "note: experiment" in proc.stderr and "(plant + scenario)" in proc.stderr

@@ -45,9 +45,10 @@ def test_family_is_seeded_and_within_its_ranges() -> None:
             assert 0.0 <= p.slack[j] <= math.radians(0.3)
         assert 0.0 <= p.payload <= 0.1 and 0.7 <= p.i1 / base.i1 <= 1.3
     assert {v.pose for v in a} == set(tune.POSES) and tune.HANGING in tune.POSES
-    sc = tune.rig_scenario("sim1", tune.HANGING, 0.07)
+    sc = tune.rig_scenario("sim1", tune.HANGING)
     assert sc.encoder_resolution == ENCODER_RESOLUTION and sc.current_resolution == CURRENT_RESOLUTION
-    assert sc.delay_samples == 1 and sc.payload == 0.07 and sc.slack is None
+    assert sc.delay_samples == 1 and sc.payload == 0.0 and sc.slack is None
+    assert sc.plant(a[0].plant).payload == a[0].plant.payload  # the variant's payload, once
     q, _, _ = sc.reference.sample(np.array([0.0]))
     np.testing.assert_allclose(q[0], tune.HANGING)
     assert sc.plant(a[0].plant).slack == a[0].plant.slack  # the variant's slack, not the scenario's
