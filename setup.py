@@ -35,6 +35,7 @@ setup(
             "driver_node = cdam_control.entry:driver_node",
             "sim_rig = cdam_control.entry:sim_rig",
             "bag_recorder_node = cdam_control.entry:bag_recorder_node",
+            "excitation_node = cdam_control.entry:excitation_node",
         ],
     },
 )

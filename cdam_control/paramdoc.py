@@ -61,6 +61,7 @@ def render() -> str:
 
     from cdam_control.bag_recorder_node import BagRecorderNode
     from cdam_control.controller_node import ControllerNode
+    from cdam_control.excitation_node import ExcitationNode
     from cdam_control.plant_sim_node import PlantSimNode
     from cdam_control.reference_node import ReferenceNode
     from cdam_driver.driver_node import DriverNode
@@ -98,6 +99,7 @@ def render() -> str:
                     lambda: PlantSimNode(context=ctx, parameter_overrides=[Parameter("loop", value="none")]),
                 ),
                 ("reference_node", "reference", lambda: ReferenceNode(context=ctx)),
+                ("excitation_node", "excitation", lambda: ExcitationNode(context=ctx)),
                 (
                     "bag_recorder_node",
                     "bag_recorder",

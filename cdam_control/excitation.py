@@ -1,0 +1,150 @@
+"""An excitation that needs no tuned controller (bring-up): an open-loop torque multisine about
+the rest pose, ramped up from zero, inside an envelope of excursion and velocity that stops it.
+ROS-free; `excitation_node` is its shell.
+
+The torque is u(t) = G(q_rest) + r(t)·m(t): G the prior plant's gravity at the rest pose (zero for
+the hanging pose of a balanced arm), m a multisine of torques (the `trajectories.Multisine`
+construction: Schroeder phases, joint 1 on the even and joint 2 on the odd harmonics of
+1/period within `band`), and r a linear ramp from 0 to 1 over `ramp` seconds. A whole number of
+periods is played, then zero. The envelope is checked on every joint state: a joint further than
+`excursion` from the rest pose, or faster than `max_velocity`, ends the run with zero torque and
+the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cdam_control.model import Plant, PlantParams
+from cdam_control.trajectories import Multisine
+
+Pair = tuple[float, float]
+
+
+class ExcitationError(ValueError):
+    """An excitation refused before anything moves; the message says why."""
+
+
+@dataclass(frozen=True)
+class TorqueExcitation:
+    rest: Pair  # link angles at rest [rad]
+    torque: Pair  # peak multisine torque per joint [N m]
+    band: Pair = (0.5, 4.0)  # [Hz]
+    period: float = 10.0  # [s]
+    periods: int = 6
+    ramp: float = 5.0  # [s]
+    hold: Pair = (0.0, 0.0)  # G(q_rest) [N m]
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.periods, int) and self.periods >= 1):
+            raise ExcitationError(f"periods: a whole number >= 1, got {self.periods!r}")
+        if not (math.isfinite(self.ramp) and 0.0 <= self.ramp):
+            raise ExcitationError(f"ramp: seconds >= 0, got {self.ramp!r}")
+        if not all(math.isfinite(v) and v >= 0.0 for v in self.torque):
+            raise ExcitationError(f"torque: two peak torques >= 0 [N m], got {list(self.torque)}")
+        try:
+            sines = Multisine(offset=(0.0, 0.0), amplitude=self.torque, band=self.band, period=self.period)
+        except ValueError as exc:
+            raise ExcitationError(str(exc)) from None
+        object.__setattr__(self, "_sines", sines)
+        # per joint: angular frequencies, phases, scale (computed once: 1 kHz callers)
+        object.__setattr__(self, "_terms", [sines._terms(0), sines._terms(1)])
+
+    @property
+    def duration(self) -> float:
+        return self.periods * self.period
+
+    def torque_at(self, t: np.ndarray) -> np.ndarray:
+        """(n, 2) torques at times `t` [s] from the start; zero after the last period."""
+        t = np.asarray(t, dtype=float)
+        m = self._sines.sample(t)[0]  # type: ignore[attr-defined]
+        r = np.clip(t / self.ramp, 0.0, 1.0) if self.ramp > 0 else np.ones_like(t)
+        u = np.asarray(self.hold) + r[..., None] * m
+        u[(t < 0) | (t >= self.duration)] = 0.0
+        return u
+
+    def at(self, t: float) -> Pair:
+        """u(t) for one instant (the node's tick; the same sums as `torque_at`)."""
+        if not 0.0 <= t < self.duration:
+            return 0.0, 0.0
+        r = min(t / self.ramp, 1.0) if self.ramp > 0 else 1.0
+        u = []
+        for j in range(2):
+            w, phase, a = self._terms[j]  # type: ignore[attr-defined]
+            u.append(self.hold[j] + r * a * float(np.sin(t * w + phase).sum()))
+        return u[0], u[1]
+
+
+@dataclass(frozen=True)
+class Envelope:
+    rest: Pair
+    excursion: Pair  # [rad] from the rest pose, per joint
+    max_velocity: float  # [rad/s]
+
+    def check(self, q: Pair, dq: Pair) -> str:
+        """'' inside, else why not."""
+        for j in range(2):
+            off = q[j] - self.rest[j]
+            if not abs(off) <= self.excursion[j]:
+                return (
+                    f"joint {j + 1} at {math.degrees(off):+.1f} deg from the rest pose "
+                    f"(excursion {math.degrees(self.excursion[j]):.1f} deg)"
+                )
+            if not abs(dq[j]) <= self.max_velocity:
+                return f"joint {j + 1} moving at {dq[j]:.2f} rad/s (max_velocity {self.max_velocity:g} rad/s)"
+        return ""
+
+
+def hold_torque(prior: PlantParams, rest: Pair) -> Pair:
+    g = Plant(prior).gravity(rest[0], rest[1])
+    return float(g[0]), float(g[1])
+
+
+def check_before_moving(
+    exc: TorqueExcitation, env: Envelope, prior: PlantParams, torque_limit: Pair, h: float = 1e-3
+) -> None:
+    """Refuse what the torque limit or the prior plant says the rig cannot take: a peak torque
+    above the limit, or an open-loop response of the prior that leaves the envelope (simulated
+    over the whole run)."""
+    peak = np.abs(exc.torque_at(np.arange(0.0, exc.duration, h))).max(axis=0)
+    for j in range(2):
+        if peak[j] > torque_limit[j]:
+            raise ExcitationError(
+                f"joint {j + 1} would need {peak[j]:.2f} N m (torque_limit {torque_limit[j]:g} N m): lower the torque"
+            )
+    plant = Plant(prior)
+    plant.reset(exc.rest)
+    n = plant.substeps(h)
+    t = np.arange(0.0, exc.duration, h)
+    u = exc.torque_at(t)
+    for k in range(len(t)):
+        x = plant.step(u[k], (0.0, 0.0), h, n)
+        why = env.check((x[0], x[1]), (x[2], x[3]))
+        if why:
+            raise ExcitationError(
+                f"the prior plant leaves the envelope at t = {t[k]:.2f} s: {why}; lower the torque or the ramp, "
+                "or widen the envelope if the rig allows"
+            )
+
+
+class Watch:
+    """The envelope on a stream of joint states: velocity from a low-passed difference (the
+    encoder steps would make a raw one read ~0.8 rad/s of noise), then `Envelope.check`."""
+
+    def __init__(self, envelope: Envelope, cutoff_hz: float = 20.0) -> None:
+        self.envelope = envelope
+        self.cutoff_hz = cutoff_hz
+        self._last: tuple[float, Pair] | None = None
+        self.dq = [0.0, 0.0]
+
+    def update(self, t: float, q: Pair) -> str:
+        if self._last is not None and t > self._last[0]:
+            dt = t - self._last[0]
+            lam = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
+            for j in range(2):
+                self.dq[j] += lam * ((q[j] - self._last[1][j]) / dt - self.dq[j])
+        self._last = (t, q)
+        return self.envelope.check(q, (self.dq[0], self.dq[1]))

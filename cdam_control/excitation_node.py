@@ -1,0 +1,139 @@
+"""`excitation_node`: the bring-up excitation (cdam_control/excitation.py) as a ROS 2 node. It
+plays an open-loop torque multisine about the rest pose on `torque_command`, one command per
+`joint_states` message (stamped with it), inside an envelope of excursion and velocity; it needs
+no controller and no gains. Run it with `driver_node` (or `sim_rig`) and `bag_recorder_node`, then
+`cdam-identify` the bag.
+
+Before anything moves it refuses a torque above `torque_limit` and an excitation whose response on
+the prior plant (`plant_file`) would leave the envelope. While it runs, a joint state outside the
+envelope, or one that never came (`state_timeout`), ends it with zero torque and the reason
+(exit 1); after the last period it sends zero and exits 0.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from cdam_common.node import SENSOR_QOS, check_overrides, describe, run, set_stamp, stamp_ns
+from cdam_control.excitation import (
+    Envelope,
+    ExcitationError,
+    TorqueExcitation,
+    Watch,
+    check_before_moving,
+    hold_torque,
+)
+from cdam_control.model import PlantParams
+
+HANGING = (-math.pi / 2, 0.0)
+
+
+class ExcitationNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("excitation", **kwargs)
+        p = self.declare_parameter
+        p("joints", ["joint1", "joint2"], describe("joint names", True))
+        p("rest", list(HANGING), describe("the rest pose the excitation plays about [rad]", True))
+        p("torque", [0.05, 0.02], describe("peak multisine torque per joint [N m]", True))
+        p("band", [0.5, 4.0], describe("multisine band [Hz]", True))
+        p("period", 10.0, describe("multisine period [s]", True, 0.1, 1000.0))
+        p("periods", 6, describe("whole periods played", True))
+        p("ramp", 5.0, describe("the torque ramps up from zero over this [s]", True, 0.0, 1000.0))
+        p("excursion", [0.5, 0.5], describe("envelope: largest distance from the rest pose per joint [rad]", True))
+        p("max_velocity", 5.0, describe("envelope: fastest joint speed [rad/s]", True, 1e-3, 100.0))
+        p("torque_limit", [1.8, 1.8], describe("largest torque per joint [N m]", True))
+        p("plant_file", "plant.yaml", describe("the prior plant the envelope check simulates", True))
+        p("state_timeout", 0.1, describe("no joint state for this long [s]: zero torque and stop", True, 1e-3, 1.0))
+        check_overrides(self)
+        g = self.get_parameter
+
+        def pair(name: str) -> tuple[float, float]:
+            v = [float(x) for x in g(name).value]
+            if len(v) != 2 or not all(math.isfinite(x) for x in v):
+                raise ExcitationError(f"{name}: two finite numbers, got {v}")
+            return v[0], v[1]
+
+        self.joints = [str(j) for j in g("joints").value]
+        rest = pair("rest")
+        prior = PlantParams.from_yaml(str(g("plant_file").value))
+        self.excitation = TorqueExcitation(
+            rest,
+            pair("torque"),
+            pair("band"),
+            float(g("period").value),
+            int(g("periods").value),
+            float(g("ramp").value),
+            hold_torque(prior, rest),
+        )
+        self.watch = Watch(Envelope(rest, pair("excursion"), float(g("max_velocity").value)))
+        check_before_moving(self.excitation, self.watch.envelope, prior, pair("torque_limit"))  # refused: exit 2
+        self.state_timeout = float(g("state_timeout").value)
+        self.pub = self.create_publisher(JointState, "torque_command", SENSOR_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
+        self.create_timer(self.state_timeout / 2.0, self._on_watchdog)
+        self._msg = JointState()
+        self._msg.name = self.joints
+        self._start: int | None = None
+        self._last_state: int | None = None
+        self.exit_code: int | None = None  # cdam_common.node.run stops the node when set
+        self.get_logger().info(
+            f"excitation of {list(self.excitation.torque)} N m peak, {self.excitation.periods} x "
+            f"{self.excitation.period:g} s about {[round(v, 3) for v in rest]} rad"
+        )
+
+    def _send(self, stamp: int, u: tuple[float, float]) -> None:
+        set_stamp(self._msg.header.stamp, stamp)
+        self._msg.effort = [float(u[0]), float(u[1])]
+        self.pub.publish(self._msg)
+
+    def _stop(self, code: int, why: str) -> None:
+        self._send(self.get_clock().now().nanoseconds, (0.0, 0.0))
+        if self.exit_code is None:
+            (self.get_logger().error if code else self.get_logger().info)(f"zero torque, excitation ended: {why}")
+            self.exit_code = code
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        if self.exit_code is not None:
+            return
+        names = list(msg.name)
+        try:
+            q = tuple(float(msg.position[names.index(j)]) for j in self.joints)
+        except (ValueError, IndexError):
+            self._stop(1, f"joint_states without {self.joints}")
+            return
+        stamp = stamp_ns(msg.header.stamp)
+        self._last_state = self.get_clock().now().nanoseconds
+        if self._start is None:
+            self._start = stamp
+        t = (stamp - self._start) * 1e-9
+        why = self.watch.update(t, (q[0], q[1]))
+        if why:
+            self._stop(1, f"outside the envelope: {why}")
+            return
+        if t >= self.excitation.duration:
+            self._stop(0, f"{self.excitation.periods} periods played")
+            return
+        self._send(stamp, self.excitation.at(t))
+
+    def _on_watchdog(self) -> None:
+        if self._last_state is None or self.exit_code is not None:
+            return
+        silent = (self.get_clock().now().nanoseconds - self._last_state) * 1e-9
+        if silent > self.state_timeout:
+            self._stop(1, f"no joint_states for {1e3 * silent:.0f} ms")
+
+    def on_shutdown(self) -> None:
+        self._send(self.get_clock().now().nanoseconds, (0.0, 0.0))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: ExcitationNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

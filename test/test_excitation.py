@@ -1,0 +1,128 @@
+"""The bring-up excitation (cdam_control/excitation.py) and its node: an open-loop torque
+multisine about the rest pose, ramped, periodic, inside an envelope that stops it."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from cdam_common.node import set_stamp
+from cdam_control.excitation import (
+    Envelope,
+    ExcitationError,
+    TorqueExcitation,
+    Watch,
+    check_before_moving,
+    hold_torque,
+)
+from cdam_control.model import Plant, PlantParams
+from test.rosutil import ros_session
+
+HANGING = (-math.pi / 2, 0.0)
+PRIOR = PlantParams.from_yaml()
+MS = 1_000_000
+
+
+def test_the_torque_ramps_is_periodic_and_ends_at_zero() -> None:
+    e = TorqueExcitation(HANGING, (0.05, 0.02), period=10.0, periods=3, ramp=5.0, hold=(0.01, 0.0))
+    t = np.arange(0.0, 40.0, 1e-3)
+    u = e.torque_at(t)
+    assert np.allclose(u[0], (0.01, 0.0))  # the hold, nothing of the multisine yet
+    ramp = (t[t < 5.0] / 5.0)[:, None] * np.array([0.05, 0.02]) * 1.01  # the grid's peak is within 1 %
+    assert np.all(np.abs(u[t < 5.0] - (0.01, 0.0)) <= ramp + 1e-12)
+    np.testing.assert_allclose(u[(t >= 10) & (t < 20)], u[(t >= 20) & (t < 30)], atol=1e-12)  # periodic
+    assert np.all(u[t >= 30.0] == 0.0)
+    assert np.abs(u[(t >= 10) & (t < 30)] - (0.01, 0.0)).max(axis=0) == pytest.approx((0.05, 0.02), rel=5e-3)
+    np.testing.assert_allclose([e.at(x) for x in (2.5, 17.3)], e.torque_at([2.5, 17.3]), rtol=1e-12)
+
+
+def test_the_envelope_names_the_joint_and_the_bound() -> None:
+    env = Envelope(HANGING, (0.2, 0.3), 2.0)
+    assert env.check(HANGING, (0.0, 0.0)) == ""
+    assert "joint 1 at +17.2 deg" in env.check((HANGING[0] + 0.3, 0.0), (0.0, 0.0))
+    assert "joint 2 moving at 2.50 rad/s" in env.check(HANGING, (0.0, 2.5))
+    w = Watch(env)
+    for k in range(100):  # 0.044 deg encoder steps at rest: no false velocity
+        assert w.update(k * 1e-3, (HANGING[0] + math.radians(0.044) * (k % 2), 0.0)) == ""
+
+
+def test_what_the_limit_or_the_prior_plant_says_is_refused_before_anything_moves() -> None:
+    env = Envelope(HANGING, (0.5, 0.5), 5.0)
+    ok = TorqueExcitation(HANGING, (0.05, 0.02), hold=hold_torque(PRIOR, HANGING))
+    check_before_moving(ok, env, PRIOR, (1.8, 1.8))
+    with pytest.raises(ExcitationError, match=r"joint 1 would need 2\.50 N m"):
+        check_before_moving(TorqueExcitation(HANGING, (2.5, 0.02)), env, PRIOR, (1.8, 1.8))
+    with pytest.raises(ExcitationError, match="the prior plant leaves the envelope"):
+        check_before_moving(TorqueExcitation(HANGING, (0.4, 0.1)), env, PRIOR, (1.8, 1.8))
+    with pytest.raises(ExcitationError, match="band"):
+        TorqueExcitation(HANGING, (0.05, 0.02), band=(0.01, 0.05))
+
+
+class _Sent:
+    def __init__(self) -> None:
+        self.u: list[list[float]] = []
+
+    def publish(self, msg: Any) -> None:
+        self.u.append(list(msg.effort))
+
+
+def _run(node: Any, plant: Plant, seconds: float) -> _Sent:
+    """The node closed over a plant in this process: each period a joint state, its torque held."""
+    sent = _Sent()
+    node.pub = sent
+    m = JointState()
+    m.name = ["joint1", "joint2"]
+    u = [0.0, 0.0]
+    n = plant.substeps(1e-3)
+    for k in range(round(seconds * 1000)):
+        set_stamp(m.header.stamp, (1000 + k) * MS)
+        m.position = plant.x[:2]
+        node._on_joint_states(m)
+        if node.exit_code is not None:
+            break
+        u = sent.u[-1]
+        plant.step(u, (0.0, 0.0), 1e-3, n)
+    return sent
+
+
+def test_the_node_excites_the_hanging_arm_within_its_envelope_and_ends_at_zero() -> None:
+    from cdam_control.excitation_node import ExcitationNode
+
+    with ros_session() as (ctx, _):
+        node = ExcitationNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("period", value=2.0),
+                Parameter("periods", value=2),
+                Parameter("ramp", value=1.0),
+            ],
+        )
+        plant = Plant(PRIOR)
+        plant.reset(HANGING)
+        sent = _run(node, plant, 5.0)
+        assert node.exit_code == 0 and sent.u[-1] == [0.0, 0.0]
+        u = np.array(sent.u[:-1])
+        assert len(u) == 4000 and np.abs(u).max(axis=0) == pytest.approx((0.05, 0.02), rel=0.05)
+
+
+def test_leaving_the_envelope_stops_the_node_with_zero_torque() -> None:
+    from cdam_control.excitation_node import ExcitationNode
+
+    with ros_session() as (ctx, _):
+        node = ExcitationNode(context=ctx, parameter_overrides=[Parameter("ramp", value=0.0)])
+        plant = Plant(PRIOR)
+        plant.reset((HANGING[0] + 0.6, 0.0))  # already outside the 0.5 rad envelope
+        sent = _run(node, plant, 1.0)
+        assert node.exit_code == 1 and sent.u == [[0.0, 0.0]]
+
+
+def test_the_node_refuses_an_excitation_the_prior_says_is_too_strong() -> None:
+    from cdam_control.excitation_node import ExcitationNode
+
+    with ros_session() as (ctx, _), pytest.raises(ExcitationError, match="leaves the envelope"):
+        ExcitationNode(context=ctx, parameter_overrides=[Parameter("torque", value=[0.4, 0.1])])
