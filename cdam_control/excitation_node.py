@@ -39,7 +39,7 @@ class ExcitationNode(Node):
         p = self.declare_parameter
         p("joints", ["joint1", "joint2"], describe("joint names", True))
         p("rest", list(HANGING), describe("the rest pose the excitation plays about [rad]", True))
-        p("torque", [0.05, 0.02], describe("peak multisine torque per joint [N m]", True))
+        p("torque", [0.08, 0.04], describe("peak multisine torque per joint [N m]", True))
         p("band", [0.5, 4.0], describe("multisine band [Hz]", True))
         p("period", 10.0, describe("multisine period [s]", True, 0.1, 1000.0))
         p("periods", 6, describe("whole periods played", True))

@@ -107,7 +107,7 @@ def test_the_node_excites_the_hanging_arm_within_its_envelope_and_ends_at_zero()
         sent = _run(node, plant, 5.0)
         assert node.exit_code == 0 and sent.u[-1] == [0.0, 0.0]
         u = np.array(sent.u[:-1])
-        assert len(u) == 4000 and np.abs(u).max(axis=0) == pytest.approx((0.05, 0.02), rel=0.05)
+        assert len(u) == 4000 and np.abs(u).max(axis=0) == pytest.approx((0.08, 0.04), rel=0.05)  # the defaults
 
 
 def test_leaving_the_envelope_stops_the_node_with_zero_torque() -> None:
