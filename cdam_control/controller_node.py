@@ -182,7 +182,7 @@ class ControllerNode(LifecycleNode):
         self.pub_ref = self.create_publisher(JointTrajectory, "reference_sample", SENSOR_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, "controller_state", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        # Serialized in and out on the 1 kHz path (bag.JointStateReader, bag.Template): no message
+        # Serialized in and out on the 1 kHz path (cdam_common.wire): no message
         # objects to build and convert on each tick. A joint state of a layout not seen before is
         # parsed field by field; bytes that are no JointState are refused (zero torque).
         self._js_reader = JointStateReader()
