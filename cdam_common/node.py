@@ -120,14 +120,28 @@ def live_parameters(node: Node, names: Sequence[str]) -> dict[str, Any]:
 LOOP_KINDS = ("thread", "timer", "none")
 
 
+def check_loop_kind(kind: str) -> None:
+    if kind not in LOOP_KINDS:
+        raise ValueError(f"loop: '{kind}' is not one of {', '.join(LOOP_KINDS)}")
+
+
+def declare_autostart(node: Node) -> bool:
+    """A managed node's `autostart`: configure and activate at start (ros2 run just runs)."""
+    node.declare_parameter(
+        "autostart",
+        True,
+        describe("configure and activate at start, as `ros2 run` expects (false: wait for the lifecycle)", True),
+    )
+    return bool(node.get_parameter("autostart").value)
+
+
 def start_loop(
     node: Node, kind: str, period: float, fn: Callable[[], None], name: str, realtime: Realtime | None = None
 ) -> PeriodicLoop | None:
     """Run `fn` every `period`: on a thread with absolute deadlines, on an executor timer, or not
     at all (the caller drives it, as the tests do). `realtime` applies to the loop thread; for a
-    timer, to the executor's thread, which `run` sets up (`executor_realtime`)."""
-    if kind not in LOOP_KINDS:
-        raise ValueError(f"loop: '{kind}' is not one of {', '.join(LOOP_KINDS)}")
+    timer, to the executor's thread, which `run` sets up (a node's `ticks_on_executor`)."""
+    check_loop_kind(kind)
     if kind == "thread":
         setup = None if realtime is None else lambda: log_refusals(node, realtime.apply_thread())
         loop = PeriodicLoop(period, fn, name, setup)

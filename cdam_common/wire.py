@@ -114,11 +114,8 @@ class JointStateReader:
 
     def read(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
         if len(raw) == self._size and all(raw[a:b] == part for a, b, part in self._fixed):
-            sec, nsec = struct.unpack_from("<iI", raw, 4)
-            if nsec >= NS:
-                raise ValueError(f"not a valid sensor_msgs/JointState (stamp nanosec {nsec} ≥ 1e9)")
             off, n = self._pos
-            return sec * NS + nsec, self._names, struct.unpack_from(f"<{n}d", raw, off)
+            return stamp_value(*struct.unpack_from("<iI", raw, 4)), self._names, struct.unpack_from(f"<{n}d", raw, off)
         return self._parse(raw)
 
     def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:

@@ -42,6 +42,7 @@ from cdam_common.node import (
     WARN,
     check_overrides,
     dataclass_values,
+    declare_autostart,
     declare_dataclass,
     declare_realtime,
     declare_stats,
@@ -155,11 +156,7 @@ class ControllerNode(LifecycleNode):
             0.05,
             describe("a trajectory starting this far [rad] from the reference in force is refused", False, 0.0, 10.0),
         )
-        self.declare_parameter(
-            "autostart",
-            True,
-            describe("configure and activate at start, as `ros2 run` expects (false: wait for the lifecycle)", True),
-        )
+        autostart = declare_autostart(self)
         for name, params in (("proposed", d.proposed), ("ladrc", d.ladrc), ("fntsmc", d.fntsmc)):
             declare_dataclass(self, name, params)
         check_overrides(self, tuple(PARAM_SETS))
@@ -217,7 +214,7 @@ class ControllerNode(LifecycleNode):
         self.get_logger().info(
             f"{self.cfg.controller} at {self.cfg.rate_hz:g} Hz, joints {list(self.joints)}, trigger {trigger}"
         )
-        if bool(self.get_parameter("autostart").value):
+        if autostart:
             self.trigger_configure()
             self.trigger_activate()
 

@@ -109,7 +109,9 @@ def check_before_moving(
     """Refuse what the torque limit or the prior plant says the rig cannot take: a peak torque
     above the limit, or an open-loop response of the prior that leaves the envelope (simulated
     over the whole run)."""
-    peak = np.abs(exc.torque_at(np.arange(0.0, exc.duration, h))).max(axis=0)
+    t = np.arange(0.0, exc.duration, h)
+    u = exc.torque_at(t)
+    peak = np.abs(u).max(axis=0)
     for j in range(2):
         if peak[j] > torque_limit[j]:
             raise ExcitationError(
@@ -118,8 +120,6 @@ def check_before_moving(
     plant = Plant(prior)
     plant.reset(exc.rest)
     n = plant.substeps(h)
-    t = np.arange(0.0, exc.duration, h)
-    u = exc.torque_at(t)
     for k in range(len(t)):
         x = plant.step(u[k], (0.0, 0.0), h, n)
         why = env.check((x[0], x[1]), (x[2], x[3]))

@@ -52,7 +52,8 @@ def _table(declared: list[tuple[str, Any, Any]]) -> list[str]:
     return rows
 
 
-def render() -> str:
+def render(domain_id: int | None = None) -> str:
+    """The reference, built on DDS domain `domain_id` (default: ROS_DOMAIN_ID, else 0)."""
     import rclpy
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.context import Context
@@ -74,7 +75,8 @@ def render() -> str:
         return original(self, name, value, descriptor, **kw)
 
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
+    rclpy.init(context=ctx, domain_id=domain)
     out = [HEADER]
     Node.declare_parameter = recording  # type: ignore[method-assign]
     try:

@@ -860,25 +860,34 @@ def check_storage(setup: Setup) -> None:
         raise UsageError(f"--storage: cannot use '{setup.storage_url}': {first}") from None
 
 
-def trials_done(setup: Setup) -> int:
-    """Completed trials already in the studies (a resumed study's bar starts there)."""
+def study_progress(setup: Setup, storage: Any) -> tuple[int, dict[str, float]]:
+    """Completed trials of this setup's studies (each counted up to the budget), and the best
+    score so far per controller."""
     import optuna
     from optuna.trial import TrialState
 
-    storage = make_storage(setup.storage_url, setup.heartbeat)
     names = {setup.study_name(c, r) for c in setup.controllers for r in range(setup.repeats)}
     n = 0
+    best: dict[str, float] = {}
     for s in optuna.get_all_study_summaries(storage, include_best_trial=False):
-        if s.study_name in names:
-            study = optuna.load_study(study_name=s.study_name, storage=storage)
-            n += min(len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))), setup.trials)
-    return n
+        if s.study_name not in names:
+            continue
+        study = optuna.load_study(study_name=s.study_name, storage=storage)
+        done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        n += min(len(done), setup.trials)
+        c = s.study_name.split(".")[-2]
+        if done:
+            best[c] = min(best.get(c, math.inf), *(t.value for t in done if t.value is not None))
+    return n, best
+
+
+def trials_done(setup: Setup) -> int:
+    """Completed trials already in the studies (a resumed study's bar starts there)."""
+    return study_progress(setup, make_storage(setup.storage_url, setup.heartbeat))[0]
 
 
 def progress_loop(setup: Setup, procs: list[Any]) -> None:
     """Main process of --workers N: a bar over all studies with the best score so far."""
-    import optuna
-    from optuna.trial import TrialState
     from tqdm.auto import tqdm
 
     storage = make_storage(setup.storage_url, setup.heartbeat)
@@ -886,15 +895,7 @@ def progress_loop(setup: Setup, procs: list[Any]) -> None:
     with tqdm(total=total, desc="cdam-tune", unit="trial", disable=None) as bar:
         while any(p.is_alive() for p in procs):
             time.sleep(1.0)
-            n = 0
-            best: dict[str, float] = {}
-            for s in optuna.get_all_study_summaries(storage, include_best_trial=False):
-                study = optuna.load_study(study_name=s.study_name, storage=storage)
-                done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-                n += min(len(done), setup.trials)
-                c = s.study_name.split(".")[-2]
-                if done:
-                    best[c] = min(best.get(c, math.inf), *(t.value for t in done if t.value is not None))
+            n, best = study_progress(setup, storage)
             bar.n = n
             bar.set_postfix_str(" ".join(f"{c} {v:.3f}" for c, v in best.items()))
             bar.refresh()

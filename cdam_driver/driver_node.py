@@ -40,7 +40,9 @@ from cdam_common.node import (
     ERROR,
     OK,
     SENSOR_QOS,
+    check_loop_kind,
     check_overrides,
+    declare_autostart,
     declare_realtime,
     declare_stats,
     describe,
@@ -171,11 +173,7 @@ class DriverNode(LifecycleNode):
             [0.0, 0.0],
             describe("with publish_joint_states: joint angle at start-up or home [rad]", True),
         )
-        p(
-            "autostart",
-            True,
-            describe("configure and activate at start, as `ros2 run` expects (false: wait for the lifecycle)", True),
-        )
+        autostart = declare_autostart(self)
         declare_stats(self)
         self.realtime = declare_realtime(self)
         check_overrides(self)
@@ -249,16 +247,15 @@ class DriverNode(LifecycleNode):
         self._send_on_command = bool(g("send_on_command").value)
         self.stats = LoopStats(self.period)
         self._loop_kind = str(g("loop").value)
+        check_loop_kind(self._loop_kind)
         self.ticks_on_executor = self._loop_kind == "timer"  # cdam_common.node.run sets that thread up
         self._loop: Any = None
         if self._loop_kind == "timer":  # one timer for the node's life: it cycles while active
             start_loop(self, "timer", self.period, self._on_timer, "c610-loop")
-        elif self._loop_kind not in ("thread", "none"):
-            start_loop(self, self._loop_kind, self.period, self.cycle, "c610-loop")  # refuses it
         self.get_logger().info(
             f"{self._interface}:{self._channel}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
         )
-        if bool(g("autostart").value):
+        if autostart:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise ValueError(self._configure_error)
             self.trigger_activate()

@@ -83,12 +83,14 @@ class Rig:
         set_stamp(m.header.stamp, self.t if stamp is None else stamp)
         m.name = list(names)
         m.effort = effort
-        c = self.driver.counts
-        before = c["commands"] + c["commands_refused"] + c["commands_late"]
+        before = self.handled()
         self.probe.publish(JointState, "torque_command", m)
-        assert spin_until(
-            self.executor, lambda: c["commands"] + c["commands_refused"] + c["commands_late"] > before, 300
-        )
+        assert spin_until(self.executor, lambda: self.handled() > before, 300)
+
+    def handled(self) -> int:
+        """Commands the driver has taken, refused, found late or ignored while inactive."""
+        c = self.driver.counts
+        return c["commands"] + c["commands_refused"] + c["commands_late"] + c["commands_while_inactive"]
 
     def cycle(self, fb: tuple[int, ...] = (1, 2), dt: int = MS) -> dict[int, int]:
         """Feedback from the ESCs in `fb`, one driver period, the currents it sent."""
@@ -555,43 +557,15 @@ def test_every_lifecycle_transition_over_its_service_and_the_current_in_each_sta
     from lifecycle_msgs.msg import Transition
 
     with ros_session() as (ctx, executor):
-        ch = channel()
-        bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
-        driver = DriverNode(
-            context=ctx,
-            parameter_overrides=[
-                Parameter("interface", value="virtual"),
-                Parameter("channel", value=ch),
-                Parameter("loop", value="none"),
-                Parameter("autostart", value=False),
-            ],
-        )
-        clock = [10_000 * MS]
-        driver.now_ns = lambda: clock[0]
-        executor.add_node(driver)
-        probe = Probe(ctx, executor)
-        life = Lifecycle(probe, executor, "driver")
+        rig = Rig(ctx, executor, autostart=False)
+        driver, bus = rig.driver, rig.bus
+        life = Lifecycle(rig.probe, executor, "driver")
         change, state = life.change, life.state
-        assert wait_for_subscribers(executor, probe.node, "torque_command")
 
         def command(u: float) -> None:
-            c = driver.counts
-            before = c["commands"] + c["commands_refused"] + c["commands_while_inactive"]
-            m = JointState()
-            set_stamp(m.header.stamp, clock[0])
-            m.name, m.effort = ["joint1", "joint2"], [u, u]
-            probe.publish(JointState, "torque_command", m)
-            assert spin_until(
-                executor, lambda: c["commands"] + c["commands_refused"] + c["commands_while_inactive"] > before, 300
-            )
+            rig.command([u, u])
 
-        def period() -> dict[int, int]:
-            for esc in (1, 2):
-                bus.send(feedback(esc))
-            clock[0] += MS
-            driver.cycle()
-            return currents(drain(bus))
-
+        period = rig.cycle
         zero = {1: 0, 2: 0, 3: 0, 4: 0}
         assert state() == "unconfigured" and driver.bus is None and period() == {}
         assert change(Transition.TRANSITION_CONFIGURE) and state() == "inactive" and driver.bus is not None
@@ -617,7 +591,7 @@ def test_every_lifecycle_transition_over_its_service_and_the_current_in_each_sta
         assert period()[1] == 1000
         assert change(Transition.TRANSITION_ACTIVE_SHUTDOWN) and state() == "finalized"
         assert currents(drain(bus)) == zero and driver.bus is None
-        bus.shutdown()
+        rig.close()
 
 
 def test_a_driver_that_cannot_open_its_bus_refuses_configure_and_stays_unconfigured() -> None:
