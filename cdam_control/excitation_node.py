@@ -29,6 +29,7 @@ from cdam_control.excitation import (
     hold_torque,
 )
 from cdam_control.model import PlantParams
+from cdam_control.params import check_torque_limit
 
 HANGING = (-math.pi / 2, 0.0)
 
@@ -71,7 +72,9 @@ class ExcitationNode(Node):
             hold_torque(prior, rest),
         )
         self.watch = Watch(Envelope(rest, pair("excursion"), float(g("max_velocity").value)))
-        check_before_moving(self.excitation, self.watch.envelope, prior, pair("torque_limit"))  # refused: exit 2
+        limit = pair("torque_limit")
+        check_torque_limit(limit)
+        check_before_moving(self.excitation, self.watch.envelope, prior, limit)  # refused: exit 2
         self.state_timeout = float(g("state_timeout").value)
         self.pub = self.create_publisher(JointState, "torque_command", SENSOR_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)

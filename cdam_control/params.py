@@ -45,6 +45,16 @@ MAX_JOINT_TORQUE = CURRENT_LIMIT * TORQUE_CONSTANT * MAX_TRANSMISSION
 MAX_STATE_TIMEOUT = 0.2
 
 
+def check_torque_limit(limit: list[float] | tuple[float, ...]) -> None:
+    """A torque limit a node takes besides the controller's (reference_node, excitation_node):
+    each in (0, MAX_JOINT_TORQUE], as the controller's own."""
+    if not all(isinstance(x, (int, float)) and 0 < x <= MAX_JOINT_TORQUE for x in limit):
+        raise ParamsError(
+            f"torque_limit: each in (0, {MAX_JOINT_TORQUE:g}] N m (the C610 through the largest cable reduction; "
+            f"the controller's own limit is at most that), got {list(limit)}"
+        )
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     joints: tuple[str, ...] = ("joint1", "joint2")

@@ -26,7 +26,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cdam_common.node import TRAJECTORY_PUB_QOS, check_overrides, describe, run, set_stamp
 from cdam_control.model import Plant, PlantParams
-from cdam_control.params import MAX_JOINT_TORQUE
+from cdam_control.params import MAX_JOINT_TORQUE, check_torque_limit
 from cdam_control.scenarios import POSE
 from cdam_control.trajectories import (
     MAX_TRAJECTORY_POINTS,
@@ -125,11 +125,7 @@ class ReferenceNode(Node):
         limit = list(g("torque_limit").value)
         if len(lower) != 2 or len(upper) != 2 or len(limit) != 2:
             raise ValueError("joint_lower, joint_upper and torque_limit need two entries each")
-        if not all(isinstance(x, (int, float)) and 0 < x <= MAX_JOINT_TORQUE for x in limit):
-            raise ValueError(
-                f"torque_limit: each in (0, {MAX_JOINT_TORQUE:g}] N m (the C610 through the largest cable reduction; "
-                f"the controller's own limit is at most that), got {limit}"
-            )
+        check_torque_limit(limit)
         try:
             check_motion(t, q, plant.rigid_torque(q, dq, ddq), lower, upper, limit)
         except TrajectoryError as exc:

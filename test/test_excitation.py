@@ -126,3 +126,20 @@ def test_the_node_refuses_an_excitation_the_prior_says_is_too_strong() -> None:
 
     with ros_session() as (ctx, _), pytest.raises(ExcitationError, match="leaves the envelope"):
         ExcitationNode(context=ctx, parameter_overrides=[Parameter("torque", value=[0.4, 0.1])])
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "message"),
+    [
+        ("torque", [math.nan, 0.04], "torque: two finite numbers"),
+        ("rest", [0.0], "rest: two finite numbers"),
+        ("periods", 0, "periods: a whole number >= 1"),
+        ("excursion", [math.inf, 0.5], "excursion: two finite numbers"),
+        ("torque_limit", [1e9, 1e9], r"torque_limit: each in \(0, 18\]"),
+    ],
+)
+def test_the_node_refuses_malformed_settings_with_the_reason(name: str, value: Any, message: str) -> None:
+    from cdam_control.excitation_node import ExcitationNode
+
+    with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
+        ExcitationNode(context=ctx, parameter_overrides=[Parameter(name, value=value)])
