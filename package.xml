@@ -29,7 +29,7 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- No rosdep keys: install with pip (requirements.txt): rosbags, optuna, psycopg[binary]. -->
+  <!-- No rosdep keys: install with pip (requirements.txt): rosbags, optuna, psycopg[binary], mujoco. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -371,6 +371,13 @@ def run_packed(
 # --- one run with its trace (cdam-sim) -------------------------------------------------------
 
 
+def _compiled(setup: Setup) -> Plant:
+    """The model.py plant of a setup: the kernel integrates model.plant_step, nothing else."""
+    if not isinstance(setup.plant, Plant):
+        raise TypeError(f"the compiled loop runs model.py's plant, not {type(setup.plant).__name__} (use sim.simulate)")
+    return setup.plant
+
+
 def simulate(
     scenario: Scenario,
     controller: Controller,
@@ -380,7 +387,7 @@ def simulate(
 ) -> Run:
     """`sim.simulate` on the compiled kernel: the same `Run`, every tick recorded."""
     setup = prepare(scenario, duration, seed, plant_params)
-    pk = pack(scenario, controller, setup.plant, setup.plant.x)
+    pk = pack(scenario, controller, _compiled(setup), setup.plant.x)
     start = time.perf_counter()
     done, status, _metrics, (x, y, u, ua, sig) = run_packed(
         pk, setup.q_r, setup.dq_r, setup.ddq_r, setup.tau, record=True
@@ -477,7 +484,7 @@ def _run_job(job: Job, inputs: _Inputs) -> RunResult:
         setup = inputs.get(job)
     except (ConfigError, ValueError, TypeError) as exc:
         return _failed(str(exc))
-    pk = pack(job.scenario, ctrl, setup.plant, setup.plant.x)
+    pk = pack(job.scenario, ctrl, _compiled(setup), setup.plant.x)
     done, status, metrics, _ = run_packed(pk, setup.q_r, setup.dq_r, setup.ddq_r, setup.tau, record=False)
     if status != 0:
         return RunResult(

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
@@ -155,7 +155,11 @@ class ExternalTorque:
 
 
 class PlantLike(Protocol):
+    """What a rig drives: model.Plant, or mujoco_plant.MujocoPlant (the independent truth)."""
+
     x: list[float]
+
+    def reset(self, q: Any, dq: Any = ..., u: Any = ...) -> None: ...
 
     def step(self, u: list[float], tau_ext: list[float], h: float, n_sub: int | None = None) -> list[float]: ...
 

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from cdam_control.metrics import TrackingMetrics, tracking_metrics
 from cdam_control.model import Plant, PlantParams
-from cdam_control.rig import ExternalTorque
+from cdam_control.rig import ExternalTorque, PlantLike
 from cdam_control.scenarios import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -54,17 +54,26 @@ class Setup:
     dq_r: FloatArray
     ddq_r: FloatArray
     tau: FloatArray
-    plant: Plant
+    plant: PlantLike  # model.Plant unless a truth plant was given
 
 
-def prepare(scenario: Scenario, duration: float, seed: int = 0, plant_params: PlantParams | None = None) -> Setup:
+def prepare(
+    scenario: Scenario,
+    duration: float,
+    seed: int = 0,
+    plant_params: PlantParams | None = None,
+    plant: PlantLike | None = None,
+) -> Setup:
+    """`plant`: a plant to run instead of model.py's of `plant_params` (a MuJoCo truth plant,
+    with the scenario's additions already made: mujoco_plant.for_scenario)."""
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
     h = scenario.h
     n = max(1, round(duration / h))
     t = np.arange(n, dtype=np.float64) * h
     q_r, dq_r, ddq_r = scenario.reference.sample(t)
-    plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
+    if plant is None:
+        plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
     tau = ExternalTorque(scenario.effects, h, seed).block(n)
     plant.reset(q_r[0])
     return Setup(t, q_r, dq_r, ddq_r, tau, plant)

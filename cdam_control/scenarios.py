@@ -73,6 +73,15 @@ class Scenario:
             parts.append(f"slack {', '.join(s)} deg (plant + scenario)")
         return f"{self.name}: " + "; ".join(parts) if parts else ""
 
+    def adds_to_model(self, model_file: str) -> str:
+        """What this scenario adds to a MuJoCo rig's own payload and slack (for the output), or ''."""
+        parts = []
+        if self.payload:
+            parts.append(f"+{self.payload:g} kg on the payload body")
+        if self.slack is not None and any(self.slack):
+            parts.append(f"cable dead bands +{', '.join(f'{math.degrees(s):.3g}' for s in self.slack)} deg")
+        return f"{self.name}: {'; '.join(parts)} (added to {model_file}'s own)" if parts else ""
+
 
 SCENARIOS: dict[str, Scenario] = {
     "sim1": Scenario(

@@ -26,13 +26,14 @@ from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_cont
 from cdam_control.metrics import reduction
 from cdam_control.model import PlantParams
 from cdam_control.params import ControllerConfig
-from cdam_control.rig import Rig, motor_states
+from cdam_control.rig import PlantLike, Rig, motor_states
 from cdam_control.runs import Run, prepare
 from cdam_control.scenarios import PAPER_SCENARIOS, SCENARIOS, Scenario
 from cdam_control.supervisor import Supervisor
 
 FloatArray = NDArray[np.float64]
 JOINTS = ("joint1", "joint2")
+ENGINES = ("model", "mujoco")
 
 
 def simulate(
@@ -41,11 +42,13 @@ def simulate(
     duration: float,
     seed: int = 0,
     plant_params: PlantParams | None = None,
+    plant: PlantLike | None = None,
 ) -> Run:
     """Run `controller` on `scenario` for `duration` seconds. Deterministic for a given seed.
 
-    The scalar reference loop; `fast.simulate` is the same loop compiled (and is what cdam-sim runs)."""
-    setup = prepare(scenario, duration, seed, plant_params)
+    The scalar reference loop; `fast.simulate` is the same loop compiled (and is what cdam-sim
+    runs on model.py). `plant` runs another plant instead (the MuJoCo truth: runs.prepare)."""
+    setup = prepare(scenario, duration, seed, plant_params, plant)
     h = scenario.h
     t, q_r, dq_r, ddq_r, plant = setup.t, setup.q_r, setup.dq_r, setup.ddq_r, setup.plant
     n = len(t)
@@ -200,6 +203,17 @@ def check_trace_memory(duration: float, runs: int, h: float = 1e-3) -> None:
         )
 
 
+def _simulate(
+    scenario: Scenario, controller: Controller, duration: float, seed: int, plant: PlantParams, model_file: str | None
+) -> Run:
+    """model.py's plant on the compiled loop, or the MuJoCo rig of `model_file` on the scalar one."""
+    if model_file is None:
+        return fast.simulate(scenario, controller, duration, seed, plant)
+    from cdam_control.mujoco_plant import for_scenario
+
+    return simulate(scenario, controller, duration, seed, plant=for_scenario(model_file, scenario))
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="cdam-sim",
@@ -222,7 +236,18 @@ def build_parser() -> argparse.ArgumentParser:
         default="controller.yaml",
         help="controller params file (default: the package's Table 1 %(default)s)",
     )
-    ap.add_argument("--plant", default="plant.yaml", help="plant parameters (default: the package's %(default)s)")
+    ap.add_argument("--plant", default=None, help="model.py's plant parameters (default: the package's plant.yaml)")
+    ap.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="model",
+        help="the plant: model.py's equations, compiled (default), or the independent MuJoCo rig of --model-file",
+    )
+    ap.add_argument(
+        "--model-file",
+        default=None,
+        help="--engine mujoco: a rig geometry .yaml or an MJCF .xml (default: the package's rig_mujoco.yaml)",
+    )
     ap.add_argument("--no-bags", action="store_true", help="do not write rosbags")
     ap.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
     return ap
@@ -238,8 +263,18 @@ def run_cli(argv: list[str] | None = None) -> int:
     controllers = _names(args.controller, CONTROLLERS, "controller")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
-    plant_path, plant_data = load_yaml(args.plant)
+    mujoco = args.engine == "mujoco"
+    if mujoco and args.plant is not None:
+        raise UsageError("--plant: model.py's parameters; --engine mujoco takes its rig from --model-file")
+    if not mujoco and args.model_file is not None:
+        raise UsageError("--model-file: the MuJoCo rig; it needs --engine mujoco")
+    plant_path, plant_data = load_yaml(args.plant or "plant.yaml")
     plant = PlantParams.from_mapping(plant_data, source=str(plant_path))
+    model_file = args.model_file or "rig_mujoco.yaml"
+    if mujoco:
+        from cdam_control.mujoco_plant import for_scenario
+
+        for_scenario(model_file, SCENARIOS[scenarios[0]])  # a file that does not load: refused now
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         cfg = load_controller_config(args.params)
@@ -259,7 +294,7 @@ def run_cli(argv: list[str] | None = None) -> int:
         if "proposed" in controllers or not issubclass(w.category, ThetaOrderWarning):
             print(f"warning: {w.message}", file=sys.stderr)
     for sc_name in scenarios:  # a scenario adds to the plant file's payload and slack: say so
-        note = SCENARIOS[sc_name].adds(plant)
+        note = SCENARIOS[sc_name].adds_to_model(model_file) if mujoco else SCENARIOS[sc_name].adds(plant)
         if note:
             print(f"note: {note}", file=sys.stderr)
 
@@ -278,7 +313,7 @@ def run_cli(argv: list[str] | None = None) -> int:
     ):
         # The compiled loop releases the GIL: the runs go on on every core while bags are written.
         futures = [
-            pool.submit(fast.simulate, SCENARIOS[sc], ctrl, args.duration, args.seed, plant)
+            pool.submit(_simulate, SCENARIOS[sc], ctrl, args.duration, args.seed, plant, model_file if mujoco else None)
             for (sc, _), ctrl in zip(cases, ctrls, strict=True)
         ]
         for (sc_name, c_name), ctrl, fut in zip(cases, ctrls, futures, strict=True):
@@ -315,7 +350,8 @@ def run_cli(argv: list[str] | None = None) -> int:
             "duration": args.duration,
             "seed": args.seed,
             "params": str(args.params),
-            "plant": str(args.plant),
+            "engine": args.engine,
+            "plant": model_file if mujoco else str(args.plant or "plant.yaml"),
         },
     }
     (out / "results.json").write_text(json.dumps(result, indent=2, allow_nan=True) + "\n")
