@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from cdam_control.model import Plant, PlantParams
+from cdam_control.rig import Rig
 from cdam_control.trajectories import Multisine
 
 Pair = tuple[float, float]
@@ -70,12 +72,17 @@ class TorqueExcitation:
         """u(t) for one instant (the node's tick; the same sums as `torque_at`)."""
         if not 0.0 <= t < self.duration:
             return 0.0, 0.0
+        m = self.shape(t)
+        return self.hold[0] + m[0], self.hold[1] + m[1]
+
+    def shape(self, t: float) -> Pair:
+        """The ramped multisine r(t)·m(t) at t ≥ 0, without the hold, periodic past the ramp."""
         r = min(t / self.ramp, 1.0) if self.ramp > 0 else 1.0
-        u = []
+        m = []
         for j in range(2):
             w, phase, a = self._terms[j]  # type: ignore[attr-defined]
-            u.append(self.hold[j] + r * a * float(np.sin(t * w + phase).sum()))
-        return u[0], u[1]
+            m.append(r * a * float(np.sin(t * w + phase).sum()))
+        return m[0], m[1]
 
 
 @dataclass(frozen=True)
@@ -148,3 +155,131 @@ class Watch:
                 self.dq[j] += lam * ((q[j] - self._last[1][j]) / dt - self.dq[j])
         self._last = (t, q)
         return self.envelope.check(q, (self.dq[0], self.dq[1]))
+
+
+@dataclass(frozen=True)
+class Levelling:
+    """Amplitude levelling: after each period every joint's multisine is rescaled by
+    target / (the period's largest excursion from the rest pose), by at most `step`× either way
+    and never past `torque_limit`, until every joint is within `tolerance` of its target (or
+    `periods` periods have passed); then the excitation's own periods are played at that level.
+    An arm held by dry friction or a softer, heavier one than the prior gets the torque it needs,
+    a resonant one less."""
+
+    target: Pair  # [rad] largest excursion from the rest pose per period, per joint
+    torque_limit: Pair
+    periods: int = 8
+    tolerance: float = 0.25
+    step: float = 1.6
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) and v > 0.0 for v in self.target):
+            raise ExcitationError(f"target_excursion: two angles > 0 [rad], got {list(self.target)}")
+        if not (isinstance(self.periods, int) and self.periods >= 1):
+            raise ExcitationError(f"levelling_periods: a whole number >= 1, got {self.periods!r}")
+
+
+class Player:
+    """What the excitation does on each joint state, for excitation_node and the offline run
+    (`play`): the envelope first, then the torque of the instant; zero once it has ended, and
+    `ended` says how (0: every period played, 1: the envelope was left) and why. With a
+    `Levelling`, the amplitudes are levelled first (`scale`, per joint)."""
+
+    def __init__(self, excitation: TorqueExcitation, watch: Watch, levelling: Levelling | None = None) -> None:
+        self.excitation = excitation
+        self.watch = watch
+        self.levelling = levelling
+        self.ended: tuple[int, str] | None = None
+        self.scale = [1.0, 1.0]
+        self.levelled: float | None = None if levelling else 0.0  # when the level was reached [s]
+        self.level_note = ""
+        self._period = 0
+        self._peak = [0.0, 0.0]
+        self._levelling_periods = 0
+
+    @property
+    def end(self) -> float:
+        """When the excitation ends [s] (not known while levelling: infinity)."""
+        e = self.excitation
+        return math.inf if self.levelled is None else self.levelled + e.periods * e.period
+
+    def on_state(self, t: float, q: Pair) -> Pair:
+        if self.ended is not None:
+            return 0.0, 0.0
+        why = self.watch.update(t, q)
+        if why:
+            self.ended = (1, f"outside the envelope: {why}")
+            return 0.0, 0.0
+        if self.levelling is not None and self.levelled is None:
+            self._level(t, q)
+        if t >= self.end:
+            e = self.excitation
+            peaks = [round(s * a, 4) for s, a in zip(self.scale, e.torque, strict=True)]
+            self.ended = (0, f"{e.periods} periods played at {peaks} N m peak{self.level_note}")
+            return 0.0, 0.0
+        m = self.excitation.shape(t)
+        h = self.excitation.hold
+        return h[0] + self.scale[0] * m[0], h[1] + self.scale[1] * m[1]
+
+    def _level(self, t: float, q: Pair) -> None:
+        lv, e = self.levelling, self.excitation
+        assert lv is not None
+        p = int(t // e.period)
+        if p > self._period:
+            self._period = p
+            self._levelling_periods += 1
+            ratio = [lv.target[j] / max(self._peak[j], 1e-9) for j in range(2)]
+            reached = all(abs(r - 1.0) <= lv.tolerance for r in ratio)
+            if reached or self._levelling_periods >= lv.periods:
+                self.levelled = p * e.period
+                got = ", ".join(f"{math.degrees(x):.1f}" for x in self._peak)
+                want = ", ".join(f"{math.degrees(x):.1f}" for x in lv.target)
+                how = "levelled" if reached else "not levelled"
+                self.level_note = f" ({how} in {self._levelling_periods} periods: {got} deg, target {want})"
+                return
+            for j in range(2):
+                s = self.scale[j] * min(max(ratio[j], 1.0 / lv.step), lv.step)
+                room = (lv.torque_limit[j] - abs(e.hold[j])) / max(e.torque[j], 1e-12)
+                self.scale[j] = min(s, room)
+            self._peak = [0.0, 0.0]
+        for j in range(2):
+            self._peak[j] = max(self._peak[j], abs(q[j] - e.rest[j]))
+
+
+@dataclass
+class Played:
+    """An excitation run on a simulated rig, sampled at the joint states (rig.Rig's periods)."""
+
+    t: np.ndarray  # (n,) [s]
+    x: np.ndarray  # (n, 8) the plant's state at each period's start
+    y: np.ndarray  # (n, 2) the encoders' reading
+    u: np.ndarray  # (n, 2) the torque commanded on it
+    applied: np.ndarray  # (n, 2) what the motors produced over the period
+    ended: tuple[int, str]
+
+
+def play(player: Player, rig: Rig, h: float) -> Played:
+    """The excitation of `player` on `rig` (one command per period, as the node on the rig does
+    it: the command of a state acts from that period on), until it ends."""
+    lv = player.levelling
+    e = player.excitation
+    most = e.duration + (lv.periods * e.period if lv is not None else 0.0)
+    n = math.ceil(most / h) + 2
+    x: list[list[float]] = []
+    y: list[list[float]] = []
+    u: list[Pair] = []
+    ua: list[list[float]] = []
+    for k in range(n):
+        meas = rig.measured()
+        cmd = player.on_state(k * h, (meas[0], meas[1]))
+        x.append(list(rig.plant.x))
+        y.append(meas)
+        u.append(cmd)
+        ua.append(rig.step([cmd[0], cmd[1]]))
+        if player.ended is not None:
+            break
+    assert player.ended is not None
+    def a(rows: list[Any]) -> np.ndarray:
+        return np.array(rows, dtype=float)
+
+    return Played(np.arange(len(x)) * h, a(x), a(y), a(u), a(ua), player.ended)

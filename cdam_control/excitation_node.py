@@ -23,6 +23,7 @@ from cdam_common.node import SENSOR_QOS, check_overrides, describe, run, set_sta
 from cdam_control.excitation import (
     Envelope,
     ExcitationError,
+    Player,
     TorqueExcitation,
     Watch,
     check_before_moving,
@@ -72,6 +73,7 @@ class ExcitationNode(Node):
             hold_torque(prior, rest),
         )
         self.watch = Watch(Envelope(rest, pair("excursion"), float(g("max_velocity").value)))
+        self.player = Player(self.excitation, self.watch)
         limit = pair("torque_limit")
         check_torque_limit(limit)
         check_before_moving(self.excitation, self.watch.envelope, prior, limit)  # refused: exit 2
@@ -114,14 +116,11 @@ class ExcitationNode(Node):
         if self._start is None:
             self._start = stamp
         t = (stamp - self._start) * 1e-9
-        why = self.watch.update(t, (q[0], q[1]))
-        if why:
-            self._stop(1, f"outside the envelope: {why}")
+        u = self.player.on_state(t, (q[0], q[1]))
+        if self.player.ended is not None:
+            self._stop(*self.player.ended)
             return
-        if t >= self.excitation.duration:
-            self._stop(0, f"{self.excitation.periods} periods played")
-            return
-        self._send(stamp, self.excitation.at(t))
+        self._send(stamp, u)
 
     def _on_watchdog(self) -> None:
         if self._last_state is None or self.exit_code is not None:

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from cdam_control.config import ConfigError, load_yaml, resolve
 from cdam_control.controllers.base import params_from_mapping
 from cdam_control.model import PlantParams
+from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
 from cdam_control.scenarios import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -309,7 +310,7 @@ class MujocoPlant:
         d.qpos[self._qpos[1]] = q2
         mujoco.mj_forward(self.model, d)
         full = np.zeros((self.model.nv, self.model.nv))
-        mujoco.mj_fullM(self.model, full, d.qM)
+        mujoco.mj_fullM(self.model, d, full)
         idx = self._dof[:2]
         return full[np.ix_(idx, idx)]
 
@@ -396,6 +397,59 @@ class MujocoPlant:
             coulomb_velocity=COULOMB_VELOCITY,
             slack=pair([m.tendon_lengthspring[c][1] for c in self._cable]),
         )
+
+
+@dataclass(frozen=True)
+class DrawnRig:
+    """One rig of the independent family: its geometry and what it meets (rig effects)."""
+
+    seed: int
+    geometry: RigGeometry
+    effects: RigEffects
+    in_band: bool  # the periodic disturbance lies inside the bring-up excitation's band
+
+
+def draw_rig(seed: int, base: RigGeometry | None = None, band: Pair = (0.5, 4.0)) -> DrawnRig:
+    """A rig drawn about `base` (the package's rig_mujoco.yaml): link lengths and masses ±30 %,
+    cables 30–600 N m/rad (log-uniform) with 0–0.4° of slack, payload 0–150 g at the tip, rotor
+    inertia ±30 %, damping and dry friction ×0.5–2; the experiment's sensing and actuation, a
+    periodic disturbance torque of up to 0.1 N m (inside `band` on even seeds, 5–15 Hz on odd)
+    and random torque noise of up to 0.02 N m."""
+    g = base or RigGeometry.from_yaml()
+    rng = np.random.default_rng(seed)
+
+    def u(lo: float, hi: float) -> float:
+        return float(rng.uniform(lo, hi))
+
+    def per_joint(v: Pair, lo: float, hi: float) -> Pair:
+        return (v[0] * u(lo, hi), v[1] * u(lo, hi))
+
+    l2 = g.l2 * u(0.7, 1.3)
+    geometry = replace(
+        g,
+        l1=g.l1 * u(0.7, 1.3),
+        l2=l2,
+        link_mass=per_joint(g.link_mass, 0.7, 1.3),
+        elbow_mass=per_joint(g.elbow_mass, 0.7, 1.3),
+        tip_mass=g.tip_mass * u(0.7, 1.3),
+        payload=u(0.0, 0.15),
+        payload_position=(l2, 0.0),
+        cable_stiffness=(math.exp(u(math.log(30), math.log(600))), math.exp(u(math.log(30), math.log(600)))),
+        cable_slack=(math.radians(u(0.0, 0.4)), math.radians(u(0.0, 0.4))),
+        rotor_inertia=per_joint(g.rotor_inertia, 0.7, 1.3),
+        rotor_damping=per_joint(g.rotor_damping, 0.5, 2.0),
+        rotor_friction=per_joint(g.rotor_friction, 0.5, 2.0),
+    )
+    in_band = seed % 2 == 0
+    effects = RigEffects(
+        encoder_resolution=ENCODER_RESOLUTION,
+        current_resolution=CURRENT_RESOLUTION,
+        delay_samples=1,
+        disturbance_amplitude=u(0.0, 0.1),
+        disturbance_frequency=u(*band) if in_band else u(5.0, 15.0),
+        noise_std=u(0.0, 0.02),
+    )
+    return DrawnRig(seed, geometry, effects, in_band)
 
 
 def for_scenario(source: str | Path | RigGeometry, scenario: Scenario) -> MujocoPlant:

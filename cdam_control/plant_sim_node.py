@@ -1,6 +1,10 @@
 """`plant_sim_node`: plays the rig (cdam_control.model behind cdam_control.rig, the code
 `cdam-sim` runs) in real time or in simulated time.
 
+`engine: model` integrates model.py's equations with the parameters of `plant_file`;
+`engine: mujoco` plays the MuJoCo rig of `model_file` (cdam_control.mujoco_plant: a geometry
+.yaml or an MJCF .xml, the independent truth), with `base_acceleration`/`base_frequency`.
+
 `scenario: sim1 | sim2 | experiment` takes that scenario's rig — payload, cable slack,
 disturbances, encoder and current steps, transport delay — as the defaults of the parameters
 below (a parameter given explicitly wins); with the same seed and the same torques in, topic
@@ -54,8 +58,9 @@ from cdam_common.node import (
 )
 from cdam_common.timing import LoopStats
 from cdam_control.model import Plant, PlantParams
-from cdam_control.rig import ENCODER_RESOLUTION, Esc, Rig, RigEffects, rotor_counts, rotor_rpm
-from cdam_control.scenarios import POSE, SCENARIOS
+from cdam_control.mujoco_plant import MujocoPlant
+from cdam_control.rig import ENCODER_RESOLUTION, ENGINES, Esc, Rig, RigEffects, rotor_counts, rotor_rpm
+from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
     COMMAND_IDS,
@@ -82,15 +87,22 @@ class PlantSimNode(Node):
         p("mode", "topic", describe("topic (torque_command in, joint_states out) | can", True))
         p("joints", ["joint1", "joint2"], describe("joint names", True))
         p("rate_hz", 1000.0, describe("simulation and encoder rate [Hz]", True, 1.0, 1e4))
-        p("plant_file", "plant.yaml", describe("plant parameters (a bare name: the package's config/)", True))
+        p("engine", "model", describe("model (model.py's equations, plant_file) | mujoco (MuJoCo, model_file)", True))
+        p("plant_file", "plant.yaml", describe("engine model: plant parameters (a bare name: config/)", True))
+        mj = describe("engine mujoco: rig geometry .yaml or MJCF .xml (a bare name: config/)", True)
+        p("model_file", "rig_mujoco.yaml", mj)
         p("initial_position", list(POSE), describe("link angles at start [rad]", True))
-        file_plant = PlantParams.from_yaml(str(self.get_parameter("plant_file").value))
-        carried = file_plant.payload + (sc.payload if sc else 0.0)
-        p(
-            "payload",
-            carried,
-            describe("end-effector payload [kg] (default: the file's plus the scenario's)", True, 0.0, 1.0),
-        )
+        engine = str(self.get_parameter("engine").value)
+        if engine not in ENGINES:
+            raise ValueError(f"engine: '{engine}' is not one of {', '.join(ENGINES)}")
+        file_plant = PlantParams.from_yaml(str(self.get_parameter("plant_file").value)) if engine == "model" else None
+        carried = (file_plant.payload if file_plant else 0.0) + (sc.payload if sc else 0.0)
+        payload = "end-effector payload [kg]; engine model: in all (default: the file's plus the scenario's); "
+        payload += "engine mujoco: added to the model file's payload body (default: the scenario's)"
+        p("payload", carried, describe(payload, True, 0.0, 1.0))
+        base = "engine mujoco: the base's sinusoidal acceleration, amplitude along x, y in the arm's plane [m/s^2]"
+        p("base_acceleration", [0.0, 0.0], describe(base, True))
+        p("base_frequency", 0.0, describe("engine mujoco: frequency of the base motion [Hz]", True, 0.0, 100.0))
         amp, freq = fx.disturbance_amplitude, fx.disturbance_frequency
         p("disturbance_amplitude", amp, describe("tau_d = A sin(2 pi f t) on both joints [N m]", False, 0.0, 10.0))
         p("disturbance_frequency", freq, describe("f of tau_d [Hz]", False, 0.0, 1000.0))
@@ -121,11 +133,12 @@ class PlantSimNode(Node):
             raise ValueError(f"mode: '{mode}' is not one of topic, can")
         self.joints = [str(j) for j in g("joints").value]
         self.h = 1.0 / float(g("rate_hz").value)
-        params = file_plant
-        if sc is not None:
-            params = sc.plant(params)
-        params = params.with_(payload=float(g("payload").value))
-        self.plant = Plant(params)  # compiled, without the GIL: the driver thread runs meanwhile
+        self.plant: Plant | MujocoPlant
+        if file_plant is not None:
+            params = sc.plant(file_plant) if sc is not None else file_plant
+            self.plant = Plant(params.with_(payload=float(g("payload").value)))  # compiled, without the GIL
+        else:
+            self.plant = self._mujoco(sc)
         self.plant.reset([float(v) for v in g("initial_position").value])
         delay = int(g("delay_samples").value)
         if not 0 <= delay <= 100:
@@ -154,7 +167,19 @@ class PlantSimNode(Node):
         loop = str(g("loop").value)
         self.ticks_on_executor = loop == "timer"  # cdam_common.node.run sets that thread up
         self._loop = start_loop(self, loop, self.h, self._on_period, "plant-loop", self.realtime)
-        self.get_logger().info(f"{mode} mode, plant {g('plant_file').value}, {1 / self.h:g} Hz")
+        rig = g("plant_file").value if engine == "model" else f"MuJoCo {g('model_file').value}"
+        self.get_logger().info(f"{mode} mode, plant {rig}, {1 / self.h:g} Hz")
+
+    def _mujoco(self, sc: Scenario | None) -> MujocoPlant:
+        g = self.get_parameter
+        base = [float(v) for v in g("base_acceleration").value]
+        if len(base) != 2:
+            raise ValueError(f"base_acceleration: two numbers (x, y) [m/s^2], got {base}")
+        plant = MujocoPlant(
+            str(g("model_file").value), (self.joints[0], self.joints[1]), (base[0], base[1]), g("base_frequency").value
+        )
+        plant.add(float(g("payload").value), sc.slack if sc is not None and sc.slack else (0.0, 0.0))
+        return plant
 
     def _on_torque(self, msg: JointState) -> None:
         names = list(msg.name)

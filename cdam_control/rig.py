@@ -30,6 +30,8 @@ FloatArray = NDArray[np.float64]
 # M2006 P36 through the C610 (docs/design.md §6).
 CURRENT_RESOLUTION = 1e-3  # A
 ENCODER_RESOLUTION = math.radians(0.044)  # AMT102-V at the joint
+# What integrates the plant: model.py's equations (model.Plant) or MuJoCo (mujoco_plant.MujocoPlant).
+ENGINES = ("model", "mujoco")
 
 
 @dataclass(frozen=True)

@@ -26,14 +26,13 @@ from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_cont
 from cdam_control.metrics import reduction
 from cdam_control.model import PlantParams
 from cdam_control.params import ControllerConfig
-from cdam_control.rig import PlantLike, Rig, motor_states
+from cdam_control.rig import ENGINES, PlantLike, Rig, motor_states
 from cdam_control.runs import Run, prepare
 from cdam_control.scenarios import PAPER_SCENARIOS, SCENARIOS, Scenario
 from cdam_control.supervisor import Supervisor
 
 FloatArray = NDArray[np.float64]
 JOINTS = ("joint1", "joint2")
-ENGINES = ("model", "mujoco")
 
 
 def simulate(

@@ -241,3 +241,13 @@ def test_cdam_sim_refuses_a_mixed_or_missing_engine(
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_mass_matrix_and_gravity_are_the_equivalent_plants() -> None:
+    """MuJoCo's own M(q) and G(q) (what the bring-up benchmark takes as the truth) against
+    model.py's of the equivalent parameters, with a payload on the tip."""
+    mj = MujocoPlant(replace(GEOMETRY, payload=0.04, payload_position=(GEOMETRY.l2, 0.0)))
+    eq = Plant(mj.equivalent_params())
+    for q in ((-0.6, 0.6), (0.2, -1.4), (-math.pi / 2, 0.0)):
+        np.testing.assert_allclose(mj.mass_matrix(q[1]), eq.mass_matrix(q[1]), rtol=1e-10)
+        np.testing.assert_allclose(mj.gravity(*q), eq.gravity(*q), rtol=1e-9, atol=1e-12)

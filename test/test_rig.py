@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from cdam_common.node import set_stamp
 from cdam_control.config import ConfigError
 from cdam_control.controllers import make_controller
 from cdam_control.model import Plant, PlantParams
+from cdam_control.mujoco_plant import RigGeometry, for_scenario
 from cdam_control.params import load_controller_config
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.rig import (
@@ -86,17 +88,20 @@ def test_bad_effects_are_refused() -> None:
         rig.set_effects(RigEffects(delay_samples=2))
 
 
-@pytest.mark.parametrize("scenario", ["experiment", "sim2"])
-def test_plant_sim_node_plays_the_scenario_cdam_sim_simulates(scenario: str) -> None:
-    """Same seed, same torques in → the same joint angles out as the offline loop, bit for bit."""
+@pytest.mark.parametrize(("scenario", "engine"), [("experiment", "model"), ("sim2", "model"), ("sim2", "mujoco")])
+def test_plant_sim_node_plays_the_scenario_cdam_sim_simulates(scenario: str, engine: str) -> None:
+    """Same seed, same torques in → the same joint angles out as the offline loop, bit for bit
+    (on the MuJoCo rig too, with the scenario's payload added to the model file's)."""
     sc = SCENARIOS[scenario]
     cfg = load_controller_config("controller_retuned.yaml")
     ctrl = make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit)
-    run = simulate(sc, ctrl, 0.6, seed=3)
+    truth = for_scenario("rig_mujoco.yaml", sc) if engine == "mujoco" else None
+    run = simulate(sc, ctrl, 0.6, seed=3, plant=truth)
     with ros_session() as (ctx, executor):
         node = PlantSimNode(
             context=ctx,
             parameter_overrides=[
+                Parameter("engine", value=engine),
                 Parameter("scenario", value=scenario),
                 Parameter("loop", value="none"),
                 Parameter("publish_clock", value=True),
@@ -122,3 +127,32 @@ def test_plant_sim_node_plays_the_scenario_cdam_sim_simulates(scenario: str) -> 
 def test_plant_sim_node_refuses_an_unknown_scenario() -> None:
     with ros_session() as (ctx, _), pytest.raises(ValueError, match="scenario: 'sim3'"):
         PlantSimNode(context=ctx, parameter_overrides=[Parameter("scenario", value="sim3")])
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ([Parameter("engine", value="bullet")], "engine: 'bullet' is not one of model, mujoco"),
+        ([Parameter("engine", value="mujoco"), Parameter("model_file", value="nowhere.xml")], "nowhere.xml: cannot"),
+        (  # an MJCF file names its own joints (a geometry .yaml takes the node's)
+            [
+                Parameter("engine", value="mujoco"),
+                Parameter("model_file", value="RIG_XML"),
+                Parameter("joints", value=["shoulder", "joint2"]),
+            ],
+            "rig.xml: no joint named 'shoulder'",
+        ),
+        (
+            [Parameter("engine", value="mujoco"), Parameter("base_acceleration", value=[1.0])],
+            "base_acceleration: two numbers",
+        ),
+    ],
+)
+def test_plant_sim_node_refuses_an_engine_it_cannot_run(
+    overrides: list[Parameter], message: str, tmp_path: Path
+) -> None:
+    xml = tmp_path / "rig.xml"
+    xml.write_text(RigGeometry.from_yaml().mjcf())
+    given = [Parameter(o.name, value=str(xml)) if o.value == "RIG_XML" else o for o in overrides]
+    with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
+        PlantSimNode(context=ctx, parameter_overrides=[Parameter("loop", value="none"), *given])

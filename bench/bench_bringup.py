@@ -1,0 +1,221 @@
+"""Benchmark: the bring-up (excitation, identification) on independent MuJoCo rigs.
+
+Each of `--rigs` seeded rigs is drawn by `mujoco_plant.draw_rig` (cables 30–600 N m/rad, slack
+0–0.4°, payload 0–150 g, lengths and masses ±30 %, disturbance torques up to 0.1 N m inside or
+outside the excitation band, torque noise). On each: the bring-up excitation of excitation_node
+with its defaults (open-loop torque multisine about the hanging pose, envelope ±0.5 rad,
+5 rad/s) is played on the rig with the experiment's sensing and actuation, written to a bag as
+cdam-sim writes one, and `cdam-identify`'s fit runs on it with the prior a user would give
+(config/plant.yaml with the rig's measured link lengths and its payload). The truth is MuJoCo's:
+its joint-space inertia and gravity at the identification's pose, its tendon stiffness.
+
+Prints per rig: how the excitation ended, the largest excursion while holding the first second,
+M̄ / K_s / gravity errors against the truth, whether each error lies within twice the reported
+standard error, the held-out VAF, and the wall time. `--json` writes the rows.
+
+    .venv/bin/python bench/bench_bringup.py --rigs 12
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from cdam_control import identify
+from cdam_control.controllers import SIGNALS
+from cdam_control.excitation import (
+    Envelope,
+    Levelling,
+    Player,
+    TorqueExcitation,
+    Watch,
+    check_before_moving,
+    hold_torque,
+    play,
+)
+from cdam_control.model import PlantParams, base_parameters
+from cdam_control.mujoco_plant import MujocoPlant, draw_rig
+from cdam_control.rig import Rig
+from cdam_control.runs import Run
+from cdam_control.sim import write_bag
+
+HANGING = (-math.pi / 2, 0.0)
+POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
+
+
+def truth_terms(plant: MujocoPlant) -> dict[str, float]:
+    """M̄ᵢ = Jᵢ + Mᵢᵢ(q₂ of POSE), g₁, g₂ (G = g₁ cos q₁ + g₂ cos(q₁+q₂)) and K_s from MuJoCo itself."""
+    m = plant.mass_matrix(POSE[1])
+    j = plant.model.dof_armature[plant._dof[2:]]
+    g_flat = plant.gravity(0.0, 0.0)  # (g₁ + g₂, g₂)
+    ks = plant.model.tendon_stiffness[plant._cable]
+    return {
+        "m_bar1": float(m[0, 0] + j[0]),
+        "m_bar2": float(m[1, 1] + j[1]),
+        "g1": float(g_flat[0] - g_flat[1]),
+        "g2": float(g_flat[1]),
+        "k_s1": float(ks[0]),
+        "k_s2": float(ks[1]),
+    }
+
+
+def one_rig(
+    seed: int, tmp: Path, torque: tuple[float, float], periods: int, target: tuple[float, float] | None
+) -> dict[str, Any]:
+    drawn = draw_rig(seed)
+    geo = drawn.geometry
+    plant = MujocoPlant(geo)
+    truth = truth_terms(plant)
+    row: dict[str, Any] = {
+        "rig": seed,
+        "k_s": list(geo.cable_stiffness),
+        "slack_deg": [math.degrees(s) for s in geo.cable_slack],
+        "payload": geo.payload,
+        "disturbance": [drawn.effects.disturbance_amplitude, drawn.effects.disturbance_frequency],
+        "in_band": drawn.in_band,
+    }
+    prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
+    exc = TorqueExcitation(HANGING, torque, periods=periods, hold=hold_torque(prior, HANGING))
+    env = Envelope(HANGING, (0.5, 0.5), 5.0)
+    t0 = time.perf_counter()
+    try:
+        check_before_moving(exc, env, prior, (1.8, 1.8))
+    except ValueError as exc_err:
+        row["error"] = f"refused before moving: {exc_err}"
+        return row
+    plant.reset(HANGING)
+    rig = Rig(plant, drawn.effects, 1e-3, seed)
+    lv = Levelling(target, (1.8, 1.8)) if target else None
+    played = play(Player(exc, Watch(env), lv), rig, 1e-3)
+    row["ended"] = played.ended[1]
+    hold = played.y[: int(1.0 / 1e-3)] - np.array(HANGING)
+    row["hold_excursion_deg"] = float(np.degrees(np.abs(hold).max()))
+    row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(played.y - np.array(HANGING)).max(axis=0))]
+    row["excite_s"] = time.perf_counter() - t0
+    if played.ended[0] != 0:
+        row["error"] = f"excitation stopped: {played.ended[1]}"
+        return row
+    n = len(played.t)
+    zeros = np.zeros((n, 2))
+    run = Run(
+        "bringup",
+        "excitation",
+        played.t,
+        played.x[:, :2],
+        played.y,
+        zeros,
+        zeros,
+        zeros,
+        played.u,
+        played.applied,
+        np.zeros((n, len(SIGNALS), 2)),
+        played.x[:, 4:],
+        0.0,
+    )
+    path = tmp / f"rig{seed}"
+    write_bag(run, path)
+    t1 = time.perf_counter()
+    try:
+        rec = identify.load_recording(path, ["joint1", "joint2"])
+        identify.check_excitation(rec, 1.8, math.radians(0.044))
+        ident = identify.fit([rec], prior)
+    except (identify.IdentifyError, ValueError) as exc_err:
+        row["error"] = f"identification refused: {exc_err}"
+        row["identify_s"] = time.perf_counter() - t1
+        return row
+    row["identify_s"] = time.perf_counter() - t1
+    est = {e.name: e for e in ident.estimates}
+    a, b, d, g1, g2 = base_parameters(ident.params)
+    j = ident.params.j_m
+    got = {
+        "m_bar1": ident.m_bar[0],
+        "m_bar2": ident.m_bar[1],
+        "g1": g1,
+        "g2": g2,
+        "k_s1": ident.params.k_s[0],
+        "k_s2": ident.params.k_s[1],
+    }
+    se = {
+        "m_bar1": _se(est, "a", "j_m1"),
+        "m_bar2": _se(est, "d", "j_m2"),
+        "g1": est["g1"].se,
+        "g2": est["g2"].se,
+        "k_s1": est["k_s1"].se if est["k_s1"].identifiable else math.inf,
+        "k_s2": est["k_s2"].se if est["k_s2"].identifiable else math.inf,
+    }
+    del a, b, d, j
+    row["err_pct"] = {k: 100.0 * (got[k] - truth[k]) / truth[k] for k in truth}
+    row["covered"] = {k: bool(abs(got[k] - truth[k]) <= 2.0 * se[k]) for k in truth}
+    row["se_pct"] = {k: 100.0 * se[k] / abs(truth[k]) for k in truth}
+    row["vaf"] = list(ident.vaf)
+    return row
+
+
+def _se(est: dict[str, identify.Estimate], link: str, motor: str) -> float:
+    """The standard error of J + M_ii as fitted (the two are anti-correlated: the sum's is smaller;
+    this adds them in quadrature, a bound when the correlation is negative)."""
+    return math.hypot(est[link].se, est[motor].se)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rigs", type=int, default=12)
+    ap.add_argument("--first", type=int, default=0, help="seed of the first rig")
+    ap.add_argument("--torque", type=float, nargs=2, default=(0.08, 0.04), help="excitation_node's torque")
+    ap.add_argument("--periods", type=int, default=6, help="excitation_node's periods (10 s each)")
+    ap.add_argument(
+        "--target", type=float, nargs=2, default=None, help="level each joint's amplitude to this excursion [rad]"
+    )
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in tqdm(range(args.first, args.first + args.rigs), desc="rigs"):
+            rows.append(one_rig(seed, Path(tmp), tuple(args.torque), args.periods, args.target and tuple(args.target)))
+    keys = ("m_bar1", "m_bar2", "k_s1", "k_s2", "g1", "g2")
+    print(
+        f"{'rig':>3} {'K_s':>11} {'slack°':>10} {'pay g':>5} {'dist N m@Hz':>12} | " + " ".join(f"{k:>7}" for k in keys)
+    )
+    for r in rows:
+        head = (
+            f"{r['rig']:>3} {r['k_s'][0]:5.0f} {r['k_s'][1]:5.0f} {r['slack_deg'][0]:4.2f} {r['slack_deg'][1]:4.2f} "
+            f"{1e3 * r['payload']:5.0f} {r['disturbance'][0]:5.3f}@{r['disturbance'][1]:5.2f} | "
+        )
+        if "error" in r:
+            print(head + r["error"][:160])
+            continue
+        cells = [f"{r['err_pct'][k]:+6.1f}{'' if r['covered'][k] else '!'}" for k in keys]
+        print(head + " ".join(f"{c:>7}" for c in cells) + f"  VAF {r['vaf'][0]:.1f}/{r['vaf'][1]:.1f}")
+    ok = [r for r in rows if "error" not in r]
+    print(f"\nidentified: {len(ok)} of {len(rows)}; errors in %, '!' = outside 2 standard errors")
+    left = [r for r in rows if "outside the envelope" in r.get("ended", "")]
+    print(f"excitation left its envelope on {len(left)} of {len(rows)} rigs")
+    print(
+        f"largest excursion while holding the first second: {max(r.get('hold_excursion_deg', 0) for r in rows):.3f} deg"
+    )
+    if ok:
+        for name, ks, bound in (
+            ("M_bar", ("m_bar1", "m_bar2"), 10),
+            ("K_s", ("k_s1", "k_s2"), 20),
+            ("G", ("g1", "g2"), 15),
+        ):
+            good = sum(all(abs(r["err_pct"][k]) <= bound for k in ks) for r in ok)
+            print(f"{name} within {bound} % on both joints: {good} of {len(rows)} rigs")
+        pairs = [r["covered"][k] for r in ok for k in keys]
+        print(f"2 s.e. cover the error: {100 * np.mean(pairs):.0f} % of {len(pairs)} (rig, parameter) pairs")
+    walls = [r.get("excite_s", 0) + r.get("identify_s", 0) for r in rows]
+    print(f"wall per rig (simulated excitation + fit): {np.mean(walls):.1f} s mean, {max(walls):.1f} s max")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
