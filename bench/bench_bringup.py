@@ -48,6 +48,7 @@ from cdam_control.runs import Run
 from cdam_control.sim import write_bag
 
 HANGING = (-math.pi / 2, 0.0)
+AVERAGE = True
 POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
 
 
@@ -126,7 +127,7 @@ def one_rig(
     try:
         rec = identify.load_recording(path, ["joint1", "joint2"])
         identify.check_excitation(rec, 1.8, math.radians(0.044))
-        ident = identify.fit([rec], prior)
+        ident = identify.fit([rec], prior, period=exc.period if AVERAGE else None)
     except (identify.IdentifyError, ValueError) as exc_err:
         row["error"] = f"identification refused: {exc_err}"
         row["identify_s"] = time.perf_counter() - t1
@@ -174,8 +175,11 @@ def main() -> None:
     ap.add_argument(
         "--target", type=float, nargs=2, default=None, help="level each joint's amplitude to this excursion [rad]"
     )
+    ap.add_argument("--no-average", action="store_true", help="fit the raw run, not its period average")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    global AVERAGE
+    AVERAGE = not args.no_average
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in tqdm(range(args.first, args.first + args.rigs), desc="rigs"):

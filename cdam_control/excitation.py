@@ -159,12 +159,13 @@ class Watch:
 
 @dataclass(frozen=True)
 class Levelling:
-    """Amplitude levelling: after each period every joint's multisine is rescaled by
-    target / (the period's largest excursion from the rest pose), by at most `step`× either way
-    and never past `torque_limit`, until every joint is within `tolerance` of its target (or
-    `periods` periods have passed); then the excitation's own periods are played at that level.
-    An arm held by dry friction or a softer, heavier one than the prior gets the torque it needs,
-    a resonant one less."""
+    """Amplitude levelling: after each period a joint short of its target excursion from the
+    rest pose gets its multisine scaled up by target / (the period's largest excursion), by at
+    most `step`× and never past `torque_limit`, until every joint has reached its target less
+    `tolerance` (or `periods` periods have passed); then the excitation's own periods are played
+    at that level. The level never goes below the starting torque, which check_before_moving
+    accepted: an arm held by dry friction, or heavier than the prior, gets the torque it needs.
+    (A joint's excursion also follows the other joint's motion, so none is scaled down.)"""
 
     target: Pair  # [rad] largest excursion from the rest pose per period, per joint
     torque_limit: Pair
@@ -229,7 +230,7 @@ class Player:
             self._period = p
             self._levelling_periods += 1
             ratio = [lv.target[j] / max(self._peak[j], 1e-9) for j in range(2)]
-            reached = all(abs(r - 1.0) <= lv.tolerance for r in ratio)
+            reached = all(r <= 1.0 + lv.tolerance for r in ratio)
             if reached or self._levelling_periods >= lv.periods:
                 self.levelled = p * e.period
                 got = ", ".join(f"{math.degrees(x):.1f}" for x in self._peak)
@@ -238,7 +239,7 @@ class Player:
                 self.level_note = f" ({how} in {self._levelling_periods} periods: {got} deg, target {want})"
                 return
             for j in range(2):
-                s = self.scale[j] * min(max(ratio[j], 1.0 / lv.step), lv.step)
+                s = self.scale[j] * min(max(ratio[j], 1.0), lv.step)
                 room = (lv.torque_limit[j] - abs(e.hold[j])) / max(e.torque[j], 1e-12)
                 self.scale[j] = min(s, room)
             self._peak = [0.0, 0.0]

@@ -58,6 +58,9 @@ TAUT_SHARE = 0.2
 # 7.3x / 3.1x and 4 % off; the identify scenario's multisine 84x / 47x and 0.1-0.4 % off; a
 # motor-angle-only fit of it (the cable deflection unmodelled) 8.5x on joint 2 and within 10 %.
 MIN_INERTIAL_EXCITATION = 5.0
+STICK_VELOCITY = 0.05  # rad/s, motor side: slower, a rotor may be held by its dry friction
+MIN_MOVING_SHARE = 0.7
+REPEAT_SHARE = 0.05
 MIN_VAF = 90.0
 MIN_WINDOW = 0.05
 EXCITE_MORE = (
@@ -284,6 +287,60 @@ def lowpass(x: FloatArray, cutoff: float, dt: float) -> FloatArray:
     return np.asarray(sosfiltfilt(butter(4, cutoff, fs=1.0 / dt, output="sos"), x, axis=0))
 
 
+@dataclass
+class Averaged:
+    rec: Recording  # the averaged period, three times over
+    periods: int
+    note: str
+
+
+def period_average(rec: Recording, period: float, end: int) -> Averaged:
+    """The average over the whole periods of `rec[:end]` in which the torque repeats with
+    `period` (the excitation's; levelling or a ramp before them does not repeat): a disturbance
+    or noise that does not repeat with the excitation averages out, by 1/P for P periods (a
+    random one by 1/√P). The period-to-period spread of the angle says how much there was."""
+    n_t = round(period / rec.dt)
+    if not (n_t >= 10 and 2 * n_t <= end):
+        raise IdentifyError(
+            f"{rec.path}: --period {period:g} s needs at least two whole periods before the held-out "
+            f"part ({end * rec.dt:.1f} s of data)"
+        )
+    u = rec.u[:end]
+    diff = np.sqrt(np.mean((u[n_t:] - u[:-n_t]) ** 2, axis=1))
+    scale = float(np.sqrt(np.mean(u**2)))
+    # a sample repeats when the torque one period later is the same within REPEAT_SHARE of its RMS
+    repeats = np.convolve(diff <= REPEAT_SHARE * scale, np.ones(n_t) / n_t, mode="valid") >= 0.99
+    if not repeats.any():
+        raise IdentifyError(
+            f"{rec.path}: the torque does not repeat with --period {period:g} s anywhere (give the "
+            "excitation's period, or leave --period out)"
+        )
+    # the latest stretch of repeating periods
+    last = int(np.flatnonzero(repeats)[-1])
+    first = last
+    while first - n_t >= 0 and repeats[first - n_t]:
+        first -= n_t
+    count = (last - first) // n_t + 2
+    start = last + 2 * n_t - count * n_t
+    cut = slice(start, start + count * n_t)
+
+    def mean(x: FloatArray) -> FloatArray:
+        return np.asarray(x[cut].reshape(count, n_t, 2).mean(axis=0))
+
+    q_p = rec.q[cut].reshape(count, n_t, 2)
+    spread = np.degrees(np.sqrt(np.mean((q_p - q_p.mean(axis=0)) ** 2, axis=(0, 1))))
+    tile = lambda x: np.vstack([x, x, x])  # noqa: E731
+    th = None if rec.theta is None else tile(mean(rec.theta))
+    held = None if rec.u_held is None else tile(mean(rec.u_held))
+    avg = Recording(rec.path, rec.dt, tile(mean(rec.q)), th, tile(mean(rec.u)), rec.angle, held)
+    note = (
+        f"{rec.path.name}: averaged over {count} periods of {period:g} s from t = {start * rec.dt:.1f} s; "
+        f"the angle's period-to-period spread {spread[0]:.3f} / {spread[1]:.3f} deg (of the average: "
+        f"/{math.sqrt(count):.1f})"
+    )
+    return Averaged(avg, count, note)
+
+
 def _rigid_rows(fl: Filtered, vc: float, l1_over_g: float) -> tuple[FloatArray, FloatArray]:
     """Regressor of fit 1 (eqs (1)+(2) with τ_c eliminated): the rows of joint 1, of joint 2."""
     q1, q2 = fl.q[:, 0], fl.q[:, 1]
@@ -308,9 +365,12 @@ def fit(
     validate: float = 0.3,
     window: float = 0.5,
     force: bool = False,
+    period: float | None = None,
 ) -> Identified:
     """Fit the plant to `recs`. Raises IdentifyError for a run that cannot determine it (too
-    little inertial excitation, a non-physical fit), unless `force`."""
+    little inertial excitation, a non-physical fit), unless `force`. With the excitation's
+    `period` [s], the fit is made on the average of the periods the torque repeats over
+    (`period_average`), which takes out what does not repeat with it: disturbances, noise."""
     if not 0.0 <= validate < 0.9:
         raise IdentifyError(f"--validate: a share of each bag in [0, 0.9), got {validate}")
     l1_over_g = prior.l1 / prior.g
@@ -319,24 +379,40 @@ def fit(
     # derivatives), then every column and the torque pass the same low-pass, so the nonlinear
     # columns (Coulomb, Coriolis) see the filter exactly as the torque does.
     parts: list[dict[str, FloatArray]] = []
+    notes: list[str] = []
     for rec in recs:
         n = len(rec.q)
         n_fit = round(n * (1.0 - validate))
         edge = min(round(0.5 / rec.dt), n_fit // 10)  # filter transients at both ends
-        pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, n_fit))
+        step = max(1, int(1.0 / (rec.dt * 4.0 * cutoff)))
+        fitted_rec, span, keep = rec, slice(0, n_fit), slice(edge, n_fit - edge, step)
+        if period is not None:
+            avg = period_average(rec, period, n_fit)
+            notes.append(avg.note)
+            # one averaged period, three times over: the filters see a periodic signal; the
+            # middle copy is fitted
+            m = len(avg.rec.q)
+            fitted_rec, span, keep = avg.rec, slice(0, m), slice(m // 3, 2 * m // 3, step)
+        pre = filtered(fitted_rec, min(4.0 * cutoff, 0.2 / rec.dt), span)
         X1, X2 = _rigid_rows(pre, vc, l1_over_g)
-        cols = {"X1": X1, "X2": X2, "u": rec.u[:n_fit]}
+        cols = {"X1": X1, "X2": X2, "u": fitted_rec.u[span]}
         if pre.th is not None and pre.dth is not None:
             cols["defl"] = pre.th - pre.q
             cols["relv"] = pre.dth - pre.dq
-        step = max(1, int(1.0 / (rec.dt * 4.0 * cutoff)))
-        keep = slice(edge, n_fit - edge, step)
         parts.append({k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()})
-    notes: list[str] = []
     # Fit 1: inertia, friction, gravity (two-step weighted least squares, one weight per joint).
-    X = np.vstack([np.vstack([pt["X1"], pt["X2"]]) for pt in parts])
-    y = np.concatenate([np.concatenate([pt["u"][:, 0], pt["u"][:, 1]]) for pt in parts])
+    # A rotor slower than STICK_VELOCITY may be held by dry friction (stiction): any torque
+    # within ±F_c, which no friction law of θ̇ gives. Those samples are left out of fit 1.
+    # (Unless that leaves too little of a slow run: then all of it.)
+    moving = np.concatenate(
+        [np.r_[np.abs(pt["X1"][:, 1]) >= STICK_VELOCITY, np.abs(pt["X2"][:, 4]) >= STICK_VELOCITY] for pt in parts]
+    )
+    if moving.mean() < MIN_MOVING_SHARE:
+        moving[:] = True
+    X = np.vstack([np.vstack([pt["X1"], pt["X2"]]) for pt in parts])[moving]
+    y = np.concatenate([np.concatenate([pt["u"][:, 0], pt["u"][:, 1]]) for pt in parts])[moving]
     halves = np.concatenate([np.r_[np.zeros(len(pt["u"])), np.ones(len(pt["u"]))] for pt in parts]).astype(bool)
+    halves = halves[moving]
     beta, se, r, _ = _lstsq(X, y)
     w = np.where(halves, 1.0 / max(r[halves].std(), 1e-12), 1.0 / max(r[~halves].std(), 1e-12))
     beta, se, r, corr = _lstsq(X * w[:, None], y * w)
@@ -357,7 +433,7 @@ def fit(
     }
     # The inertial torque the run shows against what the model leaves unexplained: below a
     # few times the residual, the inertias are set by the model's errors, not by the data.
-    qdd = np.concatenate([np.concatenate([pt["X1"][:, 6], pt["X1"][:, 7]]) for pt in parts])
+    qdd = np.concatenate([np.concatenate([pt["X1"][:, 6], pt["X1"][:, 7]]) for pt in parts])[moving]
     inertial = [
         float(np.sqrt(np.mean((est["m_sum1"][0] * qdd[~halves]) ** 2))),
         float(np.sqrt(np.mean((est["m_sum2"][0] * qdd[halves]) ** 2))),
@@ -392,13 +468,14 @@ def fit(
             # Near zero tension the cable may be slack (it transmits nothing, whatever its
             # deflection): those samples say nothing of K_s and would bias it.
             taut = np.abs(C[:, 0]) >= TAUT_SHARE * np.percentile(np.abs(C[:, 0]), 99)
-            C, defl, bag_of = C[taut], defl[taut], bag_of[taut]
-            sign_share = min(np.mean(C[:, 3] > 0), np.mean(C[:, 3] < 0))
+            sign_share = min(np.mean(C[taut, 3] > 0), np.mean(C[taut, 3] < 0))
             with_slack = sign_share >= 0.01
             # one offset per bag: the motor angle's zero is wherever the rig started
-            offs = [(bag_of == k).astype(float) for k in range(len(parts))]
-            C = np.column_stack([C[:, :2], *offs, *([C[:, 3]] if with_slack else [])])
-            b, s, _, _ = _lstsq(C, defl)
+            offs = np.column_stack([(bag_of == k).astype(float) for k in range(len(parts))])
+            C = np.column_stack([C[:, :2], offs, *([C[:, 3]] if with_slack else [])])
+            b, s, _, _ = _lstsq(C[taut], defl[taut])
+            if with_slack:  # the band: a fit of the tension to the deflection, over every sample
+                b, s = _dead_band_fit(C[:, 0], C[:, 1], defl, offs, b)
             comp, comp_se = b[0], s[0]
             if comp > 0:
                 ks = 1.0 / comp
@@ -437,6 +514,67 @@ def fit(
         )
     notes += [n + " (below the threshold; written with --force)" for n in notes_pre]
     return _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, validate, window)
+
+
+def _dead_band_fit(
+    tau: FloatArray, relv: FloatArray, defl: FloatArray, offs: FloatArray, first: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The cable with slack, model.py's law: τ_c = K_s·dz(θ − q − offset; slack) + K_d(θ̇ − q̇)
+    while taut, 0 inside the band, fitted to the link-side tension τ over every sample. Linear in
+    K_s and K_d for a given band and offsets, which a Nelder-Mead search sets (from `first`, the
+    linear fit on the taut-by-tension samples). The side a cable is taut on is that of its
+    deflection: damping can reverse the tension of a cable still stretched one way, which a
+    fit by the sign of the tension takes for the other side (on a MuJoCo rig, K_s −20 to −85 %).
+    Returns `first`'s layout (1/K_s, −K_d/K_s, offsets, slack) and standard errors."""
+    from scipy.optimize import minimize
+
+    nb = offs.shape[1]
+
+    def inner(z: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+        dev = defl - offs @ z[:nb]
+        band = abs(z[nb])
+        taut = np.abs(dev) > band
+        A = np.column_stack([np.where(taut, dev - np.sign(dev) * band, 0.0), np.where(taut, relv, 0.0)])
+        coef, *_ = np.linalg.lstsq(A, tau, rcond=None)
+        r = tau - A @ coef
+        return float(r @ r), coef, A
+
+    z0 = np.r_[first[2 : 2 + nb], max(first[-1], 0.0)]
+    best = None
+    for start in (z0, np.r_[z0[:nb], 0.5 * z0[nb]], np.r_[z0[:nb], 2.0 * z0[nb] + 1e-4]):
+        simplex = np.vstack([start, start + 1e-3 * np.eye(nb + 1)])
+        res = minimize(
+            lambda z: inner(z)[0],
+            start,
+            method="Nelder-Mead",
+            options={"initial_simplex": simplex, "xatol": 1e-7, "fatol": 0.0, "maxiter": 4000},
+        )
+        if best is None or res.fun < best.fun:
+            best = res
+    assert best is not None
+    z = np.asarray(best.x, dtype=float)
+    z[nb] = abs(z[nb])
+    ssr, (k, kd), A = inner(z)
+    dof = max(len(tau) - (nb + 3), 1)
+    sigma2 = ssr / dof
+    cov_lin = sigma2 * np.linalg.pinv(A.T @ A)
+    # the band and offsets: the curvature of the residual sum (Gauss: var = 2σ² / ∂²SSR)
+    hess = np.empty((nb + 1, nb + 1))
+    step = 2e-5
+    for i in range(nb + 1):
+        for j in range(nb + 1):
+            ei, ej = np.eye(nb + 1)[i] * step, np.eye(nb + 1)[j] * step
+            hess[i, j] = (
+                inner(z + ei + ej)[0] - inner(z + ei - ej)[0] - inner(z - ei + ej)[0] + inner(z - ei - ej)[0]
+            ) / (4 * step * step)
+    cov_z = 2.0 * sigma2 * np.linalg.pinv(hess)
+    se_z = np.sqrt(np.maximum(np.diag(cov_z), 0.0))
+    se_k, se_kd = np.sqrt(np.maximum(np.diag(cov_lin), 0.0))
+    if not k > 0:
+        return np.r_[math.nan, math.nan, z], np.r_[math.inf, math.inf, se_z]
+    b = np.r_[1.0 / k, -kd / k, z]
+    se = np.r_[se_k / k**2, se_kd / k, se_z]
+    return b, se
 
 
 def _assemble(
@@ -819,6 +957,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"write the plant even when the run's inertial excitation is below {MIN_INERTIAL_EXCITATION:g}x the "
         f"residual or the held-out VAF below {MIN_VAF:g} %% (the file says so)",
     )
+    ap.add_argument(
+        "--period",
+        type=float,
+        default=None,
+        help="the excitation's period [s] (excitation_node's `period`): fit the average of the periods the torque "
+        "repeats over, which takes out disturbances and noise that do not repeat with it",
+    )
     ap.add_argument("--torque-limit", type=float, default=1.8, help="the run's torque limit [N m]")
     ap.add_argument("--encoder-resolution", type=float, default=math.radians(0.044), help="[rad]")
     ap.add_argument("--format", choices=FORMATS, default="text")
@@ -857,7 +1002,9 @@ def run_cli(argv: list[str] | None = None) -> int:
             raise UsageError(f"--cutoff: {args.cutoff} Hz must be below a quarter of the sample rate")
         check_excitation(rec, args.torque_limit, args.encoder_resolution)
         recs.append(rec)
-    ident = fit(recs, prior, args.cutoff, args.validate, args.window, args.force)
+    if args.period is not None and not (math.isfinite(args.period) and args.period > 0):
+        raise IdentifyError(f"--period: the excitation's period in seconds (> 0), got {args.period}")
+    ident = fit(recs, prior, args.cutoff, args.validate, args.window, args.force, args.period)
     poor = [f"joint {i + 1}: {v:.1f} %" for i, v in enumerate(ident.vaf) if not v >= MIN_VAF]
     if poor and args.validate > 0:
         if not args.force:
