@@ -24,6 +24,7 @@ from cdam_control.rig import Rig
 from cdam_control.trajectories import Multisine
 
 Pair = tuple[float, float]
+GUARD_CUT = 0.7  # what the guard leaves of every amplitude
 
 
 class ExcitationError(ValueError):
@@ -163,15 +164,17 @@ class Levelling:
     rest pose gets its multisine scaled up by target / (the period's largest excursion), by at
     most `step`× and never past `torque_limit`, until every joint has reached its target less
     `tolerance` (or `periods` periods have passed); then the excitation's own periods are played
-    at that level. The level never goes below the starting torque, which check_before_moving
-    accepted: an arm held by dry friction, or heavier than the prior, gets the torque it needs.
-    (A joint's excursion also follows the other joint's motion, so none is scaled down.)"""
+    at that level. Levelling never scales a joint down (its excursion also follows the other
+    joint's motion); a joint past `overshoot` × its target cuts every amplitude at once
+    (`Player._guard`), which also catches dry friction letting go. An arm held by friction, or
+    heavier than the prior, gets the torque it needs."""
 
     target: Pair  # [rad] largest excursion from the rest pose per period, per joint
     torque_limit: Pair
     periods: int = 8
     tolerance: float = 0.25
-    step: float = 1.6
+    step: float = 1.4
+    overshoot: float = 2.0  # × target: cut the amplitudes at once
 
     def __post_init__(self) -> None:
         if not all(math.isfinite(v) and v > 0.0 for v in self.target):
@@ -197,6 +200,8 @@ class Player:
         self._period = 0
         self._peak = [0.0, 0.0]
         self._levelling_periods = 0
+        self._guarded = -1
+        self.halved = 0  # times the guard cut the amplitudes
 
     @property
     def end(self) -> float:
@@ -211,8 +216,10 @@ class Player:
         if why:
             self.ended = (1, f"outside the envelope: {why}")
             return 0.0, 0.0
-        if self.levelling is not None and self.levelled is None:
-            self._level(t, q)
+        if self.levelling is not None:
+            self._guard(t, q)
+            if self.levelled is None:
+                self._level(t, q)
         if t >= self.end:
             e = self.excitation
             peaks = [round(s * a, 4) for s, a in zip(self.scale, e.torque, strict=True)]
@@ -222,6 +229,24 @@ class Player:
         h = self.excitation.hold
         return h[0] + self.scale[0] * m[0], h[1] + self.scale[1] * m[1]
 
+    def _guard(self, t: float, q: Pair) -> None:
+        """A joint past `overshoot` × its target cuts every amplitude to GUARD_CUT at once (once a period),
+        before the envelope has to stop the run: a rig whose friction lets go, or a resonance
+        the other joint drives; a level reached is levelled again."""
+        lv, e = self.levelling, self.excitation
+        assert lv is not None
+        p = int(t // e.period)
+        if p == self._guarded:
+            return
+        if any(abs(q[j] - e.rest[j]) > lv.overshoot * lv.target[j] for j in range(2)):
+            self.scale = [GUARD_CUT * s for s in self.scale]
+            self._guarded = p
+            self.halved += 1
+            if self.levelled is not None:
+                self.levelled = None
+                self._period = p
+                self._peak = [0.0, 0.0]
+
     def _level(self, t: float, q: Pair) -> None:
         lv, e = self.levelling, self.excitation
         assert lv is not None
@@ -229,6 +254,9 @@ class Player:
         if p > self._period:
             self._period = p
             self._levelling_periods += 1
+            if self._guarded == p - 1:
+                self._peak = [0.0, 0.0]  # the period was halved part-way: its peak says nothing
+                return
             ratio = [lv.target[j] / max(self._peak[j], 1e-9) for j in range(2)]
             reached = all(r <= 1.0 + lv.tolerance for r in ratio)
             if reached or self._levelling_periods >= lv.periods:
@@ -264,7 +292,8 @@ def play(player: Player, rig: Rig, h: float) -> Played:
     it: the command of a state acts from that period on), until it ends."""
     lv = player.levelling
     e = player.excitation
-    most = e.duration + (lv.periods * e.period if lv is not None else 0.0)
+    # levelling, and a level the guard had to halve levelled again, add periods: at most this many
+    most = e.duration + ((lv.periods + 40) * e.period if lv is not None else 0.0)
     n = math.ceil(most / h) + 2
     x: list[list[float]] = []
     y: list[list[float]] = []
@@ -280,6 +309,7 @@ def play(player: Player, rig: Rig, h: float) -> Played:
         if player.ended is not None:
             break
     assert player.ended is not None
+
     def a(rows: list[Any]) -> np.ndarray:
         return np.array(rows, dtype=float)
 

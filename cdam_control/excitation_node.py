@@ -8,6 +8,11 @@ Before anything moves it refuses a torque above `torque_limit` and an excitation
 the prior plant (`plant_file`) would leave the envelope. While it runs, a joint state outside the
 envelope, or one that never came (`state_timeout`), ends it with zero torque and the reason
 (exit 1); after the last period it sends zero and exits 0.
+
+Levelling (`target_excursion`, on by default): the torque starts low and each joint's is raised
+after each period until the period moves the joint `target_excursion` from rest; a joint past
+twice its target cuts every torque at once. Then `periods` periods are played at that level: give
+`cdam-identify --period` the `period`, and it fits their average.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from cdam_common.node import SENSOR_QOS, check_overrides, describe, run, set_sta
 from cdam_control.excitation import (
     Envelope,
     ExcitationError,
+    Levelling,
     Player,
     TorqueExcitation,
     Watch,
@@ -41,7 +47,10 @@ class ExcitationNode(Node):
         p = self.declare_parameter
         p("joints", ["joint1", "joint2"], describe("joint names", True))
         p("rest", list(HANGING), describe("the rest pose the excitation plays about [rad]", True))
-        p("torque", [0.08, 0.04], describe("peak multisine torque per joint [N m]", True))
+        p("torque", [0.03, 0.015], describe("peak multisine torque per joint at the start [N m]", True))
+        level = "levelling: raise each joint's torque until a period moves it this far from rest [rad] (0: off)"
+        p("target_excursion", [0.15, 0.15], describe(level, True))
+        p("levelling_periods", 8, describe("levelling: at most this many periods", True))
         p("band", [0.5, 4.0], describe("multisine band [Hz]", True))
         p("period", 10.0, describe("multisine period [s]", True, 0.1, 1000.0))
         p("periods", 6, describe("whole periods played", True))
@@ -73,9 +82,13 @@ class ExcitationNode(Node):
             hold_torque(prior, rest),
         )
         self.watch = Watch(Envelope(rest, pair("excursion"), float(g("max_velocity").value)))
-        self.player = Player(self.excitation, self.watch)
         limit = pair("torque_limit")
         check_torque_limit(limit)
+        target = pair("target_excursion")
+        levelling = None
+        if any(target):
+            levelling = Levelling(target, limit, int(g("levelling_periods").value))
+        self.player = Player(self.excitation, self.watch, levelling)
         check_before_moving(self.excitation, self.watch.envelope, prior, limit)  # refused: exit 2
         self.state_timeout = float(g("state_timeout").value)
         self.pub = self.create_publisher(JointState, "torque_command", SENSOR_QOS)

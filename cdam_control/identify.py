@@ -980,6 +980,8 @@ def run_cli(argv: list[str] | None = None) -> int:
         raise UsageError(f"--window: at least {MIN_WINDOW:g} s of simulation per validation window, got {args.window}")
     if not (math.isfinite(args.cutoff) and args.cutoff > 0):
         raise UsageError(f"--cutoff: a positive frequency in Hz, got {args.cutoff}")
+    if args.period is not None and not (math.isfinite(args.period) and args.period > 0):
+        raise UsageError(f"--period: the excitation's period in seconds (> 0), got {args.period}")
     out = Path(args.out)
     if out.exists():
         raise UsageError(f"--out: {out} exists (a plant file is never overwritten)")
@@ -1002,8 +1004,6 @@ def run_cli(argv: list[str] | None = None) -> int:
             raise UsageError(f"--cutoff: {args.cutoff} Hz must be below a quarter of the sample rate")
         check_excitation(rec, args.torque_limit, args.encoder_resolution)
         recs.append(rec)
-    if args.period is not None and not (math.isfinite(args.period) and args.period > 0):
-        raise IdentifyError(f"--period: the excitation's period in seconds (> 0), got {args.period}")
     ident = fit(recs, prior, args.cutoff, args.validate, args.window, args.force, args.period)
     poor = [f"joint {i + 1}: {v:.1f} %" for i, v in enumerate(ident.vaf) if not v >= MIN_VAF]
     if poor and args.validate > 0:

@@ -15,6 +15,8 @@ from cdam_common.node import set_stamp
 from cdam_control.excitation import (
     Envelope,
     ExcitationError,
+    Levelling,
+    Player,
     TorqueExcitation,
     Watch,
     check_before_moving,
@@ -100,6 +102,7 @@ def test_the_node_excites_the_hanging_arm_within_its_envelope_and_ends_at_zero()
                 Parameter("period", value=2.0),
                 Parameter("periods", value=2),
                 Parameter("ramp", value=1.0),
+                Parameter("target_excursion", value=[0.0, 0.0]),  # no levelling: the torque as given
             ],
         )
         plant = Plant(PRIOR)
@@ -107,7 +110,7 @@ def test_the_node_excites_the_hanging_arm_within_its_envelope_and_ends_at_zero()
         sent = _run(node, plant, 5.0)
         assert node.exit_code == 0 and sent.u[-1] == [0.0, 0.0]
         u = np.array(sent.u[:-1])
-        assert len(u) == 4000 and np.abs(u).max(axis=0) == pytest.approx((0.08, 0.04), rel=0.05)  # the defaults
+        assert len(u) == 4000 and np.abs(u).max(axis=0) == pytest.approx((0.03, 0.015), rel=0.05)  # the defaults
 
 
 def test_leaving_the_envelope_stops_the_node_with_zero_torque() -> None:
@@ -128,6 +131,20 @@ def test_the_node_refuses_an_excitation_the_prior_says_is_too_strong() -> None:
         ExcitationNode(context=ctx, parameter_overrides=[Parameter("torque", value=[0.4, 0.1])])
 
 
+def test_the_node_levels_by_default_and_says_where_it_got() -> None:
+    from cdam_control.excitation_node import ExcitationNode
+
+    with ros_session() as (ctx, _):
+        given = {"period": 2.0, "periods": 1, "ramp": 0.5, "levelling_periods": 3}
+        node = ExcitationNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in given.items()])
+        plant = Plant(PRIOR)
+        plant.reset(HANGING)
+        sent = _run(node, plant, 12.0)
+        assert node.exit_code == 0 and sent.u[-1] == [0.0, 0.0]
+        assert node.player.levelling is not None and "levelled in" in node.player.level_note
+        assert np.abs(np.array(sent.u)).max(axis=0)[0] > 0.03 * 1.3  # raised above the start
+
+
 @pytest.mark.parametrize(
     ("name", "value", "message"),
     [
@@ -143,3 +160,54 @@ def test_the_node_refuses_malformed_settings_with_the_reason(name: str, value: A
 
     with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
         ExcitationNode(context=ctx, parameter_overrides=[Parameter(name, value=value)])
+
+
+def _played(levelling: Levelling, prior: PlantParams, torque: tuple[float, float]) -> tuple[Player, list]:
+    from cdam_control.excitation import play
+    from cdam_control.rig import Rig, RigEffects
+
+    exc = TorqueExcitation(HANGING, torque, band=(0.5, 2.0), period=2.0, periods=2, ramp=0.5)
+    player = Player(exc, Watch(Envelope(HANGING, (0.5, 0.5), 5.0)), levelling)
+    plant = Plant(prior)
+    plant.reset(HANGING)
+    played = play(player, Rig(plant, RigEffects(), 1e-3), 1e-3)
+    return player, [played]
+
+
+def test_levelling_raises_the_torque_of_an_arm_friction_holds_until_it_moves_its_target() -> None:
+    sticky = PRIOR.with_(coulomb=(0.08, 0.04))
+    lv = Levelling(target=(0.1, 0.1), torque_limit=(1.8, 1.8), periods=8)
+    player, (played,) = _played(lv, sticky, (0.03, 0.015))
+    assert player.ended is not None and player.ended[0] == 0 and "levelled in" in player.ended[1]
+    assert player.scale[0] > 1.5 and player.scale[1] > 1.5  # friction held it: the torque went up
+    assert player.levelled is not None and player.levelled > 0.0
+    # the level is held over the measured periods: they repeat, at scale x the starting torque
+    measured = played.u[(played.t >= player.levelled) & (played.t < player.end)]
+    n_t = 2000
+    np.testing.assert_allclose(measured[:n_t], measured[n_t : 2 * n_t], atol=1e-12)
+    assert np.abs(measured).max(axis=0) == pytest.approx(np.array(player.scale) * (0.03, 0.015), rel=0.02)
+    assert played.u[-1].tolist() == [0.0, 0.0]
+
+
+def test_levelling_scales_no_joint_down_nor_past_the_limit() -> None:
+    lv = Levelling(target=(0.01, 0.001), torque_limit=(1.8, 1.8), periods=3, overshoot=1e3)
+    player, _ = _played(lv, PRIOR, (0.05, 0.02))  # moves more than the target at once
+    assert player.scale == [1.0, 1.0] and "levelled in 1 periods" in player.level_note
+    sticky = PRIOR.with_(coulomb=(1.0, 1.0))
+    capped = Levelling(target=(0.2, 0.2), torque_limit=(0.1, 0.1), periods=4, step=10.0)
+    player, (played,) = _played(capped, sticky, (0.03, 0.015))
+    assert "not levelled in 4 periods" in player.level_note
+    assert np.abs(played.u).max(axis=0) == pytest.approx((0.1, 0.1), rel=0.02)
+    with pytest.raises(ExcitationError, match="target_excursion"):
+        Levelling(target=(0.0, 0.1), torque_limit=(1.8, 1.8))
+
+
+def test_a_joint_past_twice_its_target_halves_the_torque_before_the_envelope_must_stop_it() -> None:
+    """Friction letting go: the torque that breaks an arm free moves it far more than the target.
+    The guard halves the amplitudes at once and levels again; the envelope never has to stop it."""
+    sticky = PRIOR.with_(coulomb=(0.08, 0.04))
+    lv = Levelling(target=(0.03, 0.03), torque_limit=(1.8, 1.8), periods=8, step=3.0)
+    player, (played,) = _played(lv, sticky, (0.03, 0.015))
+    assert player.halved >= 1
+    assert player.ended is not None and player.ended[0] == 0
+    assert np.abs(played.y - np.array(HANGING)).max() < 0.5

@@ -220,3 +220,41 @@ def test_a_run_that_does_not_excite_the_inertias_is_refused_unless_forced(tmp_pa
     assert "--window" in _refused(capsys, [str(path), "--out", str(out), "--window", "-1"])
     assert identify.main([str(path), "--out", str(out), "--force"]) == 0
     assert "written with --force" in out.read_text()
+
+
+def _periodic_recording(n_periods: int, dt: float = 1e-3, period: float = 2.0) -> identify.Recording:
+    """Two periods of levelling (half the torque), then n_periods repeating; the angle carries a
+    disturbance at 1.37 Hz, which does not repeat with the 2 s period."""
+    n_t = round(period / dt)
+    t = np.arange((2 + n_periods) * n_t) * dt
+    shape = np.column_stack([np.sin(2 * math.pi * t / period), np.cos(4 * math.pi * t / period)])
+    level = np.where(t < 2 * period, 0.5, 1.0)[:, None]
+    u = 0.1 * level * shape
+    disturbance = 0.01 * np.sin(2 * math.pi * 1.37 * t)[:, None]
+    q = 0.2 * level * shape + disturbance
+    return identify.Recording(Path("rec"), dt, q, q + 0.001, u, "joint", u)
+
+
+def test_the_period_average_takes_the_repeating_periods_and_averages_a_disturbance_out() -> None:
+    rec = _periodic_recording(8)
+    avg = identify.period_average(rec, 2.0, len(rec.q))
+    assert avg.periods == 8 and "averaged over 8 periods of 2 s from t = 4.0 s" in avg.note
+    n_t = 2000
+    one = avg.rec.q[n_t : 2 * n_t]
+    t = np.arange(n_t) * 1e-3
+    clean = 0.2 * np.column_stack([np.sin(2 * math.pi * t / 2.0), np.cos(4 * math.pi * t / 2.0)])
+    # 0.01 rad of disturbance before; after 8 periods what is left is bounded by |sin(πfPT)/(P sin(πfT))|
+    f, big_p, big_t = 1.37, 8, 2.0
+    left = 0.01 * abs(math.sin(math.pi * f * big_p * big_t) / (big_p * math.sin(math.pi * f * big_t)))
+    assert np.abs(one - clean).max() <= left + 1e-9 and left < 0.002
+    np.testing.assert_array_equal(avg.rec.q[:n_t], one)  # tiled: a periodic signal for the filters
+    assert avg.rec.theta is not None and avg.rec.u_held is not None
+
+
+def test_the_period_average_refuses_what_does_not_repeat(tmp_path: Path, capsys) -> None:
+    rec = _periodic_recording(8)
+    with pytest.raises(identify.IdentifyError, match=r"does not repeat with --period 1\.3 s"):
+        identify.period_average(rec, 1.3, len(rec.q))
+    with pytest.raises(identify.IdentifyError, match="at least two whole periods"):
+        identify.period_average(rec, 15.0, len(rec.q))
+    assert "--period: the excitation's period" in _refused(capsys, [str(tmp_path), "--out", "x.yaml", "--period", "-1"])
