@@ -61,6 +61,7 @@ MIN_INERTIAL_EXCITATION = 5.0
 STICK_VELOCITY = 0.05  # rad/s, motor side: slower, a rotor may be held by its dry friction
 MIN_MOVING_SHARE = 0.7
 REPEAT_SHARE = 0.05
+MAX_PERIOD_JUMP = 0.1  # of the averaged response's range, between its end and its start
 MIN_VAF = 90.0
 MIN_WINDOW = 0.05
 EXCITE_MORE = (
@@ -287,25 +288,31 @@ def lowpass(x: FloatArray, cutoff: float, dt: float) -> FloatArray:
     return np.asarray(sosfiltfilt(butter(4, cutoff, fs=1.0 / dt, output="sos"), x, axis=0))
 
 
+class NotPeriodicError(IdentifyError):
+    """The torque repeats but the response does not: no average to fit."""
+
+
 @dataclass
 class Averaged:
     rec: Recording  # the averaged period, three times over
     periods: int
     note: str
+    held_out: int  # where the held-out periods start in the recording
 
 
-def period_average(rec: Recording, period: float, end: int) -> Averaged:
-    """The average over the whole periods of `rec[:end]` in which the torque repeats with
-    `period` (the excitation's; levelling or a ramp before them does not repeat): a disturbance
-    or noise that does not repeat with the excitation averages out, by 1/P for P periods (a
-    random one by 1/√P). The period-to-period spread of the angle says how much there was."""
+def period_average(rec: Recording, period: float, validate: float = 0.0) -> Averaged:
+    """The average over the whole periods of `rec` in which the torque repeats with `period`
+    (the excitation's; levelling or a ramp before them does not repeat), but the last `validate`
+    share of them, held out (`Averaged.held_out`, the index they start at): a disturbance or
+    noise that does not repeat with the excitation averages out, by 1/P for P periods (a random
+    one by 1/√P). The period-to-period spread of the angle says how much there was."""
     n_t = round(period / rec.dt)
+    end = len(rec.u)
     if not (n_t >= 10 and 2 * n_t <= end):
         raise IdentifyError(
-            f"{rec.path}: --period {period:g} s needs at least two whole periods before the held-out "
-            f"part ({end * rec.dt:.1f} s of data)"
+            f"{rec.path}: --period {period:g} s needs at least two whole periods ({end * rec.dt:.1f} s of data)"
         )
-    u = rec.u[:end]
+    u = rec.u
     diff = np.sqrt(np.mean((u[n_t:] - u[:-n_t]) ** 2, axis=1))
     scale = float(np.sqrt(np.mean(u**2)))
     # a sample repeats when the torque one period later is the same within REPEAT_SHARE of its RMS
@@ -320,25 +327,43 @@ def period_average(rec: Recording, period: float, end: int) -> Averaged:
     first = last
     while first - n_t >= 0 and repeats[first - n_t]:
         first -= n_t
-    count = (last - first) // n_t + 2
-    start = last + 2 * n_t - count * n_t
+    total = (last - first) // n_t + 2
+    start = last + 2 * n_t - total * n_t
+    held = min(round(validate * total), total - 2) if validate > 0 else 0
+    if validate > 0 and held < 1:
+        raise IdentifyError(
+            f"{rec.path}: {total} periods of {period:g} s repeat: at least 3 are needed to hold one out "
+            "(play more periods, or --validate 0)"
+        )
+    count = total - held
     cut = slice(start, start + count * n_t)
 
     def mean(x: FloatArray) -> FloatArray:
         return np.asarray(x[cut].reshape(count, n_t, 2).mean(axis=0))
 
     q_p = rec.q[cut].reshape(count, n_t, 2)
+    q_avg = q_p.mean(axis=0)
+    jump = np.abs(q_avg[-1] - q_avg[0]) / np.maximum(np.ptp(q_avg, axis=0), 1e-12)
+    if np.any(jump > MAX_PERIOD_JUMP):
+        # the response wanders from period to period (slack and dry friction at rest): its
+        # average is no period of a motion, and the fit takes the run as it is
+        j = int(np.argmax(jump))
+        raise NotPeriodicError(
+            f"{rec.path.name}: not averaged: joint {j + 1}'s response does not repeat with the torque "
+            f"(its average ends {100 * jump[j]:.0f} % of its range from where it starts); the run is fitted as it is"
+        )
     spread = np.degrees(np.sqrt(np.mean((q_p - q_p.mean(axis=0)) ** 2, axis=(0, 1))))
     tile = lambda x: np.vstack([x, x, x])  # noqa: E731
     th = None if rec.theta is None else tile(mean(rec.theta))
-    held = None if rec.u_held is None else tile(mean(rec.u_held))
-    avg = Recording(rec.path, rec.dt, tile(mean(rec.q)), th, tile(mean(rec.u)), rec.angle, held)
+    u_held = None if rec.u_held is None else tile(mean(rec.u_held))
+    avg = Recording(rec.path, rec.dt, tile(mean(rec.q)), th, tile(mean(rec.u)), rec.angle, u_held)
     note = (
-        f"{rec.path.name}: averaged over {count} periods of {period:g} s from t = {start * rec.dt:.1f} s; "
+        f"{rec.path.name}: averaged over {count} periods of {period:g} s from t = {start * rec.dt:.1f} s "
+        f"({held} held out); "
         f"the angle's period-to-period spread {spread[0]:.3f} / {spread[1]:.3f} deg (of the average: "
         f"/{math.sqrt(count):.1f})"
     )
-    return Averaged(avg, count, note)
+    return Averaged(avg, count, note, start + count * n_t)
 
 
 def _rigid_rows(fl: Filtered, vc: float, l1_over_g: float) -> tuple[FloatArray, FloatArray]:
@@ -380,15 +405,23 @@ def fit(
     # columns (Coulomb, Coriolis) see the filter exactly as the torque does.
     parts: list[dict[str, FloatArray]] = []
     notes: list[str] = []
+    shares: list[float] = []  # held out per bag (with --period: its last periods)
     for rec in recs:
         n = len(rec.q)
         n_fit = round(n * (1.0 - validate))
         edge = min(round(0.5 / rec.dt), n_fit // 10)  # filter transients at both ends
         step = max(1, int(1.0 / (rec.dt * 4.0 * cutoff)))
         fitted_rec, span, keep = rec, slice(0, n_fit), slice(edge, n_fit - edge, step)
+        shares.append(validate)
+        avg = None
         if period is not None:
-            avg = period_average(rec, period, n_fit)
+            try:
+                avg = period_average(rec, period, validate)
+            except NotPeriodicError as exc:
+                notes.append(str(exc))
+        if avg is not None:
             notes.append(avg.note)
+            shares[-1] = 1.0 - avg.held_out / n
             # one averaged period, three times over: the filters see a periodic signal; the
             # middle copy is fitted
             m = len(avg.rec.q)
@@ -513,7 +546,7 @@ def fit(
             + EXCITE_MORE
         )
     notes += [n + " (below the threshold; written with --force)" for n in notes_pre]
-    return _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, validate, window)
+    return _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window)
 
 
 def _dead_band_fit(
@@ -586,7 +619,7 @@ def _assemble(
     recs: list[Recording],
     notes: list[str],
     cutoff: float,
-    validate: float,
+    validate: list[float],
     window: float,
 ) -> Identified:
     units = {
@@ -663,7 +696,7 @@ def _assemble(
     ident = Identified(params, estimates, effective_inertia(params), notes=notes)
     ident.samples = sum(len(r.q) for r in recs)
     ident.bags = [str(r.path) for r in recs]
-    if validate > 0:
+    if any(v > 0 for v in validate):
         offsets = [
             (cable.get(f"offset1.{k}", (0.0, 0.0))[0], cable.get(f"offset2.{k}", (0.0, 0.0))[0])
             for k in range(len(recs))
@@ -706,15 +739,17 @@ def _physical(prior: PlantParams, a: float, d: float, g1: float, g2: float) -> d
 def validation(
     params: PlantParams,
     recs: list[Recording],
-    share: float,
+    share: float | list[float],
     window: float,
     cutoff: float,
     offsets: list[tuple[float, float]],
 ) -> tuple[tuple[float, float], tuple[float, float], list[tuple[FloatArray, FloatArray, FloatArray]]]:
-    """Simulate `params` from the measured state every `window` s of each bag's held-out end with
-    the recorded torques; VAF [%] and NRMSE [% of the range] per joint of the angle y."""
+    """Simulate `params` from the measured state every `window` s of each bag's held-out end
+    (`share` of it, one for all or one per bag) with the recorded torques; VAF [%] and NRMSE
+    [% of the range] per joint of the angle y."""
     ys, yhats, traces = [], [], []
-    for rec, off in zip(recs, offsets, strict=True):
+    shares = share if isinstance(share, list) else [share] * len(recs)
+    for rec, off, share in zip(recs, offsets, shares, strict=True):
         n = len(rec.q)
         start = round(n * (1.0 - share))
         fl = filtered(rec, cutoff, slice(0, n))

@@ -15,6 +15,7 @@ from rclpy.parameter import Parameter
 from cdam_control import identify, tune
 from cdam_control.bag_recorder_node import BagRecorderNode
 from cdam_control.model import PlantParams, effective_inertia
+from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.scenarios import POSE
 from test.rosutil import CONFIG, CanLoop, ros_session
 
@@ -122,3 +123,78 @@ def test_rig_without_joint_encoders_closes_the_loop_over_can() -> None:
         rmse = loop.rmse_deg(after_s=1.0)
         assert loop.ctrl.counts["ticks"] > 2900
     assert rmse.max() < 1.0, rmse
+
+
+@pytest.mark.slow
+def test_bring_up_the_mujoco_rig_over_can(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Steps 1 and 2 of the README on a rig the package did not write: plant_sim on the MuJoCo
+    engine behind the C610 emulation over a virtual CAN bus, driver_node, excitation_node
+    (levelling on, no gains anywhere) and bag_recorder_node in simulated time; then
+    cdam-identify on the bag: M̄ within 10 % of what MuJoCo itself says (measured +2.2 % on
+    both joints). The excitation gate, set on model.py's plants, reads joint 2's inertial torque
+    at 3.1x the residual here (MuJoCo's stiction is in the residual): --force. Three averaged
+    periods of 2 s (--period 2) give a non-physical fit: the long default periods are for that."""
+    import os
+
+    from cdam_control.excitation_node import ExcitationNode
+    from cdam_control.mujoco_plant import MujocoPlant
+    from cdam_driver.driver_node import DriverNode
+    from test.rosutil import sim_time, spin_until
+
+    hanging = [-math.pi / 2, 0.0]
+    with ros_session() as (ctx, executor):
+        bus = [Parameter("interface", value="virtual"), Parameter("channel", value=f"mjbringup_{os.getpid()}")]
+        plant_over = {"mode": "can", "loop": "none", "publish_clock": True, "engine": "mujoco"}
+        plant_over |= {"initial_position": hanging}
+        plant = PlantSimNode(
+            context=ctx, parameter_overrides=[*bus, *(Parameter(k, value=v) for k, v in plant_over.items())]
+        )
+        driver = DriverNode(context=ctx, parameter_overrides=[*bus, Parameter("loop", value="none")])
+        driver.now_ns = plant.now_ns
+        given = {"period": 2.0, "periods": 4, "ramp": 0.5, "levelling_periods": 12, "rest": hanging}
+        given |= {"target_excursion": [0.2, 0.2]}
+        exc = ExcitationNode(
+            context=ctx, parameter_overrides=[*sim_time(), *(Parameter(k, value=v) for k, v in given.items())]
+        )
+        topics = ["joint_states", "torque_command", "motor_states"]
+        rec = BagRecorderNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("output_dir", value=str(tmp_path)),
+                Parameter("prefix", value="excite"),
+                Parameter("topics", value=topics),
+            ],
+        )
+        for node in (plant, driver, exc, rec):
+            executor.add_node(node)
+        assert spin_until(executor, lambda: exc.count_subscribers("torque_command") >= 2, 500)
+        assert spin_until(executor, lambda: exc.count_publishers("joint_states") >= 1, 500)
+        n = rec.per_topic
+        sent = 0
+        for _ in range(40_000):
+            plant.tick()
+            driver.cycle()
+            now = plant.now_ns()
+            sent += 1
+            spin_until(
+                executor,
+                lambda now=now, sent=sent: (
+                    (exc.exit_code is not None or (driver._cmd_received or 0) >= now)
+                    and n["/joint_states"] >= sent
+                    and n["/motor_states"] >= sent - 1
+                ),
+                200,
+            )
+            if exc.exit_code is not None:
+                break
+        assert exc.exit_code == 0, exc.player.ended
+        assert rec.dropped == 0
+        rec.close()
+        bag = rec.path
+        print(exc.player.ended)
+    plant_file = tmp_path / "identified.yaml"
+    assert identify.main([str(bag), "--out", str(plant_file), "--force"]) == 0
+    capsys.readouterr()
+    got = effective_inertia(PlantParams.from_yaml(plant_file))
+    want = effective_inertia(MujocoPlant().equivalent_params())
+    assert got == pytest.approx(want, rel=0.10), (got, want)

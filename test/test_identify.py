@@ -237,8 +237,10 @@ def _periodic_recording(n_periods: int, dt: float = 1e-3, period: float = 2.0) -
 
 def test_the_period_average_takes_the_repeating_periods_and_averages_a_disturbance_out() -> None:
     rec = _periodic_recording(8)
-    avg = identify.period_average(rec, 2.0, len(rec.q))
-    assert avg.periods == 8 and "averaged over 8 periods of 2 s from t = 4.0 s" in avg.note
+    avg = identify.period_average(rec, 2.0)
+    assert avg.periods == 8 and "averaged over 8 periods of 2 s from t = 4.0 s (0 held out)" in avg.note
+    held = identify.period_average(rec, 2.0, validate=0.3)
+    assert held.periods == 6 and held.held_out == 4000 + 6 * 2000  # the last 2 periods are held out
     n_t = 2000
     one = avg.rec.q[n_t : 2 * n_t]
     t = np.arange(n_t) * 1e-3
@@ -254,7 +256,9 @@ def test_the_period_average_takes_the_repeating_periods_and_averages_a_disturban
 def test_the_period_average_refuses_what_does_not_repeat(tmp_path: Path, capsys) -> None:
     rec = _periodic_recording(8)
     with pytest.raises(identify.IdentifyError, match=r"does not repeat with --period 1\.3 s"):
-        identify.period_average(rec, 1.3, len(rec.q))
+        identify.period_average(rec, 1.3)
     with pytest.raises(identify.IdentifyError, match="at least two whole periods"):
-        identify.period_average(rec, 15.0, len(rec.q))
+        identify.period_average(rec, 15.0)
+    with pytest.raises(identify.IdentifyError, match="at least 3 are needed to hold one out"):
+        identify.period_average(_periodic_recording(2), 2.0, validate=0.3)
     assert "--period: the excitation's period" in _refused(capsys, [str(tmp_path), "--out", "x.yaml", "--period", "-1"])
