@@ -98,6 +98,25 @@ class Cycloidal:
 
 
 @dataclass(frozen=True)
+class Held:
+    """`reference` started `hold` seconds late: its first point held until then (a rig's start:
+    at rest at the first pose for a while before the move)."""
+
+    reference: Reference
+    hold: float
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.hold, (int, float)) and math.isfinite(self.hold) and self.hold >= 0):
+            raise ValueError(f"hold: expected a number of seconds >= 0, got {self.hold!r}")
+
+    def sample(self, t: ArrayLike) -> Sample:
+        t = np.asarray(t, dtype=float)
+        q, dq, ddq = self.reference.sample(np.maximum(t - self.hold, 0.0))
+        waiting = (t < self.hold)[..., None]
+        return q, np.where(waiting, 0.0, dq), np.where(waiting, 0.0, ddq)
+
+
+@dataclass(frozen=True)
 class Step:
     """q_r = start, then start + delta from t_step on (velocity and acceleration zero)."""
 

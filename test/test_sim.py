@@ -265,3 +265,18 @@ def test_a_scenario_adds_to_the_plant_files_payload_and_slack(tmp_path: Path) ->
     assert proc.returncode == 0, proc.stderr
     assert "note: sim2: payload 0.03 kg (plant) + 0.05 kg (scenario)" in proc.stderr
     assert "note: experiment" in proc.stderr and "(plant + scenario)" in proc.stderr
+
+
+def test_a_held_reference_waits_at_its_first_point() -> None:
+    from cdam_control.trajectories import Held
+
+    c = Cycloidal(start=(0.1, -0.2), delta=(0.5, 0.4), period=2.0)
+    h = Held(c, hold=3.0)
+    t = np.array([0.0, 1.0, 2.999, 3.0, 4.0, 5.5])
+    q, dq, ddq = h.sample(t)
+    np.testing.assert_allclose(q[:3], [[0.1, -0.2]] * 3)
+    assert np.all(dq[:3] == 0.0) and np.all(ddq[:3] == 0.0)
+    for a, b in zip(h.sample(t[3:]), c.sample(t[3:] - 3.0), strict=True):
+        np.testing.assert_allclose(a, b)
+    with pytest.raises(ValueError, match="hold"):
+        Held(c, hold=-1.0)

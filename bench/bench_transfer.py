@@ -1,0 +1,122 @@
+"""Benchmark: the shipped gains on rigs the tuner never saw (independent MuJoCo rigs).
+
+Each of `--rigs` seeded rigs is drawn by `mujoco_plant.draw_rig` (cables 30–600 N m/rad, slack
+0–0.4°, payload 0–150 g, lengths and masses ±30 %, periodic disturbance torques up to 0.1 N m
+inside or outside 0.5–4 Hz, torque noise; 0.044° encoders, 1 mA current steps, one-sample delay).
+On each, every controller of `--params` (default the shipped `controller_tuned.yaml`, no per-rig
+tuning) holds the hanging start for `--hold` seconds, then tracks cycloidal moves of 0.5 / 0.4 rad
+in 2 s, back and forth, in the scalar loop (`sim.simulate`, the node's supervisor included).
+
+Prints per rig and controller: the largest excursion while holding [deg], RMSE of the moves per
+joint [deg] and the saturated share; then per controller the counts against the targets
+(RMSE ≤ 0.5° and ≤ 2° on both joints, hold excursion ≤ 1°, saturation ≤ 5 %).
+
+    .venv/bin/python bench/bench_transfer.py --rigs 12
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+HANGING = (-math.pi / 2, 0.0)
+CONTROLLERS = ("proposed", "ladrc", "fntsmc")
+
+
+def one(seed: int, controller: str, params: str, hold: float, moves: float) -> dict[str, Any]:
+    from dataclasses import replace
+
+    from cdam_control.controllers import make_controller
+    from cdam_control.mujoco_plant import MujocoPlant, draw_rig
+    from cdam_control.params import load_controller_config
+    from cdam_control.scenarios import SCENARIOS
+    from cdam_control.sim import simulate
+    from cdam_control.trajectories import Cycloidal, Held
+
+    drawn = draw_rig(seed)
+    fx = drawn.effects
+    sc = replace(
+        SCENARIOS["experiment"],
+        name=f"rig{seed}",
+        reference=Held(Cycloidal(start=HANGING, delta=(0.5, 0.4), period=2.0), hold),
+        slack=None,
+        encoder_resolution=fx.encoder_resolution,
+        current_resolution=fx.current_resolution,
+        delay_samples=fx.delay_samples,
+        disturbance_amplitude=fx.disturbance_amplitude,
+        disturbance_frequency=fx.disturbance_frequency,
+        noise_std=fx.noise_std,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cfg = load_controller_config(params)
+    ctrl = make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
+    run = simulate(sc, ctrl, hold + moves, seed, plant=MujocoPlant(drawn.geometry))
+    holding = run.t < hold
+    e = np.degrees(run.q_r - run.y)
+    finite = bool(np.all(np.isfinite(run.y)))
+    return {
+        "rig": seed,
+        "controller": controller,
+        "k_s": list(drawn.geometry.cable_stiffness),
+        "hold_excursion_deg": float(np.abs(np.degrees(run.y[holding] - np.array(HANGING))).max())
+        if finite
+        else math.inf,
+        "rmse_deg": [float(v) for v in np.sqrt(np.mean(e[~holding] ** 2, axis=0))] if finite else [math.inf] * 2,
+        "saturation": float(np.mean(np.abs(run.u[~holding]) >= np.asarray(cfg.torque_limit) - 1e-9)),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rigs", type=int, default=12)
+    ap.add_argument("--first", type=int, default=0)
+    ap.add_argument("--params", default="controller_tuned.yaml")
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    ap.add_argument("--hold", type=float, default=3.0, help="seconds at the hanging start before the moves")
+    ap.add_argument("--moves", type=float, default=8.0, help="seconds of moves")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    ctrls = [c.strip() for c in args.controllers.split(",")]
+    cases = [(s, c) for s in range(args.first, args.first + args.rigs) for c in ctrls]
+    with ProcessPoolExecutor(args.workers) as pool:
+        futures = [pool.submit(one, s, c, args.params, args.hold, args.moves) for s, c in cases]
+        rows = [f.result() for f in tqdm(futures, desc="runs")]
+    print(f"{args.params}, hold {args.hold:g} s at the hanging pose, then 0.5 / 0.4 rad cycloidal moves in 2 s")
+    print(f"{'rig':>3} {'K_s':>11} | " + " | ".join(f"{c:^27}" for c in ctrls))
+    print(f"{'':>3} {'':>11} | " + " | ".join(f"{'hold°':>6} {'RMSE° j1/j2':>13} {'sat':>5}" for _ in ctrls))
+    by = {(r["rig"], r["controller"]): r for r in rows}
+    for s in range(args.first, args.first + args.rigs):
+        k = by[(s, ctrls[0])]["k_s"]
+        cells = []
+        for c in ctrls:
+            r = by[(s, c)]
+            rm = r["rmse_deg"]
+            cells.append(f"{r['hold_excursion_deg']:6.2f} {rm[0]:6.2f}/{rm[1]:6.2f} {100 * r['saturation']:4.0f}%")
+        print(f"{s:>3} {k[0]:5.0f} {k[1]:5.0f} | " + " | ".join(cells))
+    print()
+    for c in ctrls:
+        rs = [r for r in rows if r["controller"] == c]
+        worst = [max(r["rmse_deg"]) for r in rs]
+        print(
+            f"{c:>9}: RMSE <= 0.5 deg on both joints {sum(w <= 0.5 for w in worst)}/{len(rs)}, "
+            f"<= 2 deg {sum(w <= 2.0 for w in worst)}/{len(rs)}; "
+            f"hold excursion <= 1 deg {sum(r['hold_excursion_deg'] <= 1.0 for r in rs)}/{len(rs)}; "
+            f"saturated <= 5 % {sum(r['saturation'] <= 0.05 for r in rs)}/{len(rs)}; "
+            f"median worst-joint RMSE {np.median(worst):.2f} deg"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
