@@ -31,7 +31,7 @@ HANGING = (-math.pi / 2, 0.0)
 CONTROLLERS = ("proposed", "ladrc", "fntsmc")
 
 
-def one(seed: int, controller: str, params: str, hold: float, moves: float) -> dict[str, Any]:
+def one(seed: int, controller: str, params: str, hold: float, seconds: float) -> dict[str, Any]:
     from dataclasses import replace
 
     from cdam_control.controllers import make_controller
@@ -43,23 +43,13 @@ def one(seed: int, controller: str, params: str, hold: float, moves: float) -> d
 
     drawn = draw_rig(seed)
     fx = drawn.effects
-    sc = replace(
-        SCENARIOS["experiment"],
-        name=f"rig{seed}",
-        reference=Held(Cycloidal(start=HANGING, delta=(0.5, 0.4), period=2.0), hold),
-        slack=None,
-        encoder_resolution=fx.encoder_resolution,
-        current_resolution=fx.current_resolution,
-        delay_samples=fx.delay_samples,
-        disturbance_amplitude=fx.disturbance_amplitude,
-        disturbance_frequency=fx.disturbance_frequency,
-        noise_std=fx.noise_std,
-    )
+    moves = Held(Cycloidal(start=HANGING, delta=(0.5, 0.4), period=2.0), hold)
+    sc = replace(SCENARIOS["experiment"], name=f"rig{seed}", reference=moves, slack=None).with_effects(fx)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cfg = load_controller_config(params)
     ctrl = make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
-    run = simulate(sc, ctrl, hold + moves, seed, plant=MujocoPlant(drawn.geometry))
+    run = simulate(sc, ctrl, hold + seconds, seed, plant=MujocoPlant(drawn.geometry))
     holding = run.t < hold
     e = np.degrees(run.q_r - run.y)
     finite = bool(np.all(np.isfinite(run.y)))

@@ -54,6 +54,19 @@ class Scenario:
             noise_std=self.noise_std,
         )
 
+    def with_effects(self, effects: RigEffects) -> Scenario:
+        """This scenario's reference and additions on a rig of other sensing, actuation and
+        external torques (a drawn rig's, say)."""
+        return replace(
+            self,
+            encoder_resolution=effects.encoder_resolution,
+            current_resolution=effects.current_resolution,
+            delay_samples=effects.delay_samples,
+            disturbance_amplitude=effects.disturbance_amplitude,
+            disturbance_frequency=effects.disturbance_frequency,
+            noise_std=effects.noise_std,
+        )
+
     def plant(self, base: PlantParams) -> PlantParams:
         """`base` with this scenario's rig on top: its payload and slack are added to the plant's
         (a plant file's 30 g payload stays in every scenario; sim2 carries 50 g more), never

@@ -45,6 +45,13 @@ def write_plant(p: PlantParams, path: Path) -> Path:
     return path
 
 
+def excitation_recorder(ctx, out: Path) -> BagRecorderNode:
+    """bag_recorder_node as the README's bring-up runs it: what cdam-identify reads."""
+    topics = ["joint_states", "torque_command", "motor_states"]
+    values = {"output_dir": str(out), "prefix": "excite", "topics": topics}
+    return BagRecorderNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+
+
 CYCLOIDAL = {"start": list(POSE), "amplitude": [0.8, 0.8], "period": 2.0, "repetitions": 4, "spacing": 0.05}
 
 
@@ -66,15 +73,7 @@ def test_bring_up_a_new_rig(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     excitation = {"reference": "multisine", "start": list(POSE), "amplitude": [0.3, 0.3], "period": 10.0}
     excitation |= {"band": [0.2, 2.0], "repetitions": 3, "lead_time": 1.0}
     with ros_session() as (ctx, executor):
-        topics = ["joint_states", "torque_command", "motor_states"]
-        rec = BagRecorderNode(
-            context=ctx,
-            parameter_overrides=[
-                Parameter("output_dir", value=str(tmp_path)),
-                Parameter("prefix", value="excite"),
-                Parameter("topics", value=topics),
-            ],
-        )
+        rec = excitation_recorder(ctx, tmp_path)
         executor.add_node(rec)
         loop = CanLoop(ctx, executor, SHIPPED, "ladrc", excitation, {"plant_file": str(rig)})
         n = rec.per_topic
@@ -156,15 +155,7 @@ def test_bring_up_the_mujoco_rig_over_can(tmp_path: Path, capsys: pytest.Capture
         exc = ExcitationNode(
             context=ctx, parameter_overrides=[*sim_time(), *(Parameter(k, value=v) for k, v in given.items())]
         )
-        topics = ["joint_states", "torque_command", "motor_states"]
-        rec = BagRecorderNode(
-            context=ctx,
-            parameter_overrides=[
-                Parameter("output_dir", value=str(tmp_path)),
-                Parameter("prefix", value="excite"),
-                Parameter("topics", value=topics),
-            ],
-        )
+        rec = excitation_recorder(ctx, tmp_path)
         for node in (plant, driver, exc, rec):
             executor.add_node(node)
         assert spin_until(executor, lambda: exc.count_subscribers("torque_command") >= 2, 500)

@@ -153,6 +153,9 @@ def test_the_node_levels_by_default_and_says_where_it_got() -> None:
         ("periods", 0, "periods: a whole number >= 1"),
         ("excursion", [math.inf, 0.5], "excursion: two finite numbers"),
         ("torque_limit", [1e9, 1e9], r"torque_limit: each in \(0, 18\]"),
+        ("target_excursion", [0.1, -0.1], "target_excursion: two angles > 0"),
+        ("target_excursion", [math.nan, 0.1], "target_excursion: two finite numbers"),
+        ("levelling_periods", 0, "levelling_periods: a whole number >= 1"),
     ],
 )
 def test_the_node_refuses_malformed_settings_with_the_reason(name: str, value: Any, message: str) -> None:

@@ -280,3 +280,11 @@ def test_a_held_reference_waits_at_its_first_point() -> None:
         np.testing.assert_allclose(a, b)
     with pytest.raises(ValueError, match="hold"):
         Held(c, hold=-1.0)
+
+
+def test_a_scenario_on_a_drawn_rigs_effects() -> None:
+    from cdam_control.mujoco_plant import draw_rig
+
+    fx = draw_rig(3).effects
+    sc = SCENARIOS["sim2"].with_effects(fx)
+    assert sc.effects == fx and sc.payload == SCENARIOS["sim2"].payload and sc.reference == SCENARIOS["sim2"].reference
