@@ -53,7 +53,7 @@ from cdam_control.params import ControllerConfig, load_controller_config
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_control.stability import violations
-from cdam_control.trajectories import Cycloidal, Multisine, Sine
+from cdam_control.trajectories import Cycloidal, Held, Multisine, Sine
 
 Pair = tuple[float, float]
 HANGING: Pair = (-math.pi / 2, 0.0)  # link 1 straight down, elbow straight: no gravity torque
@@ -130,9 +130,15 @@ class Family:
     duration: float = 8.0
     spread: float = 1.0
 
+    hold: float = 0.0  # s at the start pose before each scenario's reference moves (in `duration`)
+
+    def scenario(self, name: str, pose: Pair) -> Scenario:
+        sc = rig_scenario(name, pose)
+        return replace(sc, reference=Held(sc.reference, self.hold)) if self.hold > 0 else sc
+
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
         return [
-            fast.Job(controller, params, rig_scenario(s, v.pose), v.plant, 0, self.duration, torque_limit)
+            fast.Job(controller, params, self.scenario(s, v.pose), v.plant, 0, self.duration, torque_limit)
             for v in draw_variants(self.plant, self.variants, self.seed, self.spread)
             for s in self.scenarios
         ]
@@ -140,7 +146,12 @@ class Family:
     def spec(self) -> dict[str, Any]:
         d = asdict(self)
         d["plant"] = self.plant.as_dict()
+        if not self.hold:
+            del d["hold"]  # studies made before there was a hold keep their identity
         return d
+
+
+STATISTICS = ("percentile", "cvar", "worst")
 
 
 @dataclass(frozen=True)
@@ -149,6 +160,33 @@ class Objective:
     w_saturation: float = 5.0  # deg per unit of mean saturation share
     w_tv: float = 1e-3  # deg per N·m/s of mean torque total variation
     failed_rmse: float = 180.0  # deg, what a failed or diverged run counts
+    # over the family's per-run max(RMSE): its `percentile`, its CVaR (the mean of the runs at
+    # or above that percentile) or its worst run
+    statistic: str = "percentile"
+
+    def __post_init__(self) -> None:
+        if self.statistic not in STATISTICS:
+            raise ValueError(f"objective statistic: one of {', '.join(STATISTICS)}, got '{self.statistic}'")
+
+    def spec(self) -> dict[str, Any]:
+        d = asdict(self)
+        if self.statistic == "percentile":
+            del d["statistic"]  # studies made before there was a choice keep their identity
+        return d
+
+    def describe(self) -> str:
+        what = {"percentile": f"P{self.percentile:g}", "cvar": f"CVaR{self.percentile:g}", "worst": "the worst"}
+        return what[self.statistic]
+
+
+def tail(rmse: np.ndarray, obj: Objective) -> float:
+    """The objective's statistic of the per-run max(RMSE)."""
+    p = float(np.percentile(rmse, obj.percentile))
+    if obj.statistic == "cvar":
+        return float(np.mean(rmse[rmse >= p]))
+    if obj.statistic == "worst":
+        return float(np.max(rmse))
+    return p
 
 
 def score(results: Sequence[fast.RunResult], obj: Objective) -> tuple[float, dict[str, Any]]:
@@ -156,7 +194,7 @@ def score(results: Sequence[fast.RunResult], obj: Objective) -> tuple[float, dic
     ok = [r for r in results if r.ok]
     sat = float(np.mean([np.mean(r.saturation_share) if r.ok else 1.0 for r in results]))
     tv = float(np.mean([np.mean(r.torque_tv) for r in ok])) if ok else 0.0
-    p = float(np.percentile(rmse, obj.percentile))
+    p = tail(rmse, obj)
     value = p + obj.w_saturation * sat + obj.w_tv * tv
     reasons = sorted({f"{r.status}: {r.reason}" for r in results if not r.ok})
     return value, {
@@ -308,7 +346,7 @@ class Setup:
         return {
             "controller": controller,
             "family": self.family.spec(),
-            "objective": asdict(self.objective),
+            "objective": self.objective.spec(),
             "space": [asdict(d) for d in SPACES[controller]],
             "seed": self.seed,
         }
@@ -749,7 +787,7 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
         f"Budget: {setup.trials} trials x {setup.repeats} repeats per controller; seed {setup.seed}.",
         f"Family: {setup.family.variants} plant variants (seed {setup.family.seed}) x scenarios "
         f"{', '.join(setup.family.scenarios)}, {setup.family.duration:g} s each, rig effects of experiment.",
-        f"Objective: P{setup.objective.percentile:g} of per-run max(RMSE) + {setup.objective.w_saturation:g} deg x "
+        f"Objective: {setup.objective.describe()} of per-run max(RMSE) + {setup.objective.w_saturation:g} deg x "
         f"saturation share + {setup.objective.w_tv:g} deg/(N m/s) x torque TV.",
         *(f"{c}: score {summary[c]['score']:.4f}" for c in summary),
         f"controller: {chosen}, the best-scoring set tuned here (the base file runs {cfg.controller}).",
@@ -791,6 +829,19 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--family-seed", type=int, default=0, help="seed of the plant family (default %(default)s)")
     ap.add_argument("--scenarios", default="experiment,sim1", help="scenarios of the family (default %(default)s)")
     ap.add_argument("--duration", type=float, default=8.0, help="seconds per run (default %(default)s)")
+    ap.add_argument(
+        "--hold",
+        type=float,
+        default=0.0,
+        help="seconds each run holds its start pose before the reference moves (part of --duration; "
+        "an oscillation there costs RMSE like a tracking error)",
+    )
+    ap.add_argument(
+        "--statistic",
+        choices=STATISTICS,
+        default="percentile",
+        help="over the family's runs: the 90th percentile (default), the CVaR (the mean beyond it) or the worst run",
+    )
     ap.add_argument("--base", default="controller_retuned.yaml", help="params file for everything not tuned")
     ap.add_argument("--evaluate", default=None, metavar="PARAMS", help="only evaluate this params file on the family")
     ap.add_argument("--format", choices=("text", "markdown"), default="text")
@@ -816,14 +867,16 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
     threads = max(1, fast.workers_default() // args.workers)
     if not (math.isfinite(args.spread) and 0.0 <= args.spread <= 1.0):
         raise UsageError(f"--spread: a number in [0, 1], got {args.spread}")
-    family = Family(plant, args.variants, args.family_seed, scenarios, args.duration, args.spread)
+    if not (math.isfinite(args.hold) and 0.0 <= args.hold < args.duration):
+        raise UsageError(f"--hold: seconds in [0, --duration), got {args.hold}")
+    family = Family(plant, args.variants, args.family_seed, scenarios, args.duration, args.spread, args.hold)
     return Setup(
         controllers,
         args.trials,
         args.repeats,
         args.seed,
         family,
-        Objective(),
+        Objective(statistic=args.statistic),
         args.base,
         storage,
         args.study,

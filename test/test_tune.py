@@ -86,6 +86,31 @@ def test_score_penalises_failure_saturation_and_chatter() -> None:
     assert math.isfinite(v) and v > 30.0 and d["not_ok"] == 2 and "diverged: plant state non-finite" in d["reasons"]
 
 
+def test_the_tail_statistics_and_a_study_identity_kept() -> None:
+    rmse = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 5.0])
+    p90 = float(np.percentile(rmse, 90))
+    assert tune.tail(rmse, tune.Objective()) == pytest.approx(p90)
+    assert tune.tail(rmse, tune.Objective(statistic="cvar")) == pytest.approx(5.0)  # the runs at or beyond P90
+    assert tune.tail(rmse, tune.Objective(statistic="cvar", percentile=50.0)) == pytest.approx(np.mean(rmse[5:]))
+    assert tune.tail(rmse, tune.Objective(statistic="worst")) == 5.0
+    with pytest.raises(ValueError, match="objective statistic: one of percentile, cvar, worst"):
+        tune.Objective(statistic="median")
+    # the defaults leave a study's identity as it was before the choices existed
+    assert "statistic" not in tune.Objective().spec() and "statistic" in tune.Objective(statistic="worst").spec()
+    fam = tune.Family(PlantParams.from_yaml(), variants=2)
+    assert "hold" not in fam.spec() and tune.Family(PlantParams.from_yaml(), variants=2, hold=2.0).spec()["hold"] == 2.0
+
+
+def test_a_held_family_starts_every_run_at_rest() -> None:
+    from cdam_control.trajectories import Held
+
+    fam = tune.Family(PlantParams.from_yaml(), variants=2, scenarios=("experiment",), duration=4.0, hold=1.5)
+    jobs = fam.jobs("ladrc", None, (1.8, 1.8))
+    assert jobs and all(isinstance(j.scenario.reference, Held) and j.scenario.reference.hold == 1.5 for j in jobs)
+    q, dq, _ = jobs[0].scenario.reference.sample(np.array([0.0, 1.4, 2.0]))
+    assert np.all(q[0] == q[1]) and np.all(dq[:2] == 0.0) and np.any(dq[2] != 0.0)
+
+
 def test_embedded_study_writes_a_params_file_both_loaders_take_and_resumes(tmp_path: Path, capsys) -> None:
     out = tmp_path / "t"
     argv = ["--controller", "ladrc,fntsmc", "--trials", "4", *SMALL, "--out", str(out)]
@@ -177,6 +202,8 @@ def bad_plant(tmp_path: Path, change: str) -> str:
             "--storage: cannot use 'postgresql://cdam@127.0.0.1:1/none'",
         ),
         (["--storage", "nosuchdb://x"], "--storage: cannot use 'nosuchdb://x'"),
+        (["--hold", "-1"], "--hold: seconds in [0, --duration)"),
+        (["--hold", "100"], "--hold: seconds in [0, --duration)"),
     ],
 )
 def test_refusals_are_one_line_exit_2(extra: list[str], message: str, tmp_path: Path, capsys) -> None:
