@@ -36,11 +36,14 @@ $(STAMP): requirements.txt requirements-ros.txt requirements-dev.txt setup.py pa
 	@touch $(STAMP)
 
 # Table 1 as printed, then the shipped tuned sets (config/controller_tuned.yaml) on the nominal
-# plant and, against the retuned set, on 16 plant variants the tuner never saw (family seed 1).
+# plant, on the same rig simulated by MuJoCo (config/rig_mujoco.yaml: not model.py's equations)
+# and, against the retuned set, on 16 plant variants the tuner never saw (family seed 1).
 HELD_OUT := --scenarios experiment --duration 20 --variants 16 --family-seed 1 --format markdown
 demo: $(STAMP)
 	$(VENV)/bin/cdam-sim --out $(DEMO_OUT)
 	$(VENV)/bin/cdam-sim --params controller_tuned.yaml --out $(DEMO_OUT)/tuned
+	@echo "the same gains on the MuJoCo rig:"
+	$(VENV)/bin/cdam-sim --params controller_tuned.yaml --engine mujoco --no-bags --out $(DEMO_OUT)/mujoco
 	@echo "held-out plant variants, controller_tuned.yaml:"
 	$(VENV)/bin/cdam-tune --evaluate controller_tuned.yaml $(HELD_OUT)
 	@echo "held-out plant variants, controller_retuned.yaml:"
