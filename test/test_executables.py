@@ -153,3 +153,15 @@ def test_ctrl_c_while_a_node_is_still_importing_ends_without_a_traceback() -> No
     proc.send_signal(signal.SIGINT)
     out = proc.communicate(timeout=60)[0]
     assert "Traceback" not in out and proc.returncode in (0, 130), out
+
+
+def test_sim_rig_on_a_mujoco_model_without_a_cable_exits_2_naming_file_and_tendon(tmp_path: Path) -> None:
+    from cdam_control.mujoco_plant import RigGeometry
+
+    xml = tmp_path / "rig.xml"
+    xml.write_text(RigGeometry.from_yaml().mjcf().replace('<fixed name="joint2_cable"', '<fixed name="spare"'))
+    args = ["--ros-args", "-p", "plant_sim:engine:=mujoco", "-p", f"plant_sim:model_file:={xml}"]
+    proc = subprocess.run([*command("sim_rig"), *args], env=_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    lines = [ln for ln in proc.stderr.strip().splitlines() if "error" in ln.lower()]
+    assert len(lines) == 1 and f"{xml}: no tendon named 'joint2_cable'" in lines[0], proc.stderr
