@@ -70,6 +70,30 @@ def describe(
     return d
 
 
+def check_choice(name: str, value: str, choices: Sequence[str]) -> str:
+    """`value` if it is one of `choices`, else the one refusal every node gives."""
+    if value not in choices:
+        shown = ", ".join(c or "''" for c in choices)
+        raise ValueError(f"{name}: '{value}' is not one of {shown}")
+    return value
+
+
+def declare_choice(node: Node, name: str, default: str, choices: Sequence[str], text: str) -> str:
+    """A read-only string parameter that must be one of `choices`: declared with them in its
+    description, read and checked once."""
+    shown = " | ".join(c or "''" for c in choices)
+    node.declare_parameter(name, default, describe(f"{shown}: {text}", True))
+    return check_choice(name, str(node.get_parameter(name).value), choices)
+
+
+def pair_value(node: Node, name: str) -> tuple[float, float]:
+    """A declared parameter of two finite numbers (one per joint, or x and y), read and checked."""
+    v = [float(x) for x in node.get_parameter(name).value]
+    if len(v) != 2 or not all(math.isfinite(x) for x in v):
+        raise ValueError(f"{name}: two finite numbers, got {v}")
+    return v[0], v[1]
+
+
 def ros_value(v: Any) -> Any:
     """A dataclass field value as a ROS parameter value (tuples become lists)."""
     return list(v) if isinstance(v, tuple) else v

@@ -22,7 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from cdam_common.node import ERROR, OK, WARN, check_overrides, describe, diagnostic, run
+from cdam_common.node import ERROR, OK, WARN, check_overrides, declare_choice, describe, diagnostic, run
 from cdam_control.bag import BagWriter
 
 KNOWN: dict[str, str] = {
@@ -86,16 +86,13 @@ class BagRecorderNode(Node):
         super().__init__("bag_recorder", **kwargs)
         p = self.declare_parameter
         p("topics", DEFAULT_TOPICS, describe("topics to record: a package topic, or name:package/msg/Type", True))
-        p("storage", "mcap", describe("mcap | sqlite3", True))
+        storage = declare_choice(self, "storage", "mcap", ("mcap", "sqlite3"), "the bag's storage format")
         p("output_dir", "bags", describe("directory for the run directories", True))
         p("prefix", "run", describe("run directory name prefix", True))
         p("queue_size", 200_000, describe("messages buffered for the writer thread", True))
         check_overrides(self)
         g = self.get_parameter
         topics = [parse_topic(str(t)) for t in g("topics").value]
-        storage = str(g("storage").value)
-        if storage not in ("mcap", "sqlite3"):
-            raise ValueError(f"storage: '{storage}' is not one of mcap, sqlite3")
         types = {}
         for name, msgtype in topics:
             try:

@@ -24,10 +24,9 @@ from typing import Any
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from cdam_common.node import SENSOR_QOS, check_overrides, describe, run, set_stamp, stamp_ns
+from cdam_common.node import SENSOR_QOS, check_overrides, describe, pair_value, run, set_stamp, stamp_ns
 from cdam_control.excitation import (
     Envelope,
-    ExcitationError,
     Levelling,
     Player,
     TorqueExcitation,
@@ -63,28 +62,22 @@ class ExcitationNode(Node):
         check_overrides(self)
         g = self.get_parameter
 
-        def pair(name: str) -> tuple[float, float]:
-            v = [float(x) for x in g(name).value]
-            if len(v) != 2 or not all(math.isfinite(x) for x in v):
-                raise ExcitationError(f"{name}: two finite numbers, got {v}")
-            return v[0], v[1]
-
         self.joints = [str(j) for j in g("joints").value]
-        rest = pair("rest")
+        rest = pair_value(self, "rest")
         prior = PlantParams.from_yaml(str(g("plant_file").value))
         self.excitation = TorqueExcitation(
             rest,
-            pair("torque"),
-            pair("band"),
+            pair_value(self, "torque"),
+            pair_value(self, "band"),
             float(g("period").value),
             int(g("periods").value),
             float(g("ramp").value),
             hold_torque(prior, rest),
         )
-        self.watch = Watch(Envelope(rest, pair("excursion"), float(g("max_velocity").value)))
-        limit = pair("torque_limit")
+        self.watch = Watch(Envelope(rest, pair_value(self, "excursion"), float(g("max_velocity").value)))
+        limit = pair_value(self, "torque_limit")
         check_torque_limit(limit)
-        target = pair("target_excursion")
+        target = pair_value(self, "target_excursion")
         levelling = None
         if any(target):
             levelling = Levelling(target, limit, int(g("levelling_periods").value))

@@ -45,11 +45,13 @@ from sensor_msgs.msg import JointState
 from cdam_common.node import (
     SENSOR_QOS,
     check_overrides,
+    declare_choice,
     declare_realtime,
     declare_stats,
     describe,
     finite,
     live_parameters,
+    pair_value,
     run,
     set_stamp,
     stamp_ns,
@@ -78,23 +80,21 @@ class PlantSimNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant_sim", **kwargs)
         p = self.declare_parameter
-        scenarios = ", ".join(SCENARIOS)
-        name = str(p("scenario", "", describe(f"'' or one of {scenarios}: the rig's defaults", True)).value)
-        if name and name not in SCENARIOS:
-            raise ValueError(f"scenario: '{name}' is not one of {scenarios} (or '' for the parameters alone)")
+        name = declare_choice(self, "scenario", "", ("", *SCENARIOS), "the rig's defaults ('': the parameters alone)")
         sc = SCENARIOS.get(name)
         fx = sc.effects if sc is not None else RigEffects(encoder_resolution=ENCODER_RESOLUTION)
-        p("mode", "topic", describe("topic (torque_command in, joint_states out) | can", True))
+        mode = declare_choice(
+            self, "mode", "topic", ("topic", "can"), "torque_command in, joint_states out | C610 frames"
+        )
         p("joints", ["joint1", "joint2"], describe("joint names", True))
         p("rate_hz", 1000.0, describe("simulation and encoder rate [Hz]", True, 1.0, 1e4))
-        p("engine", "model", describe("model (model.py's equations, plant_file) | mujoco (MuJoCo, model_file)", True))
+        engine = declare_choice(
+            self, "engine", "model", ENGINES, "model.py's equations (plant_file) | MuJoCo (model_file)"
+        )
         p("plant_file", "plant.yaml", describe("engine model: plant parameters (a bare name: config/)", True))
         mj = describe("engine mujoco: rig geometry .yaml or MJCF .xml (a bare name: config/)", True)
         p("model_file", "rig_mujoco.yaml", mj)
         p("initial_position", list(POSE), describe("link angles at start [rad]", True))
-        engine = str(self.get_parameter("engine").value)
-        if engine not in ENGINES:
-            raise ValueError(f"engine: '{engine}' is not one of {', '.join(ENGINES)}")
         file_plant = PlantParams.from_yaml(str(self.get_parameter("plant_file").value)) if engine == "model" else None
         carried = (file_plant.payload if file_plant else 0.0) + (sc.payload if sc else 0.0)
         payload = "end-effector payload [kg]; engine model: in all (default: the file's plus the scenario's); "
@@ -128,9 +128,6 @@ class PlantSimNode(Node):
         p("current_lag", 0.0005, describe("can mode: current-loop time constant [s]", True, 0.0, 0.1))
         check_overrides(self)
         g = self.get_parameter
-        mode = str(g("mode").value)
-        if mode not in ("topic", "can"):
-            raise ValueError(f"mode: '{mode}' is not one of topic, can")
         self.joints = [str(j) for j in g("joints").value]
         self.h = 1.0 / float(g("rate_hz").value)
         self.plant: Plant | MujocoPlant
@@ -172,11 +169,9 @@ class PlantSimNode(Node):
 
     def _mujoco(self, sc: Scenario | None) -> MujocoPlant:
         g = self.get_parameter
-        base = [float(v) for v in g("base_acceleration").value]
-        if len(base) != 2:
-            raise ValueError(f"base_acceleration: two numbers (x, y) [m/s^2], got {base}")
+        base = pair_value(self, "base_acceleration")
         plant = MujocoPlant(
-            str(g("model_file").value), (self.joints[0], self.joints[1]), (base[0], base[1]), g("base_frequency").value
+            str(g("model_file").value), (self.joints[0], self.joints[1]), base, g("base_frequency").value
         )
         plant.add(float(g("payload").value), sc.slack if sc is not None and sc.slack else (0.0, 0.0))
         return plant

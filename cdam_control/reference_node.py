@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cdam_common.node import TRAJECTORY_PUB_QOS, check_overrides, describe, run, set_stamp
+from cdam_common.node import TRAJECTORY_PUB_QOS, check_overrides, declare_choice, describe, pair_value, run, set_stamp
 from cdam_control.model import Plant, PlantParams
 from cdam_control.params import MAX_JOINT_TORQUE, check_torque_limit
 from cdam_control.scenarios import POSE
@@ -66,7 +66,7 @@ class ReferenceNode(Node):
         super().__init__("reference", **kwargs)
         p = self.declare_parameter
         p("joints", ["joint1", "joint2"], describe("joint names", True))
-        p("reference", "cycloidal", describe(f"one of {', '.join(KINDS)}", True))
+        kind = declare_choice(self, "reference", "cycloidal", KINDS, "the trajectory's shape")
         p("start", list(POSE), describe("start (cycloidal, step) or offset (sine) [rad] per joint", True))
         p("amplitude", [0.8, 0.8], describe("move (cycloidal, step) or amplitude (sine) [rad] per joint", True))
         p(
@@ -107,9 +107,7 @@ class ReferenceNode(Node):
         if reps < 1:
             raise ValueError(f"repetitions must be >= 1, got {reps}")
         period = float(g("period").value)
-        band = tuple(float(v) for v in g("band").value)
-        if len(band) != 2:
-            raise ValueError(f"band: two frequencies [Hz], got {list(band)}")
+        band = pair_value(self, "band")
         spacing = float(g("spacing").value)
         points = reps * period / spacing
         if points > MAX_TRAJECTORY_POINTS:
@@ -117,7 +115,7 @@ class ReferenceNode(Node):
                 f"repetitions x period / spacing = {points:.3g} points; at most {MAX_TRAJECTORY_POINTS:,} in one "
                 "trajectory (fewer repetitions, or a coarser spacing)"
             )
-        ref = build_reference(str(g("reference").value), start, amplitude, period, band)  # type: ignore[arg-type]
+        ref = build_reference(kind, start, amplitude, period, band)  # type: ignore[arg-type]
         t, (q, dq, ddq) = sample_reference(ref, reps * period, spacing)
         # Refused before anything moves: the range, and the torque the plant model says it takes.
         plant = Plant(PlantParams.from_yaml(str(g("plant_file").value)))

@@ -144,7 +144,7 @@ def test_plant_sim_node_refuses_an_unknown_scenario() -> None:
         ),
         (
             [Parameter("engine", value="mujoco"), Parameter("base_acceleration", value=[1.0])],
-            "base_acceleration: two numbers",
+            "base_acceleration: two finite numbers",
         ),
     ],
 )
@@ -156,3 +156,11 @@ def test_plant_sim_node_refuses_an_engine_it_cannot_run(
     given = [Parameter(o.name, value=str(xml)) if o.value == "RIG_XML" else o for o in overrides]
     with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
         PlantSimNode(context=ctx, parameter_overrides=[Parameter("loop", value="none"), *given])
+
+
+def test_one_refusal_for_a_choice_every_node_gives() -> None:
+    from cdam_common.node import check_choice
+
+    assert check_choice("engine", "mujoco", ("model", "mujoco")) == "mujoco"
+    with pytest.raises(ValueError, match=r"^scenario: 'sim3' is not one of '', sim1, sim2$"):
+        check_choice("scenario", "sim3", ("", "sim1", "sim2"))
