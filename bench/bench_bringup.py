@@ -69,7 +69,12 @@ def truth_terms(plant: MujocoPlant) -> dict[str, float]:
 
 
 def one_rig(
-    seed: int, tmp: Path, torque: tuple[float, float], periods: int, target: tuple[float, float] | None
+    seed: int,
+    tmp: Path,
+    torque: tuple[float, float],
+    periods: int,
+    target: tuple[float, float] | None,
+    rest: tuple[float, float] = HANGING,
 ) -> dict[str, Any]:
     drawn = draw_rig(seed)
     geo = drawn.geometry
@@ -84,22 +89,22 @@ def one_rig(
         "in_band": drawn.in_band,
     }
     prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
-    exc = TorqueExcitation(HANGING, torque, periods=periods, hold=hold_torque(prior, HANGING))
-    env = Envelope(HANGING, (0.5, 0.5), 5.0)
+    exc = TorqueExcitation(rest, torque, periods=periods, hold=hold_torque(prior, rest))
+    env = Envelope(rest, (0.5, 0.5), 5.0)
     t0 = time.perf_counter()
     try:
         check_before_moving(exc, env, prior, (1.8, 1.8))
     except ValueError as exc_err:
         row["error"] = f"refused before moving: {exc_err}"
         return row
-    plant.reset(HANGING)
+    plant.reset(rest)  # at rest at the pose; the prior's hold torque then settles it where it balances
     rig = Rig(plant, drawn.effects, 1e-3, seed)
     lv = Levelling(target, (1.8, 1.8)) if target else None
     played = play(Player(exc, Watch(env), lv), rig, 1e-3)
     row["ended"] = played.ended[1]
-    hold = played.y[: int(1.0 / 1e-3)] - np.array(HANGING)
+    hold = played.y[: int(1.0 / 1e-3)] - played.y[0]
     row["hold_excursion_deg"] = float(np.degrees(np.abs(hold).max()))
-    row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(played.y - np.array(HANGING)).max(axis=0))]
+    row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(played.y - np.array(rest)).max(axis=0))]
     row["excite_s"] = time.perf_counter() - t0
     if played.ended[0] != 0:
         row["error"] = f"excitation stopped: {played.ended[1]}"
@@ -176,6 +181,9 @@ def main() -> None:
         "--target", type=float, nargs=2, default=None, help="level each joint's amplitude to this excursion [rad]"
     )
     ap.add_argument("--no-average", action="store_true", help="fit the raw run, not its period average")
+    ap.add_argument(
+        "--rest", type=float, nargs=2, default=HANGING, help="rest pose [rad] (default hanging); held by the prior's G"
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     global AVERAGE
@@ -183,7 +191,16 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in tqdm(range(args.first, args.first + args.rigs), desc="rigs"):
-            rows.append(one_rig(seed, Path(tmp), tuple(args.torque), args.periods, args.target and tuple(args.target)))
+            rows.append(
+                one_rig(
+                    seed,
+                    Path(tmp),
+                    tuple(args.torque),
+                    args.periods,
+                    args.target and tuple(args.target),
+                    tuple(args.rest),
+                )
+            )
     keys = ("m_bar1", "m_bar2", "k_s1", "k_s2", "g1", "g2")
     print(
         f"{'rig':>3} {'K_s':>11} {'slack°':>10} {'pay g':>5} {'dist N m@Hz':>12} | " + " ".join(f"{k:>7}" for k in keys)
