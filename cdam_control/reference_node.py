@@ -20,6 +20,7 @@ import sys
 from typing import Any
 
 from builtin_interfaces.msg import Duration
+from rcl_interfaces.msg import IntegerRange
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -74,7 +75,9 @@ class ReferenceNode(Node):
             2.0,
             describe("seconds per move (cycloidal) or per cycle (sine); step at period/2", True, 1e-3, 1e4),
         )
-        p("repetitions", 10, describe("moves (cycloidal) or cycles (sine, multisine) to publish", True))
+        reps = describe("moves (cycloidal) or cycles (sine, multisine) to publish", True)
+        reps.integer_range = [IntegerRange(from_value=1, to_value=2**31 - 1, step=1)]  # the points: below
+        p("repetitions", 10, reps)
         p("band", [0.2, 2.0], describe("multisine: lowest and highest frequency [Hz]", True))
         lim = math.radians(150.0)
         p("joint_lower", [-lim, -lim], describe("a reference below this [rad] is refused before it starts", True))
@@ -99,13 +102,10 @@ class ReferenceNode(Node):
         check_overrides(self)
         g = self.get_parameter
         joints = list(g("joints").value)
-        start = tuple(float(v) for v in g("start").value)
-        amplitude = tuple(float(v) for v in g("amplitude").value)
+        if len(joints) != 2:
+            raise ValueError(f"joints: two joint names, got {joints}")
+        start, amplitude = pair_value(self, "start"), pair_value(self, "amplitude")
         reps = int(g("repetitions").value)
-        if len(joints) != 2 or len(start) != 2 or len(amplitude) != 2:
-            raise ValueError("joints, start and amplitude need two entries each")
-        if reps < 1:
-            raise ValueError(f"repetitions must be >= 1, got {reps}")
         period = float(g("period").value)
         band = pair_value(self, "band")
         spacing = float(g("spacing").value)
@@ -119,10 +119,8 @@ class ReferenceNode(Node):
         t, (q, dq, ddq) = sample_reference(ref, reps * period, spacing)
         # Refused before anything moves: the range, and the torque the plant model says it takes.
         plant = Plant(PlantParams.from_yaml(str(g("plant_file").value)))
-        lower, upper = list(g("joint_lower").value), list(g("joint_upper").value)
-        limit = list(g("torque_limit").value)
-        if len(lower) != 2 or len(upper) != 2 or len(limit) != 2:
-            raise ValueError("joint_lower, joint_upper and torque_limit need two entries each")
+        lower, upper = pair_value(self, "joint_lower"), pair_value(self, "joint_upper")
+        limit = pair_value(self, "torque_limit")
         check_torque_limit(limit)
         try:
             check_motion(t, q, plant.rigid_torque(q, dq, ddq), lower, upper, limit)

@@ -537,3 +537,23 @@ def test_a_flood_of_parameter_requests_is_bounded_before_it_is_validated(driven:
     assert all("more than 10 requests per second" in why for why in refused)
     assert driven.node.counts["refused_parameter_requests"] == len(refused)
     assert driven.node.get_parameter("max_velocity").value == pytest.approx(5.0 + ok[-1] * 1e-3)
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "message"),
+    [
+        ("repetitions", 0, "repetitions"),
+        ("start", [0.1], "start: two finite numbers"),
+        ("amplitude", [0.1, math.nan], "amplitude: two finite numbers"),
+        ("joints", ["only"], "joints: two joint names"),
+        ("joint_lower", [-1.0], "joint_lower: two finite numbers"),
+        ("band", [0.2], "band: two finite numbers"),
+    ],
+)
+def test_reference_node_refuses_a_malformed_setting_naming_it(name: str, value: object, message: str) -> None:
+    from rclpy.exceptions import ParameterException
+
+    from cdam_control.reference_node import ReferenceNode
+
+    with ros_session() as (ctx, _), pytest.raises((ValueError, ParameterException), match=message):
+        ReferenceNode(context=ctx, parameter_overrides=[Parameter(name, value=value)])
