@@ -8,6 +8,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from cdam_driver.c610 import MAX_TRANSMISSION, check_config
+
 # The timeouts that zero the current stay safety functions: a runtime change cannot make the
 # last current outlive a dead controller (or a silent ESC) by more than this [s].
 MAX_COMMAND_TIMEOUT = 0.2
@@ -25,6 +27,32 @@ class MotorLink:
 
 
 STALE = "stale stamp"
+
+
+def check_joints(
+    joints: Sequence[str],
+    esc_ids: Sequence[int],
+    ratios: Sequence[float],
+    directions: Sequence[int],
+    offsets: Sequence[float],
+    gm6020_ids: Sequence[int] = (),
+) -> None:
+    """The driver's joint table: distinct names, one C610, transmission, direction and offset per
+    joint, each within its rule. Raises ValueError naming the parameter (C610Error for the ids)."""
+    if not (len(joints) == len(esc_ids) == len(ratios) == len(directions)):
+        raise ValueError("joints, esc_ids, transmission_ratio and direction need one entry per joint")
+    if len(set(joints)) != len(joints) or not all(joints):
+        raise ValueError(f"joints: names must be distinct and non-empty, got {list(joints)}")
+    if not all(1 / MAX_TRANSMISSION <= r <= MAX_TRANSMISSION for r in ratios):
+        raise ValueError(
+            f"transmission_ratio: each in [{1 / MAX_TRANSMISSION:g}, {MAX_TRANSMISSION:g}] "
+            f"(joint torque per motor output torque), got {list(ratios)}"
+        )
+    if any(d not in (1, -1) for d in directions):
+        raise ValueError(f"direction: each +1 or -1, got {list(directions)}")
+    check_config(esc_ids, gm6020_ids)
+    if len(offsets) != len(joints) or not all(math.isfinite(v) for v in offsets):
+        raise ValueError(f"joint_offsets: one finite angle [rad] per joint, got {list(offsets)}")
 
 
 def check_command(

@@ -22,7 +22,6 @@ q = direction · rotor counts / 8192 · 2π / (36 · transmission_ratio).
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
@@ -63,7 +62,6 @@ from cdam_driver.c610 import (
     TORQUE_CONSTANT,
     C610Error,
     MultiTurn,
-    check_config,
     decode_feedback,
     encode_currents,
 )
@@ -75,6 +73,7 @@ from cdam_driver.currents import (
     FrameRule,
     MotorLink,
     check_command,
+    check_joints,
     command_fresh,
     esc_currents,
     joint_effort,
@@ -183,31 +182,13 @@ class DriverNode(LifecycleNode):
         gm = [int(v) for v in g("gm6020_ids").value if int(v) != 0]
         ratios = [float(v) for v in g("transmission_ratio").value]
         directions = [int(v) for v in g("direction").value]
-        if not (len(self.joints) == len(esc_ids) == len(ratios) == len(directions)):
-            raise ValueError("joints, esc_ids, transmission_ratio and direction need one entry per joint")
-        if len(set(self.joints)) != len(self.joints) or not all(self.joints):
-            raise ValueError(f"joints: names must be distinct and non-empty, got {self.joints}")
-        if not all(1 / MAX_TRANSMISSION <= r <= MAX_TRANSMISSION for r in ratios):
-            raise ValueError(
-                f"transmission_ratio: each in [{1 / MAX_TRANSMISSION:g}, {MAX_TRANSMISSION:g}] "
-                f"(joint torque per motor output torque), got {ratios}"
-            )
-        if any(d not in (1, -1) for d in directions):
-            raise ValueError(f"direction: each +1 or -1, got {directions}")
-        try:
-            check_config(esc_ids, gm)
-            self.motors = [
-                Motor(j, e, r, d, MultiTurn(r, d))
-                for j, e, r, d in zip(self.joints, esc_ids, ratios, directions, strict=True)
-            ]
-        except C610Error as exc:
-            raise ValueError(str(exc)) from None
+        self.joint_offsets = [float(v) for v in g("joint_offsets").value]
+        check_joints(self.joints, esc_ids, ratios, directions, self.joint_offsets, gm)
+        rows = zip(self.joints, esc_ids, ratios, directions, strict=True)
+        self.motors = [Motor(j, e, r, d, MultiTurn(r, d)) for j, e, r, d in rows]
         self._by_esc = {m.esc_id: m for m in self.motors}
         self._links = [MotorLink(m.esc_id, m.direction, m.ratio) for m in self.motors]
         self._index = {m.esc_id: i for i, m in enumerate(self.motors)}
-        self.joint_offsets = [float(v) for v in g("joint_offsets").value]
-        if len(self.joint_offsets) != len(self.motors) or not all(math.isfinite(v) for v in self.joint_offsets):
-            raise ValueError(f"joint_offsets: one finite angle [rad] per joint, got {self.joint_offsets}")
         self.kt = float(g("torque_constant").value)
         self.period = 1.0 / float(g("send_rate_hz").value)
         self._interface, self._channel = str(g("interface").value), str(g("channel").value)

@@ -101,3 +101,32 @@ def test_importing_the_driver_loads_nothing_of_the_controller() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"esc_ids": [1]}, "need one entry per joint"),
+        ({"joints": ["a", "a"]}, "joints: names must be distinct and non-empty"),
+        ({"joints": ["a", ""]}, "joints: names must be distinct and non-empty"),
+        ({"ratios": [1.0, 1e3]}, "transmission_ratio: each in"),
+        ({"directions": [1, 0]}, r"direction: each \+1 or -1"),
+        ({"esc_ids": [1, 9]}, r"esc_ids: 9 is not a C610 ID \(1-8\)"),
+        ({"esc_ids": [2, 2]}, r"esc_ids: duplicate IDs in \[2, 2\]"),
+        ({"offsets": [0.0]}, "joint_offsets: one finite angle"),
+        ({"offsets": [0.0, math.inf]}, "joint_offsets: one finite angle"),
+    ],
+)
+def test_the_joint_table_is_checked_naming_the_parameter(change: dict, message: str) -> None:
+    from cdam_driver.currents import check_joints
+
+    table = {
+        "joints": ["a", "b"],
+        "esc_ids": [1, 2],
+        "ratios": [1.0, 2.0],
+        "directions": [1, -1],
+        "offsets": [0.0, 0.1],
+    }
+    check_joints(**table)  # the good one passes
+    with pytest.raises(ValueError, match=message):
+        check_joints(**{**table, **change})
