@@ -43,6 +43,7 @@ from cdam_common.node import (
     check_overrides,
     dataclass_values,
     declare_autostart,
+    declare_choice,
     declare_dataclass,
     declare_realtime,
     declare_stats,
@@ -106,10 +107,8 @@ class ControllerNode(LifecycleNode):
                 MAX_STATE_TIMEOUT,
             ),
         )
-        self.declare_parameter(
-            "trigger",
-            "joint_states",
-            describe("tick on each joint_states message or on a timer: joint_states | timer", True),
+        trigger = declare_choice(
+            self, "trigger", "joint_states", ("joint_states", "timer"), "tick on each message or on a timer"
         )
         self.declare_parameter(
             "max_stamp_lead",
@@ -162,9 +161,6 @@ class ControllerNode(LifecycleNode):
         check_overrides(self, tuple(PARAM_SETS))
 
         cfg = self._config({})  # refuses to start on a bad params file
-        trigger = self.get_parameter("trigger").value
-        if trigger not in ("joint_states", "timer"):
-            raise ParamsError(f"trigger: '{trigger}' is not one of joint_states, timer")
         self.joints = cfg.joints
         self.h = cfg.h
         self.sup = Supervisor(cfg, log=self._log)

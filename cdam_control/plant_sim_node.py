@@ -137,9 +137,6 @@ class PlantSimNode(Node):
         else:
             self.plant = self._mujoco(sc)
         self.plant.reset([float(v) for v in g("initial_position").value])
-        delay = int(g("delay_samples").value)
-        if not 0 <= delay <= 100:
-            raise ValueError(f"delay_samples: {delay} is not within [0, 100]")
         self.rig = Rig(self.plant, self._effects(), self.h, int(g("seed").value))
         self.add_post_set_parameters_callback(lambda _: self.rig.set_effects(self._effects()))
         self._u = [0.0, 0.0]

@@ -554,3 +554,11 @@ def test_frac_windows_descriptor_states_the_rule_its_dataclass_enforces() -> Non
         r = node.describe_parameter("proposed.frac_window").integer_range[0]
         assert (r.from_value, r.to_value) == (2, 5000)
         assert not node.set_parameters([Parameter("proposed.frac_window", value=6000)])[0].successful
+
+
+def test_an_unknown_trigger_is_refused_at_start() -> None:
+    with (
+        ros_session() as (ctx, _),
+        pytest.raises(ValueError, match="trigger: 'clock' is not one of joint_states, timer"),
+    ):
+        ControllerNode(context=ctx, parameter_overrides=[Parameter("trigger", value="clock")])
