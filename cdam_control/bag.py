@@ -7,6 +7,7 @@ Topic names in bags carry the leading slash, as `ros2 bag record` writes them.
 from __future__ import annotations
 
 import struct
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +34,43 @@ TOPICS: dict[str, str] = {
     "/reference_sample": JOINT_TRAJECTORY,
     "/controller_state": FLOAT64_MULTI_ARRAY,
 }
+# Every topic of the package, by name, with its type: what bag_recorder_node records by name.
+KNOWN_TOPICS: dict[str, str] = {
+    **{k.lstrip("/"): v for k, v in TOPICS.items()},
+    "reference_trajectory": JOINT_TRAJECTORY,
+    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+def parse_topic(spec: str) -> tuple[str, str]:
+    """'name' (a package topic) or 'name:pkg/msg/Type' → (name without slash, type)."""
+    name, _, msgtype = spec.partition(":")
+    name = name.strip().lstrip("/")
+    if not name:
+        raise ValueError(f"topics: empty topic name in '{spec}'")
+    if msgtype:
+        return name, msgtype.strip()
+    if name not in KNOWN_TOPICS:
+        known = ", ".join(sorted(KNOWN_TOPICS))
+        raise ValueError(f"topics: unknown topic '{name}': give it as '{name}:package/msg/Type' (known: {known})")
+    return name, KNOWN_TOPICS[name]
+
+
+def new_run_dir(base: Path, prefix: str) -> Path:
+    """A new directory name under `base` for one run: prefix_date_time (_n if taken). Refuses a
+    prefix that is not a plain name, and a `base` that exists but is no directory."""
+    if not prefix or prefix in (".", "..") or "/" in prefix or "\\" in prefix or "\0" in prefix:
+        raise ValueError(f"prefix: '{prefix}' must be a plain name (no path separators, not '.' or '..')")
+    if base.exists() and not base.is_dir():
+        raise ValueError(f"output_dir: {base} is not a directory")
+    stem = f"{prefix}_{time.strftime('%Y%m%d_%H%M%S')}"
+    path = base / stem
+    n = 1
+    while path.exists():
+        path = base / f"{stem}_{n}"
+        n += 1
+    return path
+
 
 _T = TYPESTORE.types
 _Time = _T["builtin_interfaces/msg/Time"]

@@ -14,26 +14,17 @@ import importlib
 import queue
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import IntegerRange
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from cdam_common.node import ERROR, OK, WARN, check_overrides, declare_choice, describe, diagnostic, run
-from cdam_control.bag import BagWriter
+from cdam_control.bag import BagWriter, new_run_dir, parse_topic
 
-KNOWN: dict[str, str] = {
-    "joint_states": "sensor_msgs/msg/JointState",
-    "torque_command": "sensor_msgs/msg/JointState",
-    "motor_states": "sensor_msgs/msg/JointState",
-    "reference_sample": "trajectory_msgs/msg/JointTrajectory",
-    "reference_trajectory": "trajectory_msgs/msg/JointTrajectory",
-    "controller_state": "std_msgs/msg/Float64MultiArray",
-    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
 DEFAULT_TOPICS = [
     "joint_states",
     "reference_sample",
@@ -56,31 +47,6 @@ def get_message(msgtype: str) -> type:
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
-def parse_topic(spec: str) -> tuple[str, str]:
-    """'name' (a package topic) or 'name:pkg/msg/Type' → (name without slash, type)."""
-    name, _, msgtype = spec.partition(":")
-    name = name.strip().lstrip("/")
-    if not name:
-        raise ValueError(f"topics: empty topic name in '{spec}'")
-    if msgtype:
-        return name, msgtype.strip()
-    if name not in KNOWN:
-        raise ValueError(
-            f"topics: unknown topic '{name}': give it as '{name}:package/msg/Type' (known: {', '.join(sorted(KNOWN))})"
-        )
-    return name, KNOWN[name]
-
-
-def new_run_dir(base: Path, prefix: str) -> Path:
-    stem = f"{prefix}_{time.strftime('%Y%m%d_%H%M%S')}"
-    path = base / stem
-    n = 1
-    while path.exists():
-        path = base / f"{stem}_{n}"
-        n += 1
-    return path
-
-
 class BagRecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bag_recorder", **kwargs)
@@ -89,7 +55,9 @@ class BagRecorderNode(Node):
         storage = declare_choice(self, "storage", "mcap", ("mcap", "sqlite3"), "the bag's storage format")
         p("output_dir", "bags", describe("directory for the run directories", True))
         p("prefix", "run", describe("run directory name prefix", True))
-        p("queue_size", 200_000, describe("messages buffered for the writer thread", True))
+        depth = describe("messages buffered for the writer thread", True)
+        depth.integer_range = [IntegerRange(from_value=1, to_value=2**31 - 1, step=1)]  # 0: unbounded to queue.Queue
+        p("queue_size", 200_000, depth)
         check_overrides(self)
         g = self.get_parameter
         topics = [parse_topic(str(t)) for t in g("topics").value]
@@ -99,16 +67,9 @@ class BagRecorderNode(Node):
                 types[name] = get_message(msgtype)
             except (AttributeError, ModuleNotFoundError, ValueError):
                 raise ValueError(f"topics: message type '{msgtype}' of '{name}' is not available") from None
-        prefix = str(g("prefix").value)
-        if not prefix or prefix in (".", "..") or "/" in prefix or "\\" in prefix or "\0" in prefix:
-            raise ValueError(f"prefix: '{prefix}' must be a plain name (no path separators, not '.' or '..')")
         size = int(g("queue_size").value)
-        if size < 1:  # queue.Queue takes 0 (and less) as unbounded
-            raise ValueError(f"queue_size: at least 1 message, got {size}")
         base = Path(str(g("output_dir").value))
-        if base.exists() and not base.is_dir():
-            raise ValueError(f"output_dir: {base} is not a directory")
-        self.path = new_run_dir(base, prefix)
+        self.path = new_run_dir(base, str(g("prefix").value))
         try:
             self.writer = BagWriter(self.path, {"/" + n: t for n, t in topics}, storage=storage)
         except OSError as exc:

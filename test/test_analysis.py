@@ -217,8 +217,8 @@ def test_recorder_closes_the_bag_on_sigint(tmp_path: Path) -> None:
         ({"prefix": "../../x"}, "prefix: '../../x' must be a plain name"),
         ({"prefix": ".."}, "prefix: '..' must be a plain name"),
         ({"output_dir": "FILE"}, "is not a directory"),
-        ({"queue_size": 0}, "queue_size: at least 1 message, got 0"),  # it ran unbounded
-        ({"queue_size": -5}, "queue_size: at least 1 message, got -5"),
+        ({"queue_size": 0}, "queue_size out of range. Min: 1"),  # it ran unbounded (its descriptor now)
+        ({"queue_size": -5}, "queue_size out of range. Min: 1"),
     ],
 )
 def test_recorder_refuses_paths_it_cannot_use(params: dict[str, Any], message: str, tmp_path: Path) -> None:
@@ -226,7 +226,9 @@ def test_recorder_refuses_paths_it_cannot_use(params: dict[str, Any], message: s
     f.write_text("x")
     values = {"output_dir": str(tmp_path / "bags"), **params}
     values = {k: (str(f) if v == "FILE" else v) for k, v in values.items()}
-    with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
+    from rclpy.exceptions import ParameterException
+
+    with ros_session() as (ctx, _), pytest.raises((ValueError, ParameterException), match=message):
         BagRecorderNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
     assert not (tmp_path / "x").exists() and not (tmp_path.parent / "x").exists()
     assert not (tmp_path / "bags").exists() or not any((tmp_path / "bags").iterdir())  # no bag begun
