@@ -27,6 +27,17 @@ from cdam_control.trajectories import Cycloidal, Multisine, Reference, Sine
 POSE = (-0.6, 0.6)
 
 
+# The rig effects a scenario sets (rig.RigEffects' fields but the actuator's limits).
+EFFECT_FIELDS = (
+    "encoder_resolution",
+    "current_resolution",
+    "delay_samples",
+    "disturbance_amplitude",
+    "disturbance_frequency",
+    "noise_std",
+)
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -45,27 +56,12 @@ class Scenario:
     @property
     def effects(self) -> RigEffects:
         """The scenario's sensing, actuation and external torques, as rig.Rig plays them."""
-        return RigEffects(
-            encoder_resolution=self.encoder_resolution,
-            current_resolution=self.current_resolution,
-            delay_samples=self.delay_samples,
-            disturbance_amplitude=self.disturbance_amplitude,
-            disturbance_frequency=self.disturbance_frequency,
-            noise_std=self.noise_std,
-        )
+        return RigEffects(**{name: getattr(self, name) for name in EFFECT_FIELDS})
 
     def with_effects(self, effects: RigEffects) -> Scenario:
         """This scenario's reference and additions on a rig of other sensing, actuation and
         external torques (a drawn rig's, say)."""
-        return replace(
-            self,
-            encoder_resolution=effects.encoder_resolution,
-            current_resolution=effects.current_resolution,
-            delay_samples=effects.delay_samples,
-            disturbance_amplitude=effects.disturbance_amplitude,
-            disturbance_frequency=effects.disturbance_frequency,
-            noise_std=effects.noise_std,
-        )
+        return replace(self, **{name: getattr(effects, name) for name in EFFECT_FIELDS})
 
     def plant(self, base: PlantParams) -> PlantParams:
         """`base` with this scenario's rig on top: its payload and slack are added to the plant's
