@@ -30,7 +30,6 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cdam_control import identify
-from cdam_control.controllers import SIGNALS
 from cdam_control.excitation import (
     Envelope,
     Levelling,
@@ -44,7 +43,6 @@ from cdam_control.excitation import (
 from cdam_control.model import PlantParams, base_parameters
 from cdam_control.mujoco_plant import MujocoPlant, draw_rig
 from cdam_control.rig import Rig
-from cdam_control.runs import Run
 from cdam_control.sim import write_bag
 
 HANGING = (-math.pi / 2, 0.0)
@@ -109,23 +107,7 @@ def one_rig(
     if played.ended[0] != 0:
         row["error"] = f"excitation stopped: {played.ended[1]}"
         return row
-    n = len(played.t)
-    zeros = np.zeros((n, 2))
-    run = Run(
-        "bringup",
-        "excitation",
-        played.t,
-        played.x[:, :2],
-        played.y,
-        zeros,
-        zeros,
-        zeros,
-        played.u,
-        played.applied,
-        np.zeros((n, len(SIGNALS), 2)),
-        played.x[:, 4:],
-        0.0,
-    )
+    run = played.as_run()
     path = tmp / f"rig{seed}"
     write_bag(run, path)
     t1 = time.perf_counter()
@@ -150,8 +132,8 @@ def one_rig(
         "k_s2": ident.params.k_s[1],
     }
     se = {
-        "m_bar1": _se(est, "a", "j_m1"),
-        "m_bar2": _se(est, "d", "j_m2"),
+        "m_bar1": ident.m_bar_se[0] if math.isfinite(ident.m_bar_se[0]) else _se(est, "a", "j_m1"),
+        "m_bar2": ident.m_bar_se[1] if math.isfinite(ident.m_bar_se[1]) else _se(est, "d", "j_m2"),
         "g1": est["g1"].se,
         "g2": est["g2"].se,
         "k_s1": est["k_s1"].se if est["k_s1"].identifiable else math.inf,

@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cdam_control.model import Plant, PlantParams
 from cdam_control.rig import Rig
+
+if TYPE_CHECKING:
+    from cdam_control.runs import Run
 from cdam_control.trajectories import Multisine
 
 Pair = tuple[float, float]
@@ -285,6 +288,31 @@ class Played:
     u: np.ndarray  # (n, 2) the torque commanded on it
     applied: np.ndarray  # (n, 2) what the motors produced over the period
     ended: tuple[int, str]
+
+    def as_run(self) -> Run:
+        """The run as cdam-sim records one (`sim.write_bag` writes its bag): no reference, no
+        controller signals."""
+        from cdam_control.controllers import SIGNALS
+        from cdam_control.runs import Run
+
+        n = len(self.t)
+        zeros = np.zeros((n, 2))
+        signals = np.zeros((n, len(SIGNALS), 2))
+        return Run(
+            "bringup",
+            "excitation",
+            self.t,
+            self.x[:, :2],
+            self.y,
+            zeros,
+            zeros,
+            zeros,
+            self.u,
+            self.applied,
+            signals,
+            self.x[:, 4:],
+            0.0,
+        )
 
 
 def play(player: Player, rig: Rig, h: float) -> Played:

@@ -232,6 +232,7 @@ class Identified:
     bags: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     validation: list[tuple[FloatArray, FloatArray, FloatArray]] = field(default_factory=list)  # t, y, ŷ
+    m_bar_se: tuple[float, float] = (math.nan, math.nan)  # the jackknife's, where one was made
 
 
 @dataclass
@@ -300,12 +301,13 @@ class Averaged:
     held_out: int  # where the held-out periods start in the recording
 
 
-def period_average(rec: Recording, period: float, validate: float = 0.0) -> Averaged:
+def period_average(rec: Recording, period: float, validate: float = 0.0, leave_out: int | None = None) -> Averaged:
     """The average over the whole periods of `rec` in which the torque repeats with `period`
     (the excitation's; levelling or a ramp before them does not repeat), but the last `validate`
     share of them, held out (`Averaged.held_out`, the index they start at): a disturbance or
     noise that does not repeat with the excitation averages out, by 1/P for P periods (a random
-    one by 1/√P). The period-to-period spread of the angle says how much there was."""
+    one by 1/√P). The period-to-period spread of the angle says how much there was.
+    `leave_out`: the average without that period (the jackknife over periods)."""
     n_t = round(period / rec.dt)
     end = len(rec.u)
     if not (n_t >= 10 and 2 * n_t <= end):
@@ -338,8 +340,10 @@ def period_average(rec: Recording, period: float, validate: float = 0.0) -> Aver
     count = total - held
     cut = slice(start, start + count * n_t)
 
+    keep = [k for k in range(count) if k != leave_out]
+
     def mean(x: FloatArray) -> FloatArray:
-        return np.asarray(x[cut].reshape(count, n_t, 2).mean(axis=0))
+        return np.asarray(x[cut].reshape(count, n_t, 2)[keep].mean(axis=0))
 
     q_p = rec.q[cut].reshape(count, n_t, 2)
     q_avg = q_p.mean(axis=0)
@@ -391,11 +395,15 @@ def fit(
     window: float = 0.5,
     force: bool = False,
     period: float | None = None,
+    jackknife_periods: bool = True,
+    _leave_out: int | None = None,
 ) -> Identified:
     """Fit the plant to `recs`. Raises IdentifyError for a run that cannot determine it (too
     little inertial excitation, a non-physical fit), unless `force`. With the excitation's
     `period` [s], the fit is made on the average of the periods the torque repeats over
-    (`period_average`), which takes out what does not repeat with it: disturbances, noise."""
+    (`period_average`), which takes out what does not repeat with it: disturbances, noise; and
+    (one bag, `jackknife_periods`) the standard errors are widened to the jackknife's over the
+    periods where that is larger (`jackknife`)."""
     if not 0.0 <= validate < 0.9:
         raise IdentifyError(f"--validate: a share of each bag in [0, 0.9), got {validate}")
     l1_over_g = prior.l1 / prior.g
@@ -416,7 +424,7 @@ def fit(
         avg = None
         if period is not None:
             try:
-                avg = period_average(rec, period, validate)
+                avg = period_average(rec, period, validate, _leave_out)
             except NotPeriodicError as exc:
                 notes.append(str(exc))
         if avg is not None:
@@ -546,7 +554,48 @@ def fit(
             + EXCITE_MORE
         )
     notes += [n + " (below the threshold; written with --force)" for n in notes_pre]
-    return _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window)
+    ident = _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window)
+    if period is not None and jackknife_periods and _leave_out is None and len(recs) == 1:
+        jackknife(ident, recs, prior, cutoff, window, period)
+    return ident
+
+
+def jackknife(
+    ident: Identified, recs: list[Recording], prior: PlantParams, cutoff: float, window: float, period: float
+) -> None:
+    """The period-to-period uncertainty of every estimate: the fit repeated on the average of
+    all periods but one, for each (the jackknife over periods: se² = (P−1)/P·Σ(θₖ − θ̄)²). What
+    varies from period to period (a disturbance that does not repeat, noise, the arm wandering)
+    shows in it; the least-squares standard error assumes the model exact and the residuals
+    white, and reads far smaller. Each estimate's standard error becomes the larger of the two."""
+    try:
+        periods = period_average(recs[0], period, 0.3).periods
+    except IdentifyError:
+        return
+    if periods < 3:
+        return
+    runs: list[dict[str, float]] = []
+    for k in range(periods):
+        try:
+            sub = fit(recs, prior, cutoff, 0.3, window, True, period, _leave_out=k)  # (no jackknife in it)
+        except IdentifyError:
+            continue
+        runs.append({e.name: e.value for e in sub.estimates} | {"m_bar1": sub.m_bar[0], "m_bar2": sub.m_bar[1]})
+    if len(runs) < 3:
+        ident.notes.append(f"jackknife over periods: only {len(runs)} of {periods} leave-one-out fits held")
+        return
+    n = len(runs)
+
+    def spread(name: str) -> float:
+        v = np.array([r[name] for r in runs if name in r and math.isfinite(r[name])])
+        return float(math.sqrt((n - 1) / n * np.sum((v - v.mean()) ** 2))) if len(v) == n else math.inf
+
+    for e in ident.estimates:
+        jk = spread(e.name)
+        if math.isfinite(jk) and jk > e.se:
+            e.se = jk  # (what is written was chosen on the least-squares errors)
+    ident.m_bar_se = (spread("m_bar1"), spread("m_bar2"))
+    ident.notes.append(f"standard errors: the larger of least squares and the jackknife over {n} periods")
 
 
 def _dead_band_fit(

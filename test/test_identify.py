@@ -262,3 +262,34 @@ def test_the_period_average_refuses_what_does_not_repeat(tmp_path: Path, capsys)
     with pytest.raises(identify.IdentifyError, match="at least 3 are needed to hold one out"):
         identify.period_average(_periodic_recording(2), 2.0, validate=0.3)
     assert "--period: the excitation's period" in _refused(capsys, [str(tmp_path), "--out", "x.yaml", "--period", "-1"])
+
+
+@pytest.mark.slow
+def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: Path) -> None:
+    """The bring-up on an independent MuJoCo rig (draw_rig(1): soft cables with slack, a 61 g
+    payload, a disturbance at 7.6 Hz and torque noise): fitted on the average of the periods,
+    every standard error is at least the least-squares one, M̄ gets the jackknife's over the
+    periods, and the output says so."""
+    from cdam_control.excitation import Envelope, Levelling, Player, TorqueExcitation, Watch, play
+    from cdam_control.mujoco_plant import MujocoPlant, draw_rig
+    from cdam_control.rig import Rig
+
+    hanging = (-math.pi / 2, 0.0)
+    drawn = draw_rig(1)
+    plant = MujocoPlant(drawn.geometry)
+    plant.reset(hanging)
+    exc = TorqueExcitation(hanging, (0.03, 0.015), periods=6)
+    player = Player(exc, Watch(Envelope(hanging, (0.5, 0.5), 5.0)), Levelling((0.15, 0.15), (1.8, 1.8)))
+    played = play(player, Rig(plant, drawn.effects, 1e-3, 1), 1e-3)
+    assert played.ended[0] == 0, played.ended
+    write_bag(played.as_run(), tmp_path / "b")
+    rec = identify.load_recording(tmp_path / "b", ["joint1", "joint2"])
+    prior = PlantParams.from_yaml().with_(l1=drawn.geometry.l1, l2=drawn.geometry.l2, payload=drawn.geometry.payload)
+    plain = identify.fit([rec], prior, force=True, period=10.0, jackknife_periods=False)
+    ident = identify.fit([rec], prior, force=True, period=10.0)
+    assert any("jackknife over" in n for n in ident.notes), ident.notes
+    assert all(math.isfinite(v) and v > 0 for v in ident.m_bar_se)
+    assert not any(math.isfinite(v) for v in plain.m_bar_se)
+    ls = {e.name: e.se for e in plain.estimates}
+    assert all(e.se >= ls[e.name] for e in ident.estimates)
+    assert any(e.se > ls[e.name] for e in ident.estimates)  # the periods vary more than least squares says
