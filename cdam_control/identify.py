@@ -414,6 +414,7 @@ def fit(
     parts: list[dict[str, FloatArray]] = []
     notes: list[str] = []
     shares: list[float] = []  # held out per bag (with --period: its last periods)
+    averaged = 0  # periods averaged (one bag)
     for rec in recs:
         n = len(rec.q)
         n_fit = round(n * (1.0 - validate))
@@ -428,6 +429,7 @@ def fit(
             except NotPeriodicError as exc:
                 notes.append(str(exc))
         if avg is not None:
+            averaged = avg.periods
             notes.append(avg.note)
             shares[-1] = 1.0 - avg.held_out / n
             # one averaged period, three times over: the filters see a periodic signal; the
@@ -554,30 +556,36 @@ def fit(
             + EXCITE_MORE
         )
     notes += [n + " (below the threshold; written with --force)" for n in notes_pre]
+    if _leave_out is not None:
+        shares = [0.0] * len(recs)  # a jackknife fit: only its estimates are used, not the validation
     ident = _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window)
     if period is not None and jackknife_periods and _leave_out is None and len(recs) == 1:
-        jackknife(ident, recs, prior, cutoff, window, period)
+        jackknife(ident, recs, prior, cutoff, validate, window, period, averaged)
     return ident
 
 
 def jackknife(
-    ident: Identified, recs: list[Recording], prior: PlantParams, cutoff: float, window: float, period: float
+    ident: Identified,
+    recs: list[Recording],
+    prior: PlantParams,
+    cutoff: float,
+    validate: float,
+    window: float,
+    period: float,
+    periods: int,
 ) -> None:
     """The period-to-period uncertainty of every estimate: the fit repeated on the average of
     all periods but one, for each (the jackknife over periods: se² = (P−1)/P·Σ(θₖ − θ̄)²). What
     varies from period to period (a disturbance that does not repeat, noise, the arm wandering)
     shows in it; the least-squares standard error assumes the model exact and the residuals
-    white, and reads far smaller. Each estimate's standard error becomes the larger of the two."""
-    try:
-        periods = period_average(recs[0], period, 0.3).periods
-    except IdentifyError:
-        return
+    white, and reads far smaller. Each estimate's standard error becomes the larger of the two.
+    `periods`: how many the fit averaged (the same `validate` holds the same ones out)."""
     if periods < 3:
         return
     runs: list[dict[str, float]] = []
     for k in range(periods):
         try:
-            sub = fit(recs, prior, cutoff, 0.3, window, True, period, _leave_out=k)  # (no jackknife in it)
+            sub = fit(recs, prior, cutoff, validate, window, True, period, _leave_out=k)  # (no jackknife in it)
         except IdentifyError:
             continue
         runs.append({e.name: e.value for e in sub.estimates} | {"m_bar1": sub.m_bar[0], "m_bar2": sub.m_bar[1]})
