@@ -157,6 +157,16 @@ class PlantParams:
 
 
 @njit(cache=True, nogil=True, inline="always")
+def cable_torque(k: float, kd: float, slack: float, deflection: float, rate: float) -> float:
+    """K_s·dz(θ − q) + K_d(θ̇ − q̇), transmitted only while the cable is taut (|θ − q| > slack)."""
+    if deflection > slack:
+        return k * (deflection - slack) + kd * rate
+    if deflection < -slack:
+        return k * (deflection + slack) + kd * rate
+    return 0.0
+
+
+@njit(cache=True, nogil=True, inline="always")
 def derivative(P: FloatArray, x: FloatArray, u1: float, u2: float, e1: float, e2: float, out: FloatArray) -> None:
     """ẋ = f(x, u, τ_ext) of eqs (1)–(2) into `out`; `P` is `Plant.constants`:
     a, b, d, g₁, g₂ (M = [[a + 2b cos q₂, d + b cos q₂], [d + b cos q₂, d]], G), K_s (2), K_d (2),
@@ -172,21 +182,8 @@ def derivative(P: FloatArray, x: FloatArray, u1: float, u2: float, e1: float, e2
     cq2 = -hh * dq1 * dq1
     g2 = g2c * math.cos(q1 + q2)
     g1 = g1c * math.cos(q1) + g2
-    # cable torque K_s·dz(θ − q) + K_d(θ̇ − q̇), transmitted only while the cable is taut
-    s1 = t1 - q1
-    if s1 > P[9]:
-        tc1 = P[5] * (s1 - P[9]) + P[7] * (dt1 - dq1)
-    elif s1 < -P[9]:
-        tc1 = P[5] * (s1 + P[9]) + P[7] * (dt1 - dq1)
-    else:
-        tc1 = 0.0
-    s2 = t2 - q2
-    if s2 > P[10]:
-        tc2 = P[6] * (s2 - P[10]) + P[8] * (dt2 - dq2)
-    elif s2 < -P[10]:
-        tc2 = P[6] * (s2 + P[10]) + P[8] * (dt2 - dq2)
-    else:
-        tc2 = 0.0
+    tc1 = cable_torque(P[5], P[7], P[9], t1 - q1, dt1 - dq1)
+    tc2 = cable_torque(P[6], P[8], P[10], t2 - q2, dt2 - dq2)
     r1 = tc1 - cq1 - g1 - e1
     r2 = tc2 - cq2 - g2 - e2
     det = m11 * d - m12 * m12
