@@ -53,9 +53,9 @@ POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
 def truth_terms(plant: MujocoPlant) -> dict[str, float]:
     """M̄ᵢ = Jᵢ + Mᵢᵢ(q₂ of POSE), g₁, g₂ (G = g₁ cos q₁ + g₂ cos(q₁+q₂)) and K_s from MuJoCo itself."""
     m = plant.mass_matrix(POSE[1])
-    j = plant.model.dof_armature[plant._dof[2:]]
+    eq = plant.equivalent_params()  # its rotor armature and tendon stiffness, read off the model
+    j, ks = eq.j_m, eq.k_s
     g_flat = plant.gravity(0.0, 0.0)  # (g₁ + g₂, g₂)
-    ks = plant.model.tendon_stiffness[plant._cable]
     return {
         "m_bar1": float(m[0, 0] + j[0]),
         "m_bar2": float(m[1, 1] + j[1]),

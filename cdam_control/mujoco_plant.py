@@ -293,8 +293,7 @@ class MujocoPlant:
     def _read(self) -> list[float]:
         qp, qv = self.data.qpos, self.data.qvel
         a, d = self._qpos, self._dof
-        self.x = [qp[a[0]], qp[a[1]], qv[d[0]], qv[d[1]], qp[a[2]], qp[a[3]], qv[d[2]], qv[d[3]]]
-        self.x = [float(v) for v in self.x]
+        self.x = [float(v) for v in (qp[a[0]], qp[a[1]], qv[d[0]], qv[d[1]], qp[a[2]], qp[a[3]], qv[d[2]], qv[d[3]])]
         return self.x
 
     def gravity(self, q1: float, q2: float) -> FloatArray:

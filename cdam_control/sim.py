@@ -273,7 +273,8 @@ def run_cli(argv: list[str] | None = None) -> int:
     if mujoco:
         from cdam_control.mujoco_plant import for_scenario
 
-        for_scenario(model_file, SCENARIOS[scenarios[0]])  # a file that does not load: refused now
+        for sc_name in scenarios:  # a file that does not load, or cannot take a scenario's payload: refused now
+            for_scenario(model_file, SCENARIOS[sc_name])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         cfg = load_controller_config(args.params)

@@ -251,3 +251,18 @@ def test_mass_matrix_and_gravity_are_the_equivalent_plants() -> None:
     for q in ((-0.6, 0.6), (0.2, -1.4), (-math.pi / 2, 0.0)):
         np.testing.assert_allclose(mj.mass_matrix(q[1]), eq.mass_matrix(q[1]), rtol=1e-10)
         np.testing.assert_allclose(mj.gravity(*q), eq.gravity(*q), rtol=1e-9, atol=1e-12)
+
+
+def test_cdam_sim_refuses_a_model_a_later_scenario_cannot_load_before_writing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """sim2 carries 50 g on the payload body: a model without one is refused before --out exists,
+    whichever place sim2 has in --scenario."""
+    from cdam_control.sim import main
+
+    xml = _without(EXACT.mjcf(), '<body name="payload"', '<body name="load"')
+    args = ["--engine", "mujoco", "--model-file", str(xml), "--scenario", "sim1,sim2", "--duration", "0.05"]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "no body named 'payload'" in lines[0]
+    assert not (tmp_path / "o").exists()
