@@ -63,15 +63,12 @@ from cdam_control.bag import (
     state_template,
 )
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
-from cdam_control.controllers.fntsmc import FntsmcParams
-from cdam_control.controllers.ladrc import LadrcParams
-from cdam_control.controllers.proposed import ProposedParams, ThetaOrderWarning
+from cdam_control.controllers.proposed import ThetaOrderWarning
 from cdam_control.params import MAX_STATE_TIMEOUT, ControllerConfig
 from cdam_control.stability import violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 
-PARAM_SETS: dict[str, type] = {"proposed": ProposedParams, "ladrc": LadrcParams, "fntsmc": FntsmcParams}
 # Input checks that are safety rules, bounded so that no runtime change defeats them: one
 # accepted early stamp never outlasts the watchdog, and switches stay at most one per 20 ms.
 MAX_STAMP_LEAD = 0.2
@@ -156,9 +153,9 @@ class ControllerNode(LifecycleNode):
             describe("a trajectory starting this far [rad] from the reference in force is refused", False, 0.0, 10.0),
         )
         autostart = declare_autostart(self)
-        for name, params in (("proposed", d.proposed), ("ladrc", d.ladrc), ("fntsmc", d.fntsmc)):
-            declare_dataclass(self, name, params)
-        check_overrides(self, tuple(PARAM_SETS))
+        for name in CONTROLLERS:
+            declare_dataclass(self, name, d.params_for(name))
+        check_overrides(self, tuple(CONTROLLERS))
 
         cfg = self._config({})  # refuses to start on a bad params file
         self.joints = cfg.joints
@@ -273,14 +270,14 @@ class ControllerNode(LifecycleNode):
 
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            sets = {n: cls(**dataclass_values(self, n, cls, overrides)) for n, cls in PARAM_SETS.items()}
+            sets = {n: c.params(**dataclass_values(self, n, c.params, overrides)) for n, c in CONTROLLERS.items()}
             cfg = ControllerConfig(
                 joints=tuple(str(j) for j in top("joints")),
                 rate_hz=float(top("rate_hz")),
                 controller=str(top("controller")),
                 torque_limit=tuple(float(x) for x in top("torque_limit")),  # type: ignore[arg-type]
                 state_timeout=float(top("state_timeout")),
-                **sets,
+                gains=sets,
             )
             for name in CONTROLLERS:
                 cfg.params_for(name).check(cfg.h)

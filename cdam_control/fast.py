@@ -1,26 +1,28 @@
 """Compiled closed loop: plant (eqs 1–2) + rig effects + LESO + each controller, in one numba
 kernel that releases the GIL, and a batch API that runs many of them on every core.
 
-This is a fast path, not a second definition. The reference stays the scalar Python code —
-`model.Plant`, `observers.Leso`, `fractional.FractionalBank`, `controllers.*` and the rig effects
-of `sim.py` — and every constant the kernel uses (inertia terms, LESO gains, fractional weights
-and exponential nodes, filter coefficients) is read off those reference objects by `pack()`, so
-the two cannot drift in their numbers. The arithmetic is written in the same order as the
-reference; `test/test_fast.py` checks that the same inputs give the same torques to ≤ 1e-9 N·m
-over whole runs for every controller and scenario.
+This is a fast path, not a second definition: it composes the functions the scalar loop runs.
+Each controller's law and restart (`controllers.*`, compiled with the common signature of
+`controllers.base`) are passed in as first-class functions and run on copies of the
+controller's own arrays; the plant is `model.plant_step`; the encoders and the ESC are
+`rig.quantise` and `rig.motor_torque`. What is left here is the loop, the delay line, the
+supervisor's restart rule, recording, metrics and batches. `test/test_fast.py` checks that the
+same inputs give the same torques as `sim.simulate` over whole runs for every controller and
+scenario.
 
 Why numba and threads rather than numpy over a batch: a run is a long chain of 1 kHz steps with
 branches (cable slack, adaptive-gain band, saturation), two joints wide; a batch axis in numpy
 would pay the per-call overhead at every one of ~30 operations per step, while the compiled
 kernel costs about as much as its arithmetic (bench/bench_fast.py measures both). The kernel is
-`nogil`, so a thread pool runs one run per core.
+`nogil`, so a thread pool runs one run per core. Because the laws come in as function pointers
+of one signature, the kernel is compiled once (and cached) for every controller, a registered
+one included.
 
-Kernel layout (float64 arrays unless noted):
-    P  plant: a, b, d, g1, g2, ks1, ks2, kd1, kd2, slack1, slack2, j1, j2, dm1, dm2, fc1, fc2, vc
+Kernel layout (float64 arrays):
+    P  plant: `model.Plant.constants`
     R  rig:   h, encoder resolution, current resolution, torque limit 1, 2, torque constant,
-              current limit
-    C  controller constants, laid out per kind by `pack()` (see the `_C_*` offsets)
-    W, G, DEC  fractional window weights (4, 2, L), tail weights (4, 2, J), node decays (J,)
+              current limit, rotor-angle resolution at the joint
+    C, S, W, G, DEC, B, Y  the controller's law arrays (`controllers.base`)
 """
 
 from __future__ import annotations
@@ -34,97 +36,50 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
-from cdam_control.controllers import SIGNALS, Controller, Fntsmc, Ladrc, Proposed, make_controller
-from cdam_control.fractional import gl_push
+from cdam_control.controllers import SIGNALS, Controller, make_controller
+from cdam_control.controllers.base import FAULTED, LAW, N_SIG, RESET, U_SLOT
 from cdam_control.model import Plant, PlantParams, plant_step
 from cdam_control.rig import motor_torque, quantise
 from cdam_control.runs import Run, Setup, prepare
 from cdam_control.scenarios import Scenario
-from cdam_driver.c610 import CURRENT_LIMIT, TORQUE_CONSTANT
+from cdam_driver.c610 import COUNTS_PER_TURN, CURRENT_LIMIT, GEAR_RATIO, TORQUE_CONSTANT
 
 FloatArray = NDArray[np.float64]
 
-KINDS: dict[type[Controller], int] = {Proposed: 0, Ladrc: 1, Fntsmc: 2}
-# Offsets into C. LESO block (proposed, ladrc): m̄, b₀ = 1/m̄, L_c columns, two joints each.
-_C_M, _C_B0, _C_L1, _C_L2, _C_L3 = 0, 2, 4, 6, 8
-# proposed, after the LESO block
-_C_A1, _C_A2, _C_C1, _C_C2, _C_EMIN, _C_EMAX, _C_TH1, _C_TH2, _C_TH3, _C_DELTA, _C_EINIT = range(10, 32, 2)
-# ladrc, after the LESO block
-_C_KP, _C_KD = 10, 12
-# fntsmc (no LESO)
-_F_ALPHA, _F_BETA, _F_K1, _F_K2, _F_OMEGA, _F_M, _F_LP = 0, 2, 4, 6, 8, 10, 12
-
 STATUS = ("ok", "diverged")
-N_METRICS = 8  # Σe² (2), max|e| (2), saturated ticks (2), Σ|Δu| (2)
+N_METRICS = 8  # Σe² (2), max|e|Σ (2), saturated ticks (2), Σ|Δu| (2)
+
+_V = types.float64[::1]
+_M2 = types.float64[:, ::1]
+_M3 = types.float64[:, :, ::1]
+_KERNEL = types.UniTuple(types.int64, 2)(
+    LAW, RESET, _V, types.int64, _V, types.int64, _V, _V, _M3, _M3, _V, _M2, _M2, _V, _M2, _M2, _M2, _M2, _V,
+    _M2, _M2, _M2, _M2, _M2,
+)  # fmt: skip
 
 
 # --- the kernel ------------------------------------------------------------------------------
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _sig(x: float, p: float) -> float:
-    return math.copysign(abs(x) ** p, x)
-
-
-@njit(cache=True, nogil=True)
-def _leso_update(C: FloatArray, S: FloatArray, y0: float, y1: float, h: float) -> None:
-    """`observers.Leso.update` with the held torque S[6:8]. S = [q̂ (2), q̂̇ (2), x̂₃ (2), u (2), …]."""
-    for i in range(2):
-        y = y0 if i == 0 else y1
-        acc = S[4 + i] + C[_C_B0 + i] * S[6 + i]
-        dq_pred = S[2 + i] + h * acc
-        q_pred = S[i] + h * (S[2 + i] + 0.5 * h * acc)
-        innov = y - q_pred
-        S[i] = q_pred + C[_C_L1 + i] * innov
-        S[2 + i] = dq_pred + C[_C_L2 + i] * innov
-        S[4 + i] += C[_C_L3 + i] * innov
-
-
-@njit(cache=True, nogil=True)
-def _saturate(S: FloatArray, u0: float, u1: float, R: FloatArray) -> bool:
-    """`Controller._saturate`: NaN → 0, clip to the limits; the result is held in S[6:8].
-    Returns whether a NaN came in (the controller's `faulted`)."""
-    faulted = u0 != u0 or u1 != u1
-    if u0 != u0:
-        u0 = 0.0
-    if u1 != u1:
-        u1 = 0.0
-    S[6] = min(max(u0, -R[3]), R[3])
-    S[7] = min(max(u1, -R[4]), R[4])
-    return faulted
-
-
-@njit(cache=True, nogil=True)
-def _reset(kind: int, C: FloatArray, S: FloatArray, buf: FloatArray, yt: FloatArray, y0: float, y1: float) -> None:
-    """`Controller.reset(measured)`: estimates from the measured position, the rest zero (and the
-    fractional memory empty); the proposed controller's η̂₁ at its initial value."""
-    S[:] = 0.0
-    S[0] = y0
-    S[1] = y1
-    S[12] = y0
-    S[13] = y1
-    if kind == 0:
-        S[8] = C[_C_EINIT]
-        S[9] = C[_C_EINIT + 1]
-    buf[:, :] = 0.0
-    yt[:, :] = 0.0
-
-
-@njit(cache=True, nogil=True)
+@njit(_KERNEL, cache=True, nogil=True)
 def closed_loop(
-    kind: int,
+    law: Any,
+    reset: Any,
     P: FloatArray,
     n_sub: int,
     R: FloatArray,
     delay: int,
     C: FloatArray,
+    S: FloatArray,
     W: FloatArray,
     G: FloatArray,
     DEC: FloatArray,
+    B: FloatArray,
+    Y: FloatArray,
     x0: FloatArray,
     qr: FloatArray,
     dqr: FloatArray,
@@ -137,7 +92,9 @@ def closed_loop(
     rec_ua: FloatArray,
     rec_sig: FloatArray,
 ) -> tuple[int, int]:
-    """One closed-loop run, `sim.simulate` step for step. Returns (ticks done, status index).
+    """One closed-loop run, `sim.simulate` step for step: the controller's own `law` and `reset`
+    (first-class functions) on its arrays S, B, Y (changed in place: pass copies), the rig's
+    encoders, delay and ESC, and model.plant_step. Returns (ticks done, status index).
 
     `metrics` (N_METRICS,) receives Σe², max|e|, saturated ticks and Σ|Δu| per joint (e = q_r − y,
     radians). The rec_* arrays record every tick when they have n rows, nothing when they have 0.
@@ -146,16 +103,12 @@ def closed_loop(
     rec = rec_q.shape[0] == n
     h = R[0]
     enc = R[1]
-    nan = math.nan
+    lim = R[3:5].copy()
     x = x0.copy()
-    # controller state: q̂, q̂̇, x̂₃, u_prev, η̂₁, ∫sgn s, q_prev, filtered q̇ (two joints each)
-    S = np.zeros(16)
-    L = W.shape[2]
-    buf = np.zeros((4, 2 * L))
-    yt = np.zeros((4, DEC.shape[0]))
-    fi = 0
-    f = np.empty(4)
-    d = np.empty((4, 2))
+    y = np.empty(2)
+    theta = np.empty(2)
+    zero = np.zeros(2)
+    sig = np.full(N_SIG, np.nan)
     ring = np.zeros((max(delay, 1), 2))
     rp = 0
     for m in range(N_METRICS):
@@ -165,90 +118,18 @@ def closed_loop(
     restart = True
     u_last0 = 0.0
     u_last1 = 0.0
-    sig = np.full(18, nan)
     for k in range(n):
-        y0 = quantise(x[0], enc)
-        y1 = quantise(x[1], enc)
+        y[0] = quantise(x[0], enc)
+        y[1] = quantise(x[1], enc)
+        theta[0] = quantise(x[4], R[7])
+        theta[1] = quantise(x[5], R[7])
         if restart:
-            _reset(kind, C, S, buf, yt, y0, y1)
-            fi = 0
+            reset(C, S, B, Y, y, zero, zero)
             restart = False
-        if kind == 2:  # FNTSMC, `controllers.fntsmc.Fntsmc.step`
-            for i in range(2):
-                y = y0 if i == 0 else y1
-                S[14 + i] += C[_F_LP] * ((y - S[12 + i]) / h - S[14 + i])
-                a = C[_F_ALPHA + i]
-                b = C[_F_BETA + i]
-                k1 = C[_F_K1 + i]
-                k2 = C[_F_K2 + i]
-                ei = qr[k, i] - y
-                dei = dqr[k, i] - S[14 + i]
-                si = ei + k1 * _sig(ei, a) + k2 * _sig(dei, b)
-                eq = _sig(dei, 2.0 - b) * (1.0 + k1 * a * abs(ei) ** (a - 1.0)) / (k2 * b)
-                sgn = (si > 0.0) - (si < 0.0)
-                sig[i] = ei
-                sig[2 + i] = dei
-                sig[4 + i] = y
-                sig[6 + i] = S[14 + i]
-                sig[10 + i] = si
-                f[i] = C[_F_M + i] * (ddqr[k, i] + eq + C[_F_OMEGA + i] * sgn)
-            S[12] = y0
-            S[13] = y1
-            faulted = _saturate(S, f[0], f[1], R)
-        else:
-            _leso_update(C, S, y0, y1, h)
-            e0 = qr[k, 0] - S[0]
-            e1 = qr[k, 1] - S[1]
-            de0 = dqr[k, 0] - S[2]
-            de1 = dqr[k, 1] - S[3]
-            nh0 = -C[_C_M] * S[4]
-            nh1 = -C[_C_M + 1] * S[5]
-            sig[0], sig[1], sig[2], sig[3] = e0, e1, de0, de1
-            sig[4], sig[5], sig[6], sig[7], sig[8], sig[9] = S[0], S[1], S[2], S[3], nh0, nh1
-            if kind == 1:  # LADRC, `controllers.ladrc.Ladrc.step`
-                v0 = C[_C_M] * (C[_C_KP] * e0 + C[_C_KD] * de0 + ddqr[k, 0] - S[4])
-                v1 = C[_C_M + 1] * (C[_C_KP + 1] * e1 + C[_C_KD + 1] * de1 + ddqr[k, 1] - S[5])
-                faulted = _saturate(S, v0, v1, R)
-            else:  # proposed, `controllers.proposed.Proposed.step`
-                f[0] = _sig(e0, C[_C_C1])
-                f[1] = _sig(e1, C[_C_C1 + 1])
-                f[2] = _sig(e0, C[_C_C2])
-                f[3] = _sig(e1, C[_C_C2 + 1])
-                fi = gl_push(W, G, DEC, buf, yt, fi, f, d)
-                v0 = 0.0
-                v1 = 0.0
-                for i in range(2):
-                    a1 = C[_C_A1 + i]
-                    a2 = C[_C_A2 + i]
-                    si = (de0 if i == 0 else de1) + a1 * d[i, 0] + a2 * d[2 + i, 0]
-                    eta = S[8 + i]
-                    # eq 16 as a rate: `proposed.eta_rate`
-                    if eta >= C[_C_EMAX + i]:
-                        rate = -C[_C_TH1 + i]
-                    elif eta > C[_C_EMIN + i] and abs(si) < C[_C_DELTA + i]:
-                        rate = -C[_C_TH2 + i]
-                    else:
-                        rate = C[_C_TH1 + i]
-                    eta = max(eta + h * rate, 0.0)
-                    S[8 + i] = eta
-                    eta2 = C[_C_TH3 + i] * eta
-                    sgn = (si > 0.0) - (si < 0.0)
-                    S[10 + i] += h * sgn
-                    phi = ddqr[k, i] + a1 * d[i, 1] + a2 * d[2 + i, 1] + eta * math.copysign(math.sqrt(abs(si)), si)
-                    phi += eta2 * S[10 + i]
-                    sig[10 + i] = si
-                    sig[12 + i] = eta
-                    sig[14 + i] = eta2
-                    if i == 0:
-                        v0 = C[_C_M] * phi + nh0
-                    else:
-                        v1 = C[_C_M + 1] * phi + nh1
-                faulted = _saturate(S, v0, v1, R)
-        u0 = S[6]
-        u1 = S[7]
-        sig[16] = u0
-        sig[17] = u1
-        if faulted:  # `Supervisor._law`: zero torque, and a restart at the next tick
+        flags = law(C, S, W, G, DEC, B, Y, y, theta, qr[k], dqr[k], ddqr[k], lim, h, sig)
+        u0 = sig[U_SLOT]
+        u1 = sig[U_SLOT + 1]
+        if flags & FAULTED:  # `Supervisor._law`: zero torque, and a restart at the next tick
             u0 = 0.0
             u1 = 0.0
             restart = True
@@ -267,23 +148,23 @@ def closed_loop(
         if rec:
             for i in range(8):
                 rec_q[k, i] = x[i]
-            rec_y[k, 0] = y0
-            rec_y[k, 1] = y1
+            rec_y[k, 0] = y[0]
+            rec_y[k, 1] = y[1]
             rec_u[k, 0] = u0
             rec_u[k, 1] = u1
             rec_ua[k, 0] = ua0
             rec_ua[k, 1] = ua1
-            for j in range(18):
+            for j in range(N_SIG):
                 rec_sig[k, j] = sig[j]
-        ea = qr[k, 0] - y0
-        eb = qr[k, 1] - y1
+        ea = qr[k, 0] - y[0]
+        eb = qr[k, 1] - y[1]
         metrics[0] += ea * ea
         metrics[1] += eb * eb
         metrics[2] = max(metrics[2], abs(ea))
         metrics[3] = max(metrics[3], abs(eb))
-        if R[3] <= abs(u0) + 1e-12:
+        if lim[0] <= abs(u0) + 1e-12:
             metrics[4] += 1.0
-        if R[4] <= abs(u1) + 1e-12:
+        if lim[1] <= abs(u1) + 1e-12:
             metrics[5] += 1.0
         if k > 0:
             metrics[6] += abs(u0 - u_last0)
@@ -302,56 +183,40 @@ def closed_loop(
 
 @dataclass(frozen=True)
 class Packed:
-    """Everything one run hands to the kernel, taken from the reference objects."""
+    """Everything one run hands to the kernel, from the controller's, plant's and scenario's own
+    public descriptions (the arrays the kernel changes are copies)."""
 
-    kind: int
+    law: Any
+    reset: Any
     P: FloatArray
     n_sub: int
     R: FloatArray
     delay: int
     C: FloatArray
-    W: FloatArray
-    G: FloatArray
-    DEC: FloatArray
+    S: FloatArray
+    memory: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
     x0: FloatArray
-
-
-_NO_FRACTIONAL = (np.zeros((4, 2, 1)), np.zeros((4, 2, 1)), np.zeros(1))
 
 
 def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[float]) -> Packed:
     """The kernel's arrays for `controller` on `plant` under `scenario`'s rig effects."""
-    P = plant.constants
     lim = controller.torque_limit
     resolutions = [scenario.encoder_resolution, scenario.current_resolution]
-    R = np.array([controller.h, *resolutions, lim[0], lim[1], TORQUE_CONSTANT, CURRENT_LIMIT])
-    W, G, DEC = _NO_FRACTIONAL
-    if isinstance(controller, Fntsmc):
-        p = controller.params
-        C = np.array([*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, controller.velocity_filter])
-    else:
-        leso = controller.leso  # type: ignore[attr-defined]
-        c = [*leso.m_bar, *leso.b0, *(g for col in leso.gains for g in col)]
-        if isinstance(controller, Ladrc):
-            c += [g for col in controller.gains for g in col]
-        else:
-            assert isinstance(controller, Proposed)
-            p = controller.params
-            c += [*p.a1, *p.a2, *p.c1, *p.c2, *p.eta_min, *p.eta_max, *p.theta1, *p.theta2, *p.theta3]
-            c += [*p.delta, *p.eta_init]
-            bank = controller.fractional
-            W, G, DEC = bank.weights
-        C = np.array(c, dtype=float)
+    # the motor-side reading the law sees: the C610's rotor counts at the joint (36:1, 8192/turn)
+    rotor = 2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO)
+    R = np.array([controller.h, *resolutions, lim[0], lim[1], TORQUE_CONSTANT, CURRENT_LIMIT, rotor])
+    c = controller.compiled()
+    w, g, dec, buf, tail = (np.ascontiguousarray(a, dtype=np.float64) for a in c.memory)
     return Packed(
-        KINDS[type(controller)],
-        P,
+        c.law,
+        c.reset,
+        plant.constants,
         plant.substeps(controller.h),
         R,
         scenario.delay_samples,
-        C,
-        np.ascontiguousarray(W),
-        np.ascontiguousarray(G),
-        np.ascontiguousarray(DEC),
+        np.ascontiguousarray(c.C, dtype=np.float64),
+        c.S.copy(),
+        (w, g, dec, buf.copy(), tail.copy()),
         np.asarray(x0, dtype=float),
     )
 
@@ -360,11 +225,15 @@ def run_packed(
     pk: Packed, qr: FloatArray, dqr: FloatArray, ddqr: FloatArray, tau: FloatArray, record: bool
 ) -> tuple[int, int, FloatArray, tuple[FloatArray, ...]]:
     n = qr.shape[0] if record else 0
-    recs = (np.zeros((n, 8)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2 * len(SIGNALS))))
+    recs = (np.zeros((n, 8)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, N_SIG)))
     metrics = np.zeros(N_METRICS)
+    S = pk.S.copy()
+    w, g, dec, buf, tail = pk.memory
+    c = np.ascontiguousarray
     done, status = closed_loop(
-        pk.kind, pk.P, pk.n_sub, pk.R, pk.delay, pk.C, pk.W, pk.G, pk.DEC, pk.x0, qr, dqr, ddqr, tau, metrics, *recs
-    )
+        pk.law, pk.reset, pk.P, pk.n_sub, pk.R, pk.delay, pk.C, S, w, g, dec, buf.copy(), tail.copy(), pk.x0,
+        c(qr), c(dqr), c(ddqr), c(tau), metrics, *recs,
+    )  # fmt: skip
     return done, status, metrics, recs
 
 

@@ -15,17 +15,35 @@ eigenvalues sit at β = e^(−ω_o h):
 
     L_c = [1 − β³,  3(1 − β)²(1 + β)/(2h),  (1 − β)³/h²].
 
-All arrays are per joint (vectorised); the observer knows nothing of ROS.
+The arithmetic is one compiled function (`leso_update`) over a law's arrays; the observer knows
+nothing of ROS.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from cdam_control.model import Vector
 
 FloatArray = NDArray[np.float64]
+
+# ω_o·h above this makes β = e^(−ω_o h) < 0.7 % of a sample: the observer just copies the
+# measurement (all noise, no estimate), so we refuse it.
+MAX_OMEGA_H = 5.0
+
+
+def check_observer_bandwidth(prefix: str, omega_o: tuple[float, ...], h: float) -> None:
+    """The sample-time rule of a LESO bandwidth: 0 < ω_o·h ≤ MAX_OMEGA_H."""
+    from cdam_control.controllers.base import ParamsError
+
+    for w in omega_o:
+        if not (0.0 < w * h <= MAX_OMEGA_H):
+            raise ParamsError(
+                f"{prefix}.omega_o: omega_o*h must be in (0, {MAX_OMEGA_H}] at h = {h:g} s "
+                f"(omega_o <= {MAX_OMEGA_H / h:g} rad/s), got {list(omega_o)}"
+            )
 
 
 def leso_gains(omega_o: Vector, h: float) -> FloatArray:
@@ -47,55 +65,85 @@ def as_floats(x: Vector) -> list[float]:
     return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
 
-class Leso:
-    """LESO for n decoupled joints: ẑ = [q̂, q̂̇, x̂₃] per joint, N̂ = −M̄ x̂₃.
+# The LESO block of a law's arrays (two joints): constants C[0:10] = M̄ (2), b₀ = 1/M̄ (2),
+# l₁ (2), l₂ (2), l₃ (2); state S[0:8] = q̂ (2), q̂̇ (2), x̂₃ (2), the torque held over the last
+# period (2).
+LESO_CONSTANTS = 10
+LESO_STATE = 8
 
-    State and gains are lists of Python floats: for two joints the scalar loop is several times
-    faster than numpy's per-call overhead (bench/bench_controllers.py).
-    """
+
+def leso_constants(omega_o: Vector, m_bar: Vector, h: float) -> FloatArray:
+    """The LESO block of a law's constants for bandwidths `omega_o` and inertias `m_bar`."""
+    m = np.asarray(m_bar, dtype=float)
+    lc = leso_gains(omega_o, h)
+    return np.concatenate([m, 1.0 / m, lc[:, 0], lc[:, 1], lc[:, 2]])
+
+
+@njit(cache=True, nogil=True)
+def leso_update(C: FloatArray, S: FloatArray, y: FloatArray, h: float) -> None:
+    """One sample of eq (9), ZOH current observer: predict with the held torque S[6:8], correct
+    with the measurement y."""
+    for i in range(2):
+        acc = S[4 + i] + C[2 + i] * S[6 + i]
+        dq_pred = S[2 + i] + h * acc
+        q_pred = S[i] + h * (S[2 + i] + 0.5 * h * acc)
+        innov = y[i] - q_pred
+        S[i] = q_pred + C[4 + i] * innov
+        S[2 + i] = dq_pred + C[6 + i] * innov
+        S[4 + i] += C[8 + i] * innov
+
+
+@njit(cache=True, nogil=True)
+def leso_reset(C: FloatArray, S: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray) -> None:
+    """Estimates from a measured position (and a warm start of q̂̇, N̂); no torque held."""
+    for i in range(2):
+        S[i] = q[i]
+        S[2 + i] = dq[i]
+        S[4 + i] = -n_hat[i] / C[i]
+        S[6 + i] = 0.0
+
+
+class Leso:
+    """LESO for two decoupled joints: ẑ = [q̂, q̂̇, x̂₃] per joint, N̂ = −M̄ x̂₃. The arithmetic is
+    `leso_update`, which the LESO controllers' laws call on their own arrays."""
 
     def __init__(self, omega_o: Vector, m_bar: Vector, h: float) -> None:
         self.h = float(h)
-        self.set_gains(omega_o, m_bar)
-        n = len(self.m_bar)
-        self.q = [0.0] * n
-        self.dq = [0.0] * n
-        self.x3 = [0.0] * n
-
-    def set_gains(self, omega_o: Vector, m_bar: Vector) -> None:
         self.omega_o = as_floats(omega_o)
         self.m_bar = as_floats(m_bar)
-        self.b0 = [1.0 / m for m in self.m_bar]
-        lc = leso_gains(self.omega_o, self.h)
-        self._l1, self._l2, self._l3 = lc[:, 0].tolist(), lc[:, 1].tolist(), lc[:, 2].tolist()
+        if len(self.m_bar) != 2 or len(self.omega_o) != 2:
+            raise ValueError("Leso: two joints")
+        self.C = leso_constants(self.omega_o, self.m_bar, self.h)
+        self.S = np.zeros(LESO_STATE)
 
     @property
     def gains(self) -> tuple[list[float], list[float], list[float]]:
         """The current-observer gains L_c (l₁, l₂, l₃), per joint."""
-        return self._l1, self._l2, self._l3
+        return self.C[4:6].tolist(), self.C[6:8].tolist(), self.C[8:10].tolist()
+
+    @property
+    def q(self) -> list[float]:
+        return self.S[0:2].tolist()
+
+    @property
+    def dq(self) -> list[float]:
+        return self.S[2:4].tolist()
+
+    @property
+    def x3(self) -> list[float]:
+        return self.S[4:6].tolist()
 
     def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
-        n = len(self.m_bar)
-        self.q = as_floats(q)
-        self.dq = [0.0] * n if dq is None else as_floats(dq)
-        self.x3 = [0.0] * n if n_hat is None else [-v / m for v, m in zip(as_floats(n_hat), self.m_bar, strict=True)]
+        zero = np.zeros(2)
+        f = lambda v: zero if v is None else np.asarray(v, dtype=float)  # noqa: E731
+        leso_reset(self.C, self.S, np.asarray(q, dtype=float), f(dq), f(n_hat))
 
     @property
     def n_hat(self) -> list[float]:
         """Lumped-disturbance estimate N̂ = −M̄·x̂₃."""
-        return [-m * x for m, x in zip(self.m_bar, self.x3, strict=True)]
+        return (-self.C[0:2] * self.S[4:6]).tolist()
 
     def update(self, y: Vector, u_prev: Vector) -> None:
         """One sample: predict with the torque held over the last period, correct with y."""
-        h = self.h
-        y = as_floats(y)
-        u = as_floats(u_prev)
-        q, dq, x3 = self.q, self.dq, self.x3
-        for i in range(len(q)):
-            acc = x3[i] + self.b0[i] * u[i]
-            dq_pred = dq[i] + h * acc
-            q_pred = q[i] + h * (dq[i] + 0.5 * h * acc)
-            innov = y[i] - q_pred
-            q[i] = q_pred + self._l1[i] * innov
-            dq[i] = dq_pred + self._l2[i] * innov
-            x3[i] += self._l3[i] * innov
+        self.S[6:8] = np.asarray(u_prev, dtype=float)
+        leso_update(self.C, self.S, np.asarray(y, dtype=float), self.h)

@@ -4,15 +4,12 @@ without ROS, into validated frozen dataclasses. The controller node reads the sa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, ParamsError, params_from_mapping
-from cdam_control.controllers.fntsmc import FntsmcParams
-from cdam_control.controllers.ladrc import LadrcParams
-from cdam_control.controllers.proposed import ProposedParams
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT
 
 NODE_NAME = "controller"
@@ -62,11 +59,24 @@ class ControllerConfig:
     controller: str = "proposed"
     torque_limit: tuple[float, float] = (1.8, 1.8)
     state_timeout: float = 0.02
-    proposed: ProposedParams = field(default_factory=ProposedParams)
-    ladrc: LadrcParams = field(default_factory=LadrcParams)
-    fntsmc: FntsmcParams = field(default_factory=FntsmcParams)
+    # One parameter set per registered controller (`controllers.CONTROLLERS`), by name; a name not
+    # given gets its defaults. Read as `cfg.params_for(name)` or `cfg.<name>`.
+    gains: Any = ()  # Mapping[str, params] given; tuple[tuple[str, params], ...] kept
 
     def __post_init__(self) -> None:
+        given = dict(self.gains)
+        unknown = sorted(set(given) - set(CONTROLLERS))
+        if unknown:
+            raise ParamsError(f"unknown controller section(s) {', '.join(unknown)}; accepted: {', '.join(CONTROLLERS)}")
+        sets = []
+        for name, spec in CONTROLLERS.items():
+            p = given.get(name)
+            if p is None:
+                p = spec.params()
+            elif not isinstance(p, spec.params):
+                raise ParamsError(f"{name}: expected {spec.params.__name__}, got {type(p).__name__}")
+            sets.append((name, p))
+        object.__setattr__(self, "gains", tuple(sets))  # hashable, in registry order
         if not (
             isinstance(self.joints, tuple)
             and len(self.joints) == 2
@@ -102,7 +112,19 @@ class ControllerConfig:
         return 1.0 / self.rate_hz
 
     def params_for(self, name: str) -> Any:
-        return getattr(self, name)
+        for n, p in self.gains:
+            if n == name:
+                return p
+        raise ParamsError(f"unknown controller '{name}'; accepted: {', '.join(CONTROLLERS)}")
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached for names that are no field: a controller's set, as `cfg.ladrc`
+        if name.startswith("__") or name == "gains":
+            raise AttributeError(name)
+        try:
+            return self.params_for(name)
+        except ParamsError:
+            raise AttributeError(f"ControllerConfig has no attribute or controller '{name}'") from None
 
 
 def load_controller_config(path: str | Path = "controller.yaml") -> ControllerConfig:
@@ -116,9 +138,10 @@ def load_controller_config(path: str | Path = "controller.yaml") -> ControllerCo
     params = dict(node["ros__parameters"])
     kwargs: dict[str, Any] = {}
     try:
-        for name, pcls in (("proposed", ProposedParams), ("ladrc", LadrcParams), ("fntsmc", FntsmcParams)):
+        sets = {}
+        for name, spec in CONTROLLERS.items():
             if name in params:
-                kwargs[name] = params_from_mapping(pcls, params.pop(name), name)
+                sets[name] = params_from_mapping(spec.params, params.pop(name), name)
         for name in NODE_ONLY:
             params.pop(name, None)
         known = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
@@ -128,7 +151,7 @@ def load_controller_config(path: str | Path = "controller.yaml") -> ControllerCo
             raise ParamsError(f"unknown parameter(s) {', '.join(unknown)}; accepted: {accepted}")
         for k, v in params.items():
             kwargs[k] = tuple(v) if isinstance(v, list) else v
-        cfg = ControllerConfig(**kwargs)
+        cfg = ControllerConfig(**kwargs, gains=sets)
         for name in CONTROLLERS:
             cfg.params_for(name).check(cfg.h)
     except ConfigError as exc:

@@ -47,7 +47,7 @@ import numpy as np
 from cdam_control import fast
 from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
-from cdam_control.controllers import CONTROLLERS
+from cdam_control.controllers import CONTROLLERS, Dim
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.params import ControllerConfig, load_controller_config
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
@@ -209,102 +209,24 @@ def score(results: Sequence[fast.RunResult], obj: Objective) -> tuple[float, dic
 # --- search spaces ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Dim:
-    """One searched quantity; `per_joint` ones are searched for each joint (`name_1`, `name_2`)."""
-
-    name: str
-    low: float
-    high: float
-    log: bool = True
-    per_joint: bool = True
-
-
-SPACES: dict[str, tuple[Dim, ...]] = {
-    # proposed: eta_max = eta_min·eta_ratio (keeps η_min < η_max), eta_init = eta_min;
-    # frac_window and frac_horizon are numerics, not gains: kept.
-    "proposed": (
-        Dim("m_bar", 1e-3, 0.1),
-        Dim("omega_o", 20.0, 3000.0),
-        Dim("a1", 0.1, 1000.0),
-        Dim("a2", 0.1, 1000.0),
-        Dim("b1", 0.02, 0.99, log=False),
-        Dim("b2", 0.02, 0.99, log=False),
-        Dim("c1", 0.5, 0.99, log=False),
-        Dim("c2", 0.5, 0.99, log=False),
-        Dim("eta_min", 0.01, 50.0),
-        Dim("eta_ratio", 1.5, 1000.0),
-        Dim("theta1", 0.1, 1000.0),
-        Dim("theta2", 0.1, 1000.0),
-        Dim("theta3", 0.01, 5.0),
-        Dim("delta", 1e-3, 1.0),
-    ),
-    "ladrc": (Dim("omega_c", 1.0, 300.0), Dim("omega_o", 20.0, 3000.0), Dim("m_bar", 1e-3, 0.1)),
-    # fntsmc: alpha = beta + alpha_gap (keeps α > β); omega = tau_switch/m_bar, i.e. ω is read as
-    # an acceleration gain (rad/s²) whose switching torque M̄·ω is searched below the torque limit.
-    "fntsmc": (
-        Dim("beta", 1.05, 1.95, log=False),
-        Dim("alpha_gap", 0.05, 3.0),
-        Dim("k1", 0.01, 100.0),
-        Dim("k2", 1e-3, 10.0),
-        Dim("tau_switch", 1e-3, 1.8),
-        Dim("m_bar", 1e-3, 0.1),
-        Dim("velocity_cutoff_hz", 5.0, 200.0, per_joint=False),
-    ),
-}
+def space(controller: str) -> tuple[Dim, ...]:
+    """The dimensions cdam-tune searches for a controller (declared in the controller's module)."""
+    return CONTROLLERS[controller].space.dims
 
 
 def space_values(controller: str, p: Any) -> dict[str, float]:
     """A parameter set in the search space's coordinates (for enqueueing it as a trial)."""
-    if controller == "proposed":
-        v: dict[str, Any] = {f.name: getattr(p, f.name) for f in fields(p)}
-        v["eta_ratio"] = tuple(mx / max(mn, 1e-12) for mx, mn in zip(p.eta_max, p.eta_min, strict=True))
-    elif controller == "ladrc":
-        v = {f.name: getattr(p, f.name) for f in fields(p)}
-    else:
-        v = {f.name: getattr(p, f.name) for f in fields(p)}
-        v["alpha_gap"] = tuple(a - b for a, b in zip(p.alpha, p.beta, strict=True))
-        v["tau_switch"] = tuple(m * w for m, w in zip(p.m_bar, p.omega, strict=True))
-    out: dict[str, float] = {}
-    for d in SPACES[controller]:
-        vals = v[d.name] if d.per_joint else (v[d.name],)
-        for j, x in enumerate(vals):
-            key = f"{d.name}_{j + 1}" if d.per_joint else d.name
-            out[key] = float(min(max(x, d.low), d.high))  # as close as the space allows
-    return out
+    return CONTROLLERS[controller].space.values(p)
 
 
 def params_from_values(controller: str, values: dict[str, float], base: Any) -> Any:
     """The controller's parameter dataclass for a point of its search space."""
-
-    def pair(name: str) -> Pair:
-        return (float(values[f"{name}_1"]), float(values[f"{name}_2"]))
-
-    if controller == "proposed":
-        eta_min = pair("eta_min")
-        ratio = pair("eta_ratio")
-        kw: dict[str, Any] = {d.name: pair(d.name) for d in SPACES["proposed"] if d.name != "eta_ratio"}
-        kw["eta_max"] = (eta_min[0] * ratio[0], eta_min[1] * ratio[1])
-        kw["eta_init"] = eta_min
-        return replace(base, **kw)
-    if controller == "ladrc":
-        return replace(base, **{d.name: pair(d.name) for d in SPACES["ladrc"]})
-    beta, gap, m, tau = pair("beta"), pair("alpha_gap"), pair("m_bar"), pair("tau_switch")
-    return replace(
-        base,
-        beta=beta,
-        alpha=(beta[0] + gap[0], beta[1] + gap[1]),
-        k1=pair("k1"),
-        k2=pair("k2"),
-        m_bar=m,
-        omega=(tau[0] / m[0], tau[1] / m[1]),
-        velocity_cutoff_hz=float(values["velocity_cutoff_hz"]),
-    )
+    return CONTROLLERS[controller].space.params(values, base)
 
 
 def suggest(trial: Any, controller: str) -> dict[str, float]:
     out = {}
-    for d in SPACES[controller]:
+    for d in space(controller):
         keys = [f"{d.name}_1", f"{d.name}_2"] if d.per_joint else [d.name]
         for k in keys:
             out[k] = trial.suggest_float(k, d.low, d.high, log=d.log)
@@ -347,7 +269,7 @@ class Setup:
             "controller": controller,
             "family": self.family.spec(),
             "objective": self.objective.spec(),
-            "space": [asdict(d) for d in SPACES[controller]],
+            "space": [asdict(d) for d in space(controller)],
             "seed": self.seed,
         }
 

@@ -197,9 +197,7 @@ def test_every_gain_is_described_once_in_its_dataclass() -> None:
     place; controller_node declares its descriptors from it."""
     from dataclasses import fields
 
-    from cdam_control.controller_node import PARAM_SETS
-
-    for name, cls in PARAM_SETS.items():
-        for f in fields(cls):
+    for name, spec in CONTROLLERS.items():
+        for f in fields(spec.params):
             doc = f.metadata.get("doc", "")
             assert doc and len(doc) > 5, f"{name}.{f.name} has no description"

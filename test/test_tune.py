@@ -61,7 +61,7 @@ def test_search_space_round_trip(controller: str) -> None:
     values = tune.space_values(controller, p)
     assert set(values) == {
         (f"{d.name}_{j}" if d.per_joint else d.name)
-        for d in tune.SPACES[controller]
+        for d in tune.space(controller)
         for j in ((1, 2) if d.per_joint else (1,))
     }
     back = tune.params_from_values(controller, values, p)

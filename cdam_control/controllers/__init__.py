@@ -1,39 +1,74 @@
 """Joint-space controllers behind one interface (`Controller`): the paper's LESO + AST-FONTSMC
-and the two baselines it is compared with."""
+and the two baselines it is compared with.
+
+The registry: a controller is its module (parameter dataclass, compiled law and restart, the
+class, the tuner's search space) plus one line below. Everything else (the params file, the
+node's parameters, cdam-sim, the compiled batch, cdam-tune) reads this table.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
-from cdam_control.controllers.base import SIGNALS, Controller, ParamsError, params_from_mapping
+from cdam_control.controllers import fntsmc, ladrc, proposed
+from cdam_control.controllers.base import (
+    SIGNALS,
+    Controller,
+    Dim,
+    ParamsError,
+    Space,
+    params_from_mapping,
+)
 from cdam_control.controllers.fntsmc import Fntsmc, FntsmcParams
 from cdam_control.controllers.ladrc import Ladrc, LadrcParams
 from cdam_control.controllers.proposed import Proposed, ProposedParams
 from cdam_control.model import Vector
 
-CONTROLLERS: dict[str, tuple[type[Controller], type]] = {
-    "proposed": (Proposed, ProposedParams),
-    "ladrc": (Ladrc, LadrcParams),
-    "fntsmc": (Fntsmc, FntsmcParams),
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A registered controller: its class, its parameter dataclass, its search space."""
+
+    cls: type[Controller]
+    params: type
+    space: Space
+
+
+CONTROLLERS: dict[str, ControllerSpec] = {
+    "proposed": ControllerSpec(Proposed, ProposedParams, proposed.SPACE),
+    "ladrc": ControllerSpec(Ladrc, LadrcParams, ladrc.SPACE),
+    "fntsmc": ControllerSpec(Fntsmc, FntsmcParams, fntsmc.SPACE),
 }
+
+
+def register(name: str, spec: ControllerSpec) -> None:
+    """Add a controller at run time (a plug-in, or a test's toy law)."""
+    if not name.isidentifier():
+        raise ParamsError(f"controller name '{name}': must be an identifier (it names a parameter section)")
+    if spec.cls.name != name:
+        raise ParamsError(f"controller '{name}': its class is named '{spec.cls.name}'")
+    CONTROLLERS[name] = spec
 
 
 def make_controller(name: str, params: Any, h: float, torque_limit: Vector) -> Controller:
     """Build controller `name` from its parameter dataclass (or a mapping of its parameters)."""
     if name not in CONTROLLERS:
         raise ParamsError(f"unknown controller '{name}'; accepted: {', '.join(CONTROLLERS)}")
-    cls, pcls = CONTROLLERS[name]
+    spec = CONTROLLERS[name]
     if params is None:
-        params = pcls()
-    elif not isinstance(params, pcls):
-        params = params_from_mapping(pcls, params, name, complete=False)
-    return cls(params, h, torque_limit)
+        params = spec.params()
+    elif not isinstance(params, spec.params):
+        params = params_from_mapping(spec.params, params, name, complete=False)
+    return spec.cls(params, h, torque_limit)
 
 
 __all__ = [
     "CONTROLLERS",
     "SIGNALS",
     "Controller",
+    "ControllerSpec",
+    "Dim",
     "Fntsmc",
     "FntsmcParams",
     "Ladrc",
@@ -41,5 +76,7 @@ __all__ = [
     "ParamsError",
     "Proposed",
     "ProposedParams",
+    "Space",
     "make_controller",
+    "register",
 ]

@@ -1,14 +1,40 @@
-"""What every joint-space controller shares: the interface, the logged signals, validation."""
+"""What every joint-space controller shares: the interface, the logged signals, validation, the
+compiled law's calling convention, saturation and the tuner's search-space description.
+
+Arithmetic once: every controller's per-tick arithmetic is one compiled function, `law`, in its
+own module, with the signature `LAW` below, and its restart is one compiled `reset` (`RESET`).
+The class (`Controller`) validates, builds the law's constant and state arrays, and calls the law
+on them; `fast.closed_loop` calls the very same functions on the same arrays (it receives them as
+first-class functions, so the kernel is compiled once and cached for every controller). This is
+python-control's `NonlinearIOSystem(updfcn, ...)` pattern: the dynamics are functions, the class
+wraps them.
+
+The law's arguments (float64, C-contiguous):
+    C    constants (1-d), laid out by the controller's module
+    S    state (1-d), laid out by the controller's module
+    W, G, DEC, B, Y   a fractional bank (`fractional.gl_push`): window weights, tail weights, node
+         decays, window ring and tail filters; laws without one get `NO_MEMORY`'s placeholders
+    y    the link-side measurement q (2)
+    th   the motor-side measurement θ (2), NaN where the driver gives none
+    qr, dqr, ddqr   the reference sample (2 each)
+    lim  the torque limits (2)
+    h    the sample time
+    sig  out: the signals of this sample in the SIGNALS layout (len(SIGNALS)·2, joint fastest);
+         the saturated torque is sig[-2:]
+and it returns `saturate`'s flags: bit 0 a non-finite torque came in (it went out as zero),
+bits 1 and 2 joint 1 and joint 2 saturated.
+"""
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
-from dataclasses import fields
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit, types
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
@@ -20,6 +46,55 @@ Pair = tuple[float, float]
 # One layout for every controller so that bags and analysis are uniform; a controller that
 # has no such signal reports NaN. Order per field: joint 1, joint 2.
 SIGNALS: tuple[str, ...] = ("e", "de", "q_hat", "dq_hat", "n_hat", "s", "eta1", "eta2", "u")
+N_SIG = 2 * len(SIGNALS)
+U_SLOT = N_SIG - 2  # sig[U_SLOT], sig[U_SLOT + 1]: the torque that goes out
+
+_V = types.float64[::1]
+_M2 = types.float64[:, ::1]
+_M3 = types.float64[:, :, ::1]
+LAW_SIGNATURE = types.int64(_V, _V, _M3, _M3, _V, _M2, _M2, _V, _V, _V, _V, _V, _V, types.float64, _V)
+RESET_SIGNATURE = types.void(_V, _V, _M2, _M2, _V, _V, _V)
+LAW = types.FunctionType(LAW_SIGNATURE)
+RESET = types.FunctionType(RESET_SIGNATURE)
+
+FAULTED, SATURATED_1, SATURATED_2 = 1, 2, 4
+
+
+def law(fn: Callable[..., int]) -> Any:
+    """Compile a controller's law with the common signature (the kernel takes it as LAW)."""
+    return njit(LAW_SIGNATURE, cache=True, nogil=True)(fn)
+
+
+def reset_law(fn: Callable[..., None]) -> Any:
+    """Compile a controller's restart with the common signature (RESET)."""
+    return njit(RESET_SIGNATURE, cache=True, nogil=True)(fn)
+
+
+@njit(cache=True, nogil=True)
+def saturate(u0: float, u1: float, lim: FloatArray, sig: FloatArray) -> int:
+    """Clip to the limits into sig's torque slots; a NaN (overflowing gains, say) becomes zero.
+    Returns the flags (FAULTED, SATURATED_1, SATURATED_2)."""
+    flags = 0
+    if u0 != u0:
+        u0 = 0.0
+        flags |= FAULTED
+    if u1 != u1:
+        u1 = 0.0
+        flags |= FAULTED
+    if abs(u0) > lim[0]:
+        flags |= SATURATED_1
+    if abs(u1) > lim[1]:
+        flags |= SATURATED_2
+    n = sig.shape[0]
+    sig[n - 2] = min(max(u0, -lim[0]), lim[0])
+    sig[n - 1] = min(max(u1, -lim[1]), lim[1])
+    return flags
+
+
+@njit(cache=True, nogil=True, inline="always")
+def sig_pow(x: float, p: float) -> float:
+    """sig(x)^p = |x|^p·sgn(x)."""
+    return math.copysign(abs(x) ** p, x)
 
 
 class ParamsError(ConfigError):
@@ -58,7 +133,86 @@ def params_from_mapping(cls: type, data: Any, prefix: str, complete: bool = True
         raise ParamsError(f"{prefix}: {exc}") from None
 
 
+# --- the tuner's search space, declared beside each law ---------------------------------------
+
+
+@dataclass(frozen=True)
+class Dim:
+    """One searched quantity; `per_joint` ones are searched for each joint (`name_1`, `name_2`)."""
+
+    name: str
+    low: float
+    high: float
+    log: bool = True
+    per_joint: bool = True
+
+
+@dataclass(frozen=True)
+class Space:
+    """What cdam-tune searches for one controller. By default every dimension is a parameter of
+    the set; `to_params` / `from_params` map derived coordinates (a ratio that keeps an order, say)
+    to and from the parameter set: to_params(values by dimension name, base set) -> keyword
+    arguments of `replace(base, ...)`, from_params(set) -> values by dimension name."""
+
+    dims: tuple[Dim, ...]
+    to_params: Callable[[Mapping[str, Any], Any], dict[str, Any]] | None = None
+    from_params: Callable[[Any], dict[str, Any]] | None = None
+
+    def values(self, p: Any) -> dict[str, float]:
+        """A parameter set in the space's coordinates, clipped into it (for enqueueing a trial)."""
+        v: dict[str, Any] = {f.name: getattr(p, f.name) for f in fields(p)}
+        if self.from_params is not None:
+            v.update(self.from_params(p))
+        out: dict[str, float] = {}
+        for d in self.dims:
+            vals = v[d.name] if d.per_joint else (v[d.name],)
+            for j, x in enumerate(vals):
+                key = f"{d.name}_{j + 1}" if d.per_joint else d.name
+                out[key] = float(min(max(x, d.low), d.high))  # as close as the space allows
+        return out
+
+    def params(self, values: Mapping[str, float], base: Any) -> Any:
+        """The parameter set at a point of the space (flat `name_1`/`name_2` keys)."""
+        by_name: dict[str, Any] = {}
+        for d in self.dims:
+            if d.per_joint:
+                by_name[d.name] = (float(values[f"{d.name}_1"]), float(values[f"{d.name}_2"]))
+            else:
+                by_name[d.name] = float(values[d.name])
+        kw = self.to_params(by_name, base) if self.to_params is not None else by_name
+        return replace(base, **kw)
+
+
+# --- the controller --------------------------------------------------------------------------
+
 NAN = math.nan
+# The fractional-bank placeholders of a law that has none (shapes gl_push would accept).
+NO_MEMORY: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] = (
+    np.zeros((1, 1, 1)),
+    np.zeros((1, 1, 1)),
+    np.zeros(1),
+    np.zeros((1, 2)),
+    np.zeros((1, 1)),
+)
+_NO_THETA = np.full(2, NAN)
+
+
+def _f64(x: Vector) -> FloatArray:
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous:
+        return x
+    return np.ascontiguousarray(x, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Compiled:
+    """A controller as the compiled loop runs it: its law, its restart, and the arrays they work
+    on (the controller's own, not copies: the kernel copies what it changes)."""
+
+    law: Any
+    reset: Any
+    C: FloatArray
+    S: FloatArray
+    memory: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
 
 class Controller(ABC):
@@ -68,11 +222,14 @@ class Controller(ABC):
     returns the joint torques [N·m], saturated to `torque_limit`; `signals` then holds the
     internal signals of that sample in the SIGNALS layout (shape (len(SIGNALS), 2)).
 
-    The per-joint arithmetic is scalar Python: with two joints numpy's per-call overhead costs
-    more than it saves (bench/bench_controllers.py). Inputs may be sequences or arrays.
+    A subclass names its compiled `law` and `reset` (module functions made with `law()` and
+    `reset_law()`), and builds `self.C`, `self.S` (and `self.memory` if it keeps a fractional
+    bank) in its constructor; everything per tick is the law.
     """
 
     name: ClassVar[str]
+    LAW: ClassVar[Any]
+    RESET: ClassVar[Any]
 
     def __init__(self, params: Any, h: float, torque_limit: Vector) -> None:
         if not (h > 0 and math.isfinite(h)):
@@ -84,40 +241,75 @@ class Controller(ABC):
         if lim.shape != (2,) or not np.all(lim > 0):
             raise ParamsError(f"torque_limit: expected two positive numbers, got {torque_limit!r}")
         self.torque_limit = lim
-        self._lim = lim.tolist()
-        self._sig: list[float] = [NAN] * (2 * len(SIGNALS))
-        self.u = [0.0, 0.0]
-        self.saturated = [False, False]
-        self.faulted = False
+        self._lim = np.ascontiguousarray(lim)
+        self._sig = np.full(N_SIG, NAN)
+        self._sig[U_SLOT:] = 0.0
+        self.C: FloatArray = np.zeros(1)
+        self.S: FloatArray = np.zeros(1)
+        self.memory = NO_MEMORY
+        self._flags = 0
+        self._law = type(self).LAW
+        # the law's inputs, filled element by element (cheaper than an array per call)
+        self._y, self._theta, self._qr, self._dqr, self._ddqr = (np.zeros(2) for _ in range(5))
+
+    @property
+    def faulted(self) -> bool:
+        """The last step's torque was non-finite (it went out as zero)."""
+        return bool(self._flags & FAULTED)
+
+    @property
+    def saturated(self) -> list[bool]:
+        """Per joint: the last step's torque was beyond the limit (it went out clipped)."""
+        return [bool(self._flags & SATURATED_1), bool(self._flags & SATURATED_2)]
+
+    @property
+    def u(self) -> list[float]:
+        """The last torque that went out (zero before the first step)."""
+        return self._sig[U_SLOT:].tolist()
 
     @property
     def signals(self) -> FloatArray:
         """The last step's internal signals, shape (len(SIGNALS), 2)."""
-        return np.array(self._sig).reshape(len(SIGNALS), 2)
+        return self._sig.reshape(len(SIGNALS), 2).copy()
 
     def signal_values(self) -> list[float]:
         """The same, flat in (signal, joint) order: what controller_state carries."""
-        return self._sig
+        return self._sig.tolist()
 
-    @abstractmethod
+    def compiled(self) -> Compiled:
+        return Compiled(type(self).LAW, type(self).RESET, self.C, self.S, self.memory)
+
     def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         """Start from a measured position; `dq`, `n_hat` warm-start the estimates (e.g. from
         the controller this one replaces), zero when not given."""
+        zero = np.zeros(2)
+        _w, _g, _d, buf, tail = self.memory
+        type(self).RESET(
+            self.C, self.S, buf, tail, _f64(q), zero if dq is None else _f64(dq), zero if n_hat is None else _f64(n_hat)
+        )
+        self._sig[U_SLOT:] = 0.0
 
     @abstractmethod
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
         """(velocity estimate, lumped-disturbance estimate N̂), None where there is none."""
 
-    @abstractmethod
-    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector) -> FloatArray: ...
-
-    def _saturate(self, u0: float, u1: float) -> list[float]:
-        """Clip to the limits; a NaN (overflowing gains, say) becomes zero and sets `faulted`."""
-        l0, l1 = self._lim
-        self.faulted = u0 != u0 or u1 != u1
-        if self.faulted:
-            u0 = 0.0 if u0 != u0 else u0
-            u1 = 0.0 if u1 != u1 else u1
-        self.saturated = [abs(u0) > l0, abs(u1) > l1]
-        self.u = [min(max(u0, -l0), l0), min(max(u1, -l1), l1)]
-        return self.u
+    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector, theta: Vector | None = None) -> FloatArray:
+        """One sample: the law on this controller's arrays. `theta`: the motor-side angles."""
+        y, r, dr, ddr = self._y, self._qr, self._dqr, self._ddqr
+        y[0] = q[0]
+        y[1] = q[1]
+        r[0] = q_r[0]
+        r[1] = q_r[1]
+        dr[0] = dq_r[0]
+        dr[1] = dq_r[1]
+        ddr[0] = ddq_r[0]
+        ddr[1] = ddq_r[1]
+        if theta is None:
+            th = _NO_THETA
+        else:
+            th = self._theta
+            th[0] = theta[0]
+            th[1] = theta[1]
+        w, g, dec, buf, tail = self.memory
+        self._flags = self._law(self.C, self.S, w, g, dec, buf, tail, y, th, r, dr, ddr, self._lim, self.h, self._sig)
+        return self._sig[U_SLOT:].copy()

@@ -15,12 +15,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from cdam_control.controllers.base import NAN, Controller, FloatArray, Pair, ParamsError, check_pairs
+from cdam_control.controllers.base import (
+    Controller,
+    Dim,
+    FloatArray,
+    Pair,
+    ParamsError,
+    Space,
+    check_pairs,
+    law,
+    reset_law,
+    saturate,
+    sig_pow,
+)
 from cdam_control.model import Vector
-from cdam_control.observers import as_floats
 
 
 @dataclass(frozen=True)
@@ -54,47 +66,123 @@ class FntsmcParams:
             )
 
 
+def _to_params(v: Any, base: Any) -> dict[str, Any]:
+    # alpha = beta + alpha_gap keeps α > β; omega = tau_switch/m_bar: ω is read as an acceleration
+    # gain (rad/s²) whose switching torque M̄·ω is searched below the torque limit.
+    beta, gap, m, tau = v["beta"], v["alpha_gap"], v["m_bar"], v["tau_switch"]
+    return {
+        "beta": beta,
+        "alpha": (beta[0] + gap[0], beta[1] + gap[1]),
+        "k1": v["k1"],
+        "k2": v["k2"],
+        "m_bar": m,
+        "omega": (tau[0] / m[0], tau[1] / m[1]),
+        "velocity_cutoff_hz": v["velocity_cutoff_hz"],
+    }
+
+
+def _from_params(p: Any) -> dict[str, Any]:
+    return {
+        "alpha_gap": tuple(a - b for a, b in zip(p.alpha, p.beta, strict=True)),
+        "tau_switch": tuple(m * w for m, w in zip(p.m_bar, p.omega, strict=True)),
+    }
+
+
+SPACE = Space(
+    (
+        Dim("beta", 1.05, 1.95, log=False),
+        Dim("alpha_gap", 0.05, 3.0),
+        Dim("k1", 0.01, 100.0),
+        Dim("k2", 1e-3, 10.0),
+        Dim("tau_switch", 1e-3, 1.8),
+        Dim("m_bar", 1e-3, 0.1),
+        Dim("velocity_cutoff_hz", 5.0, 200.0, per_joint=False),
+    ),
+    _to_params,
+    _from_params,
+)
+
+# C: α, β, k₁, k₂, ω, M̄ (two joints each), then the filter coefficient λ.
+_ALPHA, _BETA, _K1, _K2, _OMEGA, _M, _LP = 0, 2, 4, 6, 8, 10, 12
+# S: the previous measurement (2), the filtered q̇ (2).
+_QPREV, _DQ = 0, 2
+
+
+@law
+def fntsmc_law(
+    C: FloatArray,
+    S: FloatArray,
+    W: FloatArray,
+    G: FloatArray,
+    DEC: FloatArray,
+    B: FloatArray,
+    Y: FloatArray,
+    y: FloatArray,
+    th: FloatArray,
+    qr: FloatArray,
+    dqr: FloatArray,
+    ddqr: FloatArray,
+    lim: FloatArray,
+    h: float,
+    sig: FloatArray,
+) -> int:
+    """The FNTSM surface and law on the measurement, with a filtered difference for q̇."""
+    v0 = 0.0
+    v1 = 0.0
+    for i in range(2):
+        S[_DQ + i] += C[_LP] * ((y[i] - S[_QPREV + i]) / h - S[_DQ + i])
+        a = C[_ALPHA + i]
+        b = C[_BETA + i]
+        k1 = C[_K1 + i]
+        k2 = C[_K2 + i]
+        ei = qr[i] - y[i]
+        dei = dqr[i] - S[_DQ + i]
+        si = ei + k1 * sig_pow(ei, a) + k2 * sig_pow(dei, b)
+        eq = sig_pow(dei, 2.0 - b) * (1.0 + k1 * a * abs(ei) ** (a - 1.0)) / (k2 * b)
+        sgn = (si > 0.0) - (si < 0.0)
+        sig[i] = ei
+        sig[2 + i] = dei
+        sig[4 + i] = y[i]
+        sig[6 + i] = S[_DQ + i]
+        sig[8 + i] = np.nan
+        sig[10 + i] = si
+        sig[12 + i] = np.nan
+        sig[14 + i] = np.nan
+        v = C[_M + i] * (ddqr[i] + eq + C[_OMEGA + i] * sgn)
+        if i == 0:
+            v0 = v
+        else:
+            v1 = v
+    S[_QPREV] = y[0]
+    S[_QPREV + 1] = y[1]
+    return saturate(v0, v1, lim, sig)
+
+
+@reset_law
+def fntsmc_reset(
+    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
+) -> None:
+    for i in range(2):
+        S[_QPREV + i] = q[i]
+        S[_DQ + i] = dq[i]
+
+
 class Fntsmc(Controller):
     name = "fntsmc"
+    LAW = fntsmc_law
+    RESET = fntsmc_reset
 
     def __init__(self, params: FntsmcParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
-        self._lp = 1.0 - math.exp(-2.0 * math.pi * params.velocity_cutoff_hz * h)
-        self._q_prev = [0.0, 0.0]
-        self._dq = [0.0, 0.0]
+        p = params
+        lp = 1.0 - math.exp(-2.0 * math.pi * p.velocity_cutoff_hz * h)
+        self.C = np.array([*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, lp])
+        self.S = np.zeros(4)
 
     @property
     def velocity_filter(self) -> float:
         """The filtered difference's coefficient: q̇ += λ((q − q_prev)/h − q̇), λ = 1 − e^(−2π f_c h)."""
-        return self._lp
-
-    def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
-        self._q_prev = as_floats(q)
-        self._dq = [0.0, 0.0] if dq is None else as_floats(dq)
-        self.u = [0.0, 0.0]
+        return float(self.C[_LP])
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
-        return list(self._dq), None
-
-    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector) -> FloatArray:
-        p = self.params
-        y, qr, dqr, ddqr = as_floats(q), as_floats(q_r), as_floats(dq_r), as_floats(ddq_r)
-        e = [0.0, 0.0]
-        de = [0.0, 0.0]
-        s = [0.0, 0.0]
-        u = [0.0, 0.0]
-        for i in (0, 1):
-            self._dq[i] += self._lp * ((y[i] - self._q_prev[i]) / self.h - self._dq[i])
-            a, b, k1, k2 = p.alpha[i], p.beta[i], p.k1[i], p.k2[i]
-            ei = qr[i] - y[i]
-            dei = dqr[i] - self._dq[i]
-            si = ei + k1 * math.copysign(abs(ei) ** a, ei) + k2 * math.copysign(abs(dei) ** b, dei)
-            eq = math.copysign(abs(dei) ** (2.0 - b), dei) * (1.0 + k1 * a * abs(ei) ** (a - 1.0)) / (k2 * b)
-            sgn = (si > 0.0) - (si < 0.0)
-            e[i], de[i], s[i] = ei, dei, si
-            u[i] = p.m_bar[i] * (ddqr[i] + eq + p.omega[i] * sgn)
-        self._q_prev = y
-        u = self._saturate(u[0], u[1])
-        nan = [NAN, NAN]
-        self._sig = [*e, *de, *y, *self._dq, *nan, *s, *nan, *nan, *u]
-        return np.array(u)
+        return self.S[_DQ : _DQ + 2].tolist(), None

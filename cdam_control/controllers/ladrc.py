@@ -15,10 +15,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cdam_control.controllers.base import NAN, Controller, FloatArray, Pair, check_pairs
-from cdam_control.controllers.proposed import check_observer_bandwidth
+from cdam_control.controllers.base import (
+    Controller,
+    Dim,
+    FloatArray,
+    Pair,
+    Space,
+    check_pairs,
+    law,
+    reset_law,
+    saturate,
+)
 from cdam_control.model import Vector
-from cdam_control.observers import Leso, as_floats
+from cdam_control.observers import (
+    LESO_CONSTANTS,
+    LESO_STATE,
+    check_observer_bandwidth,
+    leso_constants,
+    leso_reset,
+    leso_update,
+)
 
 
 @dataclass(frozen=True)
@@ -36,38 +52,73 @@ class LadrcParams:
         check_observer_bandwidth("ladrc", self.omega_o, h)
 
 
+SPACE = Space((Dim("omega_c", 1.0, 300.0), Dim("omega_o", 20.0, 3000.0), Dim("m_bar", 1e-3, 0.1)))
+
+# C: the LESO block, then k_p (2), k_d (2). S: the LESO block.
+_KP, _KD = LESO_CONSTANTS, LESO_CONSTANTS + 2
+
+
+@law
+def ladrc_law(
+    C: FloatArray,
+    S: FloatArray,
+    W: FloatArray,
+    G: FloatArray,
+    DEC: FloatArray,
+    B: FloatArray,
+    Y: FloatArray,
+    y: FloatArray,
+    th: FloatArray,
+    qr: FloatArray,
+    dqr: FloatArray,
+    ddqr: FloatArray,
+    lim: FloatArray,
+    h: float,
+    sig: FloatArray,
+) -> int:
+    """u = M̄·(k_p(q_r − q̂) + k_d(q̇_r − q̂̇) + q̈_r − x̂₃), after the LESO sample (eq 9)."""
+    leso_update(C, S, y, h)
+    e0 = qr[0] - S[0]
+    e1 = qr[1] - S[1]
+    de0 = dqr[0] - S[2]
+    de1 = dqr[1] - S[3]
+    v0 = C[0] * (C[_KP] * e0 + C[_KD] * de0 + ddqr[0] - S[4])
+    v1 = C[1] * (C[_KP + 1] * e1 + C[_KD + 1] * de1 + ddqr[1] - S[5])
+    flags = saturate(v0, v1, lim, sig)
+    S[6] = sig[16]
+    S[7] = sig[17]
+    sig[0], sig[1], sig[2], sig[3] = e0, e1, de0, de1
+    sig[4], sig[5], sig[6], sig[7] = S[0], S[1], S[2], S[3]
+    sig[8] = -C[0] * S[4]
+    sig[9] = -C[1] * S[5]
+    for j in range(10, 16):
+        sig[j] = np.nan
+    return flags
+
+
+@reset_law
+def ladrc_reset(
+    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
+) -> None:
+    leso_reset(C, S, q, dq, n_hat)
+
+
 class Ladrc(Controller):
     name = "ladrc"
+    LAW = ladrc_law
+    RESET = ladrc_reset
 
     def __init__(self, params: LadrcParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
-        self.leso = Leso(params.omega_o, params.m_bar, h)
-        self._kp = [w * w for w in params.omega_c]
-        self._kd = [2.0 * w for w in params.omega_c]
+        kp = [w * w for w in params.omega_c]
+        kd = [2.0 * w for w in params.omega_c]
+        self.C = np.concatenate([leso_constants(params.omega_o, params.m_bar, h), kp, kd])
+        self.S = np.zeros(LESO_STATE)
 
     @property
     def gains(self) -> tuple[list[float], list[float]]:
         """(k_p, k_d) per joint: ω_c², 2ω_c."""
-        return self._kp, self._kd
-
-    def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
-        self.leso.reset(q, dq, n_hat)
-        self.u = [0.0, 0.0]
+        return self.C[_KP : _KP + 2].tolist(), self.C[_KD : _KD + 2].tolist()
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
-        return list(self.leso.dq), self.leso.n_hat
-
-    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector) -> FloatArray:
-        leso = self.leso
-        leso.update(q, self.u)
-        qr, dqr, ddqr = as_floats(q_r), as_floats(dq_r), as_floats(ddq_r)
-        m, kp, kd = self.params.m_bar, self._kp, self._kd
-        e = [qr[0] - leso.q[0], qr[1] - leso.q[1]]
-        de = [dqr[0] - leso.dq[0], dqr[1] - leso.dq[1]]
-        u = self._saturate(
-            m[0] * (kp[0] * e[0] + kd[0] * de[0] + ddqr[0] - leso.x3[0]),
-            m[1] * (kp[1] * e[1] + kd[1] * de[1] + ddqr[1] - leso.x3[1]),
-        )
-        nan = [NAN, NAN]
-        self._sig = [*e, *de, *leso.q, *leso.dq, *leso.n_hat, *nan, *nan, *nan, *u]
-        return np.array(u)
+        return self.S[2:4].tolist(), (-self.C[0:2] * self.S[4:6]).tolist()

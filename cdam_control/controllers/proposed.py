@@ -18,30 +18,40 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numba import njit
 
-from cdam_control.controllers.base import Controller, FloatArray, Pair, ParamsError, check_pairs
-from cdam_control.fractional import FractionalBank, FractionalMemory
+from cdam_control.controllers.base import (
+    Controller,
+    Dim,
+    FloatArray,
+    Pair,
+    ParamsError,
+    Space,
+    check_pairs,
+    law,
+    reset_law,
+    saturate,
+    sig_pow,
+)
+from cdam_control.fractional import FractionalBank, FractionalMemory, gl_push
 from cdam_control.model import Vector
-from cdam_control.observers import Leso, as_floats
+from cdam_control.observers import (
+    LESO_CONSTANTS,
+    LESO_STATE,
+    check_observer_bandwidth,
+    leso_constants,
+    leso_reset,
+    leso_update,
+)
 
-# ω_o·h above this makes β = e^(−ω_o h) < 0.7 % of a sample: the observer just copies the
-# measurement (all noise, no estimate), so we refuse it.
-MAX_OMEGA_H = 5.0
 # Longest exact fractional window: the sums cost ~4 µs per 1000 samples (bench/bench_fractional.py).
 MAX_FRAC_WINDOW = 5000
 
 
-def check_observer_bandwidth(prefix: str, omega_o: Pair, h: float) -> None:
-    for w in omega_o:
-        if not (0.0 < w * h <= MAX_OMEGA_H):
-            raise ParamsError(
-                f"{prefix}.omega_o: omega_o*h must be in (0, {MAX_OMEGA_H}] at h = {h:g} s "
-                f"(omega_o <= {MAX_OMEGA_H / h:g} rad/s), got {list(omega_o)}"
-            )
-
-
+@njit(cache=True, nogil=True)
 def eta_rate(eta: float, s: float, eta_min: float, eta_max: float, theta1: float, theta2: float, delta: float) -> float:
     """dη̂₁/dt of eq (16), read as a rate (the paper omits the dot)."""
     if eta >= eta_max:
@@ -146,69 +156,147 @@ class ProposedParams:
         check_observer_bandwidth("proposed", self.omega_o, h)
 
 
+def _to_params(v: Any, base: Any) -> dict[str, Any]:
+    # eta_max = eta_min·eta_ratio keeps η_min < η_max; η̂₁ starts at η_min.
+    kw = {k: x for k, x in v.items() if k != "eta_ratio"}
+    kw["eta_max"] = (v["eta_min"][0] * v["eta_ratio"][0], v["eta_min"][1] * v["eta_ratio"][1])
+    kw["eta_init"] = v["eta_min"]
+    return kw
+
+
+def _from_params(p: Any) -> dict[str, Any]:
+    return {"eta_ratio": tuple(mx / max(mn, 1e-12) for mx, mn in zip(p.eta_max, p.eta_min, strict=True))}
+
+
+# frac_window and frac_horizon are numerics, not gains: not searched.
+SPACE = Space(
+    (
+        Dim("m_bar", 1e-3, 0.1),
+        Dim("omega_o", 20.0, 3000.0),
+        Dim("a1", 0.1, 1000.0),
+        Dim("a2", 0.1, 1000.0),
+        Dim("b1", 0.02, 0.99, log=False),
+        Dim("b2", 0.02, 0.99, log=False),
+        Dim("c1", 0.5, 0.99, log=False),
+        Dim("c2", 0.5, 0.99, log=False),
+        Dim("eta_min", 0.01, 50.0),
+        Dim("eta_ratio", 1.5, 1000.0),
+        Dim("theta1", 0.1, 1000.0),
+        Dim("theta2", 0.1, 1000.0),
+        Dim("theta3", 0.01, 5.0),
+        Dim("delta", 1e-3, 1.0),
+    ),
+    _to_params,
+    _from_params,
+)
+
+# C: the LESO block, then a₁, a₂, c₁, c₂, η_min, η_max, θ₁, θ₂, θ₃, Δ, η̂₁(0), two joints each.
+_A1, _A2, _C1, _C2, _EMIN, _EMAX, _TH1, _TH2, _TH3, _DELTA, _EINIT = range(LESO_CONSTANTS, LESO_CONSTANTS + 22, 2)
+# S: the LESO block, then η̂₁ (2), ∫sgn(s)dt (2), the fractional ring index.
+_ETA, _INT, _RING = LESO_STATE, LESO_STATE + 2, LESO_STATE + 4
+
+
+@law
+def proposed_law(
+    C: FloatArray,
+    S: FloatArray,
+    W: FloatArray,
+    G: FloatArray,
+    DEC: FloatArray,
+    B: FloatArray,
+    Y: FloatArray,
+    y: FloatArray,
+    th: FloatArray,
+    qr: FloatArray,
+    dqr: FloatArray,
+    ddqr: FloatArray,
+    lim: FloatArray,
+    h: float,
+    sig: FloatArray,
+) -> int:
+    """LESO sample (eq 9), the FONTSM surface (eq 10) with its fractional operators, the adaptive
+    gains (eqs 16–17) and the super-twisting law (eqs 18–19)."""
+    leso_update(C, S, y, h)
+    e0 = qr[0] - S[0]
+    e1 = qr[1] - S[1]
+    de0 = dqr[0] - S[2]
+    de1 = dqr[1] - S[3]
+    nh0 = -C[0] * S[4]
+    nh1 = -C[1] * S[5]
+    # signals sig(e)^c₁ (joints 1, 2), sig(e)^c₂; operators (D^{b₁}, D^{b₁+1}), (D^{b₂−1}, D^{b₂})
+    f = np.empty(4)
+    f[0] = sig_pow(e0, C[_C1])
+    f[1] = sig_pow(e1, C[_C1 + 1])
+    f[2] = sig_pow(e0, C[_C2])
+    f[3] = sig_pow(e1, C[_C2 + 1])
+    d = np.empty((4, 2))
+    S[_RING] = gl_push(W, G, DEC, B, Y, int(S[_RING]), f, d)
+    v0 = 0.0
+    v1 = 0.0
+    for i in range(2):
+        a1 = C[_A1 + i]
+        a2 = C[_A2 + i]
+        si = (de0 if i == 0 else de1) + a1 * d[i, 0] + a2 * d[2 + i, 0]
+        eta = S[_ETA + i]
+        rate = eta_rate(eta, si, C[_EMIN + i], C[_EMAX + i], C[_TH1 + i], C[_TH2 + i], C[_DELTA + i])
+        eta = max(eta + h * rate, 0.0)  # eq 16, forward Euler
+        S[_ETA + i] = eta
+        eta2 = C[_TH3 + i] * eta
+        sgn = (si > 0.0) - (si < 0.0)
+        S[_INT + i] += h * sgn
+        phi = ddqr[i] + a1 * d[i, 1] + a2 * d[2 + i, 1] + eta * math.copysign(math.sqrt(abs(si)), si)
+        phi += eta2 * S[_INT + i]
+        sig[10 + i] = si
+        sig[12 + i] = eta
+        sig[14 + i] = eta2
+        if i == 0:
+            v0 = C[0] * phi + nh0
+        else:
+            v1 = C[1] * phi + nh1
+    flags = saturate(v0, v1, lim, sig)
+    S[6] = sig[16]
+    S[7] = sig[17]
+    sig[0], sig[1], sig[2], sig[3] = e0, e1, de0, de1
+    sig[4], sig[5], sig[6], sig[7], sig[8], sig[9] = S[0], S[1], S[2], S[3], nh0, nh1
+    return flags
+
+
+@reset_law
+def proposed_reset(
+    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
+) -> None:
+    leso_reset(C, S, q, dq, n_hat)
+    for i in range(2):
+        S[_ETA + i] = C[_EINIT + i]
+        S[_INT + i] = 0.0
+    S[_RING] = 0.0
+    B[:, :] = 0.0
+    Y[:, :] = 0.0
+
+
 class Proposed(Controller):
     """LESO + AST-FONTSMC for two joints."""
 
     name = "proposed"
+    LAW = proposed_law
+    RESET = proposed_reset
 
     def __init__(self, params: ProposedParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
         p = params
-        self.leso = Leso(p.omega_o, p.m_bar, h)
-        # Signals: sig(e)^c₁ for joints 1, 2, then sig(e)^c₂; operators: (D^{b₁}, D^{b₁+1}) on the
-        # first pair, (D^{b₂−1}, D^{b₂}) on the second.
         b1, b2 = p.b1, p.b2
         orders = [[b1[0], b1[0] + 1], [b1[1], b1[1] + 1], [b2[0] - 1, b2[0]], [b2[1] - 1, b2[1]]]
         self.fractional = FractionalBank(orders, h, FractionalMemory(window=p.frac_window, horizon=p.frac_horizon))
-        self.eta1 = list(p.eta_init)
-        self.int_sgn = [0.0, 0.0]
+        gains = [p.a1, p.a2, p.c1, p.c2, p.eta_min, p.eta_max, p.theta1, p.theta2, p.theta3, p.delta, p.eta_init]
+        self.C = np.concatenate([leso_constants(p.omega_o, p.m_bar, h), np.ravel(gains)])
+        self.S = np.zeros(LESO_STATE + 5)
+        self.S[_ETA : _ETA + 2] = p.eta_init
+        w, g, dec = self.fractional.weights
+        self.memory = (w, g, dec, np.zeros((4, 2 * p.frac_window)), np.zeros((4, dec.shape[0])))
 
-    def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
-        self.leso.reset(q, dq, n_hat)
-        self.fractional.reset()
-        self.eta1 = list(self.params.eta_init)
-        self.int_sgn = [0.0, 0.0]
-        self.u = [0.0, 0.0]
+    @property
+    def eta1(self) -> list[float]:
+        return self.S[_ETA : _ETA + 2].tolist()
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
-        return list(self.leso.dq), self.leso.n_hat
-
-    def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector) -> FloatArray:
-        h = self.h
-        p = self.params
-        leso = self.leso
-        leso.update(q, self.u)
-        qr, dqr, ddqr = as_floats(q_r), as_floats(dq_r), as_floats(ddq_r)
-        e = [qr[0] - leso.q[0], qr[1] - leso.q[1]]
-        de = [dqr[0] - leso.dq[0], dqr[1] - leso.dq[1]]
-        c1, c2 = p.c1, p.c2
-        d = self.fractional.push(
-            [
-                math.copysign(abs(e[0]) ** c1[0], e[0]),
-                math.copysign(abs(e[1]) ** c1[1], e[1]),
-                math.copysign(abs(e[0]) ** c2[0], e[0]),
-                math.copysign(abs(e[1]) ** c2[1], e[1]),
-            ]
-        ).tolist()
-        n_hat = leso.n_hat
-        s = [0.0, 0.0]
-        eta2 = [0.0, 0.0]
-        u = [0.0, 0.0]
-        for i in (0, 1):
-            a1, a2 = p.a1[i], p.a2[i]
-            si = de[i] + a1 * d[i][0] + a2 * d[2 + i][0]
-            # eq 16 as a rate, forward Euler
-            eta = self.eta1[i]
-            rate = eta_rate(eta, si, p.eta_min[i], p.eta_max[i], p.theta1[i], p.theta2[i], p.delta[i])
-            eta = max(eta + h * rate, 0.0)
-            self.eta1[i] = eta
-            eta2[i] = p.theta3[i] * eta
-            sgn = (si > 0.0) - (si < 0.0)
-            self.int_sgn[i] += h * sgn
-            phi = ddqr[i] + a1 * d[i][1] + a2 * d[2 + i][1] + eta * math.copysign(math.sqrt(abs(si)), si)
-            phi += eta2[i] * self.int_sgn[i]
-            s[i] = si
-            u[i] = p.m_bar[i] * phi + n_hat[i]
-        u = self._saturate(u[0], u[1])
-        self._sig = [*e, *de, *leso.q, *leso.dq, *n_hat, *s, *self.eta1, *eta2, *u]
-        return np.array(u)
+        return self.S[2:4].tolist(), (-self.C[0:2] * self.S[4:6]).tolist()

@@ -1,0 +1,95 @@
+"""A controller that is not the package's: a PD law on the measurement, written the way a new
+controller is added (this one module, and one `register` line), for test_registry."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cdam_control.controllers import ControllerSpec, register
+from cdam_control.controllers.base import (
+    Controller,
+    Dim,
+    FloatArray,
+    Pair,
+    Space,
+    check_pairs,
+    law,
+    reset_law,
+    saturate,
+)
+from cdam_control.model import Vector
+
+
+@dataclass(frozen=True)
+class ToyParams:
+    kp: Pair = field(default=(8.0, 6.0), metadata={"doc": "proportional gain [N m/rad], > 0"})
+    kd: Pair = field(default=(0.15, 0.08), metadata={"doc": "derivative gain [N m s/rad], > 0"})
+
+    def __post_init__(self) -> None:
+        check_pairs(self, "toy", ("kp", "kd"), lambda x: x > 0, "> 0")
+
+    def check(self, h: float) -> None:
+        pass
+
+
+SPACE = Space((Dim("kp", 0.5, 50.0), Dim("kd", 0.01, 1.0)))
+
+
+@law
+def toy_law(
+    C: FloatArray,
+    S: FloatArray,
+    W: FloatArray,
+    G: FloatArray,
+    DEC: FloatArray,
+    B: FloatArray,
+    Y: FloatArray,
+    y: FloatArray,
+    th: FloatArray,
+    qr: FloatArray,
+    dqr: FloatArray,
+    ddqr: FloatArray,
+    lim: FloatArray,
+    h: float,
+    sig: FloatArray,
+) -> int:
+    v = np.empty(2)
+    for i in range(2):
+        dq = (y[i] - S[i]) / h
+        S[i] = y[i]
+        e = qr[i] - y[i]
+        de = dqr[i] - dq
+        v[i] = C[i] * e + C[2 + i] * de
+        sig[i] = e
+        sig[2 + i] = de
+        for j in range(4, 16, 2):
+            sig[j + i] = np.nan
+    return saturate(v[0], v[1], lim, sig)
+
+
+@reset_law
+def toy_reset(
+    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
+) -> None:
+    S[0] = q[0]
+    S[1] = q[1]
+
+
+class Toy(Controller):
+    name = "toy"
+    LAW = toy_law
+    RESET = toy_reset
+
+    def __init__(self, params: ToyParams, h: float, torque_limit: Vector) -> None:
+        super().__init__(params, h, torque_limit)
+        self.C = np.array([*params.kp, *params.kd])
+        self.S = np.zeros(2)
+
+    def estimates(self) -> tuple[list[float] | None, list[float] | None]:
+        return None, None
+
+
+def install() -> None:
+    register("toy", ControllerSpec(Toy, ToyParams, SPACE))
