@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 import warnings
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
@@ -76,6 +77,8 @@ MIN_SWITCH_INTERVAL = 0.02
 # Parameter set requests per second (the node's clock) the node validates (a token bucket).
 PARAM_RATE = 10.0
 PARAM_BURST = 20.0
+# How long start-up waits to discover a motor_states publisher for a law that reads the motor side [s].
+MOTOR_STATES_WAIT = 2.0
 TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 
 
@@ -182,6 +185,9 @@ class ControllerNode(LifecycleNode):
             state_template(SIGNALS, self.joints),
         )
         self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS, raw=True)
+        # θ for the laws that read the motor side (the C610's rotor angle, from driver_node)
+        self._ms_reader = JointStateReader()
+        self.create_subscription(JointState, "motor_states", self._on_motor_states, SENSOR_QOS, raw=True)
         self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS, raw=True)
         self._param_tokens, self._param_time = PARAM_BURST, self._now() * 1e-9
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -208,6 +214,9 @@ class ControllerNode(LifecycleNode):
             f"{self.cfg.controller} at {self.cfg.rate_hz:g} Hz, joints {list(self.joints)}, trigger {trigger}"
         )
         if autostart:
+            missing = self._motor_states_missing(cfg.controller, wait=MOTOR_STATES_WAIT)
+            if missing:
+                raise ParamsError(missing)
             self.trigger_configure()
             self.trigger_activate()
 
@@ -236,8 +245,27 @@ class ControllerNode(LifecycleNode):
         )
         return TransitionCallbackReturn.SUCCESS
 
+    def _motor_states_missing(self, controller: str, wait: float = 0.0) -> str:
+        """Why `controller` cannot run here: it reads the motor-side angle and nothing publishes
+        motor_states (waited for up to `wait` s of discovery); "" when it can."""
+        if not CONTROLLERS[controller].cls.uses_motor_angle:
+            return ""
+        deadline = time.monotonic() + wait
+        while self.count_publishers("motor_states") == 0:
+            if time.monotonic() >= deadline:
+                return (
+                    f"controller '{controller}' reads the motor-side angle, and nothing publishes motor_states "
+                    "(driver_node does, from the C610 feedback); it does not run link-side instead"
+                )
+            time.sleep(0.02)
+        return ""
+
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         """Run: each joint state is a tick again, starting afresh from the measured state."""
+        missing = self._motor_states_missing(self.sup.cfg.controller, wait=MOTOR_STATES_WAIT)
+        if missing:
+            self.get_logger().error(f"activate failed: {missing}")
+            return TransitionCallbackReturn.FAILURE
         self.sup.need_reset = True
         self._active = True
         return TransitionCallbackReturn.SUCCESS
@@ -290,7 +318,7 @@ class ControllerNode(LifecycleNode):
                     f"joint_lower/joint_upper: two finite values each, lower < upper, got {list(lo)}, {list(hi)}"
                 )
         for w in caught:  # a remark on a set that does not run is no warning
-            if cfg.controller == "proposed" or not issubclass(w.category, ThetaOrderWarning):
+            if not issubclass(w.category, ThetaOrderWarning) or str(w.message).startswith(f"{cfg.controller}."):
                 self.get_logger().warning(str(w.message))
         # Stability conditions (cdam_control/stability.py) of the set that will run: warned, not refused.
         self.stability_warnings = violations(cfg.controller, cfg.params_for(cfg.controller), cfg.h, cfg.torque_limit)
@@ -317,6 +345,9 @@ class ControllerNode(LifecycleNode):
             cfg = self._config(overrides)
         except (ParamsError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        missing = self._motor_states_missing(cfg.controller)
+        if missing:
+            return SetParametersResult(successful=False, reason=missing)
         sup = self.sup
         if law_changes(sup.pending[0] if sup.pending else sup.cfg, cfg):
             # Bounded switch rate: each hand-over gets its blend and some time on its own. The
@@ -374,6 +405,14 @@ class ControllerNode(LifecycleNode):
         cmd = self.sup.on_joint_state(stamp or now, names, position, now, not self._timer_trigger)
         if cmd is not None:
             self._emit(cmd)
+
+    def _on_motor_states(self, raw: bytes) -> None:
+        try:
+            stamp, names, position = self._ms_reader.read(raw)
+        except ValueError as exc:
+            self.sup.reject("rejected_motor_states", f"motor_states refused: {exc}")
+            return
+        self.sup.on_motor_state(stamp or self._now(), names, position)
 
     def _on_timer(self) -> None:
         if not self._active:

@@ -43,10 +43,10 @@ from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, make_controller
 from cdam_control.controllers.base import FAULTED, LAW, N_SIG, RESET, U_SLOT
 from cdam_control.model import Plant, PlantParams, plant_step
-from cdam_control.rig import motor_torque, quantise
+from cdam_control.rig import MOTOR_RESOLUTION, motor_torque, quantise
 from cdam_control.runs import Run, Setup, prepare
 from cdam_control.scenarios import Scenario
-from cdam_driver.c610 import COUNTS_PER_TURN, CURRENT_LIMIT, GEAR_RATIO, TORQUE_CONSTANT
+from cdam_driver.c610 import CURRENT_LIMIT, TORQUE_CONSTANT
 
 FloatArray = NDArray[np.float64]
 
@@ -202,9 +202,7 @@ def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[
     """The kernel's arrays for `controller` on `plant` under `scenario`'s rig effects."""
     lim = controller.torque_limit
     resolutions = [scenario.encoder_resolution, scenario.current_resolution]
-    # the motor-side reading the law sees: the C610's rotor counts at the joint (36:1, 8192/turn)
-    rotor = 2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO)
-    R = np.array([controller.h, *resolutions, lim[0], lim[1], TORQUE_CONSTANT, CURRENT_LIMIT, rotor])
+    R = np.array([controller.h, *resolutions, lim[0], lim[1], TORQUE_CONSTANT, CURRENT_LIMIT, MOTOR_RESOLUTION])
     c = controller.compiled()
     w, g, dec, buf, tail = (np.ascontiguousarray(a, dtype=np.float64) for a in c.memory)
     return Packed(

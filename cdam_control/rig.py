@@ -30,6 +30,8 @@ FloatArray = NDArray[np.float64]
 # M2006 P36 through the C610 (docs/design.md §6).
 CURRENT_RESOLUTION = 1e-3  # A
 ENCODER_RESOLUTION = math.radians(0.044)  # AMT102-V at the joint
+# The C610's rotor angle at the joint: 8192 counts per rotor turn through the 36:1 gearbox.
+MOTOR_RESOLUTION = 2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO)
 # What integrates the plant: model.py's equations (model.Plant) or MuJoCo (mujoco_plant.MujocoPlant).
 ENGINES = ("model", "mujoco")
 
@@ -198,6 +200,11 @@ class Rig:
 
     def measured(self) -> list[float]:
         return encoders(self.plant.x, self.effects.encoder_resolution)
+
+    def motor_measured(self) -> list[float]:
+        """The motor-side angles θ as the C610 reads them (rotor counts at the joint)."""
+        x = self.plant.x
+        return [quantise(x[4], MOTOR_RESOLUTION), quantise(x[5], MOTOR_RESOLUTION)]
 
     def next_external(self) -> list[float]:
         if not self._tau:

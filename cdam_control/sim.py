@@ -70,10 +70,12 @@ def simulate(
     stamps = np.round(t * 1e9).astype(np.int64).tolist()
     qr_a, dqr_a, ddqr_a = list(q_r), list(dq_r), list(ddq_r)
     start = time.perf_counter()
+    motor = controller.uses_motor_angle
     for k in range(n):
         x = plant.x
         y = rig.measured()
-        u = track(stamps[k], y, qr_a[k], dqr_a[k], ddqr_a[k]).u.tolist()
+        theta = rig.motor_measured() if motor else None
+        u = track(stamps[k], y, qr_a[k], dqr_a[k], ddqr_a[k], theta).u.tolist()
         ua = rig.step(u)
         x_true.append(x)
         y_meas.append(y)
@@ -291,7 +293,8 @@ def run_cli(argv: list[str] | None = None) -> int:
     except OSError as exc:
         raise UsageError(f"--out: cannot write to {out} ({exc.strerror or exc})") from None
     for w in caught:  # only once every input has been accepted, and of the controllers that run
-        if "proposed" in controllers or not issubclass(w.category, ThetaOrderWarning):
+        section = str(w.message).split(".", 1)[0]
+        if not issubclass(w.category, ThetaOrderWarning) or section in controllers:
             print(f"warning: {w.message}", file=sys.stderr)
     for sc_name in scenarios:  # a scenario adds to the plant file's payload and slack: say so
         note = SCENARIOS[sc_name].adds_to_model(model_file) if mujoco else SCENARIOS[sc_name].adds(plant)

@@ -45,6 +45,8 @@ COUNTERS = (
     "refused_switches",
     "refused_parameter_requests",
     "clock_jumps",
+    "rejected_motor_states",
+    "stale_motor_states",
 )
 
 
@@ -110,6 +112,7 @@ class Supervisor:
         self.hold: FloatArray | None = None
         self.last_ref = np.zeros(2)
         self.last_state: tuple[int, list[float]] | None = None
+        self.last_motor: tuple[int, list[float]] | None = None
         self.last_valid_clock: int | None = None
         self.last_stamp: int | None = None
         self.last_arrival = 0  # the clock when the last state was taken
@@ -164,6 +167,22 @@ class Supervisor:
         if not all(math.isfinite(v) for v in q):  # per tick: cheaper than numpy for two values
             return f"non-finite position {q}"
         return q
+
+    def on_motor_state(self, stamp: int, names: Sequence[str], positions: Sequence[float]) -> None:
+        """A motor_states message (driver_node: θ through the transmission, joint units): kept for
+        the laws that read the motor-side angle. A malformed one is refused and counted."""
+        parsed = self.parse_state(names, positions)
+        if isinstance(parsed, str):
+            self.reject("rejected_motor_states", f"motor_states refused: {parsed}")
+            return
+        self.last_motor = (stamp, parsed)
+
+    def motor_angle(self, stamp: int) -> list[float] | None:
+        """θ for a joint state stamped `stamp`: the latest motor_states within state_timeout of it."""
+        m = self.last_motor
+        if m is None or abs(stamp - m[0]) * 1e-9 > self.cfg.state_timeout:
+            return None
+        return m[1]
 
     def clock_jumped(self, now: int) -> None:
         """The clock stepped back (or its source changed): stamps and silence are measured afresh."""
@@ -311,13 +330,22 @@ class Supervisor:
         self._start_tick(q)
         q_r, dq_r, ddq_r = self.reference(stamp, q)
         self.last_ref = q_r
-        return self._law(stamp, q, q_r, dq_r, ddq_r)
+        return self._law(stamp, q, q_r, dq_r, ddq_r, self.motor_angle(stamp))
 
-    def track(self, stamp: int, q: list[float], q_r: FloatArray, dq_r: FloatArray, ddq_r: FloatArray) -> Command:
-        """The law on a valid state with the reference given (cdam-sim: the scenario's)."""
+    def track(
+        self,
+        stamp: int,
+        q: list[float],
+        q_r: FloatArray,
+        dq_r: FloatArray,
+        ddq_r: FloatArray,
+        theta: list[float] | None = None,
+    ) -> Command:
+        """The law on a valid state with the reference given (cdam-sim: the scenario's), and the
+        motor-side angles where the law reads them."""
         self._start_tick(q)
         self.last_ref = q_r
-        return self._law(stamp, q, q_r, dq_r, ddq_r)
+        return self._law(stamp, q, q_r, dq_r, ddq_r, theta)
 
     def _start_tick(self, q: list[float]) -> None:
         """A requested configuration takes over; after a zero the law starts afresh at q."""
@@ -329,11 +357,22 @@ class Supervisor:
             self.switch = None
             self.need_reset = False
 
-    def _law(self, stamp: int, q: list[float], q_r: FloatArray, dq_r: FloatArray, ddq_r: FloatArray) -> Command:
-        u = self.ctrl.step(q, q_r, dq_r, ddq_r)
+    def _law(
+        self,
+        stamp: int,
+        q: list[float],
+        q_r: FloatArray,
+        dq_r: FloatArray,
+        ddq_r: FloatArray,
+        theta: list[float] | None = None,
+    ) -> Command:
         sw = self.switch
+        if theta is None and (self.ctrl.uses_motor_angle or (sw is not None and sw.old.uses_motor_angle)):
+            self.counts["stale_motor_states"] += 1
+            return self.zero(stamp, f"{self.cfg.controller} needs motor_states within state_timeout of joint_states")
+        u = self.ctrl.step(q, q_r, dq_r, ddq_r, theta)
         if sw is not None:
-            u_old = sw.old.step(q, q_r, dq_r, ddq_r)
+            u_old = sw.old.step(q, q_r, dq_r, ddq_r, theta)
             sw.ticks_done += 1
             lam = sw.ticks_done / sw.ticks_total
             u = (1.0 - lam) * u_old + lam * u

@@ -6,7 +6,7 @@ controller:
   ros__parameters:
     joints: [joint1, joint2]
     rate_hz: 1000.0
-    controller: proposed            # proposed | ladrc | fntsmc
+    controller: proposed            # proposed | ladrc | fntsmc | composite
     torque_limit: [1.8, 1.8]        # N m at the joint: C610 +-10 A x 0.18 N m/A (M2006 P36)
     state_timeout: 0.02             # s
 
@@ -43,3 +43,25 @@ controller:
       omega: [200.0, 100.0]         # switching gain, rad/s^2 (torque m_bar*omega)
       m_bar: [0.01, 0.04]           # not in the paper: the proposed one's m_bar
       velocity_cutoff_hz: 50.0      # not in the paper: filtered difference for de/dt
+
+    composite:                      # not in the paper: the proposed law of Table 1 plus motor-side damping (Spong 1987),
+                                    # u += k_v (dq_hat - dtheta): needs motor_states (driver_node)
+      m_bar: [0.01, 0.04]
+      a1: [1.5, 1.3]
+      a2: [1.5, 1.0]
+      b1: [0.05, 0.5]
+      b2: [0.99, 0.7]
+      c1: [0.85, 0.7]
+      c2: [0.99, 0.7]
+      eta_max: [100.0, 80.0]
+      eta_min: [1.0, 1.0]
+      theta1: [60.0, 80.0]
+      theta2: [30.0, 30.0]
+      theta3: [0.5, 0.5]
+      omega_o: [1800.0, 1300.0]
+      delta: [0.05, 0.05]
+      eta_init: [1.0, 1.0]
+      frac_window: 500
+      frac_horizon: 3600.0
+      k_v: [0.2, 0.2]               # N m s/rad; keep k_v*h/J_m below ~0.3 (one-sample delay)
+      motor_velocity_cutoff_hz: 200.0

@@ -10,7 +10,7 @@ controller:
   ros__parameters:
     joints: [joint1, joint2]
     rate_hz: 1000.0
-    controller: proposed            # proposed | ladrc | fntsmc
+    controller: proposed            # proposed | ladrc | fntsmc | composite
     torque_limit: [1.8, 1.8]
     state_timeout: 0.02
 
@@ -46,3 +46,25 @@ controller:
       omega: [132.746, 227.991]
       m_bar: [0.00995955, 0.00218993]
       velocity_cutoff_hz: 20.4652
+
+    composite:                      # not tuned: the tuned proposed law plus motor-side damping (Spong 1987),
+                                    # u += k_v (dq_hat - dtheta): needs motor_states (driver_node)
+      m_bar: [0.0112315, 0.00203264]
+      a1: [6.49057, 2.51675]
+      a2: [227.747, 443.149]
+      b1: [0.302583, 0.463797]
+      b2: [0.623989, 0.340087]
+      c1: [0.8859, 0.935597]
+      c2: [0.757791, 0.616099]
+      eta_max: [76.6009, 0.337032]
+      eta_min: [10.5659, 0.142778]
+      theta1: [0.210338, 18.8018]
+      theta2: [18.0654, 33.3915]
+      theta3: [3.75458, 0.0520551]
+      omega_o: [43.9981, 97.2007]
+      delta: [0.00259772, 0.86944]
+      eta_init: [10.5659, 0.142778]
+      frac_window: 500
+      frac_horizon: 3600.0
+      k_v: [0.2, 0.2]               # N m s/rad; keep k_v*h/J_m below ~0.3 (one-sample delay)
+      motor_velocity_cutoff_hz: 200.0

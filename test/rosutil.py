@@ -240,7 +240,10 @@ class CanLoop:
             # the probe, and whatever `settle` waits for holds
             def settled(now: int = now) -> bool:
                 clocks = self.ref.get_clock().now().nanoseconds >= now <= self.ctrl.get_clock().now().nanoseconds
-                return clocks and len(self.refs) >= self.ctrl.counts["ticks"] and (settle is None or settle())
+                c = self.ctrl.counts  # a tick zeroed for want of motor_states publishes no reference_sample
+                return (
+                    clocks and len(self.refs) >= c["ticks"] - c["stale_motor_states"] and (settle is None or settle())
+                )
 
             spin_until(self.executor, settled, 100)
 

@@ -117,9 +117,9 @@ def test_signals_are_nan_where_a_controller_has_none() -> None:
     for name in CONTROLLERS:
         c = make_controller(name, None, H, LIMIT)
         c.reset(POSE)
-        c.step(POSE, POSE, (0.0, 0.0), (0.0, 0.0))
+        c.step(POSE, POSE, (0.0, 0.0), (0.0, 0.0), theta=POSE)
         has_eta = not np.isnan(c.signals[SIGNALS.index("eta1")]).any()
-        assert has_eta == (name == "proposed")
+        assert has_eta == (name in ("proposed", "composite"))
         assert np.isfinite(c.signals[SIGNALS.index("u")]).all()
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from cdam_control.controllers import fntsmc, ladrc, proposed
+from cdam_control.controllers import composite, fntsmc, ladrc, proposed
 from cdam_control.controllers.base import (
     SIGNALS,
     Controller,
@@ -39,6 +39,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     "proposed": ControllerSpec(Proposed, ProposedParams, proposed.SPACE),
     "ladrc": ControllerSpec(Ladrc, LadrcParams, ladrc.SPACE),
     "fntsmc": ControllerSpec(Fntsmc, FntsmcParams, fntsmc.SPACE),
+    "composite": ControllerSpec(composite.Composite, composite.CompositeParams, composite.SPACE),
 }
 
 

@@ -230,6 +230,8 @@ class Controller(ABC):
     name: ClassVar[str]
     LAW: ClassVar[Any]
     RESET: ClassVar[Any]
+    # The law reads the motor-side angle θ (`motor_states`): without it, it cannot run.
+    uses_motor_angle: ClassVar[bool] = False
 
     def __init__(self, params: Any, h: float, torque_limit: Vector) -> None:
         if not (h > 0 and math.isfinite(h)):

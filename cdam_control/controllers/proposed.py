@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
@@ -69,6 +69,8 @@ class ThetaOrderWarning(UserWarning):
 class ProposedParams:
     """Table 1 (proposed) plus the values the paper leaves open (docs/design.md §4, item 5)."""
 
+    SECTION: ClassVar[str] = "proposed"  # the parameter section its messages name
+
     m_bar: Pair = field(
         default=(0.01, 0.04), metadata={"doc": "M̄, diagonal inertia estimate [kg m^2] per joint (eq 4), > 0"}
     )
@@ -108,7 +110,7 @@ class ProposedParams:
     )
 
     def __post_init__(self) -> None:
-        p = "proposed"
+        p = self.SECTION
         check_pairs(
             self, p, ("m_bar", "a1", "a2", "theta1", "theta2", "theta3", "omega_o", "delta"), lambda x: x > 0, "> 0"
         )
@@ -122,17 +124,17 @@ class ProposedParams:
         for i in range(2):
             if not self.eta_min[i] < self.eta_max[i]:
                 raise ParamsError(
-                    f"proposed.eta_min must be < proposed.eta_max, got {list(self.eta_min)} and {list(self.eta_max)}"
+                    f"{p}.eta_min must be < {p}.eta_max, got {list(self.eta_min)} and {list(self.eta_max)}"
                 )
             if not self.eta_min[i] <= self.eta_init[i] <= self.eta_max[i]:
-                raise ParamsError(f"proposed.eta_init must lie in [eta_min, eta_max], got {list(self.eta_init)}")
+                raise ParamsError(f"{p}.eta_init must lie in [eta_min, eta_max], got {list(self.eta_init)}")
         if (
             isinstance(self.frac_window, bool)
             or not isinstance(self.frac_window, int)
             or not 2 <= self.frac_window <= MAX_FRAC_WINDOW
         ):
             raise ParamsError(
-                f"proposed.frac_window: must be an integer of 2 to {MAX_FRAC_WINDOW} samples (each tick sums "
+                f"{p}.frac_window: must be an integer of 2 to {MAX_FRAC_WINDOW} samples (each tick sums "
                 f"8 x frac_window weights: {MAX_FRAC_WINDOW} costs ~20 us of the 1 ms period here), "
                 f"got {self.frac_window!r}"
             )
@@ -141,10 +143,10 @@ class ProposedParams:
             or not isinstance(self.frac_horizon, (int, float))
             or not (math.isfinite(self.frac_horizon) and self.frac_horizon > 0)
         ):
-            raise ParamsError(f"proposed.frac_horizon: must be a positive number of seconds, got {self.frac_horizon!r}")
+            raise ParamsError(f"{p}.frac_horizon: must be a positive number of seconds, got {self.frac_horizon!r}")
         if any(t2 <= t1 for t1, t2 in zip(self.theta1, self.theta2, strict=False)):
             warnings.warn(
-                f"proposed.theta2 {list(self.theta2)} <= theta1 {list(self.theta1)}: the paper's text needs "
+                f"{p}.theta2 {list(self.theta2)} <= theta1 {list(self.theta1)}: the paper's text needs "
                 "theta2 > theta1 (faster decrease inside the band); Table 1 prints theta1 = 60 > theta2 = 30. "
                 "Kept as given.",
                 ThetaOrderWarning,
@@ -153,7 +155,7 @@ class ProposedParams:
 
     def check(self, h: float) -> None:
         """Rules that depend on the sample time."""
-        check_observer_bandwidth("proposed", self.omega_o, h)
+        check_observer_bandwidth(self.SECTION, self.omega_o, h)
 
 
 def _to_params(v: Any, base: Any) -> dict[str, Any]:
@@ -194,6 +196,7 @@ SPACE = Space(
 _A1, _A2, _C1, _C2, _EMIN, _EMAX, _TH1, _TH2, _TH3, _DELTA, _EINIT = range(LESO_CONSTANTS, LESO_CONSTANTS + 22, 2)
 # S: the LESO block, then η̂₁ (2), ∫sgn(s)dt (2), the fractional ring index.
 _ETA, _INT, _RING = LESO_STATE, LESO_STATE + 2, LESO_STATE + 4
+C_SIZE, S_SIZE = LESO_CONSTANTS + 22, LESO_STATE + 5  # what a law built on this one appends after
 
 
 @law
@@ -289,7 +292,7 @@ class Proposed(Controller):
         self.fractional = FractionalBank(orders, h, FractionalMemory(window=p.frac_window, horizon=p.frac_horizon))
         gains = [p.a1, p.a2, p.c1, p.c2, p.eta_min, p.eta_max, p.theta1, p.theta2, p.theta3, p.delta, p.eta_init]
         self.C = np.concatenate([leso_constants(p.omega_o, p.m_bar, h), np.ravel(gains)])
-        self.S = np.zeros(LESO_STATE + 5)
+        self.S = np.zeros(S_SIZE)
         self.S[_ETA : _ETA + 2] = p.eta_init
         w, g, dec = self.fractional.weights
         self.memory = (w, g, dec, np.zeros((4, 2 * p.frac_window)), np.zeros((4, dec.shape[0])))

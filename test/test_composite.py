@@ -1,0 +1,152 @@
+"""The composite controller: the proposed law plus motor-side damping of the cable
+(controllers/composite.py, Spong 1987), in the law, the loops, the supervisor and the node."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdam_control import fast
+from cdam_control.controllers import ParamsError, make_controller
+from cdam_control.controllers.composite import CompositeParams
+from cdam_control.params import ControllerConfig, load_controller_config
+from cdam_control.scenarios import POSE, SCENARIOS
+from cdam_control.sim import simulate
+from cdam_control.supervisor import Supervisor
+
+H = 1e-3
+LIMIT = (1.8, 1.8)
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def tuned() -> tuple[object, CompositeParams]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cfg = load_controller_config(CONFIG / "controller_tuned.yaml")
+    return cfg.proposed, cfg.composite
+
+
+def test_the_shipped_composite_is_the_shipped_proposed_plus_damping() -> None:
+    proposed, composite = tuned()
+    same = {k: v for k, v in asdict(composite).items() if k not in ("k_v", "motor_velocity_cutoff_hz")}
+    assert same == asdict(proposed) and composite.k_v == (0.2, 0.2)
+
+
+def test_without_damping_it_is_the_proposed_law_bit_for_bit() -> None:
+    proposed, composite = tuned()
+    sc = SCENARIOS["sim1"]
+    ref = fast.simulate(sc, make_controller("proposed", proposed, H, LIMIT), 3.0)
+    run = fast.simulate(sc, make_controller("composite", replace(composite, k_v=(0.0, 0.0)), H, LIMIT), 3.0)
+    np.testing.assert_array_equal(run.u, ref.u)
+    # and the scalar loop, which reads θ through rig.Rig, is the kernel
+    scalar = simulate(sc, make_controller("composite", composite, H, LIMIT), 3.0)
+    compiled = fast.simulate(sc, make_controller("composite", composite, H, LIMIT), 3.0)
+    np.testing.assert_array_equal(scalar.u, compiled.u)
+    assert not np.array_equal(compiled.u, ref.u)  # the damping acts
+
+
+def test_the_damping_term_is_k_v_times_the_deflection_rate() -> None:
+    """Second sample after a restart (the first primes the θ difference): the two laws see the
+    same LESO, so u − u_s = K_v (q̂̇ − θ̇), θ̇ the filtered difference of the rotor angle."""
+    _, composite = tuned()
+    kv = (0.15, 0.1)
+    c = make_controller("composite", replace(composite, k_v=kv), H, LIMIT)
+    s = make_controller("composite", replace(composite, k_v=(0.0, 0.0)), H, LIMIT)
+    q, th0, th1 = [-1.5, 0.1], [-1.5, 0.1], [-1.49998, 0.10003]
+    zero = [0.0, 0.0]
+    for ctrl in (c, s):
+        ctrl.reset(q)
+    np.testing.assert_array_equal(c.step(q, q, zero, zero, th0), s.step(q, q, zero, zero, th0))
+    dq_hat_1 = np.array(c.estimates()[0])
+    u, u_s = c.step(q, q, zero, zero, th1), s.step(q, q, zero, zero, th1)
+    lam = 1.0 - math.exp(-2.0 * math.pi * composite.motor_velocity_cutoff_hz * H)
+    dth = dq_hat_1 + lam * ((np.array(th1) - np.array(th0)) / H - dq_hat_1)
+    expected = np.array(kv) * (np.array(c.estimates()[0]) - dth)
+    assert np.all(np.abs(u) < 1.8) and np.all(np.abs(expected) > 1e-4)
+    np.testing.assert_allclose(u - u_s, expected, rtol=1e-12, atol=1e-15)
+
+
+def test_it_damps_the_cable_on_the_nominal_plant() -> None:
+    """The measured effect, as a regression: 20 s of sim1 and experiment, tuned gains."""
+    proposed, composite = tuned()
+    for name in ("sim1", "experiment"):
+        sc = SCENARIOS[name]
+        a = fast.simulate(sc, make_controller("proposed", proposed, H, LIMIT), 20.0).metrics.rmse_deg
+        b = fast.simulate(sc, make_controller("composite", composite, H, LIMIT), 20.0).metrics.rmse_deg
+        assert b[0] < a[0] and b[1] < a[1], (name, a, b)
+
+
+def test_without_the_motor_angle_it_gives_zero_never_the_link_side_law() -> None:
+    _, composite = tuned()
+    c = make_controller("composite", composite, H, LIMIT)
+    c.reset(POSE)
+    u = c.step(POSE, [POSE[0] + 0.1, POSE[1]], (0.0, 0.0), (0.0, 0.0))  # no theta
+    assert c.faulted and np.array_equal(u, [0.0, 0.0])
+    cfg = ControllerConfig(controller="composite", gains={"composite": composite})
+    sup = Supervisor(cfg)
+    cmd = sup.on_joint_state(1_000_000, ["joint1", "joint2"], list(POSE), 1_000_000)
+    assert cmd is not None and cmd.zero and "needs motor_states" in cmd.reason
+    assert sup.counts["stale_motor_states"] == 1
+    sup.on_motor_state(2_000_000, ["joint1", "joint2"], list(POSE))
+    cmd = sup.on_joint_state(2_000_000, ["joint1", "joint2"], list(POSE), 2_000_000)
+    assert cmd is not None and not cmd.zero
+    # θ older than state_timeout (20 ms) is no θ
+    cmd = sup.on_joint_state(30_000_000, ["joint1", "joint2"], list(POSE), 30_000_000)
+    assert cmd is not None and cmd.zero and sup.counts["stale_motor_states"] == 2
+    # a malformed motor state is refused and counted, the last good one kept
+    sup.on_motor_state(31_000_000, ["joint1"], [0.0])
+    assert sup.counts["rejected_motor_states"] == 1 and sup.last_motor is not None
+    assert sup.last_motor[0] == 2_000_000
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"k_v": (-0.1, 0.2)}, r"composite\.k_v: every value must be >= 0"),
+        ({"motor_velocity_cutoff_hz": 0.0}, r"composite\.motor_velocity_cutoff_hz"),
+        ({"b1": (0.05, 1.2)}, r"composite\.b1: every value must be in \(0, 1\)"),
+        ({"eta_min": (100.0, 1.0)}, r"composite\.eta_min must be < composite\.eta_max"),
+    ],
+)
+def test_parameter_rules_name_the_composite_section(kwargs: dict, message: str) -> None:
+    with pytest.raises(ParamsError, match=message):
+        CompositeParams(**kwargs)
+
+
+def test_cutoff_below_nyquist() -> None:
+    with pytest.raises(ParamsError, match=r"composite\.motor_velocity_cutoff_hz must be below Nyquist"):
+        make_controller("composite", CompositeParams(motor_velocity_cutoff_hz=600.0), H, LIMIT)
+
+
+def test_the_node_refuses_to_start_it_without_motor_states() -> None:
+    from rclpy.parameter import Parameter
+
+    from cdam_control.controller_node import ControllerNode
+    from test.rosutil import ros_session
+
+    with ros_session() as (ctx, _), pytest.raises(ParamsError, match="nothing publishes motor_states"):
+        ControllerNode(
+            context=ctx,
+            cli_args=["--ros-args", "--params-file", str(CONFIG / "controller_tuned.yaml")],
+            parameter_overrides=[Parameter("controller", value="composite")],
+        )
+
+
+def test_over_can_it_reads_the_drivers_motor_states_and_tracks() -> None:
+    from test.rosutil import CanLoop, ros_session
+
+    cyc = {"start": list(POSE), "amplitude": [0.5, 0.4], "period": 2.0, "repetitions": 2, "spacing": 0.05}
+    with ros_session() as (ctx, executor):
+        loop = CanLoop(ctx, executor, CONFIG / "controller_tuned.yaml", "composite", cyc)
+        loop.run(3.0)
+        counts = loop.ctrl.counts
+        assert loop.ctrl.sup.ctrl.name == "composite" and counts["non_finite_output"] == 0
+        assert counts["ticks"] > 2500 and counts["stale_motor_states"] <= 5, counts  # at most the first ticks
+        q_r = np.array([m.points[0].positions for m in loop.refs])
+        assert np.all(np.ptp(q_r, axis=0) > 0.3), "the reference did not run"
+        assert max(loop.rmse_deg(after_s=1.0)) < 1.0
