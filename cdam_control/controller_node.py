@@ -185,9 +185,11 @@ class ControllerNode(LifecycleNode):
             state_template(SIGNALS, self.joints),
         )
         self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS, raw=True)
-        # θ for the laws that read the motor side (the C610's rotor angle, from driver_node)
+        # θ for the laws that read the motor side (the C610's rotor angle, from driver_node):
+        # subscribed once such a law is configured, so the link-side laws pay no second callback
         self._ms_reader = JointStateReader()
-        self.create_subscription(JointState, "motor_states", self._on_motor_states, SENSOR_QOS, raw=True)
+        self._ms_sub: Any = None
+        self._subscribe_motor_states(cfg.controller)
         self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS, raw=True)
         self._param_tokens, self._param_time = PARAM_BURST, self._now() * 1e-9
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -239,11 +241,18 @@ class ControllerNode(LifecycleNode):
         except (ParamsError, TypeError, ValueError) as exc:
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
+        self._subscribe_motor_states(cfg.controller)
         old = self.sup
         self.sup = Supervisor(
             cfg, max_lead_ns=old.max_lead_ns, max_reference_jump=old.max_reference_jump, log=self._log
         )
         return TransitionCallbackReturn.SUCCESS
+
+    def _subscribe_motor_states(self, controller: str) -> None:
+        if CONTROLLERS[controller].cls.uses_motor_angle and self._ms_sub is None:
+            self._ms_sub = self.create_subscription(
+                JointState, "motor_states", self._on_motor_states, SENSOR_QOS, raw=True
+            )
 
     def _motor_states_missing(self, controller: str, wait: float = 0.0) -> str:
         """Why `controller` cannot run here: it reads the motor-side angle and nothing publishes
@@ -348,6 +357,7 @@ class ControllerNode(LifecycleNode):
         missing = self._motor_states_missing(cfg.controller)
         if missing:
             return SetParametersResult(successful=False, reason=missing)
+        self._subscribe_motor_states(cfg.controller)  # its first ticks wait for θ with zero torque
         sup = self.sup
         if law_changes(sup.pending[0] if sup.pending else sup.cfg, cfg):
             # Bounded switch rate: each hand-over gets its blend and some time on its own. The

@@ -18,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cdam_common.node import TRAJECTORY_PUB_QOS, set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
-from cdam_control.controllers import ParamsError
+from cdam_control.controllers import CONTROLLERS, ParamsError
 from test.rosutil import RETUNED, Lifecycle, Loop, Probe, ros_session, sim_time, spin_until, wait_for_subscribers
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -464,7 +464,7 @@ def test_the_node_declares_exactly_the_set_and_the_node_only_parameters(tmp_path
     with ros_session() as (ctx, _):
         node = ControllerNode(context=ctx, cli_args=RETUNED)
         names = set(node._parameters) - {"use_sim_time", "start_type_description_service"}  # rclpy's own
-    sets = {n for n in names if n.split(".")[0] in ("proposed", "ladrc", "fntsmc")}
+    sets = {n for n in names if n.split(".")[0] in CONTROLLERS}
     top = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
     assert names - sets - top == set(NODE_ONLY)
     text = (

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -77,8 +77,8 @@ def test_bad_parameter_set_fails_with_its_reason_and_the_others_finish() -> None
     good = cfg.proposed
     sets = [
         good,
-        {**{f: getattr(good, f) for f in good.__dataclass_fields__}, "c1": (0.85, 1.5)},
-        {**{f: getattr(good, f) for f in good.__dataclass_fields__}, "a1": (math.nan, 1.0)},
+        {**{f.name: getattr(good, f.name) for f in fields(good)}, "c1": (0.85, 1.5)},
+        {**{f.name: getattr(good, f.name) for f in fields(good)}, "a1": (math.nan, 1.0)},
         {"omgea_o": (1.0, 2.0)},
     ]
     b = fast.batch("proposed", sets, [PlantParams.from_yaml()], [SCENARIOS["sim1"]], duration=0.5, progress=False)

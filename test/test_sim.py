@@ -96,7 +96,7 @@ def test_experiment_quantises_and_delays() -> None:
         (["--duration", "0"], "--duration: must be a positive number"),
         (["--duration", "-1"], "--duration: must be a positive number"),
         (["--duration", "nan"], "--duration: must be a positive number"),
-        (["--duration", "1e9"], "--duration: 1e+09 s x 9 run(s) needs 2.38e+06 GB for the traces"),
+        (["--duration", "1e9"], "--duration: 1e+09 s x 12 run(s) needs 3.17e+06 GB for the traces"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(argv: list[str], message: str, tmp_path: Path) -> None:

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +55,7 @@ def test_family_is_seeded_and_within_its_ranges() -> None:
     assert sc.plant(a[0].plant).slack == a[0].plant.slack  # the variant's slack, not the scenario's
 
 
-@pytest.mark.parametrize("controller", ["proposed", "ladrc", "fntsmc"])
+@pytest.mark.parametrize("controller", ["proposed", "ladrc", "fntsmc", "composite"])
 def test_search_space_round_trip(controller: str) -> None:
     cfg = load_controller_config(CONFIG / "controller_retuned.yaml")
     p = cfg.params_for(controller)
@@ -65,8 +66,8 @@ def test_search_space_round_trip(controller: str) -> None:
         for j in ((1, 2) if d.per_joint else (1,))
     }
     back = tune.params_from_values(controller, values, p)
-    for f in back.__dataclass_fields__:
-        np.testing.assert_allclose(getattr(back, f), getattr(p, f), rtol=1e-12)
+    for f in fields(back):
+        np.testing.assert_allclose(getattr(back, f.name), getattr(p, f.name), rtol=1e-12)
     if controller == "fntsmc":  # Table 1's switching torque M̄ω = 2.0 / 4.0 N m is clipped into the space
         t1 = tune.space_values("fntsmc", load_controller_config(CONFIG / "controller.yaml").fntsmc)
         assert t1["tau_switch_1"] == 1.8 and t1["tau_switch_2"] == 1.8
