@@ -94,6 +94,28 @@ def pair_value(node: Node, name: str) -> tuple[float, float]:
     return v[0], v[1]
 
 
+def message_class(topic: str, msgtype: str) -> type:
+    """The Python class of a topic's 'package/msg/Type', or a ValueError naming the topic."""
+    import importlib
+
+    try:
+        pkg, kind, name = msgtype.split("/")
+        if kind != "msg":
+            raise ValueError(msgtype)
+        cls: type = getattr(importlib.import_module(f"{pkg}.msg"), name)
+    except (AttributeError, ModuleNotFoundError, ValueError):
+        raise ValueError(f"topics: message type '{msgtype}' of '{topic}' is not available") from None
+    return cls
+
+
+def pair_names(node: Node, name: str) -> tuple[str, str]:
+    """A declared parameter of two distinct non-empty names (the joints), read and checked."""
+    v = [str(x) for x in node.get_parameter(name).value]
+    if len(v) != 2 or len(set(v)) != 2 or not all(v):
+        raise ValueError(f"{name}: two distinct joint names, got {v}")
+    return v[0], v[1]
+
+
 def ros_value(v: Any) -> Any:
     """A dataclass field value as a ROS parameter value (tuples become lists)."""
     return list(v) if isinstance(v, tuple) else v

@@ -72,6 +72,16 @@ def new_run_dir(base: Path, prefix: str) -> Path:
     return path
 
 
+def open_run(base: Path, prefix: str, topics: dict[str, Any], storage: str = "mcap") -> tuple[Path, Any]:
+    """A new run directory under `base` and its BagWriter; a directory that cannot be written is
+    refused with a ValueError naming `output_dir`."""
+    path = new_run_dir(base, prefix)
+    try:
+        return path, BagWriter(path, topics, storage=storage)
+    except OSError as exc:
+        raise ValueError(f"output_dir: cannot write a bag under {base} ({exc.strerror or exc})") from None
+
+
 _T = TYPESTORE.types
 _Time = _T["builtin_interfaces/msg/Time"]
 _Duration = _T["builtin_interfaces/msg/Duration"]

@@ -10,7 +10,6 @@ it. Topics are the package's, or `name:package/msg/Type` for any other.
 
 from __future__ import annotations
 
-import importlib
 import queue
 import sys
 import threading
@@ -22,8 +21,18 @@ from rcl_interfaces.msg import IntegerRange
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from cdam_common.node import ERROR, OK, WARN, check_overrides, declare_choice, describe, diagnostic, run
-from cdam_control.bag import BagWriter, new_run_dir, parse_topic
+from cdam_common.node import (
+    ERROR,
+    OK,
+    WARN,
+    check_overrides,
+    declare_choice,
+    describe,
+    diagnostic,
+    message_class,
+    run,
+)
+from cdam_control.bag import open_run, parse_topic
 
 DEFAULT_TOPICS = [
     "joint_states",
@@ -37,14 +46,6 @@ DEFAULT_TOPICS = [
 # before the callback runs.
 RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1000)
 _STOP = object()
-
-
-def get_message(msgtype: str) -> type:
-    """The Python class of 'package/msg/Type'."""
-    pkg, kind, name = msgtype.split("/")
-    if kind != "msg":
-        raise ValueError(msgtype)
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 class BagRecorderNode(Node):
@@ -61,19 +62,11 @@ class BagRecorderNode(Node):
         check_overrides(self)
         g = self.get_parameter
         topics = [parse_topic(str(t)) for t in g("topics").value]
-        types = {}
-        for name, msgtype in topics:
-            try:
-                types[name] = get_message(msgtype)
-            except (AttributeError, ModuleNotFoundError, ValueError):
-                raise ValueError(f"topics: message type '{msgtype}' of '{name}' is not available") from None
+        types = {name: message_class(name, msgtype) for name, msgtype in topics}
         size = int(g("queue_size").value)
-        base = Path(str(g("output_dir").value))
-        self.path = new_run_dir(base, str(g("prefix").value))
-        try:
-            self.writer = BagWriter(self.path, {"/" + n: t for n, t in topics}, storage=storage)
-        except OSError as exc:
-            raise ValueError(f"output_dir: cannot write a bag under {base} ({exc.strerror or exc})") from None
+        self.path, self.writer = open_run(
+            Path(str(g("output_dir").value)), str(g("prefix").value), {"/" + n: t for n, t in topics}, storage
+        )
         self.queue: queue.Queue[Any] = queue.Queue(maxsize=size)
         self.received = 0
         self.per_topic: dict[str, int] = {"/" + n: 0 for n, _ in topics}

@@ -65,7 +65,7 @@ from cdam_control.bag import (
 )
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.proposed import ThetaOrderWarning
-from cdam_control.params import MAX_STATE_TIMEOUT, ControllerConfig
+from cdam_control.params import MAX_STATE_TIMEOUT, ControllerConfig, check_joint_range
 from cdam_control.stability import violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
@@ -318,14 +318,7 @@ class ControllerNode(LifecycleNode):
             )
             for name in CONTROLLERS:
                 cfg.params_for(name).check(cfg.h)
-            lo, hi = top("joint_lower"), top("joint_upper")
-            if not (
-                len(lo) == len(hi) == 2
-                and all(math.isfinite(a) and math.isfinite(b) and a < b for a, b in zip(lo, hi, strict=True))
-            ):
-                raise ParamsError(
-                    f"joint_lower/joint_upper: two finite values each, lower < upper, got {list(lo)}, {list(hi)}"
-                )
+            check_joint_range(top("joint_lower"), top("joint_upper"))
         for w in caught:  # a remark on a set that does not run is no warning
             if not issubclass(w.category, ThetaOrderWarning) or str(w.message).startswith(f"{cfg.controller}."):
                 self.get_logger().warning(str(w.message))

@@ -52,6 +52,17 @@ def check_torque_limit(limit: list[float] | tuple[float, ...]) -> None:
         )
 
 
+def check_joint_range(lower: tuple[float, ...], upper: tuple[float, ...]) -> None:
+    """controller_node's joint_lower / joint_upper: two finite values each, lower < upper."""
+    if not (
+        len(lower) == len(upper) == 2
+        and all(math.isfinite(a) and math.isfinite(b) and a < b for a, b in zip(lower, upper, strict=True))
+    ):
+        raise ParamsError(
+            f"joint_lower/joint_upper: two finite values each, lower < upper, got {list(lower)}, {list(upper)}"
+        )
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     joints: tuple[str, ...] = ("joint1", "joint2")

@@ -25,41 +25,21 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cdam_common.node import TRAJECTORY_PUB_QOS, check_overrides, declare_choice, describe, pair_value, run, set_stamp
+from cdam_common.node import (
+    TRAJECTORY_PUB_QOS,
+    check_overrides,
+    declare_choice,
+    describe,
+    pair_names,
+    pair_value,
+    run,
+    set_stamp,
+)
 from cdam_control.model import Plant, PlantParams
 from cdam_control.params import MAX_JOINT_TORQUE, check_torque_limit
 from cdam_control.scenarios import POSE
-from cdam_control.trajectories import (
-    MAX_TRAJECTORY_POINTS,
-    Cycloidal,
-    Multisine,
-    Reference,
-    Sine,
-    Step,
-    TrajectoryError,
-    check_motion,
-    sample_reference,
-)
-
-KINDS = ("cycloidal", "sine", "step", "multisine")
-
-
-def build_reference(
-    kind: str,
-    start: tuple[float, float],
-    amplitude: tuple[float, float],
-    period: float,
-    band: tuple[float, float] = (0.2, 2.0),
-) -> Reference:
-    if kind == "multisine":
-        return Multisine(offset=start, amplitude=amplitude, band=band, period=period)
-    if kind == "sine":
-        return Sine(offset=start, amplitude=amplitude, period=(period, period))
-    if kind == "cycloidal":
-        return Cycloidal(start=start, delta=amplitude, period=period)
-    if kind == "step":
-        return Step(start=start, delta=amplitude, t_step=period / 2.0)
-    raise ValueError(f"reference: '{kind}' is not one of {', '.join(KINDS)}")
+from cdam_control.trajectories import REFERENCE_KINDS as KINDS
+from cdam_control.trajectories import build_reference, reference_points
 
 
 class ReferenceNode(Node):
@@ -101,31 +81,25 @@ class ReferenceNode(Node):
         )
         check_overrides(self)
         g = self.get_parameter
-        joints = list(g("joints").value)
-        if len(joints) != 2:
-            raise ValueError(f"joints: two joint names, got {joints}")
+        joints = list(pair_names(self, "joints"))
         start, amplitude = pair_value(self, "start"), pair_value(self, "amplitude")
         reps = int(g("repetitions").value)
         period = float(g("period").value)
-        band = pair_value(self, "band")
-        spacing = float(g("spacing").value)
-        points = reps * period / spacing
-        if points > MAX_TRAJECTORY_POINTS:
-            raise ValueError(
-                f"repetitions x period / spacing = {points:.3g} points; at most {MAX_TRAJECTORY_POINTS:,} in one "
-                "trajectory (fewer repetitions, or a coarser spacing)"
-            )
-        ref = build_reference(kind, start, amplitude, period, band)  # type: ignore[arg-type]
-        t, (q, dq, ddq) = sample_reference(ref, reps * period, spacing)
-        # Refused before anything moves: the range, and the torque the plant model says it takes.
-        plant = Plant(PlantParams.from_yaml(str(g("plant_file").value)))
-        lower, upper = pair_value(self, "joint_lower"), pair_value(self, "joint_upper")
+        ref = build_reference(kind, start, amplitude, period, pair_value(self, "band"))
         limit = pair_value(self, "torque_limit")
         check_torque_limit(limit)
-        try:
-            check_motion(t, q, plant.rigid_torque(q, dq, ddq), lower, upper, limit)
-        except TrajectoryError as exc:
-            raise ValueError(f"reference refused: {exc}") from None
+        # Refused before anything moves: the size, the range, and the torque the plant model says it takes.
+        plant = Plant(PlantParams.from_yaml(str(g("plant_file").value)))
+        t, (q, dq, ddq) = reference_points(
+            ref,
+            reps,
+            period,
+            float(g("spacing").value),
+            plant.rigid_torque,
+            pair_value(self, "joint_lower"),
+            pair_value(self, "joint_upper"),
+            limit,
+        )
         lead = float(g("lead_time").value)
         msg = JointTrajectory()
         msg.joint_names = joints

@@ -20,18 +20,27 @@ the LESO's estimation error, which the paper does not give. What can be stated a
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from cdam_control.controllers import FntsmcParams, LadrcParams, ProposedParams
+from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.observers import leso_gains
 
+FloatArray = NDArray[np.float64]
 
-def _leso_loop_radius(omega_o: float, m_bar: float, h: float, kp: float, kd: float, delay: int = 1) -> float:
-    """Spectral radius of one joint's discrete loop: plant q̈ = u/M̄ (ZOH), the current-observer
-    LESO with the torque it commanded, u = M̄(−k_p ẑ₁ − k_d ẑ₂ − ẑ₃), `delay` samples of transport."""
+
+def _leso_loop_radius(
+    omega_o: float, m_bar: float, h: float, kp: float, kd: float, delay: int = 1, plant_gain: float = 1.0
+) -> float:
+    """Spectral radius of one joint's discrete loop: plant q̈ = g·u/M̄ (ZOH; g = `plant_gain`, 1 on
+    the nominal plant), the current-observer LESO with the torque it commanded,
+    u = M̄(−k_p ẑ₁ − k_d ẑ₂ − ẑ₃), `delay` samples of transport."""
     b = 1.0 / m_bar
+    bp = plant_gain * b
     l1, l2, l3 = leso_gains([omega_o], h)[0]
     # state: q, q̇ (plant), ẑ (3, last estimate), u_{k-1} (the last command, in flight when delayed)
     n = 2 + 3 + 1
@@ -45,12 +54,67 @@ def _leso_loop_radius(omega_o: float, m_bar: float, h: float, kp: float, kd: flo
         z1n, z2n, z3n = zp1 + l1 * innov, zp2 + l2 * innov, z3 + l3 * innov
         u = m_bar * (-kp * z1n - kd * z2n - z3n)
         applied = u1 if delay else u
-        qn = q + h * dq + 0.5 * h * h * b * applied
-        dqn = dq + h * b * applied
+        qn = q + h * dq + 0.5 * h * h * bp * applied
+        dqn = dq + h * bp * applied
         return np.array([qn, dqn, z1n, z2n, z3n, u])
 
     a = np.column_stack([step(e) for e in np.eye(n)])
     return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+
+def ladrc_loop_gain(omega_c: float, omega_o: float, m_bar: float, h: float, delay: int, theta: FloatArray) -> Any:
+    """L(e^{jθ}) of one LADRC joint on its nominal plant, the loop broken at the plant input:
+    L = −C(z)·z^(−delay)·P(z), P the ZOH double integrator with b = 1/M̄, C the LESO + PD law from
+    y to u (its own torque fed back into the observer). The closed loop is 1 + L = 0."""
+    b = 1.0 / m_bar
+    kp, kd = omega_c * omega_c, 2.0 * omega_c
+    lc = leso_gains([omega_o], h)[0]
+    phi = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
+    gam = np.array([0.5 * h * h * b, h * b, 0.0])
+    corr = np.eye(3) - np.outer(lc, [1.0, 0.0, 0.0])
+    az, bz = corr @ phi, corr @ gam
+    k = m_bar * np.array([-kp, -kd, -1.0])
+    # controller state [ẑ (3), u_{k−1}], input y_k, output u_k
+    a_c = np.zeros((4, 4))
+    a_c[:3, :3], a_c[:3, 3] = az, bz
+    a_c[3, :3], a_c[3, 3] = k @ az, k @ bz
+    b_c = np.concatenate([lc, [k @ lc]])
+    c_c = a_c[3]
+    d_c = float(k @ lc)
+    z = np.exp(1j * np.asarray(theta))
+    out = np.empty(z.shape, dtype=complex)
+    for i, zi in enumerate(z.ravel()):
+        c = c_c @ np.linalg.solve(zi * np.eye(4) - a_c, b_c) + d_c
+        p = 0.5 * h * h * b * (zi + 1.0) / (zi - 1.0) ** 2
+        out.ravel()[i] = -c * p * zi ** (-delay)
+    return out
+
+
+def ladrc_margins(omega_c: float, omega_o: float, m_bar: float, h: float, delay: int = 1) -> tuple[float, float]:
+    """(gain margin, phase margin [deg]) of one LADRC joint's discrete loop with `delay` samples
+    (the rig's one): the factor on the plant gain, and the phase, that would put the loop on the
+    edge of instability. Read off L(e^{jθ}) on a dense grid up to Nyquist."""
+    theta = np.geomspace(1e-4, np.pi, 20000)
+    lg = ladrc_loop_gain(omega_c, omega_o, m_bar, h, delay, theta)
+    mag, ph = np.abs(lg), np.unwrap(np.angle(lg))
+    # phase crossovers: ∠L = −180° (mod 360°); the gain margin is the smallest 1/|L| there
+    cross = np.nonzero(np.diff(np.floor((ph + np.pi) / (2 * np.pi))))[0]
+    gm = min((1.0 / mag[i] for i in cross if mag[i] < 1.0), default=math.inf)
+    gains = np.nonzero(np.diff(np.sign(mag - 1.0)))[0]
+    pm = min(
+        ((math.degrees(ph[i]) + 180.0) % 360.0 for i in gains),
+        default=math.inf,
+    )
+    return float(gm), float(pm)
+
+
+def cable_modes(plant: PlantParams, pose: tuple[float, float] = (-0.6, 0.6)) -> tuple[float, float]:
+    """Each joint's cable mode ω = √(K_s(1/J_m + 1/M_eff)) [rad/s], M_eff the link inertia at `pose`."""
+    m = effective_inertia(plant, pose)
+    return (
+        math.sqrt(plant.k_s[0] * (1.0 / plant.j_m[0] + 1.0 / m[0])),
+        math.sqrt(plant.k_s[1] * (1.0 / plant.j_m[1] + 1.0 / m[1])),
+    )
 
 
 def violations(name: str, params: Any, h: float, torque_limit: tuple[float, float]) -> list[str]:

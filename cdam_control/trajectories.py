@@ -7,7 +7,7 @@ Each reference is a frozen dataclass whose `sample(t)` returns (q_r, q̇_r, q̈_
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Protocol
 
@@ -442,3 +442,54 @@ def sample_reference(ref: Reference, duration: float, spacing: float) -> tuple[F
     n = max(2, math.floor(duration / spacing + 1e-9) + 1)
     t = np.arange(n, dtype=np.float64) * spacing
     return t, ref.sample(t)
+
+
+# What reference_node publishes, by name.
+REFERENCE_KINDS = ("cycloidal", "sine", "step", "multisine")
+
+
+def build_reference(
+    kind: str,
+    start: tuple[float, float],
+    amplitude: tuple[float, float],
+    period: float,
+    band: tuple[float, float] = (0.2, 2.0),
+) -> Reference:
+    """A reference of one of REFERENCE_KINDS: `start`/`amplitude` are the move's start and size
+    (cycloidal, step) or the offset and amplitude (sine, multisine)."""
+    if kind == "multisine":
+        return Multisine(offset=start, amplitude=amplitude, band=band, period=period)
+    if kind == "sine":
+        return Sine(offset=start, amplitude=amplitude, period=(period, period))
+    if kind == "cycloidal":
+        return Cycloidal(start=start, delta=amplitude, period=period)
+    if kind == "step":
+        return Step(start=start, delta=amplitude, t_step=period / 2.0)
+    raise ValueError(f"reference: '{kind}' is not one of {', '.join(REFERENCE_KINDS)}")
+
+
+def reference_points(
+    ref: Reference,
+    repetitions: int,
+    period: float,
+    spacing: float,
+    rigid_torque: Callable[[FloatArray, FloatArray, FloatArray], FloatArray],
+    lower: Sequence[float],
+    upper: Sequence[float],
+    torque_limit: Sequence[float],
+) -> tuple[FloatArray, Sample]:
+    """The points of `repetitions` periods of `ref` every `spacing` s, refused (ValueError,
+    saying why) before anything moves: too many for one message, outside the joint range, or
+    needing more torque than the limit on the plant model (`rigid_torque(q, dq, ddq)`)."""
+    points = repetitions * period / spacing
+    if points > MAX_TRAJECTORY_POINTS:
+        raise ValueError(
+            f"repetitions x period / spacing = {points:.3g} points; at most {MAX_TRAJECTORY_POINTS:,} in one "
+            "trajectory (fewer repetitions, or a coarser spacing)"
+        )
+    t, (q, dq, ddq) = sample_reference(ref, repetitions * period, spacing)
+    try:
+        check_motion(t, q, rigid_torque(q, dq, ddq), lower, upper, torque_limit)
+    except TrajectoryError as exc:
+        raise ValueError(f"reference refused: {exc}") from None
+    return t, (q, dq, ddq)

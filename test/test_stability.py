@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -61,3 +63,33 @@ def test_table_1_and_retuned_sets() -> None:
     assert violations("proposed", ProposedParams(), H, (1.8, 1.8)) == []
     v = violations("proposed", ProposedParams(eta_min=(0.0, 1.0), eta_init=(0.5, 1.0)), H, (1.8, 1.8))
     assert len(v) == 1 and "eta_min = 0" in v[0]
+
+
+@pytest.mark.parametrize(
+    ("omega_c", "omega_o", "m_bar"), [(26.0, 380.0, 0.01), (78.0, 160.0, 0.04), (50.0, 33.0, 0.04)]
+)
+def test_ladrc_gain_margin_is_where_the_closed_loop_turns_unstable(
+    omega_c: float, omega_o: float, m_bar: float
+) -> None:
+    """The gain margin read off the loop gain is the plant-gain factor at which the closed loop's
+    spectral radius (an independent computation: the loop's state matrix) reaches 1."""
+    from cdam_control.stability import ladrc_margins
+
+    gm, pm = ladrc_margins(omega_c, omega_o, m_bar, H)
+    assert 1.0 < gm < 100.0 and 0.0 < pm < 90.0
+    kp, kd = omega_c**2, 2 * omega_c
+    assert _leso_loop_radius(omega_o, m_bar, H, kp, kd, plant_gain=0.98 * gm) < 1.0
+    assert _leso_loop_radius(omega_o, m_bar, H, kp, kd, plant_gain=1.02 * gm) > 1.0
+
+
+def test_cable_modes_of_the_default_plant() -> None:
+    from cdam_control.model import PlantParams, effective_inertia
+    from cdam_control.stability import cable_modes
+
+    p = PlantParams.from_yaml()
+    m = effective_inertia(p)
+    w = cable_modes(p)
+    for j in range(2):
+        assert w[j] == pytest.approx(math.sqrt(p.k_s[j] * (1 / p.j_m[j] + 1 / m[j])), rel=1e-12)
+    stiffer = cable_modes(p.with_(k_s=(4 * p.k_s[0], 4 * p.k_s[1])))
+    assert stiffer == pytest.approx((2 * w[0], 2 * w[1]), rel=1e-12)
