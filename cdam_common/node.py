@@ -121,17 +121,26 @@ def ros_value(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
 
 
+def _field_name(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
 def declare_dataclass(node: Node, prefix: str, obj: Any) -> None:
-    """Declare `prefix.field` for every field of a parameter dataclass, with its value, the
-    description and (for an integer) the range written once, in the field's metadata ("doc",
-    "range"); the dataclass's own check enforces the same range."""
+    """Declare `prefix.field` (`field` for an empty prefix) for every field of a parameter
+    dataclass, with its value, the description, the range and whether it may change at run time
+    written once, in the field's metadata ("doc", "range", "live": default true); the
+    dataclass's own check enforces the same rules."""
     for f in fields(obj):
         v = getattr(obj, f.name)
-        desc = ParameterDescriptor(description=f.metadata.get("doc", f"{prefix}.{f.name}"))
+        name = _field_name(prefix, f.name)
+        desc = ParameterDescriptor(description=f.metadata.get("doc", name), read_only=not f.metadata.get("live", True))
         if isinstance(v, int) and not isinstance(v, bool):
             lo, hi = f.metadata["range"]  # every integer field states its range
             desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-        node.declare_parameter(f"{prefix}.{f.name}", ros_value(v), desc)
+        elif isinstance(v, float) and "range" in f.metadata:
+            lo, hi = f.metadata["range"]
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+        node.declare_parameter(name, ros_value(v), desc)
 
 
 def is_sequence(v: Any) -> bool:
@@ -143,7 +152,7 @@ def dataclass_values(node: Node, prefix: str, cls: type, overrides: dict[str, An
     """Current values of `prefix.*`, with pending `overrides` (name → value) on top."""
     out: dict[str, Any] = {}
     for f in fields(cls):
-        name = f"{prefix}.{f.name}"
+        name = _field_name(prefix, f.name)
         v = overrides[name] if name in overrides else node.get_parameter(name).value
         out[f.name] = tuple(float(x) for x in v) if is_sequence(v) else v
     return out

@@ -20,8 +20,8 @@ one included.
 
 Kernel layout (float64 arrays):
     P  plant: `model.Plant.constants`
-    R  rig:   h, encoder resolution, current resolution, torque limit 1, 2, torque constant,
-              current limit, rotor-angle resolution at the joint
+    R  h, torque limit 1, 2
+    RC the rig: `rig.rig_constants(scenario.effects)`
     C, S, W, G, DEC, B, Y  the controller's law arrays (`controllers.base`)
 """
 
@@ -43,10 +43,9 @@ from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, make_controller
 from cdam_control.controllers.base import FAULTED, LAW, N_SIG, RESET, U_SLOT
 from cdam_control.model import Plant, PlantParams, plant_step
-from cdam_control.rig import MOTOR_RESOLUTION, motor_torque, quantise
+from cdam_control.rig import actuate, rig_constants, sense
 from cdam_control.runs import Run, Setup, prepare
 from cdam_control.scenarios import Scenario
-from cdam_driver.c610 import CURRENT_LIMIT, TORQUE_CONSTANT
 
 FloatArray = NDArray[np.float64]
 
@@ -57,7 +56,7 @@ _V = types.float64[::1]
 _M2 = types.float64[:, ::1]
 _M3 = types.float64[:, :, ::1]
 _KERNEL = types.UniTuple(types.int64, 2)(
-    LAW, RESET, _V, types.int64, _V, types.int64, _V, _V, _M3, _M3, _V, _M2, _M2, _V, _M2, _M2, _M2, _M2, _V,
+    LAW, RESET, _V, types.int64, _V, _V, _V, _V, _M3, _M3, _V, _M2, _M2, _V, _M2, _M2, _M2, _M2, _V,
     _M2, _M2, _M2, _M2, _M2,
 )  # fmt: skip
 
@@ -72,7 +71,7 @@ def closed_loop(
     P: FloatArray,
     n_sub: int,
     R: FloatArray,
-    delay: int,
+    RC: FloatArray,
     C: FloatArray,
     S: FloatArray,
     W: FloatArray,
@@ -94,7 +93,8 @@ def closed_loop(
 ) -> tuple[int, int]:
     """One closed-loop run, `sim.simulate` step for step: the controller's own `law` and `reset`
     (first-class functions) on its arrays S, B, Y (changed in place: pass copies), the rig's
-    encoders, delay and ESC, and model.plant_step. Returns (ticks done, status index).
+    `rig.sense` and `rig.actuate` on its constants RC, and model.plant_step. R = [h, torque limit
+    1, 2]. Returns (ticks done, status index).
 
     `metrics` (N_METRICS,) receives Σe², max|e|, saturated ticks and Σ|Δu| per joint (e = q_r − y,
     radians). The rec_* arrays record every tick when they have n rows, nothing when they have 0.
@@ -102,15 +102,15 @@ def closed_loop(
     n = qr.shape[0]
     rec = rec_q.shape[0] == n
     h = R[0]
-    enc = R[1]
-    lim = R[3:5].copy()
+    lim = R[1:3].copy()
     x = x0.copy()
     y = np.empty(2)
     theta = np.empty(2)
+    ua = np.empty(2)
     zero = np.zeros(2)
     sig = np.full(N_SIG, np.nan)
-    ring = np.zeros((max(delay, 1), 2))
-    rp = 0
+    ring = np.zeros((max(int(RC[5]), 1), 2))
+    slot = 0
     for m in range(N_METRICS):
         metrics[m] = 0.0
     # reset(measure(x)) at the first tick, and after a NaN torque at the next one (the supervisor's
@@ -119,10 +119,7 @@ def closed_loop(
     u_last0 = 0.0
     u_last1 = 0.0
     for k in range(n):
-        y[0] = quantise(x[0], enc)
-        y[1] = quantise(x[1], enc)
-        theta[0] = quantise(x[4], R[7])
-        theta[1] = quantise(x[5], R[7])
+        sense(RC, x, y, theta)
         if restart:
             reset(C, S, B, Y, y, zero, zero)
             restart = False
@@ -133,18 +130,9 @@ def closed_loop(
             u0 = 0.0
             u1 = 0.0
             restart = True
-        # rig: commands in flight, then the ESC
-        if delay > 0:
-            w0 = ring[rp, 0]
-            w1 = ring[rp, 1]
-            ring[rp, 0] = u0
-            ring[rp, 1] = u1
-            rp = (rp + 1) % delay
-        else:
-            w0 = u0
-            w1 = u1
-        ua0 = motor_torque(w0, R[2], R[6], R[5])
-        ua1 = motor_torque(w1, R[2], R[6], R[5])
+        slot = actuate(RC, ring, slot, u0, u1, ua)  # commands in flight, then the ESC
+        ua0 = ua[0]
+        ua1 = ua[1]
         if rec:
             for i in range(8):
                 rec_q[k, i] = x[i]
@@ -191,7 +179,7 @@ class Packed:
     P: FloatArray
     n_sub: int
     R: FloatArray
-    delay: int
+    RC: FloatArray
     C: FloatArray
     S: FloatArray
     memory: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -201,8 +189,7 @@ class Packed:
 def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[float]) -> Packed:
     """The kernel's arrays for `controller` on `plant` under `scenario`'s rig effects."""
     lim = controller.torque_limit
-    resolutions = [scenario.encoder_resolution, scenario.current_resolution]
-    R = np.array([controller.h, *resolutions, lim[0], lim[1], TORQUE_CONSTANT, CURRENT_LIMIT, MOTOR_RESOLUTION])
+    R = np.array([controller.h, lim[0], lim[1]])
     c = controller.compiled()
     w, g, dec, buf, tail = (np.ascontiguousarray(a, dtype=np.float64) for a in c.memory)
     return Packed(
@@ -211,7 +198,7 @@ def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[
         plant.constants,
         plant.substeps(controller.h),
         R,
-        scenario.delay_samples,
+        rig_constants(scenario.effects),
         np.ascontiguousarray(c.C, dtype=np.float64),
         c.S.copy(),
         (w, g, dec, buf.copy(), tail.copy()),
@@ -229,7 +216,7 @@ def run_packed(
     w, g, dec, buf, tail = pk.memory
     c = np.ascontiguousarray
     done, status = closed_loop(
-        pk.law, pk.reset, pk.P, pk.n_sub, pk.R, pk.delay, pk.C, S, w, g, dec, buf.copy(), tail.copy(), pk.x0,
+        pk.law, pk.reset, pk.P, pk.n_sub, pk.R, pk.RC, pk.C, S, w, g, dec, buf.copy(), tail.copy(), pk.x0,
         c(qr), c(dqr), c(ddqr), c(tau), metrics, *recs,
     )  # fmt: skip
     return done, status, metrics, recs

@@ -45,7 +45,9 @@ from sensor_msgs.msg import JointState
 from cdam_common.node import (
     SENSOR_QOS,
     check_overrides,
+    dataclass_values,
     declare_choice,
+    declare_dataclass,
     declare_realtime,
     declare_stats,
     describe,
@@ -67,7 +69,6 @@ from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
     COMMAND_IDS,
     COUNTS_PER_TURN,
-    TORQUE_CONSTANT,
     C610Error,
     Feedback,
     check_config,
@@ -103,14 +104,7 @@ class PlantSimNode(Node):
         base = "engine mujoco: the base's sinusoidal acceleration, amplitude along x, y in the arm's plane [m/s^2]"
         p("base_acceleration", [0.0, 0.0], describe(base, True))
         p("base_frequency", 0.0, describe("engine mujoco: frequency of the base motion [Hz]", True, 0.0, 100.0))
-        amp, freq = fx.disturbance_amplitude, fx.disturbance_frequency
-        p("disturbance_amplitude", amp, describe("tau_d = A sin(2 pi f t) on both joints [N m]", False, 0.0, 10.0))
-        p("disturbance_frequency", freq, describe("f of tau_d [Hz]", False, 0.0, 1000.0))
-        p("noise_std", fx.noise_std, describe("Gaussian torque noise per period [N m]", False, 0.0, 10.0))
-        enc = fx.encoder_resolution
-        p("encoder_resolution", enc, describe("joint encoder step [rad] (0: ideal)", False, 0.0, 1.0))
-        p("current_resolution", fx.current_resolution, describe("topic mode: ESC current step [A]", True, 0.0, 1.0))
-        p("delay_samples", fx.delay_samples, describe("topic mode: periods from command to current", True))
+        declare_dataclass(self, "", fx)  # the rig effects, as rig.RigEffects describes them
         p("encoders", True, describe("publish joint_states (false: a rig without joint encoders)", True))
         p("command_timeout", 0.05, describe("older torque commands count as zero [s]", False, 1e-4, 10.0))
         p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
@@ -121,8 +115,6 @@ class PlantSimNode(Node):
         p("interface", "virtual", describe("can mode: socketcan | virtual | inprocess", True))
         p("channel", "cdam_sim", describe("can mode: CAN channel", True))
         p("esc_ids", [1, 2], describe("can mode: C610 IDs played, one per joint", True))
-        kt = describe("M2006 P36 torque constant [N m/A]", True, 1e-3, 10.0)
-        p("torque_constant", TORQUE_CONSTANT, kt)
         p("transmission_ratio", [1.0, 1.0], describe("can mode: cable reduction per joint", True))
         p("direction", [1, 1], describe("can mode: +1 or -1 per joint", True))
         p("current_lag", 0.0005, describe("can mode: current-loop time constant [s]", True, 0.0, 0.1))
@@ -252,15 +244,7 @@ class PlantSimNode(Node):
         return self._u
 
     def _effects(self) -> RigEffects:
-        g = self.get_parameter
-        return RigEffects(
-            encoder_resolution=float(g("encoder_resolution").value),
-            current_resolution=float(g("current_resolution").value),
-            delay_samples=int(g("delay_samples").value),
-            disturbance_amplitude=float(g("disturbance_amplitude").value),
-            disturbance_frequency=float(g("disturbance_frequency").value),
-            noise_std=float(g("noise_std").value),
-        )
+        return RigEffects(**dataclass_values(self, "", RigEffects, {}))
 
     def _advance(self, now: int) -> None:
         if self.bus is not None:

@@ -14,8 +14,7 @@ One period of the rig, as the controller sees it (docs/design.md §3):
 from __future__ import annotations
 
 import math
-from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -36,19 +35,38 @@ MOTOR_RESOLUTION = 2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO)
 ENGINES = ("model", "mujoco")
 
 
+def _fx(doc: str, lo: float, hi: float, live: bool) -> dict[str, Any]:
+    # plant_sim_node declares each field as a parameter from this (cdam_common.node.declare_dataclass)
+    return {"doc": doc, "range": (lo, hi), "live": live}
+
+
 @dataclass(frozen=True)
 class RigEffects:
     """Sensing, actuation and external torques of a rig (a scenario's, or plant_sim_node's
-    parameters). Zero resolutions mean ideal sensors/actuators."""
+    parameters, declared from these fields). Zero resolutions mean ideal sensors/actuators.
 
-    encoder_resolution: float = 0.0  # rad
-    current_resolution: float = 0.0  # A
-    delay_samples: int = 0  # periods between a command and the current it sets
-    disturbance_amplitude: float = 0.0  # N·m, τ_d = A·sin(2π f t) on both joints
-    disturbance_frequency: float = 1.0  # Hz
-    noise_std: float = 0.0  # N·m, Gaussian, a new sample each period
-    current_limit: float = CURRENT_LIMIT  # A
-    torque_constant: float = TORQUE_CONSTANT  # N·m/A
+    A new effect is a field here (with its metadata and rule) and its arithmetic in `sense`,
+    `actuate` or `ExternalTorque` below, plus its field in `scenarios.Scenario`: the scalar loop,
+    the compiled kernel and plant_sim_node all run these."""
+
+    encoder_resolution: float = field(default=0.0, metadata=_fx("joint encoder step [rad] (0: ideal)", 0.0, 1.0, True))
+    current_resolution: float = field(
+        default=0.0, metadata=_fx("ESC current step [A] (0: ideal; topic mode)", 0.0, 1.0, False)
+    )
+    delay_samples: int = field(
+        default=0, metadata=_fx("periods from a command to the current it sets (topic mode)", 0, 100, False)
+    )
+    disturbance_amplitude: float = field(
+        default=0.0, metadata=_fx("tau_d = A sin(2 pi f t) on both joints [N m]", 0.0, 10.0, True)
+    )
+    disturbance_frequency: float = field(default=1.0, metadata=_fx("f of tau_d [Hz]", 0.0, 1000.0, True))
+    noise_std: float = field(default=0.0, metadata=_fx("Gaussian torque noise per period [N m]", 0.0, 10.0, True))
+    current_limit: float = field(
+        default=CURRENT_LIMIT, metadata=_fx("the ESC's current limit [A] (topic mode)", 1e-3, 100.0, False)
+    )
+    torque_constant: float = field(
+        default=TORQUE_CONSTANT, metadata=_fx("M2006 P36 torque constant [N m/A]", 1e-3, 10.0, False)
+    )
 
     def __post_init__(self) -> None:
         for name in ("encoder_resolution", "current_resolution", "disturbance_amplitude", "noise_std"):
@@ -67,15 +85,30 @@ class RigEffects:
             raise ConfigError(f"rig: 'delay_samples' must be an integer in [0, 100], got {self.delay_samples!r}")
 
 
+def rig_constants(effects: RigEffects) -> FloatArray:
+    """The array `sense` and `actuate` read for `effects`."""
+    e = effects
+    return np.array(
+        [
+            e.encoder_resolution,
+            MOTOR_RESOLUTION,
+            e.current_resolution,
+            e.current_limit,
+            e.torque_constant,
+            float(e.delay_samples),
+        ]
+    )
+
+
+def delay_line(effects: RigEffects) -> FloatArray:
+    """The ring `actuate` keeps the commands in flight in (zeros: nothing sent before the start)."""
+    return np.zeros((max(effects.delay_samples, 1), 2))
+
+
 @njit(cache=True, nogil=True)
 def quantise(x: float, resolution: float) -> float:
     """A reading in steps of `resolution` (0: exact); half to even, as Python's round()."""
     return np.rint(x / resolution) * resolution if resolution > 0.0 else x
-
-
-def encoders(x: list[float], resolution: float) -> list[float]:
-    """The joint encoders' reading of the link angles x[0], x[1] (round to the nearest step)."""
-    return [quantise(x[0], resolution), quantise(x[1], resolution)]
 
 
 @njit(cache=True, nogil=True)
@@ -90,6 +123,39 @@ def motor_torque(
     if current_resolution > 0.0:
         current = np.rint(current / current_resolution) * current_resolution
     return min(max(current, -current_limit), current_limit) * torque_constant
+
+
+# What `sense` and `actuate` read (`RigEffects.constants()`).
+_ENC, _MOT, _CUR, _LIM, _KT, _DELAY = range(6)
+
+
+@njit(cache=True, nogil=True)
+def sense(rc: FloatArray, x: FloatArray, y: FloatArray, theta: FloatArray) -> None:
+    """What the controller reads of the plant state x: the joint encoders' link angles y and the
+    C610s' rotor angles θ (motor side, joint units)."""
+    y[0] = quantise(x[0], rc[_ENC])
+    y[1] = quantise(x[1], rc[_ENC])
+    theta[0] = quantise(x[4], rc[_MOT])
+    theta[1] = quantise(x[5], rc[_MOT])
+
+
+@njit(cache=True, nogil=True)
+def actuate(rc: FloatArray, ring: FloatArray, i: int, u0: float, u1: float, out: FloatArray) -> int:
+    """The joint torque the ESCs deliver (into `out`) for the command (u0, u1): the transport delay
+    (a ring of `delay_samples` commands in flight, next slot i), then the current steps and limit.
+    Returns the next slot."""
+    if rc[_DELAY] > 0:
+        w0 = ring[i, 0]
+        w1 = ring[i, 1]
+        ring[i, 0] = u0
+        ring[i, 1] = u1
+        i = (i + 1) % ring.shape[0]
+    else:
+        w0 = u0
+        w1 = u1
+    out[0] = motor_torque(w0, rc[_CUR], rc[_LIM], rc[_KT])
+    out[1] = motor_torque(w1, rc[_CUR], rc[_LIM], rc[_KT])
+    return i
 
 
 def rotor_counts(theta: FloatArray, ratio: float = 1.0, direction: int = 1) -> NDArray[np.int64]:
@@ -185,7 +251,10 @@ class Rig:
         self.n_sub = plant.substeps(h)
         self.external = ExternalTorque(effects, h, seed)
         self._tau: list[list[float]] = []
-        self._pending: deque[list[float]] = deque([[0.0, 0.0]] * effects.delay_samples)
+        self._rc = rig_constants(effects)
+        self._ring = delay_line(effects)
+        self._slot = 0
+        self._y, self._theta, self._out = np.zeros(2), np.zeros(2), np.zeros(2)
 
     def set_effects(self, effects: RigEffects) -> None:
         """New sensing/disturbance settings from the next period on (a live parameter change);
@@ -197,14 +266,19 @@ class Rig:
         self.external.k -= len(self._tau)  # the periods drawn ahead are drawn again, with the new settings
         self._tau = []
         self.effects = self.external.effects = effects
+        self._rc = rig_constants(effects)
+
+    def _sense(self) -> None:
+        sense(self._rc, np.asarray(self.plant.x, dtype=np.float64), self._y, self._theta)
 
     def measured(self) -> list[float]:
-        return encoders(self.plant.x, self.effects.encoder_resolution)
+        self._sense()
+        return self._y.tolist()
 
     def motor_measured(self) -> list[float]:
         """The motor-side angles θ as the C610 reads them (rotor counts at the joint)."""
-        x = self.plant.x
-        return [quantise(x[4], MOTOR_RESOLUTION), quantise(x[5], MOTOR_RESOLUTION)]
+        self._sense()
+        return self._theta.tolist()
 
     def next_external(self) -> list[float]:
         if not self._tau:
@@ -213,12 +287,8 @@ class Rig:
 
     def actuate(self, u: list[float]) -> list[float]:
         """The joint torque the ESCs deliver for command u (after the transport delay)."""
-        if self._pending:
-            self._pending.append(u)
-            u = self._pending.popleft()
-        e = self.effects
-        res, lim, kt = e.current_resolution, e.current_limit, e.torque_constant
-        return [motor_torque(u[0], res, lim, kt), motor_torque(u[1], res, lim, kt)]
+        self._slot = actuate(self._rc, self._ring, self._slot, float(u[0]), float(u[1]), self._out)
+        return self._out.tolist()
 
     def advance(self, torque: list[float]) -> None:
         """Integrate one period with the joint torque held and this period's τ_ext."""

@@ -16,7 +16,7 @@ amplitudes; ours are stated here and in docs/model.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from cdam_control.model import PlantParams
@@ -27,15 +27,8 @@ from cdam_control.trajectories import Cycloidal, Multisine, Reference, Sine
 POSE = (-0.6, 0.6)
 
 
-# The rig effects a scenario sets (rig.RigEffects' fields but the actuator's limits).
-EFFECT_FIELDS = (
-    "encoder_resolution",
-    "current_resolution",
-    "delay_samples",
-    "disturbance_amplitude",
-    "disturbance_frequency",
-    "noise_std",
-)
+# The rig effects a scenario sets: rig.RigEffects' fields but the actuator's own constants.
+EFFECT_FIELDS = tuple(f.name for f in fields(RigEffects) if f.name not in ("current_limit", "torque_constant"))
 
 
 @dataclass(frozen=True)

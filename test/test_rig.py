@@ -21,13 +21,15 @@ from cdam_control.params import load_controller_config
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.rig import (
     CURRENT_LIMIT,
+    MOTOR_RESOLUTION,
     TORQUE_CONSTANT,
     Esc,
     ExternalTorque,
     Rig,
     RigEffects,
-    encoders,
     motor_torque,
+    rig_constants,
+    sense,
 )
 from cdam_control.scenarios import SCENARIOS
 from cdam_control.sim import simulate
@@ -50,11 +52,19 @@ def test_motor_torque_steps_and_limits() -> None:
     assert motor_torque(0.3) == pytest.approx(0.3)
 
 
-def test_encoders_round_to_the_step() -> None:
+def test_encoders_and_rotor_counts_round_to_the_step() -> None:
     res = math.radians(0.044)
-    y = encoders([0.1234, -0.5, 0.0], res)
-    assert y == [round(0.1234 / res) * res, round(-0.5 / res) * res]
-    assert encoders([0.1234, -0.5], 0.0) == [0.1234, -0.5]
+    x = np.array([0.1234, -0.5, 0.0, 0.0, 0.2001, -0.30004, 0.0, 0.0])
+    y, th = np.zeros(2), np.zeros(2)
+    sense(rig_constants(RigEffects(encoder_resolution=res)), x, y, th)
+    assert y.tolist() == [round(0.1234 / res) * res, round(-0.5 / res) * res]
+    assert th.tolist() == [
+        round(0.2001 / MOTOR_RESOLUTION) * MOTOR_RESOLUTION,
+        round(-0.30004 / MOTOR_RESOLUTION) * MOTOR_RESOLUTION,
+    ]
+    sense(rig_constants(RigEffects()), x, y, th)
+    assert y.tolist() == [0.1234, -0.5]
+    assert MOTOR_RESOLUTION == pytest.approx(2 * math.pi / (8192 * 36))
 
 
 def test_delay_applies_the_command_d_periods_later() -> None:
