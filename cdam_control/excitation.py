@@ -57,7 +57,7 @@ class TorqueExcitation:
             raise ExcitationError(str(exc)) from None
         object.__setattr__(self, "_sines", sines)
         # per joint: angular frequencies, phases, scale (computed once: 1 kHz callers)
-        object.__setattr__(self, "_terms", [sines._terms(0), sines._terms(1)])
+        object.__setattr__(self, "_terms", [sines.terms(0), sines.terms(1)])
 
     @property
     def duration(self) -> float:

@@ -165,7 +165,8 @@ class Multisine:
         k = np.arange(max(1, math.ceil(lo * self.period)), math.floor(hi * self.period) + 1)
         return k[k % 2 == 0], k[k % 2 == 1]
 
-    def _terms(self, joint: int) -> tuple[FloatArray, FloatArray, float]:
+    def terms(self, joint: int) -> tuple[FloatArray, FloatArray, float]:
+        """One joint's sines: angular frequencies, Schroeder phases and the common amplitude."""
         k = self.harmonics()[joint]
         n = len(k)
         phase = -math.pi * np.arange(1, n + 1) * np.arange(n) / n
@@ -178,7 +179,7 @@ class Multisine:
         t = np.asarray(t, dtype=float)
         out = [np.zeros((*t.shape, 2)) for _ in range(3)]
         for j in range(2):
-            w, phase, a = self._terms(j)
+            w, phase, a = self.terms(j)
             ph = t[..., None] * w + phase
             out[0][..., j] = self.offset[j] + a * np.sin(ph).sum(axis=-1)
             out[1][..., j] = a * (w * np.cos(ph)).sum(axis=-1)
