@@ -24,6 +24,9 @@ def configs() -> dict[str, object]:
 
 
 CFG = configs()
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    CFG_TUNED = load_controller_config("controller_tuned.yaml")
 
 
 @pytest.mark.slow  # 18 runs of the scalar loop, 20 s each
@@ -158,3 +161,38 @@ def test_a_nan_torque_gives_zero_and_a_restart_in_both_paths(controller: str) ->
     assert np.all(ref.u[k : k + 2] == 0.0) and np.all(np.isfinite(ref.u))
     assert np.max(np.abs(run.u - ref.u)) <= 1e-9
     np.testing.assert_allclose(run.q, ref.q, rtol=0, atol=1e-9)
+
+
+def test_the_laws_and_the_kernel_interpreted_are_the_compiled_ones(tmp_path) -> None:
+    """The plain-Python reference of the compiled code is its own source run by the interpreter
+    (NUMBA_DISABLE_JIT=1, in a process of its own): the same torques, bit for bit, for every
+    registered controller over 0.2 s of the experiment scenario with the tuned sets."""
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import sys, warnings\n"
+        "import numpy as np\n"
+        "warnings.simplefilter('ignore')\n"
+        "from cdam_control import fast\n"
+        "from cdam_control.controllers import CONTROLLERS, make_controller\n"
+        "from cdam_control.params import load_controller_config\n"
+        "from cdam_control.scenarios import SCENARIOS\n"
+        "cfg = load_controller_config('controller_tuned.yaml')\n"
+        "sc = SCENARIOS['experiment']\n"
+        "np.savez(sys.argv[1], **{n: fast.simulate(sc, make_controller(n, cfg.params_for(n), sc.h, cfg.torque_limit),"
+        " 0.2, seed=2).u for n in CONTROLLERS})\n"
+    )
+    out = tmp_path / "interpreted.npz"
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    subprocess.run([sys.executable, str(script), str(out)], env=env, check=True, timeout=600)
+    interpreted = np.load(out)
+    cfg = CFG_TUNED
+    sc = SCENARIOS["experiment"]
+    assert set(interpreted.files) == set(CONTROLLERS)
+    for n in CONTROLLERS:
+        u = fast.simulate(sc, make_controller(n, cfg.params_for(n), sc.h, cfg.torque_limit), 0.2, seed=2).u
+        assert np.abs(u).max() > 0.0
+        np.testing.assert_array_equal(interpreted[n], u)

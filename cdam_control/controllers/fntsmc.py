@@ -139,7 +139,7 @@ def fntsmc_law(
         dei = dqr[i] - S[_DQ + i]
         si = ei + k1 * sig_pow(ei, a) + k2 * sig_pow(dei, b)
         eq = sig_pow(dei, 2.0 - b) * (1.0 + k1 * a * abs(ei) ** (a - 1.0)) / (k2 * b)
-        sgn = (si > 0.0) - (si < 0.0)
+        sgn = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0)
         sig[i] = ei
         sig[2 + i] = dei
         sig[4 + i] = y[i]

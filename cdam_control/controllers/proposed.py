@@ -245,7 +245,7 @@ def proposed_law(
         eta = max(eta + h * rate, 0.0)  # eq 16, forward Euler
         S[_ETA + i] = eta
         eta2 = C[_TH3 + i] * eta
-        sgn = (si > 0.0) - (si < 0.0)
+        sgn = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0)
         S[_INT + i] += h * sgn
         phi = ddqr[i] + a1 * d[i, 1] + a2 * d[2 + i, 1] + eta * math.copysign(math.sqrt(abs(si)), si)
         phi += eta2 * S[_INT + i]
