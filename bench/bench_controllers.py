@@ -39,9 +39,10 @@ def bench_step(name: str, steps: int) -> tuple[float, float]:
     clock = time.perf_counter_ns
     samples = []
     step = c.step
+    theta = y if c.uses_motor_angle else [None] * steps  # the motor side read as the link side here
     for k in range(steps):
         t0 = clock()
-        step(y[k], q_r[k], dq_r[k], ddq_r[k])
+        step(y[k], q_r[k], dq_r[k], ddq_r[k], theta[k])
         samples.append(clock() - t0)
     return percentiles(samples[100:])
 

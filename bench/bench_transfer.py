@@ -28,7 +28,6 @@ import numpy as np
 from tqdm.auto import tqdm
 
 HANGING = (-math.pi / 2, 0.0)
-CONTROLLERS = ("proposed", "ladrc", "fntsmc")
 
 
 def one(seed: int, controller: str, params: str, hold: float, seconds: float) -> dict[str, Any]:
@@ -70,6 +69,8 @@ def main() -> None:
     ap.add_argument("--rigs", type=int, default=12)
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--params", default="controller_tuned.yaml")
+    from cdam_control.controllers import CONTROLLERS
+
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
     ap.add_argument("--hold", type=float, default=3.0, help="seconds at the hanging start before the moves")
     ap.add_argument("--moves", type=float, default=8.0, help="seconds of moves")
