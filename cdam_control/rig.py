@@ -125,7 +125,7 @@ def motor_torque(
     return min(max(current, -current_limit), current_limit) * torque_constant
 
 
-# What `sense` and `actuate` read (`RigEffects.constants()`).
+# The slots of `rig_constants(effects)`, the array `sense` and `actuate` read.
 _ENC, _MOT, _CUR, _LIM, _KT, _DELAY = range(6)
 
 
@@ -275,10 +275,11 @@ class Rig:
         self._sense()
         return self._y.tolist()
 
-    def motor_measured(self) -> list[float]:
-        """The motor-side angles θ as the C610 reads them (rotor counts at the joint)."""
+    def read(self) -> tuple[list[float], list[float]]:
+        """Both readings of one sense: the link angles y (encoders) and the motor-side angles θ
+        as the C610 reads them (rotor counts at the joint)."""
         self._sense()
-        return self._theta.tolist()
+        return self._y.tolist(), self._theta.tolist()
 
     def next_external(self) -> list[float]:
         if not self._tau:

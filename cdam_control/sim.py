@@ -73,8 +73,7 @@ def simulate(
     motor = controller.uses_motor_angle
     for k in range(n):
         x = plant.x
-        y = rig.measured()
-        theta = rig.motor_measured() if motor else None
+        y, theta = rig.read() if motor else (rig.measured(), None)
         u = track(stamps[k], y, qr_a[k], dqr_a[k], ddqr_a[k], theta).u.tolist()
         ua = rig.step(u)
         x_true.append(x)

@@ -133,7 +133,7 @@ def violations(name: str, params: Any, h: float, torque_limit: tuple[float, floa
     elif isinstance(params, ProposedParams):
         for i in range(2):
             if params.eta_min[i] <= 0.0:
-                out.append(f"proposed joint {i + 1}: eta_min = 0 lets the super-twisting gains vanish (eq 16)")
+                out.append(f"{params.SECTION} joint {i + 1}: eta_min = 0 lets the super-twisting gains vanish (eq 16)")
     elif isinstance(params, FntsmcParams):
         for i in range(2):
             tau = params.m_bar[i] * params.omega[i]

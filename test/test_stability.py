@@ -62,7 +62,11 @@ def test_table_1_and_retuned_sets() -> None:
     assert violations("fntsmc", FntsmcParams(omega=(50.0, 200.0), m_bar=(0.0185, 0.0023)), H, (1.8, 1.8)) == []
     assert violations("proposed", ProposedParams(), H, (1.8, 1.8)) == []
     v = violations("proposed", ProposedParams(eta_min=(0.0, 1.0), eta_init=(0.5, 1.0)), H, (1.8, 1.8))
-    assert len(v) == 1 and "eta_min = 0" in v[0]
+    assert len(v) == 1 and "eta_min = 0" in v[0] and v[0].startswith("proposed joint 1")
+    from cdam_control.controllers.composite import CompositeParams
+
+    v = violations("composite", CompositeParams(eta_min=(0.0, 1.0), eta_init=(0.5, 1.0)), H, (1.8, 1.8))
+    assert len(v) == 1 and v[0].startswith("composite joint 1: eta_min = 0")
 
 
 @pytest.mark.parametrize(
