@@ -41,9 +41,9 @@ from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, make_controller
-from cdam_control.controllers.base import FAULTED, LAW, N_SIG, RESET, U_SLOT
+from cdam_control.controllers.base import F1, F2, F3, FAULTED, LAW, N_SIG, RESET, U_SLOT
 from cdam_control.model import Plant, PlantParams, plant_step
-from cdam_control.rig import actuate, rig_constants, sense
+from cdam_control.rig import actuate, delay_line, rig_constants, sense
 from cdam_control.runs import Run, Setup, prepare
 from cdam_control.scenarios import Scenario
 
@@ -52,12 +52,9 @@ FloatArray = NDArray[np.float64]
 STATUS = ("ok", "diverged")
 N_METRICS = 8  # Σe² (2), max|e|Σ (2), saturated ticks (2), Σ|Δu| (2)
 
-_V = types.float64[::1]
-_M2 = types.float64[:, ::1]
-_M3 = types.float64[:, :, ::1]
 _KERNEL = types.UniTuple(types.int64, 2)(
-    LAW, RESET, _V, types.int64, _V, _V, _V, _V, _M3, _M3, _V, _M2, _M2, _V, _M2, _M2, _M2, _M2, _V,
-    _M2, _M2, _M2, _M2, _M2,
+    LAW, RESET, F1, types.int64, F1, F1, F2, F1, F1, F3, F3, F1, F2, F2, F1, F2, F2, F2, F2, F1,
+    F2, F2, F2, F2, F2,
 )  # fmt: skip
 
 
@@ -72,6 +69,7 @@ def closed_loop(
     n_sub: int,
     R: FloatArray,
     RC: FloatArray,
+    ring: FloatArray,
     C: FloatArray,
     S: FloatArray,
     W: FloatArray,
@@ -92,8 +90,9 @@ def closed_loop(
     rec_sig: FloatArray,
 ) -> tuple[int, int]:
     """One closed-loop run, `sim.simulate` step for step: the controller's own `law` and `reset`
-    (first-class functions) on its arrays S, B, Y (changed in place: pass copies), the rig's
-    `rig.sense` and `rig.actuate` on its constants RC, and model.plant_step. R = [h, torque limit
+    (first-class functions) on its arrays S, B, Y, the rig's `rig.sense` and `rig.actuate` on its
+    constants RC and delay line `ring` (S, B, Y and ring change in place: pass copies), and
+    model.plant_step. R = [h, torque limit
     1, 2]. Returns (ticks done, status index).
 
     `metrics` (N_METRICS,) receives Σe², max|e|, saturated ticks and Σ|Δu| per joint (e = q_r − y,
@@ -109,7 +108,6 @@ def closed_loop(
     ua = np.empty(2)
     zero = np.zeros(2)
     sig = np.full(N_SIG, np.nan)
-    ring = np.zeros((max(int(RC[5]), 1), 2))
     slot = 0
     for m in range(N_METRICS):
         metrics[m] = 0.0
@@ -172,7 +170,8 @@ def closed_loop(
 @dataclass(frozen=True)
 class Packed:
     """Everything one run hands to the kernel, from the controller's, plant's and scenario's own
-    public descriptions (the arrays the kernel changes are copies)."""
+    public descriptions; `run_packed` runs it on copies of the arrays the kernel changes, so the
+    controller's own arrays and the pack stay as they were."""
 
     law: Any
     reset: Any
@@ -180,6 +179,7 @@ class Packed:
     n_sub: int
     R: FloatArray
     RC: FloatArray
+    ring: FloatArray
     C: FloatArray
     S: FloatArray
     memory: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -199,9 +199,10 @@ def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[
         plant.substeps(controller.h),
         R,
         rig_constants(scenario.effects),
+        delay_line(scenario.effects),
         np.ascontiguousarray(c.C, dtype=np.float64),
-        c.S.copy(),
-        (w, g, dec, buf.copy(), tail.copy()),
+        c.S,
+        (w, g, dec, buf, tail),
         np.asarray(x0, dtype=float),
     )
 
@@ -212,12 +213,11 @@ def run_packed(
     n = qr.shape[0] if record else 0
     recs = (np.zeros((n, 8)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, N_SIG)))
     metrics = np.zeros(N_METRICS)
-    S = pk.S.copy()
     w, g, dec, buf, tail = pk.memory
     c = np.ascontiguousarray
     done, status = closed_loop(
-        pk.law, pk.reset, pk.P, pk.n_sub, pk.R, pk.RC, pk.C, S, w, g, dec, buf.copy(), tail.copy(), pk.x0,
-        c(qr), c(dqr), c(ddqr), c(tau), metrics, *recs,
+        pk.law, pk.reset, pk.P, pk.n_sub, pk.R, pk.RC, pk.ring.copy(), pk.C, pk.S.copy(), w, g, dec, buf.copy(),
+        tail.copy(), pk.x0, c(qr), c(dqr), c(ddqr), c(tau), metrics, *recs,
     )  # fmt: skip
     return done, status, metrics, recs
 

@@ -49,11 +49,12 @@ SIGNALS: tuple[str, ...] = ("e", "de", "q_hat", "dq_hat", "n_hat", "s", "eta1", 
 N_SIG = 2 * len(SIGNALS)
 U_SLOT = N_SIG - 2  # sig[U_SLOT], sig[U_SLOT + 1]: the torque that goes out
 
-_V = types.float64[::1]
-_M2 = types.float64[:, ::1]
-_M3 = types.float64[:, :, ::1]
-LAW_SIGNATURE = types.int64(_V, _V, _M3, _M3, _V, _M2, _M2, _V, _V, _V, _V, _V, _V, types.float64, _V)
-RESET_SIGNATURE = types.void(_V, _V, _M2, _M2, _V, _V, _V)
+# numba's types of the C-contiguous float64 arrays the laws (and the kernel) take
+F1 = types.float64[::1]
+F2 = types.float64[:, ::1]
+F3 = types.float64[:, :, ::1]
+LAW_SIGNATURE = types.int64(F1, F1, F3, F3, F1, F2, F2, F1, F1, F1, F1, F1, F1, types.float64, F1)
+RESET_SIGNATURE = types.void(F1, F1, F2, F2, F1, F1, F1)
 LAW = types.FunctionType(LAW_SIGNATURE)
 RESET = types.FunctionType(RESET_SIGNATURE)
 
