@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cdam_control.controllers.base import filtered_rate, lowpass_coefficient
 from cdam_control.model import Plant, PlantParams
 from cdam_control.rig import Rig
 
@@ -154,9 +155,9 @@ class Watch:
     def update(self, t: float, q: Pair) -> str:
         if self._last is not None and t > self._last[0]:
             dt = t - self._last[0]
-            lam = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
+            lam = lowpass_coefficient(self.cutoff_hz, dt)
             for j in range(2):
-                self.dq[j] += lam * ((q[j] - self._last[1][j]) / dt - self.dq[j])
+                self.dq[j] = filtered_rate(self.dq[j], q[j], self._last[1][j], lam, dt)
         self._last = (t, q)
         return self.envelope.check(q, (self.dq[0], self.dq[1]))
 

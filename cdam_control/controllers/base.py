@@ -92,6 +92,17 @@ def saturate(u0: float, u1: float, lim: FloatArray, sig: FloatArray) -> int:
     return flags
 
 
+def lowpass_coefficient(cutoff_hz: float, dt: float) -> float:
+    """λ = 1 − e^(−2π f_c dt): the step of a first-order low-pass of cut-off f_c sampled every dt."""
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def filtered_rate(rate: float, x: float, x_prev: float, lam: float, dt: float) -> float:
+    """One step of a filtered difference: the rate estimate moved by λ towards (x − x_prev)/dt."""
+    return rate + lam * ((x - x_prev) / dt - rate)
+
+
 @njit(cache=True, nogil=True, inline="always")
 def sig_pow(x: float, p: float) -> float:
     """sig(x)^p = |x|^p·sgn(x)."""

@@ -30,13 +30,16 @@ import numpy as np
 
 from cdam_control.controllers.base import (
     FAULTED,
+    U_SLOT,
     Dim,
     FloatArray,
     Pair,
     ParamsError,
     Space,
     check_pairs,
+    filtered_rate,
     law,
+    lowpass_coefficient,
     reset_law,
     saturate,
 )
@@ -115,18 +118,17 @@ def composite_law(
 ) -> int:
     """u = u_s + K_v(q̂̇ − θ̇), u_s the proposed law (Spong 1987, eq 4.10)."""
     slow = proposed_law(C, S, W, G, DEC, B, Y, y, th, qr, dqr, ddqr, C[_UNLIMITED : _UNLIMITED + 2], h, sig)
-    n = sig.shape[0]
     v = np.empty(2)
     for i in range(2):
         if S[_TH + i] != S[_TH + i]:  # the first sample after a restart: no difference yet
             S[_TH + i] = th[i]
             S[_DTH + i] = S[2 + i]
-        S[_DTH + i] += C[_LP] * ((th[i] - S[_TH + i]) / h - S[_DTH + i])
+        S[_DTH + i] = filtered_rate(S[_DTH + i], th[i], S[_TH + i], C[_LP], h)
         S[_TH + i] = th[i]
-        v[i] = sig[n - 2 + i] + C[_KV + i] * (S[2 + i] - S[_DTH + i])
+        v[i] = sig[U_SLOT + i] + C[_KV + i] * (S[2 + i] - S[_DTH + i])
     flags = saturate(v[0], v[1], lim, sig)
-    S[6] = sig[n - 2]  # the LESO's held torque: what goes out
-    S[7] = sig[n - 1]
+    S[6] = sig[U_SLOT]  # the LESO's held torque: what goes out
+    S[7] = sig[U_SLOT + 1]
     return flags | (slow & FAULTED)
 
 
@@ -150,6 +152,6 @@ class Composite(Proposed):
 
     def __init__(self, params: CompositeParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
-        lp = 1.0 - math.exp(-2.0 * math.pi * params.motor_velocity_cutoff_hz * h)
+        lp = lowpass_coefficient(params.motor_velocity_cutoff_hz, h)
         self.C = np.concatenate([self.C, params.k_v, [lp, np.inf, np.inf]])
         self.S = np.concatenate([self.S, [np.nan, np.nan, 0.0, 0.0]])

@@ -27,7 +27,9 @@ from cdam_control.controllers.base import (
     ParamsError,
     Space,
     check_pairs,
+    filtered_rate,
     law,
+    lowpass_coefficient,
     reset_law,
     saturate,
     sig_pow,
@@ -130,7 +132,7 @@ def fntsmc_law(
     v0 = 0.0
     v1 = 0.0
     for i in range(2):
-        S[_DQ + i] += C[_LP] * ((y[i] - S[_QPREV + i]) / h - S[_DQ + i])
+        S[_DQ + i] = filtered_rate(S[_DQ + i], y[i], S[_QPREV + i], C[_LP], h)
         a = C[_ALPHA + i]
         b = C[_BETA + i]
         k1 = C[_K1 + i]
@@ -175,7 +177,7 @@ class Fntsmc(Controller):
     def __init__(self, params: FntsmcParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
         p = params
-        lp = 1.0 - math.exp(-2.0 * math.pi * p.velocity_cutoff_hz * h)
+        lp = lowpass_coefficient(p.velocity_cutoff_hz, h)
         self.C = np.array([*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, lp])
         self.S = np.zeros(4)
 
