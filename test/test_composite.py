@@ -100,7 +100,9 @@ def test_without_the_motor_angle_it_gives_zero_never_the_link_side_law() -> None
     assert cmd is not None and cmd.zero and sup.counts["stale_motor_states"] == 2
     # a malformed motor state is refused and counted, the last good one kept
     sup.on_motor_state(31_000_000, ["joint1"], [0.0])
-    assert sup.counts["rejected_motor_states"] == 1 and sup.last_motor is not None
+    sup.on_motor_state(32_000_000, ["joint1", "joint2"], [math.nan, 0.0])
+    sup.on_motor_state(33_000_000, ["joint1", "joint1"], [0.0, 0.0])
+    assert sup.counts["rejected_motor_states"] == 3 and sup.last_motor is not None
     assert sup.last_motor[0] == 2_000_000
 
 
