@@ -24,6 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -190,6 +191,16 @@ def declare_autostart(node: Node) -> bool:
     return bool(node.get_parameter("autostart").value)
 
 
+def start_managed(node: Any) -> None:
+    """Configure and activate a managed node from its constructor. A transition that fails raises
+    ConfigError with the reason the node left in `transition_error` (its callback logged it), so
+    the executable ends with that one line and exit 2 rather than idling unconfigured."""
+    for name in ("configure", "activate"):
+        node.transition_error = ""
+        if getattr(node, f"trigger_{name}")() != TransitionCallbackReturn.SUCCESS:
+            raise ConfigError(node.transition_error or f"{node.get_name()}: {name} failed")
+
+
 def start_loop(
     node: Node, kind: str, period: float, fn: Callable[[], None], name: str, realtime: Realtime | None = None
 ) -> PeriodicLoop | None:
@@ -301,12 +312,19 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
+def given_parameters(node: Node) -> set[str]:
+    """The names given to `node` from outside (params files, `-p`, `parameter_overrides`).
+    rclpy (Jazzy) keeps them only in `Node._parameter_overrides` and has no public accessor;
+    this is the one place that reads it."""
+    return set(node._parameter_overrides)
+
+
 def check_overrides(node: Node, sections: Sequence[str] = ()) -> None:
     """Refuse parameters given to `node` (params file or `-p`) that it does not have — a misspelt
     key, a nested one it never declared — and, for each prefix in `sections`, a section given in
     part: a half-written set of gains never runs with the other half silently defaulted."""
-    given = set(node._parameter_overrides)
-    declared = set(node._parameters)
+    given = given_parameters(node)
+    declared = set(node.list_parameters([], 0).names)
     unknown = sorted(given - declared)
     if unknown:
         raise ConfigError(
@@ -367,7 +385,7 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
         nodes = made if isinstance(made, list) else [made]
         files = _params_files(argv)
         for node in nodes:
-            if files and not node._parameter_overrides:
+            if files and not given_parameters(node):
                 raise ConfigError(
                     f"{', '.join(files)}: no parameters for node '{node.get_name()}' (expected "
                     f"'{node.get_name()}: ros__parameters: ...'); refusing to run on defaults unasked"

@@ -53,6 +53,7 @@ from cdam_common.node import (
     is_sequence,
     live_parameters,
     run,
+    start_managed,
     write_stats,
 )
 from cdam_common.timing import shorten_switch_interval
@@ -65,7 +66,7 @@ from cdam_control.bag import (
 )
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.proposed import ThetaOrderWarning
-from cdam_control.params import MAX_STATE_TIMEOUT, ControllerConfig, check_joint_range
+from cdam_control.params import MAX_STATE_TIMEOUT, RATE_RANGE, ControllerConfig, check_joint_range
 from cdam_control.stability import violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
@@ -92,7 +93,7 @@ class ControllerNode(LifecycleNode):
             "joints", list(d.joints), describe("joint names, in the order of every per-joint list", True)
         )
         self.declare_parameter(
-            "rate_hz", d.rate_hz, describe("nominal sample rate [Hz]; restart to change", True, 1.0, 10000.0)
+            "rate_hz", d.rate_hz, describe("nominal sample rate [Hz]; restart to change", True, *RATE_RANGE)
         )
         self.declare_parameter("controller", d.controller, describe(f"active controller: {', '.join(CONTROLLERS)}"))
         self.declare_parameter("torque_limit", list(d.torque_limit), describe("|u| limit per joint [N m], > 0"))
@@ -166,6 +167,7 @@ class ControllerNode(LifecycleNode):
         self.sup = Supervisor(cfg, log=self._log)
         self._active = False  # publishing (activate) or not
         self._loaded_at_start = True  # the gains just loaded: configure need not load them again
+        self.transition_error = ""  # why the last lifecycle transition failed
         self._last_switch: int | None = None
         self._traj_jobs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trajectory")
         shorten_switch_interval()
@@ -216,11 +218,7 @@ class ControllerNode(LifecycleNode):
             f"{self.cfg.controller} at {self.cfg.rate_hz:g} Hz, joints {list(self.joints)}, trigger {trigger}"
         )
         if autostart:
-            missing = self._motor_states_missing(cfg.controller, wait=MOTOR_STATES_WAIT)
-            if missing:
-                raise ParamsError(missing)
-            self.trigger_configure()
-            self.trigger_activate()
+            start_managed(self)
 
     # --- the lifecycle (ros2_control's controllers: configure loads the gains, activate runs) ---
     @property
@@ -239,6 +237,7 @@ class ControllerNode(LifecycleNode):
         try:
             cfg = self._config({})
         except (ParamsError, TypeError, ValueError) as exc:
+            self.transition_error = str(exc)
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
         self._subscribe_motor_states(cfg.controller)
@@ -273,6 +272,7 @@ class ControllerNode(LifecycleNode):
         """Run: each joint state is a tick again, starting afresh from the measured state."""
         missing = self._motor_states_missing(self.sup.cfg.controller, wait=MOTOR_STATES_WAIT)
         if missing:
+            self.transition_error = missing
             self.get_logger().error(f"activate failed: {missing}")
             return TransitionCallbackReturn.FAILURE
         self.sup.need_reset = True

@@ -40,6 +40,8 @@ MAX_JOINT_TORQUE = CURRENT_LIMIT * TORQUE_CONSTANT * MAX_TRANSMISSION
 # The stale-state rule stays a safety function: the law never runs on (and the watchdog never
 # waits for) joint states older than this [s].
 MAX_STATE_TIMEOUT = 0.2
+# controller_node's sample rate [Hz]: the descriptor's range and ControllerConfig's rule.
+RATE_RANGE = (1.0, 10000.0)
 
 
 def check_torque_limit(limit: list[float] | tuple[float, ...]) -> None:
@@ -101,6 +103,8 @@ class ControllerConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ParamsError(f"{name}: must be a positive number, got {v!r}")
+        if not RATE_RANGE[0] <= self.rate_hz <= RATE_RANGE[1]:
+            raise ParamsError(f"rate_hz: {RATE_RANGE[0]:g} to {RATE_RANGE[1]:g} Hz, got {self.rate_hz!r}")
         t = self.torque_limit
         if not (
             isinstance(t, tuple)

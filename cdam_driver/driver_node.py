@@ -50,6 +50,7 @@ from cdam_common.node import (
     run,
     set_stamp,
     start_loop,
+    start_managed,
     write_stats,
 )
 from cdam_common.timing import LoopStats
@@ -195,7 +196,7 @@ class DriverNode(LifecycleNode):
         self._closed = False
         self.bus: Any = None  # opened by configure, closed by cleanup and shutdown
         self._active = False  # sending (activate) or not
-        self._configure_error = ""
+        self.transition_error = ""  # why the last lifecycle transition failed
         self.now_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
         self._lock = threading.Lock()
         self._torque = [0.0] * len(self.motors)
@@ -237,9 +238,7 @@ class DriverNode(LifecycleNode):
             f"{self._interface}:{self._channel}, ESCs {esc_ids} for {self.joints}, {1 / self.period:g} Hz"
         )
         if autostart:
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError(self._configure_error)
-            self.trigger_activate()
+            start_managed(self)
 
     # --- the lifecycle (ros2_control's hardware components: configure opens, activate sends) ----
     def on_configure(self, state: State) -> TransitionCallbackReturn:
@@ -247,7 +246,7 @@ class DriverNode(LifecycleNode):
         try:
             self.bus = open_bus(self._interface, self._channel)
         except (ValueError, OSError) as exc:
-            self._configure_error = str(exc)
+            self.transition_error = str(exc)
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS

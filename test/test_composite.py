@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cdam_common.errors import ConfigError
 from cdam_control import fast
 from cdam_control.controllers import ParamsError, make_controller
 from cdam_control.controllers.composite import CompositeParams
@@ -131,7 +132,7 @@ def test_the_node_refuses_to_start_it_without_motor_states() -> None:
     from cdam_control.controller_node import ControllerNode
     from test.rosutil import ros_session
 
-    with ros_session() as (ctx, _), pytest.raises(ParamsError, match="nothing publishes motor_states"):
+    with ros_session() as (ctx, _), pytest.raises(ConfigError, match="nothing publishes motor_states"):
         ControllerNode(
             context=ctx,
             cli_args=["--ros-args", "--params-file", str(CONFIG / "controller_tuned.yaml")],

@@ -190,6 +190,13 @@ def test_controller_config_rules() -> None:
         ControllerConfig(joints=("a", "a"))
     with pytest.raises(ParamsError, match="torque_limit"):
         ControllerConfig(torque_limit=(1.0, -1.0))
+    # the node's descriptor range and the config's rule are one (the config took any rate > 0)
+    from cdam_control.params import RATE_RANGE
+
+    for rate in (0.5, 20000.0):
+        with pytest.raises(ParamsError, match="rate_hz: 1 to 10000 Hz"):
+            ControllerConfig(rate_hz=rate)
+    assert ControllerConfig(rate_hz=RATE_RANGE[1]).h == pytest.approx(1e-4)
 
 
 def test_every_gain_is_described_once_in_its_dataclass() -> None:

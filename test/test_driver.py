@@ -608,4 +608,4 @@ def test_a_driver_that_cannot_open_its_bus_refuses_configure_and_stays_unconfigu
         )
         assert driver.trigger_configure() == TransitionCallbackReturn.FAILURE
         assert driver._state_machine.current_state[1] == "unconfigured"
-        assert "cannot open socketcan bus 'no_such_can9'" in driver._configure_error and driver.bus is None
+        assert "cannot open socketcan bus 'no_such_can9'" in driver.transition_error and driver.bus is None

@@ -23,3 +23,23 @@ def test_the_reference_names_every_node_and_the_safety_bounds() -> None:
         assert f"## {node} " in text
     assert "| `command_timeout` | `0.05` | 0.001 – 0.2 |" in text
     assert "| `state_timeout` | `0.02` | 0.0001 – 0.2 |" in text
+
+
+def test_the_node_shells_raise_nothing_of_their_own() -> None:
+    """Every refusal a node makes comes from a rule outside its shell (a descriptor, a dataclass,
+    a checking function, a failed lifecycle transition), so it is declared, documented and unit
+    tested in one place; the shells only call."""
+    import ast
+
+    root = DOC.parents[1]
+    shells = sorted(
+        [*root.glob("cdam_control/*_node.py"), root / "cdam_control/sim_rig.py", *root.glob("cdam_driver/*_node.py")]
+    )
+    assert len(shells) == 7
+    found = [
+        f"{path.relative_to(root)}:{node.lineno}"
+        for path in shells
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.Raise) and node.exc is not None  # a bare `raise` passes one on
+    ]
+    assert found == [], found
