@@ -557,3 +557,40 @@ def test_reference_node_refuses_a_malformed_setting_naming_it(name: str, value: 
 
     with ros_session() as (ctx, _), pytest.raises((ValueError, ParameterException), match=message):
         ReferenceNode(context=ctx, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_motor_states_that_cannot_be_read_are_refused_and_the_law_never_runs_without_them() -> None:
+    """A motor-side law (the composite) fed bytes on motor_states that are no JointState: each is
+    refused and counted; the last good reading serves while it is within state_timeout, then the
+    ticks give zero torque (never the link-side law), and a good reading resumes the law."""
+    import rclpy
+
+    with ros_session() as (ctx, _):
+        helper = rclpy.create_node("motor_states_source", context=ctx)
+        helper.create_publisher(JointState, "motor_states", 10)  # activate looks for a publisher
+        d = Driven(ctx, controller="composite")
+        node = d.node
+
+        def motor(stamp: int, theta: list[float] = HOLD) -> None:
+            m = JointState()
+            set_stamp(m.header.stamp, stamp)
+            m.name, m.position = ["joint1", "joint2"], list(theta)
+            node._on_motor_states(serialize_message(m))
+
+        off = [HOLD[0] + 0.02, HOLD[1] - 0.02]  # away from the reference (the first state): an error
+        for k in range(10):
+            motor(d.now + MS)
+            d.ticks(1, HOLD if k == 0 else off)
+        assert node.sup.ctrl.name == "composite" and node.counts["stale_motor_states"] == 0
+        assert d.torque.msgs[-1][1] != [0.0, 0.0]
+        for k in range(30):  # only garbage from here on: 30 ms > state_timeout (20 ms)
+            node._on_motor_states(b"\x00\x01\x00\x00garbage" if k % 2 else b"")
+            d.ticks(1, off)
+        assert node.counts["rejected_motor_states"] == 30
+        stale = node.counts["stale_motor_states"]
+        assert 5 <= stale <= 12, stale  # the last good reading served for state_timeout, not longer
+        assert d.torque.msgs[-1][1] == [0.0, 0.0]
+        motor(d.now + MS)
+        d.ticks(1, off)
+        assert node.counts["stale_motor_states"] == stale and d.torque.msgs[-1][1] != [0.0, 0.0]
+        helper.destroy_node()
