@@ -50,7 +50,7 @@ from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, Dim
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.params import ControllerConfig, load_controller_config
-from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
+from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_control.stability import violations
 from cdam_control.trajectories import Cycloidal, Held, Multisine, Sine
@@ -70,6 +70,7 @@ JOURNAL = "study.journal"
 class Variant:
     plant: PlantParams
     pose: Pair
+    effects: RigEffects | None = None  # external torques of its own (else the scenario's)
 
 
 def draw_variants(base: PlantParams, n: int, seed: int, spread: float = 1.0) -> list[Variant]:
@@ -96,6 +97,60 @@ def draw_variants(base: PlantParams, n: int, seed: int, spread: float = 1.0) -> 
         )
         out.append(Variant(plant, POSES[i % len(POSES)]))
     return out
+
+
+# The rig ranges a bring-up states for a rig it has not identified (docs/tuning.md, "a family that
+# transfers"): the ranges bench_transfer's MuJoCo rigs are drawn from, here on model.py plants.
+RIG_POSES: tuple[Pair, ...] = (HANGING, POSE, HANGING, (-0.3, 1.0))
+
+
+def draw_rig_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
+    """`n` plants over the stated rig ranges about `base`, seeded: link lengths and masses ±30 %
+    (the inertias follow, m·l²), cables 30–600 N m/rad log-uniform with 0–0.4° of slack, payload
+    0–150 g, cable damping, rotor damping and dry friction ×0.5–2, rotor inertia ±30 %; a periodic
+    disturbance torque of up to 0.1 N m, inside 0.5–4 Hz on even variants and at 5–15 Hz on odd
+    ones, and torque noise of up to 0.02 N m. Half the variants start hanging."""
+    rng = np.random.default_rng(seed)
+
+    def u(lo: float, hi: float) -> float:
+        return float(rng.uniform(lo, hi))
+
+    def scale(v: Pair, lo: float, hi: float) -> Pair:
+        return (v[0] * u(lo, hi), v[1] * u(lo, hi))
+
+    out = []
+    for i in range(n):
+        a1, a2, b1, b2 = u(0.7, 1.3), u(0.7, 1.3), u(0.7, 1.3), u(0.7, 1.3)
+        plant = base.with_(
+            l1=base.l1 * a1,
+            lc1=base.lc1 * a1,
+            l2=base.l2 * a2,
+            lc2=base.lc2 * a2,
+            m1=base.m1 * b1,
+            m2=base.m2 * b2,
+            i1=base.i1 * b1 * a1**2,
+            i2=base.i2 * b2 * a2**2,
+            k_s=(math.exp(u(math.log(30.0), math.log(600.0))), math.exp(u(math.log(30.0), math.log(600.0)))),
+            slack=(math.radians(u(0.0, 0.4)), math.radians(u(0.0, 0.4))),
+            payload=u(0.0, 0.15),
+            k_d=scale(base.k_d, 0.5, 2.0),
+            j_m=scale(base.j_m, 0.7, 1.3),
+            d_m=scale(base.d_m, 0.5, 2.0),
+            coulomb=scale(base.coulomb, 0.5, 2.0),
+        )
+        effects = RigEffects(
+            encoder_resolution=ENCODER_RESOLUTION,
+            current_resolution=CURRENT_RESOLUTION,
+            delay_samples=1,
+            disturbance_amplitude=u(0.0, 0.1),
+            disturbance_frequency=u(0.5, 4.0) if i % 2 == 0 else u(5.0, 15.0),
+            noise_std=u(0.0, 0.02),
+        )
+        out.append(Variant(plant, RIG_POSES[i % len(RIG_POSES)], effects))
+    return out
+
+
+FAMILIES = ("around", "rig")
 
 
 def rig_scenario(name: str, pose: Pair) -> Scenario:
@@ -131,23 +186,39 @@ class Family:
     spread: float = 1.0
 
     hold: float = 0.0  # s at the start pose before each scenario's reference moves (in `duration`)
+    # "around": `spread` about the plant (draw_variants); "rig": the stated rig ranges with their
+    # disturbances (draw_rig_variants; `spread` unused)
+    kind: str = "around"
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAMILIES:
+            raise ValueError(f"family: one of {', '.join(FAMILIES)}, got '{self.kind}'")
 
     def scenario(self, name: str, pose: Pair) -> Scenario:
         sc = rig_scenario(name, pose)
         return replace(sc, reference=Held(sc.reference, self.hold)) if self.hold > 0 else sc
 
+    def variants_drawn(self) -> list[Variant]:
+        if self.kind == "rig":
+            return draw_rig_variants(self.plant, self.variants, self.seed)
+        return draw_variants(self.plant, self.variants, self.seed, self.spread)
+
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
-        return [
-            fast.Job(controller, params, self.scenario(s, v.pose), v.plant, 0, self.duration, torque_limit)
-            for v in draw_variants(self.plant, self.variants, self.seed, self.spread)
-            for s in self.scenarios
-        ]
+        out = []
+        for v in self.variants_drawn():
+            for s in self.scenarios:
+                sc = self.scenario(s, v.pose)
+                sc = sc.with_effects(v.effects) if v.effects is not None else sc
+                out.append(fast.Job(controller, params, sc, v.plant, 0, self.duration, torque_limit))
+        return out
 
     def spec(self) -> dict[str, Any]:
         d = asdict(self)
         d["plant"] = self.plant.as_dict()
         if not self.hold:
             del d["hold"]  # studies made before there was a hold keep their identity
+        if self.kind == "around":
+            del d["kind"]  # and before there was a choice of family
         return d
 
 
@@ -749,6 +820,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="scale of the family's ranges around --plant: 1 for a rig known roughly, less for an identified one",
     )
     ap.add_argument("--family-seed", type=int, default=0, help="seed of the plant family (default %(default)s)")
+    ap.add_argument(
+        "--family",
+        choices=FAMILIES,
+        default="around",
+        help="around: --spread about --plant (default); rig: the stated rig ranges about --plant (lengths and "
+        "masses ±30 %%, cables 30-600 N m/rad, slack <= 0.4 deg, payload <= 150 g, disturbances <= 0.1 N m), "
+        "for gains that must hold on a rig not yet identified",
+    )
     ap.add_argument("--scenarios", default="experiment,sim1", help="scenarios of the family (default %(default)s)")
     ap.add_argument("--duration", type=float, default=8.0, help="seconds per run (default %(default)s)")
     ap.add_argument(
@@ -791,7 +870,9 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         raise UsageError(f"--spread: a number in [0, 1], got {args.spread}")
     if not (math.isfinite(args.hold) and 0.0 <= args.hold < args.duration):
         raise UsageError(f"--hold: seconds in [0, --duration), got {args.hold}")
-    family = Family(plant, args.variants, args.family_seed, scenarios, args.duration, args.spread, args.hold)
+    family = Family(
+        plant, args.variants, args.family_seed, scenarios, args.duration, args.spread, args.hold, args.family
+    )
     return Setup(
         controllers,
         args.trials,

@@ -100,6 +100,38 @@ def test_the_tail_statistics_and_a_study_identity_kept() -> None:
     assert "statistic" not in tune.Objective().spec() and "statistic" in tune.Objective(statistic="worst").spec()
     fam = tune.Family(PlantParams.from_yaml(), variants=2)
     assert "hold" not in fam.spec() and tune.Family(PlantParams.from_yaml(), variants=2, hold=2.0).spec()["hold"] == 2.0
+    assert (
+        "kind" not in fam.spec()
+        and tune.Family(PlantParams.from_yaml(), variants=2, kind="rig").spec()["kind"] == "rig"
+    )
+    with pytest.raises(ValueError, match="family: one of around, rig"):
+        tune.Family(PlantParams.from_yaml(), kind="wide")
+
+
+def test_the_rig_family_spans_the_stated_rig_ranges_with_its_disturbances() -> None:
+    base = PlantParams.from_yaml()
+    a = tune.draw_rig_variants(base, 40, seed=3)
+    assert a == tune.draw_rig_variants(base, 40, seed=3) and a != tune.draw_rig_variants(base, 40, seed=4)
+    for i, v in enumerate(a):
+        p, fx = v.plant, v.effects
+        assert fx is not None
+        for j in range(2):
+            assert 30.0 <= p.k_s[j] <= 600.0 and 0.0 <= p.slack[j] <= math.radians(0.4)
+            assert 0.5 <= p.coulomb[j] / base.coulomb[j] <= 2.0 and 0.7 <= p.j_m[j] / base.j_m[j] <= 1.3
+        a1, a2 = p.l1 / base.l1, p.l2 / base.l2
+        assert 0.7 <= a1 <= 1.3 and 0.7 <= a2 <= 1.3 and p.lc1 / base.lc1 == pytest.approx(a1)
+        assert 0.7 <= p.m1 / base.m1 <= 1.3 and p.i2 / base.i2 == pytest.approx(p.m2 / base.m2 * a2**2)
+        assert 0.0 <= p.payload <= 0.15 and 0.0 <= fx.disturbance_amplitude <= 0.1 and fx.noise_std <= 0.02
+        assert (0.5 <= fx.disturbance_frequency <= 4.0) if i % 2 == 0 else (5.0 <= fx.disturbance_frequency <= 15.0)
+    ks = np.array([v.plant.k_s for v in a])
+    assert ks.min() < 60.0 and ks.max() > 300.0  # soft and stiff cables both drawn
+    assert sum(v.pose == tune.HANGING for v in a) == 20
+    # each run gets its variant's torques on top of the scenario
+    jobs = tune.Family(base, variants=2, scenarios=("experiment",), kind="rig").jobs("ladrc", None, (1.8, 1.8))
+    drawn = tune.draw_rig_variants(base, 2, seed=0)
+    assert [(j.scenario.disturbance_frequency, j.scenario.noise_std, j.plant) for j in jobs] == [
+        (v.effects.disturbance_frequency, v.effects.noise_std, v.plant) for v in drawn if v.effects is not None
+    ]
 
 
 def test_a_held_family_starts_every_run_at_rest() -> None:
