@@ -409,14 +409,15 @@ def enqueue_starts(study: Any, controller: str, setup: Setup) -> None:
     """Table 1 and the retuned set first (as close as the search space allows). For a plant other
     than the package's (a rig brought up with cdam-identify) also the shipped tuned set, as it is
     and with M̄ scaled by the plant's effective inertias over the package plant's: the tuned
-    gains were found together with their M̄, so the ratio carries over, not the value. (Not for
-    the package plant: the study that produced the tuned set does not start from it.)"""
+    gains were found together with their M̄, so the ratio carries over, not the value. Also for the
+    rig family, which is wider than the one the tuned set was found on. (Not for the package
+    plant's own family: the study that produced the tuned set does not start from it.)"""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         package = PlantParams.from_yaml()
         files = ["controller.yaml", "controller_retuned.yaml"]
         other_plant = setup.family.plant != package
-        if other_plant:
+        if other_plant or setup.family.kind != "around":
             files.append("controller_tuned.yaml")
         for f in files:
             p = load_controller_config(f).params_for(controller)

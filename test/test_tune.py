@@ -418,3 +418,12 @@ def test_a_second_ctrl_c_interrupts_only_the_running_simulation() -> None:
     finally:
         tune.IN_OBJECTIVE.clear()
         tune.STOP.clear()
+
+
+def test_a_study_on_the_rig_family_starts_from_the_shipped_tuned_set(tmp_path: Path) -> None:
+    """The rig family is wider than the one the tuned set was found on: the set is a start."""
+    out = tmp_path / "rig"
+    assert tune.main(["--controller", "ladrc", "--trials", "3", *SMALL, "--family", "rig", "--out", str(out)]) == 0
+    starts = [t.user_attrs.get("start") for t in study_trials(f"journal:{out / tune.JOURNAL}", "cdam.ladrc.0")]
+    assert starts == ["controller.yaml", "controller_retuned.yaml", "controller_tuned.yaml"]
+    assert json.loads((out / tune.SIDECAR).read_text())["spec"]["ladrc"]["family"]["kind"] == "rig"
