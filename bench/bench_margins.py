@@ -7,6 +7,9 @@ Per params file and joint:
   M̄/M_eff exceeds its gain margin is unstable on that plant.
 * Every LESO set (proposed, ladrc, composite): ω_o against the cable mode √(K_s(1/J_m + 1/M_eff))
   of the default plant and the smallest one over the 12 MuJoCo rigs of bench_transfer.
+* The composite: the spectral radius of its rotor damping loop (`stability.rotor_loop_radius`,
+  k_v through the filtered θ̇ and the one-sample delay) on the default plant's J_m and on the
+  lightest rotor of the rigs (≥ 1: unstable), and the k_v at which each reaches 1.
 
     .venv/bin/python bench/bench_margins.py [--rigs 12]
 """
@@ -18,7 +21,7 @@ import warnings
 
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.params import load_controller_config
-from cdam_control.stability import cable_modes, ladrc_margins
+from cdam_control.stability import cable_modes, ladrc_margins, rotor_k_v_limit, rotor_loop_radius
 
 FILES = ("controller.yaml", "controller_retuned.yaml", "controller_tuned.yaml")
 HANGING = (-1.5707963267948966, 0.0)
@@ -61,6 +64,29 @@ def main() -> None:
                 + " ".join(f"{r:>16}" for r in ratios)
             )
     print("\nwo/wc: the set's observer bandwidth over the default plant's cable mode, then over the softest rig's")
+    lightest = [min(rigs, key=lambda p: p.j_m[j]) for j in range(2)]
+    print(
+        f"\ncomposite rotor loop: J_m default {plant.j_m[0]:.3g} / {plant.j_m[1]:.3g}, lightest rig rotor "
+        f"{lightest[0].j_m[0]:.3g} / {lightest[1].j_m[1]:.3g} kg m^2"
+    )
+    print(
+        f"{'file':<24} {'joint':>5} {'k_v':>6} | {'radius default':>14} {'radius lightest':>15} | "
+        f"{'k_v limit default':>17} {'lightest':>9}"
+    )
+    for f in args.params:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cfg = load_controller_config(f)
+        c = cfg.params_for("composite")
+        fc = c.motor_velocity_cutoff_hz
+        for j in range(2):
+            cases = [(plant.j_m[j], plant.d_m[j]), (lightest[j].j_m[j], lightest[j].d_m[j])]
+            radii = [rotor_loop_radius(c.k_v[j], jm, cfg.h, fc, dm) for jm, dm in cases]
+            limits = [rotor_k_v_limit(jm, cfg.h, fc, dm) for jm, dm in cases]
+            print(
+                f"{f:<24} {j + 1:>5} {c.k_v[j]:6.3g} | {radii[0]:14.4f} {radii[1]:15.4f} | "
+                f"{limits[0]:17.3f} {limits[1]:9.3f}"
+            )
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ from cdam_control.params import ControllerConfig
 from cdam_control.rig import ENGINES, PlantLike, Rig, motor_states
 from cdam_control.runs import Run, prepare
 from cdam_control.scenarios import PAPER_SCENARIOS, SCENARIOS, Scenario
+from cdam_control.stability import violations
 from cdam_control.supervisor import Supervisor
 
 FloatArray = NDArray[np.float64]
@@ -295,6 +296,14 @@ def run_cli(argv: list[str] | None = None) -> int:
         section = str(w.message).split(".", 1)[0]
         if not issubclass(w.category, ThetaOrderWarning) or section in controllers:
             print(f"warning: {w.message}", file=sys.stderr)
+    if mujoco:
+        from cdam_control.mujoco_plant import MujocoPlant
+
+        plant = MujocoPlant(model_file).equivalent_params()  # for the conditions that need J_m
+    h = min(SCENARIOS[sc_name].h for sc_name in scenarios)
+    for c_name in controllers:  # stability.py's conditions, with those that need the plant
+        for line in violations(c_name, cfg.params_for(c_name), h, cfg.torque_limit, plant):
+            print(f"warning: {line}", file=sys.stderr)
     for sc_name in scenarios:  # a scenario adds to the plant file's payload and slack: say so
         note = SCENARIOS[sc_name].adds_to_model(model_file) if mujoco else SCENARIOS[sc_name].adds(plant)
         if note:

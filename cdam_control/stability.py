@@ -14,6 +14,11 @@ the LESO's estimation error, which the paper does not give. What can be stated a
   construction (triple pole at e^(−ω_o h)).
 * **FNTSMC** — the switching torque M̄·ω must be below the torque limit, or the controller is
   saturated by construction whatever the plant.
+* **Composite** — its damping term −k_v·θ̇ acts on the rotor through the filtered difference of
+  θ and the one-sample delay. At the frequencies where that loop could fail the cable barely holds
+  the rotor, so the loop is a free rotor inertia J_m under that feedback: stable iff its spectral
+  radius is < 1 (`rotor_loop_radius`). It needs the plant's J_m, so it is checked where a plant is
+  known (cdam-sim, cdam-tune, bench_margins), not in the node.
 
 `violations()` returns one line per broken condition; an empty list means none was found.
 """
@@ -27,6 +32,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdam_control.controllers import FntsmcParams, LadrcParams, ProposedParams
+from cdam_control.controllers.base import lowpass_coefficient
+from cdam_control.controllers.composite import CompositeParams
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.observers import leso_gains
 
@@ -117,9 +124,48 @@ def cable_modes(plant: PlantParams, pose: tuple[float, float] = (-0.6, 0.6)) -> 
     )
 
 
-def violations(name: str, params: Any, h: float, torque_limit: tuple[float, float]) -> list[str]:
-    """The conditions of this module that `params` of controller `name` break."""
+def rotor_loop_radius(k_v: float, j_m: float, h: float, cutoff_hz: float, d_m: float = 0.0) -> float:
+    """Spectral radius of a free rotor (inertia `j_m`, viscous damping `d_m`) under the
+    composite's damping torque −k_v·θ̇, θ̇ the low-passed difference of the sampled θ, applied
+    one sample late, held over the period (Euler in the rotor's own damping, h·d_m/J_m ≪ 1).
+
+    State (ω_k, ω_{k−1}, u_{k−1}, f_{k−1}, c_{k−1}): the difference d_k = (θ_k − θ_{k−1})/h ≈
+    ω_{k−1} + h·u_{k−1}/(2 J_m), the filter f_k = f_{k−1} + λ(d_k − f_{k−1}), the command
+    c_k = −k_v f_k, the torque applied over the period u_k = c_{k−1}, and
+    ω_{k+1} = ω_k + h·(u_k − d_m ω_k)/J_m."""
+    lam = lowpass_coefficient(cutoff_hz, h)
+    f = np.array([0.0, lam, lam * h / (2.0 * j_m), 1.0 - lam, 0.0])
+    a = np.zeros((5, 5))
+    a[0] = [1.0 - h * d_m / j_m, 0.0, 0.0, 0.0, h / j_m]
+    a[1, 0] = 1.0
+    a[2, 4] = 1.0
+    a[3] = f
+    a[4] = -k_v * f
+    return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+
+def rotor_k_v_limit(j_m: float, h: float, cutoff_hz: float, d_m: float = 0.0) -> float:
+    """The k_v at which `rotor_loop_radius` reaches 1 (about 780·J_m at 1 kHz and a 200 Hz θ̇)."""
+    from scipy.optimize import brentq
+
+    return float(brentq(lambda k: rotor_loop_radius(k, j_m, h, cutoff_hz, d_m) - 1.0, 1e-9, 1e4 * j_m / h))
+
+
+def violations(
+    name: str, params: Any, h: float, torque_limit: tuple[float, float], plant: PlantParams | None = None
+) -> list[str]:
+    """The conditions of this module that `params` of controller `name` break (with `plant`, also
+    those that need the plant's values)."""
     out: list[str] = []
+    if isinstance(params, CompositeParams) and plant is not None:
+        for i in range(2):
+            r = rotor_loop_radius(params.k_v[i], plant.j_m[i], h, params.motor_velocity_cutoff_hz, plant.d_m[i])
+            if r >= 1.0:
+                out.append(
+                    f"composite joint {i + 1}: the rotor damping loop is unstable (spectral radius {r:.3f} >= 1): "
+                    f"k_v {params.k_v[i]:g} on a rotor of J_m {plant.j_m[i]:g} kg m^2 through the one-sample delay "
+                    f"at h = {h:g} s; lower k_v"
+                )
     if isinstance(params, LadrcParams):
         for i in range(2):
             wc = params.omega_c[i]

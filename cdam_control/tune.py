@@ -462,7 +462,7 @@ def make_objective(setup: Setup, controller: str, base: Any, torque_limit: Pair)
         value, details = score(res, setup.objective)
         for k, v in details.items():
             trial.set_user_attr(k, v)
-        trial.set_user_attr("stability", violations(controller, params, 1e-3, torque_limit))
+        trial.set_user_attr("stability", violations(controller, params, 1e-3, torque_limit, setup.family.plant))
         return value
 
     return objective

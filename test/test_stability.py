@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cdam_control.controllers import FntsmcParams, Ladrc, LadrcParams, ProposedParams
-from cdam_control.stability import _leso_loop_radius, violations
+from cdam_control.stability import _leso_loop_radius, rotor_loop_radius, violations
 
 H = 1e-3
 
@@ -97,3 +97,42 @@ def test_cable_modes_of_the_default_plant() -> None:
         assert w[j] == pytest.approx(math.sqrt(p.k_s[j] * (1 / p.j_m[j] + 1 / m[j])), rel=1e-12)
     stiffer = cable_modes(p.with_(k_s=(4 * p.k_s[0], 4 * p.k_s[1])))
     assert stiffer == pytest.approx((2 * w[0], 2 * w[1]), rel=1e-12)
+
+
+def test_the_rotor_loop_without_damping_is_the_rotors_own_decay() -> None:
+    j_m, d_m = 6e-4, 5e-4
+    assert rotor_loop_radius(0.0, j_m, H, 200.0, d_m) == pytest.approx(1.0 - H * d_m / j_m, rel=1e-12)
+    radii = [rotor_loop_radius(k, j_m, H, 200.0, d_m) for k in (0.05, 0.5, 1.0)]
+    assert radii[0] < 1.0 < radii[1] < radii[2]  # damping first, then the delay wins
+    assert rotor_loop_radius(0.3, 0.7 * j_m, H, 200.0, d_m) > rotor_loop_radius(0.3, j_m, H, 200.0, d_m)
+
+
+def test_the_rotor_loop_boundary_is_where_the_composite_loses_the_plant() -> None:
+    """The predicted k_v limit, against the composite on the nominal model.py plant: 0.8x of it
+    tracks, 1.25x of it does not; the plant-aware check flags only the second."""
+    import warnings
+    from dataclasses import replace
+    from pathlib import Path
+
+    from cdam_control import fast
+    from cdam_control.controllers import make_controller
+    from cdam_control.model import PlantParams
+    from cdam_control.params import load_controller_config
+    from cdam_control.scenarios import SCENARIOS
+    from cdam_control.stability import rotor_k_v_limit
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cfg = load_controller_config(Path(__file__).resolve().parents[1] / "config" / "controller_tuned.yaml")
+    plant = PlantParams.from_yaml()
+    fc = cfg.composite.motor_velocity_cutoff_hz
+    k_crit = rotor_k_v_limit(plant.j_m[0], H, fc, plant.d_m[0])
+    assert rotor_loop_radius(k_crit, plant.j_m[0], H, fc, plant.d_m[0]) == pytest.approx(1.0, abs=1e-9)
+    rmse = {}
+    for f in (0.8, 1.25):
+        p = replace(cfg.composite, k_v=(f * k_crit, f * k_crit))
+        run = fast.simulate(SCENARIOS["sim1"], make_controller("composite", p, H, (1.8, 1.8)), 6.0)
+        rmse[f] = max(run.metrics.rmse_deg)
+        flagged = violations("composite", p, H, (1.8, 1.8), plant)
+        assert bool(flagged) == (f > 1.0) and not violations("composite", p, H, (1.8, 1.8))
+    assert rmse[0.8] < 0.2 and rmse[1.25] > 2.0, rmse
