@@ -78,14 +78,7 @@ def one_rig(
     geo = drawn.geometry
     plant = MujocoPlant(geo)
     truth = truth_terms(plant)
-    row: dict[str, Any] = {
-        "rig": seed,
-        "k_s": list(geo.cable_stiffness),
-        "slack_deg": [math.degrees(s) for s in geo.cable_slack],
-        "payload": geo.payload,
-        "disturbance": [drawn.effects.disturbance_amplitude, drawn.effects.disturbance_frequency],
-        "in_band": drawn.in_band,
-    }
+    row = rig_row(drawn)
     prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
     exc = TorqueExcitation(rest, torque, periods=periods, hold=hold_torque(prior, rest))
     env = Envelope(rest, (0.5, 0.5), 5.0)
@@ -108,13 +101,66 @@ def one_rig(
         row["error"] = f"excitation stopped: {played.ended[1]}"
         return row
     run = played.as_run()
-    path = tmp / f"rig{seed}"
+    return identify_row(row, run, tmp / f"rig{seed}", prior, truth, exc.period)
+
+
+def closed_loop_rig(seed: int, tmp: Path, params: str, controller: str, periods: int) -> dict[str, Any]:
+    """The bring-up's second round: `controller` of `params` (gains that hold a rig not yet
+    identified: the rig family's) tracks the identify scenario's multisine about the hanging pose
+    (±0.35 rad, 0.2-2 Hz, 10 s periods) on the rig, and the same fit runs on its bag."""
+    import warnings
+    from dataclasses import replace
+
+    from cdam_control.controllers import make_controller
+    from cdam_control.params import load_controller_config
+    from cdam_control.scenarios import SCENARIOS
+    from cdam_control.sim import simulate
+    from cdam_control.trajectories import Multisine
+
+    drawn = draw_rig(seed)
+    geo = drawn.geometry
+    plant = MujocoPlant(geo)
+    truth = truth_terms(plant)
+    row = rig_row(drawn)
+    prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
+    ref = Multisine(offset=HANGING, amplitude=(0.35, 0.35), band=(0.2, 2.0), period=10.0)
+    sc = replace(SCENARIOS["identify"], name=f"rig{seed}", reference=ref, slack=None).with_effects(drawn.effects)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cfg = load_controller_config(params)
+    ctrl = make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
+    t0 = time.perf_counter()
+    run = simulate(sc, ctrl, periods * ref.period, seed, plant=plant)
+    row["excite_s"] = time.perf_counter() - t0
+    e = np.degrees(run.q_r - run.y)
+    row["ended"] = f"tracked with RMSE {np.sqrt(np.mean(e**2, axis=0)).round(2).tolist()} deg"
+    row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(run.y - np.array(HANGING)).max(axis=0))]
+    row["saturation"] = float(np.mean(np.abs(run.u) >= np.asarray(cfg.torque_limit) - 1e-9))
+    return identify_row(row, run, tmp / f"rig{seed}", prior, truth, ref.period)
+
+
+def rig_row(drawn: Any) -> dict[str, Any]:
+    geo = drawn.geometry
+    return {
+        "rig": drawn.seed,
+        "k_s": list(geo.cable_stiffness),
+        "slack_deg": [math.degrees(s) for s in geo.cable_slack],
+        "payload": geo.payload,
+        "disturbance": [drawn.effects.disturbance_amplitude, drawn.effects.disturbance_frequency],
+        "in_band": drawn.in_band,
+    }
+
+
+def identify_row(
+    row: dict[str, Any], run: Any, path: Path, prior: PlantParams, truth: dict[str, float], period: float
+) -> dict[str, Any]:
+    """`run` written as a bag, cdam-identify's checks and fit on it, compared with `truth`."""
     write_bag(run, path)
     t1 = time.perf_counter()
     try:
         rec = identify.load_recording(path, ["joint1", "joint2"])
         identify.check_excitation(rec, 1.8, math.radians(0.044))
-        ident = identify.fit([rec], prior, period=exc.period if AVERAGE else None)
+        ident = identify.fit([rec], prior, period=period if AVERAGE else None)
     except (identify.IdentifyError, ValueError) as exc_err:
         row["error"] = f"identification refused: {exc_err}"
         row["identify_s"] = time.perf_counter() - t1
@@ -166,6 +212,14 @@ def main() -> None:
     ap.add_argument(
         "--rest", type=float, nargs=2, default=HANGING, help="rest pose [rad] (default hanging); held by the prior's G"
     )
+    ap.add_argument(
+        "--closed-loop",
+        default=None,
+        metavar="PARAMS",
+        help="instead of the open-loop excitation: this params file's --controller tracks a multisine about the "
+        "hanging pose, and its bag is identified",
+    )
+    ap.add_argument("--controller", default="ladrc", help="with --closed-loop (default %(default)s)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     global AVERAGE
@@ -173,6 +227,9 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in tqdm(range(args.first, args.first + args.rigs), desc="rigs"):
+            if args.closed_loop:
+                rows.append(closed_loop_rig(seed, Path(tmp), args.closed_loop, args.controller, args.periods))
+                continue
             rows.append(
                 one_rig(
                     seed,
