@@ -87,6 +87,7 @@ class Recording:
     u: FloatArray  # (n, 2) about each state's instant (the mean of the held torques either side)
     angle: str
     u_held: FloatArray | None = None  # (n, 2) the torque held from each instant on (for simulation)
+    q_r: FloatArray | None = None  # (n, 2) the controller's reference, in a closed-loop bag
 
 
 # --- reading ---------------------------------------------------------------------------------
@@ -105,6 +106,21 @@ def _decode(reader: Any, conn: Any) -> list[tuple[int, list[str], list[Any]]]:
             st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
             batch.append((st, list(m.name), [m.position, m.velocity, m.effort]))
     return batch
+
+
+def _decode_reference(reader: Any, conn: Any) -> list[tuple[int, list[str], list[Any]]]:
+    """Every reference_sample as (stamp [ns], names, [positions]) of its one point."""
+    from cdam_control.bag import read_batch
+
+    blobs = [bytes(raw) for _, _, raw in reader.messages(connections=[conn])]
+    batch = read_batch(blobs, first_point=True)
+    if batch is None:
+        batch = []
+        for b in blobs:
+            m = reader.deserialize(b, conn.msgtype)
+            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            batch.append((st, list(m.joint_names), [m.points[0].positions if m.points else []]))
+    return [(st, names, arrays) for st, names, arrays in batch if arrays is not None]
 
 
 def _series(
@@ -164,6 +180,11 @@ def load_recording(
             else:
                 t_u, u_raw = t_m, effort
                 measured = True
+            reference = None  # a closed-loop bag: where the excitation repeats is where its reference does
+            if "reference_sample" in conns:
+                reference = _series(
+                    _decode_reference(reader, conns["reference_sample"]), conns["reference_sample"], joints, p, 0
+                )
             if from_joint_states:
                 t_q, q_raw = _series(_decode(reader, conns["joint_states"]), conns["joint_states"], joints, p, 0)
             else:
@@ -201,7 +222,11 @@ def load_recording(
     held = u_raw[np.clip(np.searchsorted(t_u, after, side="right") - 1, 0, len(t_u) - 1)]
     if not np.all(np.isfinite(u)):
         raise IdentifyError(f"{p}: non-finite torques")
-    return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held)
+    q_r = None
+    if reference is not None and len(reference[0]) >= 2:
+        t_r, r_raw = reference
+        q_r = np.column_stack([np.interp(grid, t_r, r_raw[:, j]) for j in range(2)])
+    return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r)
 
 
 # --- the fit ---------------------------------------------------------------------------------
@@ -314,14 +339,18 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
         raise IdentifyError(
             f"{rec.path}: --period {period:g} s needs at least two whole periods ({end * rec.dt:.1f} s of data)"
         )
-    u = rec.u
+    # The excitation: the torque of an open-loop run; in a closed-loop one (a reference that
+    # moves was recorded) the reference, since the torque carries whatever the controller rejects.
+    closed = rec.q_r is not None and float(np.max(np.ptp(rec.q_r, axis=0))) > 1e-6
+    u = rec.q_r - np.mean(rec.q_r, axis=0) if closed and rec.q_r is not None else rec.u
     diff = np.sqrt(np.mean((u[n_t:] - u[:-n_t]) ** 2, axis=1))
     scale = float(np.sqrt(np.mean(u**2)))
-    # a sample repeats when the torque one period later is the same within REPEAT_SHARE of its RMS
+    # a sample repeats when the excitation one period later is the same within REPEAT_SHARE of its RMS
     repeats = np.convolve(diff <= REPEAT_SHARE * scale, np.ones(n_t) / n_t, mode="valid") >= 0.99
     if not repeats.any():
+        what = "reference" if closed else "torque"
         raise IdentifyError(
-            f"{rec.path}: the torque does not repeat with --period {period:g} s anywhere (give the "
+            f"{rec.path}: the {what} does not repeat with --period {period:g} s anywhere (give the "
             "excitation's period, or leave --period out)"
         )
     # the latest stretch of repeating periods
@@ -360,9 +389,11 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
     tile = lambda x: np.vstack([x, x, x])  # noqa: E731
     th = None if rec.theta is None else tile(mean(rec.theta))
     u_held = None if rec.u_held is None else tile(mean(rec.u_held))
-    avg = Recording(rec.path, rec.dt, tile(mean(rec.q)), th, tile(mean(rec.u)), rec.angle, u_held)
+    q_r = None if rec.q_r is None else tile(mean(rec.q_r))
+    avg = Recording(rec.path, rec.dt, tile(mean(rec.q)), th, tile(mean(rec.u)), rec.angle, u_held, q_r)
     note = (
-        f"{rec.path.name}: averaged over {count} periods of {period:g} s from t = {start * rec.dt:.1f} s "
+        f"{rec.path.name}: averaged over {count} periods of {period:g} s "
+        f"{'(of the reference: a closed-loop run) ' if closed else ''}from t = {start * rec.dt:.1f} s "
         f"({held} held out); "
         f"the angle's period-to-period spread {spread[0]:.3f} / {spread[1]:.3f} deg (of the average: "
         f"/{math.sqrt(count):.1f})"

@@ -253,6 +253,27 @@ def test_the_period_average_takes_the_repeating_periods_and_averages_a_disturban
     assert avg.rec.theta is not None and avg.rec.u_held is not None
 
 
+def test_a_closed_loop_run_is_averaged_where_its_reference_repeats() -> None:
+    """In closed loop the torque carries what the controller rejects (noise, a disturbance), so
+    it never repeats; the recorded reference does, and the periods are found from it."""
+    from dataclasses import replace
+
+    rec = _periodic_recording(8)
+    rng = np.random.default_rng(0)
+    noisy = replace(rec, u=rec.u + rng.normal(0.0, 0.05, rec.u.shape))
+    with pytest.raises(identify.IdentifyError, match="the torque does not repeat"):
+        identify.period_average(noisy, 2.0)
+    closed = replace(noisy, q_r=rec.q - 0.01 * np.sin(2 * math.pi * 1.37 * np.arange(len(rec.q)) * 1e-3)[:, None])
+    avg = identify.period_average(closed, 2.0)
+    assert avg.periods == 8 and "of the reference: a closed-loop run" in avg.note
+    assert avg.rec.q_r is not None and np.std(avg.rec.u - np.vstack([avg.rec.u[:2000]] * 3)) == 0.0
+    # a reference that never moves (an open-loop run written as cdam-sim writes one) is no excitation
+    still = replace(rec, q_r=np.zeros_like(rec.q))
+    assert "closed-loop" not in identify.period_average(still, 2.0).note
+    with pytest.raises(identify.IdentifyError, match=r"the reference does not repeat with --period 1\.3 s"):
+        identify.period_average(closed, 1.3)
+
+
 def test_the_period_average_refuses_what_does_not_repeat(tmp_path: Path, capsys) -> None:
     rec = _periodic_recording(8)
     with pytest.raises(identify.IdentifyError, match=r"does not repeat with --period 1\.3 s"):
