@@ -104,10 +104,12 @@ def one_rig(
     return identify_row(row, run, tmp / f"rig{seed}", prior, truth, exc.period)
 
 
-def closed_loop_rig(seed: int, tmp: Path, params: str, controller: str, periods: int) -> dict[str, Any]:
+def closed_loop_rig(
+    seed: int, tmp: Path, params: str, controller: str, periods: int, amplitude: float = 0.35
+) -> dict[str, Any]:
     """The bring-up's second round: `controller` of `params` (gains that hold a rig not yet
     identified: the rig family's) tracks the identify scenario's multisine about the hanging pose
-    (±0.35 rad, 0.2-2 Hz, 10 s periods) on the rig, and the same fit runs on its bag."""
+    (±`amplitude` rad, 0.2-2 Hz, 10 s periods) on the rig, and the same fit runs on its bag."""
     import warnings
     from dataclasses import replace
 
@@ -123,7 +125,7 @@ def closed_loop_rig(seed: int, tmp: Path, params: str, controller: str, periods:
     truth = truth_terms(plant)
     row = rig_row(drawn)
     prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
-    ref = Multisine(offset=HANGING, amplitude=(0.35, 0.35), band=(0.2, 2.0), period=10.0)
+    ref = Multisine(offset=HANGING, amplitude=(amplitude, amplitude), band=(0.2, 2.0), period=10.0)
     sc = replace(SCENARIOS["identify"], name=f"rig{seed}", reference=ref, slack=None).with_effects(drawn.effects)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -220,6 +222,7 @@ def main() -> None:
         "hanging pose, and its bag is identified",
     )
     ap.add_argument("--controller", default="ladrc", help="with --closed-loop (default %(default)s)")
+    ap.add_argument("--amplitude", type=float, default=0.35, help="with --closed-loop: the multisine's [rad]")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     global AVERAGE
@@ -228,7 +231,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for seed in tqdm(range(args.first, args.first + args.rigs), desc="rigs"):
             if args.closed_loop:
-                rows.append(closed_loop_rig(seed, Path(tmp), args.closed_loop, args.controller, args.periods))
+                rows.append(
+                    closed_loop_rig(seed, Path(tmp), args.closed_loop, args.controller, args.periods, args.amplitude)
+                )
                 continue
             rows.append(
                 one_rig(

@@ -662,7 +662,7 @@ def write_params(path: Path, cfg: ControllerConfig, tuned: dict[str, Any], heade
     lines += ["controller:", "  ros__parameters:"]
     lines.append(f"    joints: [{', '.join(cfg.joints)}]")
     lines.append(f"    rate_hz: {fmt_float(cfg.rate_hz)}")
-    lines.append(f"    controller: {cfg.controller}            # proposed | ladrc | fntsmc")
+    lines.append(f"    controller: {cfg.controller}            # {' | '.join(CONTROLLERS)}")
     lines.append(f"    torque_limit: {yaml_value(tuple(float(x) for x in cfg.torque_limit))}")
     lines.append(f"    state_timeout: {fmt_float(cfg.state_timeout)}")
     for name in CONTROLLERS:
@@ -779,8 +779,11 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
     header = [
         "Tuned by cdam-tune (cdam_control/tune.py). Provenance in tuning.json beside this file.",
         f"Budget: {setup.trials} trials x {setup.repeats} repeats per controller; seed {setup.seed}.",
-        f"Family: {setup.family.variants} plant variants (seed {setup.family.seed}) x scenarios "
-        f"{', '.join(setup.family.scenarios)}, {setup.family.duration:g} s each, rig effects of experiment.",
+        f"Family: {setup.family.variants} plant variants (seed {setup.family.seed}"
+        f"{', the stated rig ranges with their disturbances' if setup.family.kind == 'rig' else ''}) x scenarios "
+        f"{', '.join(setup.family.scenarios)}, {setup.family.duration:g} s each"
+        f"{f' (the first {setup.family.hold:g} s holding the start)' if setup.family.hold else ''}, "
+        "rig effects of experiment.",
         f"Objective: {setup.objective.describe()} of per-run max(RMSE) + {setup.objective.w_saturation:g} deg x "
         f"saturation share + {setup.objective.w_tv:g} deg/(N m/s) x torque TV.",
         *(f"{c}: score {summary[c]['score']:.4f}" for c in summary),

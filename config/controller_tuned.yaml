@@ -1,70 +1,73 @@
-# Tuned by cdam-tune (cdam_control/tune.py): cdam-tune --trials 300 --repeats 3 --out DIR (869 s on
-# 2 cores). The whole study (spec, every repeat, importances) is config/controller_tuned.json.
-# Budget: 300 trials x 3 repeats per controller; seed 0.
-# Family: 16 plant variants (seed 0) x scenarios experiment, sim1, 8 s each, rig effects of experiment.
-# Objective: P90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV.
-# proposed: score 0.5190
-# ladrc: score 0.2995
-# fntsmc: score 1.6714
+# The gains for a rig: tuned to hold over the stated rig ranges, not one plant (docs/tuning.md).
+# Tuned by cdam-tune (cdam_control/tune.py): cdam-tune --family rig --hold 2 --statistic cvar
+# --variants 24 --trials 150 --repeats 2 --workers 2 --out DIR (1983 s on 2 cores). The whole
+# study (spec, every repeat, importances) is config/controller_tuned.json.
+# Budget: 150 trials x 2 repeats per controller; seed 0.
+# Family: 24 plant variants (seed 0, the stated rig ranges with their disturbances) x scenarios experiment, sim1, 8 s each (the first 2 s holding the start), rig effects of experiment.
+# Objective: CVaR90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV.
+# proposed: score 0.8463
+# ladrc: score 0.4591
+# fntsmc: score 2.1491
+# composite: score 0.7953
+# controller: ladrc, the best-scoring set tuned here (the base file runs proposed).
 controller:
   ros__parameters:
     joints: [joint1, joint2]
     rate_hz: 1000.0
-    controller: proposed            # proposed | ladrc | fntsmc | composite
+    controller: ladrc            # proposed | ladrc | fntsmc | composite
     torque_limit: [1.8, 1.8]
     state_timeout: 0.02
 
     proposed:                       # tuned
-      m_bar: [0.0112315, 0.00203264]
-      a1: [6.49057, 2.51675]
-      a2: [227.747, 443.149]
-      b1: [0.302583, 0.463797]
-      b2: [0.623989, 0.340087]
-      c1: [0.8859, 0.935597]
-      c2: [0.757791, 0.616099]
-      eta_max: [76.6009, 0.337032]
-      eta_min: [10.5659, 0.142778]
-      theta1: [0.210338, 18.8018]
-      theta2: [18.0654, 33.3915]
-      theta3: [3.75458, 0.0520551]
-      omega_o: [43.9981, 97.2007]
-      delta: [0.00259772, 0.86944]
-      eta_init: [10.5659, 0.142778]
+      m_bar: [0.0651159, 0.00425843]
+      a1: [5.82346, 3.43581]
+      a2: [33.8671, 298.818]
+      b1: [0.0542312, 0.539447]
+      b2: [0.272113, 0.508678]
+      c1: [0.893373, 0.9268]
+      c2: [0.805776, 0.761545]
+      eta_max: [136.947, 3.42041]
+      eta_min: [0.805752, 0.274674]
+      theta1: [0.562618, 117.98]
+      theta2: [334.795, 913.362]
+      theta3: [1.66469, 0.0119028]
+      omega_o: [36.864, 28.5362]
+      delta: [0.0100372, 0.463608]
+      eta_init: [0.805752, 0.274674]
       frac_window: 500
       frac_horizon: 3600.0
 
     ladrc:                       # tuned
-      omega_c: [50.185, 298.169]
-      omega_o: [33.069, 80.7839]
-      m_bar: [0.0387282, 0.00143812]
+      omega_c: [31.2696, 62.6647]
+      omega_o: [29.7118, 352.499]
+      m_bar: [0.0430056, 0.00105682]
 
     fntsmc:                       # tuned
-      alpha: [2.58303, 3.19229]
-      beta: [1.61632, 1.25239]
-      k1: [0.764936, 34.8279]
-      k2: [0.0776167, 0.0118538]
-      omega: [132.746, 227.991]
-      m_bar: [0.00995955, 0.00218993]
-      velocity_cutoff_hz: 20.4652
+      alpha: [4.17149, 2.94754]
+      beta: [1.46058, 1.30302]
+      k1: [11.1044, 11.2343]
+      k2: [0.0203987, 0.00967165]
+      omega: [166.44, 296.609]
+      m_bar: [0.00851091, 0.00209277]
+      velocity_cutoff_hz: 61.5598
 
-    composite:                      # not tuned: the tuned proposed law plus motor-side damping (Spong 1987),
-                                    # u += k_v (dq_hat - dtheta): needs motor_states (driver_node)
-      m_bar: [0.0112315, 0.00203264]
-      a1: [6.49057, 2.51675]
-      a2: [227.747, 443.149]
-      b1: [0.302583, 0.463797]
-      b2: [0.623989, 0.340087]
-      c1: [0.8859, 0.935597]
-      c2: [0.757791, 0.616099]
-      eta_max: [76.6009, 0.337032]
-      eta_min: [10.5659, 0.142778]
-      theta1: [0.210338, 18.8018]
-      theta2: [18.0654, 33.3915]
-      theta3: [3.75458, 0.0520551]
-      omega_o: [43.9981, 97.2007]
-      delta: [0.00259772, 0.86944]
-      eta_init: [10.5659, 0.142778]
+    composite:                       # tuned
+      m_bar: [0.00814139, 0.00295699]
+      a1: [94.11, 7.46756]
+      a2: [206.762, 51.9786]
+      b1: [0.244417, 0.311561]
+      b2: [0.570272, 0.328424]
+      c1: [0.933725, 0.730396]
+      c2: [0.921026, 0.511065]
+      eta_max: [9.06851, 0.436972]
+      eta_min: [5.3387, 0.0535492]
+      theta1: [0.275751, 219.623]
+      theta2: [7.15695, 40.7694]
+      theta3: [0.957446, 0.109335]
+      omega_o: [36.6465, 103.396]
+      delta: [0.00258221, 0.357812]
+      eta_init: [5.3387, 0.0535492]
       frac_window: 500
       frac_horizon: 3600.0
-      k_v: [0.2, 0.2]               # N m s/rad; keep k_v*h/J_m below ~0.3 (one-sample delay)
+      k_v: [0.174646, 0.223401]
       motor_velocity_cutoff_hz: 200.0

@@ -26,16 +26,30 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
 def tuned() -> tuple[object, CompositeParams]:
+    """controller_nominal.yaml's sets: there the composite is the proposed set plus k_v = 0.2
+    (in controller_tuned.yaml each was tuned on its own)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cfg = load_controller_config(CONFIG / "controller_tuned.yaml")
+        cfg = load_controller_config(CONFIG / "controller_nominal.yaml")
     return cfg.proposed, cfg.composite
 
 
-def test_the_shipped_composite_is_the_shipped_proposed_plus_damping() -> None:
+def test_the_nominal_composite_is_the_nominal_proposed_plus_damping() -> None:
     proposed, composite = tuned()
     same = {k: v for k, v in asdict(composite).items() if k not in ("k_v", "motor_velocity_cutoff_hz")}
     assert same == asdict(proposed) and composite.k_v == (0.2, 0.2)
+
+
+def test_every_shipped_composite_keeps_its_rotor_loop_stable() -> None:
+    from cdam_control.model import PlantParams
+    from cdam_control.stability import violations
+
+    for name in ("controller.yaml", "controller_retuned.yaml", "controller_nominal.yaml", "controller_tuned.yaml"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cfg = load_controller_config(CONFIG / name)
+        lines = violations("composite", cfg.composite, H, LIMIT, PlantParams.from_yaml())
+        assert not [line for line in lines if "rotor" in line], (name, lines)
 
 
 def test_without_damping_it_is_the_proposed_law_bit_for_bit() -> None:

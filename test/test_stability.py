@@ -108,8 +108,10 @@ def test_the_rotor_loop_without_damping_is_the_rotors_own_decay() -> None:
 
 
 def test_the_rotor_loop_boundary_is_where_the_composite_loses_the_plant() -> None:
-    """The predicted k_v limit, against the composite on the nominal model.py plant: 0.8x of it
-    tracks, 1.25x of it does not; the plant-aware check flags only the second."""
+    """The predicted k_v limit, against the composite of controller_nominal.yaml on the nominal
+    model.py plant: 0.8x of it tracks, 1.25x of it does not; the plant-aware check flags only the
+    second. (The condition is linear and friction-free: the rotor's dry friction and the rest of
+    the law decide how far past it a set still holds; controller_tuned.yaml's holds to 2x.)"""
     import warnings
     from dataclasses import replace
     from pathlib import Path
@@ -123,7 +125,7 @@ def test_the_rotor_loop_boundary_is_where_the_composite_loses_the_plant() -> Non
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cfg = load_controller_config(Path(__file__).resolve().parents[1] / "config" / "controller_tuned.yaml")
+        cfg = load_controller_config(Path(__file__).resolve().parents[1] / "config" / "controller_nominal.yaml")
     plant = PlantParams.from_yaml()
     fc = cfg.composite.motor_velocity_cutoff_hz
     k_crit = rotor_k_v_limit(plant.j_m[0], H, fc, plant.d_m[0])
