@@ -35,19 +35,24 @@ $(STAMP): requirements.txt requirements-ros.txt requirements-dev.txt setup.py pa
 	$(PY) -m pip install -q --no-deps -e .
 	@touch $(STAMP)
 
-# Table 1 as printed, then the shipped tuned sets (config/controller_tuned.yaml) on the nominal
-# plant, on the same rig simulated by MuJoCo (config/rig_mujoco.yaml: not model.py's equations)
-# and, against the retuned set, on 16 plant variants the tuner never saw (family seed 1).
+# Table 1 as printed, then the shipped tuned sets (config/controller_tuned.yaml, tuned on the rig
+# family) on the nominal plant and on the same rig simulated by MuJoCo (config/rig_mujoco.yaml:
+# not model.py's equations); then, on plant variants no tuner saw (family seed 1), the tuned set
+# against the set tuned on the package plant's own family (controller_nominal.yaml) and the
+# retuned set: around the package plant, and over the stated rig ranges.
 HELD_OUT := --scenarios experiment --duration 20 --variants 16 --family-seed 1 --format markdown
+HELD_OUT_RIG := --family rig --hold 2 --statistic cvar --variants 24 --family-seed 1 --format markdown
 demo: $(STAMP)
 	$(VENV)/bin/cdam-sim --out $(DEMO_OUT)
 	$(VENV)/bin/cdam-sim --params controller_tuned.yaml --out $(DEMO_OUT)/tuned
 	@echo "the same gains on the MuJoCo rig:"
 	$(VENV)/bin/cdam-sim --params controller_tuned.yaml --engine mujoco --no-bags --out $(DEMO_OUT)/mujoco
-	@echo "held-out plant variants, controller_tuned.yaml:"
-	$(VENV)/bin/cdam-tune --evaluate controller_tuned.yaml $(HELD_OUT)
-	@echo "held-out plant variants, controller_retuned.yaml:"
-	$(VENV)/bin/cdam-tune --evaluate controller_retuned.yaml $(HELD_OUT)
+	@for f in controller_tuned.yaml controller_nominal.yaml controller_retuned.yaml; do \
+		echo "held-out plant variants about the package plant, $$f:"; \
+		$(VENV)/bin/cdam-tune --evaluate $$f $(HELD_OUT) || exit 1; done
+	@for f in controller_tuned.yaml controller_nominal.yaml; do \
+		echo "held-out plant variants over the rig ranges, $$f:"; \
+		$(VENV)/bin/cdam-tune --evaluate $$f $(HELD_OUT_RIG) || exit 1; done
 
 test: $(STAMP)
 	$(PY) -m pytest -q

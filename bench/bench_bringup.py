@@ -47,6 +47,7 @@ from cdam_control.sim import write_bag
 
 HANGING = (-math.pi / 2, 0.0)
 AVERAGE = True
+FORCE = False  # --force: cdam-identify's, past its excitation and VAF gates
 POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
 
 
@@ -109,7 +110,8 @@ def closed_loop_rig(
 ) -> dict[str, Any]:
     """The bring-up's second round: `controller` of `params` (gains that hold a rig not yet
     identified: the rig family's) tracks the identify scenario's multisine about the hanging pose
-    (±`amplitude` rad, 0.2-2 Hz, 10 s periods) on the rig, and the same fit runs on its bag."""
+    (±`amplitude` rad, 0.2-2 Hz, 10 s periods, `periods` after one that fades in) on the rig,
+    and the same fit runs on its bag."""
     import warnings
     from dataclasses import replace
 
@@ -125,14 +127,15 @@ def closed_loop_rig(
     truth = truth_terms(plant)
     row = rig_row(drawn)
     prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
-    ref = Multisine(offset=HANGING, amplitude=(amplitude, amplitude), band=(0.2, 2.0), period=10.0)
+    # as reference_node builds it: faded in over a first period, from rest at the hanging pose
+    ref = Multisine(offset=HANGING, amplitude=(amplitude, amplitude), band=(0.2, 2.0), period=10.0, fade_in=10.0)
     sc = replace(SCENARIOS["identify"], name=f"rig{seed}", reference=ref, slack=None).with_effects(drawn.effects)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cfg = load_controller_config(params)
     ctrl = make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
     t0 = time.perf_counter()
-    run = simulate(sc, ctrl, periods * ref.period, seed, plant=plant)
+    run = simulate(sc, ctrl, (periods + 1) * ref.period, seed, plant=plant)
     row["excite_s"] = time.perf_counter() - t0
     e = np.degrees(run.q_r - run.y)
     row["ended"] = f"tracked with RMSE {np.sqrt(np.mean(e**2, axis=0)).round(2).tolist()} deg"
@@ -162,7 +165,7 @@ def identify_row(
     try:
         rec = identify.load_recording(path, ["joint1", "joint2"])
         identify.check_excitation(rec, 1.8, math.radians(0.044))
-        ident = identify.fit([rec], prior, period=period if AVERAGE else None)
+        ident = identify.fit([rec], prior, period=period if AVERAGE else None, force=FORCE)
     except (identify.IdentifyError, ValueError) as exc_err:
         row["error"] = f"identification refused: {exc_err}"
         row["identify_s"] = time.perf_counter() - t1
@@ -205,6 +208,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rigs", type=int, default=12)
     ap.add_argument("--first", type=int, default=0, help="seed of the first rig")
+    ap.add_argument("--seeds", type=int, nargs="*", default=None, help="these rigs instead of --first/--rigs")
     ap.add_argument("--torque", type=float, nargs=2, default=(0.08, 0.04), help="excitation_node's torque")
     ap.add_argument("--periods", type=int, default=6, help="excitation_node's periods (10 s each)")
     ap.add_argument(
@@ -223,13 +227,16 @@ def main() -> None:
     )
     ap.add_argument("--controller", default="ladrc", help="with --closed-loop (default %(default)s)")
     ap.add_argument("--amplitude", type=float, default=0.35, help="with --closed-loop: the multisine's [rad]")
+    ap.add_argument("--force", action="store_true", help="fit past cdam-identify's gates (what would it write?)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    global AVERAGE
+    global AVERAGE, FORCE
     AVERAGE = not args.no_average
+    FORCE = args.force
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in tqdm(range(args.first, args.first + args.rigs), desc="rigs"):
+        seeds = args.seeds or list(range(args.first, args.first + args.rigs))
+        for seed in tqdm(seeds, desc="rigs"):
             if args.closed_loop:
                 rows.append(
                     closed_loop_rig(seed, Path(tmp), args.closed_loop, args.controller, args.periods, args.amplitude)

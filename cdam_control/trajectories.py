@@ -147,10 +147,15 @@ class Multisine:
     amplitude: Pair
     band: Pair = (0.2, 2.0)
     period: float = 10.0
+    # s over which the sines fade in (quintic smootherstep): from rest at `offset`, as an arm at
+    # rest can follow; the periods after it repeat (what cdam-identify --period averages)
+    fade_in: float = 0.0
 
     def __post_init__(self) -> None:
         _pair("offset", self.offset)
         _pair("amplitude", self.amplitude)
+        if not (isinstance(self.fade_in, (int, float)) and math.isfinite(self.fade_in) and self.fade_in >= 0):
+            raise ValueError(f"fade_in: expected a number >= 0 [s], got {self.fade_in!r}")
         _pair("band", self.band, positive=True)
         if not (isinstance(self.period, (int, float)) and math.isfinite(self.period) and self.period > 0):
             raise ValueError(f"period: expected a number > 0, got {self.period!r}")
@@ -178,13 +183,29 @@ class Multisine:
     def sample(self, t: ArrayLike) -> Sample:
         t = np.asarray(t, dtype=float)
         out = [np.zeros((*t.shape, 2)) for _ in range(3)]
+        r, dr, ddr = self._fade(t)
         for j in range(2):
             w, phase, a = self.terms(j)
             ph = t[..., None] * w + phase
-            out[0][..., j] = self.offset[j] + a * np.sin(ph).sum(axis=-1)
-            out[1][..., j] = a * (w * np.cos(ph)).sum(axis=-1)
-            out[2][..., j] = -a * (w * w * np.sin(ph)).sum(axis=-1)
+            s = a * np.sin(ph).sum(axis=-1)
+            ds = a * (w * np.cos(ph)).sum(axis=-1)
+            dds = -a * (w * w * np.sin(ph)).sum(axis=-1)
+            out[0][..., j] = self.offset[j] + r * s
+            out[1][..., j] = dr * s + r * ds
+            out[2][..., j] = ddr * s + 2.0 * dr * ds + r * dds
         return out[0], out[1], out[2]
+
+    def _fade(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """r = 10x³ − 15x⁴ + 6x⁵ of x = t/fade_in in [0, 1], with its derivatives (0 at both ends)."""
+        if self.fade_in <= 0:
+            one = np.ones(t.shape)
+            return one, np.zeros(t.shape), np.zeros(t.shape)
+        x = np.clip(t / self.fade_in, 0.0, 1.0)
+        inside = (t > 0) & (t < self.fade_in)
+        r = x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+        dr = np.where(inside, 30.0 * x * x * (1.0 - x) ** 2 / self.fade_in, 0.0)
+        ddr = np.where(inside, 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / self.fade_in**2, 0.0)
+        return r, dr, ddr
 
 
 # One trajectory message holds at most this many points: 2000 s at 100 Hz (the controller
@@ -458,8 +479,8 @@ def build_reference(
 ) -> Reference:
     """A reference of one of REFERENCE_KINDS: `start`/`amplitude` are the move's start and size
     (cycloidal, step) or the offset and amplitude (sine, multisine)."""
-    if kind == "multisine":
-        return Multisine(offset=start, amplitude=amplitude, band=band, period=period)
+    if kind == "multisine":  # faded in over its first period: it starts at rest at `start`
+        return Multisine(offset=start, amplitude=amplitude, band=band, period=period, fade_in=period)
     if kind == "sine":
         return Sine(offset=start, amplitude=amplitude, period=(period, period))
     if kind == "cycloidal":

@@ -35,6 +35,25 @@ def test_multisine_is_periodic_bounded_and_its_derivatives_are_exact() -> None:
         Multisine(offset=(0, 0), amplitude=(0.1, 0.1), band=(0.01, 0.05), period=10.0)
 
 
+def test_a_faded_multisine_starts_at_rest_and_then_is_the_multisine() -> None:
+    from dataclasses import replace
+
+    ref = Multisine(offset=(-1.5708, 0.0), amplitude=(0.35, 0.35), period=10.0)
+    faded = replace(ref, fade_in=10.0)
+    t = np.arange(0.0, 30.0, 1e-3)
+    q, dq, ddq = faded.sample(t)
+    np.testing.assert_array_equal(q[0], (-1.5708, 0.0))
+    assert np.all(dq[0] == 0.0) and np.all(ddq[0] == 0.0)
+    assert np.abs(ref.sample(t)[1][0]).max() > 1.0  # the unfaded one starts at speed
+    for a, b in zip(faded.sample(t[10000:]), ref.sample(t[10000:]), strict=True):
+        np.testing.assert_array_equal(a, b)  # after the fade: the multisine itself
+    assert np.allclose(np.gradient(q, 1e-3, axis=0)[5:-5], dq[5:-5], atol=1e-4)
+    assert np.allclose(np.gradient(dq, 1e-3, axis=0)[5:-5], ddq[5:-5], atol=1e-3)
+    assert np.all(np.abs(q - (-1.5708, 0.0)).max(axis=0) <= np.array((0.35, 0.35)) * (1 + 1e-3))
+    with pytest.raises(ValueError, match="fade_in"):
+        replace(ref, fade_in=-1.0)
+
+
 def test_rigid_torque_is_the_plant_at_rest_and_in_motion() -> None:
     plant = Plant(PlantParams.from_yaml())
     q = np.array([[-0.6, 0.6], [0.1, -0.4]])
