@@ -23,7 +23,7 @@ from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.params import load_controller_config
 from cdam_control.stability import cable_modes, ladrc_margins, rotor_k_v_limit, rotor_loop_radius
 
-FILES = ("controller.yaml", "controller_retuned.yaml", "controller_tuned.yaml")
+FILES = ("controller.yaml", "controller_retuned.yaml", "controller_nominal.yaml", "controller_tuned.yaml")
 HANGING = (-1.5707963267948966, 0.0)
 
 
