@@ -4,9 +4,11 @@ Each trial is one gain set of one controller, scored over the same seeded family
 variants drawn around the given plant (cable stiffness ×0.15–2, cable damping ×0.5–2, link and
 motor inertias ±30 %, payload 0–100 g, Coulomb friction ×0.5–2, cable slack 0–0.3°, start poses
 including the arm hanging straight down) and the same scenarios, every one with the rig effects
-of `experiment` (0.044° encoders, 1 mA current steps, ±10 A, one-sample delay):
+of `experiment` (0.044° encoders, 1 mA current steps, ±10 A, one-sample delay). `--family rig`
+draws instead over the stated ranges of a rig not yet identified, each variant with its own
+disturbance torques (`draw_rig_variants`); the shipped `controller_tuned.yaml` comes from it.
 
-    score = P90 over runs of max(RMSE₁, RMSE₂) [deg]
+    score = P90 over runs of max(RMSE₁, RMSE₂) [deg]   (or their CVaR, or the worst run)
           + 5 °·(mean saturation share) + 0.001 °/(N·m/s)·(mean torque total variation)
 
 A run that fails or diverges counts 180° with the reason recorded. Fairness: the same sampler
