@@ -75,12 +75,7 @@ def one_rig(
     target: tuple[float, float] | None,
     rest: tuple[float, float] = HANGING,
 ) -> dict[str, Any]:
-    drawn = draw_rig(seed)
-    geo = drawn.geometry
-    plant = MujocoPlant(geo)
-    truth = truth_terms(plant)
-    row = rig_row(drawn)
-    prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
+    drawn, plant, truth, row, prior = rig_setup(seed)
     exc = TorqueExcitation(rest, torque, periods=periods, hold=hold_torque(prior, rest))
     env = Envelope(rest, (0.5, 0.5), 5.0)
     t0 = time.perf_counter()
@@ -121,12 +116,7 @@ def closed_loop_rig(
     from cdam_control.sim import simulate
     from cdam_control.trajectories import Multisine
 
-    drawn = draw_rig(seed)
-    geo = drawn.geometry
-    plant = MujocoPlant(geo)
-    truth = truth_terms(plant)
-    row = rig_row(drawn)
-    prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
+    drawn, plant, truth, row, prior = rig_setup(seed)
     # as reference_node builds it: faded in over a first period, from rest at the hanging pose
     ref = Multisine(offset=HANGING, amplitude=(amplitude, amplitude), band=(0.2, 2.0), period=10.0, fade_in=10.0)
     sc = replace(SCENARIOS["identify"], name=f"rig{seed}", reference=ref, slack=None).with_effects(drawn.effects)
@@ -142,6 +132,16 @@ def closed_loop_rig(
     row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(run.y - np.array(HANGING)).max(axis=0))]
     row["saturation"] = float(np.mean(np.abs(run.u) >= np.asarray(cfg.torque_limit) - 1e-9))
     return identify_row(row, run, tmp / f"rig{seed}", prior, truth, ref.period)
+
+
+def rig_setup(seed: int) -> tuple[Any, MujocoPlant, dict[str, float], dict[str, Any], PlantParams]:
+    """Rig `seed`, its MuJoCo plant, the truth, its row, and the prior a user would give (the
+    package plant with the rig's measured link lengths and payload)."""
+    drawn = draw_rig(seed)
+    geo = drawn.geometry
+    plant = MujocoPlant(geo)
+    prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
+    return drawn, plant, truth_terms(plant), rig_row(drawn), prior
 
 
 def rig_row(drawn: Any) -> dict[str, Any]:
