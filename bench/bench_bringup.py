@@ -9,11 +9,17 @@ cdam-sim writes one, and `cdam-identify`'s fit runs on it with the prior a user 
 (config/plant.yaml with the rig's measured link lengths and its payload). The truth is MuJoCo's:
 its joint-space inertia and gravity at the identification's pose, its tendon stiffness.
 
+`--closed-loop PARAMS [--controller ladrc]` plays the bring-up's closed-loop round instead: that
+controller tracks a multisine about the hanging pose (faded in over a first period, then
+`--periods` periods of 10 s, ±`--amplitude` rad), and the bag is identified with `--period 10`,
+the periods found where its reference repeats.
+
 Prints per rig: how the excitation ended, the largest excursion while holding the first second,
 M̄ / K_s / gravity errors against the truth, whether each error lies within twice the reported
 standard error, the held-out VAF, and the wall time. `--json` writes the rows.
 
     .venv/bin/python bench/bench_bringup.py --rigs 12
+    .venv/bin/python bench/bench_bringup.py --rigs 12 --closed-loop config/controller_tuned.yaml
 """
 
 from __future__ import annotations
