@@ -107,11 +107,17 @@ def one_rig(
 
 
 def closed_loop_rig(
-    seed: int, tmp: Path, params: str, controller: str, periods: int, amplitude: float = 0.35
+    seed: int,
+    tmp: Path,
+    params: str,
+    controller: str,
+    periods: int,
+    amplitude: tuple[float, float] = (0.35, 0.35),
+    band: tuple[float, float] = (0.2, 2.0),
 ) -> dict[str, Any]:
     """The bring-up's second round: `controller` of `params` (gains that hold a rig not yet
     identified: the rig family's) tracks the identify scenario's multisine about the hanging pose
-    (±`amplitude` rad, 0.2-2 Hz, 10 s periods, `periods` after one that fades in) on the rig,
+    (±`amplitude` rad per joint in `band` Hz, 10 s periods, `periods` after one that fades in) on the rig,
     and the same fit runs on its bag."""
     import warnings
     from dataclasses import replace
@@ -124,7 +130,7 @@ def closed_loop_rig(
 
     drawn, plant, truth, row, prior = rig_setup(seed)
     # as reference_node builds it: faded in over a first period, from rest at the hanging pose
-    ref = Multisine(offset=HANGING, amplitude=(amplitude, amplitude), band=(0.2, 2.0), period=10.0, fade_in=10.0)
+    ref = Multisine(offset=HANGING, amplitude=amplitude, band=band, period=10.0, fade_in=10.0)
     sc = replace(SCENARIOS["identify"], name=f"rig{seed}", reference=ref, slack=None).with_effects(drawn.effects)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -232,7 +238,10 @@ def main() -> None:
         "hanging pose, and its bag is identified",
     )
     ap.add_argument("--controller", default="ladrc", help="with --closed-loop (default %(default)s)")
-    ap.add_argument("--amplitude", type=float, default=0.35, help="with --closed-loop: the multisine's [rad]")
+    ap.add_argument(
+        "--amplitude", type=float, nargs=2, default=(0.35, 0.35), help="with --closed-loop: the multisine's [rad]"
+    )
+    ap.add_argument("--band", type=float, nargs=2, default=(0.2, 2.0), help="with --closed-loop: its band [Hz]")
     ap.add_argument("--force", action="store_true", help="fit past cdam-identify's gates (what would it write?)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -245,7 +254,15 @@ def main() -> None:
         for seed in tqdm(seeds, desc="rigs"):
             if args.closed_loop:
                 rows.append(
-                    closed_loop_rig(seed, Path(tmp), args.closed_loop, args.controller, args.periods, args.amplitude)
+                    closed_loop_rig(
+                        seed,
+                        Path(tmp),
+                        args.closed_loop,
+                        args.controller,
+                        args.periods,
+                        tuple(args.amplitude),
+                        tuple(args.band),
+                    )
                 )
                 continue
             rows.append(
