@@ -379,19 +379,35 @@ def test_two_workers_on_postgresql_share_one_budget(postgres: str, tmp_path: Pat
 def test_a_dead_workers_trial_is_retried_not_stuck(postgres: str, tmp_path: Path) -> None:
     args = ("--controller", "proposed", "--trials", "30", "--variants", "3", "--duration", "6", "--repeats", "1")
     args += ("--storage", postgres, "--study", "hb", "--heartbeat", "1")
-    a = subprocess.Popen(cli(*args, "--out", str(tmp_path / "a")), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
     victim = None
-    while time.monotonic() < deadline and victim is None:
-        time.sleep(0.1)
-        try:
-            running = study_trials(postgres, "hb.proposed.0", (TrialState.RUNNING,))
-        except KeyError:
-            continue
-        victim = next((t.number for t in running if t.user_attrs.get("worker", "").endswith(f":{a.pid}")), None)
-    assert victim is not None, "worker a never ran a trial"
-    a.send_signal(signal.SIGKILL)
-    a.wait()
+    for attempt in range(5):  # a kill can land as a trial ends or between two: then kill another worker
+        out = tmp_path / f"a{attempt}"
+        a = subprocess.Popen(cli(*args, "--out", str(out)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 120
+        running = []
+        while time.monotonic() < deadline and not running:
+            time.sleep(0.1)
+            try:
+                running = [
+                    t
+                    for t in study_trials(postgres, "hb.proposed.0", (TrialState.RUNNING,))
+                    if t.user_attrs.get("worker", "").endswith(f":{a.pid}")
+                ]
+            except KeyError:
+                continue
+        assert running, "worker a never ran a trial"
+        a.send_signal(signal.SIGKILL)
+        a.wait()
+        # what the dead worker left running: nothing of it can finish now
+        left = [
+            t.number
+            for t in study_trials(postgres, "hb.proposed.0", (TrialState.RUNNING,))
+            if t.user_attrs.get("worker", "").endswith(f":{a.pid}")
+        ]
+        if left:
+            victim = left[0]
+            break
+    assert victim is not None, "every kill landed between two trials"
     time.sleep(3.5)  # past the grace period (3 heartbeats of 1 s): the dead worker's trial is stale
     b = subprocess.run(cli(*args, "--out", str(tmp_path / "b")), capture_output=True, text=True, timeout=300)
     assert b.returncode == 0, b.stderr[-2000:]
