@@ -63,6 +63,11 @@ MIN_MOVING_SHARE = 0.7
 REPEAT_SHARE = 0.05
 MAX_PERIOD_JUMP = 0.1  # of the averaged response's range, between its end and its start
 MIN_VAF = 90.0
+# A periodic disturbance in fit 1 (with_disturbance): a line that explains this share of a
+# joint's residual, at most this many per joint.
+DISTURBANCE_SHARE = 0.2
+MAX_DISTURBANCES = 2
+LINE_GUARD = 0.03  # of the line spacing 1/period, in a period average
 MIN_WINDOW = 0.05
 EXCITE_MORE = (
     "excite more: a larger amplitude or a band up to 2 Hz (the bring-up excitation, or "
@@ -247,6 +252,20 @@ class Estimate:
 
 
 @dataclass
+class Disturbance:
+    """A periodic disturbance torque fit 1 found on one joint: e(t) = Im(A·exp(i2πft)) in each
+    bag's own time (`phasors`, per bag; where its periods were averaged, undone from the
+    average's phasor)."""
+
+    joint: int
+    frequency: float  # [Hz]
+    amplitude: float  # [N m], as first found
+    share: float  # of the joint's residual it explained
+    columns: list[tuple[int, int]]  # (bag, column of its sin; the cos follows)
+    phasors: dict[int, complex] = field(default_factory=dict)
+
+
+@dataclass
 class Identified:
     params: PlantParams  # what the file holds: fitted values where identifiable, the prior's elsewhere
     estimates: list[Estimate]
@@ -258,6 +277,7 @@ class Identified:
     notes: list[str] = field(default_factory=list)
     validation: list[tuple[FloatArray, FloatArray, FloatArray]] = field(default_factory=list)  # t, y, ŷ
     m_bar_se: tuple[float, float] = (math.nan, math.nan)  # the jackknife's, where one was made
+    disturbances: list[Disturbance] = field(default_factory=list)  # fitted with the model (fit 1)
 
 
 @dataclass
@@ -324,6 +344,7 @@ class Averaged:
     periods: int
     note: str
     held_out: int  # where the held-out periods start in the recording
+    origins: FloatArray = field(default_factory=lambda: np.zeros(0))  # [s] the start of each averaged period
 
 
 def period_average(rec: Recording, period: float, validate: float = 0.0, leave_out: int | None = None) -> Averaged:
@@ -398,7 +419,8 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
         f"the angle's period-to-period spread {spread[0]:.3f} / {spread[1]:.3f} deg (of the average: "
         f"/{math.sqrt(count):.1f})"
     )
-    return Averaged(avg, count, note, start + count * n_t)
+    origins = (start + np.array(keep) * n_t) * rec.dt
+    return Averaged(avg, count, note, start + count * n_t, origins)
 
 
 def _rigid_rows(fl: Filtered, vc: float, l1_over_g: float) -> tuple[FloatArray, FloatArray]:
@@ -446,6 +468,7 @@ def fit(
     notes: list[str] = []
     shares: list[float] = []  # held out per bag (with --period: its last periods)
     averaged = 0  # periods averaged (one bag)
+    averages: list[Averaged | None] = []  # per bag, where its periods were averaged
     for rec in recs:
         n = len(rec.q)
         n_fit = round(n * (1.0 - validate))
@@ -474,6 +497,8 @@ def fit(
             cols["defl"] = pre.th - pre.q
             cols["relv"] = pre.dth - pre.dq
         parts.append({k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()})
+        parts[-1]["t"] = np.arange(span.stop, dtype=float)[keep] * rec.dt
+        averages.append(avg)
     # Fit 1: inertia, friction, gravity (two-step weighted least squares, one weight per joint).
     # A rotor slower than STICK_VELOCITY may be held by dry friction (stiction): any torque
     # within ±F_c, which no friction law of θ̇ gives. Those samples are left out of fit 1.
@@ -483,13 +508,28 @@ def fit(
     )
     if moving.mean() < MIN_MOVING_SHARE:
         moving[:] = True
-    X = np.vstack([np.vstack([pt["X1"], pt["X2"]]) for pt in parts])[moving]
-    y = np.concatenate([np.concatenate([pt["u"][:, 0], pt["u"][:, 1]]) for pt in parts])[moving]
-    halves = np.concatenate([np.r_[np.zeros(len(pt["u"])), np.ones(len(pt["u"]))] for pt in parts]).astype(bool)
-    halves = halves[moving]
+    X_all = np.vstack([np.vstack([pt["X1"], pt["X2"]]) for pt in parts])
+    y_all = np.concatenate([np.concatenate([pt["u"][:, 0], pt["u"][:, 1]]) for pt in parts])
+    halves_all = np.concatenate([np.r_[np.zeros(len(pt["u"])), np.ones(len(pt["u"]))] for pt in parts]).astype(bool)
+    t_all = np.concatenate([np.r_[pt["t"], pt["t"]] for pt in parts])
+    bag_rows = np.concatenate([np.full(2 * len(pt["u"]), k) for k, pt in enumerate(parts)])
+    lines = period if any(a is not None for a in averages) else None
+    raw = [None if a is None else _raw_rows(r, a, cutoff, vc, l1_over_g) for r, a in zip(recs, averages, strict=True)]
+    first = next((x for x in raw if x is not None), None)
+    X_all, found = with_disturbance(X_all, y_all, halves_all, t_all, bag_rows, moving, cutoff, lines, first)
+    X, y, halves = X_all[moving], y_all[moving], halves_all[moving]
+    notes += [
+        f"joint {d.joint + 1}: a periodic disturbance of {d.amplitude * 1e3:.1f} mN m at {d.frequency:.3f} Hz is "
+        f"fitted with the model ({100 * d.share:.0f} % of the residual)"
+        for d in found
+    ]
     beta, se, r, _ = _lstsq(X, y)
     w = np.where(halves, 1.0 / max(r[halves].std(), 1e-12), 1.0 / max(r[~halves].std(), 1e-12))
     beta, se, r, corr = _lstsq(X * w[:, None], y * w)
+    n_p = len(RIGID_NAMES)  # the columns after them: the disturbance's amplitudes, not the plant's
+    d_all = X_all[:, n_p:] @ beta[n_p:]  # the fitted disturbance torque at every sample
+    disturbances = _absolute(found, beta[n_p:], averages, raw, beta[:n_p])
+    beta, se, X, corr = beta[:n_p], se[:n_p], X[:, :n_p], corr[:n_p, :n_p]
     est = dict(zip(RIGID_NAMES, zip(beta, se, strict=True), strict=True))
     # The effective inertias J + M_ii are the sums the controllers use; their standard errors
     # (from the estimates' covariance: J and the link inertia are strongly anti-correlated).
@@ -498,7 +538,7 @@ def fit(
         est[name] = (float(beta[i] + beta[j]), float(math.sqrt(max(var, 0.0))))
     # A term whose torque stays below the fit's residual is swamped by what the model misses
     # (its standard error, which assumes the model exact, would not say so).
-    resid = y - X @ beta
+    resid = y - X @ beta - d_all[moving]
     rms_r = [float(np.sqrt(np.mean(resid[~halves] ** 2))), float(np.sqrt(np.mean(resid[halves] ** 2)))]
     small = {
         name: float(np.sqrt(np.mean((beta[c] * X[(~halves) if c < 3 else halves, c]) ** 2))) < rms_r[c >= 3]
@@ -532,9 +572,13 @@ def fit(
     else:
         for i in range(2):
             cols_i, rows = [], []
+            at = 0
             for pt in parts:
                 Xi = pt["X1"] if i == 0 else pt["X2"]
-                tc = Xi[:, 6:] @ link_beta  # M q̈ + C q̇ + G: no friction model in it
+                n_pt = len(Xi)
+                # M q̈ + C q̇ + G (no friction model in it), less the disturbance on the link
+                tc = Xi[:, 6:] @ link_beta + d_all[at + i * n_pt : at + (i + 1) * n_pt]
+                at += 2 * n_pt
                 cols_i.append(np.column_stack([tc, pt["relv"][:, i], np.ones_like(tc), np.sign(tc)]))
                 rows.append(pt["defl"][:, i])
             C, defl = np.vstack(cols_i), np.concatenate(rows)
@@ -589,10 +633,134 @@ def fit(
     notes += [n + " (below the threshold; written with --force)" for n in notes_pre]
     if _leave_out is not None:
         shares = [0.0] * len(recs)  # a jackknife fit: only its estimates are used, not the validation
-    ident = _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window)
+    ident = _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window, disturbances)
     if period is not None and jackknife_periods and _leave_out is None and len(recs) == 1:
         jackknife(ident, recs, prior, cutoff, validate, window, period, averaged)
     return ident
+
+
+def _sinusoid_power(t: FloatArray, r: FloatArray, freqs: FloatArray) -> FloatArray:
+    """The share of Σr² that a sinusoid at each of `freqs` [Hz] explains (least squares on the
+    samples at times `t`, which need not be uniform: a Lomb–Scargle periodogram)."""
+    out = np.empty(len(freqs))
+    total = max(float(r @ r), 1e-300)
+    for lo in range(0, len(freqs), 256):  # in blocks: a (frequencies × samples) matrix each
+        w = 2.0 * math.pi * freqs[lo : lo + 256, None] * t[None, :]
+        s, c = np.sin(w), np.cos(w)
+        ss, cc, sc = (s * s).sum(1), (c * c).sum(1), (s * c).sum(1)
+        rs, rc = s @ r, c @ r
+        det = np.maximum(ss * cc - sc * sc, 1e-300)
+        out[lo : lo + 256] = (cc * rs * rs - 2.0 * sc * rs * rc + ss * rc * rc) / det / total
+    return out
+
+
+def with_disturbance(
+    X: FloatArray,
+    y: FloatArray,
+    halves: NDArray[np.bool_],
+    t: FloatArray,
+    bag_of: NDArray[np.int_],
+    fitted: NDArray[np.bool_],
+    cutoff: float,
+    period: float | None = None,
+    raw: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None,
+) -> tuple[FloatArray, list[Disturbance]]:
+    """Fit 1's regressor with a periodic disturbance torque where the residual holds one: per
+    joint, up to MAX_DISTURBANCES sinusoids, each the strongest line of the residual's
+    periodogram (up to the `cutoff`) that explains at least DISTURBANCE_SHARE of it. A ground or
+    aerial rig meets such torques (a rotor's imbalance, a vibrating base); averaging over the
+    excitation's periods removes one only where its phase turns over the periods. The sinusoid's
+    amplitude and phase are fitted, per joint and bag, with the plant's parameters; its
+    frequency is searched. On a line the excitation also drives, the two share that line's
+    torque: the inertias are then set by the other lines (and their standard errors say so). Returns
+    the regressor with the sin/cos columns appended and, per line found, (joint, frequency [Hz],
+    amplitude [N m], share of the residual it explained). `fitted`: the rows fit 1 uses
+    (the columns are filled on every row). `period`: the data are averaged over periods of it,
+    and a line within LINE_GUARD of a multiple of 1/period is the excitation's or its harmonics'
+    (what the plant's model has to explain), not a disturbance's; `raw` (`_raw_rows`, of the run
+    the average came from) sets the frequency finer than one averaged period can."""
+    found: list[Disturbance] = []
+    n_p = len(RIGID_NAMES)
+    for joint in (0, 1):
+        rows = (halves if joint else ~halves) & fitted
+        tj = t[rows]
+        span = float(np.ptp(tj)) if len(tj) else 0.0
+        if span <= 0.0:
+            continue
+        freqs = np.arange(2.0 / span, cutoff, 1.0 / (8.0 * span))
+        terms = 0
+        for _ in range(MAX_DISTURBANCES + 2):  # (a line the guard refuses is searched past)
+            beta, *_ = np.linalg.lstsq(X[fitted], y[fitted], rcond=None)
+            r = (y - X @ beta)[rows]
+            power = _sinusoid_power(tj, r, freqs)
+            k = int(np.argmax(power))
+            if power[k] < DISTURBANCE_SHARE or terms == MAX_DISTURBANCES:
+                break
+            # refined between the neighbouring grid lines, then on the raw run (longer: finer)
+            fine = np.linspace(freqs[max(k - 1, 0)], freqs[min(k + 1, len(freqs) - 1)], 33)
+            p_fine = _sinusoid_power(tj, r, fine)
+            f = float(fine[int(np.argmax(p_fine))])
+            if raw is not None:
+                r_raw = raw[2][:, joint] - raw[joint] @ beta[:n_p]
+                fine = np.arange(f - 0.75 / span, f + 0.75 / span, 1.0 / (16.0 * float(np.ptp(raw[3]))))
+                f = float(fine[int(np.argmax(_sinusoid_power(raw[3], r_raw, fine)))])
+            if period and abs(f * period - round(f * period)) < LINE_GUARD:
+                freqs = freqs[np.abs(freqs - f) >= 1.0 / span]
+                continue
+            cols, bags = [], []
+            for b in np.unique(bag_of):
+                on = (halves if joint else ~halves) & (bag_of == b)
+                for fn in (np.sin, np.cos):
+                    col = np.zeros(len(y))
+                    col[on] = fn(2.0 * math.pi * f * t[on])
+                    cols.append(col)
+                bags.append((int(b), X.shape[1] + len(cols) - 2))
+            X = np.column_stack([X, *cols])
+            fitted_cols = np.column_stack(cols[:2])[rows]
+            coef = np.linalg.lstsq(fitted_cols, r, rcond=None)[0]
+            share = 1.0 - float(np.sum((r - fitted_cols @ coef) ** 2) / max(float(r @ r), 1e-300))
+            found.append(Disturbance(joint, f, float(np.hypot(*coef)), share, bags))
+            terms += 1
+    return X, found
+
+
+def _raw_rows(
+    rec: Recording, avg: Averaged, cutoff: float, vc: float, l1_over_g: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Fit 1's rows of joint 1, of joint 2, the torque and the times, on the raw samples of
+    `rec` before `avg`'s held-out periods (filtered and decimated as the fit's)."""
+    n = avg.held_out
+    edge = min(round(0.5 / rec.dt), n // 10)
+    keep = slice(edge, n - edge, max(1, int(1.0 / (rec.dt * 4.0 * cutoff))))
+    pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, n))
+    x1, x2 = (lowpass(x, cutoff, rec.dt)[keep] for x in _rigid_rows(pre, vc, l1_over_g))
+    return x1, x2, lowpass(rec.u[:n], cutoff, rec.dt)[keep], np.arange(n, dtype=float)[keep] * rec.dt
+
+
+def _absolute(
+    found: list[Disturbance],
+    coef: FloatArray,
+    averages: list[Averaged | None],
+    raw: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None],
+    beta: FloatArray,
+) -> list[Disturbance]:
+    """Each disturbance's phasor in its bag's own time. A raw bag's is the fitted sin/cos
+    amplitudes. An averaged one's is fitted again on the bag's raw samples (`raw`) to what the
+    plant (`beta`) leaves there: the average holds the periods' disturbances with their phases
+    mixed (nothing of one whose phase turns over the periods)."""
+    n_p = len(RIGID_NAMES)
+    for dist in found:
+        w = 2.0 * math.pi * dist.frequency
+        for bag, col in dist.columns:
+            rows = raw[bag]
+            if averages[bag] is None or rows is None:
+                dist.phasors[bag] = complex(coef[col - n_p], coef[col + 1 - n_p])
+                continue
+            r = rows[2][:, dist.joint] - rows[dist.joint] @ beta
+            t = rows[3]
+            b = np.linalg.lstsq(np.column_stack([np.sin(w * t), np.cos(w * t)]), r, rcond=None)[0]
+            dist.phasors[bag] = complex(b[0], b[1])
+    return found
 
 
 def jackknife(
@@ -709,6 +877,7 @@ def _assemble(
     cutoff: float,
     validate: list[float],
     window: float,
+    disturbances: list[Disturbance] | None = None,
 ) -> Identified:
     units = {
         "j_m": "kg m^2",
@@ -781,7 +950,7 @@ def _assemble(
         slack=slack,
         payload=0.0,
     )
-    ident = Identified(params, estimates, effective_inertia(params), notes=notes)
+    ident = Identified(params, estimates, effective_inertia(params), notes=notes, disturbances=disturbances or [])
     ident.samples = sum(len(r.q) for r in recs)
     ident.bags = [str(r.path) for r in recs]
     if any(v > 0 for v in validate):
@@ -789,7 +958,9 @@ def _assemble(
             (cable.get(f"offset1.{k}", (0.0, 0.0))[0], cable.get(f"offset2.{k}", (0.0, 0.0))[0])
             for k in range(len(recs))
         ]
-        ident.vaf, ident.nrmse, ident.validation = validation(params, recs, validate, window, cutoff, offsets)
+        ident.vaf, ident.nrmse, ident.validation = validation(
+            params, recs, validate, window, cutoff, offsets, ident.disturbances
+        )
     return ident
 
 
@@ -831,15 +1002,22 @@ def validation(
     window: float,
     cutoff: float,
     offsets: list[tuple[float, float]],
+    disturbances: list[Disturbance] | None = None,
 ) -> tuple[tuple[float, float], tuple[float, float], list[tuple[FloatArray, FloatArray, FloatArray]]]:
     """Simulate `params` from the measured state every `window` s of each bag's held-out end
-    (`share` of it, one for all or one per bag) with the recorded torques; VAF [%] and NRMSE
-    [% of the range] per joint of the angle y."""
+    (`share` of it, one for all or one per bag) with the recorded torques and the `disturbances`
+    fit 1 found (continued into the held-out time); VAF [%] and NRMSE [% of the range] per
+    joint of the angle y."""
     ys, yhats, traces = [], [], []
     shares = share if isinstance(share, list) else [share] * len(recs)
-    for rec, off, share in zip(recs, offsets, shares, strict=True):
+    for bag, (rec, off, share) in enumerate(zip(recs, offsets, shares, strict=True)):
         n = len(rec.q)
         start = round(n * (1.0 - share))
+        tau_ext = np.zeros((n, 2))
+        for dist in disturbances or []:
+            if bag in dist.phasors:
+                w = 2.0 * math.pi * dist.frequency
+                tau_ext[:, dist.joint] += np.imag(dist.phasors[bag] * np.exp(1j * w * np.arange(n) * rec.dt))
         fl = filtered(rec, cutoff, slice(0, n))
         plant = Plant(params)
         n_sub = plant.substeps(rec.dt)
@@ -859,7 +1037,7 @@ def validation(
             sim = np.empty((k1 - k0, 2))
             for k in range(k0, k1):
                 sim[k - k0] = plant.x[0:2] if rec.theta is not None else plant.x[4:6]
-                plant.step(u_sim[k], (0.0, 0.0), rec.dt, n_sub)
+                plant.step(u_sim[k], tau_ext[k], rec.dt, n_sub)
                 if not all(math.isfinite(v) for v in plant.x):
                     sim[k - k0 :] = np.nan
                     break
@@ -935,6 +1113,16 @@ def as_json(ident: Identified) -> dict[str, Any]:
         "vaf_pct": [_finite(v) for v in ident.vaf],
         "nrmse_pct": [_finite(v) for v in ident.nrmse],
         "notes": ident.notes,
+        "disturbances": [
+            {
+                "joint": d.joint + 1,
+                "frequency_hz": d.frequency,
+                # in the bag's own time where known (the whole amplitude), else as the fit saw it
+                "amplitude_nm": abs(d.phasors[0]) if 0 in d.phasors else d.amplitude,
+                "share_of_residual": d.share,
+            }
+            for d in ident.disturbances
+        ],
         "bags": ident.bags,
         "plant": {k: (list(v) if isinstance(v, tuple) else v) for k, v in ident.params.as_dict().items()},
     }

@@ -13,6 +13,7 @@ from cdam_control.controllers import make_controller
 from cdam_control.fast import simulate
 from cdam_control.model import Plant, PlantParams, effective_inertia
 from cdam_control.params import load_controller_config
+from cdam_control.scenarios import SCENARIOS
 from cdam_control.sim import write_bag
 from cdam_control.trajectories import Multisine, TrajectoryError, check_motion
 from cdam_control.tune import draw_variants, rig_scenario
@@ -333,3 +334,38 @@ def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: 
     ls = {e.name: e.se for e in plain.estimates}
     assert all(e.se >= ls[e.name] for e in ident.estimates)
     assert any(e.se > ls[e.name] for e in ident.estimates)  # the periods vary more than least squares says
+
+
+def test_a_periodic_disturbance_is_fitted_with_the_plant_and_continued_in_the_validation(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The identify multisine tracked by the shipped LADRC on the package plant, with a
+    periodic disturbance torque of 0.08 N m at 5.61 Hz on both joints: the period average keeps
+    77 % of it (its phase turns 36° a period), which the fit finds, at its frequency, and the
+    held-out simulation continues. Without the term the same bag is refused."""
+    from dataclasses import replace
+
+    sc = SCENARIOS["identify"]
+    assert isinstance(sc.reference, Multisine)
+    sc = replace(sc, reference=replace(sc.reference, offset=(-math.pi / 2, 0.0), fade_in=10.0))
+    sc = sc.with_effects(replace(sc.effects, disturbance_amplitude=0.08, disturbance_frequency=5.61))
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 60.0, 0)
+    write_bag(run, tmp_path / "b")
+    rec = identify.load_recording(tmp_path / "b", JOINTS)
+    prior = PlantParams.from_yaml()
+    ident = identify.fit([rec], prior, period=10.0, jackknife_periods=False)
+    assert {d.joint for d in ident.disturbances} == {0, 1}
+    for d in ident.disturbances:
+        assert d.frequency == pytest.approx(5.61, abs=0.002)
+        assert abs(abs(d.phasors[0]) - 0.08) < 0.01  # in the bag's own time: the whole amplitude
+    assert any("a periodic disturbance of" in n and "5.610 Hz" in n for n in ident.notes), ident.notes
+    report = identify.as_json(ident)["disturbances"]
+    assert [(d["joint"], round(d["frequency_hz"], 2)) for d in report] == [(1, 5.61), (2, 5.61)]
+    got, truth = effective_inertia(ident.params), effective_inertia(sc.plant(prior))
+    for j in range(2):
+        assert got[j] == pytest.approx(truth[j], rel=0.02)
+        assert ident.vaf[j] >= 95.0
+    monkeypatch.setattr(identify, "MAX_DISTURBANCES", 0)
+    with pytest.raises(identify.IdentifyError, match="does not excite the inertias"):
+        identify.fit([rec], prior, period=10.0, jackknife_periods=False)
