@@ -228,9 +228,18 @@ def load_recording(
     if not np.all(np.isfinite(u)):
         raise IdentifyError(f"{p}: non-finite torques")
     q_r = None
-    if reference is not None and len(reference[0]) >= 2:
+    if reference is not None:
         t_r, r_raw = reference
-        q_r = np.column_stack([np.interp(grid, t_r, r_raw[:, j]) for j in range(2)])
+        finite = np.all(np.isfinite(r_raw), axis=1)
+        if not finite.all():
+            print(
+                f"warning: {p}: {int((~finite).sum())} of {len(finite)} reference_sample messages are not finite "
+                "and are left out",
+                file=sys.stderr,
+            )
+            t_r, r_raw = t_r[finite], r_raw[finite]
+        if len(t_r) >= 2:
+            q_r = np.column_stack([np.interp(grid, t_r, r_raw[:, j]) for j in range(2)])
     return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r)
 
 

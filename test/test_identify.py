@@ -369,3 +369,18 @@ def test_a_periodic_disturbance_is_fitted_with_the_plant_and_continued_in_the_va
     monkeypatch.setattr(identify, "MAX_DISTURBANCES", 0)
     with pytest.raises(identify.IdentifyError, match="does not excite the inertias"):
         identify.fit([rec], prior, period=10.0, jackknife_periods=False)
+
+
+def test_non_finite_reference_samples_are_left_out_with_a_warning(tmp_path: Path, capsys) -> None:
+    """A closed-loop bag in which some reference_sample messages carry NaN: they are left out
+    (with a warning on stderr), and the reference the fit keys its periods on stays finite."""
+    sc = rig_scenario("identify", (-0.6, 0.6))
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 12.0, 0)
+    run.q_r = run.q_r.copy()
+    run.q_r[1000:1010] = np.nan
+    write_bag(run, tmp_path / "b")
+    rec = identify.load_recording(tmp_path / "b", JOINTS)
+    assert "10 of 12000 reference_sample messages are not finite and are left out" in capsys.readouterr().err
+    assert rec.q_r is not None and np.all(np.isfinite(rec.q_r))
+    assert np.ptp(rec.q_r[:, 0]) > 0.1  # the reference is still the run's
