@@ -676,7 +676,7 @@ def with_disturbance(
 ) -> tuple[FloatArray, list[Disturbance]]:
     """Fit 1's regressor with a periodic disturbance torque where the residual holds one: per
     joint, up to MAX_DISTURBANCES sinusoids, each the strongest line of the residual's
-    periodogram (up to the `cutoff`) that explains at least DISTURBANCE_SHARE of it. A ground or
+    spectrum (up to the `cutoff`) that explains at least DISTURBANCE_SHARE of it. A ground or
     aerial rig meets such torques (a rotor's imbalance, a vibrating base); averaging over the
     excitation's periods removes one only where its phase turns over the periods. The sinusoid's
     amplitude and phase are fitted, per joint and bag, with the plant's parameters; its
@@ -696,25 +696,35 @@ def with_disturbance(
         span = float(np.ptp(tj)) if len(tj) else 0.0
         if span <= 0.0:
             continue
-        freqs = np.arange(2.0 / span, cutoff, 1.0 / (8.0 * span))
+        # the coarse search: an FFT of the residual on the samples' grid (zero where a sample is
+        # left out), 4x zero-padded; then the exact least-squares power about its peak
+        step = float(np.median(np.diff(np.unique(tj))))
+        slot = np.round((tj - tj.min()) / step).astype(int)
+        n_fft = 4 * (int(slot.max()) + 1)
+        freqs = np.fft.rfftfreq(n_fft, step)
+        search = (freqs >= 2.0 / span) & (freqs <= cutoff)
         terms = 0
         for _ in range(MAX_DISTURBANCES + 2):  # (a line the guard refuses is searched past)
             beta, *_ = np.linalg.lstsq(X[fitted], y[fitted], rcond=None)
             r = (y - X @ beta)[rows]
-            power = _sinusoid_power(tj, r, freqs)
-            k = int(np.argmax(power))
-            if power[k] < DISTURBANCE_SHARE or terms == MAX_DISTURBANCES:
+            if terms == MAX_DISTURBANCES or not search.any():
                 break
-            # refined between the neighbouring grid lines, then on the raw run (longer: finer)
-            fine = np.linspace(freqs[max(k - 1, 0)], freqs[min(k + 1, len(freqs) - 1)], 33)
+            grid = np.zeros(n_fft)
+            np.add.at(grid, slot, r)
+            spectrum = np.where(search, np.abs(np.fft.rfft(grid)) ** 2, 0.0)
+            k = int(np.argmax(spectrum))
+            fine = np.linspace(freqs[max(k - 2, 0)], freqs[min(k + 2, len(freqs) - 1)], 33)
             p_fine = _sinusoid_power(tj, r, fine)
+            if float(np.max(p_fine)) < DISTURBANCE_SHARE:
+                break
             f = float(fine[int(np.argmax(p_fine))])
+            # set finer on the raw run (longer than one averaged period)
             if raw is not None:
                 r_raw = raw[2][:, joint] - raw[joint] @ beta[:n_p]
                 fine = np.arange(f - 0.75 / span, f + 0.75 / span, 1.0 / (16.0 * float(np.ptp(raw[3]))))
                 f = float(fine[int(np.argmax(_sinusoid_power(raw[3], r_raw, fine)))])
             if period and abs(f * period - round(f * period)) < LINE_GUARD:
-                freqs = freqs[np.abs(freqs - f) >= 1.0 / span]
+                search &= np.abs(freqs - f) >= 1.0 / span
                 continue
             cols, bags = [], []
             for b in np.unique(bag_of):
