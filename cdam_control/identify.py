@@ -1129,6 +1129,7 @@ def as_json(ident: Identified) -> dict[str, Any]:
             for e in ident.estimates
         },
         "m_bar": list(ident.m_bar),
+        "m_bar_se": [_finite(v) for v in ident.m_bar_se],
         "vaf_pct": [_finite(v) for v in ident.vaf],
         "nrmse_pct": [_finite(v) for v in ident.nrmse],
         "notes": ident.notes,

@@ -152,7 +152,173 @@ def draw_rig_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
     return out
 
 
-FAMILIES = ("around", "rig")
+# An identified rig (cdam-identify's json report): each value drawn about its estimate with a
+# standard deviation of IDENTIFIED_MARGIN x its standard error, at least IDENTIFIED_MODEL_ERROR of
+# the value (the standard errors hold the noise, not the model's error: on the MuJoCo rigs they
+# covered the true error on 61 % of the parameters), and IDENTIFIED_UNKNOWN of it where identify
+# kept the prior's. Drawn values below CLIP_LOW of the estimate (a negative inertia, a slack
+# cable's negative stiffness) are clipped there and counted; K_s above CLIP_HIGH x likewise.
+IDENTIFIED_MARGIN = 3.0
+IDENTIFIED_MODEL_ERROR = 0.1
+IDENTIFIED_UNKNOWN = 0.5
+CLIP_LOW, CLIP_HIGH = 0.2, 5.0
+IDENTIFIED_NAMES = (
+    "a", "d", "g1", "g2", "j_m1", "j_m2", "d_m1", "d_m2", "coulomb1", "coulomb2", "k_s1", "k_s2", "slack1", "slack2",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What cdam-identify's json report says of a rig: (name, value, standard error; inf where
+    not identifiable) per parameter, and the periodic disturbances it found, (frequency [Hz],
+    amplitude [N m]) per joint."""
+
+    estimates: tuple[tuple[str, float, float], ...]
+    disturbances: tuple[tuple[int, float, float], ...] = ()
+    m_bar: tuple[tuple[float, float], ...] = ()  # (M̄, its standard error) per joint, where reported
+
+    @classmethod
+    def from_report(cls, path: str | Path) -> Identification:
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text())
+            est = data["estimates"]
+            rows = []
+            for name in IDENTIFIED_NAMES:
+                if name not in est:
+                    continue
+                e = est[name]
+                v, se = e["value"], e["se"]
+                number = isinstance(v, (int, float))
+                ok = bool(e["identifiable"]) and number and isinstance(se, (int, float))
+                rows.append((name, float(v) if number else math.nan, float(se) if ok else math.inf))
+            dist = tuple(
+                (int(d["joint"]), float(d["frequency_hz"]), float(d["amplitude_nm"]))
+                for d in data.get("disturbances", [])
+            )
+            se_m = data.get("m_bar_se") or [None, None]
+            m_bar = tuple(
+                (float(v), float(e) if isinstance(e, (int, float)) else math.inf)
+                for v, e in zip(data["m_bar"], se_m, strict=True)
+            )
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise UsageError(
+                f"--identified: {p}: not a cdam-identify json report ({type(exc).__name__}: {exc}); write one with "
+                "`cdam-identify BAG ... --format json > report.json`"
+            ) from None
+        if not rows:
+            raise UsageError(f"--identified: {p}: holds none of the estimates {', '.join(IDENTIFIED_NAMES)}")
+        return cls(tuple(rows), dist, m_bar)
+
+
+def _base_values(base: PlantParams) -> dict[str, float]:
+    """The plant's values under the report's names (a, d, g1, g2 are the base parameters)."""
+    from cdam_control.model import base_parameters
+
+    a, _b, d, g1, g2 = base_parameters(base)
+    out = {"a": a, "d": d, "g1": g1, "g2": g2}
+    for name in ("j_m", "d_m", "coulomb", "k_s", "slack"):
+        for i in range(2):
+            out[f"{name}{i + 1}"] = float(getattr(base, name)[i])
+    return out
+
+
+def draw_identified_variants(
+    base: PlantParams, ident: Identification, n: int, seed: int, margin: float, model_error: float
+) -> tuple[list[Variant], dict[str, int]]:
+    """`n` plants about an identified one, seeded: each parameter of `base` (the identified plant
+    file) drawn normally about its value with the report's standard error × `margin`, at least
+    `model_error` of the value (IDENTIFIED_UNKNOWN where identify could not determine it), and
+    clipped where that would be non-physical (counted per parameter: the second value returned).
+    Link masses and lengths follow from the drawn base parameters as identify makes them (with
+    the plant's measured lengths); a draw no masses can give is drawn again, and counted. Each
+    variant meets the disturbances identify found, at 0–1.5× their amplitude and ±5 % of their
+    frequency, and torque noise of up to 0.02 N m; half of them start hanging."""
+    from cdam_control.identify import IdentifyError, _physical
+
+    rng = np.random.default_rng(seed)
+    values = _base_values(base)
+    sd = {}
+    for name, _v, se in ident.estimates:
+        v = abs(values[name])
+        sd[name] = max(margin * se, model_error * v) if math.isfinite(se) else IDENTIFIED_UNKNOWN * v
+    # Where identify told only the sum J + M_ii apart (not its parts), both scale together by
+    # M̄'s own uncertainty.
+    together: dict[int, float] = {}
+    for i, (link, motor) in enumerate((("a", "j_m1"), ("d", "j_m2"))):
+        unknown = not all(math.isfinite(se) for name, _, se in ident.estimates if name in (link, motor))
+        if unknown and i < len(ident.m_bar) and math.isfinite(ident.m_bar[i][1]):
+            m, se_m = ident.m_bar[i]
+            together[i] = max(margin * se_m / m, model_error)
+            sd.pop(link, None)
+            sd.pop(motor, None)
+    clipped: dict[str, int] = {}
+    out = []
+    for i in range(n):
+        for _attempt in range(100):
+            drawn = dict(values)
+            for j, rel in together.items():
+                f = float(1.0 + rel * rng.standard_normal())
+                if f < CLIP_LOW:
+                    clipped[f"m_bar{j + 1}"] = clipped.get(f"m_bar{j + 1}", 0) + 1
+                    f = CLIP_LOW
+                for name in (("a", "j_m1"), ("d", "j_m2"))[j]:
+                    drawn[name] = values[name] * f
+            for name, s_ in sd.items():
+                v = values[name]
+                x = float(v + s_ * rng.standard_normal())
+                lo = 0.0 if name.startswith("slack") else CLIP_LOW * v
+                hi = CLIP_HIGH * v if name.startswith("k_s") else math.inf
+                if not lo <= x <= hi:
+                    clipped[name] = clipped.get(name, 0) + 1
+                    x = min(max(x, lo), hi)
+                drawn[name] = x
+            try:
+                physical = _physical(base, drawn["a"], drawn["d"], drawn["g1"], drawn["g2"])
+                plant = base.with_(
+                    **physical,
+                    j_m=(drawn["j_m1"], drawn["j_m2"]),
+                    d_m=(drawn["d_m1"], drawn["d_m2"]),
+                    coulomb=(drawn["coulomb1"], drawn["coulomb2"]),
+                    k_s=(drawn["k_s1"], drawn["k_s2"]),
+                    slack=(drawn["slack1"], drawn["slack2"]),
+                )
+            except (IdentifyError, ConfigError):  # (masses beyond a bench-scale arm's, say)
+                key = "redrawn (no masses give the base parameters)"
+                clipped[key] = clipped.get(key, 0) + 1
+                continue
+            break
+        else:
+            raise UsageError(
+                "--identified: the spread leaves no physical plant in 100 draws (inertia and gravity terms no masses "
+                "and lengths give); lower --margin or --model-error"
+            )
+        d_amp = max((a for _, _, a in ident.disturbances), default=0.0)
+        d_freq = next((f for _, f, a in ident.disturbances if a == d_amp), 1.0)
+        effects = RigEffects(
+            encoder_resolution=ENCODER_RESOLUTION,
+            current_resolution=CURRENT_RESOLUTION,
+            delay_samples=1,
+            disturbance_amplitude=float(rng.uniform(0.0, 1.5 * d_amp)),
+            disturbance_frequency=float(d_freq * rng.uniform(0.95, 1.05)),
+            noise_std=float(rng.uniform(0.0, 0.02)),
+        )
+        out.append(Variant(plant, RIG_POSES[i % len(RIG_POSES)], effects))
+    return out, clipped
+
+
+FAMILIES = ("around", "rig", "identified")
+
+
+def _identified_words(family: Any) -> str:
+    """The header's words on an identified family: its spread and what was clipped."""
+    if family.kind != "identified":
+        return ""
+    clipped = family.draws()[1]
+    return (
+        f", about the identified plant by {family.margin:g} standard errors (at least {100 * family.model_error:g} %)"
+        + (f"; {sum(clipped.values())} drawn values clipped or redrawn" if clipped else "; none clipped")
+    )
 
 
 def rig_scenario(name: str, pose: Pair) -> Scenario:
@@ -189,12 +355,27 @@ class Family:
 
     hold: float = 0.0  # s at the start pose before each scenario's reference moves (in `duration`)
     # "around": `spread` about the plant (draw_variants); "rig": the stated rig ranges with their
-    # disturbances (draw_rig_variants; `spread` unused)
+    # disturbances (draw_rig_variants; `spread` unused); "identified": about an identified plant
+    # by its report's uncertainty (draw_identified_variants)
     kind: str = "around"
+    identification: Identification | None = None
+    margin: float = IDENTIFIED_MARGIN
+    model_error: float = IDENTIFIED_MODEL_ERROR
 
     def __post_init__(self) -> None:
         if self.kind not in FAMILIES:
             raise ValueError(f"family: one of {', '.join(FAMILIES)}, got '{self.kind}'")
+        if (self.kind == "identified") != (self.identification is not None):
+            raise ValueError("family: an identification goes with kind 'identified', and only with it")
+
+    def draws(self) -> tuple[list[Variant], dict[str, int]]:
+        """The variants, and how many drawn values were clipped, per parameter."""
+        if self.kind == "identified":
+            assert self.identification is not None
+            return draw_identified_variants(
+                self.plant, self.identification, self.variants, self.seed, self.margin, self.model_error
+            )
+        return self.variants_drawn(), {}
 
     def scenario(self, name: str, pose: Pair) -> Scenario:
         sc = rig_scenario(name, pose)
@@ -203,6 +384,8 @@ class Family:
     def variants_drawn(self) -> list[Variant]:
         if self.kind == "rig":
             return draw_rig_variants(self.plant, self.variants, self.seed)
+        if self.kind == "identified":
+            return self.draws()[0]
         return draw_variants(self.plant, self.variants, self.seed, self.spread)
 
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
@@ -221,6 +404,9 @@ class Family:
             del d["hold"]  # studies made before there was a hold keep their identity
         if self.kind == "around":
             del d["kind"]  # and before there was a choice of family
+        if self.kind != "identified":
+            for k in ("identification", "margin", "model_error"):
+                del d[k]
         return d
 
 
@@ -782,7 +968,8 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
         "Tuned by cdam-tune (cdam_control/tune.py). Provenance in tuning.json beside this file.",
         f"Budget: {setup.trials} trials x {setup.repeats} repeats per controller; seed {setup.seed}.",
         f"Family: {setup.family.variants} plant variants (seed {setup.family.seed}"
-        f"{', the stated rig ranges with their disturbances' if setup.family.kind == 'rig' else ''}) x scenarios "
+        f"{', the stated rig ranges with their disturbances' if setup.family.kind == 'rig' else ''}"
+        f"{_identified_words(setup.family)}) x scenarios "
         f"{', '.join(setup.family.scenarios)}, {setup.family.duration:g} s each"
         f"{f' (the first {setup.family.hold:g} s holding the start)' if setup.family.hold else ''}, "
         "rig effects of experiment.",
@@ -832,7 +1019,26 @@ def build_parser() -> argparse.ArgumentParser:
         default="around",
         help="around: --spread about --plant (default); rig: the stated rig ranges about --plant (lengths and "
         "masses ±30 %%, cables 30-600 N m/rad, slack <= 0.4 deg, payload <= 150 g, disturbances <= 0.1 N m), "
-        "for gains that must hold on a rig not yet identified",
+        "for gains that must hold on a rig not yet identified; identified: about --plant (an identified plant "
+        "file) by the uncertainty and the disturbances of --identified",
+    )
+    ap.add_argument(
+        "--identified",
+        default=None,
+        metavar="REPORT",
+        help="with --family identified: cdam-identify's json report of that plant (--format json)",
+    )
+    ap.add_argument(
+        "--margin",
+        type=float,
+        default=IDENTIFIED_MARGIN,
+        help="with --family identified: each value's spread in its standard errors (default %(default)s)",
+    )
+    ap.add_argument(
+        "--model-error",
+        type=float,
+        default=IDENTIFIED_MODEL_ERROR,
+        help="with --family identified: the least spread, as a share of each value (default %(default)s)",
     )
     ap.add_argument("--scenarios", default="experiment,sim1", help="scenarios of the family (default %(default)s)")
     ap.add_argument("--duration", type=float, default=8.0, help="seconds per run (default %(default)s)")
@@ -876,9 +1082,38 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         raise UsageError(f"--spread: a number in [0, 1], got {args.spread}")
     if not (math.isfinite(args.hold) and 0.0 <= args.hold < args.duration):
         raise UsageError(f"--hold: seconds in [0, --duration), got {args.hold}")
+    identification = None
+    if args.family == "identified":
+        if args.identified is None:
+            raise UsageError("--family identified: give --identified REPORT (cdam-identify --format json)")
+        for name in ("margin", "model_error"):
+            v = getattr(args, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise UsageError(f"--{name.replace('_', '-')}: a number >= 0, got {v}")
+        identification = Identification.from_report(args.identified)
+    elif args.identified is not None:
+        raise UsageError("--identified: only with --family identified")
     family = Family(
-        plant, args.variants, args.family_seed, scenarios, args.duration, args.spread, args.hold, args.family
+        plant,
+        args.variants,
+        args.family_seed,
+        scenarios,
+        args.duration,
+        args.spread,
+        args.hold,
+        args.family,
+        identification,
+        args.margin,
+        args.model_error,
     )
+    if identification is not None:
+        _, clipped = family.draws()  # refuses a spread that leaves no physical plant
+        if clipped:
+            print(
+                f"family: {sum(clipped.values())} drawn values clipped or redrawn over {args.variants} variants: "
+                + ", ".join(f"{k} {v}" for k, v in sorted(clipped.items())),
+                file=sys.stderr,
+            )
     return Setup(
         controllers,
         args.trials,

@@ -106,6 +106,51 @@ def test_the_tail_statistics_and_a_study_identity_kept() -> None:
     )
     with pytest.raises(ValueError, match="family: one of around, rig"):
         tune.Family(PlantParams.from_yaml(), kind="wide")
+    assert not {"identification", "margin", "model_error"} & set(fam.spec())  # only an identified family's
+
+
+def _identification(base: PlantParams, rse: float, split: bool = True) -> tune.Identification:
+    """A report of `base` with every value known to `rse` (J and the link inertia told apart or not)."""
+    values = tune._base_values(base)
+    rows = []
+    for name in tune.IDENTIFIED_NAMES:
+        known = not name.startswith("d_m") and (split or name not in ("a", "j_m1"))
+        rows.append((name, values[name], rse * abs(values[name]) if known else math.inf))
+    return tune.Identification(
+        tuple(rows), ((1, 5.6, 0.07), (2, 5.6, 0.06)), ((0.02, 0.02 * rse), (0.004, 0.004 * rse))
+    )
+
+
+def test_an_identified_family_draws_by_the_reports_uncertainty_and_counts_what_it_clips() -> None:
+    from cdam_control.model import base_parameters
+
+    base = PlantParams.from_yaml()
+    ident = _identification(base, 0.02)
+    a, counts = tune.draw_identified_variants(base, ident, 200, 1, margin=3.0, model_error=0.1)
+    assert a == tune.draw_identified_variants(base, ident, 200, 1, margin=3.0, model_error=0.1)[0]
+    # 10 % of a value reaches no bound; the unknown viscous friction's 50 % does, and a few draws
+    # of the base parameters no masses give are drawn again
+    assert set(counts) <= {"d_m1", "d_m2", "redrawn (no masses give the base parameters)"}, counts
+    ks = np.array([v.plant.k_s[0] for v in a]) / base.k_s[0]
+    assert ks.std() == pytest.approx(0.1, rel=0.15)  # max(3 x 2 %, 10 %)
+    dm = np.array([v.plant.d_m[0] for v in a]) / base.d_m[0]
+    assert dm.std() == pytest.approx(tune.IDENTIFIED_UNKNOWN, rel=0.25) and dm.min() >= tune.CLIP_LOW
+    for v in a:
+        b = base_parameters(v.plant)
+        assert v.plant.payload == base.payload and v.plant.l1 == base.l1 and v.plant.l2 == base.l2
+        assert min(b) > 0 and b[0] > b[2]  # physical: a > d > 0, b, g1, g2 > 0
+        fx = v.effects
+        assert fx is not None and 0.0 <= fx.disturbance_amplitude <= 1.5 * 0.07
+        assert 0.95 * 5.6 <= fx.disturbance_frequency <= 1.05 * 5.6
+    assert sum(v.pose == tune.HANGING for v in a) == 100
+    # a spread that reaches below zero: clipped at CLIP_LOW of the value, and counted
+    wide, counts = tune.draw_identified_variants(base, ident, 200, 1, margin=3.0, model_error=0.6)
+    assert counts["k_s1"] > 0 and min(v.plant.k_s[0] for v in wide) == pytest.approx(tune.CLIP_LOW * base.k_s[0])
+    assert max(v.plant.k_s[0] for v in wide) <= tune.CLIP_HIGH * base.k_s[0]
+    # J and the link inertia not told apart: they scale together by M̄'s uncertainty
+    joint, _ = tune.draw_identified_variants(base, _identification(base, 0.02, split=False), 50, 2, 3.0, 0.1)
+    ratio = np.array([v.plant.j_m[0] / base_parameters(v.plant)[0] for v in joint])
+    assert np.std(ratio) / np.mean(ratio) < 1e-9 and np.std([v.plant.j_m[0] for v in joint]) > 0
 
 
 def test_the_rig_family_spans_the_stated_rig_ranges_with_its_disturbances() -> None:
@@ -237,6 +282,10 @@ def bad_plant(tmp_path: Path, change: str) -> str:
         (["--storage", "nosuchdb://x"], "--storage: cannot use 'nosuchdb://x'"),
         (["--hold", "-1"], "--hold: seconds in [0, --duration)"),
         (["--hold", "100"], "--hold: seconds in [0, --duration)"),
+        (["--family", "identified"], "--family identified: give --identified REPORT"),
+        (["--identified", "r.json"], "--identified: only with --family identified"),
+        (["--family", "identified", "--identified", "PLANT:unknown"], "not a cdam-identify json report"),
+        (["--family", "identified", "--identified", "r.json", "--margin", "-1"], "--margin: a number >= 0"),
     ],
 )
 def test_refusals_are_one_line_exit_2(extra: list[str], message: str, tmp_path: Path, capsys) -> None:
