@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cdam_control.bag import read_batch
+from cdam_control.bag import decode
 from cdam_control.cli import run_main
 from cdam_control.metrics import reduction, total_variation_rate, tracking_metrics
 
@@ -57,21 +57,6 @@ class BagSeries:
 
 def _topic(conns: dict[str, Any], name: str) -> Any:
     return conns.get("/" + name) or conns.get(name)
-
-
-def _stamp(m: Any) -> int:
-    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-
-
-def _joint_state(reader: Any, raw: bytes, msgtype: str) -> tuple[int, list[str], list[Any]]:
-    """One message the batch reader could not take: the generic typestore."""
-    m = reader.deserialize(raw, msgtype)
-    return _stamp(m), list(m.name), [m.position, m.velocity, m.effort]
-
-
-def _reference(reader: Any, raw: bytes, msgtype: str) -> tuple[int, list[str], list[Any] | None]:
-    m = reader.deserialize(raw, msgtype)
-    return _stamp(m), list(m.joint_names), [m.points[0].positions] if m.points else None
 
 
 def _warn(text: str) -> None:
@@ -105,16 +90,11 @@ def load_bag(path: str | Path) -> BagSeries:
             for conn, _, raw in reader.messages(connections=wanted):
                 raws[conn.id].append(bytes(raw))
             for conn in wanted:
-                blobs = raws[conn.id]
                 is_ref = conn.id == ref.id
-                batch: list[Any] | None = read_batch(blobs, first_point=is_ref)
+                batch = decode(reader, conn.msgtype, raws[conn.id], reference=is_ref)
                 if is_ref:
-                    if batch is None:
-                        batch = [_reference(reader, b, conn.msgtype) for b in blobs]
-                    refs = [(st, names, arr[0]) for st, names, arr in batch if arr is not None]
+                    refs = [(st, names, arr[0]) for st, names, arr in batch]
                 else:
-                    if batch is None:
-                        batch = [_joint_state(reader, b, conn.msgtype) for b in blobs]
                     is_js = conn.id == js.id
                     target = states if is_js else torques
                     target.update({st: (n, arr[0 if is_js else 2]) for st, n, arr in batch})

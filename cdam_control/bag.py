@@ -356,6 +356,24 @@ def _layout(raw: bytes, first_point: bool) -> tuple[list[str], list[tuple[int, i
     return names, arrays
 
 
+def decode(reader: Any, msgtype: str, raws: list[bytes], reference: bool) -> list[tuple[int, list[str], list[Any]]]:
+    """Every message of one topic as (stamp [ns], names, arrays): a JointState's [position,
+    velocity, effort], a reference_sample's (`reference`) [positions] of its one point (a
+    sample without a point is left out). At numpy speed where the messages share one layout
+    (`read_batch`), else by `reader`'s (a rosbags AnyReader's) typestore."""
+    batch: list[tuple[int, list[str], list[Any]]] | None = read_batch(raws, first_point=reference)
+    if batch is None:
+        batch = []
+        for raw in raws:
+            m = reader.deserialize(raw, msgtype)
+            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            if not reference:
+                batch.append((st, list(m.name), [m.position, m.velocity, m.effort]))
+            elif m.points:
+                batch.append((st, list(m.joint_names), [m.points[0].positions]))
+    return [(st, names, arrays[:1] if reference else arrays) for st, names, arrays in batch]
+
+
 def read_batch(raws: list[bytes], first_point: bool) -> list[tuple[int, list[str], list[np.ndarray]]] | None:
     """Decode many messages of one topic that share one layout (same length; same bytes outside
     the stamp and the double arrays: frame_id, names, counts) at numpy speed. Returns

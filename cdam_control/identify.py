@@ -98,34 +98,11 @@ class Recording:
 # --- reading ---------------------------------------------------------------------------------
 
 
-def _decode(reader: Any, conn: Any) -> list[tuple[int, list[str], list[Any]]]:
-    """Every message of one JointState topic as (stamp [ns], names, [position, velocity, effort])."""
-    from cdam_control.bag import read_batch
+def _decode(reader: Any, conn: Any, reference: bool = False) -> list[tuple[int, list[str], list[Any]]]:
+    """Every message of one topic (bag.decode): a JointState's, or a reference_sample's point."""
+    from cdam_control.bag import decode
 
-    blobs = [bytes(raw) for _, _, raw in reader.messages(connections=[conn])]
-    batch = read_batch(blobs, first_point=False)
-    if batch is None:  # several layouts: the generic deserialiser
-        batch = []
-        for b in blobs:
-            m = reader.deserialize(b, conn.msgtype)
-            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-            batch.append((st, list(m.name), [m.position, m.velocity, m.effort]))
-    return batch
-
-
-def _decode_reference(reader: Any, conn: Any) -> list[tuple[int, list[str], list[Any]]]:
-    """Every reference_sample as (stamp [ns], names, [positions]) of its one point."""
-    from cdam_control.bag import read_batch
-
-    blobs = [bytes(raw) for _, _, raw in reader.messages(connections=[conn])]
-    batch = read_batch(blobs, first_point=True)
-    if batch is None:
-        batch = []
-        for b in blobs:
-            m = reader.deserialize(b, conn.msgtype)
-            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-            batch.append((st, list(m.joint_names), [m.points[0].positions if m.points else []]))
-    return [(st, names, arrays) for st, names, arrays in batch if arrays is not None]
+    return decode(reader, conn.msgtype, [bytes(raw) for _, _, raw in reader.messages(connections=[conn])], reference)
 
 
 def _series(
@@ -188,7 +165,7 @@ def load_recording(
             reference = None  # a closed-loop bag: where the excitation repeats is where its reference does
             if "reference_sample" in conns:
                 reference = _series(
-                    _decode_reference(reader, conns["reference_sample"]), conns["reference_sample"], joints, p, 0
+                    _decode(reader, conns["reference_sample"], True), conns["reference_sample"], joints, p, 0
                 )
             if from_joint_states:
                 t_q, q_raw = _series(_decode(reader, conns["joint_states"]), conns["joint_states"], joints, p, 0)

@@ -1,0 +1,151 @@
+"""Benchmark: the whole bring-up on independent MuJoCo rigs, from a recorded run to gains.
+
+On each of `--seeds` rigs (`mujoco_plant.draw_rig`, as bench_bringup and bench_transfer draw
+them): the closed-loop excitation of the README's step 1 (bench_bringup `--closed-loop`: the
+shipped LADRC tracking the identify multisine about the hanging pose, 6 × 10 s after a faded-in
+period), written as a bag; `cdam-identify --period 10` on it with the prior a user would give
+(the package plant with the rig's measured link lengths and payload), writing the plant file and
+the json report; then `cdam-tune` on that plant with `--controller ladrc,composite --trials N
+--repeats 1 --variants 12 --hold 2 --statistic cvar --scenarios experiment`, once on the
+identified family (`--family identified --identified REPORT`) and once on the narrow family
+about the plant (`--spread 0.25`, the recipe before it); and the sets each wrote, and the shipped
+`controller_tuned.yaml`, on the rig itself (bench_transfer's run: a 3 s hanging hold, then
+0.5 / 0.4 rad cycloidal moves for 8 s).
+
+Prints per rig the wall time of each step and, per set and controller, the hold excursion [deg],
+RMSE per joint [deg] and the saturated share; then per set the counts against #targets: RMSE
+≤ 0.5° on both joints, hold ≤ 1°, saturation ≤ 5 %. `--json` writes the rows.
+
+    .venv/bin/python bench/bench_e2e.py --seeds 0 1 2 --trials 200
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_bringup
+import bench_transfer
+
+from cdam_control import identify, tune
+
+CONTROLLERS = ("ladrc", "composite")
+SETS = ("identified", "around", "shipped")
+
+
+def prior_file(path: Path, seed: int) -> Path:
+    """The package plant file with rig `seed`'s measured link lengths and payload."""
+    geo = bench_bringup.draw_rig(seed).geometry
+    lines = []
+    for line in (Path(__file__).resolve().parents[1] / "config" / "plant.yaml").read_text().splitlines():
+        key = line.split(":")[0]
+        value = {"l1": geo.l1, "l2": geo.l2, "payload": geo.payload}.get(key)
+        lines.append(f"{key}: {value!r}" if value is not None and not line.startswith("#") else line)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def one_rig(seed: int, root: Path, trials: int, workers: int) -> dict[str, Any]:
+    d = root / f"rig{seed}"
+    d.mkdir(parents=True, exist_ok=True)
+    row: dict[str, Any] = {"rig": seed, "wall_s": {}}
+    t0 = time.perf_counter()
+    bag = d / f"rig{seed}"
+    if not bag.exists():  # the closed-loop excitation, written as its bag (kept for a rerun)
+        kept = bench_bringup.identify_row
+        bench_bringup.identify_row = lambda row, run, path, *a: bench_bringup.write_bag(run, path) or row
+        try:
+            bench_bringup.closed_loop_rig(seed, d, "config/controller_tuned.yaml", "ladrc", 6)
+        finally:
+            bench_bringup.identify_row = kept
+    row["wall_s"]["excite"] = time.perf_counter() - t0
+    prior = prior_file(d / "prior.yaml", seed)
+    t1 = time.perf_counter()
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = identify.main(
+            [str(bag), "--period", "10", "--prior", str(prior), "--out", str(d / "rig.yaml"), "--format", "json"]
+        )
+    row["wall_s"]["identify"] = time.perf_counter() - t1
+    if rc != 0:
+        row["refused"] = err.getvalue().strip().splitlines()[-1]
+        return row
+    (d / "report.json").write_text(out.getvalue())
+    common = ["--plant", str(d / "rig.yaml"), "--controller", ",".join(CONTROLLERS), "--trials", str(trials)]
+    common += ["--repeats", "1", "--variants", "12", "--hold", "2", "--statistic", "cvar"]
+    common += ["--scenarios", "experiment", "--workers", str(workers)]
+    families = {
+        "identified": ["--family", "identified", "--identified", str(d / "report.json")],
+        "around": ["--spread", "0.25"],
+    }
+    params = {"shipped": "controller_tuned.yaml"}
+    for name, extra in families.items():
+        t2 = time.perf_counter()
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            rc = tune.main([*common, *extra, "--out", str(d / name)])
+        row["wall_s"][f"tune_{name}"] = time.perf_counter() - t2
+        if rc == 0:
+            params[name] = str(d / name / tune.PARAMS_FILE)
+    row["runs"] = {
+        s: {c: bench_transfer.one(seed, c, params[s], 3.0, 8.0) for c in CONTROLLERS} for s in SETS if s in params
+    }
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(12)))
+    ap.add_argument("--trials", type=int, default=200, help="per controller and family")
+    ap.add_argument("--workers", type=int, default=1, help="cdam-tune's")
+    ap.add_argument("--root", default="e2e", help="where each rig's bag, plant, report and studies go (kept)")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    rows = []
+    for seed in args.seeds:
+        r = one_rig(seed, Path(args.root), args.trials, args.workers)
+        rows.append(r)
+        walls = ", ".join(f"{k} {v:.0f} s" for k, v in r["wall_s"].items())
+        print(f"rig {seed}: {walls}" + (f"; {r['refused'][:150]}" if "refused" in r else ""), flush=True)
+        for s, per in r.get("runs", {}).items():
+            for c, x in per.items():
+                rm = x["rmse_deg"]
+                print(
+                    f"  {s:10} {c:9} hold {x['hold_excursion_deg']:5.2f}  RMSE {rm[0]:6.3f} / {rm[1]:6.3f}  "
+                    f"sat {100 * x['saturation']:4.1f} %",
+                    flush=True,
+                )
+    print(f"\n{len(rows)} rigs; per set and controller: RMSE <= 0.5 deg on both joints / hold <= 1 deg / sat <= 5 %")
+    for s in SETS:
+        for c in CONTROLLERS:
+            xs = [r["runs"][s][c] for r in rows if s in r.get("runs", {})]
+            if not xs:
+                continue
+            good = sum(max(x["rmse_deg"]) <= 0.5 for x in xs)
+            held = sum(x["hold_excursion_deg"] <= 1.0 for x in xs)
+            sat = sum(x["saturation"] <= 0.05 for x in xs)
+            worst = max(max(x["rmse_deg"]) for x in xs)
+            med = sorted(max(x["rmse_deg"]) for x in xs)[len(xs) // 2]
+            n = len(xs)
+            print(f"{s:10} {c:9} {good}/{n} {held}/{n} {sat}/{n}  median {med:.3f}  worst {worst:.3f}")
+    best = [
+        min((max(r["runs"][s][c]["rmse_deg"]) for c in CONTROLLERS), default=math.inf)
+        for r in rows
+        for s in ("identified",)
+        if s in r.get("runs", {})
+    ]
+    print(f"best bring-up controller within 0.5 deg on both joints: {sum(b <= 0.5 for b in best)} of {len(rows)} rigs")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2, default=str) + "\n")
+
+
+if __name__ == "__main__":
+    main()
