@@ -240,8 +240,8 @@ class Estimate:
 @dataclass
 class Disturbance:
     """A periodic disturbance torque fit 1 found on one joint: e(t) = Im(A·exp(i2πft)) in each
-    bag's own time (`phasors`, per bag; where its periods were averaged, undone from the
-    average's phasor)."""
+    bag's own time (`phasors`, per bag; where its periods were averaged, fitted again on the
+    bag's raw samples, `_absolute`)."""
 
     joint: int
     frequency: float  # [Hz]
@@ -330,7 +330,6 @@ class Averaged:
     periods: int
     note: str
     held_out: int  # where the held-out periods start in the recording
-    origins: FloatArray = field(default_factory=lambda: np.zeros(0))  # [s] the start of each averaged period
 
 
 def period_average(rec: Recording, period: float, validate: float = 0.0, leave_out: int | None = None) -> Averaged:
@@ -405,8 +404,7 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
         f"the angle's period-to-period spread {spread[0]:.3f} / {spread[1]:.3f} deg (of the average: "
         f"/{math.sqrt(count):.1f})"
     )
-    origins = (start + np.array(keep) * n_t) * rec.dt
-    return Averaged(avg, count, note, start + count * n_t, origins)
+    return Averaged(avg, count, note, start + count * n_t)
 
 
 def _rigid_rows(fl: Filtered, vc: float, l1_over_g: float) -> tuple[FloatArray, FloatArray]:
