@@ -445,10 +445,7 @@ def fit(
         raise IdentifyError(f"--validate: a share of each bag in [0, 0.9), got {validate}")
     l1_over_g = prior.l1 / prior.g
     vc = prior.coulomb_velocity
-    # Parallel filtering: the columns are built from lightly smoothed signals (for the
-    # derivatives), then every column and the torque pass the same low-pass, so the nonlinear
-    # columns (Coulomb, Coriolis) see the filter exactly as the torque does.
-    parts: list[dict[str, FloatArray]] = []
+    parts: list[dict[str, FloatArray]] = []  # per bag, its `_fit_columns`
     notes: list[str] = []
     shares: list[float] = []  # held out per bag (with --period: its last periods)
     averaged = 0  # periods averaged (one bag)
@@ -456,9 +453,8 @@ def fit(
     for rec in recs:
         n = len(rec.q)
         n_fit = round(n * (1.0 - validate))
-        edge = min(round(0.5 / rec.dt), n_fit // 10)  # filter transients at both ends
-        step = max(1, int(1.0 / (rec.dt * 4.0 * cutoff)))
-        fitted_rec, span, keep = rec, slice(0, n_fit), slice(edge, n_fit - edge, step)
+        step = _decimation(rec.dt, cutoff)
+        fitted_rec, span, keep = rec, slice(0, n_fit), _raw_keep(n_fit, rec.dt, cutoff)
         shares.append(validate)
         avg = None
         if period is not None:
@@ -474,14 +470,7 @@ def fit(
             # middle copy is fitted
             m = len(avg.rec.q)
             fitted_rec, span, keep = avg.rec, slice(0, m), slice(m // 3, 2 * m // 3, step)
-        pre = filtered(fitted_rec, min(4.0 * cutoff, 0.2 / rec.dt), span)
-        X1, X2 = _rigid_rows(pre, vc, l1_over_g)
-        cols = {"X1": X1, "X2": X2, "u": fitted_rec.u[span]}
-        if pre.th is not None and pre.dth is not None:
-            cols["defl"] = pre.th - pre.q
-            cols["relv"] = pre.dth - pre.dq
-        parts.append({k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()})
-        parts[-1]["t"] = np.arange(span.stop, dtype=float)[keep] * rec.dt
+        parts.append(_fit_columns(fitted_rec, span.stop, keep, cutoff, vc, l1_over_g))
         averages.append(avg)
     # Fit 1: inertia, friction, gravity (two-step weighted least squares, one weight per joint).
     # A rotor slower than STICK_VELOCITY may be held by dry friction (stiction): any torque
@@ -498,7 +487,12 @@ def fit(
     t_all = np.concatenate([np.r_[pt["t"], pt["t"]] for pt in parts])
     bag_rows = np.concatenate([np.full(2 * len(pt["u"]), k) for k, pt in enumerate(parts)])
     lines = period if any(a is not None for a in averages) else None
-    raw = [None if a is None else _raw_rows(r, a, cutoff, vc, l1_over_g) for r, a in zip(recs, averages, strict=True)]
+    # the raw samples an average came from, before its held-out periods (where a disturbance's
+    # frequency and phase are set)
+    raw = [
+        None if a is None else _fit_columns(r, a.held_out, _raw_keep(a.held_out, r.dt, cutoff), cutoff, vc, l1_over_g)
+        for r, a in zip(recs, averages, strict=True)
+    ]
     first = next((x for x in raw if x is not None), None)
     X_all, found = with_disturbance(X_all, y_all, halves_all, t_all, bag_rows, moving, cutoff, lines, first)
     X, y, halves = X_all[moving], y_all[moving], halves_all[moving]
@@ -512,7 +506,7 @@ def fit(
     beta, se, r, corr = _lstsq(X * w[:, None], y * w)
     n_p = len(RIGID_NAMES)  # the columns after them: the disturbance's amplitudes, not the plant's
     d_all = X_all[:, n_p:] @ beta[n_p:]  # the fitted disturbance torque at every sample
-    disturbances = _absolute(found, beta[n_p:], averages, raw, beta[:n_p])
+    disturbances = _absolute(found, beta[n_p:], raw, beta[:n_p])
     beta, se, X, corr = beta[:n_p], se[:n_p], X[:, :n_p], corr[:n_p, :n_p]
     est = dict(zip(RIGID_NAMES, zip(beta, se, strict=True), strict=True))
     # The effective inertias J + M_ii are the sums the controllers use; their standard errors
@@ -647,7 +641,7 @@ def with_disturbance(
     fitted: NDArray[np.bool_],
     cutoff: float,
     period: float | None = None,
-    raw: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None,
+    raw: dict[str, FloatArray] | None = None,
 ) -> tuple[FloatArray, list[Disturbance]]:
     """Fit 1's regressor with a periodic disturbance torque where the residual holds one: per
     joint, up to MAX_DISTURBANCES sinusoids, each the strongest line of the residual's
@@ -661,7 +655,7 @@ def with_disturbance(
     amplitude [N m], share of the residual it explained). `fitted`: the rows fit 1 uses
     (the columns are filled on every row). `period`: the data are averaged over periods of it,
     and a line within LINE_GUARD of a multiple of 1/period is the excitation's or its harmonics'
-    (what the plant's model has to explain), not a disturbance's; `raw` (`_raw_rows`, of the run
+    (what the plant's model has to explain), not a disturbance's; `raw` (`_fit_columns` of the run
     the average came from) sets the frequency finer than one averaged period can."""
     found: list[Disturbance] = []
     n_p = len(RIGID_NAMES)
@@ -695,9 +689,9 @@ def with_disturbance(
             f = float(fine[int(np.argmax(p_fine))])
             # set finer on the raw run (longer than one averaged period)
             if raw is not None:
-                r_raw = raw[2][:, joint] - raw[joint] @ beta[:n_p]
-                fine = np.arange(f - 0.75 / span, f + 0.75 / span, 1.0 / (16.0 * float(np.ptp(raw[3]))))
-                f = float(fine[int(np.argmax(_sinusoid_power(raw[3], r_raw, fine)))])
+                r_raw = _residual(raw, joint, beta[:n_p])
+                fine = np.arange(f - 0.75 / span, f + 0.75 / span, 1.0 / (16.0 * float(np.ptp(raw["t"]))))
+                f = float(fine[int(np.argmax(_sinusoid_power(raw["t"], r_raw, fine)))])
             if period and abs(f * period - round(f * period)) < LINE_GUARD:
                 search &= np.abs(freqs - f) >= 1.0 / span
                 continue
@@ -718,41 +712,61 @@ def with_disturbance(
     return X, found
 
 
-def _raw_rows(
-    rec: Recording, avg: Averaged, cutoff: float, vc: float, l1_over_g: float
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Fit 1's rows of joint 1, of joint 2, the torque and the times, on the raw samples of
-    `rec` before `avg`'s held-out periods (filtered and decimated as the fit's)."""
-    n = avg.held_out
-    edge = min(round(0.5 / rec.dt), n // 10)
-    keep = slice(edge, n - edge, max(1, int(1.0 / (rec.dt * 4.0 * cutoff))))
+def _decimation(dt: float, cutoff: float) -> int:
+    """Fit samples are every this many: about four per period of the cut-off."""
+    return max(1, int(1.0 / (dt * 4.0 * cutoff)))
+
+
+def _raw_keep(n: int, dt: float, cutoff: float) -> slice:
+    """The decimated samples of a raw run's first `n`, less the filter's transients at both ends."""
+    edge = min(round(0.5 / dt), n // 10)
+    return slice(edge, n - edge, _decimation(dt, cutoff))
+
+
+def _fit_columns(
+    rec: Recording, n: int, keep: slice, cutoff: float, vc: float, l1_over_g: float
+) -> dict[str, FloatArray]:
+    """The fits' columns on `rec`'s first `n` samples, at `keep`: the regressor rows of fit 1
+    per joint ("X1", "X2"), the torque "u", the cable's deflection and relative velocity
+    ("defl", "relv", with joint encoders) and the times "t". Parallel filtering: the columns
+    are built from lightly smoothed signals (for the derivatives), then every column and the
+    torque pass the same low-pass, so the nonlinear columns (Coulomb, Coriolis) see the filter
+    exactly as the torque does."""
     pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, n))
-    x1, x2 = (lowpass(x, cutoff, rec.dt)[keep] for x in _rigid_rows(pre, vc, l1_over_g))
-    return x1, x2, lowpass(rec.u[:n], cutoff, rec.dt)[keep], np.arange(n, dtype=float)[keep] * rec.dt
+    X1, X2 = _rigid_rows(pre, vc, l1_over_g)
+    cols = {"X1": X1, "X2": X2, "u": rec.u[:n]}
+    if pre.th is not None and pre.dth is not None:
+        cols["defl"] = pre.th - pre.q
+        cols["relv"] = pre.dth - pre.dq
+    out = {k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()}
+    out["t"] = np.arange(n, dtype=float)[keep] * rec.dt
+    return out
+
+
+def _residual(cols: dict[str, FloatArray], joint: int, beta: NDArray[np.floating]) -> FloatArray:
+    """What fit 1's plant (`beta`) leaves of a joint's torque on `cols` (`_fit_columns`)."""
+    return cols["u"][:, joint] - cols["X2" if joint else "X1"] @ beta
 
 
 def _absolute(
-    found: list[Disturbance],
-    coef: FloatArray,
-    averages: list[Averaged | None],
-    raw: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None],
-    beta: FloatArray,
+    found: list[Disturbance], coef: FloatArray, raw: list[dict[str, FloatArray] | None], beta: FloatArray
 ) -> list[Disturbance]:
     """Each disturbance's phasor in its bag's own time. A raw bag's is the fitted sin/cos
-    amplitudes. An averaged one's is fitted again on the bag's raw samples (`raw`) to what the
-    plant (`beta`) leaves there: the average holds the periods' disturbances with their phases
-    mixed (nothing of one whose phase turns over the periods)."""
+    amplitudes. An averaged one's is fitted again on the bag's raw samples (`raw`, None for a
+    bag fitted raw) to what the plant (`beta`) leaves there: the average holds the periods'
+    disturbances with their phases mixed (nothing of one whose phase turns over the periods)."""
     n_p = len(RIGID_NAMES)
     for dist in found:
         w = 2.0 * math.pi * dist.frequency
         for bag, col in dist.columns:
-            rows = raw[bag]
-            if averages[bag] is None or rows is None:
+            cols = raw[bag]
+            if cols is None:
                 dist.phasors[bag] = complex(coef[col - n_p], coef[col + 1 - n_p])
                 continue
-            r = rows[2][:, dist.joint] - rows[dist.joint] @ beta
-            t = rows[3]
-            b = np.linalg.lstsq(np.column_stack([np.sin(w * t), np.cos(w * t)]), r, rcond=None)[0]
+            t = cols["t"]
+            b = np.linalg.lstsq(
+                np.column_stack([np.sin(w * t), np.cos(w * t)]), _residual(cols, dist.joint, beta), rcond=None
+            )[0]
             dist.phasors[bag] = complex(b[0], b[1])
     return found
 
