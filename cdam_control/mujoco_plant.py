@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from cdam_control.config import ConfigError, load_yaml, resolve
 from cdam_control.controllers.base import params_from_mapping
 from cdam_control.model import PlantParams
-from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
+from cdam_control.rig import RigEffects
 from cdam_control.scenarios import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -440,14 +440,7 @@ def draw_rig(seed: int, base: RigGeometry | None = None, band: Pair = (0.5, 4.0)
         rotor_friction=per_joint(g.rotor_friction, 0.5, 2.0),
     )
     in_band = seed % 2 == 0
-    effects = RigEffects(
-        encoder_resolution=ENCODER_RESOLUTION,
-        current_resolution=CURRENT_RESOLUTION,
-        delay_samples=1,
-        disturbance_amplitude=u(0.0, 0.1),
-        disturbance_frequency=u(*band) if in_band else u(5.0, 15.0),
-        noise_std=u(0.0, 0.02),
-    )
+    effects = RigEffects.experiment(u(0.0, 0.1), u(*band) if in_band else u(5.0, 15.0), u(0.0, 0.02))
     return DrawnRig(seed, geometry, effects, in_band)
 
 

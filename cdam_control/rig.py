@@ -68,6 +68,19 @@ class RigEffects:
         default=TORQUE_CONSTANT, metadata=_fx("M2006 P36 torque constant [N m/A]", 1e-3, 10.0, False)
     )
 
+    @classmethod
+    def experiment(cls, disturbance_amplitude: float, disturbance_frequency: float, noise_std: float) -> RigEffects:
+        """The experiment's sensing and actuation (0.044° encoders, 1 mA current steps, one-sample
+        delay) with these external torques: what a drawn rig meets."""
+        return cls(
+            encoder_resolution=ENCODER_RESOLUTION,
+            current_resolution=CURRENT_RESOLUTION,
+            delay_samples=1,
+            disturbance_amplitude=disturbance_amplitude,
+            disturbance_frequency=disturbance_frequency,
+            noise_std=noise_std,
+        )
+
     def __post_init__(self) -> None:
         for name in ("encoder_resolution", "current_resolution", "disturbance_amplitude", "noise_std"):
             v = getattr(self, name)

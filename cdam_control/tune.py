@@ -39,6 +39,7 @@ import sys
 import threading
 import time
 import warnings
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -140,14 +141,7 @@ def draw_rig_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
             d_m=scale(base.d_m, 0.5, 2.0),
             coulomb=scale(base.coulomb, 0.5, 2.0),
         )
-        effects = RigEffects(
-            encoder_resolution=ENCODER_RESOLUTION,
-            current_resolution=CURRENT_RESOLUTION,
-            delay_samples=1,
-            disturbance_amplitude=u(0.0, 0.1),
-            disturbance_frequency=u(0.5, 4.0) if i % 2 == 0 else u(5.0, 15.0),
-            noise_std=u(0.0, 0.02),
-        )
+        effects = RigEffects.experiment(u(0.0, 0.1), u(0.5, 4.0) if i % 2 == 0 else u(5.0, 15.0), u(0.0, 0.02))
         out.append(Variant(plant, RIG_POSES[i % len(RIG_POSES)], effects))
     return out
 
@@ -208,6 +202,14 @@ class Identification:
             ) from None
         if not rows:
             raise UsageError(f"--identified: {p}: holds none of the estimates {', '.join(IDENTIFIED_NAMES)}")
+        for joint, f, a in dist:
+            if not (joint in (1, 2) and math.isfinite(f) and f > 0 and math.isfinite(a) and a >= 0):
+                raise UsageError(
+                    f"--identified: {p}: a disturbance needs joint 1 or 2, a frequency > 0 and an amplitude >= 0, "
+                    f"got joint {joint}, {f} Hz, {a} N m"
+                )
+        if not all(math.isfinite(m) and m > 0 for m, _ in m_bar):
+            raise UsageError(f"--identified: {p}: m_bar must be positive numbers, got {[m for m, _ in m_bar]}")
         return cls(tuple(rows), dist, m_bar)
 
 
@@ -252,7 +254,7 @@ def draw_identified_variants(
             together[i] = max(margin * se_m / m, model_error)
             sd.pop(link, None)
             sd.pop(motor, None)
-    clipped: dict[str, int] = {}
+    clipped: Counter[str] = Counter()
     out = []
     for i in range(n):
         for _attempt in range(100):
@@ -260,7 +262,7 @@ def draw_identified_variants(
             for j, rel in together.items():
                 f = float(1.0 + rel * rng.standard_normal())
                 if f < CLIP_LOW:
-                    clipped[f"m_bar{j + 1}"] = clipped.get(f"m_bar{j + 1}", 0) + 1
+                    clipped[f"m_bar{j + 1}"] += 1
                     f = CLIP_LOW
                 for name in (("a", "j_m1"), ("d", "j_m2"))[j]:
                     drawn[name] = values[name] * f
@@ -270,7 +272,7 @@ def draw_identified_variants(
                 lo = 0.0 if name.startswith("slack") else CLIP_LOW * v
                 hi = CLIP_HIGH * v if name.startswith("k_s") else math.inf
                 if not lo <= x <= hi:
-                    clipped[name] = clipped.get(name, 0) + 1
+                    clipped[name] += 1
                     x = min(max(x, lo), hi)
                 drawn[name] = x
             try:
@@ -284,8 +286,7 @@ def draw_identified_variants(
                     slack=(drawn["slack1"], drawn["slack2"]),
                 )
             except (IdentifyError, ConfigError):  # (masses beyond a bench-scale arm's, say)
-                key = "redrawn (no masses give the base parameters)"
-                clipped[key] = clipped.get(key, 0) + 1
+                clipped["redrawn (no masses give the base parameters)"] += 1
                 continue
             break
         else:
@@ -295,16 +296,11 @@ def draw_identified_variants(
             )
         d_amp = max((a for _, _, a in ident.disturbances), default=0.0)
         d_freq = next((f for _, f, a in ident.disturbances if a == d_amp), 1.0)
-        effects = RigEffects(
-            encoder_resolution=ENCODER_RESOLUTION,
-            current_resolution=CURRENT_RESOLUTION,
-            delay_samples=1,
-            disturbance_amplitude=float(rng.uniform(0.0, 1.5 * d_amp)),
-            disturbance_frequency=float(d_freq * rng.uniform(0.95, 1.05)),
-            noise_std=float(rng.uniform(0.0, 0.02)),
+        effects = RigEffects.experiment(
+            float(rng.uniform(0.0, 1.5 * d_amp)), float(d_freq * rng.uniform(0.95, 1.05)), float(rng.uniform(0.0, 0.02))
         )
         out.append(Variant(plant, RIG_POSES[i % len(RIG_POSES)], effects))
-    return out, clipped
+    return out, dict(clipped)
 
 
 FAMILIES = ("around", "rig", "identified")
@@ -375,18 +371,16 @@ class Family:
             return draw_identified_variants(
                 self.plant, self.identification, self.variants, self.seed, self.margin, self.model_error
             )
-        return self.variants_drawn(), {}
+        if self.kind == "rig":
+            return draw_rig_variants(self.plant, self.variants, self.seed), {}
+        return draw_variants(self.plant, self.variants, self.seed, self.spread), {}
 
     def scenario(self, name: str, pose: Pair) -> Scenario:
         sc = rig_scenario(name, pose)
         return replace(sc, reference=Held(sc.reference, self.hold)) if self.hold > 0 else sc
 
     def variants_drawn(self) -> list[Variant]:
-        if self.kind == "rig":
-            return draw_rig_variants(self.plant, self.variants, self.seed)
-        if self.kind == "identified":
-            return self.draws()[0]
-        return draw_variants(self.plant, self.variants, self.seed, self.spread)
+        return self.draws()[0]
 
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
         out = []
