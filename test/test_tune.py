@@ -153,6 +153,42 @@ def test_an_identified_family_draws_by_the_reports_uncertainty_and_counts_what_i
     assert np.std(ratio) / np.mean(ratio) < 1e-9 and np.std([v.plant.j_m[0] for v in joint]) > 0
 
 
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda r: r.pop("m_bar"), "not a cdam-identify json report (KeyError"),
+        (lambda r: r.update(disturbances=[{"joint": 1, "frequency_hz": float("nan"), "amplitude_nm": 0.05}]),
+         "a disturbance needs joint 1 or 2, a frequency > 0"),
+        (lambda r: r.update(disturbances=[{"joint": 3, "frequency_hz": 5.0, "amplitude_nm": 0.05}]),
+         "got joint 3"),
+        (lambda r: r.update(m_bar=[-0.02, 0.004]), "m_bar must be positive numbers"),
+        (lambda r: r["estimates"].clear(), "holds none of the estimates"),
+    ],
+)  # fmt: skip
+def test_a_malformed_identification_report_is_refused_with_one_line(edit, message: str, tmp_path: Path, capsys) -> None:
+    report = {
+        "estimates": {"k_s1": {"value": 300.0, "se": 5.0, "identifiable": True}},
+        "m_bar": [0.02, 0.004],
+        "m_bar_se": [1e-4, None],
+        "disturbances": [{"joint": 2, "frequency_hz": 5.6, "amplitude_nm": 0.05}],
+    }
+    good = tune.Identification.from_report(_write_json(tmp_path / "good.json", report))
+    assert good.disturbances == ((2, 5.6, 0.05),)
+    edit(report)
+    bad = str(_write_json(tmp_path / "r.json", report))
+    rc = tune.main(["--controller", "ladrc", "--trials", "2", *SMALL, "--family", "identified", "--identified", bad,
+                    "--out", str(tmp_path / "o")])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("cdam-tune: error: --identified: "), err
+    assert message in err[0], err
+    assert not (tmp_path / "o").exists()
+
+
+def _write_json(path: Path, data: dict) -> Path:
+    path.write_text(json.dumps(data))
+    return path
+
+
 def test_the_rig_family_spans_the_stated_rig_ranges_with_its_disturbances() -> None:
     base = PlantParams.from_yaml()
     a = tune.draw_rig_variants(base, 40, seed=3)
