@@ -115,10 +115,23 @@ def closed_loop_rig(
     amplitude: tuple[float, float] = (0.35, 0.35),
     band: tuple[float, float] = (0.2, 2.0),
 ) -> dict[str, Any]:
-    """The bring-up's second round: `controller` of `params` (gains that hold a rig not yet
-    identified: the rig family's) tracks the identify scenario's multisine about the hanging pose
-    (±`amplitude` rad per joint in `band` Hz, 10 s periods, `periods` after one that fades in) on the rig,
-    and the same fit runs on its bag."""
+    """The bring-up's second round (`closed_loop_run`) and the same fit on its bag."""
+    run, row, prior, truth, period = closed_loop_run(seed, params, controller, periods, amplitude, band)
+    return identify_row(row, run, tmp / f"rig{seed}", prior, truth, period)
+
+
+def closed_loop_run(
+    seed: int,
+    params: str,
+    controller: str,
+    periods: int,
+    amplitude: tuple[float, float] = (0.35, 0.35),
+    band: tuple[float, float] = (0.2, 2.0),
+) -> tuple[Any, dict[str, Any], PlantParams, dict[str, float], float]:
+    """`controller` of `params` (gains that hold a rig not yet identified: the rig family's)
+    tracks the identify scenario's multisine about the hanging pose (±`amplitude` rad per joint
+    in `band` Hz, 10 s periods, `periods` after one that fades in) on rig `seed`. Returns the
+    run, its row, the prior, the truth and the multisine's period."""
     import warnings
     from dataclasses import replace
 
@@ -143,7 +156,7 @@ def closed_loop_rig(
     row["ended"] = f"tracked with RMSE {np.sqrt(np.mean(e**2, axis=0)).round(2).tolist()} deg"
     row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(run.y - np.array(HANGING)).max(axis=0))]
     row["saturation"] = float(np.mean(np.abs(run.u) >= np.asarray(cfg.torque_limit) - 1e-9))
-    return identify_row(row, run, tmp / f"rig{seed}", prior, truth, ref.period)
+    return run, row, prior, truth, ref.period
 
 
 def rig_setup(seed: int) -> tuple[Any, MujocoPlant, dict[str, float], dict[str, Any], PlantParams]:

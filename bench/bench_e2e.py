@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_bringup
 import bench_transfer
+from tqdm.auto import tqdm
 
 from cdam_control import identify, tune
 
@@ -61,12 +62,8 @@ def one_rig(seed: int, root: Path, trials: int, workers: int) -> dict[str, Any]:
     t0 = time.perf_counter()
     bag = d / f"rig{seed}"
     if not bag.exists():  # the closed-loop excitation, written as its bag (kept for a rerun)
-        kept = bench_bringup.identify_row
-        bench_bringup.identify_row = lambda row, run, path, *a: bench_bringup.write_bag(run, path) or row
-        try:
-            bench_bringup.closed_loop_rig(seed, d, "config/controller_tuned.yaml", "ladrc", 6)
-        finally:
-            bench_bringup.identify_row = kept
+        run = bench_bringup.closed_loop_run(seed, "config/controller_tuned.yaml", "ladrc", 6)[0]
+        bench_bringup.write_bag(run, bag)
     row["wall_s"]["excite"] = time.perf_counter() - t0
     prior = prior_file(d / "prior.yaml", seed)
     t1 = time.perf_counter()
@@ -110,7 +107,7 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     rows = []
-    for seed in args.seeds:
+    for seed in tqdm(args.seeds, desc="rigs"):
         r = one_rig(seed, Path(args.root), args.trials, args.workers)
         rows.append(r)
         walls = ", ".join(f"{k} {v:.0f} s" for k, v in r["wall_s"].items())
