@@ -20,7 +20,7 @@ one included.
 
 Kernel layout (float64 arrays):
     P  plant: `model.Plant.constants`
-    R  h, torque limit 1, 2
+    R  h, torque limit 1, 2, ticks holding the start (`trajectories.Held`)
     RC the rig: `rig.rig_constants(scenario.effects)`
     C, S, W, G, DEC, B, Y  the controller's law arrays (`controllers.base`)
 """
@@ -46,11 +46,12 @@ from cdam_control.model import Plant, PlantParams, plant_step
 from cdam_control.rig import actuate, delay_line, rig_constants, sense
 from cdam_control.runs import Run, Setup, prepare
 from cdam_control.scenarios import Scenario
+from cdam_control.trajectories import Held
 
 FloatArray = NDArray[np.float64]
 
 STATUS = ("ok", "diverged")
-N_METRICS = 8  # Σe² (2), max|e|Σ (2), saturated ticks (2), Σ|Δu| (2)
+N_METRICS = 10  # Σe² (2), max|e| (2), saturated ticks (2), Σ|Δu| (2), max|e| settled in the hold (2)
 
 _KERNEL = types.UniTuple(types.int64, 2)(
     LAW, RESET, F1, types.int64, F1, F1, F2, F1, F1, F3, F3, F1, F2, F2, F1, F2, F2, F2, F2, F1,
@@ -93,15 +94,18 @@ def closed_loop(
     (first-class functions) on its arrays S, B, Y, the rig's `rig.sense` and `rig.actuate` on its
     constants RC and delay line `ring` (S, B, Y and ring change in place: pass copies), and
     model.plant_step. R = [h, torque limit
-    1, 2]. Returns (ticks done, status index).
+    1, 2, hold ticks]. Returns (ticks done, status index).
 
     `metrics` (N_METRICS,) receives Σe², max|e|, saturated ticks and Σ|Δu| per joint (e = q_r − y,
-    radians). The rec_* arrays record every tick when they have n rows, nothing when they have 0.
+    radians), and max|e| over the second half of the first R[3] ticks: the hold at the start pose
+    once the start's transient is over (a loaded pose sags while an observer learns gravity). The
+    rec_* arrays record every tick when they have n rows, nothing when they have 0.
     """
     n = qr.shape[0]
     rec = rec_q.shape[0] == n
     h = R[0]
     lim = R[1:3].copy()
+    holding = int(R[3])
     x = x0.copy()
     y = np.empty(2)
     theta = np.empty(2)
@@ -148,6 +152,9 @@ def closed_loop(
         metrics[1] += eb * eb
         metrics[2] = max(metrics[2], abs(ea))
         metrics[3] = max(metrics[3], abs(eb))
+        if holding // 2 <= k < holding:
+            metrics[8] = max(metrics[8], abs(ea))
+            metrics[9] = max(metrics[9], abs(eb))
         if lim[0] <= abs(u0) + 1e-12:
             metrics[4] += 1.0
         if lim[1] <= abs(u1) + 1e-12:
@@ -186,10 +193,16 @@ class Packed:
     x0: FloatArray
 
 
+def hold_ticks(scenario: Scenario, h: float) -> int:
+    """Ticks the scenario's reference holds its start pose (`trajectories.Held`), 0 if none."""
+    ref = scenario.reference
+    return round(ref.hold / h) if isinstance(ref, Held) else 0
+
+
 def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[float]) -> Packed:
     """The kernel's arrays for `controller` on `plant` under `scenario`'s rig effects."""
     lim = controller.torque_limit
-    R = np.array([controller.h, lim[0], lim[1]])
+    R = np.array([controller.h, lim[0], lim[1], hold_ticks(scenario, controller.h)])
     c = controller.compiled()
     w, g, dec, buf, tail = (np.ascontiguousarray(a, dtype=np.float64) for a in c.memory)
     return Packed(
@@ -295,6 +308,8 @@ class RunResult:
     saturation_share: tuple[float, float]
     torque_tv: tuple[float, float]  # Σ|Δu| per second [N·m/s]
     ticks: int
+    # the largest |e| in the second half of the hold at the start pose (0 without a hold) [deg]
+    hold_deg: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def ok(self) -> bool:
@@ -316,6 +331,7 @@ def _figures(metrics: FloatArray, n: int, h: float) -> dict[str, tuple[float, fl
         "mae_deg": pair(deg * metrics[2], deg * metrics[3]),
         "saturation_share": pair(metrics[4] / n, metrics[5] / n),
         "torque_tv": pair(metrics[6] / (h * max(n - 1, 1)), metrics[7] / (h * max(n - 1, 1))),
+        "hold_deg": pair(deg * metrics[8], deg * metrics[9]),
     }
 
 

@@ -416,15 +416,27 @@ class Objective:
     # over the family's per-run max(RMSE): its `percentile`, its CVaR (the mean of the runs at
     # or above that percentile) or its worst run
     statistic: str = "percentile"
+    # the hold rule: a run whose largest joint excursion in the second half of its hold at the start
+    # pose (`fast.RunResult.hold_deg`) exceeds `hold_limit` [deg] has `w_hold` deg per degree over
+    # it added to its max(RMSE), so a set that oscillates at the start loses to one that holds
+    # still (0: no rule)
+    hold_limit: float = 0.0
+    w_hold: float = 10.0
 
     def __post_init__(self) -> None:
         if self.statistic not in STATISTICS:
             raise ValueError(f"objective statistic: one of {', '.join(STATISTICS)}, got '{self.statistic}'")
+        if not (math.isfinite(self.hold_limit) and self.hold_limit >= 0.0):
+            raise ValueError(f"objective hold_limit: degrees >= 0 (0: no rule), got {self.hold_limit}")
+        if not (math.isfinite(self.w_hold) and self.w_hold > 0.0):
+            raise ValueError(f"objective w_hold: deg per deg > 0, got {self.w_hold}")
 
     def spec(self) -> dict[str, Any]:
         d = asdict(self)
         if self.statistic == "percentile":
             del d["statistic"]  # studies made before there was a choice keep their identity
+        if not self.hold_limit:
+            del d["hold_limit"], d["w_hold"]  # and before there was a hold rule
         return d
 
     def describe(self) -> str:
@@ -442,8 +454,16 @@ def tail(rmse: np.ndarray, obj: Objective) -> float:
     return p
 
 
+def held_over(r: fast.RunResult, obj: Objective) -> float:
+    """Degrees by which an ok run's excursion while holding its start exceeds the hold rule's limit."""
+    if not obj.hold_limit or not r.ok or not all(math.isfinite(v) for v in r.hold_deg):
+        return 0.0
+    return max(0.0, max(r.hold_deg) - obj.hold_limit)
+
+
 def score(results: Sequence[fast.RunResult], obj: Objective) -> tuple[float, dict[str, Any]]:
-    rmse = np.array([max(r.rmse_deg) if r.ok else obj.failed_rmse for r in results])
+    over = np.array([held_over(r, obj) for r in results])
+    rmse = np.array([max(r.rmse_deg) if r.ok else obj.failed_rmse for r in results]) + obj.w_hold * over
     ok = [r for r in results if r.ok]
     sat = float(np.mean([np.mean(r.saturation_share) if r.ok else 1.0 for r in results]))
     tv = float(np.mean([np.mean(r.torque_tv) for r in ok])) if ok else 0.0
@@ -455,6 +475,7 @@ def score(results: Sequence[fast.RunResult], obj: Objective) -> tuple[float, dic
         "saturation": sat,
         "torque_tv": tv,
         "not_ok": len(results) - len(ok),
+        "held_over": int(np.count_nonzero(over)),
         "reasons": reasons,
     }
 
@@ -760,8 +781,10 @@ def completed(study: Any, budget: int) -> list[Any]:
     return sorted(done, key=lambda t: t.datetime_complete)[:budget]
 
 
-def evaluate(controller: str, params: Any, family: Family, torque_limit: Pair, threads: int) -> dict[str, Any]:
-    """Figures of one set: the nominal plant in `experiment` (20 s) and the family."""
+def evaluate(
+    controller: str, params: Any, family: Family, torque_limit: Pair, threads: int, obj: Objective
+) -> dict[str, Any]:
+    """Figures of one set: the nominal plant in `experiment` (20 s) and the family, scored by `obj`."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         nominal = fast.run_jobs(
@@ -772,7 +795,7 @@ def evaluate(controller: str, params: Any, family: Family, torque_limit: Pair, t
         res = fast.run_jobs(family.jobs(controller, params, torque_limit), workers=threads, progress=False)
     rmse = np.array([r.rmse_deg if r.ok else (math.inf, math.inf) for r in res])
     return {
-        "score": score(res, Objective())[0],
+        "score": score(res, obj)[0],
         "nominal_rmse_deg": list(nominal.rmse_deg),
         "nominal_mae_deg": list(nominal.mae_deg),
         "nominal_status": nominal.status,
@@ -783,6 +806,8 @@ def evaluate(controller: str, params: Any, family: Family, torque_limit: Pair, t
         if any(r.ok for r in res)
         else math.nan,
         "family_not_ok": sum(not r.ok for r in res),
+        "family_hold_max_deg": max((max(r.hold_deg) for r in res if r.ok), default=math.nan),
+        "family_held_over": sum(held_over(r, obj) > 0 for r in res),
     }
 
 
@@ -800,13 +825,20 @@ def format_table(rows: list[tuple[str, dict[str, Any]]], fmt: str = "text") -> s
         "fam p90 e2",
         "saturated",
         "TV N m/s",
+        "fam hold max",
     ]
     body = []
     for name, e in rows:
         cells = [e["score"], *e["nominal_rmse_deg"], *e["nominal_mae_deg"]]
         cells += [*e["family_rmse_median_deg"], *e["family_rmse_p90_deg"]]
         body.append(
-            [name, *(f"{v:.4f}" for v in cells), f"{100 * e['family_saturation']:.1f}%", f"{e['family_torque_tv']:.2f}"]
+            [
+                name,
+                *(f"{v:.4f}" for v in cells),
+                f"{100 * e['family_saturation']:.1f}%",
+                f"{e['family_torque_tv']:.2f}",
+                f"{e['family_hold_max_deg']:.2f}",
+            ]
         )
     if fmt == "markdown":
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -920,7 +952,7 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
             warnings.simplefilter("ignore")
             params = rounded(params_from_values(c, best_trial.params, cfg.params_for(c)))
         tuned[c] = params
-        e = evaluate(c, params, setup.family, cfg.torque_limit, setup.threads)  # its score: best_val, to rounding
+        e = evaluate(c, params, setup.family, cfg.torque_limit, setup.threads, setup.objective)  # best_val, rounded
         rows.append((c, e))
         assert best_study is not None
         try:
@@ -968,7 +1000,13 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
         f"{f' (the first {setup.family.hold:g} s holding the start)' if setup.family.hold else ''}, "
         "rig effects of experiment.",
         f"Objective: {setup.objective.describe()} of per-run max(RMSE) + {setup.objective.w_saturation:g} deg x "
-        f"saturation share + {setup.objective.w_tv:g} deg/(N m/s) x torque TV.",
+        f"saturation share + {setup.objective.w_tv:g} deg/(N m/s) x torque TV"
+        + (
+            f"; a run holding its start more than {setup.objective.hold_limit:g} deg off adds "
+            f"{setup.objective.w_hold:g} deg per degree over."
+            if setup.objective.hold_limit
+            else "."
+        ),
         *(f"{c}: score {summary[c]['score']:.4f}" for c in summary),
         f"controller: {chosen}, the best-scoring set tuned here (the base file runs {cfg.controller}).",
     ]
@@ -1044,6 +1082,13 @@ def build_parser() -> argparse.ArgumentParser:
         "an oscillation there costs RMSE like a tracking error)",
     )
     ap.add_argument(
+        "--hold-limit",
+        type=float,
+        default=1.0,
+        help="with --hold: degrees of joint excursion in the second half of the hold beyond which a run "
+        "is penalised (default %(default)s; 0: no rule); each degree over it adds 10 deg to the run's RMSE",
+    )
+    ap.add_argument(
         "--statistic",
         choices=STATISTICS,
         default="percentile",
@@ -1076,6 +1121,8 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         raise UsageError(f"--spread: a number in [0, 1], got {args.spread}")
     if not (math.isfinite(args.hold) and 0.0 <= args.hold < args.duration):
         raise UsageError(f"--hold: seconds in [0, --duration), got {args.hold}")
+    if not (math.isfinite(args.hold_limit) and args.hold_limit >= 0.0):
+        raise UsageError(f"--hold-limit: degrees >= 0 (0: no rule), got {args.hold_limit}")
     identification = None
     if args.family == "identified":
         if args.identified is None:
@@ -1114,7 +1161,7 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         args.repeats,
         args.seed,
         family,
-        Objective(statistic=args.statistic),
+        Objective(statistic=args.statistic, hold_limit=args.hold_limit if args.hold > 0 else 0.0),
         args.base,
         storage,
         args.study,
@@ -1207,7 +1254,8 @@ def run_cli(argv: list[str] | None = None) -> int:
         cfg = base_config(args.evaluate)
         rows = []
         for c in setup.controllers:
-            rows.append((c, evaluate(c, cfg.params_for(c), setup.family, cfg.torque_limit, fast.workers_default())))
+            e = evaluate(c, cfg.params_for(c), setup.family, cfg.torque_limit, fast.workers_default(), setup.objective)
+            rows.append((c, e))
         print(format_table(rows, args.format))
         return 0
     check_out(out, setup)

@@ -75,6 +75,37 @@ def test_batch_figures_are_those_of_the_recorded_run() -> None:
     assert not np.allclose(b.rmse_deg[0, 0], b.rmse_deg[0, 1])
 
 
+def test_the_hold_figure_is_the_settled_half_of_the_hold_in_the_recorded_run() -> None:
+    """RunResult.hold_deg: max|q_r − y| over the second half of a `Held` reference's hold, as the
+    recorded run has it; 0 without a hold."""
+    from cdam_control.trajectories import Held
+
+    cfg = CFG_TUNED
+    base = SCENARIOS["experiment"]
+    plant = PlantParams.from_yaml()
+    held = replace(base, reference=Held(base.reference, 1.5))
+    jobs = [
+        fast.Job(c, cfg.params_for(c), sc, plant, 2, 3.0, cfg.torque_limit)
+        for c in ("fntsmc", "ladrc")
+        for sc in (held, base)
+    ]
+    res = fast.run_jobs(jobs, workers=1, progress=False)
+    assert fast.hold_ticks(held, base.h) == 1500 and fast.hold_ticks(base, base.h) == 0
+    for job, r in zip(jobs, res, strict=True):
+        run = fast.simulate(
+            job.scenario, make_controller(job.controller, job.params, base.h, cfg.torque_limit), 3.0, seed=2
+        )
+        if job.scenario is base:
+            assert r.hold_deg == (0.0, 0.0)
+            continue
+        settled = np.degrees(np.abs(run.q_r - run.y)[750:1500]).max(axis=0)
+        np.testing.assert_allclose(r.hold_deg, settled, rtol=1e-12)
+        whole = np.degrees(np.abs(run.q_r - run.y)[:1500]).max(axis=0)
+        assert np.all(settled <= whole)
+    # FNTSMC's switching term keeps the start pose moving; LADRC holds it (the rule's purpose)
+    assert max(res[0].hold_deg) > max(res[2].hold_deg)
+
+
 def test_bad_parameter_set_fails_with_its_reason_and_the_others_finish() -> None:
     cfg = CFG["controller_retuned.yaml"]
     good = cfg.proposed

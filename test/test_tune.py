@@ -10,7 +10,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +85,23 @@ def test_score_penalises_failure_saturation_and_chatter() -> None:
     assert tune.score([chat] * 10, obj)[0] == pytest.approx(0.5 + 3.0)
     v, d = tune.score([ok] * 8 + [bad] * 2, obj)
     assert math.isfinite(v) and v > 30.0 and d["not_ok"] == 2 and "diverged: plant state non-finite" in d["reasons"]
+
+
+def test_the_hold_rule_penalises_a_run_that_moves_at_its_start_by_the_degrees_over() -> None:
+    still = fast.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (0.0, 0.0), 100, (0.3, 0.9))
+    moving = replace(still, hold_deg=(0.4, 1.6))
+    obj = tune.Objective(statistic="worst", hold_limit=1.0)
+    assert tune.held_over(still, obj) == 0.0 and tune.held_over(moving, obj) == pytest.approx(0.6)
+    v, d = tune.score([still] * 9 + [moving], obj)
+    assert v == pytest.approx(0.5 + 10.0 * 0.6) and d["held_over"] == 1
+    assert tune.score([still] * 9 + [moving], tune.Objective(statistic="worst"))[0] == pytest.approx(0.5)  # no rule
+    assert tune.score([still] * 10, obj)[0] == pytest.approx(0.5)
+    # a run that failed is scored as failed, not also for its (NaN) hold
+    bad = fast.RunResult("diverged", "plant state non-finite", *([(math.nan, math.nan)] * 4), 3)
+    assert tune.held_over(bad, obj) == 0.0
+    with pytest.raises(ValueError, match="hold_limit"):
+        tune.Objective(hold_limit=-1.0)
+    assert "hold_limit" not in tune.Objective().spec() and tune.Objective(hold_limit=1.0).spec()["hold_limit"] == 1.0
 
 
 def test_the_tail_statistics_and_a_study_identity_kept() -> None:
