@@ -52,6 +52,9 @@ MIN_SECONDS = 10.0
 NOT_IDENTIFIABLE_RSE = 0.5
 SPLIT_CORRELATION = 0.9
 TAUT_SHARE = 0.2
+# fit 2 on the samples above these shares of the 99th-percentile tension (`_cable_ladder`)
+CABLE_LADDER = (0.3, 0.5, 0.7)
+LADDER_SPREAD = 1.2  # a note when the rungs' compliances differ by more than this factor
 # Acceptance: the inertial torque of the run against the fit's residual (per joint), and the
 # held-out VAF. Measured on model.py plants in closed loop: one slow sine of 0.05 rad passes a
 # VAF test (gravity dominates, 99 %) at 4.3x / 0.8x with M_bar 26 % / 12 % off; of 0.3 rad,
@@ -569,13 +572,19 @@ def fit(
             # one offset per bag: the motor angle's zero is wherever the rig started
             offs = np.column_stack([(bag_of == k).astype(float) for k in range(len(parts))])
             C = np.column_stack([C[:, :2], offs, *([C[:, 3]] if with_slack else [])])
-            b, s, _, _ = _lstsq(C[taut], defl[taut])
-            if with_slack:  # the band: a fit of the tension to the deflection, over every sample
-                b, s = _dead_band_fit(C[:, 0], C[:, 1], defl, offs, b)
+            b, s, rungs = _cable_ladder(C, defl)
             comp, comp_se = b[0], s[0]
             if comp > 0:
                 ks = 1.0 / comp
                 cable[f"k_s{i + 1}"] = (ks, comp_se / comp**2)
+                if len(rungs) > 1 and max(rungs) > LADDER_SPREAD * min(rungs) > 0:
+                    notes.append(
+                        f"joint {i + 1}: the cable's stiffness depends on the tension it is fitted above "
+                        f"({', '.join(f'{1.0 / c:.0f}' for c in rungs)} N m/rad at "
+                        f"{', '.join(f'{100 * sh:.0f}' for sh in CABLE_LADDER[: len(rungs)])} % of the peak): "
+                        "this run does not resolve it better than that (a stiff cable deflects less than the "
+                        "encoders see); its standard error spans them"
+                    )
                 # A mode's damping shows only in data around the mode: not below it.
                 link = link_beta[0] if i == 0 else link_beta[1]  # a or d: the link side of the cable
                 f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(link, 1e-9))) / (2 * math.pi)
@@ -813,65 +822,27 @@ def jackknife(
     ident.notes.append(f"standard errors: the larger of least squares and the jackknife over {n} periods")
 
 
-def _dead_band_fit(
-    tau: FloatArray, relv: FloatArray, defl: FloatArray, offs: FloatArray, first: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """The cable with slack, model.py's law: τ_c = K_s·dz(θ − q − offset; slack) + K_d(θ̇ − q̇)
-    while taut, 0 inside the band, fitted to the link-side tension τ over every sample. Linear in
-    K_s and K_d for a given band and offsets, which a Nelder-Mead search sets (from `first`, the
-    linear fit on the taut-by-tension samples). The side a cable is taut on is that of its
-    deflection: damping can reverse the tension of a cable still stretched one way, which a
-    fit by the sign of the tension takes for the other side (on a MuJoCo rig, K_s −20 to −85 %).
-    Returns `first`'s layout (1/K_s, −K_d/K_s, offsets, slack) and standard errors."""
-    from scipy.optimize import minimize
-
-    nb = offs.shape[1]
-
-    def inner(z: FloatArray) -> tuple[float, FloatArray, FloatArray]:
-        dev = defl - offs @ z[:nb]
-        band = abs(z[nb])
-        taut = np.abs(dev) > band
-        A = np.column_stack([np.where(taut, dev - np.sign(dev) * band, 0.0), np.where(taut, relv, 0.0)])
-        coef, *_ = np.linalg.lstsq(A, tau, rcond=None)
-        r = tau - A @ coef
-        return float(r @ r), coef, A
-
-    z0 = np.r_[first[2 : 2 + nb], max(first[-1], 0.0)]
-    best = None
-    for start in (z0, np.r_[z0[:nb], 0.5 * z0[nb]], np.r_[z0[:nb], 2.0 * z0[nb] + 1e-4]):
-        simplex = np.vstack([start, start + 1e-3 * np.eye(nb + 1)])
-        res = minimize(
-            lambda z: inner(z)[0],
-            start,
-            method="Nelder-Mead",
-            options={"initial_simplex": simplex, "xatol": 1e-7, "fatol": 0.0, "maxiter": 4000},
-        )
-        if best is None or res.fun < best.fun:
-            best = res
-    assert best is not None
-    z = np.asarray(best.x, dtype=float)
-    z[nb] = abs(z[nb])
-    ssr, (k, kd), A = inner(z)
-    dof = max(len(tau) - (nb + 3), 1)
-    sigma2 = ssr / dof
-    cov_lin = sigma2 * np.linalg.pinv(A.T @ A)
-    # the band and offsets: the curvature of the residual sum (Gauss: var = 2σ² / ∂²SSR)
-    hess = np.empty((nb + 1, nb + 1))
-    step = 2e-5
-    for i in range(nb + 1):
-        for j in range(nb + 1):
-            ei, ej = np.eye(nb + 1)[i] * step, np.eye(nb + 1)[j] * step
-            hess[i, j] = (
-                inner(z + ei + ej)[0] - inner(z + ei - ej)[0] - inner(z - ei + ej)[0] + inner(z - ei - ej)[0]
-            ) / (4 * step * step)
-    cov_z = 2.0 * sigma2 * np.linalg.pinv(hess)
-    se_z = np.sqrt(np.maximum(np.diag(cov_z), 0.0))
-    se_k, se_kd = np.sqrt(np.maximum(np.diag(cov_lin), 0.0))
-    if not k > 0:
-        return np.r_[math.nan, math.nan, z], np.r_[math.inf, math.inf, se_z]
-    b = np.r_[1.0 / k, -kd / k, z]
-    se = np.r_[se_k / k**2, se_kd / k, se_z]
-    return b, se
+def _cable_ladder(C: FloatArray, defl: FloatArray) -> tuple[FloatArray, FloatArray, list[float]]:
+    """Fit 2 (θ − q on the tension, C's columns: τ_c, θ̇ − q̇, the offsets, sgn τ_c with slack) on
+    the samples whose tension is at least each share of CABLE_LADDER of its 99th percentile.
+    Near a slack cable's take-up the filtered tension and deflection are smeared (the low-pass,
+    the ring of the cable mode, a rig's damping inside the band), so low tensions read soft: a
+    stiff cable's compliance then moves along the ladder. The middle rung is the estimate; the
+    compliance's standard error is at least half the farthest rung's distance from it, so the
+    ladder's ends lie within two. Returns its coefficients, standard errors and every rung's
+    compliance."""
+    tension = np.abs(C[:, 0])
+    top = np.percentile(tension, 99)
+    rungs = []
+    for share in CABLE_LADDER:
+        on = tension >= share * top
+        if on.sum() >= 4 * C.shape[1]:  # a rung of too few samples says nothing
+            rungs.append(_lstsq(C[on], defl[on])[:2])
+    if not rungs:
+        return np.full(C.shape[1], math.nan), np.full(C.shape[1], math.inf), []
+    b, se = (a.copy() for a in rungs[len(rungs) // 2])
+    se[0] = max(se[0], max(abs(r[0][0] - b[0]) for r in rungs) / 2.0)
+    return b, se, [float(r[0][0]) for r in rungs]
 
 
 def _assemble(

@@ -1084,9 +1084,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--hold-limit",
         type=float,
-        default=1.0,
+        default=0.0,
         help="with --hold: degrees of joint excursion in the second half of the hold beyond which a run "
-        "is penalised (default %(default)s; 0: no rule); each degree over it adds 10 deg to the run's RMSE",
+        "is penalised, 10 deg per degree over, added to its RMSE (default 0: no rule; docs/tuning.md "
+        "has what a rule of 1 deg did to the shipped sets)",
     )
     ap.add_argument(
         "--statistic",

@@ -104,6 +104,18 @@ def test_the_hold_rule_penalises_a_run_that_moves_at_its_start_by_the_degrees_ov
     assert "hold_limit" not in tune.Objective().spec() and tune.Objective(hold_limit=1.0).spec()["hold_limit"] == 1.0
 
 
+def test_a_study_with_the_hold_rule_says_so_and_counts_the_runs_over(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    argv = ["--controller", "fntsmc", "--trials", "2", *SMALL, "--hold", "0.3", "--hold-limit", "0.01"]
+    assert tune.main([*argv, "--out", str(out)]) == 0
+    header = (out / tune.PARAMS_FILE).read_text()
+    assert "a run holding its start more than 0.01 deg off adds 10 deg per degree over" in header
+    trials = study_trials(f"journal:{out / tune.JOURNAL}", "cdam.fntsmc.0")
+    assert trials and all(isinstance(t.user_attrs["held_over"], int) for t in trials)
+    side = json.loads((out / tune.SIDECAR).read_text())
+    assert side["spec"]["fntsmc"]["objective"]["hold_limit"] == 0.01
+
+
 def test_the_tail_statistics_and_a_study_identity_kept() -> None:
     rmse = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 5.0])
     p90 = float(np.percentile(rmse, 90))
@@ -335,6 +347,7 @@ def bad_plant(tmp_path: Path, change: str) -> str:
         (["--storage", "nosuchdb://x"], "--storage: cannot use 'nosuchdb://x'"),
         (["--hold", "-1"], "--hold: seconds in [0, --duration)"),
         (["--hold", "100"], "--hold: seconds in [0, --duration)"),
+        (["--hold", "0.2", "--hold-limit", "-1"], "--hold-limit: degrees >= 0"),
         (["--family", "identified"], "--family identified: give --identified REPORT"),
         (["--identified", "r.json"], "--identified: only with --family identified"),
         (["--family", "identified", "--identified", "PLANT:unknown"], "not a cdam-identify json report"),
