@@ -5,10 +5,11 @@
 # Budget: 150 trials x 2 repeats per controller; seed 0.
 # Family: 24 plant variants (seed 0, the stated rig ranges with their disturbances) x scenarios experiment, sim1, 8 s each (the first 2 s holding the start), rig effects of experiment.
 # Objective: CVaR90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV.
-# proposed: score 0.8463
-# ladrc: score 0.4591
-# fntsmc: score 2.1491
-# composite: score 0.7953
+# Scores: the objective above on the family (first written as its P90; rescored with cdam-tune --evaluate).
+# proposed: score 1.0672
+# ladrc: score 0.7590
+# fntsmc: score 2.7307
+# composite: score 1.0530
 # controller: ladrc, the best-scoring set tuned here (the base file runs proposed).
 controller:
   ros__parameters:
