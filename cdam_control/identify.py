@@ -17,9 +17,11 @@ Two linear least-squares fits, both linear in the parameters (numpy):
    even where J and the link inertia are not told apart (θ̈ ≈ q̈ below the cable mode).
 2. With the cable torque τ_c = M(q)q̈ + C(q, q̇)q̇ + G(q) from fit 1, the cable's deflection
    θ − q = τ_c/K_s − (K_d/K_s)(θ̇ − q̇) + offset (+ slack · sgn τ_c when the tension reverses),
-   linear in the compliance 1/K_s (the deflection carries the noise, τ_c is the regressor),
-   on the samples where the cable is taut (|τ_c| ≥ 20 % of its range: near zero tension a
-   slack cable's deflection says nothing of K_s).
+   linear in the compliance 1/K_s (the deflection carries the noise, τ_c is the regressor).
+   The compliance is fitted on the samples above 30, 50 and 70 % of the peak tension (the
+   ladder: near a slack cable's take-up the deflection says little of K_s), the middle one
+   kept and the spread carried in its standard error; the offset and slack then on every
+   taut sample (|τ_c| ≥ 20 % of the peak).
 
 Standard errors come from the residuals of the decimated fit. A parameter whose relative
 standard error exceeds 50 % (or that comes out non-physical) is reported as not identifiable and
@@ -572,7 +574,7 @@ def fit(
             # one offset per bag: the motor angle's zero is wherever the rig started
             offs = np.column_stack([(bag_of == k).astype(float) for k in range(len(parts))])
             C = np.column_stack([C[:, :2], offs, *([C[:, 3]] if with_slack else [])])
-            b, s, rungs = _cable_ladder(C, defl)
+            b, s, rungs = _cable_ladder(C, defl, with_slack)
             comp, comp_se = b[0], s[0]
             if comp > 0:
                 ks = 1.0 / comp
@@ -822,27 +824,41 @@ def jackknife(
     ident.notes.append(f"standard errors: the larger of least squares and the jackknife over {n} periods")
 
 
-def _cable_ladder(C: FloatArray, defl: FloatArray) -> tuple[FloatArray, FloatArray, list[float]]:
-    """Fit 2 (θ − q on the tension, C's columns: τ_c, θ̇ − q̇, the offsets, sgn τ_c with slack) on
-    the samples whose tension is at least each share of CABLE_LADDER of its 99th percentile.
-    Near a slack cable's take-up the filtered tension and deflection are smeared (the low-pass,
-    the ring of the cable mode, a rig's damping inside the band), so low tensions read soft: a
-    stiff cable's compliance then moves along the ladder. The middle rung is the estimate; the
-    compliance's standard error is at least half the farthest rung's distance from it, so the
-    ladder's ends lie within two. Returns its coefficients, standard errors and every rung's
-    compliance."""
+def _cable_ladder(C: FloatArray, defl: FloatArray, slack: bool) -> tuple[FloatArray, FloatArray, list[float]]:
+    """Fit 2, θ − q on the tension (C's columns: τ_c, θ̇ − q̇, the offsets, and sgn τ_c if the
+    cable has `slack`), in two steps.
+
+    The compliance 1/K_s: on the samples whose tension is at least each share of CABLE_LADDER of
+    its 99th percentile. Near a slack cable's take-up the filtered tension and deflection are
+    smeared (the low-pass, the ring of the cable mode, a rig's damping inside the band), so low
+    tensions read soft, and a stiff cable's compliance moves along the ladder. The middle rung is
+    the estimate; its standard error is at least half the farthest rung's distance from it, so
+    the ladder's ends lie within two. A rung whose tension is one-sided fits no band (the offset
+    takes it).
+
+    The rest (the damping term, the offsets, the band): with that compliance, on every taut
+    sample (TAUT_SHARE), where both sides of the band are seen. Returns the coefficients and
+    standard errors in C's order, and every rung's compliance."""
     tension = np.abs(C[:, 0])
     top = np.percentile(tension, 99)
     rungs = []
     for share in CABLE_LADDER:
         on = tension >= share * top
-        if on.sum() >= 4 * C.shape[1]:  # a rung of too few samples says nothing
-            rungs.append(_lstsq(C[on], defl[on])[:2])
+        cols = C[on]
+        if slack:
+            minority = min(np.sum(cols[:, -1] > 0), np.sum(cols[:, -1] < 0))
+            if minority < max(4, 0.01 * len(cols)):
+                cols = cols[:, :-1]
+        if len(cols) >= 4 * cols.shape[1]:  # a rung of too few samples says nothing
+            b_r, se_r, _, _ = _lstsq(cols, defl[on])
+            rungs.append((float(b_r[0]), float(se_r[0])))
     if not rungs:
         return np.full(C.shape[1], math.nan), np.full(C.shape[1], math.inf), []
-    b, se = (a.copy() for a in rungs[len(rungs) // 2])
-    se[0] = max(se[0], max(abs(r[0][0] - b[0]) for r in rungs) / 2.0)
-    return b, se, [float(r[0][0]) for r in rungs]
+    comp, comp_se = rungs[len(rungs) // 2]
+    comp_se = max(comp_se, max(abs(c - comp) for c, _ in rungs) / 2.0)
+    taut = tension >= TAUT_SHARE * top
+    rest, rest_se, _, _ = _lstsq(C[taut, 1:], defl[taut] - comp * C[taut, 0])
+    return np.r_[comp, rest], np.r_[comp_se, rest_se], [c for c, _ in rungs]
 
 
 def _assemble(

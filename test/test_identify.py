@@ -384,3 +384,50 @@ def test_non_finite_reference_samples_are_left_out_with_a_warning(tmp_path: Path
     assert "10 of 12000 reference_sample messages are not finite and are left out" in capsys.readouterr().err
     assert rec.q_r is not None and np.all(np.isfinite(rec.q_r))
     assert np.ptp(rec.q_r[:, 0]) > 0.1  # the reference is still the run's
+
+
+def _cable_columns(
+    tau: np.ndarray, k_s: float, offset: float, slack: float, noise: float, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fit 2's columns (τ_c, θ̇ − q̇, one offset, sgn τ_c) and the deflection of a cable of
+    stiffness `k_s` with a band of ±`slack` about `offset`, read through `noise` [rad]."""
+    rng = np.random.default_rng(seed)
+    relv = rng.normal(0.0, 0.1, len(tau))
+    defl = offset + slack * np.sign(tau) + tau / k_s + rng.normal(0.0, noise, len(tau))
+    return np.column_stack([tau, relv, np.ones_like(tau), np.sign(tau)]), defl
+
+
+def test_the_cable_ladder_finds_the_stiffness_band_and_offset_of_a_two_sided_cable() -> None:
+    tau = np.sin(np.linspace(0.0, 40.0 * math.pi, 4000)) * 0.3
+    C, defl = _cable_columns(tau, 150.0, 0.01, math.radians(0.2), math.radians(0.002), 1)
+    b, se, rungs = identify._cable_ladder(C, defl, slack=True)
+    assert 1.0 / b[0] == pytest.approx(150.0, rel=0.02) and len(rungs) == len(identify.CABLE_LADDER)
+    assert b[2] == pytest.approx(0.01, abs=1e-5) and b[3] == pytest.approx(math.radians(0.2), rel=0.02)
+    assert abs(b[1]) < 5 * se[1]  # no damping term in the data
+
+
+def test_the_cable_ladder_widens_the_error_where_low_tensions_read_soft() -> None:
+    """A take-up smeared over the lower tensions (their deflection 3x the cable's): the rungs
+    disagree, and the middle rung's compliance carries that spread as its standard error."""
+    tau = np.sin(np.linspace(0.0, 40.0 * math.pi, 4000)) * 0.3
+    C, defl = _cable_columns(tau, 500.0, 0.0, math.radians(0.1), math.radians(0.002), 2)
+    low = np.abs(tau) < 0.5 * 0.3
+    defl[low] += 2.0 * tau[low] / 500.0 * (1.0 - np.abs(tau[low]) / 0.15)
+    b, se, rungs = identify._cable_ladder(C, defl, slack=True)
+    assert max(rungs) > 1.2 * min(rungs)
+    assert se[0] >= (max(rungs) - min(rungs)) / 4.0  # half the farthest rung's distance, at least
+    assert abs(1.0 / b[0] - 500.0) <= 2.0 * se[0] / b[0] ** 2  # the truth within two
+
+
+def test_the_cable_ladder_keeps_the_offset_where_the_upper_tensions_are_one_sided() -> None:
+    """A loaded pose: the tension reverses only at its low end. Every rung sees one side of the
+    band (and fits no band column); the offset and band come from every taut sample, where both
+    sides are seen (a band fitted on one side was an offset split at random: held-out VAF down to
+    −1160 % on model.py plants)."""
+    tau = 0.15 + 0.25 * np.sin(np.linspace(0.0, 40.0 * math.pi, 4000))
+    taut = np.abs(tau) >= identify.TAUT_SHARE * np.percentile(np.abs(tau), 99)
+    assert np.mean(tau[taut] < 0) > 0.01 and not np.any(tau <= -identify.CABLE_LADDER[0] * np.percentile(tau, 99))
+    C, defl = _cable_columns(tau, 200.0, -0.02, math.radians(0.15), math.radians(0.005), 3)
+    b, _, _ = identify._cable_ladder(C, defl, slack=True)
+    assert 1.0 / b[0] == pytest.approx(200.0, rel=0.05)
+    assert b[2] == pytest.approx(-0.02, abs=2e-4) and b[3] == pytest.approx(math.radians(0.15), rel=0.1)
