@@ -13,7 +13,7 @@ about the plant (`--spread 0.25`, the recipe before it); and the sets each wrote
 0.5 / 0.4 rad cycloidal moves for 8 s).
 
 Prints per rig the wall time of each step and, per set and controller, the hold excursion [deg],
-RMSE per joint [deg] and the saturated share; then per set the counts against #targets: RMSE
+RMSE per joint [deg] and the saturated share; then per set the counts against the targets: RMSE
 ≤ 0.5° on both joints, hold ≤ 1°, saturation ≤ 5 %. `--json` writes the rows.
 
     .venv/bin/python bench/bench_e2e.py --seeds 0 1 2 --trials 200
