@@ -31,11 +31,24 @@ HANGING = (-math.pi / 2, 0.0)
 
 
 def one(seed: int, controller: str, params: str, hold: float, seconds: float) -> dict[str, Any]:
+    """`controller` of the params file `params` on rig `seed` (`run_rig`)."""
+    from cdam_control.params import load_controller_config
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cfg = load_controller_config(params)
+    return run_rig(seed, controller, cfg.params_for(controller), cfg.torque_limit, hold, seconds)
+
+
+def run_rig(
+    seed: int, controller: str, gains: Any, torque_limit: tuple[float, float], hold: float, seconds: float
+) -> dict[str, Any]:
+    """`controller` with its parameter set `gains` on MuJoCo rig `seed`: the hanging hold, then
+    the moves. Returns the row the tables are made of."""
     from dataclasses import replace
 
     from cdam_control.controllers import make_controller
     from cdam_control.mujoco_plant import MujocoPlant, draw_rig
-    from cdam_control.params import load_controller_config
     from cdam_control.scenarios import SCENARIOS
     from cdam_control.sim import simulate
     from cdam_control.trajectories import Cycloidal, Held
@@ -46,8 +59,7 @@ def one(seed: int, controller: str, params: str, hold: float, seconds: float) ->
     sc = replace(SCENARIOS["experiment"], name=f"rig{seed}", reference=moves, slack=None).with_effects(fx)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cfg = load_controller_config(params)
-    ctrl = make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
+        ctrl = make_controller(controller, gains, sc.h, torque_limit)
     run = simulate(sc, ctrl, hold + seconds, seed, plant=MujocoPlant(drawn.geometry))
     holding = run.t < hold
     e = np.degrees(run.q_r - run.y)
@@ -60,7 +72,7 @@ def one(seed: int, controller: str, params: str, hold: float, seconds: float) ->
         if finite
         else math.inf,
         "rmse_deg": [float(v) for v in np.sqrt(np.mean(e[~holding] ** 2, axis=0))] if finite else [math.inf] * 2,
-        "saturation": float(np.mean(np.abs(run.u[~holding]) >= np.asarray(cfg.torque_limit) - 1e-9)),
+        "saturation": float(np.mean(np.abs(run.u[~holding]) >= np.asarray(torque_limit) - 1e-9)),
     }
 
 
