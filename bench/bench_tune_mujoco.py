@@ -10,7 +10,7 @@ the rigs' worst-joint RMSE + 5° × the mean saturated share (a non-finite run c
 The best set is then run on the 12 held-out rigs beside the shipped one.
 
 The budget is far below the shipped study's (it ran 150 trials × 2 repeats × 48 runs per
-controller on the compiled model.py loop): a MuJoCo run is the scalar loop, ~1.5 s per 8 s run.
+controller on the compiled model.py loop): a MuJoCo run is the scalar loop, ~1.1 s of a core per 8 s run.
 
     .venv/bin/python bench/bench_tune_mujoco.py --controller ladrc --trials 60 --tune-rigs 8
 """
