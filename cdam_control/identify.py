@@ -566,15 +566,9 @@ def fit(
                 rows.append(pt["defl"][:, i])
             C, defl = np.vstack(cols_i), np.concatenate(rows)
             bag_of = np.concatenate([np.full(len(pt["u"]), k) for k, pt in enumerate(parts)])
-            # Near zero tension the cable may be slack (it transmits nothing, whatever its
-            # deflection): those samples say nothing of K_s and would bias it.
-            taut = np.abs(C[:, 0]) >= TAUT_SHARE * np.percentile(np.abs(C[:, 0]), 99)
-            sign_share = min(np.mean(C[taut, 3] > 0), np.mean(C[taut, 3] < 0))
-            with_slack = sign_share >= 0.01
             # one offset per bag: the motor angle's zero is wherever the rig started
             offs = np.column_stack([(bag_of == k).astype(float) for k in range(len(parts))])
-            C = np.column_stack([C[:, :2], offs, *([C[:, 3]] if with_slack else [])])
-            b, s, rungs = _cable_ladder(C, defl, with_slack)
+            b, s, rungs, with_slack = _cable_ladder(np.column_stack([C[:, :2], offs, C[:, 3]]), defl)
             comp, comp_se = b[0], s[0]
             if comp > 0:
                 ks = 1.0 / comp
@@ -824,9 +818,12 @@ def jackknife(
     ident.notes.append(f"standard errors: the larger of least squares and the jackknife over {n} periods")
 
 
-def _cable_ladder(C: FloatArray, defl: FloatArray, slack: bool) -> tuple[FloatArray, FloatArray, list[float]]:
-    """Fit 2, θ − q on the tension (C's columns: τ_c, θ̇ − q̇, the offsets, and sgn τ_c if the
-    cable has `slack`), in two steps.
+def _cable_ladder(C: FloatArray, defl: FloatArray) -> tuple[FloatArray, FloatArray, list[float], bool]:
+    """Fit 2, θ − q on the tension (C's columns: τ_c, θ̇ − q̇, the offsets, sgn τ_c), in two
+    steps, on the taut samples (|τ_c| ≥ TAUT_SHARE of its 99th percentile: near zero tension
+    the cable may be slack, transmitting nothing whatever its deflection, and those samples say
+    nothing of K_s). The band (the sgn column) is fitted only where the taut tension reverses on
+    at least 1 % of them.
 
     The compliance 1/K_s: on the samples whose tension is at least each share of CABLE_LADDER of
     its 99th percentile. Near a slack cable's take-up the filtered tension and deflection are
@@ -838,9 +835,14 @@ def _cable_ladder(C: FloatArray, defl: FloatArray, slack: bool) -> tuple[FloatAr
 
     The rest (the damping term, the offsets, the band): with that compliance, on every taut
     sample (TAUT_SHARE), where both sides of the band are seen. Returns the coefficients and
-    standard errors in C's order, and every rung's compliance."""
+    standard errors in C's order (without the sgn column where no band is fitted), every rung's
+    compliance, and whether the band was fitted."""
     tension = np.abs(C[:, 0])
     top = np.percentile(tension, 99)
+    taut = tension >= TAUT_SHARE * top
+    slack = bool(min(np.mean(C[taut, -1] > 0), np.mean(C[taut, -1] < 0)) >= 0.01)
+    if not slack:
+        C = C[:, :-1]
     rungs = []
     for share in CABLE_LADDER:
         on = tension >= share * top
@@ -853,12 +855,11 @@ def _cable_ladder(C: FloatArray, defl: FloatArray, slack: bool) -> tuple[FloatAr
             b_r, se_r, _, _ = _lstsq(cols, defl[on])
             rungs.append((float(b_r[0]), float(se_r[0])))
     if not rungs:
-        return np.full(C.shape[1], math.nan), np.full(C.shape[1], math.inf), []
+        return np.full(C.shape[1], math.nan), np.full(C.shape[1], math.inf), [], slack
     comp, comp_se = rungs[len(rungs) // 2]
     comp_se = max(comp_se, max(abs(c - comp) for c, _ in rungs) / 2.0)
-    taut = tension >= TAUT_SHARE * top
     rest, rest_se, _, _ = _lstsq(C[taut, 1:], defl[taut] - comp * C[taut, 0])
-    return np.r_[comp, rest], np.r_[comp_se, rest_se], [c for c, _ in rungs]
+    return np.r_[comp, rest], np.r_[comp_se, rest_se], [c for c, _ in rungs], slack
 
 
 def _assemble(

@@ -400,7 +400,8 @@ def _cable_columns(
 def test_the_cable_ladder_finds_the_stiffness_band_and_offset_of_a_two_sided_cable() -> None:
     tau = np.sin(np.linspace(0.0, 40.0 * math.pi, 4000)) * 0.3
     C, defl = _cable_columns(tau, 150.0, 0.01, math.radians(0.2), math.radians(0.002), 1)
-    b, se, rungs = identify._cable_ladder(C, defl, slack=True)
+    b, se, rungs, slack = identify._cable_ladder(C, defl)
+    assert slack
     assert 1.0 / b[0] == pytest.approx(150.0, rel=0.02) and len(rungs) == len(identify.CABLE_LADDER)
     assert b[2] == pytest.approx(0.01, abs=1e-5) and b[3] == pytest.approx(math.radians(0.2), rel=0.02)
     assert abs(b[1]) < 5 * se[1]  # no damping term in the data
@@ -413,7 +414,8 @@ def test_the_cable_ladder_widens_the_error_where_low_tensions_read_soft() -> Non
     C, defl = _cable_columns(tau, 500.0, 0.0, math.radians(0.1), math.radians(0.002), 2)
     low = np.abs(tau) < 0.5 * 0.3
     defl[low] += 2.0 * tau[low] / 500.0 * (1.0 - np.abs(tau[low]) / 0.15)
-    b, se, rungs = identify._cable_ladder(C, defl, slack=True)
+    b, se, rungs, slack = identify._cable_ladder(C, defl)
+    assert slack
     assert max(rungs) > 1.2 * min(rungs)
     assert se[0] >= (max(rungs) - min(rungs)) / 4.0  # half the farthest rung's distance, at least
     assert abs(1.0 / b[0] - 500.0) <= 2.0 * se[0] / b[0] ** 2  # the truth within two
@@ -428,6 +430,7 @@ def test_the_cable_ladder_keeps_the_offset_where_the_upper_tensions_are_one_side
     taut = np.abs(tau) >= identify.TAUT_SHARE * np.percentile(np.abs(tau), 99)
     assert np.mean(tau[taut] < 0) > 0.01 and not np.any(tau <= -identify.CABLE_LADDER[0] * np.percentile(tau, 99))
     C, defl = _cable_columns(tau, 200.0, -0.02, math.radians(0.15), math.radians(0.005), 3)
-    b, _, _ = identify._cable_ladder(C, defl, slack=True)
+    b, _, _, slack = identify._cable_ladder(C, defl)
+    assert slack
     assert 1.0 / b[0] == pytest.approx(200.0, rel=0.05)
     assert b[2] == pytest.approx(-0.02, abs=2e-4) and b[3] == pytest.approx(math.radians(0.15), rel=0.1)
