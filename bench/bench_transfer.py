@@ -76,6 +76,18 @@ def run_rig(
     }
 
 
+def targets(rs: list[dict[str, Any]]) -> str:
+    """The rows' counts against the targets, and their median and worst worst-joint RMSE."""
+    worst = [max(r["rmse_deg"]) for r in rs]
+    return (
+        f"RMSE <= 0.5 deg on both joints {sum(w <= 0.5 for w in worst)}/{len(rs)}, "
+        f"<= 2 deg {sum(w <= 2.0 for w in worst)}/{len(rs)}; "
+        f"hold excursion <= 1 deg {sum(r['hold_excursion_deg'] <= 1.0 for r in rs)}/{len(rs)}; "
+        f"saturated <= 5 % {sum(r['saturation'] <= 0.05 for r in rs)}/{len(rs)}; "
+        f"median worst-joint RMSE {np.median(worst):.2f} deg, worst {max(worst):.2f} deg"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rigs", type=int, default=12)
@@ -108,15 +120,7 @@ def main() -> None:
         print(f"{s:>3} {k[0]:5.0f} {k[1]:5.0f} | " + " | ".join(cells))
     print()
     for c in ctrls:
-        rs = [r for r in rows if r["controller"] == c]
-        worst = [max(r["rmse_deg"]) for r in rs]
-        print(
-            f"{c:>9}: RMSE <= 0.5 deg on both joints {sum(w <= 0.5 for w in worst)}/{len(rs)}, "
-            f"<= 2 deg {sum(w <= 2.0 for w in worst)}/{len(rs)}; "
-            f"hold excursion <= 1 deg {sum(r['hold_excursion_deg'] <= 1.0 for r in rs)}/{len(rs)}; "
-            f"saturated <= 5 % {sum(r['saturation'] <= 0.05 for r in rs)}/{len(rs)}; "
-            f"median worst-joint RMSE {np.median(worst):.2f} deg"
-        )
+        print(f"{c:>9}: {targets([r for r in rows if r['controller'] == c])}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
 

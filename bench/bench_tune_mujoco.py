@@ -99,13 +99,7 @@ def main() -> None:
     )
     print("on the 12 held-out rigs (hold 3 s, moves 8 s):")
     for name, rs in rows.items():
-        worst = [max(r["rmse_deg"]) for r in rs]
-        print(
-            f"  {name:>16}: RMSE <= 0.5 deg {sum(w <= 0.5 for w in worst)}/12, hold <= 1 deg "
-            f"{sum(r['hold_excursion_deg'] <= 1.0 for r in rs)}/12, saturated <= 5 % "
-            f"{sum(r['saturation'] <= 0.05 for r in rs)}/12, worst-joint RMSE median {np.median(worst):.3f} "
-            f"worst {max(worst):.3f} deg; score {rig_score(rs, obj):.3f}"
-        )
+        print(f"  {name:>16}: {bench_transfer.targets(rs)}; score {rig_score(rs, obj):.3f}")
     if args.json:
         out = {
             "controller": c,
