@@ -106,20 +106,6 @@ def one_rig(
     return identify_row(row, run, tmp / f"rig{seed}", prior, truth, exc.period)
 
 
-def closed_loop_rig(
-    seed: int,
-    tmp: Path,
-    params: str,
-    controller: str,
-    periods: int,
-    amplitude: tuple[float, float] = (0.35, 0.35),
-    band: tuple[float, float] = (0.2, 2.0),
-) -> dict[str, Any]:
-    """The bring-up's second round (`closed_loop_run`) and the same fit on its bag."""
-    run, row, prior, truth, period = closed_loop_run(seed, params, controller, periods, amplitude, band)
-    return identify_row(row, run, tmp / f"rig{seed}", prior, truth, period)
-
-
 def closed_loop_run(
     seed: int,
     params: str,
@@ -265,18 +251,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         seeds = args.seeds or list(range(args.first, args.first + args.rigs))
         for seed in tqdm(seeds, desc="rigs"):
-            if args.closed_loop:
-                rows.append(
-                    closed_loop_rig(
-                        seed,
-                        Path(tmp),
-                        args.closed_loop,
-                        args.controller,
-                        args.periods,
-                        tuple(args.amplitude),
-                        tuple(args.band),
-                    )
+            if args.closed_loop:  # the bring-up's second round, and the same fit on its bag
+                run, row, prior, truth, period = closed_loop_run(
+                    seed, args.closed_loop, args.controller, args.periods, tuple(args.amplitude), tuple(args.band)
                 )
+                rows.append(identify_row(row, run, Path(tmp) / f"rig{seed}", prior, truth, period))
                 continue
             rows.append(
                 one_rig(
