@@ -348,6 +348,7 @@ def bad_plant(tmp_path: Path, change: str) -> str:
         (["--hold", "-1"], "--hold: seconds in [0, --duration)"),
         (["--hold", "100"], "--hold: seconds in [0, --duration)"),
         (["--hold", "0.2", "--hold-limit", "-1"], "--hold-limit: degrees >= 0"),
+        (["--hold", "0.2", "--hold-limit", "nan"], "--hold-limit: degrees >= 0"),
         (["--family", "identified"], "--family identified: give --identified REPORT"),
         (["--identified", "r.json"], "--identified: only with --family identified"),
         (["--family", "identified", "--identified", "PLANT:unknown"], "not a cdam-identify json report"),
