@@ -55,7 +55,10 @@ NOT_IDENTIFIABLE_RSE = 0.5
 SPLIT_CORRELATION = 0.9
 TAUT_SHARE = 0.2
 # fit 2 on the samples above these shares of the 99th-percentile tension (`_cable_ladder`)
-CABLE_LADDER = (0.3, 0.5, 0.7)
+CABLE_LADDER = (0.2, 0.3, 0.4)
+CABLE_CUTOFF = 100.0  # Hz, fit 2's low-pass (at most 0.2/dt): the rotor's bandwidth
+RUNG_MINORITY = 0.05
+CABLE_HOLD = 0.005  # s either side: a sample is taut when all of this window is (`_cable_columns`)
 LADDER_SPREAD = 1.2  # a note when the rungs' compliances differ by more than this factor
 # Acceptance: the inertial torque of the run against the fit's residual (per joint), and the
 # held-out VAF. Measured on model.py plants in closed loop: one slow sine of 0.05 rad passes a
@@ -335,6 +338,7 @@ class Averaged:
     periods: int
     note: str
     held_out: int  # where the held-out periods start in the recording
+    left_out: slice | None = None  # the raw samples of the period a jackknife average leaves out
 
 
 def period_average(rec: Recording, period: float, validate: float = 0.0, leave_out: int | None = None) -> Averaged:
@@ -409,7 +413,8 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
         f"the angle's period-to-period spread {spread[0]:.3f} / {spread[1]:.3f} deg (of the average: "
         f"/{math.sqrt(count):.1f})"
     )
-    return Averaged(avg, count, note, start + count * n_t)
+    left = None if leave_out is None else slice(start + leave_out * n_t, start + (leave_out + 1) * n_t)
+    return Averaged(avg, count, note, start + count * n_t, left)
 
 
 def _rigid_rows(fl: Filtered, vc: float, l1_over_g: float) -> tuple[FloatArray, FloatArray]:
@@ -439,6 +444,7 @@ def fit(
     period: float | None = None,
     jackknife_periods: bool = True,
     _leave_out: int | None = None,
+    cable_cutoff: float = CABLE_CUTOFF,
 ) -> Identified:
     """Fit the plant to `recs`. Raises IdentifyError for a run that cannot determine it (too
     little inertial excitation, a non-physical fit), unless `force`. With the excitation's
@@ -554,21 +560,28 @@ def fit(
         notes.append("no joint encoders (--angle motor): the cable's stiffness, damping and slack are not identifiable")
     else:
         for i in range(2):
-            cols_i, rows = [], []
-            at = 0
-            for pt in parts:
-                Xi = pt["X1"] if i == 0 else pt["X2"]
-                n_pt = len(Xi)
-                # M q̈ + C q̇ + G (no friction model in it), less the disturbance on the link
-                tc = Xi[:, 6:] @ link_beta + d_all[at + i * n_pt : at + (i + 1) * n_pt]
-                at += 2 * n_pt
-                cols_i.append(np.column_stack([tc, pt["relv"][:, i], np.ones_like(tc), np.sign(tc)]))
-                rows.append(pt["defl"][:, i])
-            C, defl = np.vstack(cols_i), np.concatenate(rows)
-            bag_of = np.concatenate([np.full(len(pt["u"]), k) for k, pt in enumerate(parts)])
+            # the cable at the rotor's bandwidth, on each bag's raw samples (a slack cable that
+            # rattles through its band does not repeat from period to period)
+            cc = [
+                _cable_columns(
+                    r,
+                    i,
+                    a.held_out if a is not None else round(len(r.q) * (1.0 - validate)),
+                    j_used[i],
+                    beta[3 * i + 1],
+                    beta[3 * i + 2],
+                    vc,
+                    cable_cutoff,
+                    None if a is None else a.left_out,
+                )
+                for r, a in zip(recs, averages, strict=True)
+            ]
+            C = np.vstack([c[0] for c in cc])
+            defl, level = np.concatenate([c[1] for c in cc]), np.concatenate([c[2] for c in cc])
+            bag_of = np.concatenate([np.full(len(c[1]), k) for k, c in enumerate(cc)])
             # one offset per bag: the motor angle's zero is wherever the rig started
             offs = np.column_stack([(bag_of == k).astype(float) for k in range(len(parts))])
-            b, s, rungs, with_slack = _cable_ladder(np.column_stack([C[:, :2], offs, C[:, 3]]), defl)
+            b, s, rungs, with_slack = _cable_ladder(np.column_stack([C[:, :3], offs, C[:, 3]]), defl, level)
             comp, comp_se = b[0], s[0]
             if comp > 0:
                 ks = 1.0 / comp
@@ -578,12 +591,13 @@ def fit(
                         f"joint {i + 1}: the cable's stiffness depends on the tension it is fitted above "
                         f"({', '.join(f'{1.0 / c:.0f}' for c in rungs)} N m/rad at "
                         f"{', '.join(f'{100 * sh:.0f}' for sh in CABLE_LADDER[: len(rungs)])} % of the peak): "
-                        "this run does not resolve it better than that (a stiff cable deflects less than the "
-                        "encoders see); its standard error spans them"
+                        "this run does not resolve it better than that; its standard error spans them"
                     )
                 # A mode's damping shows only in data around the mode: not below it.
                 link = link_beta[0] if i == 0 else link_beta[1]  # a or d: the link side of the cable
                 f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(link, 1e-9))) / (2 * math.pi)
+                # (fit 2 sees up to its cable_cutoff, but the run does not excite the mode: a
+                # damping fitted there comes out 7-32 % low on model.py plants)
                 if cutoff >= f_mode:
                     cable[f"k_d{i + 1}"] = (-b[1] * ks, s[1] * ks)
                 else:
@@ -601,7 +615,7 @@ def fit(
                 cable[f"slack{i + 1}"] = (math.nan, math.inf)
                 notes.append(f"joint {i + 1}: the cable tension never reverses, so its slack is not identifiable")
             for k in range(len(parts)):  # θ_rel − q at zero cable torque, per bag
-                cable[f"offset{i + 1}.{k}"] = (float(b[2 + k]), float(s[2 + k]))
+                cable[f"offset{i + 1}.{k}"] = (float(b[3 + k]), float(s[3 + k]))
     for name, swamped in small.items():
         if swamped:
             est[name] = (est[name][0], math.inf)  # reported as not identifiable
@@ -818,39 +832,84 @@ def jackknife(
     ident.notes.append(f"standard errors: the larger of least squares and the jackknife over {n} periods")
 
 
-def _cable_ladder(C: FloatArray, defl: FloatArray) -> tuple[FloatArray, FloatArray, list[float], bool]:
-    """Fit 2, θ − q on the tension (C's columns: τ_c, θ̇ − q̇, the offsets, sgn τ_c), in two
-    steps, on the taut samples (|τ_c| ≥ TAUT_SHARE of its 99th percentile: near zero tension
-    the cable may be slack, transmitting nothing whatever its deflection, and those samples say
-    nothing of K_s). The band (the sgn column) is fitted only where the taut tension reverses on
-    at least 1 % of them.
+def _cable_columns(
+    rec: Recording,
+    joint: int,
+    n: int,
+    j_m: float,
+    d_m: float,
+    coulomb: float,
+    vc: float,
+    cutoff: float = CABLE_CUTOFF,
+    left_out: slice | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Fit 2's columns for one joint on `rec`'s first `n` raw samples, low-passed at
+    CABLE_CUTOFF (the rotor's bandwidth, not fit 1's): the cable torque from the motor side,
+    τ̂ = u − J θ̈ − D θ̇ − F_c tanh(θ̇/v_c) with fit 1's J, D, F_c (eq. (1); the rotor's 8192
+    counts per turn bear two derivatives at this bandwidth, the joint encoder's steps would
+    not), θ̇ − q̇, θ̈ (so a J that fit 1 could not split from the link inertia does not bias
+    1/K_s) and sgn τ̂; the deflection θ − q; and each sample's tension level, the least |τ̂|
+    within CABLE_HOLD either side, 0 where τ̂ changes sign or the rotor is slower than
+    STICK_VELOCITY in that window. Near a slack cable's take-up the filtered tension and
+    deflection are smeared over the filter's support: a sample is trusted as taut only when
+    all of its window is. `left_out` (a jackknife's period) is given level 0."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
-    The compliance 1/K_s: on the samples whose tension is at least each share of CABLE_LADDER of
-    its 99th percentile. Near a slack cable's take-up the filtered tension and deflection are
-    smeared (the low-pass, the ring of the cable mode, a rig's damping inside the band), so low
-    tensions read soft, and a stiff cable's compliance moves along the ladder. The middle rung is
-    the estimate; its standard error is at least half the farthest rung's distance from it, so
-    the ladder's ends lie within two. A rung whose tension is one-sided fits no band (the offset
-    takes it).
+    dt = rec.dt
+    assert rec.theta is not None
+    fc = min(cutoff, 0.2 / dt)
+    th, q, u = (lowpass(x[:n, joint], fc, dt) for x in (rec.theta, rec.q, rec.u))
+    dth = np.gradient(th, dt)
+    ddth = np.gradient(dth, dt)
+    relv = dth - np.gradient(q, dt)
+    tau = u - j_m * ddth - d_m * dth - coulomb * np.tanh(dth / vc)
+    size = 2 * max(1, round(CABLE_HOLD / dt)) + 1
+    sign = np.sign(tau)
+    steady = minimum_filter1d(sign, size) == maximum_filter1d(sign, size)
+    moving = minimum_filter1d(np.abs(dth), size) >= STICK_VELOCITY
+    level = np.where(steady & moving, minimum_filter1d(np.abs(tau), size), 0.0)
+    if left_out is not None:
+        level[left_out] = 0.0
+    keep = _raw_keep(n, dt, fc)
+    C = np.column_stack([tau, relv, ddth, sign])[keep]
+    return C, (th - q)[keep], level[keep]
 
-    The rest (the damping term, the offsets, the band): with that compliance, on every taut
-    sample (TAUT_SHARE), where both sides of the band are seen. Returns the coefficients and
+
+def _cable_ladder(
+    C: FloatArray, defl: FloatArray, level: FloatArray
+) -> tuple[FloatArray, FloatArray, list[float], bool]:
+    """Fit 2, θ − q on the tension (C's columns: τ̂, θ̇ − q̇, θ̈, the offsets, sgn τ̂; `level`:
+    each sample's tension level, `_cable_columns`), in two steps, on the taut samples (level ≥
+    TAUT_SHARE of the tension's 99th percentile: near zero tension the cable may be slack,
+    transmitting nothing whatever its deflection, and those samples say nothing of K_s). The
+    band (the sgn column) is fitted only where the taut tension reverses on at least 1 % of
+    them.
+
+    The compliance 1/K_s: on the samples whose level is at least each share of CABLE_LADDER
+    of the peak. The middle rung is the estimate; its standard error is at least half the
+    farthest rung's distance from it, so the ladder's ends lie within two. A rung whose
+    tension is one-sided (the other sign on fewer than RUNG_MINORITY of its samples) is fitted
+    on its majority side, without the band (the offset takes it).
+
+    The rest (the damping and inertia terms, the offsets, the band): with that compliance, on
+    every taut sample, where both sides of the band are seen. Returns the coefficients and
     standard errors in C's order (without the sgn column where no band is fitted), every rung's
     compliance, and whether the band was fitted."""
-    tension = np.abs(C[:, 0])
-    top = np.percentile(tension, 99)
-    taut = tension >= TAUT_SHARE * top
-    slack = bool(min(np.mean(C[taut, -1] > 0), np.mean(C[taut, -1] < 0)) >= 0.01)
+    top = np.percentile(np.abs(C[:, 0]), 99)
+    taut = level >= TAUT_SHARE * top
+    slack = bool(min(np.mean(C[taut, -1] > 0), np.mean(C[taut, -1] < 0)) >= 0.01) if taut.any() else False
     if not slack:
         C = C[:, :-1]
     rungs = []
     for share in CABLE_LADDER:
-        on = tension >= share * top
+        on = level >= share * top
         cols = C[on]
-        if slack:
-            minority = min(np.sum(cols[:, -1] > 0), np.sum(cols[:, -1] < 0))
-            if minority < max(4, 0.01 * len(cols)):
-                cols = cols[:, :-1]
+        if slack and len(cols):
+            pos = cols[:, -1] > 0
+            if min(pos.mean(), 1.0 - pos.mean()) < RUNG_MINORITY:
+                # one-sided: its few samples of the other sign would set the band with the slope
+                on &= np.sign(C[:, -1]) == (1.0 if pos.mean() > 0.5 else -1.0)
+                cols = C[on, :-1]
         if len(cols) >= 4 * cols.shape[1]:  # a rung of too few samples says nothing
             b_r, se_r, _, _ = _lstsq(cols, defl[on])
             rungs.append((float(b_r[0]), float(se_r[0])))

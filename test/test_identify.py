@@ -388,49 +388,103 @@ def test_non_finite_reference_samples_are_left_out_with_a_warning(tmp_path: Path
 
 def _cable_columns(
     tau: np.ndarray, k_s: float, offset: float, slack: float, noise: float, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Fit 2's columns (τ_c, θ̇ − q̇, one offset, sgn τ_c) and the deflection of a cable of
-    stiffness `k_s` with a band of ±`slack` about `offset`, read through `noise` [rad]."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fit 2's columns (τ̂, θ̇ − q̇, θ̈, one offset, sgn τ̂), the deflection of a cable of
+    stiffness `k_s` with a band of ±`slack` about `offset`, read through `noise` [rad], and the
+    tension level (|τ̂|: every sample's window taut)."""
     rng = np.random.default_rng(seed)
     relv = rng.normal(0.0, 0.1, len(tau))
+    ddth = rng.normal(0.0, 50.0, len(tau))
     defl = offset + slack * np.sign(tau) + tau / k_s + rng.normal(0.0, noise, len(tau))
-    return np.column_stack([tau, relv, np.ones_like(tau), np.sign(tau)]), defl
+    return np.column_stack([tau, relv, ddth, np.ones_like(tau), np.sign(tau)]), defl, np.abs(tau)
 
 
 def test_the_cable_ladder_finds_the_stiffness_band_and_offset_of_a_two_sided_cable() -> None:
     tau = np.sin(np.linspace(0.0, 40.0 * math.pi, 4000)) * 0.3
-    C, defl = _cable_columns(tau, 150.0, 0.01, math.radians(0.2), math.radians(0.002), 1)
-    b, se, rungs, slack = identify._cable_ladder(C, defl)
+    C, defl, level = _cable_columns(tau, 150.0, 0.01, math.radians(0.2), math.radians(0.002), 1)
+    b, se, rungs, slack = identify._cable_ladder(C, defl, level)
     assert slack
     assert 1.0 / b[0] == pytest.approx(150.0, rel=0.02) and len(rungs) == len(identify.CABLE_LADDER)
-    assert b[2] == pytest.approx(0.01, abs=1e-5) and b[3] == pytest.approx(math.radians(0.2), rel=0.02)
-    assert abs(b[1]) < 5 * se[1]  # no damping term in the data
+    assert b[3] == pytest.approx(0.01, abs=1e-5) and b[4] == pytest.approx(math.radians(0.2), rel=0.02)
+    assert abs(b[1]) < 5 * se[1] and abs(b[2]) < 5 * se[2]  # no damping or inertia term in the data
 
 
 def test_the_cable_ladder_widens_the_error_where_low_tensions_read_soft() -> None:
-    """A take-up smeared over the lower tensions (their deflection 3x the cable's): the rungs
-    disagree, and the middle rung's compliance carries that spread as its standard error."""
+    """A take-up smeared over the lower tensions, which the tension level's window did not
+    catch (their deflection up to 3x the cable's): the rungs disagree, and the middle rung's
+    compliance carries that spread as its standard error."""
     tau = np.sin(np.linspace(0.0, 40.0 * math.pi, 4000)) * 0.3
-    C, defl = _cable_columns(tau, 500.0, 0.0, math.radians(0.1), math.radians(0.002), 2)
-    low = np.abs(tau) < 0.5 * 0.3
-    defl[low] += 2.0 * tau[low] / 500.0 * (1.0 - np.abs(tau[low]) / 0.15)
-    b, se, rungs, slack = identify._cable_ladder(C, defl)
+    C, defl, level = _cable_columns(tau, 500.0, 0.0, math.radians(0.1), math.radians(0.002), 2)
+    edge = 0.5 * (identify.CABLE_LADDER[1] + identify.CABLE_LADDER[2]) * 0.3  # past the middle rung
+    low = np.abs(tau) < edge
+    defl[low] += 2.0 * tau[low] / 500.0 * (1.0 - np.abs(tau[low]) / edge)
+    b, se, rungs, slack = identify._cable_ladder(C, defl, level)
     assert slack
-    assert max(rungs) > 1.2 * min(rungs)
+    assert max(rungs) > 1.05 * min(rungs)
     assert se[0] >= (max(rungs) - min(rungs)) / 4.0  # half the farthest rung's distance, at least
     assert abs(1.0 / b[0] - 500.0) <= 2.0 * se[0] / b[0] ** 2  # the truth within two
 
 
 def test_the_cable_ladder_keeps_the_offset_where_the_upper_tensions_are_one_sided() -> None:
-    """A loaded pose: the tension reverses only at its low end. Every rung sees one side of the
-    band (and fits no band column); the offset and band come from every taut sample, where both
-    sides are seen (a band fitted on one side was an offset split at random: held-out VAF down to
-    −1160 % on model.py plants)."""
+    """A loaded pose: the tension reverses only at its low end. The upper rungs see the other
+    side on fewer than RUNG_MINORITY of their samples (and fit their majority side, no band);
+    the offset and band come from every taut sample, where both sides are seen (a band fitted
+    on one side was an offset split at random: held-out VAF down to −1160 % on model.py
+    plants)."""
     tau = 0.15 + 0.25 * np.sin(np.linspace(0.0, 40.0 * math.pi, 4000))
-    taut = np.abs(tau) >= identify.TAUT_SHARE * np.percentile(np.abs(tau), 99)
-    assert np.mean(tau[taut] < 0) > 0.01 and not np.any(tau <= -identify.CABLE_LADDER[0] * np.percentile(tau, 99))
-    C, defl = _cable_columns(tau, 200.0, -0.02, math.radians(0.15), math.radians(0.005), 3)
-    b, _, _, slack = identify._cable_ladder(C, defl)
+    top = np.percentile(np.abs(tau), 99)
+    taut = np.abs(tau) >= identify.TAUT_SHARE * top
+    assert np.mean(tau[taut] < 0) > 0.01
+    for share in identify.CABLE_LADDER[1:]:
+        assert np.mean(tau[np.abs(tau) >= share * top] < 0) < identify.RUNG_MINORITY
+    C, defl, level = _cable_columns(tau, 200.0, -0.02, math.radians(0.15), math.radians(0.005), 3)
+    # the few samples of the other sign read wrong (a take-up): a rung that fitted them would
+    # set the band, and with it the slope, from them
+    defl[tau < 0] += math.radians(0.05)
+    b, _, _, slack = identify._cable_ladder(C, defl, level)
     assert slack
     assert 1.0 / b[0] == pytest.approx(200.0, rel=0.05)
-    assert b[2] == pytest.approx(-0.02, abs=2e-4) and b[3] == pytest.approx(math.radians(0.15), rel=0.1)
+    assert b[3] == pytest.approx(-0.02, abs=5e-4) and b[4] == pytest.approx(math.radians(0.15), rel=0.3)
+
+
+def _rattling_cable(k_s: float, slack: float, seconds: float = 12.0) -> identify.Recording:
+    """A recording of one joint whose cable rattles through its band at 25 Hz on a slow swing,
+    written from the cable law with the rotor's torque balance (eq. (1)) exact: u = J θ̈ + D θ̇
+    + F_c tanh(θ̇/v_c) + τ_c, τ_c = K_s(z − slack·sgn z) outside the band, 0 inside."""
+    dt = 1e-3
+    t = np.arange(round(seconds / dt)) * dt
+    q = 0.3 * np.sin(2 * math.pi * 0.5 * t)
+    # taut for most of each half-cycle, through the band in ~4 ms
+    rattle = np.tanh(3.0 * np.sin(2 * math.pi * 25.0 * t)) / math.tanh(3.0)
+    z = (slack + 0.3 / k_s * (1.0 + 0.5 * np.sin(2 * math.pi * 0.7 * t))) * rattle
+    theta = q + z
+    dth = np.gradient(theta, dt)
+    tau_c = np.where(np.abs(z) > slack, k_s * (z - slack * np.sign(z)), 0.0)
+    u = 6e-4 * np.gradient(dth, dt) + 5e-4 * dth + 0.03 * np.tanh(dth / 0.01) + tau_c
+    two = lambda x: np.column_stack([x, x])  # noqa: E731
+    return identify.Recording(Path("rattle"), dt, two(q), two(theta), two(u), "joint")
+
+
+def test_the_cable_columns_trust_only_samples_whose_whole_window_is_taut() -> None:
+    """The tension level is 0 wherever τ̂ changes sign within CABLE_HOLD, and the least |τ̂| in
+    the window elsewhere; and fit 2 on the rattle finds K_s and the band, where the same
+    columns filtered at fit 1's 15 Hz smear the take-up over the taut samples."""
+    rec = _rattling_cable(500.0, math.radians(0.1))
+    n = len(rec.q)
+    C, defl, level = identify._cable_columns(rec, 0, n, 6e-4, 5e-4, 0.03, 0.01)
+    sign = C[:, -1]  # (decimated by 2: CABLE_HOLD is 5 raw samples, 2.5 of these)
+    flips = np.flatnonzero(np.diff(sign) != 0)
+    assert len(flips) > 100  # it rattles
+    for k in flips[5:50]:
+        assert np.all(level[k - 1 : k + 3] == 0.0)
+    assert np.all(level <= np.abs(C[:, 0]) + 1e-12)
+    offs = np.ones((len(defl), 1))
+    b, _, _, slack = identify._cable_ladder(np.column_stack([C[:, :3], offs, C[:, 3]]), defl, level)
+    assert slack
+    assert 1.0 / b[0] == pytest.approx(500.0, rel=0.05)
+    assert b[4] == pytest.approx(math.radians(0.1), rel=0.05)
+    C15, defl15, level15 = identify._cable_columns(rec, 0, n, 6e-4, 5e-4, 0.03, 0.01, cutoff=15.0)
+    b15, _, _, _ = identify._cable_ladder(
+        np.column_stack([C15[:, :3], offs[: len(defl15)], C15[:, 3]]), defl15, level15
+    )
+    assert not 0.8 < 1.0 / b15[0] / 500.0 < 1.2
