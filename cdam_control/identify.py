@@ -15,13 +15,18 @@ Two linear least-squares fits, both linear in the parameters (numpy):
    b = m₂l₁l_c2 is tied to g₂ = m₂l_c2·g through the measured link length l₁ (b = g₂l₁/g).
    The effective inertias M̄ᵢ = Jᵢ + Mᵢᵢ(pose) (the controllers' M̄ = 1/b₀) are well determined
    even where J and the link inertia are not told apart (θ̈ ≈ q̈ below the cable mode).
-2. With the cable torque τ_c = M(q)q̈ + C(q, q̇)q̇ + G(q) from fit 1, the cable's deflection
-   θ − q = τ_c/K_s − (K_d/K_s)(θ̇ − q̇) + offset (+ slack · sgn τ_c when the tension reverses),
-   linear in the compliance 1/K_s (the deflection carries the noise, τ_c is the regressor).
-   The compliance is fitted on the samples above 30, 50 and 70 % of the peak tension (the
-   ladder: near a slack cable's take-up the deflection says little of K_s), the middle one
-   kept and the spread carried in its standard error; the offset and slack then on every
-   taut sample (|τ_c| ≥ 20 % of the peak).
+2. The cable, from the motor side at the rotor's bandwidth (100 Hz; the rotor's 8192 counts per
+   turn bear two derivatives there, the joint encoder's 0.044° steps would not): with the cable
+   torque τ̂ = u − J θ̈ − D θ̇ − F_c tanh(θ̇/v_c) of eq. (1) and fit 1's J, D, F_c, the deflection
+       θ − q = τ̂/K_s − (K_d/K_s)(θ̇ − q̇) + β θ̈ + offset (+ slack · sgn τ̂ when the tension reverses),
+   linear in the compliance 1/K_s (the deflection carries the noise, τ̂ is the regressor; β
+   takes what fit 1's J misses). On each bag's raw samples, not a period average: a slack cable
+   rattles through its band at tens of Hz, which does not repeat from period to period. A
+   sample counts as taut only when |τ̂| stays above its level, with one sign and the rotor
+   moving, for ±5 ms about it (the filter's support: near a take-up the filtered tension and
+   deflection are smeared). The compliance is fitted above 20, 30 and 40 % of the peak
+   tension (the ladder), the middle one kept and the spread carried in its standard error;
+   the offset and slack then on every taut sample (≥ 20 % of the peak).
 
 Standard errors come from the residuals of the decimated fit. A parameter whose relative
 standard error exceeds 50 % (or that comes out non-physical) is reported as not identifiable and
@@ -75,6 +80,7 @@ MIN_VAF = 90.0
 # joint's residual, at most this many per joint.
 DISTURBANCE_SHARE = 0.2
 MAX_DISTURBANCES = 2
+JACKKNIFE_BLOCKS = 5  # stretches of the period, each left out once (`jackknife`)
 LINE_GUARD = 0.03  # of the line spacing 1/period, in a period average
 MIN_WINDOW = 0.05
 EXCITE_MORE = (
@@ -339,6 +345,8 @@ class Averaged:
     note: str
     held_out: int  # where the held-out periods start in the recording
     left_out: slice | None = None  # the raw samples of the period a jackknife average leaves out
+    start: int = 0  # where the first averaged period starts in the recording
+    samples: int = 0  # per period
 
 
 def period_average(rec: Recording, period: float, validate: float = 0.0, leave_out: int | None = None) -> Averaged:
@@ -414,7 +422,7 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
         f"/{math.sqrt(count):.1f})"
     )
     left = None if leave_out is None else slice(start + leave_out * n_t, start + (leave_out + 1) * n_t)
-    return Averaged(avg, count, note, start + count * n_t, left)
+    return Averaged(avg, count, note, start + count * n_t, left, start, n_t)
 
 
 def _rigid_rows(fl: Filtered, vc: float, l1_over_g: float) -> tuple[FloatArray, FloatArray]:
@@ -445,6 +453,7 @@ def fit(
     jackknife_periods: bool = True,
     _leave_out: int | None = None,
     cable_cutoff: float = CABLE_CUTOFF,
+    _leave_block: int | None = None,
 ) -> Identified:
     """Fit the plant to `recs`. Raises IdentifyError for a run that cannot determine it (too
     little inertial excitation, a non-physical fit), unless `force`. With the excitation's
@@ -465,6 +474,7 @@ def fit(
         n = len(rec.q)
         n_fit = round(n * (1.0 - validate))
         step = _decimation(rec.dt, cutoff)
+        keep: slice | NDArray[np.intp]
         fitted_rec, span, keep = rec, slice(0, n_fit), _raw_keep(n_fit, rec.dt, cutoff)
         shares.append(validate)
         avg = None
@@ -481,6 +491,9 @@ def fit(
             # middle copy is fitted
             m = len(avg.rec.q)
             fitted_rec, span, keep = avg.rec, slice(0, m), slice(m // 3, 2 * m // 3, step)
+            if _leave_block is not None:
+                idx = np.arange(m // 3, 2 * m // 3, step)
+                keep = idx[~_in_block((idx - m // 3) / (m // 3), _leave_block)]
         parts.append(_fit_columns(fitted_rec, span.stop, keep, cutoff, vc, l1_over_g))
         averages.append(avg)
     # Fit 1: inertia, friction, gravity (two-step weighted least squares, one weight per joint).
@@ -572,7 +585,7 @@ def fit(
                     beta[3 * i + 2],
                     vc,
                     cable_cutoff,
-                    None if a is None else a.left_out,
+                    _dropped(len(r.q), a, _leave_block),
                 )
                 for r, a in zip(recs, averages, strict=True)
             ]
@@ -628,10 +641,10 @@ def fit(
             + EXCITE_MORE
         )
     notes += [n + " (below the threshold; written with --force)" for n in notes_pre]
-    if _leave_out is not None:
+    if _leave_out is not None or _leave_block is not None:
         shares = [0.0] * len(recs)  # a jackknife fit: only its estimates are used, not the validation
     ident = _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window, disturbances)
-    if period is not None and jackknife_periods and _leave_out is None and len(recs) == 1:
+    if period is not None and jackknife_periods and _leave_out is None and _leave_block is None and len(recs) == 1:
         jackknife(ident, recs, prior, cutoff, validate, window, period, averaged)
     return ident
 
@@ -743,7 +756,7 @@ def _raw_keep(n: int, dt: float, cutoff: float) -> slice:
 
 
 def _fit_columns(
-    rec: Recording, n: int, keep: slice, cutoff: float, vc: float, l1_over_g: float
+    rec: Recording, n: int, keep: slice | NDArray[np.intp], cutoff: float, vc: float, l1_over_g: float
 ) -> dict[str, FloatArray]:
     """The fits' columns on `rec`'s first `n` samples, at `keep`: the regressor rows of fit 1
     per joint ("X1", "X2"), the torque "u", the cable's deflection and relative velocity
@@ -790,6 +803,25 @@ def _absolute(
     return found
 
 
+def _in_block(phase: FloatArray, block: int) -> NDArray[np.bool_]:
+    """Whether each phase (in [0, 1) of the period) lies in block `block` of JACKKNIFE_BLOCKS."""
+    return np.asarray(np.floor(phase * JACKKNIFE_BLOCKS) == block)
+
+
+def _dropped(n: int, avg: Averaged | None, block: int | None) -> NDArray[np.bool_] | None:
+    """The raw samples a jackknife fit leaves out of fit 2: the left-out period, or every
+    period's samples in the left-out block of the period (`avg`'s periods; None without)."""
+    if avg is None or (avg.left_out is None and block is None):
+        return None
+    drop = np.zeros(n, dtype=bool)
+    if avg.left_out is not None:
+        drop[avg.left_out] = True
+    if block is not None:
+        k = np.arange(n)
+        drop |= _in_block(((k - avg.start) % avg.samples) / avg.samples, block)
+    return drop
+
+
 def jackknife(
     ident: Identified,
     recs: list[Recording],
@@ -800,36 +832,52 @@ def jackknife(
     period: float,
     periods: int,
 ) -> None:
-    """The period-to-period uncertainty of every estimate: the fit repeated on the average of
-    all periods but one, for each (the jackknife over periods: se² = (P−1)/P·Σ(θₖ − θ̄)²). What
-    varies from period to period (a disturbance that does not repeat, noise, the arm wandering)
-    shows in it; the least-squares standard error assumes the model exact and the residuals
-    white, and reads far smaller. Each estimate's standard error becomes the larger of the two.
-    `periods`: how many the fit averaged (the same `validate` holds the same ones out)."""
+    """The uncertainty of every estimate, from two jackknifes (se² = (P−1)/P·Σ(θₖ − θ̄)² over
+    P leave-one-out fits). Over periods: the fit repeated on the average of all periods but one,
+    for each; what varies from period to period (a disturbance that does not repeat, noise, the
+    arm wandering) shows in it. Over the period's blocks: the fit repeated without one of
+    JACKKNIFE_BLOCKS stretches of the period (in every period), for each; each stretch moves the
+    arm through other poses and speeds, so what the model gets wrong there (the friction law,
+    the cable's take-up, a centre of mass off the link's axis) moves the estimates, where it
+    repeats from period to period and the first jackknife cannot see it. The least-squares
+    standard error assumes the model exact and the residuals white, and reads far smaller.
+    Each estimate's standard error becomes the largest of the three. `periods`: how many the
+    fit averaged (the same `validate` holds the same ones out)."""
     if periods < 3:
         return
-    runs: list[dict[str, float]] = []
-    for k in range(periods):
-        try:
-            sub = fit(recs, prior, cutoff, validate, window, True, period, _leave_out=k)  # (no jackknife in it)
-        except IdentifyError:
-            continue
-        runs.append({e.name: e.value for e in sub.estimates} | {"m_bar1": sub.m_bar[0], "m_bar2": sub.m_bar[1]})
-    if len(runs) < 3:
-        ident.notes.append(f"jackknife over periods: only {len(runs)} of {periods} leave-one-out fits held")
-        return
-    n = len(runs)
 
-    def spread(name: str) -> float:
-        v = np.array([r[name] for r in runs if name in r and math.isfinite(r[name])])
-        return float(math.sqrt((n - 1) / n * np.sum((v - v.mean()) ** 2))) if len(v) == n else math.inf
+    def leave_one_out(**kw: int) -> dict[str, float] | None:
+        try:
+            sub = fit(recs, prior, cutoff, validate, window, True, period, **kw)  # type: ignore[arg-type]
+        except IdentifyError:
+            return None
+        return {e.name: e.value for e in sub.estimates} | {"m_bar1": sub.m_bar[0], "m_bar2": sub.m_bar[1]}
+
+    spreads: list[dict[str, float]] = []
+    for what, count, key in (("periods", periods, "_leave_out"), ("blocks", JACKKNIFE_BLOCKS, "_leave_block")):
+        runs = [r for r in (leave_one_out(**{key: k}) for k in range(count)) if r is not None]
+        if len(runs) < 3:
+            ident.notes.append(f"jackknife over {what}: only {len(runs)} of {count} leave-one-out fits held")
+            continue
+        n = len(runs)
+
+        def spread(name: str, runs: list[dict[str, float]] = runs, n: int = n) -> float:
+            v = np.array([r[name] for r in runs if name in r and math.isfinite(r[name])])
+            return float(math.sqrt((n - 1) / n * np.sum((v - v.mean()) ** 2))) if len(v) == n else math.inf
+
+        spreads.append({name: spread(name) for name in [e.name for e in ident.estimates] + ["m_bar1", "m_bar2"]})
+        ident.notes.append(f"standard errors: the larger of least squares and the jackknife over {n} {what}")
+    if not spreads:
+        return
+
+    def largest(name: str) -> float:
+        return max((sp[name] for sp in spreads if math.isfinite(sp[name])), default=math.inf)
 
     for e in ident.estimates:
-        jk = spread(e.name)
+        jk = largest(e.name)
         if math.isfinite(jk) and jk > e.se:
             e.se = jk  # (what is written was chosen on the least-squares errors)
-    ident.m_bar_se = (spread("m_bar1"), spread("m_bar2"))
-    ident.notes.append(f"standard errors: the larger of least squares and the jackknife over {n} periods")
+    ident.m_bar_se = (largest("m_bar1"), largest("m_bar2"))
 
 
 def _cable_columns(
@@ -841,7 +889,7 @@ def _cable_columns(
     coulomb: float,
     vc: float,
     cutoff: float = CABLE_CUTOFF,
-    left_out: slice | None = None,
+    drop: NDArray[np.bool_] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Fit 2's columns for one joint on `rec`'s first `n` raw samples, low-passed at
     CABLE_CUTOFF (the rotor's bandwidth, not fit 1's): the cable torque from the motor side,
@@ -852,7 +900,7 @@ def _cable_columns(
     within CABLE_HOLD either side, 0 where τ̂ changes sign or the rotor is slower than
     STICK_VELOCITY in that window. Near a slack cable's take-up the filtered tension and
     deflection are smeared over the filter's support: a sample is trusted as taut only when
-    all of its window is. `left_out` (a jackknife's period) is given level 0."""
+    all of its window is. The samples of `drop` (a jackknife's) are given level 0."""
     from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
     dt = rec.dt
@@ -868,8 +916,8 @@ def _cable_columns(
     steady = minimum_filter1d(sign, size) == maximum_filter1d(sign, size)
     moving = minimum_filter1d(np.abs(dth), size) >= STICK_VELOCITY
     level = np.where(steady & moving, minimum_filter1d(np.abs(tau), size), 0.0)
-    if left_out is not None:
-        level[left_out] = 0.0
+    if drop is not None:
+        level[drop[:n]] = 0.0
     keep = _raw_keep(n, dt, fc)
     C = np.column_stack([tau, relv, ddth, sign])[keep]
     return C, (th - q)[keep], level[keep]

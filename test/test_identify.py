@@ -488,3 +488,32 @@ def test_the_cable_columns_trust_only_samples_whose_whole_window_is_taut() -> No
         np.column_stack([C15[:, :3], offs[: len(defl15)], C15[:, 3]]), defl15, level15
     )
     assert not 0.8 < 1.0 / b15[0] / 500.0 < 1.2
+
+
+def test_the_blocks_jackknife_sees_a_model_error_that_repeats_with_the_period(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A torque the model lacks and that repeats with the motion (a ripple of 5 mN m in the
+    measured torque, sin 7q: cogging-like) biases M̄; the jackknife over periods cannot see it,
+    every period carrying the same. Leaving out stretches of the period can: the standard error
+    of M̄ grows several-fold with it."""
+    from dataclasses import replace
+
+    sc = rig_scenario("identify", (-0.6, 0.6))
+    ref = Multisine(offset=(-0.6, 0.6), amplitude=(0.35, 0.35), band=(0.2, 2.0), period=10.0, fade_in=10.0)
+    sc = replace(sc, reference=ref)
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 60.0, 0)
+    run = replace(run, u_applied=run.u_applied + 0.005 * np.sin(7.0 * run.q))
+    write_bag(run, tmp_path / "ripple")
+    rec = identify.load_recording(tmp_path / "ripple", JOINTS)
+    both = identify.fit([rec], PlantParams.from_yaml(), period=10.0)
+    assert any("jackknife over 5 blocks" in n for n in both.notes)
+    monkeypatch.setattr(identify, "JACKKNIFE_BLOCKS", 0)
+    periods_only = identify.fit([rec], PlantParams.from_yaml(), period=10.0)
+    assert any("only 0 of 0" in n for n in periods_only.notes)
+    want = effective_inertia(sc.plant(PlantParams.from_yaml()), (-0.6, 0.6))
+    for j in range(2):
+        assert both.m_bar[j] == periods_only.m_bar[j]  # the same fit; only its errors differ
+        assert abs(both.m_bar[j] - want[j]) > 2.0 * periods_only.m_bar_se[j]  # the bias, unseen
+        assert both.m_bar_se[j] > 3.0 * periods_only.m_bar_se[j]
