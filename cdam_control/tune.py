@@ -149,7 +149,7 @@ def draw_rig_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
 # An identified rig (cdam-identify's json report): each value drawn about its estimate with a
 # standard deviation of IDENTIFIED_MARGIN x its standard error, at least IDENTIFIED_MODEL_ERROR of
 # the value (the standard errors hold the noise, not the model's error: on the MuJoCo rigs they
-# covered the true error on 79 % of the parameters), and IDENTIFIED_UNKNOWN of it where identify
+# covered the true error on 85 % of the parameters), and IDENTIFIED_UNKNOWN of it where identify
 # kept the prior's. Drawn values below CLIP_LOW of the estimate (a negative inertia, a slack
 # cable's negative stiffness) are clipped there and counted; K_s above CLIP_HIGH x likewise.
 IDENTIFIED_MARGIN = 3.0
