@@ -48,6 +48,7 @@ controller:
       omega: [132.746, 227.991]
       m_bar: [0.00995955, 0.00218993]
       velocity_cutoff_hz: 20.4652
+      boundary_layer: [0.0, 0.0]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
 
     composite:                      # not tuned: the tuned proposed law plus motor-side damping (Spong 1987),
                                     # u += k_v (dq_hat - dtheta): needs motor_states (driver_node)

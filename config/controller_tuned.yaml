@@ -51,6 +51,7 @@ controller:
       omega: [166.44, 296.609]
       m_bar: [0.00851091, 0.00209277]
       velocity_cutoff_hz: 61.5598
+      boundary_layer: [0.0, 0.0]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
 
     composite:                       # tuned
       m_bar: [0.00814139, 0.00295699]

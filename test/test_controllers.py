@@ -94,6 +94,29 @@ def test_proposed_first_step_is_the_control_law() -> None:
     np.testing.assert_allclose(u, np.array(p.m_bar) * phi, rtol=1e-12)
 
 
+def test_fntsmc_boundary_layer_is_sat_of_s_over_phi_and_zero_is_the_papers_sgn() -> None:
+    """One step from rest (ė = q̇_r, the filtered q̇ starting at 0): the law's switching term is
+    M̄·ω·sgn(s) with φ = 0 and M̄·ω·sat(s/φ) with φ > 0, the rest of the law unchanged."""
+    q_r, dq_r, ddq_r = np.array([0.002, -0.3]), np.array([0.0, 0.0]), np.array([0.0, 0.0])
+    base = FntsmcParams(m_bar=(0.01, 0.02), omega=(100.0, 50.0))
+    sgn = make_controller("fntsmc", base, H, (1e6, 1e6))
+    sgn.reset([0.0, 0.0])
+    u_sgn = np.array(sgn.step([0.0, 0.0], q_r, dq_r, ddq_r))
+    s = np.array(sgn.signals[SIGNALS.index("s")])
+    np.testing.assert_allclose(u_sgn, np.array(base.m_bar) * np.array(base.omega) * np.sign(s), rtol=1e-12)
+    phi = (0.01, 0.01)  # joint 1 inside the layer (|s| ≈ 0.002), joint 2 outside (|s| > 0.3)
+    lay = make_controller(
+        "fntsmc", FntsmcParams(m_bar=(0.01, 0.02), omega=(100.0, 50.0), boundary_layer=phi), H, (1e6, 1e6)
+    )
+    lay.reset([0.0, 0.0])
+    u_lay = np.array(lay.step([0.0, 0.0], q_r, dq_r, ddq_r))
+    want = np.array(base.m_bar) * np.array(base.omega) * np.clip(s / np.array(phi), -1.0, 1.0)
+    np.testing.assert_allclose(u_lay, want, rtol=1e-12)
+    assert abs(u_lay[0]) < 0.5 * abs(u_sgn[0]) and u_lay[1] == u_sgn[1]
+    with pytest.raises(ParamsError, match=r"fntsmc\.boundary_layer: every value must be >= 0"):
+        FntsmcParams(boundary_layer=(-0.1, 0.0))
+
+
 def test_saturation_and_observer_sees_the_saturated_torque() -> None:
     c = make_controller("ladrc", None, H, (0.1, 0.1))
     c.reset([0.0, 0.0])

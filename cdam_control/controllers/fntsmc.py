@@ -9,6 +9,11 @@ estimate either. The paper leaves open what ω is; we read it as the gain of the
 reaching term in units of acceleration (rad/s²), so M̄·ω is the switching torque. M̄ is not given
 for FNTSMC either; we use the proposed controller's (Table 1). It is the controller that is
 expected to chatter.
+
+`boundary_layer` φ (not in the paper; 0, its sgn, by default) replaces sgn(s) by sat(s/φ): the
+boundary layer of Slotine & Li (Applied Nonlinear Control, 1991, §7.3). On a rig whose cables
+have slack, sgn(s) drives the hanging arm round its dead band in a limit cycle (the hold of
+every run: docs/tuning.md); within |s| < φ the switching term is a gain of ω/φ instead.
 """
 
 from __future__ import annotations
@@ -50,11 +55,16 @@ class FntsmcParams:
     velocity_cutoff_hz: float = field(
         default=50.0, metadata={"doc": "cut-off of the filtered difference for ė [Hz], below Nyquist"}
     )
+    boundary_layer: Pair = field(
+        default=(0.0, 0.0),
+        metadata={"doc": "φ: sat(s/φ) for sgn(s) [rad], >= 0 (0: the paper's sgn; not in the paper)"},
+    )
 
     def __post_init__(self) -> None:
         check_pairs(self, "fntsmc", ("k1", "k2", "omega", "m_bar"), lambda x: x > 0, "> 0")
         check_pairs(self, "fntsmc", ("beta",), lambda x: 1 < x < 2, "in (1, 2)")
         check_pairs(self, "fntsmc", ("alpha",), lambda x: x > 0, "> 0")
+        check_pairs(self, "fntsmc", ("boundary_layer",), lambda x: x >= 0, ">= 0")
         if any(a <= b for a, b in zip(self.alpha, self.beta, strict=False)):
             raise ParamsError(f"fntsmc.alpha must be > fntsmc.beta, got {list(self.alpha)} and {list(self.beta)}")
         v = self.velocity_cutoff_hz
@@ -80,6 +90,7 @@ def _to_params(v: Any, base: Any) -> dict[str, Any]:
         "m_bar": m,
         "omega": (tau[0] / m[0], tau[1] / m[1]),
         "velocity_cutoff_hz": v["velocity_cutoff_hz"],
+        "boundary_layer": v["boundary_layer"],
     }
 
 
@@ -99,13 +110,14 @@ SPACE = Space(
         Dim("tau_switch", 1e-3, 1.8),
         Dim("m_bar", 1e-3, 0.1),
         Dim("velocity_cutoff_hz", 5.0, 200.0, per_joint=False),
+        Dim("boundary_layer", 0.0, 0.05, log=False),  # (0: the paper's sgn)
     ),
     _to_params,
     _from_params,
 )
 
-# C: α, β, k₁, k₂, ω, M̄ (two joints each), then the filter coefficient λ.
-_ALPHA, _BETA, _K1, _K2, _OMEGA, _M, _LP = 0, 2, 4, 6, 8, 10, 12
+# C: α, β, k₁, k₂, ω, M̄ (two joints each), the filter coefficient λ, then φ (two).
+_ALPHA, _BETA, _K1, _K2, _OMEGA, _M, _LP, _PHI = 0, 2, 4, 6, 8, 10, 12, 13
 # S: the previous measurement (2), the filtered q̇ (2).
 _QPREV, _DQ = 0, 2
 
@@ -141,7 +153,11 @@ def fntsmc_law(
         dei = dqr[i] - S[_DQ + i]
         si = ei + k1 * sig_pow(ei, a) + k2 * sig_pow(dei, b)
         eq = sig_pow(dei, 2.0 - b) * (1.0 + k1 * a * abs(ei) ** (a - 1.0)) / (k2 * b)
-        sgn = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0)
+        phi = C[_PHI + i]
+        if phi > 0.0:
+            sgn = max(-1.0, min(1.0, si / phi))
+        else:
+            sgn = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0)
         sig[i] = ei
         sig[2 + i] = dei
         sig[4 + i] = y[i]
@@ -178,7 +194,7 @@ class Fntsmc(Controller):
         super().__init__(params, h, torque_limit)
         p = params
         lp = lowpass_coefficient(p.velocity_cutoff_hz, h)
-        self.C = np.array([*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, lp])
+        self.C = np.array([*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, lp, *p.boundary_layer])
         self.S = np.zeros(4)
 
     @property
