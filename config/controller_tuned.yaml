@@ -8,7 +8,7 @@
 # Scores: the objective above on the family (first written as its P90; rescored with cdam-tune --evaluate).
 # proposed: score 1.0672
 # ladrc: score 0.7590
-# fntsmc: score 3.0096 (2.7307 as the study left it, with boundary_layer 0: see its section)
+# fntsmc: score 2.7307
 # composite: score 1.0530
 # controller: ladrc, the best-scoring set tuned here (the base file runs proposed).
 controller:
@@ -51,7 +51,7 @@ controller:
       omega: [166.44, 296.609]
       m_bar: [0.00851091, 0.00209277]
       velocity_cutoff_hz: 61.5598
-      boundary_layer: [0.05, 0.05]  # set after the study (docs/results.md): sat(s/phi) for sgn(s) [rad]
+      boundary_layer: [0.0, 0.0]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
 
     composite:                       # tuned
       m_bar: [0.00814139, 0.00295699]
