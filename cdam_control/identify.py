@@ -854,6 +854,7 @@ def jackknife(
         return {e.name: e.value for e in sub.estimates} | {"m_bar1": sub.m_bar[0], "m_bar2": sub.m_bar[1]}
 
     spreads: list[dict[str, float]] = []
+    over: list[str] = []
     for what, count, key in (("periods", periods, "_leave_out"), ("blocks", JACKKNIFE_BLOCKS, "_leave_block")):
         runs = [r for r in (leave_one_out(**{key: k}) for k in range(count)) if r is not None]
         if len(runs) < 3:
@@ -866,9 +867,12 @@ def jackknife(
             return float(math.sqrt((n - 1) / n * np.sum((v - v.mean()) ** 2))) if len(v) == n else math.inf
 
         spreads.append({name: spread(name) for name in [e.name for e in ident.estimates] + ["m_bar1", "m_bar2"]})
-        ident.notes.append(f"standard errors: the larger of least squares and the jackknife over {n} {what}")
+        over.append(f"{n} {what}")
     if not spreads:
         return
+    ident.notes.append(
+        f"standard errors: the largest of least squares and the jackknife over {' and over '.join(over)}"
+    )
 
     def largest(name: str) -> float:
         return max((sp[name] for sp in spreads if math.isfinite(sp[name])), default=math.inf)

@@ -508,7 +508,7 @@ def test_the_blocks_jackknife_sees_a_model_error_that_repeats_with_the_period(
     write_bag(run, tmp_path / "ripple")
     rec = identify.load_recording(tmp_path / "ripple", JOINTS)
     both = identify.fit([rec], PlantParams.from_yaml(), period=10.0)
-    assert any("jackknife over 5 blocks" in n for n in both.notes)
+    assert any("and over 5 blocks" in n for n in both.notes)
     monkeypatch.setattr(identify, "JACKKNIFE_BLOCKS", 0)
     periods_only = identify.fit([rec], PlantParams.from_yaml(), period=10.0)
     assert any("only 0 of 0" in n for n in periods_only.notes)
