@@ -452,7 +452,6 @@ def fit(
     period: float | None = None,
     jackknife_periods: bool = True,
     _leave_out: int | None = None,
-    cable_cutoff: float = CABLE_CUTOFF,
     _leave_block: int | None = None,
 ) -> Identified:
     """Fit the plant to `recs`. Raises IdentifyError for a run that cannot determine it (too
@@ -584,7 +583,7 @@ def fit(
                     beta[3 * i + 1],
                     beta[3 * i + 2],
                     vc,
-                    cable_cutoff,
+                    CABLE_CUTOFF,
                     _dropped(len(r.q), a, _leave_block),
                 )
                 for r, a in zip(recs, averages, strict=True)
@@ -609,7 +608,7 @@ def fit(
                 # A mode's damping shows only in data around the mode: not below it.
                 link = link_beta[0] if i == 0 else link_beta[1]  # a or d: the link side of the cable
                 f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(link, 1e-9))) / (2 * math.pi)
-                # (fit 2 sees up to its cable_cutoff, but the run does not excite the mode: a
+                # (fit 2 sees up to CABLE_CUTOFF, but the run does not excite the mode: a
                 # damping fitted there comes out 7-32 % low on model.py plants)
                 if cutoff >= f_mode:
                     cable[f"k_d{i + 1}"] = (-b[1] * ks, s[1] * ks)
@@ -759,17 +758,14 @@ def _fit_columns(
     rec: Recording, n: int, keep: slice | NDArray[np.intp], cutoff: float, vc: float, l1_over_g: float
 ) -> dict[str, FloatArray]:
     """The fits' columns on `rec`'s first `n` samples, at `keep`: the regressor rows of fit 1
-    per joint ("X1", "X2"), the torque "u", the cable's deflection and relative velocity
-    ("defl", "relv", with joint encoders) and the times "t". Parallel filtering: the columns
+    per joint ("X1", "X2"), the torque "u" and the times "t" (fit 2 builds its own columns, at
+    the rotor's bandwidth: `_cable_columns`). Parallel filtering: the columns
     are built from lightly smoothed signals (for the derivatives), then every column and the
     torque pass the same low-pass, so the nonlinear columns (Coulomb, Coriolis) see the filter
     exactly as the torque does."""
     pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, n))
     X1, X2 = _rigid_rows(pre, vc, l1_over_g)
     cols = {"X1": X1, "X2": X2, "u": rec.u[:n]}
-    if pre.th is not None and pre.dth is not None:
-        cols["defl"] = pre.th - pre.q
-        cols["relv"] = pre.dth - pre.dq
     out = {k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()}
     out["t"] = np.arange(n, dtype=float)[keep] * rec.dt
     return out
