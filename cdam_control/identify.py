@@ -41,7 +41,7 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +72,7 @@ LADDER_SPREAD = 1.2  # a note when the rungs' compliances differ by more than th
 # motor-angle-only fit of it (the cable deflection unmodelled) 8.5x on joint 2 and within 10 %.
 MIN_INERTIAL_EXCITATION = 5.0
 STICK_VELOCITY = 0.05  # rad/s, motor side: slower, a rotor may be held by its dry friction
+STICK_WINDOW = 0.01  # s: a phase this close to a held rotor's is left out of fit 1
 MIN_MOVING_SHARE = 0.7
 REPEAT_SHARE = 0.05
 MAX_PERIOD_JUMP = 0.1  # of the averaged response's range, between its end and its start
@@ -348,6 +349,15 @@ class Averaged:
     start: int = 0  # where the first averaged period starts in the recording
     samples: int = 0  # per period
 
+    def mean(self, x: FloatArray) -> FloatArray:
+        """A raw series (samples along axis 0) averaged over the same periods, three times over."""
+        n_t, count = self.samples, self.periods
+        p = x[self.start : self.start + count * n_t].reshape(count, n_t, *x.shape[1:])
+        if self.left_out is not None:
+            p = np.delete(p, (self.left_out.start - self.start) // n_t, axis=0)
+        avg = p.mean(axis=0)
+        return np.concatenate([avg, avg, avg])
+
 
 def period_average(rec: Recording, period: float, validate: float = 0.0, leave_out: int | None = None) -> Averaged:
     """The average over the whole periods of `rec` in which the torque repeats with `period`
@@ -392,11 +402,6 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
     count = total - held
     cut = slice(start, start + count * n_t)
 
-    keep = [k for k in range(count) if k != leave_out]
-
-    def mean(x: FloatArray) -> FloatArray:
-        return np.asarray(x[cut].reshape(count, n_t, 2)[keep].mean(axis=0))
-
     q_p = rec.q[cut].reshape(count, n_t, 2)
     q_avg = q_p.mean(axis=0)
     jump = np.abs(q_avg[-1] - q_avg[0]) / np.maximum(np.ptp(q_avg, axis=0), 1e-12)
@@ -409,11 +414,13 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
             f"(its average ends {100 * jump[j]:.0f} % of its range from where it starts); the run is fitted as it is"
         )
     spread = np.degrees(np.sqrt(np.mean((q_p - q_p.mean(axis=0)) ** 2, axis=(0, 1))))
-    tile = lambda x: np.vstack([x, x, x])  # noqa: E731
-    th = None if rec.theta is None else tile(mean(rec.theta))
-    u_held = None if rec.u_held is None else tile(mean(rec.u_held))
-    q_r = None if rec.q_r is None else tile(mean(rec.q_r))
-    avg = Recording(rec.path, rec.dt, tile(mean(rec.q)), th, tile(mean(rec.u)), rec.angle, u_held, q_r)
+    left = None if leave_out is None else slice(start + leave_out * n_t, start + (leave_out + 1) * n_t)
+    shell = Averaged(rec, count, "", start + count * n_t, left, start, n_t)
+    mean = shell.mean
+    th = None if rec.theta is None else mean(rec.theta)
+    u_held = None if rec.u_held is None else mean(rec.u_held)
+    q_r = None if rec.q_r is None else mean(rec.q_r)
+    avg = Recording(rec.path, rec.dt, mean(rec.q), th, mean(rec.u), rec.angle, u_held, q_r)
     note = (
         f"{rec.path.name}: averaged over {count} periods of {period:g} s "
         f"{'(of the reference: a closed-loop run) ' if closed else ''}from t = {start * rec.dt:.1f} s "
@@ -421,8 +428,7 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
         f"the angle's period-to-period spread {spread[0]:.3f} / {spread[1]:.3f} deg (of the average: "
         f"/{math.sqrt(count):.1f})"
     )
-    left = None if leave_out is None else slice(start + leave_out * n_t, start + (leave_out + 1) * n_t)
-    return Averaged(avg, count, note, start + count * n_t, left, start, n_t)
+    return replace(shell, rec=avg, note=note)
 
 
 def _rigid_rows(fl: Filtered, vc: float, l1_over_g: float) -> tuple[FloatArray, FloatArray]:
@@ -493,7 +499,10 @@ def fit(
             if _leave_block is not None:
                 idx = np.arange(m // 3, 2 * m // 3, step)
                 keep = idx[~_in_block((idx - m // 3) / (m // 3), _leave_block)]
-        parts.append(_fit_columns(fitted_rec, span.stop, keep, cutoff, vc, l1_over_g))
+        if avg is None:
+            parts.append(_fit_columns(fitted_rec, span.stop, keep, cutoff, vc, l1_over_g))
+        else:
+            parts.append(_fit_columns(rec, span.stop, keep, cutoff, vc, l1_over_g, avg))
         averages.append(avg)
     # Fit 1: inertia, friction, gravity (two-step weighted least squares, one weight per joint).
     # A rotor slower than STICK_VELOCITY may be held by dry friction (stiction): any torque
@@ -502,7 +511,16 @@ def fit(
     moving = np.concatenate(
         [np.r_[np.abs(pt["X1"][:, 1]) >= STICK_VELOCITY, np.abs(pt["X2"][:, 4]) >= STICK_VELOCITY] for pt in parts]
     )
-    if moving.mean() < MIN_MOVING_SHARE:
+    # an average's phases where a rotor was held in some period (at the rotor's bandwidth)
+    free = np.concatenate(
+        [
+            np.r_[pt["stuck"][:, 0], pt["stuck"][:, 1]] == 0 if "stuck" in pt else np.ones(2 * len(pt["u"]), dtype=bool)
+            for pt in parts
+        ]
+    )
+    if (moving & free).mean() >= MIN_MOVING_SHARE:
+        moving &= free
+    elif moving.mean() < MIN_MOVING_SHARE:
         moving[:] = True
     X_all = np.vstack([np.vstack([pt["X1"], pt["X2"]]) for pt in parts])
     y_all = np.concatenate([np.concatenate([pt["u"][:, 0], pt["u"][:, 1]]) for pt in parts])
@@ -723,7 +741,10 @@ def with_disturbance(
                 r_raw = _residual(raw, joint, beta[:n_p])
                 fine = np.arange(f - 0.75 / span, f + 0.75 / span, 1.0 / (16.0 * float(np.ptp(raw["t"]))))
                 f = float(fine[int(np.argmax(_sinusoid_power(raw["t"], r_raw, fine)))])
-            if period and abs(f * period - round(f * period)) < LINE_GUARD:
+            # a line of the excitation (or its harmonics), or one already fitted (what a gap in
+            # the fitted samples leaves of it leaks into its neighbours)
+            harmonic = bool(period) and abs(f * period - round(f * period)) < LINE_GUARD
+            if harmonic or any(d.joint == joint and abs(d.frequency - f) < 1.0 / span for d in found):
                 search &= np.abs(freqs - f) >= 1.0 / span
                 continue
             cols, bags = [], []
@@ -755,19 +776,42 @@ def _raw_keep(n: int, dt: float, cutoff: float) -> slice:
 
 
 def _fit_columns(
-    rec: Recording, n: int, keep: slice | NDArray[np.intp], cutoff: float, vc: float, l1_over_g: float
+    rec: Recording,
+    n: int,
+    keep: slice | NDArray[np.intp],
+    cutoff: float,
+    vc: float,
+    l1_over_g: float,
+    avg: Averaged | None = None,
 ) -> dict[str, FloatArray]:
     """The fits' columns on `rec`'s first `n` samples, at `keep`: the regressor rows of fit 1
     per joint ("X1", "X2"), the torque "u" and the times "t" (fit 2 builds its own columns, at
     the rotor's bandwidth: `_cable_columns`). Parallel filtering: the columns
     are built from lightly smoothed signals (for the derivatives), then every column and the
     torque pass the same low-pass, so the nonlinear columns (Coulomb, Coriolis) see the filter
-    exactly as the torque does."""
-    pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, n))
+    exactly as the torque does.
+    With `avg`, `rec` is the raw run and the columns are those of its average: each built on
+    the raw samples, then averaged as the torque is (the model is linear in its parameters, so
+    the average torque is the average regressor's; a nonlinear column of the averaged angles is
+    not: a rotor that rattles through a slack cable's dead band has a dry friction that
+    averages to about zero where tanh of the averaged velocity says ±F_c)."""
+    pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, len(rec.q) if avg else n))
     X1, X2 = _rigid_rows(pre, vc, l1_over_g)
-    cols = {"X1": X1, "X2": X2, "u": rec.u[:n]}
+    cols = {"X1": X1, "X2": X2, "u": rec.u[: len(rec.q) if avg else n]}
+    stuck = None
+    if avg is not None:
+        cols = {k: avg.mean(v) for k, v in cols.items()}
+        if rec.theta is not None:
+            # the share of the periods in which a rotor is held by its dry friction, at each
+            # phase and within the filter's support of it
+            from scipy.ndimage import maximum_filter1d
+
+            size = 2 * round(STICK_WINDOW / rec.dt) + 1
+            stuck = maximum_filter1d(avg.mean(1.0 - _rotor_moving(rec)), size, axis=0)
     out = {k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()}
     out["t"] = np.arange(n, dtype=float)[keep] * rec.dt
+    if stuck is not None:
+        out["stuck"] = stuck[keep]
     return out
 
 
@@ -914,13 +958,24 @@ def _cable_columns(
     size = 2 * max(1, round(CABLE_HOLD / dt)) + 1
     sign = np.sign(tau)
     steady = minimum_filter1d(sign, size) == maximum_filter1d(sign, size)
-    moving = minimum_filter1d(np.abs(dth), size) >= STICK_VELOCITY
+    moving = _rotor_moving(rec)[:n, joint]
     level = np.where(steady & moving, minimum_filter1d(np.abs(tau), size), 0.0)
     if drop is not None:
         level[drop[:n]] = 0.0
     keep = _raw_keep(n, dt, fc)
     C = np.column_stack([tau, relv, ddth, sign])[keep]
     return C, (th - q)[keep], level[keep]
+
+
+def _rotor_moving(rec: Recording) -> NDArray[np.bool_]:
+    """Per raw sample and joint: the rotor, at its bandwidth (CABLE_CUTOFF), is no slower than
+    STICK_VELOCITY for CABLE_HOLD either side (slower, dry friction may hold it)."""
+    from scipy.ndimage import minimum_filter1d
+
+    assert rec.theta is not None
+    dth = np.gradient(lowpass(rec.theta, min(CABLE_CUTOFF, 0.2 / rec.dt), rec.dt), rec.dt, axis=0)
+    size = 2 * max(1, round(CABLE_HOLD / rec.dt)) + 1
+    return np.asarray(minimum_filter1d(np.abs(dth), size, axis=0) >= STICK_VELOCITY)
 
 
 def _cable_ladder(
