@@ -743,7 +743,7 @@ def with_disturbance(
                 f = float(fine[int(np.argmax(_sinusoid_power(raw["t"], r_raw, fine)))])
             # a line of the excitation (or its harmonics), or one already fitted (what a gap in
             # the fitted samples leaves of it leaks into its neighbours)
-            harmonic = bool(period) and abs(f * period - round(f * period)) < LINE_GUARD
+            harmonic = period is not None and period > 0 and abs(f * period - round(f * period)) < LINE_GUARD
             if harmonic or any(d.joint == joint and abs(d.frequency - f) < 1.0 / span for d in found):
                 search &= np.abs(freqs - f) >= 1.0 / span
                 continue
@@ -807,7 +807,7 @@ def _fit_columns(
             from scipy.ndimage import maximum_filter1d
 
             size = 2 * round(STICK_WINDOW / rec.dt) + 1
-            stuck = maximum_filter1d(avg.mean(1.0 - _rotor_moving(rec)), size, axis=0)
+            stuck = maximum_filter1d(avg.mean((~_rotor_moving(rec)).astype(float)), size, axis=0)
     out = {k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()}
     out["t"] = np.arange(n, dtype=float)[keep] * rec.dt
     if stuck is not None:
