@@ -44,6 +44,7 @@ controller:
       m_bar: [0.01, 0.04]           # not in the paper: the proposed one's m_bar
       velocity_cutoff_hz: 50.0      # not in the paper: filtered difference for de/dt
       boundary_layer: [0.0, 0.0]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
+      integral_rate: [0.0, 0.0]     # not in the paper: the layer's conditional integrator [1/s]; 0 is none
 
     composite:                      # not in the paper: the proposed law of Table 1 plus motor-side damping (Spong 1987),
                                     # u += k_v (dq_hat - dtheta): needs motor_states (driver_node)

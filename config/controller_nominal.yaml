@@ -49,6 +49,7 @@ controller:
       m_bar: [0.00995955, 0.00218993]
       velocity_cutoff_hz: 20.4652
       boundary_layer: [0.0, 0.0]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
+      integral_rate: [0.0, 0.0]     # not in the paper: the layer's conditional integrator [1/s]; 0 is none
 
     composite:                      # not tuned: the tuned proposed law plus motor-side damping (Spong 1987),
                                     # u += k_v (dq_hat - dtheta): needs motor_states (driver_node)

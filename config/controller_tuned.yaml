@@ -52,6 +52,7 @@ controller:
       m_bar: [0.00851091, 0.00209277]
       velocity_cutoff_hz: 61.5598
       boundary_layer: [0.0, 0.0]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
+      integral_rate: [0.0, 0.0]     # not in the paper: the layer's conditional integrator [1/s]; 0 is none
 
     composite:                       # tuned
       m_bar: [0.00814139, 0.00295699]

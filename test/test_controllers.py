@@ -117,6 +117,39 @@ def test_fntsmc_boundary_layer_is_sat_of_s_over_phi_and_zero_is_the_papers_sgn()
         FntsmcParams(boundary_layer=(-0.1, 0.0))
 
 
+def _hold_against_a_load(params: FntsmcParams, load: float, seconds: float = 4.0) -> float:
+    """A unit inertia at rest, held at q_r = 0 by `params` against a constant `load` torque
+    (q̈ = u − load, semi-implicit Euler at H); the final error [rad]."""
+    c = make_controller("fntsmc", params, H, (1e6, 1e6))
+    c.reset([0.0, 0.0])
+    q, dq = np.zeros(2), np.zeros(2)
+    zero = [0.0, 0.0]
+    for _ in range(round(seconds / H)):
+        u = np.array(c.step(q.tolist(), zero, zero, zero))
+        dq += H * (u - load)
+        q += H * dq
+    return float(-q[0])
+
+
+def test_fntsmc_boundary_layer_leaves_a_load_error_that_the_conditional_integrator_removes() -> None:
+    """Inside the layer the switching torque is M̄ω·s/φ, so a load G is held at s = φG/(M̄ω),
+    where e + k₁ sig(e)^α = s once ė = 0 (approached from below, slowly: the terminal surface's
+    sig(ė)^β); the conditional integrator (Seshagiri & Khalil 2005) takes the load on σ, e → 0."""
+    base = {"m_bar": (1.0, 1.0), "omega": (20.0, 20.0), "k1": (2.0, 2.0), "k2": (0.1, 0.1)}
+    phi, load = 0.05, 0.4
+    plain = _hold_against_a_load(FntsmcParams(**base, boundary_layer=(phi, phi)), load, 8.0)
+    s = phi * load / 20.0  # 0.001 rad
+    assert 0.7 * s < plain + 2.0 * abs(plain) ** 3.5 < s
+    integral = _hold_against_a_load(
+        FntsmcParams(**base, boundary_layer=(phi, phi), integral_rate=(5.0, 5.0)), load, 8.0
+    )
+    assert abs(integral) < 0.05 * plain
+    with pytest.raises(ParamsError, match=r"fntsmc\.integral_rate needs a boundary_layer > 0"):
+        FntsmcParams(integral_rate=(5.0, 0.0))
+    with pytest.raises(ParamsError, match=r"fntsmc\.integral_rate: every value must be >= 0"):
+        FntsmcParams(boundary_layer=(phi, phi), integral_rate=(-1.0, 0.0))
+
+
 def test_saturation_and_observer_sees_the_saturated_torque() -> None:
     c = make_controller("ladrc", None, H, (0.1, 0.1))
     c.reset([0.0, 0.0])

@@ -14,6 +14,14 @@ expected to chatter.
 boundary layer of Slotine & Li (Applied Nonlinear Control, 1991, §7.3). On a rig whose cables
 have slack, sgn(s) drives the hanging arm round its dead band in a limit cycle (the hold of
 every run: docs/tuning.md); within |s| < φ the switching term is a gain of ω/φ instead.
+That gain alone leaves a steady error wherever the switching term has to hold a load (gravity:
+e = φ·G/(M̄ω)). `integral_rate` k₀ (not in the paper; 0, off, by default) adds the conditional
+integrator of Seshagiri & Khalil (Automatica 41, 2005, eqs (8)–(9)):
+
+    s = e + k₁·sig(e)^α + k₂·sig(ė)^β + k₀σ,     σ̇ = −k₀σ + φ·sat(s/φ),   σ(0) = 0
+
+Inside the layer σ̇ is the surface without σ (an integral of it), so the load is taken by σ and
+e → 0; outside it, σ decays to at most φ/k₀ (no wind-up). It needs φ > 0.
 """
 
 from __future__ import annotations
@@ -59,12 +67,21 @@ class FntsmcParams:
         default=(0.0, 0.0),
         metadata={"doc": "φ: sat(s/φ) for sgn(s) [rad], >= 0 (0: the paper's sgn; not in the paper)"},
     )
+    integral_rate: Pair = field(
+        default=(0.0, 0.0),
+        metadata={"doc": "k₀: the boundary layer's conditional integrator [1/s], >= 0 (0: none; not in the paper)"},
+    )
 
     def __post_init__(self) -> None:
         check_pairs(self, "fntsmc", ("k1", "k2", "omega", "m_bar"), lambda x: x > 0, "> 0")
         check_pairs(self, "fntsmc", ("beta",), lambda x: 1 < x < 2, "in (1, 2)")
         check_pairs(self, "fntsmc", ("alpha",), lambda x: x > 0, "> 0")
-        check_pairs(self, "fntsmc", ("boundary_layer",), lambda x: x >= 0, ">= 0")
+        check_pairs(self, "fntsmc", ("boundary_layer", "integral_rate"), lambda x: x >= 0, ">= 0")
+        if any(k > 0 and phi == 0 for k, phi in zip(self.integral_rate, self.boundary_layer, strict=False)):
+            raise ParamsError(
+                f"fntsmc.integral_rate needs a boundary_layer > 0 on its joint, got {list(self.integral_rate)} "
+                f"with {list(self.boundary_layer)}"
+            )
         if any(a <= b for a, b in zip(self.alpha, self.beta, strict=False)):
             raise ParamsError(f"fntsmc.alpha must be > fntsmc.beta, got {list(self.alpha)} and {list(self.beta)}")
         v = self.velocity_cutoff_hz
@@ -72,6 +89,10 @@ class FntsmcParams:
             raise ParamsError(f"fntsmc.velocity_cutoff_hz: must be a positive number, got {v!r}")
 
     def check(self, h: float) -> None:
+        if any(k * h >= 1.0 for k in self.integral_rate):
+            raise ParamsError(
+                f"fntsmc.integral_rate must be below 1/h ({1.0 / h:g} 1/s), got {list(self.integral_rate)}"
+            )
         if self.velocity_cutoff_hz >= 0.5 / h:
             raise ParamsError(
                 f"fntsmc.velocity_cutoff_hz must be below Nyquist ({0.5 / h:g} Hz), got {self.velocity_cutoff_hz}"
@@ -91,6 +112,7 @@ def _to_params(v: Any, base: Any) -> dict[str, Any]:
         "omega": (tau[0] / m[0], tau[1] / m[1]),
         "velocity_cutoff_hz": v["velocity_cutoff_hz"],
         "boundary_layer": v["boundary_layer"],
+        "integral_rate": v["integral_rate"],
     }
 
 
@@ -111,15 +133,16 @@ SPACE = Space(
         Dim("m_bar", 1e-3, 0.1),
         Dim("velocity_cutoff_hz", 5.0, 200.0, per_joint=False),
         Dim("boundary_layer", 0.0, 0.05, log=False),  # (0: the paper's sgn)
+        Dim("integral_rate", 0.0, 20.0, log=False),  # (used where boundary_layer > 0)
     ),
     _to_params,
     _from_params,
 )
 
-# C: α, β, k₁, k₂, ω, M̄ (two joints each), the filter coefficient λ, then φ (two).
-_ALPHA, _BETA, _K1, _K2, _OMEGA, _M, _LP, _PHI = 0, 2, 4, 6, 8, 10, 12, 13
-# S: the previous measurement (2), the filtered q̇ (2).
-_QPREV, _DQ = 0, 2
+# C: α, β, k₁, k₂, ω, M̄ (two joints each), the filter coefficient λ, then φ, k₀ (two each).
+_ALPHA, _BETA, _K1, _K2, _OMEGA, _M, _LP, _PHI, _K0 = 0, 2, 4, 6, 8, 10, 12, 13, 15
+# S: the previous measurement (2), the filtered q̇ (2), the conditional integrator σ (2).
+_QPREV, _DQ, _SIGMA = 0, 2, 4
 
 
 @law
@@ -151,11 +174,13 @@ def fntsmc_law(
         k2 = C[_K2 + i]
         ei = qr[i] - y[i]
         dei = dqr[i] - S[_DQ + i]
-        si = ei + k1 * sig_pow(ei, a) + k2 * sig_pow(dei, b)
+        k0 = C[_K0 + i]
+        si = ei + k1 * sig_pow(ei, a) + k2 * sig_pow(dei, b) + k0 * S[_SIGMA + i]
         eq = sig_pow(dei, 2.0 - b) * (1.0 + k1 * a * abs(ei) ** (a - 1.0)) / (k2 * b)
         phi = C[_PHI + i]
         if phi > 0.0:
             sgn = max(-1.0, min(1.0, si / phi))
+            S[_SIGMA + i] += h * (phi * sgn - k0 * S[_SIGMA + i])
         else:
             sgn = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0)
         sig[i] = ei
@@ -183,6 +208,7 @@ def fntsmc_reset(
     for i in range(2):
         S[_QPREV + i] = q[i]
         S[_DQ + i] = dq[i]
+        S[_SIGMA + i] = 0.0
 
 
 class Fntsmc(Controller):
@@ -194,8 +220,10 @@ class Fntsmc(Controller):
         super().__init__(params, h, torque_limit)
         p = params
         lp = lowpass_coefficient(p.velocity_cutoff_hz, h)
-        self.C = np.array([*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, lp, *p.boundary_layer])
-        self.S = np.zeros(4)
+        self.C = np.array(
+            [*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, lp, *p.boundary_layer, *p.integral_rate]
+        )
+        self.S = np.zeros(6)
 
     @property
     def velocity_filter(self) -> float:
