@@ -614,7 +614,9 @@ def enqueue_starts(study: Any, controller: str, setup: Setup) -> None:
     and with M̄ scaled by the plant's effective inertias over the package plant's: the tuned
     gains were found together with their M̄, so the ratio carries over, not the value. Also for the
     rig family, which is wider than the one the tuned set was found on. (Not for the package
-    plant's own family: the study that produced the tuned set does not start from it.)"""
+    plant's own family: the study that produced the tuned set does not start from it.) Each
+    start also as the controller's search space varies it (`Space.variants`: FNTSMC's with its
+    boundary layer and conditional integrator on, where the start has the paper's sgn)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         package = PlantParams.from_yaml()
@@ -622,9 +624,13 @@ def enqueue_starts(study: Any, controller: str, setup: Setup) -> None:
         other_plant = setup.family.plant != package
         if other_plant or setup.family.kind != "around":
             files.append("controller_tuned.yaml")
+        variants = CONTROLLERS[controller].space.variants
         for f in files:
             p = load_controller_config(f).params_for(controller)
             study.enqueue_trial(space_values(controller, p), user_attrs={"start": f}, skip_if_exists=True)
+            for what, kw in variants(p) if variants is not None else []:
+                attrs = {"start": f"{f}, {what}"}
+                study.enqueue_trial(space_values(controller, replace(p, **kw)), user_attrs=attrs, skip_if_exists=True)
         if not other_plant:
             return
         tuned = load_controller_config("controller_tuned.yaml").params_for(controller)

@@ -169,6 +169,8 @@ class Space:
     dims: tuple[Dim, ...]
     to_params: Callable[[Mapping[str, Any], Any], dict[str, Any]] | None = None
     from_params: Callable[[Any], dict[str, Any]] | None = None
+    # more starting points from a start set: (what it is, the keyword arguments of replace(set, ...))
+    variants: Callable[[Any], list[tuple[str, dict[str, Any]]]] | None = None
 
     def values(self, p: Any) -> dict[str, float]:
         """A parameter set in the space's coordinates, clipped into it (for enqueueing a trial)."""

@@ -123,6 +123,18 @@ def _from_params(p: Any) -> dict[str, Any]:
     }
 
 
+# Where the search also starts from a set with the paper's sgn (φ = 0): with the layer at the top
+# of its range and the integrator at a quarter of its. Without such a start, the search (300
+# trials over 16 dimensions) does not find the region where the two act together (docs/tuning.md).
+LAYER_START = {"boundary_layer": (0.05, 0.05), "integral_rate": (5.0, 5.0)}
+
+
+def _variants(p: Any) -> list[tuple[str, dict[str, Any]]]:
+    if any(p.boundary_layer):
+        return []
+    return [("with boundary_layer 0.05 and integral_rate 5", LAYER_START)]
+
+
 SPACE = Space(
     (
         Dim("beta", 1.05, 1.95, log=False),
@@ -137,6 +149,7 @@ SPACE = Space(
     ),
     _to_params,
     _from_params,
+    _variants,
 )
 
 # C: α, β, k₁, k₂, ω, M̄ (two joints each), the filter coefficient λ, then φ, k₀ (two each).
