@@ -15,6 +15,9 @@ Two linear least-squares fits, both linear in the parameters (numpy):
    b = m₂l₁l_c2 is tied to g₂ = m₂l_c2·g through the measured link length l₁ (b = g₂l₁/g).
    The effective inertias M̄ᵢ = Jᵢ + Mᵢᵢ(pose) (the controllers' M̄ = 1/b₀) are well determined
    even where J and the link inertia are not told apart (θ̈ ≈ q̈ below the cable mode).
+   On a period average (`--period`) each column is built on the raw samples and then averaged,
+   as the torque is, and the phases where a rotor was held by its dry friction in some period
+   are left out (`_fit_columns`).
 2. The cable, from the motor side at the rotor's bandwidth (100 Hz; the rotor's 8192 counts per
    turn bear two derivatives there, the joint encoder's 0.044° steps would not): with the cable
    torque τ̂ = u − J θ̈ − D θ̇ − F_c tanh(θ̇/v_c) of eq. (1) and fit 1's J, D, F_c, the deflection
