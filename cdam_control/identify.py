@@ -514,10 +514,13 @@ def fit(
     moving = np.concatenate(
         [np.r_[np.abs(pt["X1"][:, 1]) >= STICK_VELOCITY, np.abs(pt["X2"][:, 4]) >= STICK_VELOCITY] for pt in parts]
     )
-    # an average's phases where a rotor was held in some period (at the rotor's bandwidth)
+    # an average's phases where, in some period, a rotor was held (at the rotor's bandwidth) or
+    # the filters were at the run's edge
     free = np.concatenate(
         [
-            np.r_[pt["stuck"][:, 0], pt["stuck"][:, 1]] == 0 if "stuck" in pt else np.ones(2 * len(pt["u"]), dtype=bool)
+            np.r_[pt["excluded"][:, 0], pt["excluded"][:, 1]] == 0
+            if "excluded" in pt
+            else np.ones(2 * len(pt["u"]), dtype=bool)
             for pt in parts
         ]
     )
@@ -801,20 +804,25 @@ def _fit_columns(
     pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, len(rec.q) if avg else n))
     X1, X2 = _rigid_rows(pre, vc, l1_over_g)
     cols = {"X1": X1, "X2": X2, "u": rec.u[: len(rec.q) if avg else n]}
-    stuck = None
+    excluded = None
     if avg is not None:
-        cols = {k: avg.mean(v) for k, v in cols.items()}
-        if rec.theta is not None:
-            # the share of the periods in which a rotor is held by its dry friction, at each
-            # phase and within the filter's support of it
-            from scipy.ndimage import maximum_filter1d
+        from scipy.ndimage import maximum_filter1d
 
-            size = 2 * round(STICK_WINDOW / rec.dt) + 1
-            stuck = maximum_filter1d(avg.mean((~_rotor_moving(rec)).astype(float)), size, axis=0)
+        cols = {k: avg.mean(v) for k, v in cols.items()}
+        # the raw samples that say nothing exact: a rotor held by its dry friction, and the
+        # filters' edges (where the averaged periods start or end the run: in a bag that
+        # begins with the excitation, say); at each phase, the share of the periods with one
+        # within STICK_WINDOW
+        bad = np.zeros(rec.u.shape, dtype=bool) if rec.theta is None else ~_rotor_moving(rec)
+        edge = round(0.5 / rec.dt)
+        bad[:edge] = True
+        bad[len(bad) - edge :] = True
+        size = 2 * round(STICK_WINDOW / rec.dt) + 1
+        excluded = maximum_filter1d(avg.mean(bad.astype(float)), size, axis=0)
     out = {k: lowpass(v, cutoff, rec.dt)[keep] for k, v in cols.items()}
     out["t"] = np.arange(n, dtype=float)[keep] * rec.dt
-    if stuck is not None:
-        out["stuck"] = stuck[keep]
+    if excluded is not None:
+        out["excluded"] = excluded[keep]
     return out
 
 
@@ -961,7 +969,7 @@ def _cable_columns(
     size = 2 * max(1, round(CABLE_HOLD / dt)) + 1
     sign = np.sign(tau)
     steady = minimum_filter1d(sign, size) == maximum_filter1d(sign, size)
-    moving = _rotor_moving(rec)[:n, joint]
+    moving = _rotor_moving(rec, cutoff)[:n, joint]
     level = np.where(steady & moving, minimum_filter1d(np.abs(tau), size), 0.0)
     if drop is not None:
         level[drop[:n]] = 0.0
@@ -970,13 +978,13 @@ def _cable_columns(
     return C, (th - q)[keep], level[keep]
 
 
-def _rotor_moving(rec: Recording) -> NDArray[np.bool_]:
-    """Per raw sample and joint: the rotor, at its bandwidth (CABLE_CUTOFF), is no slower than
+def _rotor_moving(rec: Recording, cutoff: float = CABLE_CUTOFF) -> NDArray[np.bool_]:
+    """Per raw sample and joint: the rotor, at its bandwidth (`cutoff`), is no slower than
     STICK_VELOCITY for CABLE_HOLD either side (slower, dry friction may hold it)."""
     from scipy.ndimage import minimum_filter1d
 
     assert rec.theta is not None
-    dth = np.gradient(lowpass(rec.theta, min(CABLE_CUTOFF, 0.2 / rec.dt), rec.dt), rec.dt, axis=0)
+    dth = np.gradient(lowpass(rec.theta, min(cutoff, 0.2 / rec.dt), rec.dt), rec.dt, axis=0)
     size = 2 * max(1, round(CABLE_HOLD / rec.dt)) + 1
     return np.asarray(minimum_filter1d(np.abs(dth), size, axis=0) >= STICK_VELOCITY)
 

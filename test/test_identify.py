@@ -490,6 +490,37 @@ def test_the_cable_columns_trust_only_samples_whose_whole_window_is_taut() -> No
     assert not 0.8 < 1.0 / b15[0] / 500.0 < 1.2
 
 
+def test_an_average_is_fitted_on_the_average_of_the_raw_columns_not_on_the_averaged_angles() -> None:
+    """A rigid arm whose rotors rattle (1 mrad at 31.7 Hz, which does not repeat with the 2 s
+    period) about a periodic motion, the bag starting half a second before it: the rattle's
+    velocity, ±0.2 rad/s, flips tanh(θ̇/v_c) wherever the motion is slow, so the period
+    average of the dry friction is not tanh of the averaged velocity. Fitted on the average of
+    the raw columns, F_c comes out within 1 % and M̄ within 0.2 % (measured: 0.1 % and 0.03 %);
+    on the columns of the averaged angles they were 13-15 % and up to 2.8 % off."""
+    params = PlantParams.from_yaml()
+    plant = Plant(params)
+    dt, period, periods = 1e-3, 2.0, 8
+    t = np.arange(round((periods + 0.25) * period / dt)) * dt - 0.25 * period
+    w, wr = 2.0 * math.pi / period, 2.0 * math.pi * 31.7
+    amp, rattle = np.array([0.3, 0.4]), 1e-3
+    phase = np.array([0.0, 1.0])
+    q_r = np.array([-0.6, 0.6]) + amp * (np.sin(w * t[:, None] + phase) + 0.3 * np.sin(3.0 * w * t[:, None]))
+    q = q_r + rattle * np.sin(wr * t[:, None] + phase)
+    dq = amp * w * (np.cos(w * t[:, None] + phase) + 0.9 * np.cos(3.0 * w * t[:, None]))
+    dq = dq + rattle * wr * np.cos(wr * t[:, None] + phase)
+    ddq = -amp * w**2 * (np.sin(w * t[:, None] + phase) + 2.7 * np.sin(3.0 * w * t[:, None]))
+    ddq = ddq - rattle * wr**2 * np.sin(wr * t[:, None] + phase)
+    u = plant.rigid_torque(q, dq, ddq)
+    # (the reference repeats, as in a closed-loop run; the torque, with the rattle's, does not)
+    rec = identify.Recording(Path("rattle"), dt, q, q.copy(), u, "joint", u, q_r)
+    ident = identify.fit([rec], params, period=period, validate=0.25, force=True, jackknife_periods=False)
+    est = {e.name: e.value for e in ident.estimates}
+    want = effective_inertia(params, (-0.6, 0.6))
+    for j in range(2):
+        assert est[f"coulomb{j + 1}"] == pytest.approx(params.coulomb[j], rel=0.01)
+        assert ident.m_bar[j] == pytest.approx(want[j], rel=0.002)
+
+
 def test_the_blocks_jackknife_sees_a_model_error_that_repeats_with_the_period(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
