@@ -8,8 +8,8 @@
 # Scores: the objective above on the family (first written as its P90; rescored with cdam-tune --evaluate).
 # proposed: score 1.0672
 # ladrc: score 0.7590
-# fntsmc: score 1.6838 (studied again with its boundary layer and conditional integrator in the
-#   search, the same budget and family: 121 s; 2.7307 with the paper's sgn)
+# fntsmc: score 1.2268 (studied again with its boundary layer, up to 0.1 rad, and conditional
+#   integrator in the search, the same budget and family; 2.7307 with the paper's sgn)
 # composite: score 1.0530
 # controller: ladrc, the best-scoring set tuned here (the base file runs proposed).
 controller:
@@ -45,15 +45,15 @@ controller:
       m_bar: [0.0430056, 0.00105682]
 
     fntsmc:                       # tuned
-      alpha: [2.73363, 2.62901]
-      beta: [1.41553, 1.48292]
-      k1: [2.92864, 34.787]
-      k2: [0.0159381, 0.00656729]
-      omega: [159.002, 463.865]
-      m_bar: [0.00986782, 0.00156237]
-      velocity_cutoff_hz: 52.2225
-      boundary_layer: [0.048843, 0.0468265]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
-      integral_rate: [2.46833, 2.10335]     # not in the paper: the layer's conditional integrator [1/s]; 0 is none
+      alpha: [2.10054, 2.35275]
+      beta: [1.52548, 1.67375]
+      k1: [12.0075, 71.1828]
+      k2: [0.0134162, 0.0155742]
+      omega: [608.182, 566.865]
+      m_bar: [0.00288219, 0.00112625]
+      velocity_cutoff_hz: 24.4567
+      boundary_layer: [0.0566041, 0.0370309]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
+      integral_rate: [1.2481, 2.45744]     # not in the paper: the layer's conditional integrator [1/s]; 0 is none
 
     composite:                       # tuned
       m_bar: [0.00814139, 0.00295699]

@@ -144,7 +144,7 @@ SPACE = Space(
         Dim("tau_switch", 1e-3, 1.8),
         Dim("m_bar", 1e-3, 0.1),
         Dim("velocity_cutoff_hz", 5.0, 200.0, per_joint=False),
-        Dim("boundary_layer", 0.0, 0.05, log=False),  # (0: the paper's sgn)
+        Dim("boundary_layer", 0.0, 0.1, log=False),  # (0: the paper's sgn)
         Dim("integral_rate", 0.0, 20.0, log=False),  # (used where boundary_layer > 0)
     ),
     _to_params,
