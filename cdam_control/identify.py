@@ -483,7 +483,7 @@ def fit(
         n_fit = round(n * (1.0 - validate))
         step = _decimation(rec.dt, cutoff)
         keep: slice | NDArray[np.intp]
-        fitted_rec, span, keep = rec, slice(0, n_fit), _raw_keep(n_fit, rec.dt, cutoff)
+        span, keep = slice(0, n_fit), _raw_keep(n_fit, rec.dt, cutoff)
         shares.append(validate)
         avg = None
         if period is not None:
@@ -497,15 +497,12 @@ def fit(
             shares[-1] = 1.0 - avg.held_out / n
             # one averaged period, three times over: the filters see a periodic signal; the
             # middle copy is fitted
-            m = len(avg.rec.q)
-            fitted_rec, span, keep = avg.rec, slice(0, m), slice(m // 3, 2 * m // 3, step)
+            m = 3 * avg.samples
+            span, keep = slice(0, m), slice(m // 3, 2 * m // 3, step)
             if _leave_block is not None:
                 idx = np.arange(m // 3, 2 * m // 3, step)
                 keep = idx[~_in_block((idx - m // 3) / (m // 3), _leave_block)]
-        if avg is None:
-            parts.append(_fit_columns(fitted_rec, span.stop, keep, cutoff, vc, l1_over_g))
-        else:
-            parts.append(_fit_columns(rec, span.stop, keep, cutoff, vc, l1_over_g, avg))
+        parts.append(_fit_columns(rec, span.stop, keep, cutoff, vc, l1_over_g, avg))
         averages.append(avg)
     # Fit 1: inertia, friction, gravity (two-step weighted least squares, one weight per joint).
     # A rotor slower than STICK_VELOCITY may be held by dry friction (stiction): any torque
@@ -801,9 +798,10 @@ def _fit_columns(
     the average torque is the average regressor's; a nonlinear column of the averaged angles is
     not: a rotor that rattles through a slack cable's dead band has a dry friction that
     averages to about zero where tanh of the averaged velocity says ±F_c)."""
-    pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, len(rec.q) if avg else n))
+    raw = len(rec.q) if avg is not None else n  # the samples the columns are built on
+    pre = filtered(rec, min(4.0 * cutoff, 0.2 / rec.dt), slice(0, raw))
     X1, X2 = _rigid_rows(pre, vc, l1_over_g)
-    cols = {"X1": X1, "X2": X2, "u": rec.u[: len(rec.q) if avg else n]}
+    cols = {"X1": X1, "X2": X2, "u": rec.u[:raw]}
     excluded = None
     if avg is not None:
         from scipy.ndimage import maximum_filter1d
@@ -813,7 +811,11 @@ def _fit_columns(
         # filters' edges (where the averaged periods start or end the run: in a bag that
         # begins with the excitation, say); at each phase, the share of the periods with one
         # within STICK_WINDOW
-        bad = np.zeros(rec.u.shape, dtype=bool) if rec.theta is None else ~_rotor_moving(rec)
+        if rec.theta is None:
+            bad = np.zeros(rec.u.shape, dtype=bool)
+        else:
+            rotor = lowpass(rec.theta, min(CABLE_CUTOFF, 0.2 / rec.dt), rec.dt)
+            bad = ~_rotor_moving(np.gradient(rotor, rec.dt, axis=0), rec.dt)
         edge = round(0.5 / rec.dt)
         bad[:edge] = True
         bad[len(bad) - edge :] = True
@@ -969,7 +971,7 @@ def _cable_columns(
     size = 2 * max(1, round(CABLE_HOLD / dt)) + 1
     sign = np.sign(tau)
     steady = minimum_filter1d(sign, size) == maximum_filter1d(sign, size)
-    moving = _rotor_moving(rec, cutoff)[:n, joint]
+    moving = _rotor_moving(dth, dt)
     level = np.where(steady & moving, minimum_filter1d(np.abs(tau), size), 0.0)
     if drop is not None:
         level[drop[:n]] = 0.0
@@ -978,14 +980,12 @@ def _cable_columns(
     return C, (th - q)[keep], level[keep]
 
 
-def _rotor_moving(rec: Recording, cutoff: float = CABLE_CUTOFF) -> NDArray[np.bool_]:
-    """Per raw sample and joint: the rotor, at its bandwidth (`cutoff`), is no slower than
-    STICK_VELOCITY for CABLE_HOLD either side (slower, dry friction may hold it)."""
+def _rotor_moving(dth: FloatArray, dt: float) -> NDArray[np.bool_]:
+    """Per sample (along axis 0) of a rotor velocity at its bandwidth, sampled every `dt`: no
+    slower than STICK_VELOCITY for CABLE_HOLD either side (slower, dry friction may hold it)."""
     from scipy.ndimage import minimum_filter1d
 
-    assert rec.theta is not None
-    dth = np.gradient(lowpass(rec.theta, min(cutoff, 0.2 / rec.dt), rec.dt), rec.dt, axis=0)
-    size = 2 * max(1, round(CABLE_HOLD / rec.dt)) + 1
+    size = 2 * max(1, round(CABLE_HOLD / dt)) + 1
     return np.asarray(minimum_filter1d(np.abs(dth), size, axis=0) >= STICK_VELOCITY)
 
 

@@ -132,7 +132,8 @@ LAYER_START = {"boundary_layer": (0.05, 0.05), "integral_rate": (5.0, 5.0)}
 def _variants(p: Any) -> list[tuple[str, dict[str, Any]]]:
     if any(p.boundary_layer):
         return []
-    return [("with boundary_layer 0.05 and integral_rate 5", LAYER_START)]
+    what = " and ".join(f"{k} {v[0]:g}" for k, v in LAYER_START.items())
+    return [(f"with {what}", LAYER_START)]
 
 
 SPACE = Space(
