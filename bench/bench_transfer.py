@@ -11,7 +11,12 @@ Prints per rig and controller: the largest excursion while holding [deg], RMSE o
 joint [deg] and the saturated share; then per controller the counts against the targets
 (RMSE ≤ 0.5° and ≤ 2° on both joints, hold excursion ≤ 1°, saturation ≤ 5 %).
 
+`--disturbance-stop S` ends each rig's periodic disturbance S s into the hold and adds the
+excursion over the hold's last second ("after"): a motion the disturbance forced dies out
+there, a limit cycle it started goes on.
+
     .venv/bin/python bench/bench_transfer.py --rigs 12
+    .venv/bin/python bench/bench_transfer.py --rigs 12 --disturbance-stop 1 --hold 4
 """
 
 from __future__ import annotations
@@ -30,21 +35,30 @@ from tqdm.auto import tqdm
 HANGING = (-math.pi / 2, 0.0)
 
 
-def one(seed: int, controller: str, params: str, hold: float, seconds: float) -> dict[str, Any]:
+def one(
+    seed: int, controller: str, params: str, hold: float, seconds: float, disturbance_stop: float = 0.0
+) -> dict[str, Any]:
     """`controller` of the params file `params` on rig `seed` (`run_rig`)."""
     from cdam_control.params import load_controller_config
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cfg = load_controller_config(params)
-    return run_rig(seed, controller, cfg.params_for(controller), cfg.torque_limit, hold, seconds)
+    return run_rig(seed, controller, cfg.params_for(controller), cfg.torque_limit, hold, seconds, disturbance_stop)
 
 
 def run_rig(
-    seed: int, controller: str, gains: Any, torque_limit: tuple[float, float], hold: float, seconds: float
+    seed: int,
+    controller: str,
+    gains: Any,
+    torque_limit: tuple[float, float],
+    hold: float,
+    seconds: float,
+    disturbance_stop: float = 0.0,
 ) -> dict[str, Any]:
     """`controller` with its parameter set `gains` on MuJoCo rig `seed`: the hanging hold, then
-    the moves. Returns the row the tables are made of."""
+    the moves; the rig's periodic disturbance ends at `disturbance_stop` [s] if > 0. Returns the
+    row the tables are made of."""
     from dataclasses import replace
 
     from cdam_control.controllers import make_controller
@@ -54,7 +68,7 @@ def run_rig(
     from cdam_control.trajectories import Cycloidal, Held
 
     drawn = draw_rig(seed)
-    fx = drawn.effects
+    fx = replace(drawn.effects, disturbance_stop=disturbance_stop)
     moves = Held(Cycloidal(start=HANGING, delta=(0.5, 0.4), period=2.0), hold)
     sc = replace(SCENARIOS["experiment"], name=f"rig{seed}", reference=moves, slack=None).with_effects(fx)
     with warnings.catch_warnings():
@@ -64,13 +78,13 @@ def run_rig(
     holding = run.t < hold
     e = np.degrees(run.q_r - run.y)
     finite = bool(np.all(np.isfinite(run.y)))
+    excursion = np.abs(np.degrees(run.y - np.array(HANGING))) if finite else np.full_like(run.y, math.inf)
     return {
         "rig": seed,
         "controller": controller,
         "k_s": list(drawn.geometry.cable_stiffness),
-        "hold_excursion_deg": float(np.abs(np.degrees(run.y[holding] - np.array(HANGING))).max())
-        if finite
-        else math.inf,
+        "hold_excursion_deg": float(excursion[holding].max()),
+        "hold_last_second_deg": float(excursion[holding & (run.t >= hold - 1.0)].max()),
         "rmse_deg": [float(v) for v in np.sqrt(np.mean(e[~holding] ** 2, axis=0))] if finite else [math.inf] * 2,
         "saturation": float(np.mean(np.abs(run.u[~holding]) >= np.asarray(torque_limit) - 1e-9)),
     }
@@ -98,17 +112,27 @@ def main() -> None:
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
     ap.add_argument("--hold", type=float, default=3.0, help="seconds at the hanging start before the moves")
     ap.add_argument("--moves", type=float, default=8.0, help="seconds of moves")
+    ap.add_argument(
+        "--disturbance-stop", type=float, default=0.0, help="seconds into the hold the disturbance ends (0: never)"
+    )
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    if not (math.isfinite(args.disturbance_stop) and 0.0 <= args.disturbance_stop <= args.hold - 1.0):
+        ap.error(f"--disturbance-stop: 0 (never) or at least 1 s before the hold ends, got {args.disturbance_stop}")
+    after = args.disturbance_stop > 0
     ctrls = [c.strip() for c in args.controllers.split(",")]
     cases = [(s, c) for s in range(args.first, args.first + args.rigs) for c in ctrls]
     with ProcessPoolExecutor(args.workers) as pool:
-        futures = [pool.submit(one, s, c, args.params, args.hold, args.moves) for s, c in cases]
+        futures = [pool.submit(one, s, c, args.params, args.hold, args.moves, args.disturbance_stop) for s, c in cases]
         rows = [f.result() for f in tqdm(futures, desc="runs")]
     print(f"{args.params}, hold {args.hold:g} s at the hanging pose, then 0.5 / 0.4 rad cycloidal moves in 2 s")
-    print(f"{'rig':>3} {'K_s':>11} | " + " | ".join(f"{c:^27}" for c in ctrls))
-    print(f"{'':>3} {'':>11} | " + " | ".join(f"{'hold°':>6} {'RMSE° j1/j2':>13} {'sat':>5}" for _ in ctrls))
+    if after:
+        print(f"the disturbance ends {args.disturbance_stop:g} s into the hold; after: the hold's last second")
+    width = 34 if after else 27
+    head = f"{'hold°':>6} {'after°':>6} " if after else f"{'hold°':>6} "
+    print(f"{'rig':>3} {'K_s':>11} | " + " | ".join(f"{c:^{width}}" for c in ctrls))
+    print(f"{'':>3} {'':>11} | " + " | ".join(f"{head}{'RMSE° j1/j2':>13} {'sat':>5}" for _ in ctrls))
     by = {(r["rig"], r["controller"]): r for r in rows}
     for s in range(args.first, args.first + args.rigs):
         k = by[(s, ctrls[0])]["k_s"]
@@ -116,11 +140,15 @@ def main() -> None:
         for c in ctrls:
             r = by[(s, c)]
             rm = r["rmse_deg"]
-            cells.append(f"{r['hold_excursion_deg']:6.2f} {rm[0]:6.2f}/{rm[1]:6.2f} {100 * r['saturation']:4.0f}%")
+            held = f"{r['hold_excursion_deg']:6.2f} " + (f"{r['hold_last_second_deg']:6.2f} " if after else "")
+            cells.append(f"{held}{rm[0]:6.2f}/{rm[1]:6.2f} {100 * r['saturation']:4.0f}%")
         print(f"{s:>3} {k[0]:5.0f} {k[1]:5.0f} | " + " | ".join(cells))
     print()
     for c in ctrls:
-        print(f"{c:>9}: {targets([r for r in rows if r['controller'] == c])}")
+        mine = [r for r in rows if r["controller"] == c]
+        still = sum(r["hold_last_second_deg"] <= 1.0 for r in mine)
+        still_s = f"; within 1 deg in the hold's last second {still}/{len(mine)}"
+        print(f"{c:>9}: {targets(mine)}{still_s if after else ''}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
 

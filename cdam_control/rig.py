@@ -60,6 +60,7 @@ class RigEffects:
         default=0.0, metadata=_fx("tau_d = A sin(2 pi f t) on both joints [N m]", 0.0, 10.0, True)
     )
     disturbance_frequency: float = field(default=1.0, metadata=_fx("f of tau_d [Hz]", 0.0, 1000.0, True))
+    disturbance_stop: float = field(default=0.0, metadata=_fx("tau_d ends at this time [s] (0: never)", 0.0, 1e6, True))
     noise_std: float = field(default=0.0, metadata=_fx("Gaussian torque noise per period [N m]", 0.0, 10.0, True))
     current_limit: float = field(
         default=CURRENT_LIMIT, metadata=_fx("the ESC's current limit [A] (topic mode)", 1e-3, 100.0, False)
@@ -86,7 +87,7 @@ class RigEffects:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"rig: '{name}' must be a number >= 0, got {v!r}")
-        for name in ("disturbance_frequency",):
+        for name in ("disturbance_frequency", "disturbance_stop"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"rig: '{name}' must be a number >= 0, got {v!r}")
@@ -230,7 +231,10 @@ class ExternalTorque:
         tau = np.zeros((n, 2))
         if e.disturbance_amplitude:
             t = (self.k + np.arange(n)) * self.h
-            tau += e.disturbance_amplitude * np.sin(2.0 * math.pi * e.disturbance_frequency * t)[:, None]
+            d = e.disturbance_amplitude * np.sin(2.0 * math.pi * e.disturbance_frequency * t)
+            if e.disturbance_stop:
+                d[t >= e.disturbance_stop] = 0.0
+            tau += d[:, None]
         if e.noise_std:
             tau += self.rng.normal(0.0, e.noise_std, size=(n, 2))
         self.k += n

@@ -40,6 +40,7 @@ class Scenario:
     slack: tuple[float, float] | None = None
     disturbance_amplitude: float = 0.0  # N·m, τ_d = A·sin(2π f t)
     disturbance_frequency: float = 1.0  # Hz
+    disturbance_stop: float = 0.0  # s, τ_d ends then (0: never)
     noise_std: float = 0.0  # N·m, Gaussian, new sample each period
     encoder_resolution: float = 0.0  # rad; 0 = ideal
     current_resolution: float = 0.0  # A; 0 = ideal

@@ -45,6 +45,18 @@ def test_external_torque_is_the_same_stream_in_any_blocks() -> None:
     assert whole[:, 0].std() > 0.05  # both terms are there
 
 
+def test_disturbance_stops_at_its_time_in_any_blocks() -> None:
+    fx = RigEffects(disturbance_amplitude=0.1, disturbance_frequency=3.0, disturbance_stop=1.2)
+    whole = ExternalTorque(fx, 1e-3).block(2000)
+    parts = ExternalTorque(fx, 1e-3)
+    assert np.array_equal(whole, np.vstack([parts.block(700), parts.block(1300)]))
+    t = np.arange(2000) * 1e-3
+    assert np.allclose(whole[t < 1.2, 1], 0.1 * np.sin(2 * np.pi * 3.0 * t[t < 1.2]))
+    assert not whole[t >= 1.2].any()
+    with pytest.raises(ConfigError, match="disturbance_stop"):
+        RigEffects(disturbance_stop=-1.0)
+
+
 def test_motor_torque_steps_and_limits() -> None:
     assert motor_torque(0.10004, 1e-3) == pytest.approx(round(0.10004 / TORQUE_CONSTANT / 1e-3) * 1e-3 * 0.18)
     assert motor_torque(100.0) == CURRENT_LIMIT * TORQUE_CONSTANT
