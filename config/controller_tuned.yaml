@@ -1,16 +1,18 @@
 # The gains for a rig: tuned to hold over the stated rig ranges, not one plant (docs/tuning.md).
-# Tuned by cdam-tune (cdam_control/tune.py): cdam-tune --family rig --hold 2 --statistic cvar
-# --variants 24 --trials 150 --repeats 2 --workers 2 --out DIR (1983 s on 2 cores). The whole
-# study (spec, every repeat, importances) is config/controller_tuned.json.
-# Budget: 150 trials x 2 repeats per controller; seed 0.
+# Tuned by cdam-tune (cdam_control/tune.py), two studies on the same family; the whole of both
+# (spec, every repeat, importances) is config/controller_tuned.json.
+# proposed, fntsmc: cdam-tune --family rig --hold 2 --statistic cvar --variants 24 --hold-limit 1
+#   --trials 400 --repeats 2 --workers 2 --out DIR (all four controllers, 2376 s on 2 cores). Its
+#   ladrc and composite sets cycle at the hanging start of MuJoCo rigs 6 and 9 (docs/results.md)
+#   once its disturbance ends, so those two are from the study before it:
+# ladrc, composite: the same without --hold-limit and with --trials 150 (1983 s).
 # Family: 24 plant variants (seed 0, the stated rig ranges with their disturbances) x scenarios experiment, sim1, 8 s each (the first 2 s holding the start), rig effects of experiment.
-# Objective: CVaR90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV.
-# Scores: the objective above on the family (first written as its P90; rescored with cdam-tune --evaluate).
-# proposed: score 1.0672
-# ladrc: score 0.7590
-# fntsmc: score 1.2268 (studied again with its boundary layer, up to 0.1 rad, and conditional
-#   integrator in the search, the same budget and family; 2.7307 with the paper's sgn)
-# composite: score 1.0530
+# Objective: CVaR90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV; with the hold rule, a run holding its start more than 1 deg off adds 10 deg per degree over.
+# Scores: the objective with the hold rule on the family (cdam-tune --evaluate, --hold-limit 1).
+# proposed: score 0.8197
+# ladrc: score 0.8070 (0.7590 without the rule)
+# fntsmc: score 1.0972
+# composite: score 1.6670 (1.0530 without the rule)
 # controller: ladrc, the best-scoring set tuned here (the base file runs proposed).
 controller:
   ros__parameters:
@@ -21,21 +23,21 @@ controller:
     state_timeout: 0.02
 
     proposed:                       # tuned
-      m_bar: [0.0651159, 0.00425843]
-      a1: [5.82346, 3.43581]
-      a2: [33.8671, 298.818]
-      b1: [0.0542312, 0.539447]
-      b2: [0.272113, 0.508678]
-      c1: [0.893373, 0.9268]
-      c2: [0.805776, 0.761545]
-      eta_max: [136.947, 3.42041]
-      eta_min: [0.805752, 0.274674]
-      theta1: [0.562618, 117.98]
-      theta2: [334.795, 913.362]
-      theta3: [1.66469, 0.0119028]
-      omega_o: [36.864, 28.5362]
-      delta: [0.0100372, 0.463608]
-      eta_init: [0.805752, 0.274674]
+      m_bar: [0.0650059, 0.00332877]
+      a1: [3.27581, 2.32854]
+      a2: [121.18, 258.051]
+      b1: [0.139855, 0.667969]
+      b2: [0.302243, 0.496982]
+      c1: [0.98774, 0.965978]
+      c2: [0.874849, 0.69926]
+      eta_max: [136.579, 2.16162]
+      eta_min: [0.517991, 0.105038]
+      theta1: [0.224321, 112.592]
+      theta2: [646.336, 481.785]
+      theta3: [3.71457, 0.0204699]
+      omega_o: [28.7295, 60.3969]
+      delta: [0.073289, 0.362301]
+      eta_init: [0.517991, 0.105038]
       frac_window: 500
       frac_horizon: 3600.0
 
@@ -45,15 +47,15 @@ controller:
       m_bar: [0.0430056, 0.00105682]
 
     fntsmc:                       # tuned
-      alpha: [2.10054, 2.35275]
-      beta: [1.52548, 1.67375]
-      k1: [12.0075, 71.1828]
-      k2: [0.0134162, 0.0155742]
-      omega: [608.182, 566.865]
-      m_bar: [0.00288219, 0.00112625]
-      velocity_cutoff_hz: 24.4567
-      boundary_layer: [0.0566041, 0.0370309]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
-      integral_rate: [1.2481, 2.45744]     # not in the paper: the layer's conditional integrator [1/s]; 0 is none
+      alpha: [1.90556, 2.46582]
+      beta: [1.56557, 1.85473]
+      k1: [17.9557, 40.958]
+      k2: [0.0101115, 0.00795641]
+      omega: [517.27, 528.805]
+      m_bar: [0.00294558, 0.0011088]
+      velocity_cutoff_hz: 39.0599
+      boundary_layer: [0.0525549, 0.0824973]    # not in the paper: sat(s/phi) for sgn(s) [rad]; 0 is the paper's sgn
+      integral_rate: [3.90399, 2.27533]     # not in the paper: the layer's conditional integrator [1/s]; 0 is none
 
     composite:                       # tuned
       m_bar: [0.00814139, 0.00295699]
