@@ -305,6 +305,12 @@ def draw_identified_variants(
 
 FAMILIES = ("around", "rig", "identified")
 
+# --kick: each run held once more, KICK_HOLD s at its start with its disturbance ending KICK_STOP s
+# in. The end is a step of up to the disturbance's amplitude; a forced motion has died out in the
+# settled half of that hold, a limit cycle the kick reached has not (docs/tuning.md).
+KICK_HOLD = 4.0
+KICK_STOP = 1.0
+
 
 def _identified_words(family: Any) -> str:
     """The header's words on an identified family: its spread and what was clipped."""
@@ -315,6 +321,11 @@ def _identified_words(family: Any) -> str:
         f", about the identified plant by {family.margin:g} standard errors (at least {100 * family.model_error:g} %)"
         + (f"; {sum(clipped.values())} drawn values clipped or redrawn" if clipped else "; none clipped")
     )
+
+
+def _kick_words(family: Any) -> str:
+    """The header's words on a family that kicks, or ''."""
+    return f", each also held {KICK_HOLD:g} s with its disturbance ending at {KICK_STOP:g} s" if family.kick else ""
 
 
 def rig_scenario(name: str, pose: Pair) -> Scenario:
@@ -357,8 +368,13 @@ class Family:
     identification: Identification | None = None
     margin: float = IDENTIFIED_MARGIN
     model_error: float = IDENTIFIED_MODEL_ERROR
+    # every run also held KICK_HOLD s with its disturbance ending KICK_STOP s in; the larger settled
+    # hold of the two is the run's (`run`)
+    kick: bool = False
 
     def __post_init__(self) -> None:
+        if self.kick and not self.hold:
+            raise ValueError("family: a kick goes with a hold (--hold)")
         if self.kind not in FAMILIES:
             raise ValueError(f"family: one of {', '.join(FAMILIES)}, got '{self.kind}'")
         if (self.kind == "identified") != (self.identification is not None):
@@ -389,6 +405,30 @@ class Family:
                 sc = self.scenario(s, v.pose)
                 sc = sc.with_effects(v.effects) if v.effects is not None else sc
                 out.append(fast.Job(controller, params, sc, v.plant, 0, self.duration, torque_limit))
+        if self.kick:
+            for v in self.variants_drawn():
+                for s in self.scenarios:
+                    sc = rig_scenario(s, v.pose)
+                    sc = sc.with_effects(v.effects) if v.effects is not None else sc
+                    sc = replace(sc, reference=Held(sc.reference, KICK_HOLD), disturbance_stop=KICK_STOP)
+                    out.append(fast.Job(controller, params, sc, v.plant, 0, KICK_HOLD, torque_limit))
+        return out
+
+    def run(self, controller: str, params: Any, torque_limit: Pair, threads: int) -> list[fast.RunResult]:
+        """One result per (variant, scenario): its run, with the larger settled hold of it and
+        its kicked hold if the family kicks (a kicked hold that fails or diverges fails the run)."""
+        res = fast.run_jobs(self.jobs(controller, params, torque_limit), workers=threads, progress=False)
+        if not self.kick:
+            return res
+        n = len(res) // 2
+        out = []
+        for r, k in zip(res[:n], res[n:], strict=True):
+            if not k.ok:
+                out.append(k)
+            elif r.ok:
+                out.append(replace(r, hold_deg=(max(r.hold_deg[0], k.hold_deg[0]), max(r.hold_deg[1], k.hold_deg[1]))))
+            else:
+                out.append(r)
         return out
 
     def spec(self) -> dict[str, Any]:
@@ -396,6 +436,8 @@ class Family:
         d["plant"] = self.plant.as_dict()
         if not self.hold:
             del d["hold"]  # studies made before there was a hold keep their identity
+        if not self.kick:
+            del d["kick"]  # and before there was a kick
         if self.kind == "around":
             del d["kind"]  # and before there was a choice of family
         if self.kind != "identified":
@@ -665,9 +707,7 @@ def make_objective(setup: Setup, controller: str, base: Any, torque_limit: Pair)
             except ConfigError as exc:  # a point the dataclass refuses: scored, never raised
                 trial.set_user_attr("reasons", [f"failed: {exc}"])
                 return setup.objective.failed_rmse * 2
-            res = fast.run_jobs(
-                setup.family.jobs(controller, params, torque_limit), workers=setup.threads, progress=False
-            )
+            res = setup.family.run(controller, params, torque_limit, setup.threads)
         value, details = score(res, setup.objective)
         for k, v in details.items():
             trial.set_user_attr(k, v)
@@ -798,7 +838,7 @@ def evaluate(
             workers=1,
             progress=False,
         )[0]
-        res = fast.run_jobs(family.jobs(controller, params, torque_limit), workers=threads, progress=False)
+        res = family.run(controller, params, torque_limit, threads)
     rmse = np.array([r.rmse_deg if r.ok else (math.inf, math.inf) for r in res])
     return {
         "score": score(res, obj)[0],
@@ -1003,7 +1043,8 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
         f"{', the stated rig ranges with their disturbances' if setup.family.kind == 'rig' else ''}"
         f"{_identified_words(setup.family)}) x scenarios "
         f"{', '.join(setup.family.scenarios)}, {setup.family.duration:g} s each"
-        f"{f' (the first {setup.family.hold:g} s holding the start)' if setup.family.hold else ''}, "
+        f"{f' (the first {setup.family.hold:g} s holding the start)' if setup.family.hold else ''}"
+        f"{_kick_words(setup.family)}, "
         "rig effects of experiment.",
         f"Objective: {setup.objective.describe()} of per-run max(RMSE) + {setup.objective.w_saturation:g} deg x "
         f"saturation share + {setup.objective.w_tv:g} deg/(N m/s) x torque TV"
@@ -1096,6 +1137,12 @@ def build_parser() -> argparse.ArgumentParser:
         "has what a rule of 1 deg did to the shipped sets)",
     )
     ap.add_argument(
+        "--kick",
+        action="store_true",
+        help=f"with --hold: each run is also held {KICK_HOLD:g} s at its start with its disturbance ending at "
+        f"{KICK_STOP:g} s, and its settled hold there counts too (a limit cycle a kick reaches; docs/tuning.md)",
+    )
+    ap.add_argument(
         "--statistic",
         choices=STATISTICS,
         default="percentile",
@@ -1130,6 +1177,8 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         raise UsageError(f"--hold: seconds in [0, --duration), got {args.hold}")
     if not (math.isfinite(args.hold_limit) and args.hold_limit >= 0.0):
         raise UsageError(f"--hold-limit: degrees >= 0 (0: no rule), got {args.hold_limit}")
+    if args.kick and not args.hold:
+        raise UsageError("--kick: only with --hold (the kicked hold is scored by the hold's rule)")
     identification = None
     if args.family == "identified":
         if args.identified is None:
@@ -1153,6 +1202,7 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         identification,
         args.margin,
         args.model_error,
+        args.kick,
     )
     if identification is not None:
         _, clipped = family.draws()  # refuses a spread that leaves no physical plant

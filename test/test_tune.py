@@ -254,6 +254,33 @@ def test_a_held_family_starts_every_run_at_rest() -> None:
     assert np.all(q[0] == q[1]) and np.all(dq[:2] == 0.0) and np.any(dq[2] != 0.0)
 
 
+def test_a_kicked_family_scores_the_larger_settled_hold_of_each_run_and_its_kicked_hold() -> None:
+    """--kick: every run is held once more, its disturbance ending KICK_STOP s into a KICK_HOLD s hold;
+    the run keeps its own figures and takes the larger settled hold."""
+    from cdam_control.trajectories import Held
+
+    base = PlantParams.from_yaml()
+    plain = tune.Family(base, variants=2, scenarios=("experiment",), duration=3.0, hold=1.0, kind="rig")
+    kicked = replace(plain, kick=True)
+    cfg = load_controller_config("controller.yaml")  # Table 1's LADRC: its kicked holds are the larger here
+    n = len(plain.jobs("ladrc", cfg.ladrc, cfg.torque_limit))
+    extra = kicked.jobs("ladrc", cfg.ladrc, cfg.torque_limit)[n:]
+    assert len(extra) == n and all(j.duration == tune.KICK_HOLD for j in extra)
+    assert all(j.scenario.disturbance_stop == tune.KICK_STOP and j.scenario.disturbance_amplitude > 0 for j in extra)
+    assert all(isinstance(j.scenario.reference, Held) and j.scenario.reference.hold == tune.KICK_HOLD for j in extra)
+    own = plain.run("ladrc", cfg.ladrc, cfg.torque_limit, 1)
+    alone = fast.run_jobs(extra, workers=1, progress=False)
+    both = kicked.run("ladrc", cfg.ladrc, cfg.torque_limit, 1)
+    assert len(both) == n and [r.rmse_deg for r in both] == [r.rmse_deg for r in own]
+    assert [r.hold_deg for r in both] == [
+        (max(a.hold_deg[0], k.hold_deg[0]), max(a.hold_deg[1], k.hold_deg[1])) for a, k in zip(own, alone, strict=True)
+    ]
+    assert any(max(k.hold_deg) > max(a.hold_deg) for a, k in zip(own, alone, strict=True))
+    assert "kick" not in plain.spec() and kicked.spec()["kick"] is True  # a study without it keeps its identity
+    with pytest.raises(ValueError, match="a kick goes with a hold"):
+        tune.Family(base, kick=True)
+
+
 def test_embedded_study_writes_a_params_file_both_loaders_take_and_resumes(tmp_path: Path, capsys) -> None:
     out = tmp_path / "t"
     argv = ["--controller", "ladrc,fntsmc", "--trials", "4", *SMALL, "--out", str(out)]
@@ -349,6 +376,7 @@ def bad_plant(tmp_path: Path, change: str) -> str:
         (["--hold", "100"], "--hold: seconds in [0, --duration)"),
         (["--hold", "0.2", "--hold-limit", "-1"], "--hold-limit: degrees >= 0"),
         (["--hold", "0.2", "--hold-limit", "nan"], "--hold-limit: degrees >= 0"),
+        (["--kick"], "--kick: only with --hold"),
         (["--family", "identified"], "--family identified: give --identified REPORT"),
         (["--identified", "r.json"], "--identified: only with --family identified"),
         (["--family", "identified", "--identified", "PLANT:unknown"], "not a cdam-identify json report"),
