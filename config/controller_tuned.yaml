@@ -1,19 +1,19 @@
 # The gains for a rig: tuned to hold over the stated rig ranges, not one plant (docs/tuning.md).
-# Tuned by cdam-tune (cdam_control/tune.py), two studies on the same family; the whole of both
-# (spec, every repeat, importances) is config/controller_tuned.json.
+# Tuned by cdam-tune (cdam_control/tune.py), three studies on the same family; the whole of each
+# (spec, every repeat, importances) is config/controller_tuned.json. Per controller, the set of
+# the three that holds MuJoCo rigs 0-11 still, also once their disturbance ends (docs/results.md):
 # proposed, fntsmc: cdam-tune --family rig --hold 2 --statistic cvar --variants 24 --hold-limit 1
-#   --trials 400 --repeats 2 --workers 2 --out DIR (all four controllers, 2376 s on 2 cores). Its
-#   ladrc and composite sets cycle at the hanging start of MuJoCo rigs 6 and 9 (docs/results.md)
-#   once its disturbance ends, so those two are from the study before it:
-# ladrc, composite: the same without --hold-limit and with --trials 150 (1983 s).
+#   --trials 400 --repeats 2 --workers 2 --out DIR (all four controllers, 2376 s on 2 cores);
+# composite: the same with --kick (ladrc and composite, 2593 s);
+# ladrc: the same without --hold-limit and with --trials 150 (1983 s).
 # Family: 24 plant variants (seed 0, the stated rig ranges with their disturbances) x scenarios experiment, sim1, 8 s each (the first 2 s holding the start), rig effects of experiment.
 # Objective: CVaR90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV; with the hold rule, a run holding its start more than 1 deg off adds 10 deg per degree over.
 # Scores: the objective with the hold rule on the family (cdam-tune --evaluate, --hold-limit 1).
 # proposed: score 0.8197
 # ladrc: score 0.8070 (0.7590 without the rule)
 # fntsmc: score 1.0972
-# composite: score 1.6670 (1.0530 without the rule)
-# controller: ladrc, the best-scoring set tuned here (the base file runs proposed).
+# composite: score 0.7871
+# controller: ladrc, the file's choice: it needs no motor_states (the composite scores best here).
 controller:
   ros__parameters:
     joints: [joint1, joint2]
@@ -58,22 +58,22 @@ controller:
       integral_rate: [3.90399, 2.27533]     # not in the paper: the layer's conditional integrator [1/s]; 0 is none
 
     composite:                       # tuned
-      m_bar: [0.00814139, 0.00295699]
-      a1: [94.11, 7.46756]
-      a2: [206.762, 51.9786]
-      b1: [0.244417, 0.311561]
-      b2: [0.570272, 0.328424]
-      c1: [0.933725, 0.730396]
-      c2: [0.921026, 0.511065]
-      eta_max: [9.06851, 0.436972]
-      eta_min: [5.3387, 0.0535492]
-      theta1: [0.275751, 219.623]
-      theta2: [7.15695, 40.7694]
-      theta3: [0.957446, 0.109335]
-      omega_o: [36.6465, 103.396]
-      delta: [0.00258221, 0.357812]
-      eta_init: [5.3387, 0.0535492]
+      m_bar: [0.0189181, 0.00102678]
+      a1: [244.027, 5.81134]
+      a2: [46.309, 769.467]
+      b1: [0.0528052, 0.252835]
+      b2: [0.0544593, 0.36544]
+      c1: [0.983502, 0.614138]
+      c2: [0.964381, 0.63134]
+      eta_max: [20.9754, 4.61177]
+      eta_min: [3.5358, 0.0148355]
+      theta1: [0.890628, 275.698]
+      theta2: [2.61881, 49.1542]
+      theta3: [2.49891, 0.0131807]
+      omega_o: [20.6722, 76.573]
+      delta: [0.0140636, 0.272749]
+      eta_init: [3.5358, 0.0148355]
       frac_window: 500
       frac_horizon: 3600.0
-      k_v: [0.174646, 0.223401]
+      k_v: [0.168277, 0.0674816]
       motor_velocity_cutoff_hz: 200.0
