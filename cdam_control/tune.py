@@ -391,28 +391,31 @@ class Family:
             return draw_rig_variants(self.plant, self.variants, self.seed), {}
         return draw_variants(self.plant, self.variants, self.seed, self.spread), {}
 
-    def scenario(self, name: str, pose: Pair) -> Scenario:
+    def scenario(self, name: str, pose: Pair, hold: float | None = None) -> Scenario:
+        """Scenario `name` at `pose`, holding it `hold` s (the family's hold if None) first."""
         sc = rig_scenario(name, pose)
-        return replace(sc, reference=Held(sc.reference, self.hold)) if self.hold > 0 else sc
+        hold = self.hold if hold is None else hold
+        return replace(sc, reference=Held(sc.reference, hold)) if hold > 0 else sc
 
     def variants_drawn(self) -> list[Variant]:
         return self.draws()[0]
 
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
-        out = []
+        """A run per (variant, scenario); with `kick`, then each one's kicked hold in the same order."""
+
+        def job(v: Variant, s: str, hold: float | None, duration: float, stop: float = 0.0) -> fast.Job:
+            sc = self.scenario(s, v.pose, hold)
+            sc = sc.with_effects(v.effects) if v.effects is not None else sc
+            sc = replace(sc, disturbance_stop=stop) if stop else sc
+            return fast.Job(controller, params, sc, v.plant, 0, duration, torque_limit)
+
+        out, kicked = [], []
         for v in self.variants_drawn():
             for s in self.scenarios:
-                sc = self.scenario(s, v.pose)
-                sc = sc.with_effects(v.effects) if v.effects is not None else sc
-                out.append(fast.Job(controller, params, sc, v.plant, 0, self.duration, torque_limit))
-        if self.kick:
-            for v in self.variants_drawn():
-                for s in self.scenarios:
-                    sc = rig_scenario(s, v.pose)
-                    sc = sc.with_effects(v.effects) if v.effects is not None else sc
-                    sc = replace(sc, reference=Held(sc.reference, KICK_HOLD), disturbance_stop=KICK_STOP)
-                    out.append(fast.Job(controller, params, sc, v.plant, 0, KICK_HOLD, torque_limit))
-        return out
+                out.append(job(v, s, None, self.duration))
+                if self.kick:
+                    kicked.append(job(v, s, KICK_HOLD, KICK_HOLD, KICK_STOP))
+        return out + kicked
 
     def run(self, controller: str, params: Any, torque_limit: Pair, threads: int) -> list[fast.RunResult]:
         """One result per (variant, scenario): its run, with the larger settled hold of it and

@@ -53,8 +53,9 @@ def test_disturbance_stops_at_its_time_in_any_blocks() -> None:
     t = np.arange(2000) * 1e-3
     assert np.allclose(whole[t < 1.2, 1], 0.1 * np.sin(2 * np.pi * 3.0 * t[t < 1.2]))
     assert not whole[t >= 1.2].any()
-    with pytest.raises(ConfigError, match="disturbance_stop"):
-        RigEffects(disturbance_stop=-1.0)
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ConfigError, match="disturbance_stop"):
+            RigEffects(disturbance_stop=bad)
 
 
 def test_motor_torque_steps_and_limits() -> None:
