@@ -191,6 +191,72 @@ def declare_autostart(node: Node) -> bool:
     return bool(node.get_parameter("autostart").value)
 
 
+def answer_every_transition(node: Any) -> None:
+    """Make a managed node's `change_state` service answer any request. rclpy's handler runs a
+    transition given by id without asking whether the current state has it, and an id it lacks
+    raises RCLError out of the executor (the node dies); a label it lacks is refused. Here an id
+    is held to the same rule: one the current state has not is answered `success=false`, and so
+    is anything else the state machine refuses."""
+    from rclpy._rclpy_pybind11 import RCLError
+
+    # rclpy keeps both as private attributes and offers no public handle on either.
+    service = node._service_change_state
+    machine = node._state_machine
+    handler = service.callback
+
+    def on_change_state(request: Any, response: Any) -> Any:
+        t = request.transition
+        state = machine.current_state[1]
+        if not t.label and t.id not in {d[0] for d in machine.available_transitions}:
+            node.get_logger().warning(f"change_state refused: transition id {t.id} does not leave state '{state}'")
+            response.success = False
+            return response
+        try:
+            return handler(request, response)
+        except (RCLError, RuntimeError) as exc:
+            node.get_logger().error(f"change_state refused: transition {t.id or t.label!r} in state '{state}': {exc}")
+            response.success = False
+            return response
+
+    service.callback = on_change_state
+
+
+class SinglePublisher:
+    """The publishers matched to one subscription, counted from its `matched` events: the topic
+    must have one (one commander, one encoder). `problem` says why not, naming them from the
+    graph. A message carries no publisher id in rclpy, so with two publishers neither can be told
+    apart: the owner treats every message as refused until one remains (docs/safety.md)."""
+
+    def __init__(self, node: Node, topic: str) -> None:
+        self.node = node
+        self.topic = topic
+        self.count = 0
+        self.problem = ""
+
+    def callbacks(self) -> Any:
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        return SubscriptionEventCallbacks(matched=self._on_matched)
+
+    def _on_matched(self, info: Any) -> None:
+        self.count = int(info.current_count)
+        if self.count <= 1:
+            if self.problem:
+                self.node.get_logger().info(f"{self.topic}: one publisher again")
+            self.problem = ""
+            return
+        try:
+            infos = self.node.get_publishers_info_by_topic(self._resolved())
+            who = ", ".join(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
+        except Exception:  # the graph is for the message only
+            who = "?"
+        self.problem = f"{self.count} publishers on {self.topic} ({who}): every message refused until one remains"
+        self.node.get_logger().error(self.problem)
+
+    def _resolved(self) -> str:
+        return self.node.resolve_topic_name(self.topic)
+
+
 def start_managed(node: Any) -> None:
     """Configure and activate a managed node from its constructor. A transition that fails raises
     ConfigError with the reason the node left in `transition_error` (its callback logged it), so

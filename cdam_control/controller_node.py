@@ -33,6 +33,7 @@ from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from cdam_common.node import (
@@ -41,6 +42,8 @@ from cdam_common.node import (
     SENSOR_QOS,
     TRAJECTORY_QOS,
     WARN,
+    SinglePublisher,
+    answer_every_transition,
     check_overrides,
     dataclass_values,
     declare_autostart,
@@ -66,8 +69,9 @@ from cdam_control.bag import (
 )
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.proposed import ThetaOrderWarning
+from cdam_control.guard import GuardParams
 from cdam_control.params import MAX_STATE_TIMEOUT, RATE_RANGE, ControllerConfig, check_joint_range
-from cdam_control.stability import violations
+from cdam_control.stability import unstable, violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 
@@ -86,6 +90,7 @@ TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 class ControllerNode(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("controller", **kwargs)
+        answer_every_transition(self)
         with warnings.catch_warnings():  # Table 1's own warning is logged once the file is read
             warnings.simplefilter("ignore")
             d = ControllerConfig()
@@ -159,6 +164,7 @@ class ControllerNode(LifecycleNode):
         autostart = declare_autostart(self)
         for name in CONTROLLERS:
             declare_dataclass(self, name, d.params_for(name))
+        declare_dataclass(self, GuardParams.SECTION, d.guard)
         check_overrides(self, tuple(CONTROLLERS))
 
         cfg = self._config({})  # refuses to start on a bad params file
@@ -186,13 +192,24 @@ class ControllerNode(LifecycleNode):
             reference_template(self.joints),
             state_template(SIGNALS, self.joints),
         )
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS, raw=True)
+        # One source of joint states: a second publisher (a replay, a peer on the domain) is a
+        # fault, never a second arm the law is stepped on in turn.
+        self.sources = SinglePublisher(self, "joint_states")
+        self.create_subscription(
+            JointState,
+            "joint_states",
+            self._on_joint_states,
+            SENSOR_QOS,
+            raw=True,
+            event_callbacks=self.sources.callbacks(),
+        )
         # θ for the laws that read the motor side (the C610's rotor angle, from driver_node):
         # subscribed once such a law is configured, so the link-side laws pay no second callback
         self._ms_reader = JointStateReader()
         self._ms_sub: Any = None
         self._subscribe_motor_states(cfg.controller)
         self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS, raw=True)
+        self.create_service(Trigger, "~/reset", self._on_reset)
         self._param_tokens, self._param_time = PARAM_BURST, self._now() * 1e-9
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.sup.max_lead_ns = round(float(self.get_parameter("max_stamp_lead").value) * 1e9)
@@ -275,7 +292,9 @@ class ControllerNode(LifecycleNode):
             self.transition_error = missing
             self.get_logger().error(f"activate failed: {missing}")
             return TransitionCallbackReturn.FAILURE
-        self.sup.need_reset = True
+        # From the arm as it is now: the guard cleared, the reference held where the arm is
+        # (a trajectory from before must start there again), nothing integrated while inactive.
+        self.sup.restart_from_arm()
         self._active = True
         return TransitionCallbackReturn.SUCCESS
 
@@ -315,6 +334,7 @@ class ControllerNode(LifecycleNode):
                 torque_limit=tuple(float(x) for x in top("torque_limit")),  # type: ignore[arg-type]
                 state_timeout=float(top("state_timeout")),
                 gains=sets,
+                guard=GuardParams(**dataclass_values(self, GuardParams.SECTION, GuardParams, overrides)),
             )
             for name in CONTROLLERS:
                 cfg.params_for(name).check(cfg.h)
@@ -322,11 +342,27 @@ class ControllerNode(LifecycleNode):
         for w in caught:  # a remark on a set that does not run is no warning
             if not issubclass(w.category, ThetaOrderWarning) or str(w.message).startswith(f"{cfg.controller}."):
                 self.get_logger().warning(str(w.message))
-        # Stability conditions (cdam_control/stability.py) of the set that will run: warned, not refused.
-        self.stability_warnings = violations(cfg.controller, cfg.params_for(cfg.controller), cfg.h, cfg.torque_limit)
+        # Stability conditions (cdam_control/stability.py) of the set that will run: a computed one
+        # broken is refused, a rule of thumb warned about.
+        params = cfg.params_for(cfg.controller)
+        broken = unstable(cfg.controller, params, cfg.h)
+        if broken:
+            raise ParamsError(f"refused, the set would not be stable: {'; '.join(broken)}")
+        self.stability_warnings = violations(cfg.controller, params, cfg.h, cfg.torque_limit)
         for v in self.stability_warnings:
             self.get_logger().warning(f"stability: {v}")
         return cfg
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """`~/reset`: clear a tripped guard; the law restarts from the arm where it is now."""
+        why = self.sup.tripped
+        if not why:
+            response.success, response.message = True, "the guard has not tripped: nothing to reset"
+            return response
+        self.sup.restart_from_arm()
+        self.get_logger().warning(f"guard reset (was: {why}); the reference holds the arm where it is")
+        response.success, response.message = True, f"guard cleared (was: {why})"
+        return response
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         # Requests are validated on the thread that ticks (each builds and checks the whole set,
@@ -400,6 +436,10 @@ class ControllerNode(LifecycleNode):
         if not self._active:
             return
         now = self._now()
+        if self.sources.problem:
+            self.counts["second_publisher"] += 1
+            self._emit(self.sup.zero(now, self.sources.problem))
+            return
         try:
             stamp, names, position = self._js_reader.read(raw)
         except ValueError as exc:
@@ -496,6 +536,7 @@ class ControllerNode(LifecycleNode):
         values = [("controller", self.sup.cfg.controller), *self._stats.window()]
         values += [(k, str(v)) for k, v in self.counts.items()]
         values.append(("watchdog", fault or "ok"))
+        values.append(("guard", self.sup.tripped or "ok"))
         self.pub_diag.publish(diagnostic(self, "controller: loop", level, fault or "running", values))
 
 

@@ -31,6 +31,10 @@ Pair = tuple[float, float]
 GUARD_CUT = 0.7  # what the guard leaves of every amplitude
 
 
+# The longest excitation planned [s]: the check before moving simulates all of it.
+MAX_DURATION = 3600.0
+
+
 class ExcitationError(ValueError):
     """An excitation refused before anything moves; the message says why."""
 
@@ -48,6 +52,10 @@ class TorqueExcitation:
     def __post_init__(self) -> None:
         if not (isinstance(self.periods, int) and self.periods >= 1):
             raise ExcitationError(f"periods: a whole number >= 1, got {self.periods!r}")
+        if not self.periods * self.period <= MAX_DURATION:
+            raise ExcitationError(
+                f"periods x period: at most {MAX_DURATION:g} s of excitation, got {self.periods} x {self.period:g} s"
+            )
         if not (math.isfinite(self.ramp) and 0.0 <= self.ramp):
             raise ExcitationError(f"ramp: seconds >= 0, got {self.ramp!r}")
         if not all(math.isfinite(v) and v >= 0.0 for v in self.torque):
@@ -162,6 +170,9 @@ class Watch:
         return self.envelope.check(q, (self.dq[0], self.dq[1]))
 
 
+MAX_LEVELLING_PERIODS = 100
+
+
 @dataclass(frozen=True)
 class Levelling:
     """Amplitude levelling: after each period a joint short of its target excursion from the
@@ -183,8 +194,21 @@ class Levelling:
     def __post_init__(self) -> None:
         if not all(math.isfinite(v) and v > 0.0 for v in self.target):
             raise ExcitationError(f"target_excursion: two angles > 0 [rad], got {list(self.target)}")
-        if not (isinstance(self.periods, int) and self.periods >= 1):
-            raise ExcitationError(f"levelling_periods: a whole number >= 1, got {self.periods!r}")
+        if not (isinstance(self.periods, int) and 1 <= self.periods <= MAX_LEVELLING_PERIODS):
+            raise ExcitationError(
+                f"levelling_periods: a whole number from 1 to {MAX_LEVELLING_PERIODS}, got {self.periods!r}"
+            )
+
+    def check_envelope(self, envelope: Envelope) -> None:
+        """A target the envelope lets the arm reach: `overshoot` × target inside the excursion
+        (the levelling cuts there), else the levelling could only end by leaving the envelope."""
+        for j in range(2):
+            if self.overshoot * self.target[j] > envelope.excursion[j]:
+                raise ExcitationError(
+                    f"target_excursion: joint {j + 1}'s {self.target[j]:g} rad x {self.overshoot:g} (where levelling "
+                    f"cuts) is beyond its excursion {envelope.excursion[j]:g} rad; lower the target or widen the "
+                    "envelope"
+                )
 
 
 class Player:

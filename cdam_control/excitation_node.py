@@ -9,6 +9,12 @@ the prior plant (`plant_file`) would leave the envelope. While it runs, a joint 
 envelope, or one that never came (`state_timeout`), ends it with zero torque and the reason
 (exit 1); after the last period it sends zero and exits 0.
 
+Time is the joint states' stamps, held to the node's clock as the controller holds them: a state
+stamped more than `max_stamp_lead` ahead of the clock, older than `state_timeout`, or not after
+the previous one is refused (counted, never a tick); stamps that drift from the clock by more than
+CLOCK_SLIP end the run (exit 1), and so does a run still going past its longest plan. A run whose
+periods were played in less time than they take by the clock is reported as ended early (exit 1).
+
 Levelling (`target_excursion`, on by default): the torque starts low and each joint's is raised
 after each period until the period moves the joint `target_excursion` from rest; a joint past
 twice its target cuts every torque at once. Then `periods` periods are played at that level: give
@@ -38,6 +44,8 @@ from cdam_control.model import PlantParams
 from cdam_control.params import check_torque_limit
 
 HANGING = (-math.pi / 2, 0.0)
+MAX_STAMP_LEAD = 0.2  # s, the bound of max_stamp_lead (as the controller's)
+CLOCK_SLIP = 0.25  # s, stamps this far from the clock's elapsed time end the run
 
 
 class ExcitationNode(Node):
@@ -59,6 +67,16 @@ class ExcitationNode(Node):
         p("torque_limit", [1.8, 1.8], describe("largest torque per joint [N m]", True))
         p("plant_file", "plant.yaml", describe("the prior plant the envelope check simulates", True))
         p("state_timeout", 0.1, describe("no joint state for this long [s]: zero torque and stop", True, 1e-3, 1.0))
+        p(
+            "max_stamp_lead",
+            0.05,
+            describe(
+                f"joint_states stamped more than this [s] ahead of the clock are refused; at most {MAX_STAMP_LEAD:g} s",
+                True,
+                0.0,
+                MAX_STAMP_LEAD,
+            ),
+        )
         check_overrides(self)
         g = self.get_parameter
 
@@ -81,15 +99,23 @@ class ExcitationNode(Node):
         levelling = None
         if any(target):
             levelling = Levelling(target, limit, int(g("levelling_periods").value))
+            levelling.check_envelope(self.watch.envelope)
         self.player = Player(self.excitation, self.watch, levelling)
+        # The longest the plan can take by the clock: every levelling period, then the periods.
+        e = self.excitation
+        self.longest = ((levelling.periods if levelling else 0) + e.periods + 1) * e.period + e.ramp
         check_before_moving(self.excitation, self.watch.envelope, prior, limit)  # refused: exit 2
         self.state_timeout = float(g("state_timeout").value)
+        self.max_lead = float(g("max_stamp_lead").value)
+        self.refused = 0  # joint states refused by the stamp rules
         self.pub = self.create_publisher(JointState, "torque_command", SENSOR_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
         self.create_timer(self.state_timeout / 2.0, self._on_watchdog)
         self._msg = JointState()
         self._msg.name = self.joints
         self._start: int | None = None
+        self._start_clock = 0
+        self._last_stamp: int | None = None
         self._last_state: int | None = None
         self.exit_code: int | None = None  # cdam_common.node.run stops the node when set
         self.get_logger().info(
@@ -118,22 +144,49 @@ class ExcitationNode(Node):
             self._stop(1, f"joint_states without {self.joints}")
             return
         stamp = stamp_ns(msg.header.stamp)
-        self._last_state = self.get_clock().now().nanoseconds
+        now = self.get_clock().now().nanoseconds
+        why = self._refuse(stamp, now)
+        if why:
+            self.refused += 1
+            self.get_logger().error(f"joint_states refused: {why}", throttle_duration_sec=1.0)
+            return
+        self._last_stamp = stamp
+        self._last_state = now
         if self._start is None:
-            self._start = stamp
+            self._start, self._start_clock = stamp, now
         t = (stamp - self._start) * 1e-9
+        elapsed = (now - self._start_clock) * 1e-9
+        if abs(t - elapsed) > CLOCK_SLIP:
+            self._stop(1, f"joint_states stamps {t:.3f} s into the run, the clock {elapsed:.3f} s: they disagree")
+            return
         u = self.player.on_state(t, (q[0], q[1]))
         if self.player.ended is not None:
-            self._stop(*self.player.ended)
+            code, why = self.player.ended
+            if code == 0 and elapsed < self.player.end - CLOCK_SLIP:
+                code, why = 1, f"ended early, at {elapsed:.3f} s of {self.player.end:.3f} s by the clock: {why}"
+            self._stop(code, why)
             return
         self._send(stamp, u)
+
+    def _refuse(self, stamp: int, now: int) -> str:
+        """Why a joint state stamped `stamp` arriving at `now` is no tick ('' when it is one)."""
+        if (stamp - now) * 1e-9 > self.max_lead:
+            return f"stamp {(stamp - now) * 1e-9:.3f} s ahead of the clock (max_stamp_lead {self.max_lead:g} s)"
+        if (now - stamp) * 1e-9 > self.state_timeout:
+            return f"stale, {(now - stamp) * 1e-9:.3f} s old (state_timeout {self.state_timeout:g} s)"
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            return "stamp not after the previous one"
+        return ""
 
     def _on_watchdog(self) -> None:
         if self._last_state is None or self.exit_code is not None:
             return
-        silent = (self.get_clock().now().nanoseconds - self._last_state) * 1e-9
+        now = self.get_clock().now().nanoseconds
+        silent = (now - self._last_state) * 1e-9
         if silent > self.state_timeout:
-            self._stop(1, f"no joint_states for {1e3 * silent:.0f} ms")
+            self._stop(1, f"no valid joint_states for {1e3 * silent:.0f} ms ({self.refused} refused)")
+        elif (now - self._start_clock) * 1e-9 > self.longest:
+            self._stop(1, f"still running {(now - self._start_clock) * 1e-9:.1f} s in, past its longest plan")
 
     def on_shutdown(self) -> None:
         self._send(self.get_clock().now().nanoseconds, (0.0, 0.0))

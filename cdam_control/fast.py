@@ -20,7 +20,8 @@ one included.
 
 Kernel layout (float64 arrays):
     P  plant: `model.Plant.constants`
-    R  h, torque limit 1, 2, ticks holding the start (`trajectories.Held`)
+    R  h, torque limit 1, 2, ticks holding the start (`trajectories.Held`), then the guard's
+       constants (`guard.GuardParams.constants`)
     RC the rig: `rig.rig_constants(scenario.effects)`
     C, S, W, G, DEC, B, Y  the controller's law arrays (`controllers.base`)
 """
@@ -32,7 +33,7 @@ import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -42,6 +43,7 @@ from numpy.typing import NDArray
 from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, make_controller
 from cdam_control.controllers.base import F1, F2, F3, FAULTED, LAW, N_SIG, RESET, U_SLOT
+from cdam_control.guard import KINDS, GuardParams, guard_check
 from cdam_control.model import Plant, PlantParams, plant_step
 from cdam_control.rig import actuate, delay_line, rig_constants, sense
 from cdam_control.runs import Run, Setup, prepare
@@ -50,8 +52,10 @@ from cdam_control.trajectories import Held
 
 FloatArray = NDArray[np.float64]
 
-STATUS = ("ok", "diverged")
-N_METRICS = 10  # Σe² (2), max|e| (2), saturated ticks (2), Σ|Δu| (2), max|e| settled in the hold (2)
+STATUS = ("ok", "diverged", "stopped")
+# Σe² (2), max|e| (2), saturated ticks (2), Σ|Δu| (2), max|e| settled in the hold (2), then the
+# guard's trip: its tick + 1 (0: none), its code, and the filtered velocity (2) when it tripped
+N_METRICS = 14
 
 _KERNEL = types.UniTuple(types.int64, 2)(
     LAW, RESET, F1, types.int64, F1, F1, F2, F1, F1, F3, F3, F1, F2, F2, F1, F2, F2, F2, F2, F1,
@@ -94,7 +98,9 @@ def closed_loop(
     (first-class functions) on its arrays S, B, Y, the rig's `rig.sense` and `rig.actuate` on its
     constants RC and delay line `ring` (S, B, Y and ring change in place: pass copies), and
     model.plant_step. R = [h, torque limit
-    1, 2, hold ticks]. Returns (ticks done, status index).
+    1, 2, hold ticks, the guard's constants]. The guard (`guard.guard_check`, the supervisor's)
+    is checked before the law each tick; once it trips, the torque is zero to the end. Returns
+    (ticks done, status index: "stopped" when the guard tripped).
 
     `metrics` (N_METRICS,) receives Σe², max|e|, saturated ticks and Σ|Δu| per joint (e = q_r − y,
     radians), and max|e| over the second half of the first R[3] ticks: the hold at the start pose
@@ -106,6 +112,9 @@ def closed_loop(
     h = R[0]
     lim = R[1:3].copy()
     holding = int(R[3])
+    gc = R[4:]
+    gs = np.zeros(5)
+    tripped = False
     x = x0.copy()
     y = np.empty(2)
     theta = np.empty(2)
@@ -124,14 +133,29 @@ def closed_loop(
         sense(RC, x, y, theta)
         if restart:
             reset(C, S, B, Y, y, zero, zero)
+            sig[U_SLOT] = 0.0  # as Controller.reset
+            sig[U_SLOT + 1] = 0.0
             restart = False
-        flags = law(C, S, W, G, DEC, B, Y, y, theta, qr[k], dqr[k], ddqr[k], lim, h, sig)
-        u0 = sig[U_SLOT]
-        u1 = sig[U_SLOT + 1]
-        if flags & FAULTED:  # `Supervisor._law`: zero torque, and a restart at the next tick
+        if not tripped:
+            code = guard_check(gc, gs, y, qr[k, 0], qr[k, 1], h)
+            if code:  # `Supervisor._law`: zero torque from this tick on, the law restarted
+                tripped = True
+                metrics[10] = k + 1.0
+                metrics[11] = code
+                metrics[12] = gs[0]
+                metrics[13] = gs[1]
+        if tripped:
             u0 = 0.0
             u1 = 0.0
             restart = True
+        else:
+            flags = law(C, S, W, G, DEC, B, Y, y, theta, qr[k], dqr[k], ddqr[k], lim, h, sig)
+            u0 = sig[U_SLOT]
+            u1 = sig[U_SLOT + 1]
+            if flags & FAULTED:  # `Supervisor._law`: zero torque, and a restart at the next tick
+                u0 = 0.0
+                u1 = 0.0
+                restart = True
         slot = actuate(RC, ring, slot, u0, u1, ua)  # commands in flight, then the ESC
         ua0 = ua[0]
         ua1 = ua[1]
@@ -168,7 +192,7 @@ def closed_loop(
         for i in range(8):
             if not math.isfinite(x[i]):
                 return k + 1, 1
-    return n, 0
+    return n, 2 if tripped else 0
 
 
 # --- packing the reference objects -----------------------------------------------------------
@@ -199,10 +223,14 @@ def hold_ticks(scenario: Scenario, h: float) -> int:
     return round(ref.hold / h) if isinstance(ref, Held) else 0
 
 
-def pack(scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[float]) -> Packed:
-    """The kernel's arrays for `controller` on `plant` under `scenario`'s rig effects."""
+def pack(
+    scenario: Scenario, controller: Controller, plant: Plant, x0: Sequence[float], guard: GuardParams | None = None
+) -> Packed:
+    """The kernel's arrays for `controller` on `plant` under `scenario`'s rig effects, guarded
+    by `guard` (default: `GuardParams()`, the node's)."""
     lim = controller.torque_limit
-    R = np.array([controller.h, lim[0], lim[1], hold_ticks(scenario, controller.h)])
+    gc = (guard or GuardParams()).constants
+    R = np.array([controller.h, lim[0], lim[1], hold_ticks(scenario, controller.h), *gc])
     c = controller.compiled()
     w, g, dec, buf, tail = (np.ascontiguousarray(a, dtype=np.float64) for a in c.memory)
     return Packed(
@@ -238,6 +266,15 @@ def run_packed(
 # --- one run with its trace (cdam-sim) -------------------------------------------------------
 
 
+def trip_reason(metrics: FloatArray, h: float) -> str:
+    """Why and when the guard stopped a run, from the kernel's metrics; "" if it did not."""
+    if metrics[10] == 0.0:
+        return ""
+    kind, j = divmod(int(metrics[11]), 2)
+    t = (metrics[10] - 1.0) * h
+    return f"guard tripped at t = {t:.3f} s: joint {j + 1} {KINDS[kind]}; zero torque from then on"
+
+
 def _compiled(setup: Setup) -> Plant:
     """The model.py plant of a setup: the kernel integrates model.plant_step, nothing else."""
     if not isinstance(setup.plant, Plant):
@@ -251,16 +288,17 @@ def simulate(
     duration: float,
     seed: int = 0,
     plant_params: PlantParams | None = None,
+    guard: GuardParams | None = None,
 ) -> Run:
     """`sim.simulate` on the compiled kernel: the same `Run`, every tick recorded."""
     setup = prepare(scenario, duration, seed, plant_params)
-    pk = pack(scenario, controller, _compiled(setup), setup.plant.x)
+    pk = pack(scenario, controller, _compiled(setup), setup.plant.x, guard)
     start = time.perf_counter()
-    done, status, _metrics, (x, y, u, ua, sig) = run_packed(
+    done, status, metrics, (x, y, u, ua, sig) = run_packed(
         pk, setup.q_r, setup.dq_r, setup.ddq_r, setup.tau, record=True
     )
     wall = time.perf_counter() - start
-    if status != 0:  # keep what was simulated; the rest of the trace is the state that blew up
+    if status == 1:  # keep what was simulated; the rest of the trace is the state that blew up
         x, y, u, ua, sig = (a[:done] for a in (x, y, u, ua, sig))
     n = len(x)
     return Run(
@@ -277,6 +315,7 @@ def simulate(
         sig.reshape(n, len(SIGNALS), 2),
         x[:, 4:],
         wall,
+        trip_reason(metrics, controller.h),
     )
 
 
@@ -294,12 +333,14 @@ class Job:
     seed: int = 0
     duration: float = 20.0
     torque_limit: tuple[float, float] = (1.8, 1.8)
+    guard: GuardParams = field(default_factory=GuardParams)
 
 
 @dataclass(frozen=True)
 class RunResult:
-    """Figures of one run. `status`: ok | diverged (non-finite plant state) | failed (refused
-    before it ran: `reason` names the parameter and the rule). Figures are NaN unless ok."""
+    """Figures of one run. `status`: ok | diverged (non-finite plant state) | stopped (the guard
+    tripped: the set lost the arm) | failed (refused before it ran: `reason` names the parameter
+    and the rule). Figures are NaN unless ok."""
 
     status: str
     reason: str
@@ -354,12 +395,12 @@ def _run_job(job: Job, inputs: _Inputs) -> RunResult:
         setup = inputs.get(job)
     except (ConfigError, ValueError, TypeError) as exc:
         return _failed(str(exc))
-    pk = pack(job.scenario, ctrl, _compiled(setup), setup.plant.x)
+    pk = pack(job.scenario, ctrl, _compiled(setup), setup.plant.x, job.guard)
     done, status, metrics, _ = run_packed(pk, setup.q_r, setup.dq_r, setup.ddq_r, setup.tau, record=False)
     if status != 0:
         return RunResult(
             STATUS[status],
-            f"plant state non-finite at t = {done * job.scenario.h:.3f} s",
+            trip_reason(metrics, job.scenario.h) or f"plant state non-finite at t = {done * job.scenario.h:.3f} s",
             _NAN2,
             _NAN2,
             _NAN2,
@@ -448,7 +489,7 @@ def batch(
     ]
     res = run_jobs(jobs, workers=workers, progress=progress)
 
-    def field(name: str) -> FloatArray:
+    def column(name: str) -> FloatArray:
         return np.array([getattr(r, name) for r in res], dtype=float).reshape(*shape, 2)
 
     return Batch(
@@ -457,8 +498,8 @@ def batch(
         tuple(seeds),
         np.array([r.status for r in res]).reshape(shape),
         np.array([r.reason for r in res]).reshape(shape),
-        field("rmse_deg"),
-        field("mae_deg"),
-        field("saturation_share"),
-        field("torque_tv"),
+        column("rmse_deg"),
+        column("mae_deg"),
+        column("saturation_share"),
+        column("torque_tv"),
     )

@@ -4,12 +4,13 @@ without ROS, into validated frozen dataclasses. The controller node reads the sa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, ParamsError, params_from_mapping
+from cdam_control.guard import GuardParams
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT
 
 NODE_NAME = "controller"
@@ -75,6 +76,8 @@ class ControllerConfig:
     # One parameter set per registered controller (`controllers.CONTROLLERS`), by name; a name not
     # given gets its defaults. Read as `cfg.params_for(name)` or `cfg.<name>`.
     gains: Any = ()  # Mapping[str, params] given; tuple[tuple[str, params], ...] kept
+    # The arm's bounds, checked before the law every tick (cdam_control/guard.py).
+    guard: GuardParams = field(default_factory=GuardParams)
 
     def __post_init__(self) -> None:
         given = dict(self.gains)
@@ -97,6 +100,8 @@ class ControllerConfig:
             and all(isinstance(j, str) and j for j in self.joints)
         ):
             raise ParamsError(f"joints: expected two distinct joint names, got {self.joints!r}")
+        if not isinstance(self.guard, GuardParams):
+            raise ParamsError(f"guard: expected GuardParams, got {type(self.guard).__name__}")
         if self.controller not in CONTROLLERS:
             raise ParamsError(f"controller: '{self.controller}' is not one of {', '.join(CONTROLLERS)}")
         for name in ("rate_hz", "state_timeout"):
@@ -157,12 +162,14 @@ def load_controller_config(path: str | Path = "controller.yaml") -> ControllerCo
         for name, spec in CONTROLLERS.items():
             if name in params:
                 sets[name] = params_from_mapping(spec.params, params.pop(name), name)
+        if GuardParams.SECTION in params:  # may be given in part: each bound has a safe default
+            kwargs["guard"] = params_from_mapping(GuardParams, params.pop(GuardParams.SECTION), "guard", False)
         for name in NODE_ONLY:
             params.pop(name, None)
         known = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
         unknown = sorted(set(params) - known)
         if unknown:
-            accepted = ", ".join(sorted(known | set(CONTROLLERS) | set(NODE_ONLY)))
+            accepted = ", ".join(sorted(known | set(CONTROLLERS) | set(NODE_ONLY) | {GuardParams.SECTION}))
             raise ParamsError(f"unknown parameter(s) {', '.join(unknown)}; accepted: {accepted}")
         for k, v in params.items():
             kwargs[k] = tuple(v) if isinstance(v, list) else v

@@ -34,6 +34,7 @@ class Run:
     signals: FloatArray  # (n, len(SIGNALS), 2)
     motor: FloatArray  # (n, 4) true motor side θ₁, θ₂, θ̇₁, θ̇₂ at the tick (what the C610s sense)
     wall_time: float
+    stopped: str = ""  # why the guard stopped the arm (zero torque from then on), "" if it did not
     metrics: TrackingMetrics = field(init=False)
 
     def __post_init__(self) -> None:

@@ -23,6 +23,7 @@ from cdam_control import fast
 from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
+from cdam_control.guard import GuardParams
 from cdam_control.metrics import reduction
 from cdam_control.model import PlantParams
 from cdam_control.params import ControllerConfig
@@ -43,6 +44,7 @@ def simulate(
     seed: int = 0,
     plant_params: PlantParams | None = None,
     plant: PlantLike | None = None,
+    guard: GuardParams | None = None,
 ) -> Run:
     """Run `controller` on `scenario` for `duration` seconds. Deterministic for a given seed.
 
@@ -66,8 +68,11 @@ def simulate(
     with warnings.catch_warnings():  # the unused default gain sets' own remarks
         warnings.simplefilter("ignore")
         limit = (float(controller.torque_limit[0]), float(controller.torque_limit[1]))
-        cfg = ControllerConfig(controller=controller.name, rate_hz=1.0 / h, torque_limit=limit)
-    track = Supervisor(cfg, law=controller).track
+        cfg = ControllerConfig(
+            controller=controller.name, rate_hz=1.0 / h, torque_limit=limit, guard=guard or GuardParams()
+        )
+    sup = Supervisor(cfg, law=controller)
+    track = sup.track
     stamps = np.round(t * 1e9).astype(np.int64).tolist()
     qr_a, dqr_a, ddqr_a = list(q_r), list(dq_r), list(ddq_r)
     start = time.perf_counter()
@@ -99,6 +104,7 @@ def simulate(
         sig,
         xs[:, 4:],
         wall,
+        sup.tripped,
     )
 
 
@@ -147,6 +153,9 @@ def format_table(runs: list[Run]) -> str:
             lines.append(f"{sc:<11} {r.controller:<10} {figures}")
         for line in reductions(rs):
             lines.append(f"{'':<11} {line}")
+    for r in runs:  # a set that lost the arm: its figures are of the arm hanging after the stop
+        if r.stopped:
+            lines.append(f"note: {r.scenario} x {r.controller}: {r.stopped}")
     return "\n".join(lines)
 
 
@@ -205,14 +214,20 @@ def check_trace_memory(duration: float, runs: int, h: float = 1e-3) -> None:
 
 
 def _simulate(
-    scenario: Scenario, controller: Controller, duration: float, seed: int, plant: PlantParams, model_file: str | None
+    scenario: Scenario,
+    controller: Controller,
+    duration: float,
+    seed: int,
+    plant: PlantParams,
+    model_file: str | None,
+    guard: GuardParams,
 ) -> Run:
     """model.py's plant on the compiled loop, or the MuJoCo rig of `model_file` on the scalar one."""
     if model_file is None:
-        return fast.simulate(scenario, controller, duration, seed, plant)
+        return fast.simulate(scenario, controller, duration, seed, plant, guard)
     from cdam_control.mujoco_plant import for_scenario
 
-    return simulate(scenario, controller, duration, seed, plant=for_scenario(model_file, scenario))
+    return simulate(scenario, controller, duration, seed, plant=for_scenario(model_file, scenario), guard=guard)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -324,7 +339,16 @@ def run_cli(argv: list[str] | None = None) -> int:
     ):
         # The compiled loop releases the GIL: the runs go on on every core while bags are written.
         futures = [
-            pool.submit(_simulate, SCENARIOS[sc], ctrl, args.duration, args.seed, plant, model_file if mujoco else None)
+            pool.submit(
+                _simulate,
+                SCENARIOS[sc],
+                ctrl,
+                args.duration,
+                args.seed,
+                plant,
+                model_file if mujoco else None,
+                cfg.guard,
+            )
             for (sc, _), ctrl in zip(cases, ctrls, strict=True)
         ]
         for (sc_name, c_name), ctrl, fut in zip(cases, ctrls, futures, strict=True):
@@ -340,6 +364,7 @@ def run_cli(argv: list[str] | None = None) -> int:
                 "saturation_share": [float(v) for v in np.mean(ctrl.torque_limit <= np.abs(run.u) + 1e-12, axis=0)],
                 "duration_s": float(run.t[-1] + SCENARIOS[sc_name].h),
                 "real_time_factor": run.real_time_factor,
+                "stopped": run.stopped or None,
                 "bag": None,
             }
             if not args.no_bags:

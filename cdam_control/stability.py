@@ -1,4 +1,8 @@
-"""Conditions a gain set can be checked against before it runs (warnings, not rules).
+"""Conditions a gain set can be checked against before it runs.
+
+`unstable()` lists the conditions that are computed, not rules of thumb (a spectral radius of
+the discrete loop on the nominal plant ≥ 1): controller_node refuses a set that breaks one.
+`violations()` adds the rules of thumb, which are warned about.
 
 The paper's own condition (eq 34, η̂₁ ≥ (k₁ + 4θ₂₁² − 2f₁₁)/(8θ₂₁k₁) + 4θ₂₁f₁₁/k₁) cannot be
 evaluated: k₁ is a free coefficient of the Lyapunov function, and f₁₁ bounds the derivative of
@@ -151,11 +155,9 @@ def rotor_k_v_limit(j_m: float, h: float, cutoff_hz: float, d_m: float = 0.0) ->
     return float(brentq(lambda k: rotor_loop_radius(k, j_m, h, cutoff_hz, d_m) - 1.0, 1e-9, 1e4 * j_m / h))
 
 
-def violations(
-    name: str, params: Any, h: float, torque_limit: tuple[float, float], plant: PlantParams | None = None
-) -> list[str]:
-    """The conditions of this module that `params` of controller `name` break (with `plant`, also
-    those that need the plant's values)."""
+def unstable(name: str, params: Any, h: float, plant: PlantParams | None = None) -> list[str]:
+    """The computed stability conditions `params` of controller `name` break (with `plant`, also
+    those that need the plant's values): LADRC's discrete loop and the composite's rotor loop."""
     out: list[str] = []
     if isinstance(params, CompositeParams) and plant is not None:
         for i in range(2):
@@ -176,7 +178,16 @@ def violations(
                     f"one-sample delay) is unstable (spectral radius {r:.4f} >= 1): omega_c {wc:g} with "
                     f"omega_o {params.omega_o[i]:g} rad/s at h = {h:g} s"
                 )
-    elif isinstance(params, ProposedParams):
+    return out
+
+
+def violations(
+    name: str, params: Any, h: float, torque_limit: tuple[float, float], plant: PlantParams | None = None
+) -> list[str]:
+    """The conditions of this module that `params` of controller `name` break (with `plant`, also
+    those that need the plant's values): `unstable()`'s, then the rules of thumb."""
+    out = unstable(name, params, h, plant)
+    if isinstance(params, ProposedParams):
         for i in range(2):
             if params.eta_min[i] <= 0.0:
                 out.append(f"{params.SECTION} joint {i + 1}: eta_min = 0 lets the super-twisting gains vanish (eq 16)")

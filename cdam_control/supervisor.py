@@ -10,7 +10,9 @@ the law itself. controller_node is its shell (messages in, commands out, paramet
   (`max_reference_jump`);
 - the law: a fresh start from the measured state after any zero; a change of controller or
   gains blends from the old law to the new over `blend_ticks`, the new one warm-started from
-  the old one's estimates; a non-finite output gives zero and a restart.
+  the old one's estimates; a non-finite output gives zero and a restart;
+- the guard (`guard.py`): an arm out of its range, too far from its reference or too fast trips
+  it before the law runs: zero torque, latched until `restart_from_arm` (a deliberate reset).
 
 Times are integer nanoseconds; every decision is a `Command` the caller publishes.
 """
@@ -26,6 +28,7 @@ from numpy.typing import NDArray
 
 from cdam_common.timing import LoopStats
 from cdam_control.controllers import Controller, make_controller
+from cdam_control.guard import describe_trip, guard_check, new_state
 from cdam_control.params import ControllerConfig
 from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
 
@@ -47,6 +50,8 @@ COUNTERS = (
     "clock_jumps",
     "rejected_motor_states",
     "stale_motor_states",
+    "guard_trips",
+    "second_publisher",
 )
 
 
@@ -118,6 +123,12 @@ class Supervisor:
         self.last_arrival = 0  # the clock when the last state was taken
         self.tokens = TICK_BURST
         self.bucket_stamp = 0  # the last stamp the rate bound counted
+        self.tripped = ""  # why the guard tripped; "" while it holds
+        self._gc = self.cfg.guard.constants
+        self._gs = new_state()
+        self._gy = np.zeros(2)
+        self._guard_stamp = 0
+        self._restarted = False  # this tick starts the law afresh (after a zero)
 
     @property
     def joints(self) -> tuple[str, ...]:
@@ -130,13 +141,14 @@ class Supervisor:
         takes over at the next tick (blending over `blend_ticks`), which needs a measured state."""
         base = self.pending[0] if self.pending is not None else self.cfg
         if law_changes(base, cfg):
-            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout)
+            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout, guard=cfg.guard)
             self.pending = (cfg, blend_ticks)
         elif self.pending is not None:
             self.pending = (cfg, self.pending[1])
-            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout)
+            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout, guard=cfg.guard)
         else:
             self.cfg = cfg
+        self._gc = cfg.guard.constants
 
     def _apply_pending(self, q: list[float]) -> None:
         assert self.pending is not None
@@ -313,8 +325,22 @@ class Supervisor:
             return
         self.traj, self.traj_start, self.traj_key = traj, start, key
 
+    def restart_from_arm(self) -> None:
+        """A deliberate restart (activation, `~/reset`): the guard cleared, the trajectory in
+        force dropped and the reference held where the arm is at the next tick; a trajectory
+        offered again must then start there (`max_reference_jump`)."""
+        self.tripped = ""
+        self._gs = new_state()
+        self.need_reset = True
+        self.hold = None
+        self.traj = None
+        self.traj_ready = None
+        self.traj_key = self.ready_key = (0, 0)
+
     def reference(self, stamp: int, q: list[float]) -> tuple[FloatArray, FloatArray, FloatArray]:
-        if self.hold is None:
+        if self.hold is None or (self._restarted and self.traj is None):
+            # After a zero the arm may have moved (fallen, been pushed): hold it where it is
+            # rather than step the torque towards where it was.
             self.hold = np.array(q)
         if self.traj_ready is not None:
             self._take_trajectory(stamp, self.last_ref if self.traj is not None else self.hold)
@@ -352,6 +378,7 @@ class Supervisor:
         self.counts["ticks"] += 1
         if self.pending is not None:
             self._apply_pending(q)
+        self._restarted = self.need_reset
         if self.need_reset:
             self.ctrl.reset(q)
             self.switch = None
@@ -366,6 +393,18 @@ class Supervisor:
         ddq_r: FloatArray,
         theta: list[float] | None = None,
     ) -> Command:
+        if self.tripped:
+            return self.zero(stamp, self.tripped)
+        y = self._gy
+        y[0] = q[0]
+        y[1] = q[1]
+        dt = (stamp - self._guard_stamp) * 1e-9
+        self._guard_stamp = stamp
+        code = guard_check(self._gc, self._gs, y, q_r[0], q_r[1], dt)
+        if code:
+            self.tripped = describe_trip(code, self._gc, self._gs, y, (q_r[0], q_r[1]))
+            self.counts["guard_trips"] += 1
+            return self.zero(stamp, self.tripped)
         sw = self.switch
         if theta is None and (self.ctrl.uses_motor_angle or (sw is not None and sw.old.uses_motor_angle)):
             self.counts["stale_motor_states"] += 1

@@ -15,6 +15,8 @@ from cdam_driver.c610 import MAX_TRANSMISSION, check_config
 MAX_COMMAND_TIMEOUT = 0.2
 MAX_FEEDBACK_TIMEOUT = 0.2
 MAX_STAMP_LEAD = 0.2
+# The motor-velocity guard [rad/s at the joint]: it can be narrowed, never switched off.
+MAX_VELOCITY_RANGE = (0.1, 100.0)
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,25 @@ def check_command(
     if stamp and (stamp - now) * 1e-9 > max_lead:
         return [], f"stamp {(stamp - now) * 1e-9:.3f} s ahead of the clock (max_stamp_lead {max_lead:g} s)"
     return tau, ""
+
+
+def command_rank(stamp: int, now: int) -> int:
+    """What a command stamped `stamp` arriving at `now` counts as when commands are ordered: its
+    stamp, but never later than its arrival. A stamp ahead of the clock (inside max_stamp_lead)
+    must not outrank the commands after it: a publisher stamping ahead would carry the ESCs."""
+    return min(stamp, now)
+
+
+def overspeed(joints: Sequence[str], velocities: Sequence[float], limit: float) -> str:
+    """Why the motors must stop: a joint whose motor-side velocity [rad/s, joint units] is beyond
+    `limit` (or not finite); '' when none is."""
+    for j, v in zip(joints, velocities, strict=True):
+        if not abs(v) <= limit:
+            return (
+                f"motor velocity guard tripped: {j} at {v:.4g} rad/s (max_velocity {limit:g}); "
+                "zero current until a reset"
+            )
+    return ""
 
 
 def command_fresh(received: int | None, now: int, timeout: float) -> bool:

@@ -39,6 +39,8 @@ from cdam_common.node import (
     ERROR,
     OK,
     SENSOR_QOS,
+    SinglePublisher,
+    answer_every_transition,
     check_loop_kind,
     check_overrides,
     declare_autostart,
@@ -70,15 +72,18 @@ from cdam_driver.currents import (
     MAX_COMMAND_TIMEOUT,
     MAX_FEEDBACK_TIMEOUT,
     MAX_STAMP_LEAD,
+    MAX_VELOCITY_RANGE,
     STALE,
     FrameRule,
     MotorLink,
     check_command,
     check_joints,
     command_fresh,
+    command_rank,
     esc_currents,
     joint_effort,
     motor_online,
+    overspeed,
 )
 
 
@@ -99,6 +104,7 @@ class Motor:
 class DriverNode(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("driver", **kwargs)
+        answer_every_transition(self)
         p = self.declare_parameter
         p("interface", "socketcan", describe("socketcan | virtual | inprocess", True))
         p("channel", "can0", describe("CAN channel", True))
@@ -155,6 +161,16 @@ class DriverNode(LifecycleNode):
                 MAX_STAMP_LEAD,
             ),
         )
+        p(
+            "max_velocity",
+            20.0,
+            describe(
+                "a motor faster than this [rad/s, joint units] trips the motor guard: zero current, latched until "
+                f"deactivate/activate or ~/reset; {MAX_VELOCITY_RANGE[0]:g} to {MAX_VELOCITY_RANGE[1]:g}",
+                False,
+                *MAX_VELOCITY_RANGE,
+            ),
+        )
         p("send_rate_hz", 1000.0, describe("command frames per second", True, 1.0, 2000.0))
         p("enabled", True, describe("false: send zero current (deactivated)"))
         p(
@@ -202,14 +218,16 @@ class DriverNode(LifecycleNode):
         self._torque = [0.0] * len(self.motors)
         self._cmd_received: int | None = None
         self._cmd_stamp = 0  # of the command not yet sent (its latency is measured once)
-        self._cmd_in_force = 0  # of the command in force
+        self._cmd_in_force = 0  # rank (command_rank) of the command in force
+        self._activated = 0  # the clock at activation: no older command is acted on
         self._cmd_problem = "no command yet"
         self.counts: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()
         self.last_currents: dict[int, float] = {}
         self.live = live_parameters(
-            self, ["command_timeout", "enabled", "current_limit", "feedback_timeout", "max_stamp_lead"]
+            self, ["command_timeout", "enabled", "current_limit", "feedback_timeout", "max_stamp_lead", "max_velocity"]
         )
+        self.tripped = ""  # why the motor guard tripped; "" while it holds
         self._motor_msg = JointState()
         self._motor_msg.name = self.joints
         self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
@@ -220,8 +238,19 @@ class DriverNode(LifecycleNode):
             self.pub_joints = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._cmd_reader = JointStateReader("effort")
-        self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS, raw=True)
+        # One commander: a second torque_command publisher (another controller, a replay, a peer
+        # on the domain) is a fault, not a second voice the ESCs follow in turn.
+        self.commanders = SinglePublisher(self, "torque_command")
+        self.create_subscription(
+            JointState,
+            "torque_command",
+            self._on_torque,
+            SENSOR_QOS,
+            raw=True,
+            event_callbacks=self.commanders.callbacks(),
+        )
         self.create_service(Trigger, "~/home", self._on_home)
+        self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag_last: tuple[float, dict[str, int]] | None = None
         self.create_timer(1.0, self._on_diagnostics)
         self._send_lock = threading.Lock()
@@ -255,6 +284,9 @@ class DriverNode(LifecycleNode):
         """Start sending: commands take effect, the loop runs."""
         with self._lock:  # a command from before activation is not one to act on
             self._cmd_received, self._cmd_problem = None, "no command since activation"
+            self._torque = [0.0] * len(self.motors)
+            self._cmd_in_force = self._activated = self.now_ns()
+        self.tripped = ""
         self._active = True
         if self._loop_kind == "thread":
             self._loop = start_loop(self, "thread", self.period, self.cycle, "c610-loop", self.realtime)
@@ -311,9 +343,15 @@ class DriverNode(LifecycleNode):
             tau, problem = check_command(
                 stamp, names, effort, self.joints, now, self._timeout(), float(self.live["max_stamp_lead"])
             )
+        if not problem and self.commanders.problem:
+            problem = self.commanders.problem
+            self.counts["commands_second_publisher"] += 1
+        elif not problem and stamp and stamp < self._activated:
+            problem = "stamped before the driver was activated"
+        rank = command_rank(stamp, now)
         with self._lock:
             holds = not self._cmd_problem and command_fresh(self._cmd_received, now, self._timeout())
-            if holds and stamp and (problem == STALE or (not problem and stamp < self._cmd_in_force)):
+            if holds and stamp and (problem == STALE or (not problem and rank < self._cmd_in_force)):
                 # Late: the command in force is fresher and still holds; the timeout zeroes it.
                 self.counts["commands_late"] += 1
                 return
@@ -325,7 +363,7 @@ class DriverNode(LifecycleNode):
                 self._torque = tau
                 self._cmd_received = now
                 self._cmd_stamp = stamp
-                self._cmd_in_force = stamp
+                self._cmd_in_force = rank
                 self._cmd_problem = ""
                 self.counts["commands"] += 1
         if problem:
@@ -361,7 +399,9 @@ class DriverNode(LifecycleNode):
             fresh = command_fresh(self._cmd_received, now, self._timeout())
             if not fresh and not self._cmd_problem:
                 self._cmd_problem = "command timed out"
-            torque = list(self._torque) if fresh and not self._cmd_problem else None
+            if self.commanders.problem and not self._cmd_problem:
+                self._cmd_problem = self.commanders.problem
+            torque = list(self._torque) if fresh and not self._cmd_problem and not self.tripped else None
         for m in self.motors:
             m.online = motor_online(m.last_feedback, now, fb_timeout)
         out, clipped = esc_currents(torque, self._links, [m.online for m in self.motors], self.kt, limit, enabled)
@@ -397,6 +437,12 @@ class DriverNode(LifecycleNode):
             m.effort = joint_effort(fb.current_ma, self._links[self._index[fb.esc_id]], self.kt)
             m.last_feedback = now
             taken += 1
+        if taken and not self.tripped:
+            why = overspeed(self.joints, [m.velocity for m in self.motors], float(self.live["max_velocity"]))
+            if why:
+                self.tripped = why
+                self.counts["guard_trips"] += 1
+                self.get_logger().error(why)
 
     def send(self, currents: dict[int, float]) -> None:
         try:
@@ -469,12 +515,24 @@ class DriverNode(LifecycleNode):
         response.message = f"position of {self.joints} is now zero"
         return response
 
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """`~/reset`: clear a tripped motor guard; commands take effect again."""
+        why = self.tripped
+        self.tripped = ""
+        if why:
+            self.get_logger().warning(f"motor guard reset (was: {why})")
+        response.success = True
+        response.message = f"motor guard cleared (was: {why})" if why else "the motor guard has not tripped"
+        return response
+
     def _on_diagnostics(self) -> None:
         offline = [m.joint for m in self.motors if not m.online]
         with self._lock:
             problem = self._cmd_problem
-        level = ERROR if offline else OK
-        text = f"offline: {offline}" if offline else (problem or "running")
+        faults = [f"offline: {offline}"] if offline else []
+        faults += [w for w in (self.tripped, self.commanders.problem) if w]
+        level = ERROR if faults else OK
+        text = "; ".join(faults) if faults else (problem or "running")
         values = [(k, str(v)) for k, v in sorted(self.counts.items())] + self.stats.window()
         now = time.monotonic()
         if self._diag_last is not None:
@@ -486,6 +544,7 @@ class DriverNode(LifecycleNode):
         values += [(f"refused_{k}", str(v)) for k, v in sorted(self.refused.items())]
         lifecycle = "active" if self._active else ("inactive" if self.bus is not None else "unconfigured")
         values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none"), ("lifecycle", lifecycle)]
+        values += [("guard", self.tripped or "ok"), ("commanders", str(self.commanders.count))]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))
 
 
