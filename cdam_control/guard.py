@@ -60,7 +60,7 @@ class GuardParams:
         },
     )
     max_velocity: float = field(
-        default=10.0,
+        default=8.0,
         metadata={
             "doc": "a link velocity above this [rad/s] (filtered over 10 ms) trips the guard; "
             f"{MAX_VELOCITY_RANGE[0]:g} to {MAX_VELOCITY_RANGE[1]:g}",

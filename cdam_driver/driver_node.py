@@ -219,7 +219,6 @@ class DriverNode(LifecycleNode):
         self._cmd_received: int | None = None
         self._cmd_stamp = 0  # of the command not yet sent (its latency is measured once)
         self._cmd_in_force = 0  # rank (command_rank) of the command in force
-        self._activated = 0  # the clock at activation: no older command is acted on
         self._cmd_problem = "no command yet"
         self.counts: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()
@@ -285,7 +284,7 @@ class DriverNode(LifecycleNode):
         with self._lock:  # a command from before activation is not one to act on
             self._cmd_received, self._cmd_problem = None, "no command since activation"
             self._torque = [0.0] * len(self.motors)
-            self._cmd_in_force = self._activated = self.now_ns()
+            self._cmd_in_force = 0
         self.tripped = ""
         self._active = True
         if self._loop_kind == "thread":
@@ -346,8 +345,6 @@ class DriverNode(LifecycleNode):
         if not problem and self.commanders.problem:
             problem = self.commanders.problem
             self.counts["commands_second_publisher"] += 1
-        elif not problem and stamp and stamp < self._activated:
-            problem = "stamped before the driver was activated"
         rank = command_rank(stamp, now)
         with self._lock:
             holds = not self._cmd_problem and command_fresh(self._cmd_received, now, self._timeout())
@@ -437,12 +434,12 @@ class DriverNode(LifecycleNode):
             m.effort = joint_effort(fb.current_ma, self._links[self._index[fb.esc_id]], self.kt)
             m.last_feedback = now
             taken += 1
-        if taken and not self.tripped:
-            why = overspeed(self.joints, [m.velocity for m in self.motors], float(self.live["max_velocity"]))
-            if why:
-                self.tripped = why
-                self.counts["guard_trips"] += 1
-                self.get_logger().error(why)
+            if not self.tripped:
+                why = overspeed([m.joint], [m.velocity], float(self.live["max_velocity"]))
+                if why:
+                    self.tripped = why
+                    self.counts["guard_trips"] += 1
+                    self.get_logger().error(why)
 
     def send(self, currents: dict[int, float]) -> None:
         try:

@@ -215,8 +215,7 @@ class CanLoop:
             spin_until(
                 self.executor,
                 lambda now=now: (
-                    bool(self.refs)
-                    and stamp_ns(self.refs[-1].header.stamp) >= now
+                    (bool(self.refs) and stamp_ns(self.refs[-1].header.stamp) >= now or bool(self.ctrl.sup.tripped))
                     and (self.driver._cmd_received or 0) >= now
                 ),
                 200,
@@ -241,9 +240,9 @@ class CanLoop:
             def settled(now: int = now) -> bool:
                 clocks = self.ref.get_clock().now().nanoseconds >= now <= self.ctrl.get_clock().now().nanoseconds
                 c = self.ctrl.counts  # a tick zeroed for want of motor_states publishes no reference_sample
-                return (
-                    clocks and len(self.refs) >= c["ticks"] - c["stale_motor_states"] and (settle is None or settle())
-                )
+                # nor does a tick the guard zeroed
+                refs = len(self.refs) >= c["ticks"] - c["stale_motor_states"] or bool(self.ctrl.sup.tripped)
+                return clocks and refs and (settle is None or settle())
 
             spin_until(self.executor, settled, 100)
 

@@ -389,7 +389,7 @@ def test_diagnostics_report_the_loop() -> None:
         assert "deadline_misses_total" in values and "latency_p99_ms" in values
 
 
-def test_a_set_that_breaks_a_stability_condition_is_warned_about_not_refused() -> None:
+def test_a_rule_of_thumb_is_warned_about_and_a_computed_stability_condition_refused() -> None:
     with ros_session() as (ctx, _):
         node = ControllerNode(context=ctx, cli_args=TABLE1, parameter_overrides=sim_time())
         clock = node.get_clock()
@@ -407,7 +407,12 @@ def test_a_set_that_breaks_a_stability_condition_is_warned_about_not_refused() -
         r = node.set_parameters(
             [Parameter("controller", value="ladrc"), Parameter("ladrc.omega_c", value=[1500.0, 78.0])]
         )[0]
-        assert r.successful and len(node.stability_warnings) == 1 and "spectral radius" in node.stability_warnings[0]
+        assert not r.successful and "spectral radius" in r.reason and "not be stable" in r.reason
+        assert node.get_parameter("controller").value == "fntsmc"  # nothing changed
+        # the same gains on a controller that does not run are no refusal; running them is
+        assert node.set_parameters([Parameter("ladrc.omega_c", value=[1500.0, 78.0])])[0].successful
+        at(12.0)
+        assert not node.set_parameters([Parameter("controller", value="ladrc")])[0].successful
 
 
 def test_switch_rate_is_bounded_and_a_switch_never_restarts_a_blend() -> None:
@@ -464,7 +469,7 @@ def test_the_node_declares_exactly_the_set_and_the_node_only_parameters(tmp_path
     with ros_session() as (ctx, _):
         node = ControllerNode(context=ctx, cli_args=RETUNED)
         names = set(node._parameters) - {"use_sim_time", "start_type_description_service"}  # rclpy's own
-    sets = {n for n in names if n.split(".")[0] in CONTROLLERS}
+    sets = {n for n in names if n.split(".")[0] in (*CONTROLLERS, "guard")}
     top = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
     assert names - sets - top == set(NODE_ONLY)
     text = (
