@@ -4,6 +4,7 @@ with exit 130, no traceback."""
 
 from __future__ import annotations
 
+import faulthandler
 import sys
 from collections.abc import Callable
 
@@ -18,6 +19,7 @@ def run_main(
     argv: list[str] | None,
     refused: tuple[type[BaseException], ...],
 ) -> int:
+    faulthandler.enable()  # a crash in native code leaves its stack on stderr
     try:
         return run_cli(argv)
     except refused as exc:

@@ -33,6 +33,7 @@ other nodes run with `use_sim_time: true`.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -42,6 +43,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from cdam_common.errors import ConfigError
 from cdam_common.node import (
     SENSOR_QOS,
     check_overrides,
@@ -75,6 +77,20 @@ from cdam_driver.c610 import (
     decode_command,
     encode_feedback,
 )
+
+# The base's acceleration amplitude the simulated arm takes [m/s^2]: a flying base's few g.
+MAX_BASE_ACCELERATION = 50.0
+
+
+def check_base_acceleration(a: tuple[float, float], engine: str) -> None:
+    """`base_acceleration`: finite, at most MAX_BASE_ACCELERATION per axis, and only where the
+    engine plays it (MuJoCo's moving base; model.py's equations have no base)."""
+    if not all(math.isfinite(v) and abs(v) <= MAX_BASE_ACCELERATION for v in a):
+        raise ConfigError(
+            f"base_acceleration: two finite amplitudes of at most {MAX_BASE_ACCELERATION:g} m/s^2, got {list(a)}"
+        )
+    if engine != "mujoco" and any(a):
+        raise ConfigError(f"base_acceleration: only engine mujoco moves the base; engine {engine} would ignore it")
 
 
 class PlantSimNode(Node):
@@ -119,6 +135,7 @@ class PlantSimNode(Node):
         p("direction", [1, 1], describe("can mode: +1 or -1 per joint", True))
         p("current_lag", 0.0005, describe("can mode: current-loop time constant [s]", True, 0.0, 0.1))
         check_overrides(self)
+        check_base_acceleration(pair_value(self, "base_acceleration"), engine)
         g = self.get_parameter
         self.joints = [str(j) for j in g("joints").value]
         self.h = 1.0 / float(g("rate_hz").value)

@@ -215,7 +215,7 @@ class CanLoop:
             spin_until(
                 self.executor,
                 lambda now=now: (
-                    (bool(self.refs) and stamp_ns(self.refs[-1].header.stamp) >= now or bool(self.ctrl.sup.tripped))
+                    ((bool(self.refs) and stamp_ns(self.refs[-1].header.stamp) >= now) or bool(self.ctrl.sup.tripped))
                     and (self.driver._cmd_received or 0) >= now
                 ),
                 200,

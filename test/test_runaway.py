@@ -212,3 +212,23 @@ def test_excitation_refuses_a_plan_it_cannot_hold() -> None:
             ExcitationNode(context=ctx, parameter_overrides=[Parameter("periods", value=1_000_000_000)])
         with pytest.raises(ExcitationError, match="target_excursion"):
             ExcitationNode(context=ctx, parameter_overrides=[Parameter("target_excursion", value=[2.0, 0.15])])
+
+
+def test_plant_sim_refuses_a_base_acceleration_it_cannot_play() -> None:
+    import pytest
+
+    from cdam_common.errors import ConfigError
+    from cdam_control.plant_sim_node import PlantSimNode
+
+    cases = [("mujoco", [1e300, 0.0], "at most"), ("mujoco", [0.0, -60.0], "at most"), ("model", [1.0, 0.0], "only")]
+    with ros_session() as (ctx, _):
+        for engine, a, why in cases:
+            with pytest.raises(ConfigError, match=why):
+                PlantSimNode(
+                    context=ctx,
+                    parameter_overrides=[
+                        Parameter("engine", value=engine),
+                        Parameter("base_acceleration", value=a),
+                        Parameter("loop", value="none"),
+                    ],
+                )
