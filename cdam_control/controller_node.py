@@ -71,7 +71,7 @@ from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.proposed import ThetaOrderWarning
 from cdam_control.guard import GuardParams
 from cdam_control.params import MAX_STATE_TIMEOUT, RATE_RANGE, ControllerConfig, check_joint_range
-from cdam_control.stability import unstable, violations
+from cdam_control.stability import check_stable, violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 
@@ -345,9 +345,7 @@ class ControllerNode(LifecycleNode):
         # Stability conditions (cdam_control/stability.py) of the set that will run: a computed one
         # broken is refused, a rule of thumb warned about.
         params = cfg.params_for(cfg.controller)
-        broken = unstable(cfg.controller, params, cfg.h)
-        if broken:
-            raise ParamsError(f"refused, the set would not be stable: {'; '.join(broken)}")
+        check_stable(cfg.controller, params, cfg.h)
         self.stability_warnings = violations(cfg.controller, params, cfg.h, cfg.torque_limit)
         for v in self.stability_warnings:
             self.get_logger().warning(f"stability: {v}")

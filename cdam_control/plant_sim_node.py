@@ -33,7 +33,6 @@ other nodes run with `use_sim_time: true`.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from collections.abc import Callable
@@ -43,7 +42,6 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from cdam_common.errors import ConfigError
 from cdam_common.node import (
     SENSOR_QOS,
     check_overrides,
@@ -65,7 +63,16 @@ from cdam_common.node import (
 from cdam_common.timing import LoopStats
 from cdam_control.model import Plant, PlantParams
 from cdam_control.mujoco_plant import MujocoPlant
-from cdam_control.rig import ENCODER_RESOLUTION, ENGINES, Esc, Rig, RigEffects, rotor_counts, rotor_rpm
+from cdam_control.rig import (
+    ENCODER_RESOLUTION,
+    ENGINES,
+    Esc,
+    Rig,
+    RigEffects,
+    check_base_acceleration,
+    rotor_counts,
+    rotor_rpm,
+)
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import (
@@ -77,20 +84,6 @@ from cdam_driver.c610 import (
     decode_command,
     encode_feedback,
 )
-
-# The base's acceleration amplitude the simulated arm takes [m/s^2]: a flying base's few g.
-MAX_BASE_ACCELERATION = 50.0
-
-
-def check_base_acceleration(a: tuple[float, float], engine: str) -> None:
-    """`base_acceleration`: finite, at most MAX_BASE_ACCELERATION per axis, and only where the
-    engine plays it (MuJoCo's moving base; model.py's equations have no base)."""
-    if not all(math.isfinite(v) and abs(v) <= MAX_BASE_ACCELERATION for v in a):
-        raise ConfigError(
-            f"base_acceleration: two finite amplitudes of at most {MAX_BASE_ACCELERATION:g} m/s^2, got {list(a)}"
-        )
-    if engine != "mujoco" and any(a):
-        raise ConfigError(f"base_acceleration: only engine mujoco moves the base; engine {engine} would ignore it")
 
 
 class PlantSimNode(Node):

@@ -316,3 +316,18 @@ class Rig:
         applied = self.actuate(u)
         self.advance(applied)
         return applied
+
+
+# The base's acceleration amplitude the simulated arm takes [m/s^2]: a flying base's few g.
+MAX_BASE_ACCELERATION = 50.0
+
+
+def check_base_acceleration(a: tuple[float, float], engine: str) -> None:
+    """`base_acceleration`: finite, at most MAX_BASE_ACCELERATION per axis, and only where the
+    engine plays it (MuJoCo's moving base; model.py's equations have no base)."""
+    if not all(math.isfinite(v) and abs(v) <= MAX_BASE_ACCELERATION for v in a):
+        raise ConfigError(
+            f"base_acceleration: two finite amplitudes of at most {MAX_BASE_ACCELERATION:g} m/s^2, got {list(a)}"
+        )
+    if engine != "mujoco" and any(a):
+        raise ConfigError(f"base_acceleration: only engine mujoco moves the base; engine {engine} would ignore it")

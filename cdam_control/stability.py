@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cdam_control.controllers import FntsmcParams, LadrcParams, ProposedParams
+from cdam_control.controllers import FntsmcParams, LadrcParams, ParamsError, ProposedParams
 from cdam_control.controllers.base import lowpass_coefficient
 from cdam_control.controllers.composite import CompositeParams
 from cdam_control.model import PlantParams, effective_inertia
@@ -179,6 +179,14 @@ def unstable(name: str, params: Any, h: float, plant: PlantParams | None = None)
                     f"omega_o {params.omega_o[i]:g} rad/s at h = {h:g} s"
                 )
     return out
+
+
+def check_stable(name: str, params: Any, h: float) -> None:
+    """Raise ParamsError when `params` of controller `name` break a computed condition
+    (`unstable()`): controller_node runs no such set."""
+    broken = unstable(name, params, h)
+    if broken:
+        raise ParamsError(f"refused, the set would not be stable: {'; '.join(broken)}")
 
 
 def violations(

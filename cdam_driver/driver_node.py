@@ -163,7 +163,7 @@ class DriverNode(LifecycleNode):
         )
         p(
             "max_velocity",
-            20.0,
+            40.0,
             describe(
                 "a motor faster than this [rad/s, joint units] trips the motor guard: zero current, latched until "
                 f"deactivate/activate or ~/reset; {MAX_VELOCITY_RANGE[0]:g} to {MAX_VELOCITY_RANGE[1]:g}",

@@ -194,10 +194,11 @@ def test_stale_and_invalid_states_give_zero_torque_and_recover() -> None:
             t += 60 * MS
             assert list(send(t, pos, names=names).effort) == [0.0, 0.0]
         assert ctrl.counts["rejected_joint_states"] == 3 and ctrl.sup.fault
-        # Valid data again: the controller restarts from it and commands torque again.
-        for _ in range(5):
+        # Valid data again: the controller restarts from it, holding the arm where it now is, and
+        # commands torque again against the next push.
+        for k in range(10):
             t += MS
-            cmd = send(t, [q[0] + 0.01, q[1]])
+            cmd = send(t, [q[0] + (0.01 if k < 5 else 0.02), q[1]])
         assert abs(cmd.effort[0]) > 1e-3 and ctrl.sup.fault == ""
         # Silence: the watchdog zeroes within state_timeout plus one watchdog period.
         n = len(torque)
@@ -404,9 +405,9 @@ def test_a_rule_of_thumb_is_warned_about_and_a_computed_stability_condition_refu
         assert r.successful and len(node.stability_warnings) == 2
         assert "saturated by construction" in node.stability_warnings[0]
         at(11.0)
-        r = node.set_parameters(
+        r = node.set_parameters_atomically(
             [Parameter("controller", value="ladrc"), Parameter("ladrc.omega_c", value=[1500.0, 78.0])]
-        )[0]
+        )
         assert not r.successful and "spectral radius" in r.reason and "not be stable" in r.reason
         assert node.get_parameter("controller").value == "fntsmc"  # nothing changed
         # the same gains on a controller that does not run are no refusal; running them is

@@ -44,7 +44,10 @@ class Stack:
                 Parameter("publish_clock", value=True),
             ],
         )
-        self.driver = DriverNode(context=ctx, parameter_overrides=[*bus, Parameter("loop", value="none")])
+        self.driver = DriverNode(
+            context=ctx,
+            parameter_overrides=[*bus, Parameter("loop", value="none"), Parameter("max_velocity", value=100.0)],
+        )
         self.driver.now_ns = self.plant.now_ns
         self.ctrl = ControllerNode(
             context=ctx,
@@ -55,7 +58,14 @@ class Stack:
                 "-r",
                 "torque_command:=torque_raw",
             ],
-            parameter_overrides=[*sim_time(), Parameter("controller", value="ladrc")],
+            # transport faults, not the guard: its bounds at their widest (a stall lets the arm fall
+            # 0.36 rad; 90 % dropped commands shake joint 2 at 12 rad/s), the driver's likewise
+            parameter_overrides=[
+                *sim_time(),
+                Parameter("controller", value="ladrc"),
+                Parameter("guard.max_error", value=1.0),
+                Parameter("guard.max_velocity", value=50.0),
+            ],
         )
         self.ref = ReferenceNode(context=ctx, parameter_overrides=[*sim_time(), Parameter("lead_time", value=0.0)])
         self.relay_node = ControllerNode.__mro__[1]("relay", context=ctx)  # a plain rclpy Node
@@ -195,6 +205,11 @@ def test_delayed_commands(stack: Stack) -> None:
     assert stack.driver.counts["commands_refused"] > 0
     stack.delay_ms = 0
     stack.delay.clear()
+    # 150 ms at zero current lets joint 2 fall past even the widest guard (1 rad): it holds zero
+    # until a reset, which the operator gives; then the loop runs again
+    from std_srvs.srv import Trigger
+
+    stack.ctrl._on_reset(Trigger.Request(), Trigger.Response())
     stack.run(50)
     assert stack.nonzero_after(stack.plant.now_ns() - 20 * MS)
 

@@ -51,8 +51,9 @@ def test_a_fast_joint_trips_the_velocity_bound_once_the_filter_sees_it() -> None
     codes = [check(gs, (0.0, 12e-3 * k), (0.0, 12e-3 * k)) for k in range(40)]  # 12 rad/s on joint 2
     first = codes.index(2 * 4 + 1)
     assert all(c == 0 for c in codes[:first])
-    # the 10 ms filter reaches 10 of 12 rad/s after ln(6)·10 ms ≈ 18 ticks
-    assert 15 <= first <= 22
+    # the first check primes; after it the filter reads 12·(1 − (10/11)^k) rad/s at check k + 1
+    vmax, a = GuardParams().max_velocity, 1e-3 / (0.01 + 1e-3)
+    assert first == math.ceil(math.log(1.0 - vmax / 12.0) / math.log(1.0 - a))
 
 
 def test_a_timer_tick_on_the_same_sample_changes_no_velocity() -> None:

@@ -591,6 +591,9 @@ def test_motor_states_that_cannot_be_read_are_refused_and_the_law_never_runs_wit
         assert 5 <= stale <= 12, stale  # the last good reading served for state_timeout, not longer
         assert d.torque.msgs[-1][1] == [0.0, 0.0]
         motor(d.now + MS)
-        d.ticks(1, off)
-        assert node.counts["stale_motor_states"] == stale and d.torque.msgs[-1][1] != [0.0, 0.0]
+        d.ticks(1, off)  # the law restarts, holding the arm where it is now (off)
+        assert node.counts["stale_motor_states"] == stale and node.sup.fault == ""
+        motor(d.now + MS)
+        d.ticks(1, [off[0] + 0.02, off[1] - 0.02])  # and acts on the next error
+        assert d.torque.msgs[-1][1] != [0.0, 0.0]
         helper.destroy_node()

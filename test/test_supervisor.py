@@ -82,7 +82,8 @@ def test_stale_state_and_silence_give_zero_then_a_fresh_start(sup: Supervisor) -
     assert z is not None and z.zero and "no valid joint_states for 25 ms" in z.reason
     restarted = sup.on_joint_state(40 * MS, J, [-0.5, 0.5], 40 * MS)
     assert restarted is not None and not restarted.zero and not sup.need_reset and sup.fault == ""
-    assert np.allclose(restarted.q_r, HOLD)  # the hold is the first position, kept
+    # after a zero the hold is taken where the arm is, not where it was
+    assert np.allclose(restarted.q_r, [-0.5, 0.5]) and not np.allclose(restarted.q_r, HOLD)
 
 
 def test_a_gain_change_blends_from_the_old_law(sup: Supervisor) -> None:
