@@ -11,12 +11,14 @@ import random
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from cdam_common.node import SENSOR_QOS
 from cdam_control.controller_node import ControllerNode
+from cdam_control.guard import VELOCITY_TAU
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode
 from cdam_driver.driver_node import DriverNode
@@ -58,15 +60,14 @@ class Stack:
                 "-r",
                 "torque_command:=torque_raw",
             ],
-            # transport faults, not the guard: its bounds at their widest (a stall lets the arm fall
-            # 0.36 rad; 90 % dropped commands shake joint 2 at 12 rad/s), the driver's likewise
-            parameter_overrides=[
-                *sim_time(),
-                Parameter("controller", value="ladrc"),
-                Parameter("guard.max_error", value=1.0),
-                Parameter("guard.max_velocity", value=50.0),
-            ],
+            parameter_overrides=[*sim_time(), Parameter("controller", value="ladrc")],
         )
+        # These tests measure the transport rules (timeouts, late and dropped commands) on a loop
+        # that some of those faults destabilise: 20 ms and 80 ms delays, 90 % dropped commands and
+        # a stall let joint 2 spin (55 rad/s seen), which the guard rightly stops, and every rule
+        # after that would read zero. The guard is held open here, in the test only (no parameter
+        # can do that); test_guard.py and test_runaway.py test it.
+        self.ctrl.sup._gc = np.array([-np.inf, -np.inf, np.inf, np.inf, np.inf, np.inf, VELOCITY_TAU])
         self.ref = ReferenceNode(context=ctx, parameter_overrides=[*sim_time(), Parameter("lead_time", value=0.0)])
         self.relay_node = ControllerNode.__mro__[1]("relay", context=ctx)  # a plain rclpy Node
         self.pub = self.relay_node.create_publisher(JointState, "torque_command", SENSOR_QOS)
@@ -205,11 +206,6 @@ def test_delayed_commands(stack: Stack) -> None:
     assert stack.driver.counts["commands_refused"] > 0
     stack.delay_ms = 0
     stack.delay.clear()
-    # 150 ms at zero current lets joint 2 fall past even the widest guard (1 rad): it holds zero
-    # until a reset, which the operator gives; then the loop runs again
-    from std_srvs.srv import Trigger
-
-    stack.ctrl._on_reset(Trigger.Request(), Trigger.Response())
     stack.run(50)
     assert stack.nonzero_after(stack.plant.now_ns() - 20 * MS)
 
