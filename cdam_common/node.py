@@ -223,21 +223,21 @@ def answer_every_transition(node: Any) -> None:
 
 
 class SinglePublisher:
-    """The publishers matched to one subscription, counted from its `matched` events: the topic
-    must have one (one commander, one encoder). `problem` says why not, naming them from the
-    graph. A message carries no publisher id in rclpy, so with two publishers neither can be told
-    apart: the owner treats every message as refused until one remains (docs/safety.md)."""
+    """A raw subscription to a topic that must have one publisher (one commander, one encoder),
+    which counts the publishers matched to it from its `matched` events. `problem` says why not,
+    naming them from the graph. A message carries no publisher id in rclpy, so with two
+    publishers neither can be told apart: the owner treats every message as refused until one
+    remains (docs/safety.md)."""
 
-    def __init__(self, node: Node, topic: str) -> None:
+    def __init__(self, node: Node, msg_type: type, topic: str, callback: Callable[[bytes], None], qos: Any) -> None:
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
         self.node = node
         self.topic = topic
         self.count = 0
         self.problem = ""
-
-    def callbacks(self) -> Any:
-        from rclpy.event_handler import SubscriptionEventCallbacks
-
-        return SubscriptionEventCallbacks(matched=self._on_matched)
+        events = SubscriptionEventCallbacks(matched=self._on_matched)
+        self.subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True, event_callbacks=events)
 
     def _on_matched(self, info: Any) -> None:
         self.count = int(info.current_count)
@@ -247,15 +247,12 @@ class SinglePublisher:
             self.problem = ""
             return
         try:
-            infos = self.node.get_publishers_info_by_topic(self._resolved())
+            infos = self.node.get_publishers_info_by_topic(self.node.resolve_topic_name(self.topic))
             who = ", ".join(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
         except Exception:  # the graph is for the message only
             who = "?"
         self.problem = f"{self.count} publishers on {self.topic} ({who}): every message refused until one remains"
         self.node.get_logger().error(self.problem)
-
-    def _resolved(self) -> str:
-        return self.node.resolve_topic_name(self.topic)
 
 
 def start_managed(node: Any) -> None:

@@ -194,15 +194,7 @@ class ControllerNode(LifecycleNode):
         )
         # One source of joint states: a second publisher (a replay, a peer on the domain) is a
         # fault, never a second arm the law is stepped on in turn.
-        self.sources = SinglePublisher(self, "joint_states")
-        self.create_subscription(
-            JointState,
-            "joint_states",
-            self._on_joint_states,
-            SENSOR_QOS,
-            raw=True,
-            event_callbacks=self.sources.callbacks(),
-        )
+        self.sources = SinglePublisher(self, JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
         # θ for the laws that read the motor side (the C610's rotor angle, from driver_node):
         # subscribed once such a law is configured, so the link-side laws pay no second callback
         self._ms_reader = JointStateReader()

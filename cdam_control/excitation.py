@@ -196,7 +196,7 @@ class Levelling:
             raise ExcitationError(f"target_excursion: two angles > 0 [rad], got {list(self.target)}")
         if not (isinstance(self.periods, int) and 1 <= self.periods <= MAX_LEVELLING_PERIODS):
             raise ExcitationError(
-                f"levelling_periods: a whole number from 1 to {MAX_LEVELLING_PERIODS}, got {self.periods!r}"
+                f"levelling_periods: a whole number >= 1 and <= {MAX_LEVELLING_PERIODS}, got {self.periods!r}"
             )
 
     def check_envelope(self, envelope: Envelope) -> None:

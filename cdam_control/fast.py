@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, make_controller
 from cdam_control.controllers.base import F1, F2, F3, FAULTED, LAW, N_SIG, RESET, U_SLOT
-from cdam_control.guard import KINDS, GuardParams, guard_check
+from cdam_control.guard import GUARD_STATE, GuardParams, guard_check, trip_kind
 from cdam_control.model import Plant, PlantParams, plant_step
 from cdam_control.rig import actuate, delay_line, rig_constants, sense
 from cdam_control.runs import Run, Setup, prepare
@@ -54,8 +54,8 @@ FloatArray = NDArray[np.float64]
 
 STATUS = ("ok", "diverged", "stopped")
 # Σe² (2), max|e| (2), saturated ticks (2), Σ|Δu| (2), max|e| settled in the hold (2), then the
-# guard's trip: its tick + 1 (0: none), its code, and the filtered velocity (2) when it tripped
-N_METRICS = 14
+# guard's trip: its tick + 1 (0: none) and its code
+N_METRICS = 12
 
 _KERNEL = types.UniTuple(types.int64, 2)(
     LAW, RESET, F1, types.int64, F1, F1, F2, F1, F1, F3, F3, F1, F2, F2, F1, F2, F2, F2, F2, F1,
@@ -113,7 +113,7 @@ def closed_loop(
     lim = R[1:3].copy()
     holding = int(R[3])
     gc = R[4:]
-    gs = np.zeros(5)
+    gs = np.zeros(GUARD_STATE)
     tripped = False
     x = x0.copy()
     y = np.empty(2)
@@ -142,8 +142,6 @@ def closed_loop(
                 tripped = True
                 metrics[10] = k + 1.0
                 metrics[11] = code
-                metrics[12] = gs[0]
-                metrics[13] = gs[1]
         if tripped:
             u0 = 0.0
             u1 = 0.0
@@ -270,9 +268,8 @@ def trip_reason(metrics: FloatArray, h: float) -> str:
     """Why and when the guard stopped a run, from the kernel's metrics; "" if it did not."""
     if metrics[10] == 0.0:
         return ""
-    kind, j = divmod(int(metrics[11]), 2)
     t = (metrics[10] - 1.0) * h
-    return f"guard tripped at t = {t:.3f} s: joint {j + 1} {KINDS[kind]}; zero torque from then on"
+    return f"guard tripped at t = {t:.3f} s: {trip_kind(int(metrics[11]))}; zero torque from then on"
 
 
 def _compiled(setup: Setup) -> Plant:
@@ -298,7 +295,7 @@ def simulate(
         pk, setup.q_r, setup.dq_r, setup.ddq_r, setup.tau, record=True
     )
     wall = time.perf_counter() - start
-    if status == 1:  # keep what was simulated; the rest of the trace is the state that blew up
+    if STATUS[status] == "diverged":  # keep what was simulated; the rest of the trace is the state that blew up
         x, y, u, ua, sig = (a[:done] for a in (x, y, u, ua, sig))
     n = len(x)
     return Run(

@@ -33,9 +33,8 @@ VELOCITY_TAU = 0.01  # s, the velocity filter's time constant
 MAX_ERROR_RANGE = (0.01, 1.0)  # rad
 MAX_VELOCITY_RANGE = (0.1, 50.0)  # rad/s
 LIMIT = math.radians(170.0)  # the default range, rad (wider than the reference's ±150°)
-# Layout of the constants: lower (2), upper (2), max_error, max_velocity, velocity tau.
-N_GUARD = 7
-# Layout of the state: filtered velocity (2), previous angle (2), primed (0/1).
+# Layout of the constants (`GuardParams.constants`): lower (2), upper (2), max_error,
+# max_velocity, velocity tau. Layout of the state: filtered velocity (2), previous angle (2), primed (0/1).
 GUARD_STATE = 5
 KINDS = ("", "below its lower limit", "above its upper limit", "tracking error", "velocity")
 
@@ -131,10 +130,15 @@ def guard_check(gc: FloatArray, gs: FloatArray, y: FloatArray, qr0: float, qr1: 
     return 0
 
 
+def trip_kind(code: int) -> str:
+    """What a trip `code` of `guard_check` says: the joint and the bound ("joint 2 velocity")."""
+    kind, j = divmod(code, 2)
+    return f"joint {j + 1} {KINDS[kind] if 0 < kind < len(KINDS) else f'code {code}'}"
+
+
 def describe_trip(code: int, gc: FloatArray, gs: FloatArray, y: FloatArray, qr: tuple[float, float]) -> str:
     """The reason a trip `code` gives, with the values that broke the bound."""
     kind, j = divmod(code, 2)
-    name = KINDS[kind] if 0 < kind < len(KINDS) else f"code {code}"
     if kind == 1:
         detail = f"{y[j]:.4g} rad < guard.lower {gc[j]:.4g}"
     elif kind == 2:
@@ -143,4 +147,4 @@ def describe_trip(code: int, gc: FloatArray, gs: FloatArray, y: FloatArray, qr: 
         detail = f"|q_r - q| = {abs(qr[j] - y[j]):.4g} rad > guard.max_error {gc[4]:.4g}"
     else:
         detail = f"|dq| = {abs(gs[j]):.4g} rad/s > guard.max_velocity {gc[5]:.4g}"
-    return f"guard tripped: joint {j + 1} {name} ({detail}); zero torque until a reset"
+    return f"guard tripped: {trip_kind(code)} ({detail}); zero torque until a reset"

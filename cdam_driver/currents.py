@@ -92,16 +92,15 @@ def command_rank(stamp: int, now: int) -> int:
     return min(stamp, now)
 
 
-def overspeed(joints: Sequence[str], velocities: Sequence[float], limit: float) -> str:
-    """Why the motors must stop: a joint whose motor-side velocity [rad/s, joint units] is beyond
-    `limit` (or not finite); '' when none is."""
-    for j, v in zip(joints, velocities, strict=True):
-        if not abs(v) <= limit:
-            return (
-                f"motor velocity guard tripped: {j} at {v:.4g} rad/s (max_velocity {limit:g}); "
-                "zero current until a reset"
-            )
-    return ""
+def overspeed(joint: str, velocity: float, limit: float) -> str:
+    """Why the motors must stop: `joint`'s motor-side velocity [rad/s, joint units] is beyond
+    `limit` (or not finite); '' when it is not."""
+    if abs(velocity) <= limit:
+        return ""
+    return (
+        f"motor velocity guard tripped: {joint} at {velocity:.4g} rad/s (max_velocity {limit:g}); "
+        "zero current until a reset"
+    )
 
 
 def command_fresh(received: int | None, now: int, timeout: float) -> bool:

@@ -239,15 +239,7 @@ class DriverNode(LifecycleNode):
         self._cmd_reader = JointStateReader("effort")
         # One commander: a second torque_command publisher (another controller, a replay, a peer
         # on the domain) is a fault, not a second voice the ESCs follow in turn.
-        self.commanders = SinglePublisher(self, "torque_command")
-        self.create_subscription(
-            JointState,
-            "torque_command",
-            self._on_torque,
-            SENSOR_QOS,
-            raw=True,
-            event_callbacks=self.commanders.callbacks(),
-        )
+        self.commanders = SinglePublisher(self, JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.create_service(Trigger, "~/home", self._on_home)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag_last: tuple[float, dict[str, int]] | None = None
@@ -435,7 +427,7 @@ class DriverNode(LifecycleNode):
             m.last_feedback = now
             taken += 1
             if not self.tripped:
-                why = overspeed([m.joint], [m.velocity], float(self.live["max_velocity"]))
+                why = overspeed(m.joint, m.velocity, float(self.live["max_velocity"]))
                 if why:
                     self.tripped = why
                     self.counts["guard_trips"] += 1

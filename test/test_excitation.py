@@ -74,14 +74,20 @@ class _Sent:
 
 
 def _run(node: Any, plant: Plant, seconds: float) -> _Sent:
-    """The node closed over a plant in this process: each period a joint state, its torque held."""
+    """The node closed over a plant in this process: each period a joint state, its torque held;
+    the node's clock at each state's stamp, as on the rig."""
+    from rclpy.time import Time
+
     sent = _Sent()
     node.pub = sent
+    clock = node.get_clock()
+    clock._set_ros_time_is_active(True)
     m = JointState()
     m.name = ["joint1", "joint2"]
     u = [0.0, 0.0]
     n = plant.substeps(1e-3)
     for k in range(round(seconds * 1000)):
+        clock.set_ros_time_override(Time(nanoseconds=(1000 + k) * MS, clock_type=clock.clock_type))
         set_stamp(m.header.stamp, (1000 + k) * MS)
         m.position = plant.x[:2]
         node._on_joint_states(m)
