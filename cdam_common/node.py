@@ -7,7 +7,6 @@ The only rclpy code outside the nodes themselves; the math modules never import 
 from __future__ import annotations
 
 import array
-import faulthandler
 import gc
 import math
 import os
@@ -31,7 +30,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from cdam_common.errors import ConfigError
+from cdam_common.errors import ConfigError, enable_faulthandler
 from cdam_common.timing import LoopStats, PeriodicLoop, Realtime
 
 # 1 kHz topics: best effort, depth 10 (depth 1 silently drops samples when the executor is
@@ -414,7 +413,7 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
     file that configures nothing of the node) end with one line and exit code 2."""
     from rclpy._rclpy_pybind11 import RCLError
 
-    faulthandler.enable()  # a crash in native code (rclpy, Fast DDS) leaves its stack in the log
+    enable_faulthandler()
     argv = sys.argv if args is None else args
     # The nodes take no arguments of their own: everything before --ros-args is a mistake (rcl
     # would read `name:=value` there as a deprecated remap, or ignore it).

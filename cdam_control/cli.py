@@ -4,9 +4,10 @@ with exit 130, no traceback."""
 
 from __future__ import annotations
 
-import faulthandler
 import sys
 from collections.abc import Callable
+
+from cdam_common.errors import enable_faulthandler
 
 
 class UsageError(Exception):
@@ -19,7 +20,7 @@ def run_main(
     argv: list[str] | None,
     refused: tuple[type[BaseException], ...],
 ) -> int:
-    faulthandler.enable()  # a crash in native code leaves its stack on stderr
+    enable_faulthandler()
     try:
         return run_cli(argv)
     except refused as exc:

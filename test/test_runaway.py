@@ -5,6 +5,7 @@ and excitation_node's stamp rules."""
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from std_srvs.srv import Trigger
 from cdam_common.node import SENSOR_QOS, set_stamp
 from cdam_control.controller_node import ControllerNode
 from cdam_control.excitation_node import ExcitationNode
-from test.rosutil import RETUNED, CanLoop, Lifecycle, Probe, ros_session, sim_time, spin_until
+from test.rosutil import RETUNED, CanLoop, Lifecycle, Probe, next_domain, ros_session, sim_time, spin_until
 from test.test_driver import MS, Rig
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -232,3 +233,25 @@ def test_plant_sim_refuses_a_base_acceleration_it_cannot_play() -> None:
                         Parameter("loop", value="none"),
                     ],
                 )
+
+
+def test_every_executable_enables_faulthandler() -> None:
+    """A crash in native code leaves its stack: the tools' `run_main` and the nodes' `run` both
+    turn faulthandler on (seen from a process of their own, whose stderr is a file)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import faulthandler, sys\n"
+        "from cdam_control.cli import run_main\n"
+        "from cdam_common import node\n"
+        "run_main('x', lambda a: print(faulthandler.is_enabled()) or 0, [], ())\n"
+        "faulthandler.disable()\n"
+        "def factory():\n"
+        "    print(faulthandler.is_enabled())\n"
+        "    sys.exit(0)\n"
+        "node.run(factory, ['n'])\n"
+    )
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert out.stdout.split() == ["True", "True"], out.stdout + out.stderr
