@@ -182,9 +182,14 @@ def load_recording(
                 measured = True
             reference = None  # a closed-loop bag: where the excitation repeats is where its reference does
             if "reference_sample" in conns:
-                reference = _series(
-                    _decode(reader, conns["reference_sample"], True), conns["reference_sample"], joints, p, 0
-                )
+                decoded = _decode(reader, conns["reference_sample"], True)
+                sent = conns["reference_sample"].msgcount
+                if len(decoded) < sent:
+                    raise IdentifyError(
+                        f"{p}: {sent - len(decoded)} of {sent} 'reference_sample' messages carry no point: the "
+                        "controller publishes one point per tick, so the recording is damaged"
+                    )
+                reference = _series(decoded, conns["reference_sample"], joints, p, 0)
             if from_joint_states:
                 t_q, q_raw = _series(_decode(reader, conns["joint_states"]), conns["joint_states"], joints, p, 0)
             else:
@@ -196,11 +201,13 @@ def load_recording(
         raise IdentifyError(str(exc)) from None
     except Exception as exc:  # rosbags raises several types for damaged files
         raise IdentifyError(f"{p}: unreadable or truncated bag ({type(exc).__name__}: {exc})") from None
-    for name, t in (("joint/motor states", t_q), ("motor_states", t_m), ("torque", t_u)):
+    series = [("joint/motor states", t_q, q_raw), ("motor_states", t_m, theta), ("torque", t_u, u_raw)]
+    if reference is not None:
+        series.append(("reference_sample", reference[0], np.zeros((len(reference[0]), 2))))  # (its values below)
+    for name, t, values in series:
         if len(t) < 2:
             raise IdentifyError(f"{p}: '{name}' holds fewer than two samples")
-    good = np.all(np.isfinite(q_raw), axis=1)
-    t_q, q_raw = t_q[good], q_raw[good]
+        _check_series(p, name, t, values)
     dt = round(float(np.median(np.diff(t_q))), 9)  # stamps are integer nanoseconds
     if not dt > 0:
         raise IdentifyError(f"{p}: the joint-state stamps do not increase")
@@ -226,7 +233,7 @@ def load_recording(
     if reference is not None:
         t_r, r_raw = reference
         finite = np.all(np.isfinite(r_raw), axis=1)
-        if not finite.all():
+        if not finite.all():  # the controller's reference, not a measurement: what is finite is still it
             print(
                 f"warning: {p}: {int((~finite).sum())} of {len(finite)} reference_sample messages are not finite "
                 "and are left out",
@@ -235,7 +242,69 @@ def load_recording(
             t_r, r_raw = t_r[finite], r_raw[finite]
         if len(t_r) >= 2:
             q_r = np.column_stack([np.interp(grid, t_r, r_raw[:, j]) for j in range(2)])
+            _check_reference_clock(p, q, q_r, dt)
     return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r)
+
+
+# A reference leads the measured angle by the loop's lag, milliseconds to a few tenths of a second
+# for a soft arm; one that is seconds off was stamped on another clock.
+MAX_REFERENCE_LAG = 0.5  # s
+REFERENCE_MATCH_MARGIN = 0.2  # of the correlation coefficient
+
+
+def _check_series(p: Path, name: str, t: FloatArray, values: FloatArray) -> None:
+    """Refuse a topic whose stamps go back or whose values are not finite, naming where: either
+    is a fault of the recording (a clock stepped, a sensor failed), which no fit should absorb."""
+    back = np.flatnonzero(np.diff(t) < 0)
+    if back.size:
+        i = int(back[0])
+        raise IdentifyError(
+            f"{p}: '{name}' stamps go back {t[i] - t[i + 1]:.3g} s at message {i + 1} of {len(t)} "
+            f"({back.size} times in all): the clock stepped during the recording; identify needs one time base"
+        )
+    bad = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
+    if bad.size:
+        raise IdentifyError(
+            f"{p}: '{name}' holds {bad.size} non-finite samples (the first at t = {t[bad[0]] - t[0]:.3f} s into it): "
+            "a sensor or driver fault in the recording; identify from a clean run"
+        )
+
+
+def _check_reference_clock(p: Path, q: FloatArray, q_r: FloatArray, dt: float) -> None:
+    """Refuse a reference stamped on another clock than the joint states: the measured angle of
+    the joint that moves most must match it better within ±MAX_REFERENCE_LAG than at any other
+    lag (correlation over the overlap, by FFT; a periodic reference matches at whole periods too,
+    which is why the rule compares rather than takes the best lag)."""
+    j = int(np.argmax(np.ptp(q_r, axis=0)))
+    r, y = q_r[:, j] - q_r[:, j].mean(), q[:, j] - q[:, j].mean()
+    if not (np.ptp(r) > 0 and np.ptp(y) > 0):
+        return
+    n = len(r)
+    size = 1 << int(2 * n - 1).bit_length()
+    xc = np.fft.irfft(np.fft.rfft(y, size) * np.conj(np.fft.rfft(r, size)), size)
+    lags = np.concatenate([np.arange(0, n), np.arange(-(n - 1), 0)])
+    xc = np.concatenate([xc[:n], xc[size - (n - 1) :]])
+    # Pearson's coefficient over each lag's overlap: y[i + lag] with r[i]
+    c1, c2 = (np.concatenate([[0.0], np.cumsum(v)]) for v in (y, y * y))
+    d1, d2 = (np.concatenate([[0.0], np.cumsum(v)]) for v in (r, r * r))
+    y0, y1 = np.maximum(lags, 0), n + np.minimum(lags, 0)
+    r0, r1 = np.maximum(-lags, 0), n - np.maximum(lags, 0)
+    m = (y1 - y0).astype(float)
+    sy, sr = c1[y1] - c1[y0], d1[r1] - d1[r0]
+    var = np.maximum((c2[y1] - c2[y0] - sy * sy / m) * (d2[r1] - d2[r0] - sr * sr / m), 1e-300)
+    corr = (xc - sy * sr / m) / np.sqrt(var)
+    near = np.abs(lags) * dt <= MAX_REFERENCE_LAG
+    far = ~near & (np.abs(lags) <= n // 2)  # at least half the run overlapping
+    if not far.any():
+        return
+    best_far = int(np.argmax(np.where(far, corr, -np.inf)))
+    if corr[best_far] > float(corr[near].max()) + REFERENCE_MATCH_MARGIN:
+        raise IdentifyError(
+            f"{p}: joint {j + 1}'s angle follows 'reference_sample' {lags[best_far] * dt:+.2f} s off (correlation "
+            f"{corr[best_far]:.2f} there, {float(corr[near].max()):.2f} within ±{MAX_REFERENCE_LAG:g} s, "
+            "a loop's lag): "
+            "the reference was stamped on another clock than the joint states"
+        )
 
 
 # --- the fit ---------------------------------------------------------------------------------

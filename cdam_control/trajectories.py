@@ -23,14 +23,22 @@ class Reference(Protocol):
     def sample(self, t: ArrayLike) -> Sample: ...
 
 
-def _pair(name: str, v: Pair, positive: bool = False) -> None:
+def _pair(name: str, v: Pair, positive: bool = False, nonnegative: bool = False) -> None:
+    """Refuse anything but two finite numbers (> 0 if `positive`, >= 0 if `nonnegative`)."""
     ok = (
         isinstance(v, tuple)
         and len(v) == 2
-        and all(isinstance(x, (int, float)) and math.isfinite(x) and (x > 0 if positive else True) for x in v)
+        and all(
+            isinstance(x, (int, float))
+            and math.isfinite(x)
+            and (x > 0 if positive else True)
+            and (x >= 0 if nonnegative else True)
+            for x in v
+        )
     )
     if not ok:
-        raise ValueError(f"{name}: expected two finite numbers{' > 0' if positive else ''}, got {v!r}")
+        bound = " > 0" if positive else " >= 0" if nonnegative else ""
+        raise ValueError(f"{name}: expected two finite numbers{bound}, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -153,7 +161,7 @@ class Multisine:
 
     def __post_init__(self) -> None:
         _pair("offset", self.offset)
-        _pair("amplitude", self.amplitude)
+        _pair("amplitude", self.amplitude, nonnegative=True)  # a bound on the motion, not a signed gain
         if not (isinstance(self.fade_in, (int, float)) and math.isfinite(self.fade_in) and self.fade_in >= 0):
             raise ValueError(f"fade_in: expected a number >= 0 [s], got {self.fade_in!r}")
         _pair("band", self.band, positive=True)

@@ -172,7 +172,13 @@ class Identification:
     m_bar: tuple[tuple[float, float], ...] = ()  # (M̄, its standard error) per joint, where reported
 
     @classmethod
-    def from_report(cls, path: str | Path) -> Identification:
+    def from_report(
+        cls, path: str | Path, plant: PlantParams | None = None, torque_limit: float = math.inf
+    ) -> Identification:
+        """Read cdam-identify's json report, refusing one it cannot have written: an identified
+        value that is not a positive number (slack >= 0), a standard error that is not a number
+        >= 0, a disturbance above `torque_limit` (identify finds them in the applied torque), or,
+        given the plant file the report goes with, a report of another plant."""
         p = Path(path)
         try:
             data = json.loads(p.read_text())
@@ -185,6 +191,17 @@ class Identification:
                 v, se = e["value"], e["se"]
                 number = isinstance(v, (int, float))
                 ok = bool(e["identifiable"]) and number and isinstance(se, (int, float))
+                if bool(e["identifiable"]):
+                    least = 0.0 if name.startswith("slack") else math.nextafter(0.0, 1.0)
+                    if not (number and math.isfinite(v) and v >= least):
+                        raise UsageError(
+                            f"--identified: {p}: {name} is marked identifiable with the value {v!r}: identify "
+                            f"writes only {'non-negative' if least == 0.0 else 'positive'} numbers there"
+                        )
+                    if not (isinstance(se, (int, float)) and math.isfinite(se) and se >= 0):
+                        raise UsageError(
+                            f"--identified: {p}: {name} has the standard error {se!r}: a number >= 0 is needed"
+                        )
                 rows.append((name, float(v) if number else math.nan, float(se) if ok else math.inf))
             dist = tuple(
                 (int(d["joint"]), float(d["frequency_hz"]), float(d["amplitude_nm"]))
@@ -210,7 +227,56 @@ class Identification:
                 )
         if not all(math.isfinite(m) and m > 0 for m, _ in m_bar):
             raise UsageError(f"--identified: {p}: m_bar must be positive numbers, got {[m for m, _ in m_bar]}")
+        if not all((math.isfinite(s) and s >= 0) or s == math.inf for _, s in m_bar):
+            raise UsageError(f"--identified: {p}: m_bar_se must be numbers >= 0, got {[s for _, s in m_bar]}")
+        for joint, _f, a in dist:
+            if a > torque_limit:
+                raise UsageError(
+                    f"--identified: {p}: a disturbance of {a:g} N m on joint {joint} is above the torque limit "
+                    f"{torque_limit:g} N m; identify finds disturbances in the applied torque, so none can be larger"
+                )
+        if plant is not None:
+            _same_plant(p, data, rows, plant)
         return cls(tuple(rows), dist, m_bar)
+
+
+# A report and its plant file agree to the file's printed digits (plant_yaml writes 6).
+SAME_PLANT_RTOL = 1e-4
+
+
+def _same_plant(p: Path, data: dict[str, Any], rows: list[tuple[str, float, float]], plant: PlantParams) -> None:
+    """Refuse a report whose plant, or whose identified values, are not those of --plant."""
+    written = data.get("plant")
+    if not isinstance(written, dict):
+        raise UsageError(
+            f"--identified: {p}: holds no 'plant' (identify writes the plant it identified into the report), "
+            "so it cannot be checked against --plant"
+        )
+    ours = plant.as_dict()
+
+    def close(x: Any, y: float) -> bool:
+        return isinstance(x, (int, float)) and math.isclose(float(x), y, rel_tol=SAME_PLANT_RTOL, abs_tol=1e-12)
+
+    def same(w: Any, v: Any) -> bool:
+        if isinstance(v, tuple):
+            return isinstance(w, list) and len(w) == len(v) and all(map(close, w, v))
+        return close(w, v)
+
+    for key, v in ours.items():
+        w = written.get(key)
+        if not same(w, v):
+            theirs = list(v) if isinstance(v, tuple) else v
+            raise UsageError(
+                f"--identified: {p}: its plant's {key} is {w!r}, --plant's is {theirs!r}: "
+                "give the plant file identify wrote with this report"
+            )
+    values = _base_values(plant)
+    for name, v, se in rows:
+        if math.isfinite(se) and not close(v, values[name]):
+            raise UsageError(
+                f"--identified: {p}: {name} = {v:g} in its estimates, but the plant it names gives {values[name]:g}: "
+                "the report has been edited"
+            )
 
 
 def _base_values(base: PlantParams) -> dict[str, float]:
@@ -1190,7 +1256,7 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
             v = getattr(args, name)
             if not (math.isfinite(v) and v >= 0):
                 raise UsageError(f"--{name.replace('_', '-')}: a number >= 0, got {v}")
-        identification = Identification.from_report(args.identified)
+        identification = Identification.from_report(args.identified, plant, max(base_config(args.base).torque_limit))
     elif args.identified is not None:
         raise UsageError("--identified: only with --family identified")
     family = Family(

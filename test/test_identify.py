@@ -14,7 +14,7 @@ from cdam_control.fast import simulate
 from cdam_control.model import Plant, PlantParams, effective_inertia
 from cdam_control.params import load_controller_config
 from cdam_control.scenarios import SCENARIOS
-from cdam_control.sim import write_bag
+from cdam_control.sim import motor_states, write_bag
 from cdam_control.trajectories import Multisine, TrajectoryError, check_motion
 from cdam_control.tune import draw_variants, rig_scenario
 
@@ -34,6 +34,8 @@ def test_multisine_is_periodic_bounded_and_its_derivatives_are_exact() -> None:
     assert abs(np.corrcoef(q[:10000, 0], q[:10000, 1])[0, 1]) < 1e-9  # uncorrelated inputs
     with pytest.raises(ValueError, match="band"):
         Multisine(offset=(0, 0), amplitude=(0.1, 0.1), band=(0.01, 0.05), period=10.0)
+    with pytest.raises(ValueError, match=r"amplitude: expected two finite numbers >= 0, got \(-0.3, 0.3\)"):
+        Multisine(offset=(0, 0), amplitude=(-0.3, 0.3), band=(0.2, 2.0), period=10.0)
 
 
 def test_a_faded_multisine_starts_at_rest_and_then_is_the_multisine() -> None:
@@ -126,6 +128,15 @@ def test_cli_writes_a_plant_file_the_simulator_loads(drawn: list, tmp_path: Path
     report = json.loads(capsys.readouterr().out)
     assert report["vaf_pct"][0] >= 90 and report["estimates"]["k_d1"]["identifiable"] is False
     plant = PlantParams.from_yaml(out)
+    # cdam-tune takes the report with the plant file it goes with, and no other
+    from cdam_control import tune
+    from cdam_control.cli import UsageError
+
+    (tmp_path / "report.json").write_text(json.dumps(report))
+    got = tune.Identification.from_report(tmp_path / "report.json", plant, 1.8)
+    assert {n for n, _, se in got.estimates if math.isfinite(se)} >= {"g1", "g2", "k_s1", "k_s2"}
+    with pytest.raises(UsageError, match="give the plant file identify wrote with this report"):
+        tune.Identification.from_report(tmp_path / "report.json", PlantParams.from_yaml(), 1.8)
     assert effective_inertia(plant) == pytest.approx(report["m_bar"], rel=1e-4)
     text = out.read_text()
     assert "k_d1: not identifiable, the prior's k_d1 used" in text and "VAF" in text
@@ -384,6 +395,60 @@ def test_non_finite_reference_samples_are_left_out_with_a_warning(tmp_path: Path
     assert "10 of 12000 reference_sample messages are not finite and are left out" in capsys.readouterr().err
     assert rec.q_r is not None and np.all(np.isfinite(rec.q_r))
     assert np.ptp(rec.q_r[:, 0]) > 0.1  # the reference is still the run's
+
+
+def _closed_loop_bag(path: Path, run, js_shift: tuple[int, float] = (0, 0.0), ref_ns=None, points: bool = True) -> Path:
+    """A closed-loop run as write_bag writes it, damaged: joint_states stamps from index
+    js_shift[0] on moved by js_shift[1] s, the reference's stamps replaced, its points dropped."""
+    from dataclasses import replace
+
+    stamps = np.round(run.t * 1e9).astype(np.int64)
+    js = stamps.copy()
+    js[js_shift[0] :] += round(js_shift[1] * 1e9)
+    ref = stamps if ref_ns is None else ref_ns
+    m_pos, m_vel, m_eff = motor_states(run.motor, run.u_applied)
+    topics = {k: bag.TOPICS[k] for k in ("/joint_states", "/motor_states", "/reference_sample", "/torque_command")}
+    with bag.BagWriter(path, topics) as w:
+        for k, ns in enumerate(stamps.tolist()):
+            w.write("/joint_states", ns, bag.joint_state(int(js[k]), JOINTS, position=run.y[k]))
+            w.write("/motor_states", ns, bag.joint_state(ns, JOINTS, m_pos[k], m_vel[k], m_eff[k]))
+            r = bag.reference_sample(int(ref[k]), JOINTS, run.q_r[k], run.dq_r[k], run.ddq_r[k])
+            w.write("/reference_sample", ns, r if points else replace(r, points=[]))
+            w.write("/torque_command", ns, bag.joint_state(ns, JOINTS, effort=run.u[k]))
+    return path
+
+
+def test_a_damaged_bag_is_refused_for_what_is_wrong_with_it(tmp_path: Path, capsys) -> None:
+    """A clock step, a NaN burst, reference samples without a point, a reference on another
+    clock or with reversed stamps: each refused naming that, not as a run that excites too little."""
+    sc = rig_scenario("identify", (-0.6, 0.6))
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 12.0, 0)
+    stamps = np.round(run.t * 1e9).astype(np.int64)
+    good = identify.load_recording(_closed_loop_bag(tmp_path / "good", run), JOINTS)
+    assert good.q_r is not None and np.ptp(good.q_r[:, 0]) > 0.1
+    out = ["--out", str(tmp_path / "p.yaml")]
+    back = _closed_loop_bag(tmp_path / "back", run, js_shift=(6000, -5.0))
+    assert "'joint/motor states' stamps go back 5 s at message 6000" in _refused(capsys, [str(back), *out])
+    no_point = _closed_loop_bag(tmp_path / "empty", run, points=False)
+    assert "12000 of 12000 'reference_sample' messages carry no point" in _refused(capsys, [str(no_point), *out])
+    late = _closed_loop_bag(tmp_path / "late", run, ref_ns=stamps + 3_000_000_000)
+    assert "follows 'reference_sample' -3.00 s off (correlation 1.00 there" in _refused(capsys, [str(late), *out])
+    reversed_ = _closed_loop_bag(tmp_path / "reversed", run, ref_ns=stamps[::-1].copy())
+    assert "'reference_sample' stamps go back" in _refused(capsys, [str(reversed_), *out])
+    burst = replace_y(run, slice(3000, 3050))
+    msg = _refused(capsys, [str(_closed_loop_bag(tmp_path / "nan", burst)), *out])
+    assert "'joint/motor states' holds 50 non-finite samples (the first at t = 3.000 s" in msg
+    assert not (tmp_path / "p.yaml").exists()
+
+
+def replace_y(run, cut: slice):
+    """The run with its joint readings NaN over `cut`."""
+    from dataclasses import replace
+
+    y = run.y.copy()
+    y[cut] = np.nan
+    return replace(run, y=y)
 
 
 def _cable_columns(

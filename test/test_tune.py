@@ -192,14 +192,26 @@ def test_an_identified_family_draws_by_the_reports_uncertainty_and_counts_what_i
          "got joint 3"),
         (lambda r: r.update(m_bar=[-0.02, 0.004]), "m_bar must be positive numbers"),
         (lambda r: r["estimates"].clear(), "holds none of the estimates"),
+        # hand-edited: each would otherwise tune on a plant nobody identified
+        (lambda r: r["estimates"]["k_s1"].update(value=3000.0), "k_s1 = 3000 in its estimates, but the plant"),
+        (lambda r: r["estimates"]["k_s1"].update(value=-300.0), "k_s1 is marked identifiable with the value -300.0"),
+        (lambda r: r["estimates"]["k_s1"].update(se=float("nan")), "k_s1 has the standard error nan"),
+        (lambda r: r["estimates"]["k_s1"].update(se=-5.0), "k_s1 has the standard error -5.0"),
+        (lambda r: r["m_bar_se"].__setitem__(0, -1e-4), "m_bar_se must be numbers >= 0"),
+        (lambda r: r["disturbances"][0].update(amplitude_nm=1e6), "above the torque limit"),
+        (lambda r: r["plant"].update(m2=0.2), "its plant's m2 is 0.2, --plant's is 0.101"),
+        (lambda r: r["plant"]["k_s"].__setitem__(1, 30.0), "its plant's k_s is [300.0, 30.0]"),
+        (lambda r: r.pop("plant"), "holds no 'plant'"),
     ],
 )  # fmt: skip
 def test_a_malformed_identification_report_is_refused_with_one_line(edit, message: str, tmp_path: Path, capsys) -> None:
+    plant = {k: list(v) if isinstance(v, tuple) else v for k, v in PlantParams.from_yaml().as_dict().items()}
     report = {
         "estimates": {"k_s1": {"value": 300.0, "se": 5.0, "identifiable": True}},
         "m_bar": [0.02, 0.004],
         "m_bar_se": [1e-4, None],
         "disturbances": [{"joint": 2, "frequency_hz": 5.6, "amplitude_nm": 0.05}],
+        "plant": plant,
     }
     good = tune.Identification.from_report(_write_json(tmp_path / "good.json", report))
     assert good.disturbances == ((2, 5.6, 0.05),)
