@@ -1,8 +1,8 @@
 """Benchmark: the bring-up (excitation, identification) on independent MuJoCo rigs.
 
-Each of `--rigs` seeded rigs is drawn by `mujoco_plant.draw_rig` (cables 30–600 N m/rad, slack
-0–0.4°, payload 0–150 g, lengths and masses ±30 %, disturbance torques up to 0.1 N m inside or
-outside the excitation band, torque noise). On each: the bring-up excitation of excitation_node
+Each of `--rigs` seeded rigs is drawn by `mujoco_plant.draw_rig` over the stated rig ranges
+(`rig_ranges.RIG_RANGES`: cables 30–600 N m/rad damped 2–20 % of critical, slack, payload,
+disturbance torques inside or outside the excitation band, torque noise). On each: the bring-up excitation of excitation_node
 with its defaults (open-loop torque multisine about the hanging pose, envelope ±0.5 rad,
 5 rad/s) is played on the rig with the experiment's sensing and actuation, written to a bag as
 cdam-sim writes one, and `cdam-identify`'s fit runs on it with the prior a user would give

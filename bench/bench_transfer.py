@@ -1,8 +1,8 @@
 """Benchmark: the shipped gains on rigs the tuner never saw (independent MuJoCo rigs).
 
-Each of `--rigs` seeded rigs is drawn by `mujoco_plant.draw_rig` (cables 30–600 N m/rad, slack
-0–0.4°, payload 0–150 g, lengths and masses ±30 %, periodic disturbance torques up to 0.1 N m
-inside or outside 0.5–4 Hz, torque noise; 0.044° encoders, 1 mA current steps, one-sample delay).
+Each of `--rigs` seeded rigs is drawn by `mujoco_plant.draw_rig` over the stated rig ranges
+(`rig_ranges.RIG_RANGES`: cables 30–600 N m/rad damped 2–20 % of critical, slack, payload,
+periodic disturbance torques inside or outside 0.5–4 Hz, torque noise; 0.044° encoders, 1 mA current steps, one-sample delay).
 On each, every controller of `--params` (default the shipped `controller_tuned.yaml`, no per-rig
 tuning) holds the hanging start for `--hold` seconds, then tracks cycloidal moves of 0.5 / 0.4 rad
 in 2 s, back and forth, in the scalar loop (`sim.simulate`, the node's supervisor included).

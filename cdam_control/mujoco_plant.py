@@ -38,8 +38,9 @@ from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError, load_yaml, resolve
 from cdam_control.controllers.base import params_from_mapping
-from cdam_control.model import PlantParams
+from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.rig import RigEffects
+from cdam_control.rig_ranges import RIG_RANGES, Range, RigRanges, cable_damping
 from cdam_control.scenarios import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -408,39 +409,55 @@ class DrawnRig:
     in_band: bool  # the periodic disturbance lies inside the bring-up excitation's band
 
 
-def draw_rig(seed: int, base: RigGeometry | None = None, band: Pair = (0.5, 4.0)) -> DrawnRig:
-    """A rig drawn about `base` (the package's rig_mujoco.yaml): link lengths and masses ±30 %,
-    cables 30–600 N m/rad (log-uniform) with 0–0.4° of slack, payload 0–150 g at the tip, rotor
-    inertia ±30 %, damping and dry friction ×0.5–2; the experiment's sensing and actuation, a
-    periodic disturbance torque of up to 0.1 N m (inside `band` on even seeds, 5–15 Hz on odd)
-    and random torque noise of up to 0.02 N m."""
+def draw_rig(
+    seed: int, base: RigGeometry | None = None, band: Pair | None = None, ranges: RigRanges = RIG_RANGES
+) -> DrawnRig:
+    """A rig drawn about `base` (the package's rig_mujoco.yaml) over the stated rig ranges
+    (`ranges`, rig_ranges.RIG_RANGES: the same table as cdam-tune's rig family), with the
+    experiment's sensing and actuation: a periodic disturbance torque (inside `band`, by default
+    the table's, on even seeds; above it on odd ones) and random torque noise. The cable damping
+    is drawn as the cable mode's damping ratio and converted with this rig's own stiffness,
+    rotor inertia and link inertia (as MuJoCo computes it from the drawn shapes)."""
     g = base or RigGeometry.from_yaml()
     rng = np.random.default_rng(seed)
+    r = ranges
 
-    def u(lo: float, hi: float) -> float:
-        return float(rng.uniform(lo, hi))
+    def per_joint(v: Pair, x: Range) -> Pair:
+        return (v[0] * x.draw(rng), v[1] * x.draw(rng))
 
-    def per_joint(v: Pair, lo: float, hi: float) -> Pair:
-        return (v[0] * u(lo, hi), v[1] * u(lo, hi))
+    def pair(x: Range) -> Pair:
+        return (x.draw(rng), x.draw(rng))
 
-    l2 = g.l2 * u(0.7, 1.3)
+    l2 = g.l2 * r.length.draw(rng)
+    slack = pair(r.cable_slack)
     geometry = replace(
         g,
-        l1=g.l1 * u(0.7, 1.3),
+        l1=g.l1 * r.length.draw(rng),
         l2=l2,
-        link_mass=per_joint(g.link_mass, 0.7, 1.3),
-        elbow_mass=per_joint(g.elbow_mass, 0.7, 1.3),
-        tip_mass=g.tip_mass * u(0.7, 1.3),
-        payload=u(0.0, 0.15),
+        link_mass=per_joint(g.link_mass, r.mass),
+        elbow_mass=per_joint(g.elbow_mass, r.mass),
+        tip_mass=g.tip_mass * r.mass.draw(rng),
+        payload=r.payload.draw(rng),
         payload_position=(l2, 0.0),
-        cable_stiffness=(math.exp(u(math.log(30), math.log(600))), math.exp(u(math.log(30), math.log(600)))),
-        cable_slack=(math.radians(u(0.0, 0.4)), math.radians(u(0.0, 0.4))),
-        rotor_inertia=per_joint(g.rotor_inertia, 0.7, 1.3),
-        rotor_damping=per_joint(g.rotor_damping, 0.5, 2.0),
-        rotor_friction=per_joint(g.rotor_friction, 0.5, 2.0),
+        cable_stiffness=pair(r.cable_stiffness),
+        cable_slack=(math.radians(slack[0]), math.radians(slack[1])),
+        rotor_inertia=per_joint(g.rotor_inertia, r.rotor_inertia),
+        rotor_damping=per_joint(g.rotor_damping, r.rotor_damping),
+        rotor_friction=per_joint(g.rotor_friction, r.rotor_friction),
     )
+    zeta = pair(r.cable_damping_ratio)
+    equivalent = MujocoPlant(geometry).equivalent_params()
+    m_bar = effective_inertia(equivalent)
+    damping = [
+        cable_damping(zeta[i], geometry.cable_stiffness[i], equivalent.j_m[i], m_bar[i] - equivalent.j_m[i])
+        for i in range(2)
+    ]
+    geometry = replace(geometry, cable_damping=(damping[0], damping[1]))
     in_band = seed % 2 == 0
-    effects = RigEffects.experiment(u(0.0, 0.1), u(*band) if in_band else u(5.0, 15.0), u(0.0, 0.02))
+    band_range = r.disturbance_in_band if in_band else r.disturbance_out_of_band
+    if in_band and band is not None:
+        band_range = replace(band_range, lo=band[0], hi=band[1])
+    effects = RigEffects.experiment(r.disturbance_amplitude.draw(rng), band_range.draw(rng), r.torque_noise.draw(rng))
     return DrawnRig(seed, geometry, effects, in_band)
 
 

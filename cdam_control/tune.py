@@ -54,6 +54,7 @@ from cdam_control.controllers import CONTROLLERS, Dim
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.params import ControllerConfig, load_controller_config
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
+from cdam_control.rig_ranges import RIG_RANGES, Range, RigRanges, cable_damping, cable_damping_ratio
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_control.stability import violations
 from cdam_control.trajectories import Cycloidal, Held, Multisine, Sine
@@ -79,8 +80,11 @@ class Variant:
 def draw_variants(base: PlantParams, n: int, seed: int, spread: float = 1.0) -> list[Variant]:
     """`n` plants around `base`, seeded; start poses cycle through POSES. `spread` scales every
     range (on a log scale for the factors): 1 is the family for a rig known only roughly; a
-    rig identified from its own data (cdam-identify) is known better, e.g. 0.25."""
+    rig identified from its own data (cdam-identify) is known better, e.g. 0.25. The cable
+    damping's factor is on the cable mode's damping ratio (rig_ranges), so a softer cable drawn
+    is not also a more heavily damped one."""
     rng = np.random.default_rng(seed)
+    zeta = cable_damping_ratios(base)
     out = []
     for i in range(n):
         pair = lambda lo, hi: (float(rng.uniform(lo, hi)), float(rng.uniform(lo, hi)))  # noqa: E731
@@ -98,32 +102,47 @@ def draw_variants(base: PlantParams, n: int, seed: int, spread: float = 1.0) -> 
             slack=(base.slack[0] + spread * sl[0], base.slack[1] + spread * sl[1]),
             payload=base.payload + spread * float(rng.uniform(0.0, 0.1)),  # on top of the plant's
         )
+        plant = with_cable_damping_ratio(plant, (zeta[0] * f(kd[0]), zeta[1] * f(kd[1])))
         out.append(Variant(plant, POSES[i % len(POSES)]))
     return out
 
 
-# The rig ranges a bring-up states for a rig it has not identified (docs/tuning.md, "a family that
-# transfers"): the ranges bench_transfer's MuJoCo rigs are drawn from, here on model.py plants.
+# The rig ranges a bring-up states for a rig it has not identified (rig_ranges.RIG_RANGES,
+# docs/tuning.md): the ranges the MuJoCo rigs are drawn from, here on
+# model.py plants.
 RIG_POSES: tuple[Pair, ...] = (HANGING, POSE, HANGING, (-0.3, 1.0))
 
 
-def draw_rig_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
-    """`n` plants over the stated rig ranges about `base`, seeded: link lengths and masses ±30 %
-    (the inertias follow, m·l²), cables 30–600 N m/rad log-uniform with 0–0.4° of slack, payload
-    0–150 g, cable damping, rotor damping and dry friction ×0.5–2, rotor inertia ±30 %; a periodic
-    disturbance torque of up to 0.1 N m, inside 0.5–4 Hz on even variants and at 5–15 Hz on odd
-    ones, and torque noise of up to 0.02 N m. Half the variants start hanging."""
+def cable_damping_ratios(plant: PlantParams) -> Pair:
+    """The damping ratio of each cable mode of `plant` (rig_ranges, link inertia at the default pose)."""
+    m_bar = effective_inertia(plant)
+    z = [cable_damping_ratio(plant.k_d[i], plant.k_s[i], plant.j_m[i], m_bar[i] - plant.j_m[i]) for i in range(2)]
+    return (z[0], z[1])
+
+
+def with_cable_damping_ratio(plant: PlantParams, ratio: Pair) -> PlantParams:
+    """`plant` with each cable damped to the cable-mode damping ratio `ratio` (rig_ranges.cable_damping,
+    with the link inertia at the default pose)."""
+    m_bar = effective_inertia(plant)
+    k_d = [cable_damping(ratio[i], plant.k_s[i], plant.j_m[i], m_bar[i] - plant.j_m[i]) for i in range(2)]
+    return plant.with_(k_d=(k_d[0], k_d[1]))
+
+
+def draw_rig_variants(base: PlantParams, n: int, seed: int, ranges: RigRanges = RIG_RANGES) -> list[Variant]:
+    """`n` plants over the stated rig ranges (`ranges`, rig_ranges.RIG_RANGES) about `base`,
+    seeded, each with a periodic disturbance (in the excitation's band on even variants, above it
+    on odd ones) and torque noise; half the variants start hanging."""
     rng = np.random.default_rng(seed)
+    r = ranges
 
-    def u(lo: float, hi: float) -> float:
-        return float(rng.uniform(lo, hi))
-
-    def scale(v: Pair, lo: float, hi: float) -> Pair:
-        return (v[0] * u(lo, hi), v[1] * u(lo, hi))
+    def pair(x: Range) -> Pair:
+        return (x.draw(rng), x.draw(rng))
 
     out = []
     for i in range(n):
-        a1, a2, b1, b2 = u(0.7, 1.3), u(0.7, 1.3), u(0.7, 1.3), u(0.7, 1.3)
+        (a1, a2), (b1, b2) = pair(r.length), pair(r.mass)
+        jm, dm, fc = pair(r.rotor_inertia), pair(r.rotor_damping), pair(r.rotor_friction)
+        slack = pair(r.cable_slack)
         plant = base.with_(
             l1=base.l1 * a1,
             lc1=base.lc1 * a1,
@@ -133,15 +152,16 @@ def draw_rig_variants(base: PlantParams, n: int, seed: int) -> list[Variant]:
             m2=base.m2 * b2,
             i1=base.i1 * b1 * a1**2,
             i2=base.i2 * b2 * a2**2,
-            k_s=(math.exp(u(math.log(30.0), math.log(600.0))), math.exp(u(math.log(30.0), math.log(600.0)))),
-            slack=(math.radians(u(0.0, 0.4)), math.radians(u(0.0, 0.4))),
-            payload=u(0.0, 0.15),
-            k_d=scale(base.k_d, 0.5, 2.0),
-            j_m=scale(base.j_m, 0.7, 1.3),
-            d_m=scale(base.d_m, 0.5, 2.0),
-            coulomb=scale(base.coulomb, 0.5, 2.0),
+            k_s=pair(r.cable_stiffness),
+            slack=(math.radians(slack[0]), math.radians(slack[1])),
+            payload=r.payload.draw(rng),
+            j_m=(base.j_m[0] * jm[0], base.j_m[1] * jm[1]),
+            d_m=(base.d_m[0] * dm[0], base.d_m[1] * dm[1]),
+            coulomb=(base.coulomb[0] * fc[0], base.coulomb[1] * fc[1]),
         )
-        effects = RigEffects.experiment(u(0.0, 0.1), u(0.5, 4.0) if i % 2 == 0 else u(5.0, 15.0), u(0.0, 0.02))
+        plant = with_cable_damping_ratio(plant, pair(r.cable_damping_ratio))
+        band = r.disturbance_in_band if i % 2 == 0 else r.disturbance_out_of_band
+        effects = RigEffects.experiment(r.disturbance_amplitude.draw(rng), band.draw(rng), r.torque_noise.draw(rng))
         out.append(Variant(plant, RIG_POSES[i % len(RIG_POSES)], effects))
     return out
 
@@ -157,7 +177,8 @@ IDENTIFIED_MODEL_ERROR = 0.1
 IDENTIFIED_UNKNOWN = 0.5
 CLIP_LOW, CLIP_HIGH = 0.2, 5.0
 IDENTIFIED_NAMES = (
-    "a", "d", "g1", "g2", "j_m1", "j_m2", "d_m1", "d_m2", "coulomb1", "coulomb2", "k_s1", "k_s2", "slack1", "slack2",
+    "a", "d", "g1", "g2", "j_m1", "j_m2", "d_m1", "d_m2", "coulomb1", "coulomb2", "k_s1", "k_s2", "k_d1", "k_d2",
+    "slack1", "slack2",
 )  # fmt: skip
 
 
@@ -285,7 +306,7 @@ def _base_values(base: PlantParams) -> dict[str, float]:
 
     a, _b, d, g1, g2 = base_parameters(base)
     out = {"a": a, "d": d, "g1": g1, "g2": g2}
-    for name in ("j_m", "d_m", "coulomb", "k_s", "slack"):
+    for name in ("j_m", "d_m", "coulomb", "k_s", "k_d", "slack"):
         for i in range(2):
             out[f"{name}{i + 1}"] = float(getattr(base, name)[i])
     return out
@@ -310,6 +331,12 @@ def draw_identified_variants(
     for name, _v, se in ident.estimates:
         v = abs(values[name])
         sd[name] = max(margin * se, model_error * v) if math.isfinite(se) else IDENTIFIED_UNKNOWN * v
+    # A cable damping the run did not determine is the prior's, which says nothing of this rig:
+    # drawn over the whole stated range of the cable mode's damping ratio.
+    se_of = {name: se for name, _, se in ident.estimates}
+    unknown_damping = [i for i in range(2) if not math.isfinite(se_of.get(f"k_d{i + 1}", math.inf))]
+    for i in unknown_damping:
+        sd.pop(f"k_d{i + 1}", None)
     # Where identify told only the sum J + M_ii apart (not its parts), both scale together by
     # M̄'s own uncertainty.
     together: dict[int, float] = {}
@@ -349,8 +376,14 @@ def draw_identified_variants(
                     d_m=(drawn["d_m1"], drawn["d_m2"]),
                     coulomb=(drawn["coulomb1"], drawn["coulomb2"]),
                     k_s=(drawn["k_s1"], drawn["k_s2"]),
+                    k_d=(drawn["k_d1"], drawn["k_d2"]),
                     slack=(drawn["slack1"], drawn["slack2"]),
                 )
+                if unknown_damping:
+                    zeta = list(cable_damping_ratios(plant))
+                    for j in unknown_damping:
+                        zeta[j] = RIG_RANGES.cable_damping_ratio.draw(rng)
+                    plant = with_cable_damping_ratio(plant, (zeta[0], zeta[1]))
             except (IdentifyError, ConfigError):  # (masses beyond a bench-scale arm's, say)
                 clipped["redrawn (no masses give the base parameters)"] += 1
                 continue

@@ -318,8 +318,8 @@ def test_the_period_average_refuses_what_does_not_repeat(tmp_path: Path, capsys)
 
 @pytest.mark.slow
 def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: Path) -> None:
-    """The bring-up on an independent MuJoCo rig (draw_rig(1): soft cables with slack, a 61 g
-    payload, a disturbance at 7.6 Hz and torque noise): fitted on the average of the periods,
+    """The bring-up on an independent MuJoCo rig (draw_rig(1): lightly damped cables with slack,
+    a disturbance above the band and torque noise): fitted on the average of the periods,
     every standard error is at least the least-squares one, M̄ gets the jackknife's over the
     periods, and the output says so."""
     from cdam_control.excitation import Envelope, Levelling, Player, TorqueExcitation, Watch, play

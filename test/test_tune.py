@@ -22,6 +22,7 @@ from cdam_control import fast, sim, tune
 from cdam_control.model import PlantParams
 from cdam_control.params import load_controller_config
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
+from cdam_control.rig_ranges import RIG_RANGES
 from test import pgserver
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -45,6 +46,9 @@ def test_family_is_seeded_and_within_its_ranges() -> None:
             assert 0.7 <= p.j_m[j] / base.j_m[j] <= 1.3
             assert 0.0 <= p.slack[j] <= math.radians(0.3)
         assert 0.0 <= p.payload <= 0.1 and 0.7 <= p.i1 / base.i1 <= 1.3
+        # the damping factor is on the cable mode's damping ratio, not on the damping
+        ratio = np.divide(tune.cable_damping_ratios(p), tune.cable_damping_ratios(base))
+        assert np.all((ratio >= 0.5 - 1e-9) & (ratio <= 2.0 + 1e-9)), ratio
     assert {v.pose for v in a} == set(tune.POSES) and tune.HANGING in tune.POSES
     sc = tune.rig_scenario("sim1", tune.HANGING)
     assert sc.encoder_resolution == ENCODER_RESOLUTION and sc.current_resolution == CURRENT_RESOLUTION
@@ -176,6 +180,15 @@ def test_an_identified_family_draws_by_the_reports_uncertainty_and_counts_what_i
     wide, counts = tune.draw_identified_variants(base, ident, 200, 1, margin=3.0, model_error=0.6)
     assert counts["k_s1"] > 0 and min(v.plant.k_s[0] for v in wide) == pytest.approx(tune.CLIP_LOW * base.k_s[0])
     assert max(v.plant.k_s[0] for v in wide) <= tune.CLIP_HIGH * base.k_s[0]
+    # a cable damping identify did not determine: its damping ratio drawn over the whole stated range
+    no_damping = tune.Identification(
+        tuple(r for r in ident.estimates if not r[0].startswith("k_d")), ident.disturbances, ident.m_bar
+    )
+    undamped, _ = tune.draw_identified_variants(base, no_damping, 100, 3, margin=3.0, model_error=0.1)
+    z = np.array([tune.cable_damping_ratios(v.plant) for v in undamped])
+    assert all(RIG_RANGES.cable_damping_ratio.holds(x) for x in z.ravel()) and z.min() < 0.03 and z.max() > 0.15
+    known = np.array([tune.cable_damping_ratios(v.plant) for v in a])
+    assert np.std(known[:, 0]) / np.mean(known[:, 0]) < 0.2  # an identified one stays about its estimate
     # J and the link inertia not told apart: they scale together by M̄'s uncertainty
     joint, _ = tune.draw_identified_variants(base, _identification(base, 0.02, split=False), 50, 2, 3.0, 0.1)
     ratio = np.array([v.plant.j_m[0] / base_parameters(v.plant)[0] for v in joint])
@@ -237,9 +250,11 @@ def test_the_rig_family_spans_the_stated_rig_ranges_with_its_disturbances() -> N
     for i, v in enumerate(a):
         p, fx = v.plant, v.effects
         assert fx is not None
+        zeta = tune.cable_damping_ratios(p)
         for j in range(2):
             assert 30.0 <= p.k_s[j] <= 600.0 and 0.0 <= p.slack[j] <= math.radians(0.4)
             assert 0.5 <= p.coulomb[j] / base.coulomb[j] <= 2.0 and 0.7 <= p.j_m[j] / base.j_m[j] <= 1.3
+            assert RIG_RANGES.cable_damping_ratio.holds(zeta[j]), zeta  # a ratio of the cable mode, whatever K_s
         a1, a2 = p.l1 / base.l1, p.l2 / base.l2
         assert 0.7 <= a1 <= 1.3 and 0.7 <= a2 <= 1.3 and p.lc1 / base.lc1 == pytest.approx(a1)
         assert 0.7 <= p.m1 / base.m1 <= 1.3 and p.i2 / base.i2 == pytest.approx(p.m2 / base.m2 * a2**2)
@@ -247,6 +262,9 @@ def test_the_rig_family_spans_the_stated_rig_ranges_with_its_disturbances() -> N
         assert (0.5 <= fx.disturbance_frequency <= 4.0) if i % 2 == 0 else (5.0 <= fx.disturbance_frequency <= 15.0)
     ks = np.array([v.plant.k_s for v in a])
     assert ks.min() < 60.0 and ks.max() > 300.0  # soft and stiff cables both drawn
+    zetas = np.array([tune.cable_damping_ratios(v.plant) for v in a])
+    soft = zetas[ks < 60.0]
+    assert soft.min() < 0.04 and soft.max() > 0.1  # a soft cable is drawn lightly damped as often as a stiff one
     assert sum(v.pose == tune.HANGING for v in a) == 20
     # each run gets its variant's torques on top of the scenario
     jobs = tune.Family(base, variants=2, scenarios=("experiment",), kind="rig").jobs("ladrc", None, (1.8, 1.8))
