@@ -107,9 +107,8 @@ def draw_variants(base: PlantParams, n: int, seed: int, spread: float = 1.0) -> 
     return out
 
 
-# The rig ranges a bring-up states for a rig it has not identified (rig_ranges.RIG_RANGES,
-# docs/tuning.md): the ranges the MuJoCo rigs are drawn from, here on
-# model.py plants.
+# The rig ranges a bring-up states for a rig it has not identified (rig_ranges.RIG_RANGES, stated
+# in docs/tuning.md): the ranges the MuJoCo rigs are drawn from, here on model.py plants.
 RIG_POSES: tuple[Pair, ...] = (HANGING, POSE, HANGING, (-0.3, 1.0))
 
 
