@@ -2,7 +2,8 @@
 
 Each of `--rigs` seeded rigs is drawn by `mujoco_plant.draw_rig` over the stated rig ranges
 (`rig_ranges.RIG_RANGES`: cables 30–600 N m/rad damped 2–20 % of critical, slack, payload,
-disturbance torques inside or outside the excitation band, torque noise). On each: the bring-up excitation of excitation_node
+disturbance torques inside or outside the excitation band, torque noise). On each: the bring-up
+excitation of excitation_node
 with its defaults (open-loop torque multisine about the hanging pose, envelope ±0.5 rad,
 5 rad/s) is played on the rig with the experiment's sensing and actuation, written to a bag as
 cdam-sim writes one, and `cdam-identify`'s fit runs on it with the prior a user would give

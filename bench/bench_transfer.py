@@ -2,7 +2,9 @@
 
 Each of `--rigs` seeded rigs is drawn by `mujoco_plant.draw_rig` over the stated rig ranges
 (`rig_ranges.RIG_RANGES`: cables 30–600 N m/rad damped 2–20 % of critical, slack, payload,
-periodic disturbance torques inside or outside 0.5–4 Hz, torque noise; 0.044° encoders, 1 mA current steps, one-sample delay).
+periodic disturbance torques inside or outside 0.5–4 Hz, torque noise; 0.044° encoders, 1 mA current
+steps, one-sample delay). `--rig FILE` runs a rig geometry file instead (bench/rigs/ holds one written
+by hand).
 On each, every controller of `--params` (default the shipped `controller_tuned.yaml`, no per-rig
 tuning) holds the hanging start for `--hold` seconds, then tracks cycloidal moves of 0.5 / 0.4 rad
 in 2 s, back and forth, in the scalar loop (`sim.simulate`, the node's supervisor included).
@@ -36,7 +38,13 @@ HANGING = (-math.pi / 2, 0.0)
 
 
 def one(
-    seed: int, controller: str, params: str, hold: float, seconds: float, disturbance_stop: float = 0.0
+    seed: int,
+    controller: str,
+    params: str,
+    hold: float,
+    seconds: float,
+    disturbance_stop: float = 0.0,
+    rig: tuple[str, float, float, float] | None = None,
 ) -> dict[str, Any]:
     """`controller` of the params file `params` on rig `seed` (`run_rig`)."""
     from cdam_control.params import load_controller_config
@@ -44,7 +52,7 @@ def one(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cfg = load_controller_config(params)
-    return run_rig(seed, controller, cfg.params_for(controller), cfg.torque_limit, hold, seconds, disturbance_stop)
+    return run_rig(seed, controller, cfg.params_for(controller), cfg.torque_limit, hold, seconds, disturbance_stop, rig)
 
 
 def run_rig(
@@ -55,10 +63,12 @@ def run_rig(
     hold: float,
     seconds: float,
     disturbance_stop: float = 0.0,
+    rig: tuple[str, float, float, float] | None = None,
 ) -> dict[str, Any]:
-    """`controller` with its parameter set `gains` on MuJoCo rig `seed`: the hanging hold, then
-    the moves; the rig's periodic disturbance ends at `disturbance_stop` [s] if > 0. Returns the
-    row the tables are made of."""
+    """`controller` with its parameter set `gains` on MuJoCo rig `seed` (or on the rig file of
+    `rig`, (path, disturbance amplitude [N m], its frequency [Hz], torque noise [N m]), the seed
+    then only seeding its noise): the hanging hold, then the moves; the rig's periodic
+    disturbance ends at `disturbance_stop` [s] if > 0. Returns the row the tables are made of."""
     from dataclasses import replace
 
     from cdam_control.controllers import make_controller
@@ -66,8 +76,15 @@ def run_rig(
     from cdam_control.scenarios import SCENARIOS
     from cdam_control.sim import simulate
     from cdam_control.trajectories import Cycloidal, Held
+    from cdam_control.tune import cable_damping_ratios
 
-    drawn = draw_rig(seed)
+    if rig is None:
+        drawn = draw_rig(seed)
+    else:
+        from cdam_control.mujoco_plant import DrawnRig, RigGeometry
+        from cdam_control.rig import RigEffects
+
+        drawn = DrawnRig(seed, RigGeometry.from_yaml(rig[0]), RigEffects.experiment(*rig[1:]), True)
     fx = replace(drawn.effects, disturbance_stop=disturbance_stop)
     moves = Held(Cycloidal(start=HANGING, delta=(0.5, 0.4), period=2.0), hold)
     sc = replace(SCENARIOS["experiment"], name=f"rig{seed}", reference=moves, slack=None).with_effects(fx)
@@ -83,6 +100,8 @@ def run_rig(
         "rig": seed,
         "controller": controller,
         "k_s": list(drawn.geometry.cable_stiffness),
+        "zeta": list(cable_damping_ratios(MujocoPlant(drawn.geometry).equivalent_params())),
+        "stopped": run.stopped,  # the guard's words, or ""
         "hold_excursion_deg": float(excursion[holding].max()),
         "hold_last_second_deg": float(excursion[holding & (run.t >= hold - 1.0)].max()),
         "rmse_deg": [float(v) for v in np.sqrt(np.mean(e[~holding] ** 2, axis=0))] if finite else [math.inf] * 2,
@@ -94,6 +113,7 @@ def targets(rs: list[dict[str, Any]]) -> str:
     """The rows' counts against the targets, and their median and worst worst-joint RMSE."""
     worst = [max(r["rmse_deg"]) for r in rs]
     return (
+        f"stopped by the guard {sum(bool(r['stopped']) for r in rs)}/{len(rs)}; "
         f"RMSE <= 0.5 deg on both joints {sum(w <= 0.5 for w in worst)}/{len(rs)}, "
         f"<= 2 deg {sum(w <= 2.0 for w in worst)}/{len(rs)}; "
         f"hold excursion <= 1 deg {sum(r['hold_excursion_deg'] <= 1.0 for r in rs)}/{len(rs)}; "
@@ -115,6 +135,19 @@ def main() -> None:
     ap.add_argument(
         "--disturbance-stop", type=float, default=0.0, help="seconds into the hold the disturbance ends (0: never)"
     )
+    ap.add_argument(
+        "--rig",
+        default=None,
+        help="a RigGeometry file instead of the drawn rigs (--rigs runs then differ only in their noise's seed)",
+    )
+    ap.add_argument(
+        "--effects",
+        type=float,
+        nargs=3,
+        default=(0.06, 2.3, 0.01),
+        metavar=("A", "F", "NOISE"),
+        help="with --rig: its periodic disturbance [N m] at [Hz] and torque noise [N m] (default %(default)s)",
+    )
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -124,15 +157,19 @@ def main() -> None:
     ctrls = [c.strip() for c in args.controllers.split(",")]
     cases = [(s, c) for s in range(args.first, args.first + args.rigs) for c in ctrls]
     with ProcessPoolExecutor(args.workers) as pool:
-        futures = [pool.submit(one, s, c, args.params, args.hold, args.moves, args.disturbance_stop) for s, c in cases]
+        rig = None if args.rig is None else (args.rig, *args.effects)
+        futures = [
+            pool.submit(one, s, c, args.params, args.hold, args.moves, args.disturbance_stop, rig) for s, c in cases
+        ]
         rows = [f.result() for f in tqdm(futures, desc="runs")]
-    print(f"{args.params}, hold {args.hold:g} s at the hanging pose, then 0.5 / 0.4 rad cycloidal moves in 2 s")
+    on = f" on {args.rig} (disturbance {args.effects[0]:g} N m at {args.effects[1]:g} Hz)" if args.rig else ""
+    print(f"{args.params}{on}, hold {args.hold:g} s at the hanging pose, then 0.5 / 0.4 rad cycloidal moves in 2 s")
     if after:
         print(f"the disturbance ends {args.disturbance_stop:g} s into the hold; after: the hold's last second")
     width = 34 if after else 27
     head = f"{'hold°':>6} {'after°':>6} " if after else f"{'hold°':>6} "
-    print(f"{'rig':>3} {'K_s':>11} | " + " | ".join(f"{c:^{width}}" for c in ctrls))
-    print(f"{'':>3} {'':>11} | " + " | ".join(f"{head}{'RMSE° j1/j2':>13} {'sat':>5}" for _ in ctrls))
+    print(f"{'rig':>3} {'K_s':>11} {'ζ':>8} | " + " | ".join(f"{c:^{width}}" for c in ctrls))
+    print(f"{'':>3} {'':>11} {'':>8} | " + " | ".join(f"{head}{'RMSE° j1/j2':>13} {'sat':>5}" for _ in ctrls))
     by = {(r["rig"], r["controller"]): r for r in rows}
     for s in range(args.first, args.first + args.rigs):
         k = by[(s, ctrls[0])]["k_s"]
@@ -141,8 +178,10 @@ def main() -> None:
             r = by[(s, c)]
             rm = r["rmse_deg"]
             held = f"{r['hold_excursion_deg']:6.2f} " + (f"{r['hold_last_second_deg']:6.2f} " if after else "")
-            cells.append(f"{held}{rm[0]:6.2f}/{rm[1]:6.2f} {100 * r['saturation']:4.0f}%")
-        print(f"{s:>3} {k[0]:5.0f} {k[1]:5.0f} | " + " | ".join(cells))
+            stop = " STOP" if r["stopped"] else ""
+            cells.append(f"{held}{rm[0]:6.2f}/{rm[1]:6.2f} {100 * r['saturation']:4.0f}%{stop}")
+        z = by[(s, ctrls[0])]["zeta"]
+        print(f"{s:>3} {k[0]:5.0f} {k[1]:5.0f} {100 * z[0]:3.0f}/{100 * z[1]:<3.0f}% | " + " | ".join(cells))
     print()
     for c in ctrls:
         mine = [r for r in rows if r["controller"] == c]
