@@ -54,6 +54,7 @@ from cdam_control.sim import write_bag
 
 HANGING = (-math.pi / 2, 0.0)
 AVERAGE = True
+HIGH_TORQUE = (0.02, 0.02)  # excitation_node's high_torque: over the cable modes
 FORCE = False  # --force: cdam-identify's, past its excitation and VAF gates
 POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
 
@@ -83,7 +84,7 @@ def one_rig(
     rest: tuple[float, float] = HANGING,
 ) -> dict[str, Any]:
     drawn, plant, truth, row, prior = rig_setup(seed)
-    exc = TorqueExcitation(rest, torque, periods=periods, hold=hold_torque(prior, rest))
+    exc = TorqueExcitation(rest, torque, periods=periods, hold=hold_torque(prior, rest), high_torque=HIGH_TORQUE)
     env = Envelope(rest, (0.5, 0.5), 5.0)
     t0 = time.perf_counter()
     try:
@@ -161,6 +162,7 @@ def rig_row(drawn: Any) -> dict[str, Any]:
     return {
         "rig": drawn.seed,
         "k_s": list(geo.cable_stiffness),
+        "k_d": list(geo.cable_damping),
         "slack_deg": [math.degrees(s) for s in geo.cable_slack],
         "payload": geo.payload,
         "disturbance": [drawn.effects.disturbance_amplitude, drawn.effects.disturbance_frequency],
@@ -207,6 +209,9 @@ def identify_row(
     row["covered"] = {k: bool(abs(got[k] - truth[k]) <= 2.0 * se[k]) for k in truth}
     row["se_pct"] = {k: 100.0 * se[k] / abs(truth[k]) for k in truth}
     row["vaf"] = list(ident.vaf)
+    # the cable damping: an estimate where identify made one, else the prior's (and it says so)
+    row["kd_err_pct"] = [100.0 * (ident.params.k_d[i] - row["k_d"][i]) / row["k_d"][i] for i in range(2)]
+    row["kd_identified"] = [bool(est[f"k_d{i + 1}"].identifiable) for i in range(2)]
     return row
 
 
@@ -217,6 +222,7 @@ def _se(est: dict[str, identify.Estimate], link: str, motor: str) -> float:
 
 
 def main() -> None:
+    global AVERAGE, FORCE, HIGH_TORQUE
     ap = argparse.ArgumentParser()
     ap.add_argument("--rigs", type=int, default=12)
     ap.add_argument("--first", type=int, default=0, help="seed of the first rig")
@@ -227,6 +233,9 @@ def main() -> None:
         "--target", type=float, nargs=2, default=None, help="level each joint's amplitude to this excursion [rad]"
     )
     ap.add_argument("--no-average", action="store_true", help="fit the raw run, not its period average")
+    ap.add_argument(
+        "--high-torque", type=float, nargs=2, default=HIGH_TORQUE, help="excitation_node's high_torque [N m]"
+    )
     ap.add_argument(
         "--rest", type=float, nargs=2, default=HANGING, help="rest pose [rad] (default hanging); held by the prior's G"
     )
@@ -245,8 +254,8 @@ def main() -> None:
     ap.add_argument("--force", action="store_true", help="fit past cdam-identify's gates (what would it write?)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    global AVERAGE, FORCE
     AVERAGE = not args.no_average
+    HIGH_TORQUE = tuple(args.high_torque)
     FORCE = args.force
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -270,7 +279,8 @@ def main() -> None:
             )
     keys = ("m_bar1", "m_bar2", "k_s1", "k_s2", "g1", "g2")
     print(
-        f"{'rig':>3} {'K_s':>11} {'slack°':>10} {'pay g':>5} {'dist N m@Hz':>12} | " + " ".join(f"{k:>7}" for k in keys)
+        f"{'rig':>3} {'K_s':>11} {'slack°':>10} {'pay g':>5} {'dist N m@Hz':>12} | "
+        + " ".join(f"{k:>7}" for k in (*keys, "k_d1", "k_d2"))
     )
     for r in rows:
         head = (
@@ -281,9 +291,13 @@ def main() -> None:
             print(head + r["error"][:160])
             continue
         cells = [f"{r['err_pct'][k]:+6.1f}{'' if r['covered'][k] else '!'}" for k in keys]
+        cells += [f"{e:+6.0f}{'' if k else 'p'}" for e, k in zip(r["kd_err_pct"], r["kd_identified"], strict=True)]
         print(head + " ".join(f"{c:>7}" for c in cells) + f"  VAF {r['vaf'][0]:.1f}/{r['vaf'][1]:.1f}")
     ok = [r for r in rows if "error" not in r]
-    print(f"\nidentified: {len(ok)} of {len(rows)}; errors in %, '!' = outside 2 standard errors")
+    print(
+        f"\nidentified: {len(ok)} of {len(rows)}; errors in %, '!' = outside 2 standard errors, "
+        "'p' = the prior's (not identified)"
+    )
     left = [r for r in rows if "outside the envelope" in r.get("ended", "")]
     print(f"excitation left its envelope on {len(left)} of {len(rows)} rigs")
     print(
@@ -297,6 +311,13 @@ def main() -> None:
         ):
             good = sum(all(abs(r["err_pct"][k]) <= bound for k in ks) for r in ok)
             print(f"{name} within {bound} % on both joints: {good} of {len(rows)} rigs")
+        kd = [(e, k) for r in ok for e, k in zip(r["kd_err_pct"], r["kd_identified"], strict=True)]
+        within = sum(k and abs(e) <= 50 for e, k in kd)
+        prior_within = sum(not k and abs(e) <= 50 for e, k in kd)
+        print(
+            f"K_d identified on {sum(k for _, k in kd)} of {2 * len(rows)} joints, within 50 % on {within} "
+            f"(the prior's within 50 % on {prior_within})"
+        )
         pairs = [r["covered"][k] for r in ok for k in keys]
         print(f"2 s.e. cover the error: {100 * np.mean(pairs):.0f} % of {len(pairs)} (rig, parameter) pairs")
     walls = [r.get("excite_s", 0) + r.get("identify_s", 0) for r in rows]

@@ -5,7 +5,8 @@ ROS-free; `excitation_node` is its shell.
 The torque is u(t) = G(q_rest) + r(t)·m(t): G the prior plant's gravity at the rest pose (zero for
 the hanging pose of a balanced arm), m a multisine of torques (the `trajectories.Multisine`
 construction: Schroeder phases, joint 1 on the even and joint 2 on the odd harmonics of
-1/period within `band`), and r a linear ramp from 0 to 1 over `ramp` seconds. A whole number of
+1/period within `band`), plus a small multisine over the cable modes (`high_torque` in
+`high_band`, never levelled), and r a linear ramp from 0 to 1 over `ramp` seconds. A whole number of
 periods is played, then zero. The envelope is checked on every joint state: a joint further than
 `excursion` from the rest pose, or faster than `max_velocity`, ends the run with zero torque and
 the reason.
@@ -33,6 +34,8 @@ GUARD_CUT = 0.7  # what the guard leaves of every amplitude
 
 # The longest excitation planned [s]: the check before moving simulates all of it.
 MAX_DURATION = 3600.0
+# The high band's top [Hz]: cdam-identify's cable fit low-passes at 100 Hz.
+MAX_HIGH_BAND = 100.0
 
 
 class ExcitationError(ValueError):
@@ -48,6 +51,11 @@ class TorqueExcitation:
     periods: int = 6
     ramp: float = 5.0  # [s]
     hold: Pair = (0.0, 0.0)  # G(q_rest) [N m]
+    # A second, small multisine over the cable modes (soft cables: 20-45 Hz), never levelled: it
+    # barely moves the link, but the rotor encoder sees the cable deflect, which is what the cable
+    # damping is identified from (docs/identification.md).
+    high_torque: Pair = (0.0, 0.0)  # peak [N m]
+    high_band: Pair = (15.0, 60.0)  # [Hz]
 
     def __post_init__(self) -> None:
         if not (isinstance(self.periods, int) and self.periods >= 1):
@@ -67,6 +75,22 @@ class TorqueExcitation:
         object.__setattr__(self, "_sines", sines)
         # per joint: angular frequencies, phases, scale (computed once: 1 kHz callers)
         object.__setattr__(self, "_terms", [sines.terms(0), sines.terms(1)])
+        high = None
+        if any(self.high_torque):
+            if not all(math.isfinite(v) and v >= 0.0 for v in self.high_torque):
+                raise ExcitationError(f"high_torque: two peak torques >= 0 [N m], got {list(self.high_torque)}")
+            lo, hi = self.high_band
+            if not (self.band[1] < lo < hi <= MAX_HIGH_BAND):
+                raise ExcitationError(
+                    f"high_band: [low, high] Hz above the band's {self.band[1]:g} Hz and at most {MAX_HIGH_BAND:g} Hz "
+                    f"(what cdam-identify's cable fit sees), got {list(self.high_band)}"
+                )
+            try:
+                high = Multisine(offset=(0.0, 0.0), amplitude=self.high_torque, band=self.high_band, period=self.period)
+            except ValueError as exc:
+                raise ExcitationError(f"high_band: {exc}") from None
+        object.__setattr__(self, "_high", high)
+        object.__setattr__(self, "_high_terms", None if high is None else [high.terms(0), high.terms(1)])
 
     @property
     def duration(self) -> float:
@@ -76,6 +100,8 @@ class TorqueExcitation:
         """(n, 2) torques at times `t` [s] from the start; zero after the last period."""
         t = np.asarray(t, dtype=float)
         m = self._sines.sample(t)[0]  # type: ignore[attr-defined]
+        if self._high is not None:  # type: ignore[attr-defined]
+            m = m + self._high.sample(t)[0]  # type: ignore[attr-defined]
         r = np.clip(t / self.ramp, 0.0, 1.0) if self.ramp > 0 else np.ones_like(t)
         u = np.asarray(self.hold) + r[..., None] * m
         u[(t < 0) | (t >= self.duration)] = 0.0
@@ -85,15 +111,23 @@ class TorqueExcitation:
         """u(t) for one instant (the node's tick; the same sums as `torque_at`)."""
         if not 0.0 <= t < self.duration:
             return 0.0, 0.0
-        m = self.shape(t)
-        return self.hold[0] + m[0], self.hold[1] + m[1]
+        m, c = self.shape(t), self.cable_shape(t)
+        return self.hold[0] + m[0] + c[0], self.hold[1] + m[1] + c[1]
 
     def shape(self, t: float) -> Pair:
         """The ramped multisine r(t)·m(t) at t ≥ 0, without the hold, periodic past the ramp."""
+        return self._ramped(t, self._terms)  # type: ignore[attr-defined]
+
+    def cable_shape(self, t: float) -> Pair:
+        """The ramped high-band multisine at t ≥ 0 (zero without `high_torque`); not levelled."""
+        terms = self._high_terms  # type: ignore[attr-defined]
+        return (0.0, 0.0) if terms is None else self._ramped(t, terms)
+
+    def _ramped(self, t: float, terms: list[Any]) -> Pair:
         r = min(t / self.ramp, 1.0) if self.ramp > 0 else 1.0
         m = []
         for j in range(2):
-            w, phase, a = self._terms[j]  # type: ignore[attr-defined]
+            w, phase, a = terms[j]
             m.append(r * a * float(np.sin(t * w + phase).sum()))
         return m[0], m[1]
 
@@ -253,9 +287,9 @@ class Player:
             peaks = [round(s * a, 4) for s, a in zip(self.scale, e.torque, strict=True)]
             self.ended = (0, f"{e.periods} periods played at {peaks} N m peak{self.level_note}")
             return 0.0, 0.0
-        m = self.excitation.shape(t)
+        m, c = self.excitation.shape(t), self.excitation.cable_shape(t)
         h = self.excitation.hold
-        return h[0] + self.scale[0] * m[0], h[1] + self.scale[1] * m[1]
+        return h[0] + self.scale[0] * m[0] + c[0], h[1] + self.scale[1] * m[1] + c[1]
 
     def _guard(self, t: float, q: Pair) -> None:
         """A joint past `overshoot` × its target cuts every amplitude to GUARD_CUT at once (once a period),
@@ -296,7 +330,7 @@ class Player:
                 return
             for j in range(2):
                 s = self.scale[j] * min(max(ratio[j], 1.0), lv.step)
-                room = (lv.torque_limit[j] - abs(e.hold[j])) / max(e.torque[j], 1e-12)
+                room = (lv.torque_limit[j] - abs(e.hold[j]) - e.high_torque[j]) / max(e.torque[j], 1e-12)
                 self.scale[j] = min(s, room)
             self._peak = [0.0, 0.0]
         for j in range(2):

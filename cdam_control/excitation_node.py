@@ -59,6 +59,12 @@ class ExcitationNode(Node):
         p("target_excursion", [0.15, 0.15], describe(level, True))
         p("levelling_periods", 8, describe("levelling: at most this many periods", True))
         p("band", [0.5, 4.0], describe("multisine band [Hz]", True))
+        p(
+            "high_torque",
+            [0.02, 0.02],
+            describe("peak of a second multisine over the cable modes, never levelled [N m] (0: none)", True),
+        )
+        p("high_band", [15.0, 60.0], describe("its band [Hz]: where the cable modes lie", True))
         p("period", 10.0, describe("multisine period [s]", True, 0.1, 1000.0))
         p("periods", 6, describe("whole periods played", True))
         p("ramp", 5.0, describe("the torque ramps up from zero over this [s]", True, 0.0, 1000.0))
@@ -91,6 +97,8 @@ class ExcitationNode(Node):
             int(g("periods").value),
             float(g("ramp").value),
             hold_torque(prior, rest),
+            pair_value(self, "high_torque"),
+            pair_value(self, "high_band"),
         )
         self.watch = Watch(Envelope(rest, pair_value(self, "excursion"), float(g("max_velocity").value)))
         limit = pair_value(self, "torque_limit")

@@ -65,6 +65,10 @@ TAUT_SHARE = 0.2
 # fit 2 on the samples above these shares of the 99th-percentile tension (`_cable_ladder`)
 CABLE_LADDER = (0.2, 0.3, 0.4)
 CABLE_CUTOFF = 100.0  # Hz, fit 2's low-pass (at most 0.2/dt): the rotor's bandwidth
+# The cable damping is fitted where the run drives the cable mode: at least MODE_TORQUE RMS of
+# the joint's torque within ×/÷ MODE_BAND of its frequency, all of it below CABLE_CUTOFF.
+MODE_BAND = 1.5
+MODE_TORQUE = 1e-3  # N m: 5 mA at the ESC, five current steps
 RUNG_MINORITY = 0.05
 CABLE_HOLD = 0.005  # s either side: a sample is taut when all of this window is (`_cable_columns`)
 LADDER_SPREAD = 1.2  # a note when the rungs' compliances differ by more than this factor
@@ -695,18 +699,24 @@ def fit(
                         f"{', '.join(f'{100 * sh:.0f}' for sh in CABLE_LADDER[: len(rungs)])} % of the peak): "
                         "this run does not resolve it better than that; its standard error spans them"
                     )
-                # A mode's damping shows only in data around the mode: not below it.
+                # A mode's damping shows only in data around the mode: the run must drive the
+                # cable there (excitation_node's high band), and fit 2 see the whole of it.
                 link = link_beta[0] if i == 0 else link_beta[1]  # a or d: the link side of the cable
                 f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(link, 1e-9))) / (2 * math.pi)
-                # (fit 2 sees up to CABLE_CUTOFF, but the run does not excite the mode: a
-                # damping fitted there comes out 7-32 % low on model.py plants)
-                if cutoff >= f_mode:
+                drive = min(_band_rms(r.u[:, i], r.dt, f_mode / MODE_BAND, f_mode * MODE_BAND) for r in recs)
+                if f_mode * MODE_BAND <= CABLE_CUTOFF and drive >= MODE_TORQUE:
                     cable[f"k_d{i + 1}"] = (-b[1] * ks, s[1] * ks)
                 else:
                     cable[f"k_d{i + 1}"] = (math.nan, math.inf)
+                    why = (
+                        f"lies above what fit 2 sees ({CABLE_CUTOFF:g} Hz)"
+                        if f_mode * MODE_BAND > CABLE_CUTOFF
+                        else f"is driven with {1e3 * drive:.2f} mN m RMS (at least {1e3 * MODE_TORQUE:g}: "
+                        "excitation_node's high_torque)"
+                    )
                     notes.append(
-                        f"joint {i + 1}: the cable mode (~{f_mode:.0f} Hz) lies above the {cutoff:g} Hz the fit "
-                        "sees, so the cable damping is not identifiable"
+                        f"joint {i + 1}: the cable mode (~{f_mode:.0f} Hz) {why}, so the cable damping is not "
+                        "identifiable: the prior's is written"
                     )
             else:
                 cable[f"k_s{i + 1}"] = (math.nan, math.inf)
@@ -1047,6 +1057,15 @@ def _cable_columns(
     keep = _raw_keep(n, dt, fc)
     C = np.column_stack([tau, relv, ddth, sign])[keep]
     return C, (th - q)[keep], level[keep]
+
+
+def _band_rms(x: FloatArray, dt: float, lo: float, hi: float) -> float:
+    """The RMS of `x` within [lo, hi] Hz (its spectrum's share there, by FFT)."""
+    spec = np.fft.rfft(x - np.mean(x))
+    f = np.fft.rfftfreq(len(x), dt)
+    inside = (f >= lo) & (f <= hi)
+    # Parseval: mean(x²) = (2/n²) Σ|X_k|² over the one-sided spectrum (DC and Nyquist aside)
+    return float(math.sqrt(2.0 * float(np.sum(np.abs(spec[inside]) ** 2)) / len(x) ** 2))
 
 
 def _rotor_moving(dth: FloatArray, dt: float) -> NDArray[np.bool_]:

@@ -96,7 +96,9 @@ def test_bring_up_a_new_rig(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     # 3. tuning on the identified plant, a small budget
     out = tmp_path / "tuned"
     argv = ["--plant", str(plant_file), "--controller", "ladrc", "--trials", "40", "--repeats", "1"]
-    argv += ["--variants", "4", "--spread", "0.25", "--scenarios", "experiment", "--duration", "4", "--out", str(out)]
+    # (8 variants: on 4 the tuner found a set fitted to them, m_bar2 at 0.12x the identified,
+    # that gave 2.3 deg on the rig)
+    argv += ["--variants", "8", "--spread", "0.25", "--scenarios", "experiment", "--duration", "4", "--out", str(out)]
     assert tune.main(argv) == 0
     capsys.readouterr()
     # 4. the tuned gains on the same rig track better than the shipped ones

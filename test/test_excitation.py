@@ -43,6 +43,26 @@ def test_the_torque_ramps_is_periodic_and_ends_at_zero() -> None:
     np.testing.assert_allclose([e.at(x) for x in (2.5, 17.3)], e.torque_at([2.5, 17.3]), rtol=1e-12)
 
 
+def test_the_high_band_is_periodic_bounded_by_its_peak_and_lies_in_its_band() -> None:
+    e = TorqueExcitation(HANGING, (0.05, 0.02), period=2.0, periods=3, ramp=0.5, high_torque=(0.02, 0.01))
+    t = np.arange(0.0, e.duration, 1e-3)
+    c = np.array([e.cable_shape(x) for x in t])
+    np.testing.assert_allclose(c[(t >= 2) & (t < 4)], c[(t >= 4) & (t < 6)], atol=1e-12)  # periodic
+    assert np.abs(c).max(axis=0) == pytest.approx((0.02, 0.01), rel=0.02)
+    spec = np.abs(np.fft.rfft(c[t >= 2.0], axis=0)) ** 2
+    f = np.fft.rfftfreq(int(np.sum(t >= 2.0)), 1e-3)
+    inside = (f >= 15.0) & (f <= 60.0)
+    assert np.all(spec[inside].sum(axis=0) > 0.999 * spec.sum(axis=0))  # all of it in 15-60 Hz
+    # the whole torque is the multisine plus the high band, one instant or many
+    np.testing.assert_allclose([e.at(x) for x in (0.3, 2.5, 5.1)], e.torque_at([0.3, 2.5, 5.1]), rtol=1e-12)
+    bare = TorqueExcitation(HANGING, (0.05, 0.02), period=2.0, periods=3, ramp=0.5)
+    np.testing.assert_allclose(e.torque_at(t) - bare.torque_at(t), c, atol=1e-12)
+    with pytest.raises(ExcitationError, match=r"high_band: .* above the band's 4 Hz and at most 100 Hz"):
+        TorqueExcitation(HANGING, (0.05, 0.02), high_torque=(0.02, 0.02), high_band=(15.0, 200.0))
+    with pytest.raises(ExcitationError, match="high_torque: two peak torques >= 0"):
+        TorqueExcitation(HANGING, (0.05, 0.02), high_torque=(-0.02, 0.02))
+
+
 def test_the_envelope_names_the_joint_and_the_bound() -> None:
     env = Envelope(HANGING, (0.2, 0.3), 2.0)
     assert env.check(HANGING, (0.0, 0.0)) == ""
@@ -109,6 +129,7 @@ def test_the_node_excites_the_hanging_arm_within_its_envelope_and_ends_at_zero()
                 Parameter("periods", value=2),
                 Parameter("ramp", value=1.0),
                 Parameter("target_excursion", value=[0.0, 0.0]),  # no levelling: the torque as given
+                Parameter("high_torque", value=[0.0, 0.0]),  # the multisine alone
             ],
         )
         plant = Plant(PRIOR)

@@ -116,7 +116,12 @@ def test_identifies_drawn_plants_within_the_targets(drawn: list) -> None:
             assert ident.vaf[j] >= 90.0
         est = {e.name: e for e in ident.estimates}
         assert est["k_s1"].identifiable and est["k_s1"].value == pytest.approx(truth.k_s[0], rel=0.2)
-        assert not est["k_d1"].identifiable  # the cable mode lies far above the 15 Hz the fit sees
+        for j, name in enumerate(("k_d1", "k_d2")):
+            if est[name].identifiable:  # the closed loop's own torque drives the cable mode
+                assert est[name].value == pytest.approx(truth.k_d[j], rel=0.5), name
+            else:
+                assert any(f"joint {j + 1}: the cable mode" in n and "the prior's is written" in n for n in ident.notes)
+        assert sum(est[n].identifiable for n in ("k_d1", "k_d2")) >= 1
 
 
 def test_cli_writes_a_plant_file_the_simulator_loads(drawn: list, tmp_path: Path, capsys) -> None:
@@ -126,7 +131,7 @@ def test_cli_writes_a_plant_file_the_simulator_loads(drawn: list, tmp_path: Path
     import json
 
     report = json.loads(capsys.readouterr().out)
-    assert report["vaf_pct"][0] >= 90 and report["estimates"]["k_d1"]["identifiable"] is False
+    assert report["vaf_pct"][0] >= 90 and report["estimates"]["k_d2"]["identifiable"] is False
     plant = PlantParams.from_yaml(out)
     # cdam-tune takes the report with the plant file it goes with, and no other
     from cdam_control import tune
@@ -139,7 +144,7 @@ def test_cli_writes_a_plant_file_the_simulator_loads(drawn: list, tmp_path: Path
         tune.Identification.from_report(tmp_path / "report.json", PlantParams.from_yaml(), 1.8)
     assert effective_inertia(plant) == pytest.approx(report["m_bar"], rel=1e-4)
     text = out.read_text()
-    assert "k_d1: not identifiable, the prior's k_d1 used" in text and "VAF" in text
+    assert "k_d2: not identifiable, the prior's k_d2 used" in text and "VAF" in text
     assert "prior kept" not in text  # (it said so of values it had changed)
     assert (tmp_path / "plots" / "validation.png").stat().st_size > 0
     assert (tmp_path / "plots" / "cable_frequency_response.png").stat().st_size > 0
@@ -318,8 +323,8 @@ def test_the_period_average_refuses_what_does_not_repeat(tmp_path: Path, capsys)
 
 @pytest.mark.slow
 def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: Path) -> None:
-    """The bring-up on an independent MuJoCo rig (draw_rig(1): lightly damped cables with slack,
-    a disturbance above the band and torque noise): fitted on the average of the periods,
+    """The bring-up on an independent MuJoCo rig (draw_rig(2): a soft joint-2 cable with 0.33° of
+    slack, a 0.035 N m disturbance at 2.3 Hz and torque noise): fitted on the average of the periods,
     every standard error is at least the least-squares one, M̄ gets the jackknife's over the
     periods, and the output says so."""
     from cdam_control.excitation import Envelope, Levelling, Player, TorqueExcitation, Watch, play
@@ -327,7 +332,7 @@ def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: 
     from cdam_control.rig import Rig
 
     hanging = (-math.pi / 2, 0.0)
-    drawn = draw_rig(1)
+    drawn = draw_rig(2)
     plant = MujocoPlant(drawn.geometry)
     plant.reset(hanging)
     exc = TorqueExcitation(hanging, (0.03, 0.015), periods=6)
