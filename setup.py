@@ -45,6 +45,7 @@ setup(
             "plant_sim_node = cdam_control.entry:plant_sim_node",
             "driver_node = cdam_control.entry:driver_node",
             "sim_rig = cdam_control.entry:sim_rig",
+            "control_manager = cdam_control.entry:control_manager",
             "bag_recorder_node = cdam_control.entry:bag_recorder_node",
             "excitation_node = cdam_control.entry:excitation_node",
         ],

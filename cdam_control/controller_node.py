@@ -22,6 +22,7 @@ import math
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
@@ -88,7 +89,21 @@ TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 
 
 class ControllerNode(LifecycleNode):
-    def __init__(self, **kwargs: Any) -> None:
+    """The controller node (see the module's text).
+
+    Args:
+        sink: in `control_manager`, `sink(stamp, torque)` takes each command in-process (the
+            driver core); torque_command is then published only for monitors, decimated.
+        in_process_motor_states: the motor-side angle comes by `motor_state` calls, not from
+            the `motor_states` topic.
+    """
+
+    def __init__(
+        self,
+        sink: Callable[[int, list[float]], None] | None = None,
+        in_process_motor_states: bool = False,
+        **kwargs: Any,
+    ) -> None:
         super().__init__("controller", **kwargs)
         answer_every_transition(self)
         with warnings.catch_warnings():  # Table 1's own warning is logged once the file is read
@@ -161,6 +176,16 @@ class ControllerNode(LifecycleNode):
             0.05,
             describe("a trajectory starting this far [rad] from the reference in force is refused", False, 0.0, 10.0),
         )
+        self.declare_parameter(
+            "monitor_decimation",
+            10,
+            describe(
+                "in control_manager: torque_command (for bags and monitors) every n-th tick, while subscribed",
+                True,
+                1,
+                1000,
+            ),
+        )
         autostart = declare_autostart(self)
         for name in CONTROLLERS:
             declare_dataclass(self, name, d.params_for(name))
@@ -171,6 +196,11 @@ class ControllerNode(LifecycleNode):
         self.joints = cfg.joints
         self.h = cfg.h
         self.sup = Supervisor(cfg, log=self._log)
+        self._sink = sink
+        self._monitor_every = int(self.get_parameter("monitor_decimation").value)
+        self._emitted = 0
+        self._in_process_motor = in_process_motor_states
+        self._own_joint_states = False  # joint states by `joint_state` calls (control_manager, no encoders)
         self._active = False  # publishing (activate) or not
         self._loaded_at_start = True  # the gains just loaded: configure need not load them again
         self.transition_error = ""  # why the last lifecycle transition failed
@@ -257,6 +287,8 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _subscribe_motor_states(self, controller: str) -> None:
+        if self._in_process_motor:
+            return
         if CONTROLLERS[controller].cls.uses_motor_angle and self._ms_sub is None:
             self._ms_sub = self.create_subscription(
                 JointState, "motor_states", self._on_motor_states, SENSOR_QOS, raw=True
@@ -265,7 +297,7 @@ class ControllerNode(LifecycleNode):
     def _motor_states_missing(self, controller: str, wait: float = 0.0) -> str:
         """Why `controller` cannot run here: it reads the motor-side angle and nothing publishes
         motor_states (waited for up to `wait` s of discovery); "" when it can."""
-        if not CONTROLLERS[controller].cls.uses_motor_angle:
+        if not CONTROLLERS[controller].cls.uses_motor_angle or self._in_process_motor:
             return ""
         deadline = time.monotonic() + wait
         while self.count_publishers("motor_states") == 0:
@@ -423,7 +455,7 @@ class ControllerNode(LifecycleNode):
 
     # --- inputs -----------------------------------------------------------------------------
     def _on_joint_states(self, raw: bytes) -> None:
-        if not self._active:
+        if not self._active or self._own_joint_states:
             return
         now = self._now()
         if self.sources.problem:
@@ -438,6 +470,20 @@ class ControllerNode(LifecycleNode):
         cmd = self.sup.on_joint_state(stamp or now, names, position, now, not self._timer_trigger)
         if cmd is not None:
             self._emit(cmd)
+
+    def joint_state(self, stamp: int, names: list[str], position: list[float]) -> None:
+        """A joint state in-process (control_manager on a rig without joint encoders: the driver's
+        period calls this with the motor-side joint angles); ticks the law like a message."""
+        self._own_joint_states = True
+        if not self._active:
+            return
+        cmd = self.sup.on_joint_state(stamp, names, position, self._now(), not self._timer_trigger)
+        if cmd is not None:
+            self._emit(cmd)
+
+    def motor_state(self, stamp: int, names: list[str], position: list[float]) -> None:
+        """The motor-side angle in-process (control_manager: the driver's period calls this)."""
+        self.sup.on_motor_state(stamp, names, position)
 
     def _on_motor_states(self, raw: bytes) -> None:
         try:
@@ -494,11 +540,20 @@ class ControllerNode(LifecycleNode):
     def _emit(self, cmd: Command) -> None:
         """Publish a command: the law's with its reference and signals, or zero torque."""
         torque, ref, state = self._tpl
-        self.pub_torque.publish(torque.fill(cmd.stamp, cmd.u.tolist()))
+        u = cmd.u.tolist()
+        if self._sink is None:
+            self.pub_torque.publish(torque.fill(cmd.stamp, u))
+        else:
+            self._sink(cmd.stamp, u)  # the driver core: on the bus before anything is published
+            self._emitted += 1
+            if (cmd.zero or self._emitted % self._monitor_every == 0) and self.pub_torque.get_subscription_count():
+                self.pub_torque.publish(torque.fill(cmd.stamp, u))
         if cmd.zero or cmd.q_r is None or cmd.dq_r is None or cmd.ddq_r is None:
             return
-        self.pub_ref.publish(ref.fill(cmd.stamp, cmd.q_r.tolist(), cmd.dq_r.tolist(), cmd.ddq_r.tolist()))
-        self.pub_state.publish(state.fill(0, self.sup.ctrl.signal_values()))
+        if self.pub_ref.get_subscription_count():
+            self.pub_ref.publish(ref.fill(cmd.stamp, cmd.q_r.tolist(), cmd.dq_r.tolist(), cmd.ddq_r.tolist()))
+        if self.pub_state.get_subscription_count():
+            self.pub_state.publish(state.fill(0, self.sup.ctrl.signal_values()))
         self._stats.latency((self._now() - cmd.stamp) * 1e-9)  # joint_states stamp -> torque published
 
     def _on_watchdog(self) -> None:

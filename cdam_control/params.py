@@ -34,6 +34,7 @@ NODE_ONLY = (
     "lock_memory",
     "cpu_dma_latency",
     "autostart",
+    "monitor_decimation",
 )
 # What the actuator can give at the joint: C610 10 A x M2006 P36 0.18 N m/A, through the largest
 # cable reduction the driver accepts.

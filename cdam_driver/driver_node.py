@@ -14,20 +14,16 @@ angles at start-up or `~/home`), stamped with the oldest feedback it holds.
 Zero current goes out when the command is older than `command_timeout`, non-finite or names an
 unknown joint; to a motor whose feedback has been missing for `feedback_timeout` (marked
 offline, ERROR diagnostic, until feedback returns); while `enabled` is false; and on shutdown,
-before the bus is closed.
-
-Conversions (joint side ↔ C610): current = direction · τ / (torque_constant · transmission_ratio);
-q = direction · rotor counts / 8192 · 2π / (36 · transmission_ratio).
+before the bus is closed. The rules and conversions are `cdam_driver.core.DriverCore`'s; this
+node is its shell on the network and the bus.
 """
 
 from __future__ import annotations
 
 import sys
-import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -58,51 +54,20 @@ from cdam_common.node import (
 from cdam_common.timing import LoopStats
 from cdam_common.wire import JointStateReader
 from cdam_driver.bus import open_bus, to_frame, to_message
-from cdam_driver.c610 import (
-    COMMAND_IDS,
-    CURRENT_LIMIT,
-    MAX_TRANSMISSION,
-    TORQUE_CONSTANT,
-    C610Error,
-    MultiTurn,
-    decode_feedback,
-    encode_currents,
-)
-from cdam_driver.currents import (
-    MAX_COMMAND_TIMEOUT,
-    MAX_FEEDBACK_TIMEOUT,
-    MAX_STAMP_LEAD,
-    MAX_VELOCITY_RANGE,
-    STALE,
-    FrameRule,
-    MotorLink,
-    check_command,
-    check_joints,
-    command_fresh,
-    command_rank,
-    esc_currents,
-    joint_effort,
-    motor_online,
-    overspeed,
-)
-
-
-@dataclass
-class Motor:
-    joint: str
-    esc_id: int
-    ratio: float
-    direction: int
-    counter: MultiTurn
-    position: float = 0.0
-    velocity: float = 0.0
-    effort: float = 0.0
-    last_feedback: int | None = None  # ns, driver clock
-    online: bool = False
+from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT, Frame
+from cdam_driver.core import LIVE, DriverCore, Motor
+from cdam_driver.currents import MAX_COMMAND_TIMEOUT, MAX_FEEDBACK_TIMEOUT, MAX_STAMP_LEAD, MAX_VELOCITY_RANGE
 
 
 class DriverNode(LifecycleNode):
-    def __init__(self, **kwargs: Any) -> None:
+    """The driver node (see the module's text).
+
+    Args:
+        in_process: in `control_manager`: commands come by `take_torque` calls, and
+            torque_command is not subscribed (nothing on the network commands the ESCs).
+    """
+
+    def __init__(self, in_process: bool = False, **kwargs: Any) -> None:
         super().__init__("driver", **kwargs)
         answer_every_transition(self)
         p = self.declare_parameter
@@ -194,39 +159,28 @@ class DriverNode(LifecycleNode):
         self.realtime = declare_realtime(self)
         check_overrides(self)
         g = self.get_parameter
-        self.joints = [str(j) for j in g("joints").value]
         esc_ids = [int(v) for v in g("esc_ids").value]
         gm = [int(v) for v in g("gm6020_ids").value if int(v) != 0]
-        ratios = [float(v) for v in g("transmission_ratio").value]
-        directions = [int(v) for v in g("direction").value]
-        self.joint_offsets = [float(v) for v in g("joint_offsets").value]
-        check_joints(self.joints, esc_ids, ratios, directions, self.joint_offsets, gm)
-        rows = zip(self.joints, esc_ids, ratios, directions, strict=True)
-        self.motors = [Motor(j, e, r, d, MultiTurn(r, d)) for j, e, r, d in rows]
-        self._by_esc = {m.esc_id: m for m in self.motors}
-        self._links = [MotorLink(m.esc_id, m.direction, m.ratio) for m in self.motors]
-        self._index = {m.esc_id: i for i, m in enumerate(self.motors)}
-        self.kt = float(g("torque_constant").value)
+        self.live = live_parameters(self, list(LIVE))
+        self.core = DriverCore(
+            [str(j) for j in g("joints").value],
+            esc_ids,
+            [float(v) for v in g("transmission_ratio").value],
+            [int(v) for v in g("direction").value],
+            [float(v) for v in g("joint_offsets").value],
+            gm,
+            float(g("torque_constant").value),
+            self.live,
+            self._log,
+            bool(g("send_on_command").value),
+        )
+        self.joints = self.core.joints
         self.period = 1.0 / float(g("send_rate_hz").value)
         self._interface, self._channel = str(g("interface").value), str(g("channel").value)
         self._closed = False
         self.bus: Any = None  # opened by configure, closed by cleanup and shutdown
-        self._active = False  # sending (activate) or not
         self.transition_error = ""  # why the last lifecycle transition failed
         self.now_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
-        self._lock = threading.Lock()
-        self._torque = [0.0] * len(self.motors)
-        self._cmd_received: int | None = None
-        self._cmd_stamp = 0  # of the command not yet sent (its latency is measured once)
-        self._cmd_in_force = 0  # rank (command_rank) of the command in force
-        self._cmd_problem = "no command yet"
-        self.counts: Counter[str] = Counter()
-        self.refused: Counter[str] = Counter()
-        self.last_currents: dict[int, float] = {}
-        self.live = live_parameters(
-            self, ["command_timeout", "enabled", "current_limit", "feedback_timeout", "max_stamp_lead", "max_velocity"]
-        )
-        self.tripped = ""  # why the motor guard tripped; "" while it holds
         self._motor_msg = JointState()
         self._motor_msg.name = self.joints
         self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
@@ -239,14 +193,16 @@ class DriverNode(LifecycleNode):
         self._cmd_reader = JointStateReader("effort")
         # One commander: a second torque_command publisher (another controller, a replay, a peer
         # on the domain) is a fault, not a second voice the ESCs follow in turn.
-        self.commanders = SinglePublisher(self, JointState, "torque_command", self._on_torque, SENSOR_QOS)
+        self.commanders: SinglePublisher | None = None
+        if not in_process:
+            self.commanders = SinglePublisher(self, JointState, "torque_command", self._on_torque, SENSOR_QOS)
+        # control_manager's hooks, called in each period after the feedback is taken
+        self.on_feedback: Callable[[int, list[str], list[float]], None] | None = None
+        self.on_joint_positions: Callable[[int, list[str], list[float]], None] | None = None
         self.create_service(Trigger, "~/home", self._on_home)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag_last: tuple[float, dict[str, int]] | None = None
         self.create_timer(1.0, self._on_diagnostics)
-        self._send_lock = threading.Lock()
-        self._frames = FrameRule()
-        self._send_on_command = bool(g("send_on_command").value)
         self.stats = LoopStats(self.period)
         self._loop_kind = str(g("loop").value)
         check_loop_kind(self._loop_kind)
@@ -259,6 +215,41 @@ class DriverNode(LifecycleNode):
         )
         if autostart:
             start_managed(self)
+
+    # The core's state, as the node's (diagnostics, tests, sim_rig).
+    @property
+    def motors(self) -> list[Motor]:
+        return self.core.motors
+
+    @property
+    def counts(self) -> Counter[str]:
+        return self.core.counts
+
+    @property
+    def refused(self) -> Counter[str]:
+        return self.core.refused
+
+    @property
+    def tripped(self) -> str:
+        return self.core.tripped
+
+    @property
+    def last_currents(self) -> dict[int, float]:
+        return self.core.last_currents
+
+    @property
+    def _active(self) -> bool:
+        return self.core.active
+
+    def _log(self, kind: str, text: str) -> None:
+        # One call site per kind: rclpy throttles per call site.
+        log = self.get_logger()
+        if kind == "refused":
+            log.error(text, throttle_duration_sec=1.0)
+        elif kind == "guard":
+            log.error(text)
+        else:
+            log.error(text, throttle_duration_sec=1.0)
 
     # --- the lifecycle (ros2_control's hardware components: configure opens, activate sends) ----
     def on_configure(self, state: State) -> TransitionCallbackReturn:
@@ -273,12 +264,7 @@ class DriverNode(LifecycleNode):
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         """Start sending: commands take effect, the loop runs."""
-        with self._lock:  # a command from before activation is not one to act on
-            self._cmd_received, self._cmd_problem = None, "no command since activation"
-            self._torque = [0.0] * len(self.motors)
-            self._cmd_in_force = 0
-        self.tripped = ""
-        self._active = True
+        self.core.activate()
         if self._loop_kind == "thread":
             self._loop = start_loop(self, "thread", self.period, self.cycle, "c610-loop", self.realtime)
         return TransitionCallbackReturn.SUCCESS
@@ -300,14 +286,13 @@ class DriverNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _stop_sending(self) -> None:
-        self._active = False
+        zero = self.core.deactivate()
         if self._loop is not None:
             self._loop.stop()
             self._loop = None
         if self.bus is not None:
-            with self._send_lock:
-                for _ in range(3):
-                    self.send(dict.fromkeys(self._by_esc, 0.0))
+            with self.core.send_lock:
+                self._put(zero)
 
     def _close_bus(self) -> None:
         if self.bus is not None:
@@ -315,87 +300,49 @@ class DriverNode(LifecycleNode):
             self.bus = None
 
     def _on_timer(self) -> None:
-        if self._active:
+        if self.core.active:
             self.cycle()
 
     # --- commands ---------------------------------------------------------------------------
     def _on_torque(self, raw: bytes) -> None:
         """A serialized torque_command (read at its offsets when its layout is the last one's);
         ignored unless the driver is active."""
-        if not self._active:
-            self.counts["commands_while_inactive"] += 1
-            return
         now = self.now_ns()
+        problem = ""
         try:
             stamp, names, effort = self._cmd_reader.read(raw)
         except ValueError as exc:
-            stamp, tau, problem = 0, [], str(exc)
-        else:
-            tau, problem = check_command(
-                stamp, names, effort, self.joints, now, self._timeout(), float(self.live["max_stamp_lead"])
-            )
-        if not problem and self.commanders.problem:
-            problem = self.commanders.problem
+            stamp, names, effort, problem = 0, [], [], str(exc)
+        if not problem and self._commanders_problem():
+            problem = self._commanders_problem()
             self.counts["commands_second_publisher"] += 1
-        rank = command_rank(stamp, now)
-        with self._lock:
-            holds = not self._cmd_problem and command_fresh(self._cmd_received, now, self._timeout())
-            if holds and stamp and (problem == STALE or (not problem and rank < self._cmd_in_force)):
-                # Late: the command in force is fresher and still holds; the timeout zeroes it.
-                self.counts["commands_late"] += 1
-                return
-            if problem:
-                self._torque = [0.0] * len(self.motors)  # in doubt: zero until a valid command
-                self._cmd_problem = problem
-                self.counts["commands_refused"] += 1
-            else:
-                self._torque = tau
-                self._cmd_received = now
-                self._cmd_stamp = stamp
-                self._cmd_in_force = rank
-                self._cmd_problem = ""
-                self.counts["commands"] += 1
-        if problem:
-            self.get_logger().error(f"torque_command refused, zero current: {problem}", throttle_duration_sec=1.0)
-        if self._send_on_command:
-            with self._send_lock:
-                if self._frames.on_command():
-                    self._send_latest(now)
-                else:
-                    self.counts["commands_coalesced"] += 1
+        if self.core.command(stamp, names, effort, now, problem):
+            with self.core.send_lock:
+                self._send_latest(now)
+
+    def take_torque(self, stamp: int, torque: list[float]) -> None:
+        """A command in-process (control_manager): the same checks as a torque_command message,
+        and its frame on the bus at once."""
+        now = self.now_ns()
+        if self.core.command(stamp, self.joints, torque, now):
+            with self.core.send_lock:
+                self._send_latest(now)
+
+    def _commanders_problem(self) -> str:
+        return self.commanders.problem if self.commanders is not None else ""
 
     def _send_latest(self, now: int) -> None:
-        """Send the current frame; the first time a command goes out, record its latency from the
-        stamp of the joint state it was computed from to the frame on the bus."""
-        self.send(self.currents(now))
-        stamp = self._cmd_stamp
+        """Send the current frame (the caller holds the send lock); the first time a command goes
+        out, record its latency from the stamp of the joint state it was computed from to the
+        frame on the bus."""
+        frames, stamp = self.core.frames(now, self._commanders_problem())
+        self._put(frames)
         if stamp:
             self.stats.latency((now - stamp) * 1e-9)
-            self._cmd_stamp = 0
-
-    def _timeout(self) -> float:
-        return float(self.live["command_timeout"])
 
     def currents(self, now: int) -> dict[int, float]:
         """The current to send to each ESC now [A], with every zeroing rule applied."""
-        live = self.live
-        enabled, limit, fb_timeout = (
-            bool(live["enabled"]),
-            float(live["current_limit"]),
-            float(live["feedback_timeout"]),
-        )
-        with self._lock:
-            fresh = command_fresh(self._cmd_received, now, self._timeout())
-            if not fresh and not self._cmd_problem:
-                self._cmd_problem = "command timed out"
-            if self.commanders.problem and not self._cmd_problem:
-                self._cmd_problem = self.commanders.problem
-            torque = list(self._torque) if fresh and not self._cmd_problem and not self.tripped else None
-        for m in self.motors:
-            m.online = motor_online(m.last_feedback, now, fb_timeout)
-        out, clipped = esc_currents(torque, self._links, [m.online for m in self.motors], self.kt, limit, enabled)
-        self.counts["saturated"] += clipped
-        return out
+        return self.core.currents(now, self._commanders_problem())
 
     # --- the bus ----------------------------------------------------------------------------
     def receive(self) -> int:
@@ -411,44 +358,16 @@ class DriverNode(LifecycleNode):
                 return taken
             if msg is None:
                 return taken
-            self.counts["frames_in"] += 1
-            frame = to_frame(msg)
-            if not frame.is_error_frame and frame.arbitration_id in COMMAND_IDS and not frame.is_extended_id:
-                continue  # another host's command frames (or our own echo): not feedback
-            try:
-                fb = decode_feedback(frame, self._by_esc)
-            except C610Error as exc:
-                self.refused[exc.reason] += 1
-                continue
-            m = self._by_esc[fb.esc_id]
-            m.position = m.counter.update(fb.angle)
-            m.velocity = m.counter.velocity(fb.rpm)
-            m.effort = joint_effort(fb.current_ma, self._links[self._index[fb.esc_id]], self.kt)
-            m.last_feedback = now
-            taken += 1
-            if not self.tripped:
-                why = overspeed(m.joint, m.velocity, float(self.live["max_velocity"]))
-                if why:
-                    self.tripped = why
-                    self.counts["guard_trips"] += 1
-                    self.get_logger().error(why)
+            taken += self.core.feedback(to_frame(msg), now)
 
-    def send(self, currents: dict[int, float]) -> None:
-        try:
-            cmd = encode_currents(currents)
-        except C610Error as exc:  # cannot happen with finite, limited currents; zero if it does
-            self.get_logger().error(f"encode failed, sending zero: {exc}")
-            cmd = encode_currents(dict.fromkeys(currents, 0.0))
-        if cmd.saturated:
-            self.counts["saturated"] += len(cmd.saturated)
-        for frame in cmd.frames:
+    def _put(self, frames: list[Frame]) -> None:
+        for frame in frames:
             try:
                 self.bus.send(to_message(frame), timeout=0.001)
                 self.counts["frames_out"] += 1
             except Exception as exc:
                 self.counts["bus_errors"] += 1
                 self.get_logger().error(f"CAN send failed: {exc}", throttle_duration_sec=1.0)
-        self.last_currents = currents
 
     def cycle(self) -> None:
         """One period: take feedback, send the command frame unless a command already went out
@@ -459,23 +378,30 @@ class DriverNode(LifecycleNode):
         self.receive()
         now = self.now_ns()
         self.stats.tick(time.monotonic())
-        with self._send_lock:
-            if self._frames.on_cycle() and self._active:
+        motors = self.core.motors
+        if self.on_feedback is not None:
+            self.on_feedback(now, self.joints, [m.position for m in motors])
+        # The motor side through the cable, offset to the joint's angle at start-up, stamped with
+        # the oldest feedback in it: a silent ESC ages the stamp, and the controller's state
+        # watchdog sees it as it would silent joint encoders; a repeat is dropped there.
+        joints = self.core.joint_positions() if self.pub_joints is not None else None
+        if joints is not None and self.on_joint_positions is not None:
+            self.on_joint_positions(joints[0], self.joints, joints[1])  # the law's tick: its frame goes out
+        if self.core.on_cycle() and self.core.active:
+            with self.core.send_lock:
                 self._send_latest(now)
-        msg = self._motor_msg  # reused: publish serialises it at once
-        set_stamp(msg.header.stamp, now)
-        msg.position = [m.position for m in self.motors]
-        msg.velocity = [m.velocity for m in self.motors]
-        msg.effort = [m.effort for m in self.motors]
-        self.pub_motor.publish(msg)
-        if self.pub_joints is not None and all(m.last_feedback is not None for m in self.motors):
-            # The motor side through the cable, offset to the joint's angle at start-up, stamped
-            # with the oldest feedback in it: a silent ESC ages the stamp, and the controller's
-            # state watchdog sees it as it would silent joint encoders; a repeat is dropped there.
+        if self.pub_motor.get_subscription_count():  # only what someone reads
+            msg = self._motor_msg  # reused: publish serialises it at once
+            set_stamp(msg.header.stamp, now)
+            msg.position = [m.position for m in motors]
+            msg.velocity = [m.velocity for m in motors]
+            msg.effort = [m.effort for m in motors]
+            self.pub_motor.publish(msg)
+        if joints is not None and self.pub_joints is not None and self.pub_joints.get_subscription_count():
             js = self._joint_msg
-            set_stamp(js.header.stamp, min(int(m.last_feedback or 0) for m in self.motors))
-            js.position = [m.position + off for m, off in zip(self.motors, self.joint_offsets, strict=True)]
-            js.velocity = msg.velocity
+            set_stamp(js.header.stamp, joints[0])
+            js.position = joints[1]
+            js.velocity = [m.velocity for m in motors]
             self.pub_joints.publish(js)
 
     def on_shutdown(self, state: State | None = None) -> TransitionCallbackReturn:
@@ -484,8 +410,7 @@ class DriverNode(LifecycleNode):
         if self._closed:
             return TransitionCallbackReturn.SUCCESS
         self._closed = True
-        with self._send_lock:
-            self._send_on_command = False
+        self.core.stop_commanding()
         self._stop_sending()
         self._close_bus()
         write_stats(self, self.stats, {k: float(v) for k, v in self.counts.items()})
@@ -497,17 +422,13 @@ class DriverNode(LifecycleNode):
 
     # --- services and diagnostics -----------------------------------------------------------
     def _on_home(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        for m in self.motors:
-            m.counter.home()
-            m.position = 0.0
         response.success = True
-        response.message = f"position of {self.joints} is now zero"
+        response.message = self.core.home()
         return response
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """`~/reset`: clear a tripped motor guard; commands take effect again."""
-        why = self.tripped
-        self.tripped = ""
+        why = self.core.reset()
         if why:
             self.get_logger().warning(f"motor guard reset (was: {why})")
         response.success = True
@@ -515,11 +436,10 @@ class DriverNode(LifecycleNode):
         return response
 
     def _on_diagnostics(self) -> None:
-        offline = [m.joint for m in self.motors if not m.online]
-        with self._lock:
-            problem = self._cmd_problem
+        offline = self.core.offline()
+        problem = self.core.command_problem
         faults = [f"offline: {offline}"] if offline else []
-        faults += [w for w in (self.tripped, self.commanders.problem) if w]
+        faults += [w for w in (self.tripped, self._commanders_problem()) if w]
         level = ERROR if faults else OK
         text = "; ".join(faults) if faults else (problem or "running")
         values = [(k, str(v)) for k, v in sorted(self.counts.items())] + self.stats.window()
@@ -533,7 +453,8 @@ class DriverNode(LifecycleNode):
         values += [(f"refused_{k}", str(v)) for k, v in sorted(self.refused.items())]
         lifecycle = "active" if self._active else ("inactive" if self.bus is not None else "unconfigured")
         values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none"), ("lifecycle", lifecycle)]
-        values += [("guard", self.tripped or "ok"), ("commanders", str(self.commanders.count))]
+        commanders = "in-process" if self.commanders is None else str(self.commanders.count)
+        values += [("guard", self.tripped or "ok"), ("commanders", commanders)]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))
 
 

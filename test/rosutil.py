@@ -21,6 +21,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from cdam_common.node import SENSOR_QOS, set_stamp, stamp_ns
+from cdam_control.control_manager import connect
 from cdam_control.controller_node import ControllerNode
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode
@@ -156,7 +157,8 @@ class Loop:
 class CanLoop:
     """The rig over the virtual CAN bus in simulated time: plant_sim (CAN mode, time source,
     ticked by the test) + driver_node + controller_node + reference_node (+ whatever else the
-    test adds to the executor). `plant` and `driver` are extra parameters of those nodes."""
+    test adds to the executor). `plant` and `driver` are extra parameters of those nodes;
+    `manager`: the driver and the controller wired in-process as control_manager wires them."""
 
     def __init__(
         self,
@@ -167,21 +169,29 @@ class CanLoop:
         reference: dict[str, object] | None = None,
         plant: dict[str, object] | None = None,
         driver: dict[str, object] | None = None,
+        manager: bool = False,
     ) -> None:
         ch = f"canloop_{os.getpid()}_{next(_DOMAINS)}"
+        self.channel = ch  # the virtual CAN bus: a test may listen on it
         bus = [Parameter("interface", value="virtual"), Parameter("channel", value=ch)]
         over = [Parameter("mode", value="can"), *bus, Parameter("loop", value="none")]
         over += [Parameter("publish_clock", value=True)]
         self.plant = PlantSimNode(context=ctx, parameter_overrides=over + _params(plant))
         self.driver = DriverNode(
-            context=ctx, parameter_overrides=[*bus, Parameter("loop", value="none"), *_params(driver)]
+            context=ctx,
+            parameter_overrides=[*bus, Parameter("loop", value="none"), *_params(driver)],
+            in_process=manager,
         )
         self.driver.now_ns = self.plant.now_ns
         self.ctrl = ControllerNode(
             context=ctx,
             cli_args=["--ros-args", "--params-file", str(params_file)],
             parameter_overrides=[*sim_time(), Parameter("controller", value=controller)],
+            sink=self.driver.take_torque if manager else None,
+            in_process_motor_states=manager,
         )
+        if manager:
+            connect(self.driver, self.ctrl)
         # Republished: a trajectory sent as the subscriber matches can be lost (DDS discovery);
         # the controller takes the first copy that arrives and ignores the repeats.
         ref = {"lead_time": 0.5, "republish_period": 0.2, **(reference or {})}
@@ -191,7 +201,8 @@ class CanLoop:
             executor.add_node(n)
         self.probe = Probe(ctx, executor)
         self.refs = self.probe.record(JointTrajectory, "reference_sample")
-        assert wait_for_subscribers(executor, self.ctrl, "torque_command", 1)
+        if not manager:  # (control_manager: the torque goes to the driver in-process)
+            assert wait_for_subscribers(executor, self.ctrl, "torque_command", 1)
         assert wait_for_subscribers(executor, self.ctrl, "reference_sample", 1)
         assert wait_for_subscribers(executor, self.ref, "reference_trajectory", 1)
         # and the reader side: a trajectory sent before the subscriber has matched is lost
@@ -216,7 +227,7 @@ class CanLoop:
                 self.executor,
                 lambda now=now: (
                     ((bool(self.refs) and stamp_ns(self.refs[-1].header.stamp) >= now) or bool(self.ctrl.sup.tripped))
-                    and (self.driver._cmd_received or 0) >= now
+                    and (self.driver.core.command_received or 0) >= now
                 ),
                 200,
             )

@@ -172,7 +172,7 @@ def test_bring_up_the_mujoco_rig_over_can(tmp_path: Path, capsys: pytest.Capture
             spin_until(
                 executor,
                 lambda now=now, sent=sent: (
-                    (exc.exit_code is not None or (driver._cmd_received or 0) >= now)
+                    (exc.exit_code is not None or (driver.core.command_received or 0) >= now)
                     and n["/joint_states"] >= sent
                     and n["/motor_states"] >= sent - 1
                 ),

@@ -165,7 +165,7 @@ def test_stopped_commands_give_zero_within_timeout_plus_two_periods(rig: Rig) ->
         assert sent[1] == 1000
     assert first_zero is not None
     assert first_zero - t0 <= 50 * MS + 2 * MS
-    assert rig.driver._cmd_problem == "command timed out"
+    assert rig.driver.core.command_problem == "command timed out"
 
 
 @pytest.mark.parametrize(
@@ -360,7 +360,7 @@ def test_full_stack_over_can_tracks_cycloidal(controller: str, bound: float) -> 
             stamp = plant.now_ns()
 
             def commanded(stamp: int = stamp) -> bool:
-                return driver._cmd_received == stamp
+                return driver.core.command_received == stamp
 
             spin_until(executor, commanded, 50)
             driver.cycle()

@@ -20,11 +20,13 @@ EXECUTABLES = {
     "plant_sim_node": "cdam_control.plant_sim_node",
     "driver_node": "cdam_driver.driver_node",
     "sim_rig": "cdam_control.sim_rig",
+    "control_manager": "cdam_control.control_manager",
     "bag_recorder_node": "cdam_control.bag_recorder_node",
 }
 ARGS = {
     "driver_node": ["--ros-args", "-p", "interface:=virtual", "-p", "channel:=exe_test"],
     "bag_recorder_node": ["--ros-args", "-p", "output_dir:=/tmp/cdam_exe_test_bags"],
+    "control_manager": ["--ros-args", "-p", "driver:interface:=virtual", "-p", "driver:channel:=exe_test_cm"],
 }
 
 
@@ -45,7 +47,7 @@ def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
     reader.start()
     try:
         deadline = time.monotonic() + 60
-        nodes = 2 if name == "sim_rig" else 1
+        nodes = 2 if name in ("sim_rig", "control_manager") else 1
         while sum("running" in line for line in lines) < nodes and time.monotonic() < deadline:
             assert proc.poll() is None, "".join(lines)
             time.sleep(0.05)
@@ -60,7 +62,7 @@ def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
     out = "".join(lines)
     assert proc.returncode == 0, out
     assert "shut down" in out and "Traceback" not in out and "shutdown:" not in out
-    if name == "controller_node":
+    if name in ("controller_node", "control_manager"):
         assert "zero torque: shutting down" in out
 
 

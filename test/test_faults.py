@@ -120,7 +120,7 @@ class Stack:
         """ms from the last command the driver accepted to the first zero-current frame after t0."""
         tz = self.first_zero_after(t0)
         assert tz is not None, "never zeroed"
-        last = self.driver._cmd_received
+        last = self.driver.core.command_received
         assert last is not None
         return (tz - min(last, tz)) / MS
 
