@@ -51,8 +51,14 @@ NAIVE = {
     "recorder": False,
     "load": False,
 }
+PAIR = {**DESIGN, "driver_loop": "thread"}  # the driver on its own loop thread, as driver_node on a rig
+MANAGER = {**DESIGN, "driver_loop": "timer", "manager": True}  # control_manager's nodes in sim_rig's process
 CONFIGS = {
     "design": DESIGN,
+    "pair": PAIR,
+    "manager": MANAGER,
+    "pair+load": {**PAIR, "load": True},
+    "manager+load": {**MANAGER, "load": True},
     "naive": NAIVE,
     "design-nort": {**DESIGN, "realtime": "off"},  # the design without the real-time profile
     "design-nopm": {**DESIGN, "realtime": "nopm"},  # the profile without the PM QoS request
@@ -77,6 +83,20 @@ if os.environ.get("BENCH_CONFIGS"):  # e.g. '{"x": {...}}' to try other combinat
 def cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def thread_cpu_seconds(pid: int, name: str) -> float:
+    """CPU seconds of the threads of `pid` whose kernel name is `name` (timing.name_os_thread)."""
+    total = 0.0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            if (task / "comm").read_text().strip() != name:
+                continue
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
 
 
 def loop_env(cfg: dict, domain: int) -> dict[str, str]:
@@ -104,22 +124,27 @@ def node_commands(
         f"    send_on_command: {str(cfg['send_on_command']).lower()}\n{rt_lines}"
         f"    stats_file: {stats['driver']}\n    stats_seconds: {seconds}\n"
     )
-    cmds = {
-        "sim_rig": (
-            "cdam_control.sim_rig",
-            ["--driver-loop", cfg["driver_loop"], "--ros-args", "--params-file", str(rig_params)],
-        ),
-        "controller_node": (
-            "cdam_control.controller_node",
-            [
-                "--ros-args",
-                "--params-file",
-                str(ROOT / "config" / "controller_retuned.yaml"),
-                *("-p", f"controller:={controller}", "-p", f"trigger:={cfg['trigger']}"),
-                *("-p", f"stats_file:={stats['controller']}", "-p", f"stats_seconds:={seconds}"),
-                *(a for k, v in rt.items() for a in ("-p", f"{k}:={str(v).lower()}")),
-            ],
-        ),
+    controller_params = [
+        "--params-file",
+        str(ROOT / "config" / "controller_retuned.yaml"),
+        *("-p", f"controller:={controller}", "-p", f"trigger:={cfg['trigger']}"),
+        *("-p", f"stats_file:={stats['controller']}", "-p", f"stats_seconds:={seconds}"),
+        *(a for k, v in rt.items() for a in ("-p", f"{k}:={str(v).lower()}")),
+    ]
+    if cfg.get("manager"):  # the controller's parameters named for its node, as in sim_rig
+        manager = [a if a.startswith("-") or a.endswith(".yaml") else f"controller:{a}" for a in controller_params]
+        rig = ["--manager", "--ros-args", "--params-file", str(rig_params), *manager]
+        cmds = {"sim_rig": ("cdam_control.sim_rig", rig)}
+    else:
+        cmds = {
+            "sim_rig": (
+                "cdam_control.sim_rig",
+                ["--driver-loop", cfg["driver_loop"], "--ros-args", "--params-file", str(rig_params)],
+            )
+        }
+    if not cfg.get("manager"):
+        cmds["controller_node"] = ("cdam_control.controller_node", ["--ros-args", *controller_params])
+    cmds |= {
         "reference_node": (
             "cdam_control.reference_node",
             ["--ros-args", "-p", f"repetitions:={int((warmup + seconds) / 2) + 5}"],
@@ -174,11 +199,17 @@ def run_config(name: str, cfg: dict, seconds: float, warmup: float, controller: 
         for k, p in procs.items():
             if p.poll() is not None:
                 raise RuntimeError(f"{k} exited early: {p.stderr.read() if p.stderr else ''}")
+        rig = procs["sim_rig"].pid
         cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
+        plant0 = thread_cpu_seconds(rig, "plant-loop")
         t0 = time.monotonic()
         time.sleep(seconds)
         wall = time.monotonic() - t0
         cpu = {k: 100.0 * (cpu_seconds(p.pid) - cpu0[k]) / wall for k, p in procs.items()}
+        # sim_rig's plant thread plays the rig; the rest of the process is the driver (the
+        # manager: the driver and the controller) with the DDS threads they share with the plant
+        cpu["sim_rig: plant-loop thread"] = 100.0 * (thread_cpu_seconds(rig, "plant-loop") - plant0) / wall
+        cpu["sim_rig: the rest"] = cpu["sim_rig"] - cpu["sim_rig: plant-loop thread"]
     finally:
         stop(procs)
         for h in hogs:
@@ -284,7 +315,14 @@ def main() -> None:
     print(f"{'figure':<50}" + "".join(f"{n:>{width[n]}}" for n in names))
     for label, who, key, spec in rows:
         print(f"{label:<50}" + "".join(f"{fmt(results[n][who].get(key), spec):>{width[n]}}" for n in names))
-    for proc in ("sim_rig", "controller_node", "reference_node", "bag_recorder_node"):
+    for proc in (
+        "sim_rig",
+        "sim_rig: plant-loop thread",
+        "sim_rig: the rest",
+        "controller_node",
+        "reference_node",
+        "bag_recorder_node",
+    ):
         cpu = "".join(f"{fmt(results[n]['cpu_percent'].get(proc), '.1f'):>{width[n]}}" for n in names)
         print(f"{'CPU % ' + proc:<50}" + cpu)
     if "design" in results and "naive" in results:

@@ -239,6 +239,19 @@ def shorten_switch_interval() -> None:
     sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL))
 
 
+def name_os_thread(name: str) -> None:
+    """Give the calling thread `name` (at most 15 bytes) where the kernel shows it (top -H,
+    /proc/<pid>/task/<tid>/comm): a loop thread is then told from rclpy's and the DDS threads.
+    Nothing where the call is not available."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(15, name.encode()[:15] + b"\0", 0, 0, 0)  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
+
+
 class PeriodicLoop:
     """Calls `fn()` every `period` seconds from a thread, on absolute deadlines (no drift); a
     late iteration is not made up by a burst: after 10 missed periods the schedule restarts."""
@@ -263,6 +276,7 @@ class PeriodicLoop:
             self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
+        name_os_thread(self._thread.name)
         if self.setup is not None:
             self.setup()
         next_t = time.monotonic()

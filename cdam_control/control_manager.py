@@ -43,11 +43,13 @@ def connect(driver: DriverNode, controller: ControllerNode) -> None:
         driver.on_joint_positions = controller.joint_state
 
 
-def build() -> list:
+def make(driver_overrides: list[Parameter] | None = None) -> list:
     """The two nodes, wired in-process, the controller first: at shutdown its zero goes through
-    the driver, then the driver zeroes the bus and closes it."""
+    the driver, then the driver zeroes the bus and closes it. `driver_overrides` go to the driver
+    (sim_rig's in-process bus)."""
     # The driver's period on the executor's thread (the thread the law ticks on): one thread.
-    driver = DriverNode(parameter_overrides=[Parameter("loop", value="timer")], in_process=True)
+    over = [*(driver_overrides or []), Parameter("loop", value="timer")]
+    driver = DriverNode(parameter_overrides=over, in_process=True)
     try:
         controller = ControllerNode(sink=driver.take_torque, in_process_motor_states=True)
     except BaseException:
@@ -58,7 +60,7 @@ def build() -> list:
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(build, args)
+    return run(make, args)
 
 
 if __name__ == "__main__":

@@ -37,10 +37,14 @@ EPILOG = (
 )
 
 
-def build(driver_loop: str = "lockstep") -> list:
+def build(driver_loop: str = "lockstep", manager: bool = False) -> list:
     bus = [Parameter("interface", value="inprocess"), Parameter("channel", value=CHANNEL)]
     plant = PlantSimNode(parameter_overrides=[Parameter("mode", value="can"), *bus])
     try:
+        if manager:  # the plant keeps its own loop thread (the rig's ESCs and encoders)
+            from cdam_control.control_manager import make
+
+            return [*make(bus), plant]
         return _with_driver(plant, bus, driver_loop)
     except BaseException:
         plant.destroy_node()  # its loop thread must not outlive a start-up that failed
@@ -70,8 +74,13 @@ def main(args: list[str] | None = None) -> int:
         default="lockstep",
         help="the driver's cycle: after each plant period (default), on an executor timer, or on its own thread",
     )
+    ap.add_argument(
+        "--manager",
+        action="store_true",
+        help="control_manager's driver and controller in this process too (give the controller's params file)",
+    )
     opts = ap.parse_args(argv[1:ros_at])
-    return run(lambda: build(opts.driver_loop), [argv[0], *argv[ros_at:]])
+    return run(lambda: build(opts.driver_loop, opts.manager), [argv[0], *argv[ros_at:]])
 
 
 if __name__ == "__main__":
