@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import fields
 from pathlib import Path
@@ -60,6 +61,32 @@ def stamp_ns(stamp: Any) -> int:
 
 def set_stamp(stamp: Any, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+class NodeClock:
+    """`node`'s clock as nanoseconds, cheaply: the system clock read directly (what rcl's ROS
+    time is while no simulated time overrides it) instead of an rclpy `Time` object a call, and
+    the node's clock whenever simulated time is active (kept current by a jump callback)."""
+
+    def __init__(self, node: Node) -> None:
+        from rclpy.clock import ClockType, JumpThreshold
+
+        self._clock = node.get_clock()
+        self._ros = self._clock.clock_type == ClockType.ROS_TIME
+        self._direct = self._clock.clock_type != ClockType.STEADY_TIME and not (
+            self._ros and self._clock.ros_time_is_active
+        )
+        if self._ros:
+            self._handle = self._clock.create_jump_callback(
+                JumpThreshold(min_forward=None, min_backward=None, on_clock_change=True),
+                post_callback=self._changed,
+            )
+
+    def _changed(self, jump: Any) -> None:
+        self._direct = not self._clock.ros_time_is_active
+
+    def __call__(self) -> int:
+        return time.time_ns() if self._direct else self._clock.now().nanoseconds
 
 
 def describe(

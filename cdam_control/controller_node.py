@@ -43,6 +43,7 @@ from cdam_common.node import (
     SENSOR_QOS,
     TRAJECTORY_QOS,
     WARN,
+    NodeClock,
     SinglePublisher,
     answer_every_transition,
     check_overrides,
@@ -106,6 +107,7 @@ class ControllerNode(LifecycleNode):
     ) -> None:
         super().__init__("controller", **kwargs)
         answer_every_transition(self)
+        self._clock_ns = NodeClock(self)
         with warnings.catch_warnings():  # Table 1's own warning is logged once the file is read
             warnings.simplefilter("ignore")
             d = ControllerConfig()
@@ -451,7 +453,7 @@ class ControllerNode(LifecycleNode):
             log.info(text)
 
     def _now(self) -> int:
-        return self.get_clock().now().nanoseconds
+        return self._clock_ns()
 
     # --- inputs -----------------------------------------------------------------------------
     def _on_joint_states(self, raw: bytes) -> None:

@@ -35,6 +35,7 @@ from cdam_common.node import (
     ERROR,
     OK,
     SENSOR_QOS,
+    NodeClock,
     SinglePublisher,
     answer_every_transition,
     check_loop_kind,
@@ -180,7 +181,7 @@ class DriverNode(LifecycleNode):
         self._closed = False
         self.bus: Any = None  # opened by configure, closed by cleanup and shutdown
         self.transition_error = ""  # why the last lifecycle transition failed
-        self.now_ns: Callable[[], int] = lambda: self.get_clock().now().nanoseconds
+        self.now_ns: Callable[[], int] = NodeClock(self)
         self._motor_msg = JointState()
         self._motor_msg.name = self.joints
         self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)

@@ -133,3 +133,39 @@ def test_cpu_latency_request_is_written_once_and_held_open(tmp_path) -> None:
 def test_cpu_latency_request_refused_is_a_warning(tmp_path) -> None:
     w = request_cpu_latency(0, str(tmp_path / "missing" / "cpu_dma_latency"))
     assert w.startswith("cpu_dma_latency 0 refused (No such file or directory")
+
+
+def test_a_loop_thread_carries_its_name_where_the_kernel_shows_it() -> None:
+    seen: list[str] = []
+    done = threading.Event()
+
+    def once() -> None:
+        seen.append(Path(f"/proc/self/task/{threading.get_native_id()}/comm").read_text().strip())
+        done.set()
+
+    loop = PeriodicLoop(0.01, once, "c610-loop")
+    loop.start()
+    assert done.wait(5.0)
+    loop.stop()
+    assert seen[0] == "c610-loop"
+
+
+def test_the_node_clock_reads_the_system_clock_and_follows_simulated_time() -> None:
+    import time
+
+    from rclpy.node import Node
+    from rclpy.time import Time
+
+    from cdam_common.node import NodeClock
+
+    with ros_session() as (ctx, _):
+        node = Node("clock_probe", context=ctx)
+        now = NodeClock(node)
+        assert abs(now() - time.time_ns()) < 50_000_000
+        clock = node.get_clock()
+        clock._set_ros_time_is_active(True)  # simulated time, as use_sim_time gives it
+        clock.set_ros_time_override(Time(nanoseconds=1_234_000_000, clock_type=clock.clock_type))
+        assert now() == 1_234_000_000
+        clock._set_ros_time_is_active(False)
+        assert abs(now() - time.time_ns()) < 50_000_000
+        node.destroy_node()
