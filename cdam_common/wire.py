@@ -81,6 +81,23 @@ class Template:
         self.arrays = tuple(arrays)
         self.stamped = stamped
 
+    @classmethod
+    def marked(cls, raw: bytes, marks: Sequence[Sequence[float]]) -> Template:
+        """The template of `raw`, a message serialized with each array to rewrite holding
+        distinct marker values (`marks`, in order): each array is where its markers are."""
+        arrays = []
+        for values in marks:
+            first = struct.pack("<d", values[0])
+            off = raw.find(first)
+            if (
+                off < 0
+                or raw.find(first, off + 1) >= 0
+                or raw[off : off + 8 * len(values)] != struct.pack(f"<{len(values)}d", *values)
+            ):
+                raise ValueError(f"template: the markers {list(values)} are not found once, in order")
+            arrays.append((off, len(values)))
+        return cls(raw, arrays)
+
     def fill(self, stamp_ns: int, *values: Sequence[float]) -> bytes:
         """The message with this stamp and these arrays (each of the template's length)."""
         buf = bytearray(self._raw)

@@ -47,13 +47,12 @@ from cdam_common.node import (
     diagnostic,
     live_parameters,
     run,
-    set_stamp,
     start_loop,
     start_managed,
     write_stats,
 )
 from cdam_common.timing import LoopStats
-from cdam_common.wire import JointStateReader
+from cdam_common.wire import JointStateReader, Template
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT, Frame
 from cdam_driver.core import LIVE, DriverCore, Motor
@@ -182,13 +181,12 @@ class DriverNode(LifecycleNode):
         self.bus: Any = None  # opened by configure, closed by cleanup and shutdown
         self.transition_error = ""  # why the last lifecycle transition failed
         self.now_ns: Callable[[], int] = NodeClock(self)
-        self._motor_msg = JointState()
-        self._motor_msg.name = self.joints
+        # Serialized once, rewritten in place for each message (cdam_common.wire.Template)
+        self._motor_tpl = _joint_state_template(self.joints, 3)
         self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
         self.pub_joints = None
         if bool(g("publish_joint_states").value):
-            self._joint_msg = JointState()
-            self._joint_msg.name = self.joints
+            self._joint_tpl = _joint_state_template(self.joints, 2)
             self.pub_joints = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._cmd_reader = JointStateReader("effort")
@@ -392,18 +390,11 @@ class DriverNode(LifecycleNode):
             with self.core.send_lock:
                 self._send_latest(now)
         if self.pub_motor.get_subscription_count():  # only what someone reads
-            msg = self._motor_msg  # reused: publish serialises it at once
-            set_stamp(msg.header.stamp, now)
-            msg.position = [m.position for m in motors]
-            msg.velocity = [m.velocity for m in motors]
-            msg.effort = [m.effort for m in motors]
-            self.pub_motor.publish(msg)
+            velocity = [m.velocity for m in motors]
+            raw = self._motor_tpl.fill(now, [m.position for m in motors], velocity, [m.effort for m in motors])
+            self.pub_motor.publish(raw)
         if joints is not None and self.pub_joints is not None and self.pub_joints.get_subscription_count():
-            js = self._joint_msg
-            set_stamp(js.header.stamp, joints[0])
-            js.position = joints[1]
-            js.velocity = [m.velocity for m in motors]
-            self.pub_joints.publish(js)
+            self.pub_joints.publish(self._joint_tpl.fill(joints[0], joints[1], [m.velocity for m in motors]))
 
     def on_shutdown(self, state: State | None = None) -> TransitionCallbackReturn:
         """Shutdown, from any state (the lifecycle's transition, the executable's end, or
@@ -457,6 +448,20 @@ class DriverNode(LifecycleNode):
         commanders = "in-process" if self.commanders is None else str(self.commanders.count)
         values += [("guard", self.tripped or "ok"), ("commanders", commanders)]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))
+
+
+def _joint_state_template(joints: list[str], arrays: int) -> Template:
+    """A JointState of `joints` with position, velocity (and effort, `arrays` 3) as a template."""
+    from rclpy.serialization import serialize_message
+
+    n = len(joints)
+    marks = [[-123456.789 - 1.5 * (k * n + i) for i in range(n)] for k in range(arrays)]  # distinct doubles
+    msg = JointState()
+    msg.name = joints
+    msg.position, msg.velocity = marks[0], marks[1]
+    if arrays == 3:
+        msg.effort = marks[2]
+    return Template.marked(serialize_message(msg), marks)
 
 
 def main(args: list[str] | None = None) -> int:
