@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -403,68 +403,90 @@ class JointTrajectorySampler:
         return float(self.times[-1])
 
     def sample(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Position, velocity and acceleration at `t` [s] from the trajectory's start."""
         times, pos = self.times, self.positions
         n_j = pos.shape[1]
-        z = np.zeros(n_j)
         if t < times[0] and self.lead_in is not None:  # the lead-in from the start, at rest
-            v1 = None if self.velocities is None else self.velocities[0]
-            a1 = None if self.accelerations is None else self.accelerations[0]
-            return self._segment(0.0, float(times[0]), t, self.lead_in, pos[0], None if v1 is None else z, v1, z, a1)
-        if t >= times[-1] or len(times) == 1:
+            k, t0 = -1, 0.0
+        elif t >= times[-1] or len(times) == 1:
+            z = np.zeros(n_j)
             return pos[-1].copy(), z, z.copy()
-        if t <= times[0]:
-            t = float(times[0])
-        k = int(np.searchsorted(times, t, side="right")) - 1
-        v = self.velocities
-        a = self.accelerations
-        return self._segment(
-            float(times[k]),
-            float(times[k + 1]),
-            t,
-            pos[k],
-            pos[k + 1],
-            None if v is None else v[k],
-            None if v is None else v[k + 1],
-            None if a is None else a[k],
-            None if a is None else a[k + 1],
-        )
+        else:
+            t = max(t, float(times[0]))
+            k = int(np.searchsorted(times, t, side="right")) - 1
+            t0 = float(times[k])
+        tau = t - t0
+        # one matrix product: the segment's polynomial coefficients (computed once per segment;
+        # a 1 kHz tick samples each segment many times) times the powers of tau
+        rows = self._coefficients(k)
+        out = rows @ np.array((1.0, tau, tau * tau, tau**3, tau**4, tau**5))
+        return out[:n_j], out[n_j : 2 * n_j], out[2 * n_j :]
+
+    def _coefficients(self, k: int) -> FloatArray:
+        """(3·J, 6): position, velocity and acceleration of segment `k` (-1: the lead-in) as
+        polynomials in the time since its start, cached for the last segment asked for."""
+        cached = self.__dict__.get("_segment_cache")
+        if cached is not None and cached[0] == k:
+            return cached[1]
+        times, pos, v, a = self.times, self.positions, self.velocities, self.accelerations
+        z = np.zeros(pos.shape[1])
+        args: tuple[Any, ...]
+        if k < 0:
+            assert self.lead_in is not None
+            v1 = None if v is None else v[0]
+            a1 = None if a is None else a[0]
+            args = (0.0, float(times[0]), self.lead_in, pos[0], None if v1 is None else z, v1, z, a1)
+        else:
+            args = (
+                float(times[k]),
+                float(times[k + 1]),
+                pos[k],
+                pos[k + 1],
+                None if v is None else v[k],
+                None if v is None else v[k + 1],
+                None if a is None else a[k],
+                None if a is None else a[k + 1],
+            )
+        rows = self._polynomial(*args)
+        object.__setattr__(self, "_segment_cache", (k, rows))
+        return rows
 
     @staticmethod
-    def _segment(
+    def _polynomial(
         t0: float,
         t1: float,
-        t: float,
         p0: FloatArray,
         p1: FloatArray,
         v0: FloatArray | None,
         v1: FloatArray | None,
         a0: FloatArray | None,
         a1: FloatArray | None,
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Linear without velocities, cubic Hermite with, quintic with accelerations too."""
+    ) -> FloatArray:
+        """Linear without velocities, cubic Hermite with, quintic with accelerations too: the
+        position's coefficients c0..c5 per joint, and those of its two derivatives."""
         n_j = p0.shape[0]
         T = t1 - t0
-        tau = t - t0
+        c = np.zeros((6, n_j))
+        c[0] = p0
         if v0 is None or v1 is None:
-            return p0 + (p1 - p0) * (tau / T), (p1 - p0) / T, np.zeros(n_j)
-        if a0 is None or a1 is None:  # cubic Hermite
-            c2 = (3 * (p1 - p0) - (2 * v0 + v1) * T) / T**2
-            c3 = (2 * (p0 - p1) + (v0 + v1) * T) / T**3
-            return (
-                p0 + v0 * tau + c2 * tau**2 + c3 * tau**3,
-                v0 + 2 * c2 * tau + 3 * c3 * tau**2,
-                2 * c2 + 6 * c3 * tau,
-            )
-        # quintic matching position, velocity and acceleration at both ends
-        d = p1 - p0
-        c3 = (20 * d - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
-        c4 = (-30 * d + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
-        c5 = (12 * d - 6 * (v1 + v0) * T + (a1 - a0) * T**2) / (2 * T**5)
-        return (
-            p0 + v0 * tau + 0.5 * a0 * tau**2 + c3 * tau**3 + c4 * tau**4 + c5 * tau**5,
-            v0 + a0 * tau + 3 * c3 * tau**2 + 4 * c4 * tau**3 + 5 * c5 * tau**4,
-            a0 + 6 * c3 * tau + 12 * c4 * tau**2 + 20 * c5 * tau**3,
-        )
+            c[1] = (p1 - p0) / T
+        elif a0 is None or a1 is None:  # cubic Hermite
+            c[1] = v0
+            c[2] = (3 * (p1 - p0) - (2 * v0 + v1) * T) / T**2
+            c[3] = (2 * (p0 - p1) + (v0 + v1) * T) / T**3
+        else:  # quintic matching position, velocity and acceleration at both ends
+            d = p1 - p0
+            c[1] = v0
+            c[2] = 0.5 * a0
+            c[3] = (20 * d - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
+            c[4] = (-30 * d + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
+            c[5] = (12 * d - 6 * (v1 + v0) * T + (a1 - a0) * T**2) / (2 * T**5)
+        rows = np.zeros((3 * n_j, 6))
+        n = np.arange(6.0)
+        rows[:n_j] = c.T
+        rows[n_j : 2 * n_j, :5] = (c[1:] * n[1:, None]).T  # d/dtau
+        rows[2 * n_j :, :4] = (c[2:] * (n[2:] * (n[2:] - 1))[:, None]).T
+        return rows
 
 
 def sample_reference(ref: Reference, duration: float, spacing: float) -> tuple[FloatArray, Sample]:

@@ -128,3 +128,28 @@ def test_a_timer_tick_is_stamped_with_the_joint_state_it_used(sup: Supervisor) -
     assert sup.on_timer(30 * MS) is None  # 29 ms old: the watchdog's to zero
     event = sup.on_joint_state(31 * MS, J, HOLD, 31 * MS)
     assert event is not None and event.stamp == 31 * MS
+
+
+@pytest.mark.parametrize("order", ["linear", "cubic", "quintic"])
+def test_the_sampler_meets_its_points_and_its_rates_are_the_derivatives(order: str) -> None:
+    t = np.array([0.5, 1.0, 1.7])
+    p = np.array([[0.0, 0.0], [1.0, 2.0], [0.5, -1.0]])
+    v = np.array([[0.0, 0.0], [1.0, -1.0], [0.0, 0.0]]) if order != "linear" else None
+    a = np.array([[0.0, 0.0], [2.0, 1.0], [0.0, 0.0]]) if order == "quintic" else None
+    s = JointTrajectorySampler(times=t, positions=p, velocities=v, accelerations=a, lead_in=np.array([0.1, -0.2]))
+    assert np.allclose(s.sample(0.0)[0], [0.1, -0.2])  # the lead-in starts where it is told
+    for k in range(3):
+        q, dq, ddq = s.sample(float(t[k]))
+        assert np.allclose(q, p[k])
+        if v is not None:
+            assert np.allclose(dq, v[k])
+        if a is not None:
+            assert np.allclose(ddq, a[k])
+    for x in (0.2, 0.8, 1.3):  # within the lead-in and the segments, both ways through the cache
+        e = 1e-6
+        _, dq, ddq = s.sample(x)
+        qm, dqm, _ = s.sample(x - e)
+        qp, dqp, _ = s.sample(x + e)
+        assert np.allclose((qp - qm) / (2 * e), dq, atol=1e-5)
+        assert np.allclose((dqp - dqm) / (2 * e), ddq, atol=1e-4)
+    assert np.allclose(s.sample(5.0)[0], p[-1]) and not np.any(s.sample(5.0)[1])
