@@ -31,8 +31,21 @@ _DOMAINS = itertools.count()
 
 
 def next_domain() -> int:
+    """A domain for an in-process session: 100-199."""
     base = int(os.environ.get("ROS_DOMAIN_ID", "100"))
     return 100 + (base + next(_DOMAINS) * 7) % 100
+
+
+_PROCESS_DOMAINS = itertools.count()
+
+
+def process_domain() -> int:
+    """A domain for a child process: 200-231, apart from the sessions' 100-199. A child killed
+    or ended mid-start may leave its participant behind until its lease ends (a publisher that
+    discovery names _NODE_NAME_UNKNOWN_); on a domain shared with a later in-process test that
+    ghost is a second torque_command publisher, and the driver rightly refuses every command."""
+    base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    return 200 + (base + next(_PROCESS_DOMAINS) * 5) % 32
 
 
 @contextmanager

@@ -26,7 +26,7 @@ from cdam_control import bag
 from cdam_control.analysis import main as analyze
 from cdam_control.bag_recorder_node import BagRecorderNode
 from cdam_control.sim import main as sim
-from test.rosutil import Loop, next_domain, ros_session, spin_until
+from test.rosutil import Loop, process_domain, ros_session, spin_until
 
 JOINTS = ("joint1", "joint2")
 
@@ -165,7 +165,7 @@ def test_records_a_live_closed_loop_and_analyses_it(tmp_path: Path, capsys: pyte
 
 
 def test_recorder_closes_the_bag_on_sigint(tmp_path: Path) -> None:
-    domain = next_domain()
+    domain = process_domain()
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain)}
     cmd = [
         sys.executable,
@@ -276,7 +276,7 @@ def test_recorder_that_cannot_write_stops_and_closes_what_it_has(tmp_path: Path)
 
 
 def test_recorder_stopped_during_start_up_still_closes_its_bag(tmp_path: Path) -> None:
-    domain = next_domain()
+    domain = process_domain()
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain)}
     cmd = [sys.executable, "-m", "cdam_control.bag_recorder_node", "--ros-args", "-p", f"output_dir:={tmp_path}"]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

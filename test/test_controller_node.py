@@ -357,12 +357,12 @@ def test_wrongly_typed_params_file_exits_2(tmp_path: Path) -> None:
     import subprocess
     import sys
 
-    from test.rosutil import next_domain
+    from test.rosutil import process_domain
 
     text = (CONFIG / "controller.yaml").read_text().replace("a1: [1.5, 1.3]", "a1: fast")
     f = tmp_path / "typed.yaml"
     f.write_text(text)
-    env = {**os.environ, "ROS_DOMAIN_ID": str(next_domain())}
+    env = {**os.environ, "ROS_DOMAIN_ID": str(process_domain())}
     proc = subprocess.run(
         [sys.executable, "-m", "cdam_control.controller_node", "--ros-args", "--params-file", str(f)],
         env=env,

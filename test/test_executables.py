@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from test.rosutil import next_domain, start_until_running
+from test.rosutil import process_domain, start_until_running
 
 EXECUTABLES = {
     "controller_node": "cdam_control.controller_node",
@@ -38,7 +38,7 @@ def command(name: str) -> list[str]:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.parametrize("name", list(EXECUTABLES))
 def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(process_domain())}
     proc = subprocess.Popen(
         [*command(name), *ARGS.get(name, [])], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
@@ -67,7 +67,7 @@ def test_starts_and_stops_cleanly(name: str, sig: signal.Signals) -> None:
 
 
 def test_driver_without_a_bus_exits_2_with_one_line() -> None:
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(process_domain())}
     args = ["--ros-args", "-p", "channel:=no_such_can9"]
     proc = subprocess.run([*command("driver_node"), *args], env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
@@ -75,7 +75,7 @@ def test_driver_without_a_bus_exits_2_with_one_line() -> None:
 
 
 def test_sim_rig_refuses_an_unknown_driver_loop() -> None:
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(process_domain())}
     proc = subprocess.run(
         [*command("sim_rig"), "--driver-loop", "fast"], env=env, capture_output=True, text=True, timeout=60
     )
@@ -84,7 +84,7 @@ def test_sim_rig_refuses_an_unknown_driver_loop() -> None:
 
 
 def test_reference_node_refuses_an_excitation_beyond_the_torque_limit() -> None:
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(process_domain())}
     args = ["--ros-args", "-p", "reference:=multisine", "-p", "period:=10.0", "-p", "amplitude:=[0.6, 0.6]"]
     args += ["-p", "band:=[0.2, 4.0]"]
     proc = subprocess.run([*command("reference_node"), *args], env=env, capture_output=True, text=True, timeout=60)
@@ -110,7 +110,7 @@ def test_cdam_identify_refuses_a_bag_without_motor_states(tmp_path: Path) -> Non
 
 
 def _env() -> dict[str, str]:
-    return {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    return {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(process_domain())}
 
 
 def test_parameters_without_ros_args_are_refused_with_the_form_that_works() -> None:

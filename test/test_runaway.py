@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 from cdam_common.node import SENSOR_QOS, set_stamp
 from cdam_control.controller_node import ControllerNode
 from cdam_control.excitation_node import ExcitationNode
-from test.rosutil import RETUNED, CanLoop, Lifecycle, Probe, next_domain, ros_session, sim_time, spin_until
+from test.rosutil import RETUNED, CanLoop, Lifecycle, Probe, process_domain, ros_session, sim_time, spin_until
 from test.test_driver import MS, Rig
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -252,6 +252,6 @@ def test_every_executable_enables_faulthandler() -> None:
         "    sys.exit(0)\n"
         "node.run(factory, ['n'])\n"
     )
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(next_domain())}
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(process_domain())}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
     assert out.stdout.split() == ["True", "True"], out.stdout + out.stderr
