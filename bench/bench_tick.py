@@ -18,18 +18,10 @@ from cdam_control.params import load_controller_config
 from cdam_control.supervisor import Supervisor
 from cdam_control.trajectories import JointTrajectorySampler
 from cdam_driver.c610 import Feedback, encode_feedback
-from cdam_driver.core import DriverCore
+from cdam_driver.core import DEFAULT_RULES, DriverCore
 
 MS = 1_000_000
 J = ["joint1", "joint2"]
-LIVE = {
-    "command_timeout": 0.05,
-    "enabled": True,
-    "current_limit": 10.0,
-    "feedback_timeout": 0.1,
-    "max_stamp_lead": 0.05,
-    "max_velocity": 40.0,
-}
 
 
 def us(samples: list[int]) -> str:
@@ -51,7 +43,7 @@ def main() -> None:
     vel = 0.3 * np.pi * np.sin(np.pi * t[:, None]) * one
     acc = 0.3 * np.pi**2 * np.cos(np.pi * t[:, None]) * one
     traj = JointTrajectorySampler.from_points(J, tuple(J), t, pos, vel, acc, None)
-    core = DriverCore(J, [1, 2], [1.0, 1.0], [1, 1], [0.0, 0.0], [], 0.18, LIVE)
+    core = DriverCore(J, [1, 2], [1.0, 1.0], [1, 1], [0.0, 0.0], [], 0.18, DEFAULT_RULES)
     core.activate()
     frames = [encode_feedback(Feedback(e, 100, 0, 0)) for e in (1, 2)]
     law, cmd_frame, fb = [], [], []

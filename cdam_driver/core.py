@@ -18,6 +18,7 @@ from typing import Any
 
 from cdam_driver.c610 import (
     COMMAND_IDS,
+    CURRENT_LIMIT,
     C610Error,
     Frame,
     MultiTurn,
@@ -38,8 +39,16 @@ from cdam_driver.currents import (
     overspeed,
 )
 
-# The rules a user may change at run time (driver_node's live parameters).
-LIVE = ("command_timeout", "enabled", "current_limit", "feedback_timeout", "max_stamp_lead", "max_velocity")
+# The rules a user may change at run time, with their defaults (driver_node's live parameters).
+DEFAULT_RULES: dict[str, Any] = {
+    "command_timeout": 0.05,  # s
+    "enabled": True,
+    "current_limit": CURRENT_LIMIT,  # A
+    "feedback_timeout": 0.1,  # s
+    "max_stamp_lead": 0.05,  # s
+    "max_velocity": 40.0,  # rad/s, joint units
+}
+LIVE = tuple(DEFAULT_RULES)
 
 
 @dataclass

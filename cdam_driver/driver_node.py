@@ -55,7 +55,7 @@ from cdam_common.timing import LoopStats
 from cdam_common.wire import JointStateReader, Template
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT, Frame
-from cdam_driver.core import LIVE, DriverCore, Motor
+from cdam_driver.core import DEFAULT_RULES, LIVE, DriverCore, Motor
 from cdam_driver.currents import MAX_COMMAND_TIMEOUT, MAX_FEEDBACK_TIMEOUT, MAX_STAMP_LEAD, MAX_VELOCITY_RANGE
 
 
@@ -92,12 +92,12 @@ class DriverNode(LifecycleNode):
         p("direction", [1, 1], describe("+1 or -1 per joint", True))
         p(
             "current_limit",
-            CURRENT_LIMIT,
+            DEFAULT_RULES["current_limit"],
             describe(f"|current| limit [A], at most the C610's {CURRENT_LIMIT:g} A", False, 0.0, CURRENT_LIMIT),
         )
         p(
             "command_timeout",
-            0.05,
+            DEFAULT_RULES["command_timeout"],
             describe(
                 f"older torque commands give zero current [s]; a safety function: at most {MAX_COMMAND_TIMEOUT:g} s",
                 False,
@@ -107,7 +107,7 @@ class DriverNode(LifecycleNode):
         )
         p(
             "feedback_timeout",
-            0.1,
+            DEFAULT_RULES["feedback_timeout"],
             describe(
                 f"a motor silent this long [s] is offline: zero current; at most {MAX_FEEDBACK_TIMEOUT:g} s",
                 False,
@@ -117,7 +117,7 @@ class DriverNode(LifecycleNode):
         )
         p(
             "max_stamp_lead",
-            0.05,
+            DEFAULT_RULES["max_stamp_lead"],
             describe(
                 "torque commands stamped more than this [s] ahead of the clock are refused; "
                 f"at most {MAX_STAMP_LEAD:g} s",
@@ -128,7 +128,7 @@ class DriverNode(LifecycleNode):
         )
         p(
             "max_velocity",
-            40.0,
+            DEFAULT_RULES["max_velocity"],
             describe(
                 "a motor faster than this [rad/s, joint units] trips the motor guard: zero current, latched until "
                 f"deactivate/activate or ~/reset; {MAX_VELOCITY_RANGE[0]:g} to {MAX_VELOCITY_RANGE[1]:g}",
@@ -137,7 +137,7 @@ class DriverNode(LifecycleNode):
             ),
         )
         p("send_rate_hz", 1000.0, describe("command frames per second", True, 1.0, 2000.0))
-        p("enabled", True, describe("false: send zero current (deactivated)"))
+        p("enabled", DEFAULT_RULES["enabled"], describe("false: send zero current (deactivated)"))
         p(
             "loop",
             "thread",
@@ -235,10 +235,6 @@ class DriverNode(LifecycleNode):
     @property
     def last_currents(self) -> dict[int, float]:
         return self.core.last_currents
-
-    @property
-    def _active(self) -> bool:
-        return self.core.active
 
     def _log(self, kind: str, text: str) -> None:
         # One call site per kind: rclpy throttles per call site.
@@ -443,7 +439,7 @@ class DriverNode(LifecycleNode):
         # A Counter copy, not a dict: a key never counted yet (no frame in) must read as 0.
         self._diag_last = (now, self.counts.copy())
         values += [(f"refused_{k}", str(v)) for k, v in sorted(self.refused.items())]
-        lifecycle = "active" if self._active else ("inactive" if self.bus is not None else "unconfigured")
+        lifecycle = "active" if self.core.active else ("inactive" if self.bus is not None else "unconfigured")
         values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none"), ("lifecycle", lifecycle)]
         commanders = "in-process" if self.commanders is None else str(self.commanders.count)
         values += [("guard", self.tripped or "ok"), ("commanders", commanders)]

@@ -9,21 +9,14 @@ from typing import Any
 import pytest
 
 from cdam_driver.c610 import Feedback, decode_command, encode_feedback
-from cdam_driver.core import DriverCore
+from cdam_driver.core import DEFAULT_RULES, DriverCore
 
 MS = 1_000_000
 JOINTS = ["joint1", "joint2"]
 
 
 def core(log: Any = lambda kind, text: None, **live: Any) -> DriverCore:
-    rules = {
-        "command_timeout": 0.05,
-        "enabled": True,
-        "current_limit": 10.0,
-        "feedback_timeout": 0.1,
-        "max_stamp_lead": 0.05,
-        "max_velocity": 40.0,
-    } | live
+    rules = DEFAULT_RULES | live
     c = DriverCore(JOINTS, [1, 2], [1.0, 2.0], [1, -1], [-1.5, 0.0], [], 0.18, rules, log)
     c.activate()
     return c
