@@ -506,6 +506,7 @@ def run(factory: Callable[[], Node | list[Node]], args: list[str] | None = None)
     watched = [n for n in nodes if hasattr(n, "exit_code")]  # the recorder: not the 1 kHz nodes
     try:
         while not stop.is_set() and rclpy.ok():
+            # With a timeout: the EventsExecutor's spin() and untimed spin_once() poll (a core).
             executor.spin_once(timeout_sec=0.05)
             asked = [n.exit_code for n in watched if n.exit_code is not None]
             if asked:
