@@ -46,8 +46,8 @@ class RigEffects:
     parameters, declared from these fields). Zero resolutions mean ideal sensors/actuators.
 
     A new effect is a field here (with its metadata and rule) and its arithmetic in `sense`,
-    `actuate` or `ExternalTorque` below, plus its field in `scenarios.Scenario`: the scalar loop,
-    the compiled kernel and plant_sim_node all run these."""
+    `actuate` or `ExternalTorque` below: a `scenarios.Scenario` holds these whole, and the
+    scalar loop, the compiled kernel and plant_sim_node all run them."""
 
     encoder_resolution: float = field(default=0.0, metadata=_fx("joint encoder step [rad] (0: ideal)", 0.0, 1.0, True))
     current_resolution: float = field(
@@ -70,7 +70,9 @@ class RigEffects:
     )
 
     @classmethod
-    def experiment(cls, disturbance_amplitude: float, disturbance_frequency: float, noise_std: float) -> RigEffects:
+    def experiment(
+        cls, disturbance_amplitude: float = 0.0, disturbance_frequency: float = 1.0, noise_std: float = 0.0
+    ) -> RigEffects:
         """The experiment's sensing and actuation (0.044° encoders, 1 mA current steps, one-sample
         delay) with these external torques: what a drawn rig meets."""
         return cls(

@@ -16,19 +16,15 @@ amplitudes; ours are stated here and in docs/model.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from cdam_control.model import PlantParams
-from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
+from cdam_control.rig import RigEffects
 from cdam_control.trajectories import Cycloidal, Multisine, Reference, Sine
 
 # Arm pose around which the references move: link 1 ~34° below horizontal, elbow bent 34°.
 POSE = (-0.6, 0.6)
-
-
-# The rig effects a scenario sets: rig.RigEffects' fields but the actuator's own constants.
-EFFECT_FIELDS = tuple(f.name for f in fields(RigEffects) if f.name not in ("current_limit", "torque_constant"))
 
 
 @dataclass(frozen=True)
@@ -36,26 +32,20 @@ class Scenario:
     name: str
     description: str
     reference: Reference
-    payload: float = 0.0
-    slack: tuple[float, float] | None = None
-    disturbance_amplitude: float = 0.0  # N·m, τ_d = A·sin(2π f t)
-    disturbance_frequency: float = 1.0  # Hz
-    disturbance_stop: float = 0.0  # s, τ_d ends then (0: never)
-    noise_std: float = 0.0  # N·m, Gaussian, new sample each period
-    encoder_resolution: float = 0.0  # rad; 0 = ideal
-    current_resolution: float = 0.0  # A; 0 = ideal
-    delay_samples: int = 0
+    payload: float = 0.0  # kg, added to the plant's
+    slack: tuple[float, float] | None = None  # rad, added to the plant's
+    # Sensing, actuation and external torques, as rig.Rig plays them.
+    effects: RigEffects = field(default_factory=RigEffects)
     h: float = 1e-3
-
-    @property
-    def effects(self) -> RigEffects:
-        """The scenario's sensing, actuation and external torques, as rig.Rig plays them."""
-        return RigEffects(**{name: getattr(self, name) for name in EFFECT_FIELDS})
 
     def with_effects(self, effects: RigEffects) -> Scenario:
         """This scenario's reference and additions on a rig of other sensing, actuation and
         external torques (a drawn rig's, say)."""
-        return replace(self, **{name: getattr(effects, name) for name in EFFECT_FIELDS})
+        return replace(self, effects=effects)
+
+    def with_effect(self, **changes: Any) -> Scenario:
+        """This scenario with some of its rig effects changed (`disturbance_stop=2.0`, say)."""
+        return replace(self, effects=replace(self.effects, **changes))
 
     def plant(self, base: PlantParams) -> PlantParams:
         """`base` with this scenario's rig on top: its payload and slack are added to the plant's
@@ -91,14 +81,14 @@ SCENARIOS: dict[str, Scenario] = {
         name="sim1",
         description="sinusoidal references, tau_d = 0.1 sin(2 pi t) N m, no payload",
         reference=Sine(offset=POSE, amplitude=(0.5, 0.5), period=(4.0, 4.0)),
-        disturbance_amplitude=0.1,
+        effects=RigEffects(disturbance_amplitude=0.1),
     ),
     "sim2": Scenario(
         name="sim2",
         description="cycloidal references, Gaussian torque noise 0.1 N m, 50 g payload",
         reference=Cycloidal(start=POSE, delta=(0.8, 0.8), period=2.0),
         payload=0.05,
-        noise_std=0.1,
+        effects=RigEffects(noise_std=0.1),
     ),
     "experiment": Scenario(
         name="experiment",
@@ -106,17 +96,13 @@ SCENARIOS: dict[str, Scenario] = {
         "one-sample delay, 0.25 deg cable slack",
         reference=Cycloidal(start=POSE, delta=(0.8, 0.8), period=2.0),
         slack=(math.radians(0.25), math.radians(0.25)),
-        encoder_resolution=ENCODER_RESOLUTION,
-        current_resolution=CURRENT_RESOLUTION,
-        delay_samples=1,
+        effects=RigEffects.experiment(),
     ),
     "identify": Scenario(
         name="identify",
         description="multisine excitation (0.2-2 Hz, +-0.35 rad) with the experiment's sensing and actuation",
         reference=Multisine(offset=POSE, amplitude=(0.35, 0.35), band=(0.2, 2.0), period=10.0),
-        encoder_resolution=ENCODER_RESOLUTION,
-        current_resolution=CURRENT_RESOLUTION,
-        delay_samples=1,
+        effects=RigEffects.experiment(),
     ),
 }
 

@@ -53,7 +53,7 @@ from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, Dim
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.params import ControllerConfig, load_controller_config
-from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION, RigEffects
+from cdam_control.rig import RigEffects
 from cdam_control.rig_ranges import RIG_RANGES, Range, RigRanges, cable_damping, cable_damping_ratio
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_control.stability import violations
@@ -441,9 +441,7 @@ def rig_scenario(name: str, pose: Pair) -> Scenario:
         reference=ref,
         payload=0.0,
         slack=None,
-        encoder_resolution=ENCODER_RESOLUTION,
-        current_resolution=CURRENT_RESOLUTION,
-        delay_samples=1,
+        effects=RigEffects.experiment(),
     )
 
 
@@ -504,7 +502,7 @@ class Family:
         def job(v: Variant, s: str, hold: float | None, duration: float, stop: float = 0.0) -> fast.Job:
             sc = self.scenario(s, v.pose, hold)
             sc = sc.with_effects(v.effects) if v.effects is not None else sc
-            sc = replace(sc, disturbance_stop=stop) if stop else sc
+            sc = sc.with_effect(disturbance_stop=stop) if stop else sc
             return fast.Job(controller, params, sc, v.plant, 0, duration, torque_limit)
 
         out, kicked = [], []

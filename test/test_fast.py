@@ -125,7 +125,7 @@ def test_bad_parameter_set_fails_with_its_reason_and_the_others_finish() -> None
 
 def test_a_plant_that_blows_up_is_marked_diverged_not_scored() -> None:
     cfg = CFG["controller_retuned.yaml"]
-    blow = replace(SCENARIOS["sim1"], name="blow", disturbance_amplitude=1e308)
+    blow = replace(SCENARIOS["sim1"], name="blow").with_effect(disturbance_amplitude=1e308)
     jobs = [
         fast.Job("fntsmc", cfg.fntsmc, blow, PlantParams.from_yaml(), duration=1.0),
         fast.Job("fntsmc", cfg.fntsmc, SCENARIOS["sim1"], PlantParams.from_yaml(), duration=1.0),

@@ -81,7 +81,7 @@ def test_is_deterministic_for_a_seed() -> None:
 
 def test_experiment_quantises_and_delays() -> None:
     run = simulate(SCENARIOS["experiment"], make_controller("ladrc", None, 1e-3, (1.8, 1.8)), 0.05)
-    res = SCENARIOS["experiment"].encoder_resolution
+    res = SCENARIOS["experiment"].effects.encoder_resolution
     np.testing.assert_allclose(np.round(run.y / res) * res, run.y, atol=1e-12)
     np.testing.assert_allclose(run.u_applied[0], [0.0, 0.0])  # one sample in flight
     current = run.u_applied / 0.18

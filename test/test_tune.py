@@ -51,8 +51,8 @@ def test_family_is_seeded_and_within_its_ranges() -> None:
         assert np.all((ratio >= 0.5 - 1e-9) & (ratio <= 2.0 + 1e-9)), ratio
     assert {v.pose for v in a} == set(tune.POSES) and tune.HANGING in tune.POSES
     sc = tune.rig_scenario("sim1", tune.HANGING)
-    assert sc.encoder_resolution == ENCODER_RESOLUTION and sc.current_resolution == CURRENT_RESOLUTION
-    assert sc.delay_samples == 1 and sc.payload == 0.0 and sc.slack is None
+    assert sc.effects.encoder_resolution == ENCODER_RESOLUTION and sc.effects.current_resolution == CURRENT_RESOLUTION
+    assert sc.effects.delay_samples == 1 and sc.payload == 0.0 and sc.slack is None
     assert sc.plant(a[0].plant).payload == a[0].plant.payload  # the variant's payload, once
     q, _, _ = sc.reference.sample(np.array([0.0]))
     np.testing.assert_allclose(q[0], tune.HANGING)
@@ -269,7 +269,7 @@ def test_the_rig_family_spans_the_stated_rig_ranges_with_its_disturbances() -> N
     # each run gets its variant's torques on top of the scenario
     jobs = tune.Family(base, variants=2, scenarios=("experiment",), kind="rig").jobs("ladrc", None, (1.8, 1.8))
     drawn = tune.draw_rig_variants(base, 2, seed=0)
-    assert [(j.scenario.disturbance_frequency, j.scenario.noise_std, j.plant) for j in jobs] == [
+    assert [(j.scenario.effects.disturbance_frequency, j.scenario.effects.noise_std, j.plant) for j in jobs] == [
         (v.effects.disturbance_frequency, v.effects.noise_std, v.plant) for v in drawn if v.effects is not None
     ]
 
@@ -296,7 +296,8 @@ def test_a_kicked_family_scores_the_larger_settled_hold_of_each_run_and_its_kick
     n = len(plain.jobs("ladrc", cfg.ladrc, cfg.torque_limit))
     extra = kicked.jobs("ladrc", cfg.ladrc, cfg.torque_limit)[n:]
     assert len(extra) == n and all(j.duration == tune.KICK_HOLD for j in extra)
-    assert all(j.scenario.disturbance_stop == tune.KICK_STOP and j.scenario.disturbance_amplitude > 0 for j in extra)
+    kicks = [j.scenario.effects for j in extra]
+    assert all(e.disturbance_stop == tune.KICK_STOP and e.disturbance_amplitude > 0 for e in kicks)
     assert all(isinstance(j.scenario.reference, Held) and j.scenario.reference.hold == tune.KICK_HOLD for j in extra)
     own = plain.run("ladrc", cfg.ladrc, cfg.torque_limit, 1)
     alone = fast.run_jobs(extra, workers=1, progress=False)
