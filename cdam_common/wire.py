@@ -10,6 +10,9 @@ from collections.abc import Sequence
 
 NS = 1_000_000_000
 MAX_JOINT_NAMES = 64  # a JointState naming more is refused before its names are read
+# The bound of every node's `max_stamp_lead` [s]: a message stamped further ahead of the clock is
+# refused, so one accepted early stamp never outlasts the watchdogs (a safety rule: not raisable).
+MAX_STAMP_LEAD = 0.2
 
 
 def stamp_value(sec: int, nanosec: int) -> int:

@@ -62,7 +62,7 @@ from cdam_common.node import (
     write_stats,
 )
 from cdam_common.timing import shorten_switch_interval
-from cdam_common.wire import JointStateReader
+from cdam_common.wire import MAX_STAMP_LEAD, JointStateReader
 from cdam_control.bag import (
     joint_state_template,
     parse_trajectory,
@@ -77,9 +77,7 @@ from cdam_control.stability import check_stable, violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 
-# Input checks that are safety rules, bounded so that no runtime change defeats them: one
-# accepted early stamp never outlasts the watchdog, and switches stay at most one per 20 ms.
-MAX_STAMP_LEAD = 0.2
+# Switches stay at most one per 20 ms, whatever a runtime change asks (a safety rule).
 MIN_SWITCH_INTERVAL = 0.02
 # Parameter set requests per second (the node's clock) the node validates (a token bucket).
 PARAM_RATE = 10.0

@@ -31,6 +31,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from cdam_common.node import SENSOR_QOS, check_overrides, describe, pair_value, run, set_stamp, stamp_ns
+from cdam_common.wire import MAX_STAMP_LEAD
 from cdam_control.excitation import (
     Envelope,
     Levelling,
@@ -44,7 +45,6 @@ from cdam_control.model import PlantParams
 from cdam_control.params import check_torque_limit
 
 HANGING = (-math.pi / 2, 0.0)
-MAX_STAMP_LEAD = 0.2  # s, the bound of max_stamp_lead (as the controller's)
 CLOCK_SLIP = 0.25  # s, stamps this far from the clock's elapsed time end the run
 
 

@@ -83,6 +83,9 @@ from cdam_driver.c610 import (
     check_config,
     decode_command,
     encode_feedback,
+    from_milliamps,
+    to_milliamps,
+    torque_of_current,
 )
 
 
@@ -214,11 +217,11 @@ class PlantSimNode(Node):
                 continue
             for i, esc in enumerate(self.esc_ids):
                 if esc in ma:
-                    self.escs[i].target = ma[esc] * 1e-3
+                    self.escs[i].target = from_milliamps(ma[esc])
 
     def _can_torque(self) -> list[float]:
         self._read_commands()
-        return [self.direction[i] * self.escs[i].step() * self.kt * self.ratio[i] for i in range(2)]
+        return [torque_of_current(self.escs[i].step(), self.kt, self.ratio[i], self.direction[i]) for i in range(2)]
 
     @property
     def current(self) -> list[float]:
@@ -230,7 +233,7 @@ class PlantSimNode(Node):
         for i, esc in enumerate(self.esc_ids):
             angle = int(rotor_counts(x[4 + i], self.ratio[i], self.direction[i])) % COUNTS_PER_TURN
             rpm = int(rotor_rpm(x[6 + i], self.ratio[i], self.direction[i]))
-            frame = encode_feedback(Feedback(esc, angle, rpm, round(self.escs[i].current * 1000.0)))
+            frame = encode_feedback(Feedback(esc, angle, rpm, to_milliamps(self.escs[i].current)))
             self.bus.send(to_message(frame))
 
     def on_shutdown(self) -> None:

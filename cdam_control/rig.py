@@ -22,15 +22,25 @@ from numba import njit
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
-from cdam_driver.c610 import COUNTS_PER_TURN, CURRENT_LIMIT, GEAR_RATIO, TORQUE_CONSTANT
+from cdam_driver.c610 import (
+    COUNTS_PER_TURN,
+    CURRENT_LIMIT,
+    CURRENT_STEP,
+    GEAR_RATIO,
+    OUTPUT_RAD_PER_COUNT,
+    OUTPUT_RAD_S_PER_RPM,
+    TORQUE_CONSTANT,
+    from_milliamps,
+    to_milliamps,
+)
 
 FloatArray = NDArray[np.float64]
 
 # M2006 P36 through the C610 (docs/design.md §6).
-CURRENT_RESOLUTION = 1e-3  # A
+CURRENT_RESOLUTION = CURRENT_STEP  # A
 ENCODER_RESOLUTION = math.radians(0.044)  # AMT102-V at the joint
 # The C610's rotor angle at the joint: 8192 counts per rotor turn through the 36:1 gearbox.
-MOTOR_RESOLUTION = 2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO)
+MOTOR_RESOLUTION = OUTPUT_RAD_PER_COUNT
 # What integrates the plant: model.py's equations (model.Plant) or MuJoCo (mujoco_plant.MujocoPlant).
 ENGINES = ("model", "mujoco")
 
@@ -193,8 +203,8 @@ def motor_states(motor: FloatArray, applied: FloatArray) -> tuple[FloatArray, Fl
     rpm; effort = the torque of the current the ESC reports, the one that flowed over the period
     before (`applied[k]` flows over period k). `motor` is (n, 4) θ₁, θ₂, θ̇₁, θ̇₂."""
     counts = rotor_counts(motor[:, :2])
-    position = (counts - counts[0]).astype(np.float64) * (2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO))
-    velocity = rotor_rpm(motor[:, 2:]).astype(np.float64) * (2.0 * math.pi / 60.0 / GEAR_RATIO)
+    position = (counts - counts[0]).astype(np.float64) * OUTPUT_RAD_PER_COUNT
+    velocity = rotor_rpm(motor[:, 2:]).astype(np.float64) * OUTPUT_RAD_S_PER_RPM
     flowed = np.asarray(applied, dtype=np.float64)
     effort: FloatArray = np.vstack([np.zeros((1, flowed.shape[1])), flowed[:-1]])
     return position, velocity, effort
@@ -214,7 +224,7 @@ class Esc:
 
     def step(self) -> float:
         c = self.current + self.alpha * (self.target - self.current)
-        self.current = min(max(round(c * 1000.0) * 1e-3, -self.limit), self.limit)
+        self.current = min(max(from_milliamps(to_milliamps(c)), -self.limit), self.limit)
         return self.current
 
 

@@ -29,6 +29,34 @@ FEEDBACK_BASE = 0x200
 ESC_IDS = range(1, 9)
 COMMAND_IDS = (COMMAND_ID_LOW, COMMAND_ID_HIGH)
 
+# The M2006 P36's units through the C610, converted here and nowhere else: the driver, the CAN
+# plant simulator and the offline rig all use these.
+CURRENT_STEP = 1e-3  # A per unit of a command's or a feedback frame's current (1 mA)
+# One rotor count, and one rotor rpm, at the gearbox's output shaft [rad], [rad/s].
+OUTPUT_RAD_PER_COUNT = 2.0 * math.pi / (COUNTS_PER_TURN * GEAR_RATIO)
+OUTPUT_RAD_S_PER_RPM = 2.0 * math.pi / 60.0 / GEAR_RATIO
+
+
+def to_milliamps(amps: float) -> int:
+    """A current [A] in the frames' units (mA, rounded to the nearest step)."""
+    return round(amps * 1000.0)
+
+
+def from_milliamps(ma: int) -> float:
+    """A frame's current [mA] in amperes."""
+    return ma * CURRENT_STEP
+
+
+def current_for_torque(tau: float, torque_constant: float, ratio: float = 1.0, direction: int = 1) -> float:
+    """The current [A] that gives joint torque `tau` [N·m] through a cable of reduction `ratio`
+    (joint torque per motor output torque), with the motor mounted `direction` (±1)."""
+    return direction * tau / (torque_constant * ratio)
+
+
+def torque_of_current(amps: float, torque_constant: float, ratio: float = 1.0, direction: int = 1) -> float:
+    """The joint torque [N·m] of a motor current [A]: the inverse of `current_for_torque`."""
+    return direction * amps * torque_constant * ratio
+
 
 class C610Error(ValueError):
     """A frame or configuration the codec refuses; the message says what and why, `reason` is a
@@ -97,7 +125,7 @@ def encode_currents(currents_a: Mapping[int, float]) -> Command:
         a = float(amps)
         if not math.isfinite(a):
             raise C610Error(f"ESC {esc}: current {amps!r} is not finite")
-        ma = round(a * 1000.0)
+        ma = to_milliamps(a)
         if abs(ma) > MAX_CURRENT_MA:
             saturated.add(esc)
             ma = MAX_CURRENT_MA if ma > 0 else -MAX_CURRENT_MA

@@ -8,13 +8,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from cdam_driver.c610 import MAX_TRANSMISSION, check_config
+from cdam_driver.c610 import MAX_TRANSMISSION, check_config, current_for_torque, from_milliamps, torque_of_current
 
 # The timeouts that zero the current stay safety functions: a runtime change cannot make the
 # last current outlive a dead controller (or a silent ESC) by more than this [s].
 MAX_COMMAND_TIMEOUT = 0.2
 MAX_FEEDBACK_TIMEOUT = 0.2
-MAX_STAMP_LEAD = 0.2
 # The motor-velocity guard [rad/s at the joint]: it can be narrowed, never switched off.
 MAX_VELOCITY_RANGE = (0.1, 100.0)
 
@@ -128,7 +127,8 @@ def esc_currents(
     clipped = 0
     for i, link in enumerate(links):
         tau = torques[i] if torques is not None else 0.0
-        amps = link.direction * tau / (torque_constant * link.ratio) if (enabled and online[i]) else 0.0
+        on = enabled and online[i]
+        amps = current_for_torque(tau, torque_constant, link.ratio, link.direction) if on else 0.0
         if abs(amps) > limit:
             clipped += 1
             amps = math.copysign(limit, amps)
@@ -138,7 +138,7 @@ def esc_currents(
 
 def joint_effort(current_ma: int, link: MotorLink, torque_constant: float) -> float:
     """The joint torque [N·m] of a C610's measured current (its feedback frame, in mA)."""
-    return link.direction * current_ma * 1e-3 * torque_constant * link.ratio
+    return torque_of_current(from_milliamps(current_ma), torque_constant, link.ratio, link.direction)
 
 
 class FrameRule:

@@ -52,11 +52,11 @@ from cdam_common.node import (
     write_stats,
 )
 from cdam_common.timing import LoopStats
-from cdam_common.wire import JointStateReader, Template
+from cdam_common.wire import MAX_STAMP_LEAD, JointStateReader, Template
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT, Frame
 from cdam_driver.core import DEFAULT_RULES, LIVE, DriverCore, Motor
-from cdam_driver.currents import MAX_COMMAND_TIMEOUT, MAX_FEEDBACK_TIMEOUT, MAX_STAMP_LEAD, MAX_VELOCITY_RANGE
+from cdam_driver.currents import MAX_COMMAND_TIMEOUT, MAX_FEEDBACK_TIMEOUT, MAX_VELOCITY_RANGE
 
 
 class DriverNode(LifecycleNode):
