@@ -144,7 +144,7 @@ def test_the_tail_statistics_and_a_study_identity_kept() -> None:
 
 def _identification(base: PlantParams, rse: float, split: bool = True) -> tune.Identification:
     """A report of `base` with every value known to `rse` (J and the link inertia told apart or not)."""
-    values = tune._base_values(base)
+    values = tune.base_values(base)
     rows = []
     for name in tune.IDENTIFIED_NAMES:
         known = not name.startswith("d_m") and (split or name not in ("a", "j_m1"))
@@ -600,12 +600,12 @@ def test_a_second_ctrl_c_interrupts_only_the_running_simulation() -> None:
     its bookkeeping (after the objective returned): only the objective is interrupted now."""
     tune.STOP.clear()
     try:
-        tune._on_sigint(2, None)
+        tune.on_sigint(2, None)
         assert tune.STOP.is_set()
-        tune._on_sigint(2, None)  # outside the objective: no exception in Optuna's code
+        tune.on_sigint(2, None)  # outside the objective: no exception in Optuna's code
         tune.IN_OBJECTIVE.set()
         with pytest.raises(KeyboardInterrupt):
-            tune._on_sigint(2, None)
+            tune.on_sigint(2, None)
     finally:
         tune.IN_OBJECTIVE.clear()
         tune.STOP.clear()
