@@ -382,7 +382,7 @@ def test_a_periodic_disturbance_is_fitted_with_the_plant_and_continued_in_the_va
     for j in range(2):
         assert got[j] == pytest.approx(truth[j], rel=0.02)
         assert ident.vaf[j] >= 95.0
-    monkeypatch.setattr(identify, "MAX_DISTURBANCES", 0)
+    monkeypatch.setattr(identify.disturbance, "MAX_DISTURBANCES", 0)
     with pytest.raises(identify.IdentifyError, match="does not excite the inertias"):
         identify.fit([rec], prior, period=10.0, jackknife_periods=False)
 
@@ -472,7 +472,7 @@ def _cable_columns(
 def test_the_cable_ladder_finds_the_stiffness_band_and_offset_of_a_two_sided_cable() -> None:
     tau = np.sin(np.linspace(0.0, 40.0 * math.pi, 4000)) * 0.3
     C, defl, level = _cable_columns(tau, 150.0, 0.01, math.radians(0.2), math.radians(0.002), 1)
-    b, se, rungs, slack = identify._cable_ladder(C, defl, level)
+    b, se, rungs, slack = identify.cable_ladder(C, defl, level)
     assert slack
     assert 1.0 / b[0] == pytest.approx(150.0, rel=0.02) and len(rungs) == len(identify.CABLE_LADDER)
     assert b[3] == pytest.approx(0.01, abs=1e-5) and b[4] == pytest.approx(math.radians(0.2), rel=0.02)
@@ -488,7 +488,7 @@ def test_the_cable_ladder_widens_the_error_where_low_tensions_read_soft() -> Non
     edge = 0.5 * (identify.CABLE_LADDER[1] + identify.CABLE_LADDER[2]) * 0.3  # past the middle rung
     low = np.abs(tau) < edge
     defl[low] += 2.0 * tau[low] / 500.0 * (1.0 - np.abs(tau[low]) / edge)
-    b, se, rungs, slack = identify._cable_ladder(C, defl, level)
+    b, se, rungs, slack = identify.cable_ladder(C, defl, level)
     assert slack
     assert max(rungs) > 1.05 * min(rungs)
     assert se[0] >= (max(rungs) - min(rungs)) / 4.0  # half the farthest rung's distance, at least
@@ -511,7 +511,7 @@ def test_the_cable_ladder_keeps_the_offset_where_the_upper_tensions_are_one_side
     # the few samples of the other sign read wrong (a take-up): a rung that fitted them would
     # set the band, and with it the slope, from them
     defl[tau < 0] += math.radians(0.05)
-    b, _, _, slack = identify._cable_ladder(C, defl, level)
+    b, _, _, slack = identify.cable_ladder(C, defl, level)
     assert slack
     assert 1.0 / b[0] == pytest.approx(200.0, rel=0.05)
     assert b[3] == pytest.approx(-0.02, abs=5e-4) and b[4] == pytest.approx(math.radians(0.15), rel=0.3)
@@ -541,7 +541,7 @@ def test_the_cable_columns_trust_only_samples_whose_whole_window_is_taut() -> No
     columns filtered at fit 1's 15 Hz smear the take-up over the taut samples."""
     rec = _rattling_cable(500.0, math.radians(0.1))
     n = len(rec.q)
-    C, defl, level = identify._cable_columns(rec, 0, n, 6e-4, 5e-4, 0.03, 0.01)
+    C, defl, level = identify.cable_columns(rec, 0, n, 6e-4, 5e-4, 0.03, 0.01)
     sign = C[:, -1]  # (decimated by 2: CABLE_HOLD is 5 raw samples, 2.5 of these)
     flips = np.flatnonzero(np.diff(sign) != 0)
     assert len(flips) > 100  # it rattles
@@ -549,14 +549,12 @@ def test_the_cable_columns_trust_only_samples_whose_whole_window_is_taut() -> No
         assert np.all(level[k - 1 : k + 3] == 0.0)
     assert np.all(level <= np.abs(C[:, 0]) + 1e-12)
     offs = np.ones((len(defl), 1))
-    b, _, _, slack = identify._cable_ladder(np.column_stack([C[:, :3], offs, C[:, 3]]), defl, level)
+    b, _, _, slack = identify.cable_ladder(np.column_stack([C[:, :3], offs, C[:, 3]]), defl, level)
     assert slack
     assert 1.0 / b[0] == pytest.approx(500.0, rel=0.05)
     assert b[4] == pytest.approx(math.radians(0.1), rel=0.05)
-    C15, defl15, level15 = identify._cable_columns(rec, 0, n, 6e-4, 5e-4, 0.03, 0.01, cutoff=15.0)
-    b15, _, _, _ = identify._cable_ladder(
-        np.column_stack([C15[:, :3], offs[: len(defl15)], C15[:, 3]]), defl15, level15
-    )
+    C15, defl15, level15 = identify.cable_columns(rec, 0, n, 6e-4, 5e-4, 0.03, 0.01, cutoff=15.0)
+    b15, _, _, _ = identify.cable_ladder(np.column_stack([C15[:, :3], offs[: len(defl15)], C15[:, 3]]), defl15, level15)
     assert not 0.8 < 1.0 / b15[0] / 500.0 < 1.2
 
 
@@ -610,7 +608,7 @@ def test_the_blocks_jackknife_sees_a_model_error_that_repeats_with_the_period(
     rec = identify.load_recording(tmp_path / "ripple", JOINTS)
     both = identify.fit([rec], PlantParams.from_yaml(), period=10.0)
     assert any("and over 5 blocks" in n for n in both.notes)
-    monkeypatch.setattr(identify, "JACKKNIFE_BLOCKS", 0)
+    monkeypatch.setattr(identify.fitting, "JACKKNIFE_BLOCKS", 0)
     periods_only = identify.fit([rec], PlantParams.from_yaml(), period=10.0)
     assert any("only 0 of 0" in n for n in periods_only.notes)
     want = effective_inertia(sc.plant(PlantParams.from_yaml()), (-0.6, 0.6))

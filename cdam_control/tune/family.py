@@ -281,7 +281,7 @@ def draw_identified_variants(
     the plant's measured lengths); a draw no masses can give is drawn again, and counted. Each
     variant meets the disturbances identify found, at 0–1.5× their amplitude and ±5 % of their
     frequency, and torque noise of up to 0.02 N m; half of them start hanging."""
-    from cdam_control.identify import IdentifyError, _physical
+    from cdam_control.identify import IdentifyError, physical_values
 
     rng = np.random.default_rng(seed)
     values = base_values(base)
@@ -327,7 +327,7 @@ def draw_identified_variants(
                     x = min(max(x, lo), hi)
                 drawn[name] = x
             try:
-                physical = _physical(base, drawn["a"], drawn["d"], drawn["g1"], drawn["g2"])
+                physical = physical_values(base, drawn["a"], drawn["d"], drawn["g1"], drawn["g2"])
                 plant = base.with_(
                     **physical,
                     j_m=(drawn["j_m1"], drawn["j_m2"]),

@@ -245,7 +245,7 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
             f"{s['stability_violations']}/{s['trials']} tried sets broke a stability condition; importances: {top}"
         )
     header = [
-        "Tuned by cdam-tune (cdam_control/tune.py). Provenance in tuning.json beside this file.",
+        "Tuned by cdam-tune (cdam_control/tune/). Provenance in tuning.json beside this file.",
         f"Budget: {setup.trials} trials x {setup.repeats} repeats per controller; seed {setup.seed}.",
         f"Family: {setup.family.variants} plant variants (seed {setup.family.seed}"
         f"{', the stated rig ranges with their disturbances' if setup.family.kind == 'rig' else ''}"
