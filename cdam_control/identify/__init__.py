@@ -35,7 +35,19 @@ from cdam_control.identify.recording import (
     Recording,
     load_recording,
 )
-from cdam_control.identify.report import Disturbance, Estimate, Identified, as_json, plant_yaml, render
+from cdam_control.identify.report import (
+    IDENTIFIED_NAMES,
+    SAME_PLANT_RTOL,
+    Disturbance,
+    Estimate,
+    Identification,
+    Identified,
+    as_json,
+    base_values,
+    plant_yaml,
+    render,
+    same_plant,
+)
 from cdam_control.identify.signals import Averaged, Filtered, NotPeriodicError, filtered, lowpass, lstsq, period_average
 from cdam_control.identify.thresholds import (
     ANGLES,
@@ -75,6 +87,7 @@ __all__ = [
     "DISTURBANCE_SHARE",
     "EXCITE_MORE",
     "FORMATS",
+    "IDENTIFIED_NAMES",
     "JACKKNIFE_BLOCKS",
     "LADDER_SPREAD",
     "LINE_GUARD",
@@ -93,6 +106,7 @@ __all__ = [
     "REPEAT_SHARE",
     "RIGID_NAMES",
     "RUNG_MINORITY",
+    "SAME_PLANT_RTOL",
     "SPLIT_CORRELATION",
     "STICK_VELOCITY",
     "STICK_WINDOW",
@@ -102,6 +116,7 @@ __all__ = [
     "Estimate",
     "Filtered",
     "FloatArray",
+    "Identification",
     "Identified",
     "IdentifyError",
     "NotPeriodicError",
@@ -109,6 +124,7 @@ __all__ = [
     "absolute",
     "as_json",
     "band_rms",
+    "base_values",
     "build_parser",
     "cable_columns",
     "cable_ladder",
@@ -133,6 +149,7 @@ __all__ = [
     "residual",
     "rotor_moving",
     "run_cli",
+    "same_plant",
     "validation",
     "with_disturbance",
 ]

@@ -8,6 +8,7 @@ One module a job: `family` (the plant variants and scenarios every trial is scor
 
 from __future__ import annotations
 
+from cdam_control.identify.report import IDENTIFIED_NAMES, SAME_PLANT_RTOL, Identification, base_values
 from cdam_control.tune.cli import (
     build_parser,
     check_out,
@@ -26,18 +27,14 @@ from cdam_control.tune.family import (
     HANGING,
     IDENTIFIED_MARGIN,
     IDENTIFIED_MODEL_ERROR,
-    IDENTIFIED_NAMES,
     IDENTIFIED_UNKNOWN,
     KICK_HOLD,
     KICK_STOP,
     POSES,
     RIG_POSES,
-    SAME_PLANT_RTOL,
     Family,
-    Identification,
     Pair,
     Variant,
-    base_values,
     cable_damping_ratios,
     draw_identified_variants,
     draw_rig_variants,

@@ -3,11 +3,9 @@ over an identified plant's error bars, and the scenarios they run."""
 
 from __future__ import annotations
 
-import json
 import math
 from collections import Counter
 from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,6 +13,7 @@ import numpy as np
 from cdam_control import fast
 from cdam_control.cli import UsageError
 from cdam_control.config import ConfigError
+from cdam_control.identify.report import Identification, base_values
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.rig import RigEffects
 from cdam_control.rig_ranges import RIG_RANGES, Range, RigRanges, cable_damping, cable_damping_ratio
@@ -134,140 +133,6 @@ IDENTIFIED_MARGIN = 3.0
 IDENTIFIED_MODEL_ERROR = 0.1
 IDENTIFIED_UNKNOWN = 0.5
 CLIP_LOW, CLIP_HIGH = 0.2, 5.0
-IDENTIFIED_NAMES = (
-    "a", "d", "g1", "g2", "j_m1", "j_m2", "d_m1", "d_m2", "coulomb1", "coulomb2", "k_s1", "k_s2", "k_d1", "k_d2",
-    "slack1", "slack2",
-)  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Identification:
-    """What cdam-identify's json report says of a rig: (name, value, standard error; inf where
-    not identifiable) per parameter, and the periodic disturbances it found, (frequency [Hz],
-    amplitude [N m]) per joint."""
-
-    estimates: tuple[tuple[str, float, float], ...]
-    disturbances: tuple[tuple[int, float, float], ...] = ()
-    m_bar: tuple[tuple[float, float], ...] = ()  # (M̄, its standard error) per joint, where reported
-
-    @classmethod
-    def from_report(
-        cls, path: str | Path, plant: PlantParams | None = None, torque_limit: float = math.inf
-    ) -> Identification:
-        """Read cdam-identify's json report, refusing one it cannot have written: an identified
-        value that is not a positive number (slack >= 0), a standard error that is not a number
-        >= 0, a disturbance above `torque_limit` (identify finds them in the applied torque), or,
-        given the plant file the report goes with, a report of another plant."""
-        p = Path(path)
-        try:
-            data = json.loads(p.read_text())
-            est = data["estimates"]
-            rows = []
-            for name in IDENTIFIED_NAMES:
-                if name not in est:
-                    continue
-                e = est[name]
-                v, se = e["value"], e["se"]
-                number = isinstance(v, (int, float))
-                ok = bool(e["identifiable"]) and number and isinstance(se, (int, float))
-                if bool(e["identifiable"]):
-                    least = 0.0 if name.startswith("slack") else math.nextafter(0.0, 1.0)
-                    if not (number and math.isfinite(v) and v >= least):
-                        raise UsageError(
-                            f"--identified: {p}: {name} is marked identifiable with the value {v!r}: identify "
-                            f"writes only {'non-negative' if least == 0.0 else 'positive'} numbers there"
-                        )
-                    if not (isinstance(se, (int, float)) and math.isfinite(se) and se >= 0):
-                        raise UsageError(
-                            f"--identified: {p}: {name} has the standard error {se!r}: a number >= 0 is needed"
-                        )
-                rows.append((name, float(v) if number else math.nan, float(se) if ok else math.inf))
-            dist = tuple(
-                (int(d["joint"]), float(d["frequency_hz"]), float(d["amplitude_nm"]))
-                for d in data.get("disturbances", [])
-            )
-            se_m = data.get("m_bar_se") or [None, None]
-            m_bar = tuple(
-                (float(v), float(e) if isinstance(e, (int, float)) else math.inf)
-                for v, e in zip(data["m_bar"], se_m, strict=True)
-            )
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise UsageError(
-                f"--identified: {p}: not a cdam-identify json report ({type(exc).__name__}: {exc}); write one with "
-                "`cdam-identify BAG ... --format json > report.json`"
-            ) from None
-        if not rows:
-            raise UsageError(f"--identified: {p}: holds none of the estimates {', '.join(IDENTIFIED_NAMES)}")
-        for joint, f, a in dist:
-            if not (joint in (1, 2) and math.isfinite(f) and f > 0 and math.isfinite(a) and a >= 0):
-                raise UsageError(
-                    f"--identified: {p}: a disturbance needs joint 1 or 2, a frequency > 0 and an amplitude >= 0, "
-                    f"got joint {joint}, {f} Hz, {a} N m"
-                )
-        if not all(math.isfinite(m) and m > 0 for m, _ in m_bar):
-            raise UsageError(f"--identified: {p}: m_bar must be positive numbers, got {[m for m, _ in m_bar]}")
-        if not all((math.isfinite(s) and s >= 0) or s == math.inf for _, s in m_bar):
-            raise UsageError(f"--identified: {p}: m_bar_se must be numbers >= 0, got {[s for _, s in m_bar]}")
-        for joint, _f, a in dist:
-            if a > torque_limit:
-                raise UsageError(
-                    f"--identified: {p}: a disturbance of {a:g} N m on joint {joint} is above the torque limit "
-                    f"{torque_limit:g} N m; identify finds disturbances in the applied torque, so none can be larger"
-                )
-        if plant is not None:
-            _same_plant(p, data, rows, plant)
-        return cls(tuple(rows), dist, m_bar)
-
-
-# A report and its plant file agree to the file's printed digits (plant_yaml writes 6).
-SAME_PLANT_RTOL = 1e-4
-
-
-def _same_plant(p: Path, data: dict[str, Any], rows: list[tuple[str, float, float]], plant: PlantParams) -> None:
-    """Refuse a report whose plant, or whose identified values, are not those of --plant."""
-    written = data.get("plant")
-    if not isinstance(written, dict):
-        raise UsageError(
-            f"--identified: {p}: holds no 'plant' (identify writes the plant it identified into the report), "
-            "so it cannot be checked against --plant"
-        )
-    ours = plant.as_dict()
-
-    def close(x: Any, y: float) -> bool:
-        return isinstance(x, (int, float)) and math.isclose(float(x), y, rel_tol=SAME_PLANT_RTOL, abs_tol=1e-12)
-
-    def same(w: Any, v: Any) -> bool:
-        if isinstance(v, tuple):
-            return isinstance(w, list) and len(w) == len(v) and all(map(close, w, v))
-        return close(w, v)
-
-    for key, v in ours.items():
-        w = written.get(key)
-        if not same(w, v):
-            theirs = list(v) if isinstance(v, tuple) else v
-            raise UsageError(
-                f"--identified: {p}: its plant's {key} is {w!r}, --plant's is {theirs!r}: "
-                "give the plant file identify wrote with this report"
-            )
-    values = base_values(plant)
-    for name, v, se in rows:
-        if math.isfinite(se) and not close(v, values[name]):
-            raise UsageError(
-                f"--identified: {p}: {name} = {v:g} in its estimates, but the plant it names gives {values[name]:g}: "
-                "the report has been edited"
-            )
-
-
-def base_values(base: PlantParams) -> dict[str, float]:
-    """The plant's values under the report's names (a, d, g1, g2 are the base parameters)."""
-    from cdam_control.model import base_parameters
-
-    a, _b, d, g1, g2 = base_parameters(base)
-    out = {"a": a, "d": d, "g1": g1, "g2": g2}
-    for name in ("j_m", "d_m", "coulomb", "k_s", "k_d", "slack"):
-        for i in range(2):
-            out[f"{name}{i + 1}"] = float(getattr(base, name)[i])
-    return out
 
 
 def draw_identified_variants(
