@@ -24,22 +24,30 @@ the LESO's estimation error, which the paper does not give. What can be stated a
   radius is < 1 (`rotor_loop_radius`). It needs the plant's J_m, so it is checked where a plant is
   known (cdam-sim, cdam-tune, bench_margins), not in the node.
 
-`violations()` returns one line per broken condition; an empty list means none was found.
+Each controller's `ControllerSpec` holds its `Conditions` (LADRC, PROPOSED, FNTSMC, COMPOSITE
+below); a controller that declares none gets one line from `violations()` saying nothing was
+checked, so that a new law is not taken as having passed. `violations()` returns one line per
+broken condition; an empty list means none was found.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cdam_control.controllers import FntsmcParams, LadrcParams, ParamsError, ProposedParams
-from cdam_control.controllers.base import lowpass_coefficient
-from cdam_control.controllers.composite import CompositeParams
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.observers import leso_gains
+
+if TYPE_CHECKING:  # the controllers' specs hold this module's conditions: no import of them here
+    from cdam_control.controllers.composite import CompositeParams
+    from cdam_control.controllers.fntsmc import FntsmcParams
+    from cdam_control.controllers.ladrc import LadrcParams
+    from cdam_control.controllers.proposed import ProposedParams
 
 FloatArray = NDArray[np.float64]
 
@@ -137,6 +145,8 @@ def rotor_loop_radius(k_v: float, j_m: float, h: float, cutoff_hz: float, d_m: f
     ω_{k−1} + h·u_{k−1}/(2 J_m), the filter f_k = f_{k−1} + λ(d_k − f_{k−1}), the command
     c_k = −k_v f_k, the torque applied over the period u_k = c_{k−1}, and
     ω_{k+1} = ω_k + h·(u_k − d_m ω_k)/J_m."""
+    from cdam_control.controllers.base import lowpass_coefficient
+
     lam = lowpass_coefficient(cutoff_hz, h)
     f = np.array([0.0, lam, lam * h / (2.0 * j_m), 1.0 - lam, 0.0])
     a = np.zeros((5, 5))
@@ -155,35 +165,103 @@ def rotor_k_v_limit(j_m: float, h: float, cutoff_hz: float, d_m: float = 0.0) ->
     return float(brentq(lambda k: rotor_loop_radius(k, j_m, h, cutoff_hz, d_m) - 1.0, 1e-9, 1e4 * j_m / h))
 
 
+def ladrc_unstable(params: LadrcParams, h: float, plant: PlantParams | None) -> list[str]:
+    """LADRC's discrete closed loop on the nominal plant (b0 = 1/M̄, one-sample delay)."""
+    out = []
+    for i in range(2):
+        wc = params.omega_c[i]
+        r = _leso_loop_radius(params.omega_o[i], params.m_bar[i], h, wc * wc, 2.0 * wc)
+        if r >= 1.0:
+            out.append(
+                f"ladrc joint {i + 1}: the discrete closed loop on the nominal plant (b0 = 1/m_bar, "
+                f"one-sample delay) is unstable (spectral radius {r:.4f} >= 1): omega_c {wc:g} with "
+                f"omega_o {params.omega_o[i]:g} rad/s at h = {h:g} s"
+            )
+    return out
+
+
+def composite_unstable(params: CompositeParams, h: float, plant: PlantParams | None) -> list[str]:
+    """The composite's rotor damping loop, where the plant's J_m is known."""
+    out: list[str] = []
+    if plant is None:
+        return out
+    for i in range(2):
+        r = rotor_loop_radius(params.k_v[i], plant.j_m[i], h, params.motor_velocity_cutoff_hz, plant.d_m[i])
+        if r >= 1.0:
+            out.append(
+                f"composite joint {i + 1}: the rotor damping loop is unstable (spectral radius {r:.3f} >= 1): "
+                f"k_v {params.k_v[i]:g} on a rotor of J_m {plant.j_m[i]:g} kg m^2 through the one-sample delay "
+                f"at h = {h:g} s; lower k_v"
+            )
+    return out
+
+
+def proposed_rules(params: ProposedParams, h: float, torque_limit: tuple[float, float]) -> list[str]:
+    """The super-twisting gains stay positive: η_min > 0 (eq 16)."""
+    return [
+        f"{params.SECTION} joint {i + 1}: eta_min = 0 lets the super-twisting gains vanish (eq 16)"
+        for i in range(2)
+        if params.eta_min[i] <= 0.0
+    ]
+
+
+def fntsmc_rules(params: FntsmcParams, h: float, torque_limit: tuple[float, float]) -> list[str]:
+    """The switching torque M̄·ω below the torque limit."""
+    out = []
+    for i in range(2):
+        tau = params.m_bar[i] * params.omega[i]
+        if tau > torque_limit[i]:
+            out.append(
+                f"fntsmc joint {i + 1}: switching torque m_bar*omega = {tau:g} N m exceeds the torque limit "
+                f"{torque_limit[i]:g} N m: saturated by construction"
+            )
+    return out
+
+
+def _nothing(params: Any, h: float, other: Any) -> list[str]:
+    return []
+
+
+@dataclass(frozen=True)
+class Conditions:
+    """What can be checked of a controller's gain set before it runs, as its `ControllerSpec`
+    declares it: `unstable(params, h, plant)`, the computed conditions (controller_node refuses
+    a set that breaks one; `plant` is None where none is known), and `rules(params, h,
+    torque_limit)`, the rules of thumb (warned about). Each returns one line per broken one."""
+
+    unstable: Callable[[Any, float, PlantParams | None], list[str]] = _nothing
+    rules: Callable[[Any, float, tuple[float, float]], list[str]] = _nothing
+
+
+LADRC = Conditions(unstable=ladrc_unstable)
+COMPOSITE = Conditions(unstable=composite_unstable, rules=proposed_rules)  # its AST part is the proposed law's
+PROPOSED = Conditions(rules=proposed_rules)  # no spectral condition: see the module's docstring
+FNTSMC = Conditions(rules=fntsmc_rules)
+
+
+def conditions(name: str) -> Conditions | None:
+    """The stability conditions controller `name` declares (None: it declares none)."""
+    from cdam_control.controllers import CONTROLLERS
+
+    if name not in CONTROLLERS:
+        from cdam_control.controllers.base import ParamsError
+
+        raise ParamsError(f"unknown controller '{name}'; accepted: {', '.join(CONTROLLERS)}")
+    return CONTROLLERS[name].conditions
+
+
 def unstable(name: str, params: Any, h: float, plant: PlantParams | None = None) -> list[str]:
     """The computed stability conditions `params` of controller `name` break (with `plant`, also
-    those that need the plant's values): LADRC's discrete loop and the composite's rotor loop."""
-    out: list[str] = []
-    if isinstance(params, CompositeParams) and plant is not None:
-        for i in range(2):
-            r = rotor_loop_radius(params.k_v[i], plant.j_m[i], h, params.motor_velocity_cutoff_hz, plant.d_m[i])
-            if r >= 1.0:
-                out.append(
-                    f"composite joint {i + 1}: the rotor damping loop is unstable (spectral radius {r:.3f} >= 1): "
-                    f"k_v {params.k_v[i]:g} on a rotor of J_m {plant.j_m[i]:g} kg m^2 through the one-sample delay "
-                    f"at h = {h:g} s; lower k_v"
-                )
-    if isinstance(params, LadrcParams):
-        for i in range(2):
-            wc = params.omega_c[i]
-            r = _leso_loop_radius(params.omega_o[i], params.m_bar[i], h, wc * wc, 2.0 * wc)
-            if r >= 1.0:
-                out.append(
-                    f"ladrc joint {i + 1}: the discrete closed loop on the nominal plant (b0 = 1/m_bar, "
-                    f"one-sample delay) is unstable (spectral radius {r:.4f} >= 1): omega_c {wc:g} with "
-                    f"omega_o {params.omega_o[i]:g} rad/s at h = {h:g} s"
-                )
-    return out
+    those that need the plant's values), as its spec declares them."""
+    c = conditions(name)
+    return c.unstable(params, h, plant) if c is not None else []
 
 
 def check_stable(name: str, params: Any, h: float) -> None:
     """Raise ParamsError when `params` of controller `name` break a computed condition
     (`unstable()`): controller_node runs no such set."""
+    from cdam_control.controllers.base import ParamsError
+
     broken = unstable(name, params, h)
     if broken:
         raise ParamsError(f"refused, the set would not be stable: {'; '.join(broken)}")
@@ -193,18 +271,9 @@ def violations(
     name: str, params: Any, h: float, torque_limit: tuple[float, float], plant: PlantParams | None = None
 ) -> list[str]:
     """The conditions of this module that `params` of controller `name` break (with `plant`, also
-    those that need the plant's values): `unstable()`'s, then the rules of thumb."""
-    out = unstable(name, params, h, plant)
-    if isinstance(params, ProposedParams):
-        for i in range(2):
-            if params.eta_min[i] <= 0.0:
-                out.append(f"{params.SECTION} joint {i + 1}: eta_min = 0 lets the super-twisting gains vanish (eq 16)")
-    elif isinstance(params, FntsmcParams):
-        for i in range(2):
-            tau = params.m_bar[i] * params.omega[i]
-            if tau > torque_limit[i]:
-                out.append(
-                    f"fntsmc joint {i + 1}: switching torque m_bar*omega = {tau:g} N m exceeds the torque limit "
-                    f"{torque_limit[i]:g} N m: saturated by construction"
-                )
-    return out
+    those that need the plant's values): `unstable()`'s, then the rules of thumb. A controller
+    that declares no conditions says so here (one line), so that none is taken for a pass."""
+    c = conditions(name)
+    if c is None:
+        return [f"{name}: declares no stability conditions (its ControllerSpec has none): nothing was checked"]
+    return c.unstable(params, h, plant) + c.rules(params, h, torque_limit)

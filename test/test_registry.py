@@ -90,3 +90,16 @@ def test_without_registration_the_toy_is_unknown() -> None:
         make_controller("toy", None, 1e-3, (1.8, 1.8))
     with pytest.raises(ParamsError, match="unknown controller section"):
         ControllerConfig(gains={"toy": object()})
+
+
+def test_a_controller_without_stability_conditions_says_so(toy: ModuleType) -> None:
+    from cdam_control.stability import check_stable, unstable, violations
+
+    assert CONTROLLERS["toy"].conditions is None
+    said = violations("toy", toy.ToyParams(), 1e-3, (1.8, 1.8))
+    assert len(said) == 1 and "declares no stability conditions" in said[0]
+    assert unstable("toy", toy.ToyParams(), 1e-3) == []  # nothing computed, so nothing refused
+    check_stable("toy", toy.ToyParams(), 1e-3)
+    assert all(CONTROLLERS[n].conditions is not None for n in ("proposed", "ladrc", "fntsmc", "composite"))
+    with pytest.raises(ParamsError, match="unknown controller 'nope'"):
+        violations("nope", None, 1e-3, (1.8, 1.8))

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from cdam_control import stability
 from cdam_control.controllers import composite, fntsmc, ladrc, proposed
 from cdam_control.controllers.base import (
     SIGNALS,
@@ -24,22 +25,26 @@ from cdam_control.controllers.fntsmc import Fntsmc, FntsmcParams
 from cdam_control.controllers.ladrc import Ladrc, LadrcParams
 from cdam_control.controllers.proposed import Proposed, ProposedParams
 from cdam_control.model import Vector
+from cdam_control.stability import Conditions
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """A registered controller: its class, its parameter dataclass, its search space."""
+    """A registered controller: its class, its parameter dataclass, its search space, and the
+    stability conditions a gain set of it can be checked against (`stability.Conditions`; None:
+    it declares none, and `stability.violations` says so)."""
 
     cls: type[Controller]
     params: type
     space: Space
+    conditions: Conditions | None = None
 
 
 CONTROLLERS: dict[str, ControllerSpec] = {
-    "proposed": ControllerSpec(Proposed, ProposedParams, proposed.SPACE),
-    "ladrc": ControllerSpec(Ladrc, LadrcParams, ladrc.SPACE),
-    "fntsmc": ControllerSpec(Fntsmc, FntsmcParams, fntsmc.SPACE),
-    "composite": ControllerSpec(composite.Composite, composite.CompositeParams, composite.SPACE),
+    "proposed": ControllerSpec(Proposed, ProposedParams, proposed.SPACE, stability.PROPOSED),
+    "ladrc": ControllerSpec(Ladrc, LadrcParams, ladrc.SPACE, stability.LADRC),
+    "fntsmc": ControllerSpec(Fntsmc, FntsmcParams, fntsmc.SPACE, stability.FNTSMC),
+    "composite": ControllerSpec(composite.Composite, composite.CompositeParams, composite.SPACE, stability.COMPOSITE),
 }
 
 
