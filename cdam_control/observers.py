@@ -70,6 +70,9 @@ def as_floats(x: Vector) -> list[float]:
 # period (2).
 LESO_CONSTANTS = 10
 LESO_STATE = 8
+# Where each pair starts (joint 1 there, joint 2 next): C[M_BAR + i], S[Q_HAT + i], ...
+M_BAR, B0, L1, L2, L3 = 0, 2, 4, 6, 8
+Q_HAT, DQ_HAT, X3_HAT, HELD = 0, 2, 4, 6
 
 
 def leso_constants(omega_o: Vector, m_bar: Vector, h: float) -> FloatArray:
@@ -81,26 +84,26 @@ def leso_constants(omega_o: Vector, m_bar: Vector, h: float) -> FloatArray:
 
 @njit(cache=True, nogil=True)
 def leso_update(C: FloatArray, S: FloatArray, y: FloatArray, h: float) -> None:
-    """One sample of eq (9), ZOH current observer: predict with the held torque S[6:8], correct
-    with the measurement y."""
+    """One sample of eq (9), ZOH current observer: predict with the held torque S[HELD:HELD+2],
+    correct with the measurement y."""
     for i in range(2):
-        acc = S[4 + i] + C[2 + i] * S[6 + i]
-        dq_pred = S[2 + i] + h * acc
-        q_pred = S[i] + h * (S[2 + i] + 0.5 * h * acc)
+        acc = S[X3_HAT + i] + C[B0 + i] * S[HELD + i]
+        dq_pred = S[DQ_HAT + i] + h * acc
+        q_pred = S[Q_HAT + i] + h * (S[DQ_HAT + i] + 0.5 * h * acc)
         innov = y[i] - q_pred
-        S[i] = q_pred + C[4 + i] * innov
-        S[2 + i] = dq_pred + C[6 + i] * innov
-        S[4 + i] += C[8 + i] * innov
+        S[Q_HAT + i] = q_pred + C[L1 + i] * innov
+        S[DQ_HAT + i] = dq_pred + C[L2 + i] * innov
+        S[X3_HAT + i] += C[L3 + i] * innov
 
 
 @njit(cache=True, nogil=True)
 def leso_reset(C: FloatArray, S: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray) -> None:
     """Estimates from a measured position (and a warm start of q̂̇, N̂); no torque held."""
     for i in range(2):
-        S[i] = q[i]
-        S[2 + i] = dq[i]
-        S[4 + i] = -n_hat[i] / C[i]
-        S[6 + i] = 0.0
+        S[Q_HAT + i] = q[i]
+        S[DQ_HAT + i] = dq[i]
+        S[X3_HAT + i] = -n_hat[i] / C[M_BAR + i]
+        S[HELD + i] = 0.0
 
 
 class Leso:

@@ -9,6 +9,10 @@ import numpy as np
 
 from cdam_control.controllers import ControllerSpec, register
 from cdam_control.controllers.base import (
+    SIG_DE,
+    SIG_E,
+    SIG_Q_HAT,
+    SIG_U,
     Controller,
     Dim,
     FloatArray,
@@ -62,9 +66,9 @@ def toy_law(
         e = qr[i] - y[i]
         de = dqr[i] - dq
         v[i] = C[i] * e + C[2 + i] * de
-        sig[i] = e
-        sig[2 + i] = de
-        for j in range(4, 16, 2):
+        sig[SIG_E + i] = e
+        sig[SIG_DE + i] = de
+        for j in range(SIG_Q_HAT, SIG_U, 2):  # no estimates, surface or adaptive gains
             sig[j + i] = np.nan
     return saturate(v[0], v[1], lim, sig)
 

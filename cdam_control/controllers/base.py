@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
 from cdam_control.model import Vector
+from cdam_control.observers import DQ_HAT, HELD, Q_HAT
 
 FloatArray = NDArray[np.float64]
 Pair = tuple[float, float]
@@ -47,7 +48,11 @@ Pair = tuple[float, float]
 # has no such signal reports NaN. Order per field: joint 1, joint 2.
 SIGNALS: tuple[str, ...] = ("e", "de", "q_hat", "dq_hat", "n_hat", "s", "eta1", "eta2", "u")
 N_SIG = 2 * len(SIGNALS)
-U_SLOT = N_SIG - 2  # sig[U_SLOT], sig[U_SLOT + 1]: the torque that goes out
+# sig[SLOT[name] + joint]; the constants the compiled laws index with, in SIGNALS' order (a
+# change to SIGNALS that they do not follow fails here, at import).
+SLOT: dict[str, int] = {name: 2 * k for k, name in enumerate(SIGNALS)}
+SIG_E, SIG_DE, SIG_Q_HAT, SIG_DQ_HAT, SIG_N_HAT, SIG_S, SIG_ETA1, SIG_ETA2, SIG_U = (SLOT[n] for n in SIGNALS)
+U_SLOT = SIG_U  # sig[U_SLOT], sig[U_SLOT + 1]: the torque that goes out
 
 # numba's types of the C-contiguous float64 arrays the laws (and the kernel) take
 F1 = types.float64[::1]
@@ -329,3 +334,23 @@ class Controller(ABC):
         w, g, dec, buf, tail = self.memory
         self._flags = self._law(self.C, self.S, w, g, dec, buf, tail, y, th, r, dr, ddr, self._lim, self.h, self._sig)
         return self._sig[U_SLOT:].copy()
+
+
+@njit(cache=True, nogil=True)
+def leso_epilogue(
+    S: FloatArray, sig: FloatArray, e0: float, e1: float, de0: float, de1: float, nh0: float, nh1: float
+) -> None:
+    """After a LESO law has saturated its torque into `sig`: the torque held in the LESO's state
+    for its next prediction, and the signals every LESO law reports (e, ė, q̂, q̂̇, N̂)."""
+    S[HELD] = sig[SIG_U]
+    S[HELD + 1] = sig[SIG_U + 1]
+    sig[SIG_E] = e0
+    sig[SIG_E + 1] = e1
+    sig[SIG_DE] = de0
+    sig[SIG_DE + 1] = de1
+    sig[SIG_Q_HAT] = S[Q_HAT]
+    sig[SIG_Q_HAT + 1] = S[Q_HAT + 1]
+    sig[SIG_DQ_HAT] = S[DQ_HAT]
+    sig[SIG_DQ_HAT + 1] = S[DQ_HAT + 1]
+    sig[SIG_N_HAT] = nh0
+    sig[SIG_N_HAT + 1] = nh1

@@ -30,7 +30,7 @@ import numpy as np
 
 from cdam_control.controllers.base import (
     FAULTED,
-    U_SLOT,
+    SIG_U,
     Dim,
     FloatArray,
     Pair,
@@ -53,6 +53,7 @@ from cdam_control.controllers.proposed import (
 )
 from cdam_control.controllers.proposed import SPACE as PROPOSED_SPACE
 from cdam_control.model import Vector
+from cdam_control.observers import DQ_HAT, HELD
 
 
 @dataclass(frozen=True)
@@ -122,13 +123,13 @@ def composite_law(
     for i in range(2):
         if S[_TH + i] != S[_TH + i]:  # the first sample after a restart: no difference yet
             S[_TH + i] = th[i]
-            S[_DTH + i] = S[2 + i]
+            S[_DTH + i] = S[DQ_HAT + i]
         S[_DTH + i] = filtered_rate(S[_DTH + i], th[i], S[_TH + i], C[_LP], h)
         S[_TH + i] = th[i]
-        v[i] = sig[U_SLOT + i] + C[_KV + i] * (S[2 + i] - S[_DTH + i])
+        v[i] = sig[SIG_U + i] + C[_KV + i] * (S[DQ_HAT + i] - S[_DTH + i])
     flags = saturate(v[0], v[1], lim, sig)
-    S[6] = sig[U_SLOT]  # the LESO's held torque: what goes out
-    S[7] = sig[U_SLOT + 1]
+    S[HELD] = sig[SIG_U]  # the LESO's held torque: what goes out
+    S[HELD + 1] = sig[SIG_U + 1]
     return flags | (slow & FAULTED)
 
 

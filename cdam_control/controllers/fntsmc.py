@@ -33,6 +33,14 @@ from typing import Any
 import numpy as np
 
 from cdam_control.controllers.base import (
+    SIG_DE,
+    SIG_DQ_HAT,
+    SIG_E,
+    SIG_ETA1,
+    SIG_ETA2,
+    SIG_N_HAT,
+    SIG_Q_HAT,
+    SIG_S,
     Controller,
     Dim,
     FloatArray,
@@ -197,14 +205,14 @@ def fntsmc_law(
             S[_SIGMA + i] += h * (phi * sgn - k0 * S[_SIGMA + i])
         else:
             sgn = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0)
-        sig[i] = ei
-        sig[2 + i] = dei
-        sig[4 + i] = y[i]
-        sig[6 + i] = S[_DQ + i]
-        sig[8 + i] = np.nan
-        sig[10 + i] = si
-        sig[12 + i] = np.nan
-        sig[14 + i] = np.nan
+        sig[SIG_E + i] = ei
+        sig[SIG_DE + i] = dei
+        sig[SIG_Q_HAT + i] = y[i]  # the measurement: no observer
+        sig[SIG_DQ_HAT + i] = S[_DQ + i]
+        sig[SIG_N_HAT + i] = np.nan
+        sig[SIG_S + i] = si
+        sig[SIG_ETA1 + i] = np.nan
+        sig[SIG_ETA2 + i] = np.nan
         v = C[_M + i] * (ddqr[i] + eq + C[_OMEGA + i] * sgn)
         if i == 0:
             v0 = v

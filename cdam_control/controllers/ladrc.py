@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cdam_control.controllers.base import (
+    SIG_S,
+    SIG_U,
     Controller,
     Dim,
     FloatArray,
@@ -23,13 +25,18 @@ from cdam_control.controllers.base import (
     Space,
     check_pairs,
     law,
+    leso_epilogue,
     reset_law,
     saturate,
 )
 from cdam_control.model import Vector
 from cdam_control.observers import (
+    DQ_HAT,
     LESO_CONSTANTS,
     LESO_STATE,
+    M_BAR,
+    Q_HAT,
+    X3_HAT,
     check_observer_bandwidth,
     leso_constants,
     leso_reset,
@@ -78,20 +85,15 @@ def ladrc_law(
 ) -> int:
     """u = M̄·(k_p(q_r − q̂) + k_d(q̇_r − q̂̇) + q̈_r − x̂₃), after the LESO sample (eq 9)."""
     leso_update(C, S, y, h)
-    e0 = qr[0] - S[0]
-    e1 = qr[1] - S[1]
-    de0 = dqr[0] - S[2]
-    de1 = dqr[1] - S[3]
-    v0 = C[0] * (C[_KP] * e0 + C[_KD] * de0 + ddqr[0] - S[4])
-    v1 = C[1] * (C[_KP + 1] * e1 + C[_KD + 1] * de1 + ddqr[1] - S[5])
+    e0 = qr[0] - S[Q_HAT]
+    e1 = qr[1] - S[Q_HAT + 1]
+    de0 = dqr[0] - S[DQ_HAT]
+    de1 = dqr[1] - S[DQ_HAT + 1]
+    v0 = C[M_BAR] * (C[_KP] * e0 + C[_KD] * de0 + ddqr[0] - S[X3_HAT])
+    v1 = C[M_BAR + 1] * (C[_KP + 1] * e1 + C[_KD + 1] * de1 + ddqr[1] - S[X3_HAT + 1])
     flags = saturate(v0, v1, lim, sig)
-    S[6] = sig[16]
-    S[7] = sig[17]
-    sig[0], sig[1], sig[2], sig[3] = e0, e1, de0, de1
-    sig[4], sig[5], sig[6], sig[7] = S[0], S[1], S[2], S[3]
-    sig[8] = -C[0] * S[4]
-    sig[9] = -C[1] * S[5]
-    for j in range(10, 16):
+    leso_epilogue(S, sig, e0, e1, de0, de1, -C[M_BAR] * S[X3_HAT], -C[M_BAR + 1] * S[X3_HAT + 1])
+    for j in range(SIG_S, SIG_U):  # no surface, no adaptive gains
         sig[j] = np.nan
     return flags
 

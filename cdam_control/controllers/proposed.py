@@ -24,6 +24,9 @@ import numpy as np
 from numba import njit
 
 from cdam_control.controllers.base import (
+    SIG_ETA1,
+    SIG_ETA2,
+    SIG_S,
     Controller,
     Dim,
     FloatArray,
@@ -32,6 +35,7 @@ from cdam_control.controllers.base import (
     Space,
     check_pairs,
     law,
+    leso_epilogue,
     reset_law,
     saturate,
     sig_pow,
@@ -39,8 +43,12 @@ from cdam_control.controllers.base import (
 from cdam_control.fractional import FractionalBank, FractionalMemory, gl_push
 from cdam_control.model import Vector
 from cdam_control.observers import (
+    DQ_HAT,
     LESO_CONSTANTS,
     LESO_STATE,
+    M_BAR,
+    Q_HAT,
+    X3_HAT,
     check_observer_bandwidth,
     leso_constants,
     leso_reset,
@@ -220,12 +228,12 @@ def proposed_law(
     """LESO sample (eq 9), the FONTSM surface (eq 10) with its fractional operators, the adaptive
     gains (eqs 16–17) and the super-twisting law (eqs 18–19)."""
     leso_update(C, S, y, h)
-    e0 = qr[0] - S[0]
-    e1 = qr[1] - S[1]
-    de0 = dqr[0] - S[2]
-    de1 = dqr[1] - S[3]
-    nh0 = -C[0] * S[4]
-    nh1 = -C[1] * S[5]
+    e0 = qr[0] - S[Q_HAT]
+    e1 = qr[1] - S[Q_HAT + 1]
+    de0 = dqr[0] - S[DQ_HAT]
+    de1 = dqr[1] - S[DQ_HAT + 1]
+    nh0 = -C[M_BAR] * S[X3_HAT]
+    nh1 = -C[M_BAR + 1] * S[X3_HAT + 1]
     # signals sig(e)^c₁ (joints 1, 2), sig(e)^c₂; operators (D^{b₁}, D^{b₁+1}), (D^{b₂−1}, D^{b₂})
     f = np.empty(4)
     f[0] = sig_pow(e0, C[_C1])
@@ -249,18 +257,15 @@ def proposed_law(
         S[_INT + i] += h * sgn
         phi = ddqr[i] + a1 * d[i, 1] + a2 * d[2 + i, 1] + eta * math.copysign(math.sqrt(abs(si)), si)
         phi += eta2 * S[_INT + i]
-        sig[10 + i] = si
-        sig[12 + i] = eta
-        sig[14 + i] = eta2
+        sig[SIG_S + i] = si
+        sig[SIG_ETA1 + i] = eta
+        sig[SIG_ETA2 + i] = eta2
         if i == 0:
-            v0 = C[0] * phi + nh0
+            v0 = C[M_BAR] * phi + nh0
         else:
-            v1 = C[1] * phi + nh1
+            v1 = C[M_BAR + 1] * phi + nh1
     flags = saturate(v0, v1, lim, sig)
-    S[6] = sig[16]
-    S[7] = sig[17]
-    sig[0], sig[1], sig[2], sig[3] = e0, e1, de0, de1
-    sig[4], sig[5], sig[6], sig[7], sig[8], sig[9] = S[0], S[1], S[2], S[3], nh0, nh1
+    leso_epilogue(S, sig, e0, e1, de0, de1, nh0, nh1)
     return flags
 
 
