@@ -103,3 +103,70 @@ def test_a_controller_without_stability_conditions_says_so(toy: ModuleType) -> N
     assert all(CONTROLLERS[n].conditions is not None for n in ("proposed", "ladrc", "fntsmc", "composite"))
     with pytest.raises(ParamsError, match="unknown controller 'nope'"):
         violations("nope", None, 1e-3, (1.8, 1.8))
+
+
+def installed_plugin(where: Path, value: str = "test.toy_controller:SPEC", name: str = "toy") -> Path:
+    """A distribution that declares a controller entry point, as pip would install one."""
+    dist = where / "cdam_toy-0.1.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: cdam-toy\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[cdam_control.controllers]\n{name} = {value}\n")
+    return where
+
+
+def test_an_installed_controller_is_discovered(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from cdam_control import controllers
+
+    monkeypatch.syspath_prepend(str(installed_plugin(tmp_path)))
+    try:
+        assert "toy" not in CONTROLLERS
+        assert controllers.discover() == ["toy"]
+        from test import toy_controller
+
+        assert CONTROLLERS["toy"] is toy_controller.SPEC
+        assert controllers.discover() == []  # once
+    finally:
+        CONTROLLERS.pop("toy", None)
+
+
+@pytest.mark.parametrize(
+    ("value", "name", "why"),
+    [
+        ("test.toy_controller:nothing_here", "toy", "not registered"),
+        ("test.toy_controller:ToyParams", "toy", "not registered"),  # a class: called, not a spec
+        ("test.toy_controller:SPEC", "ladrc", "a shipped controller has that name"),
+    ],
+)
+def test_a_broken_plugin_is_skipped_with_a_warning(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, value: str, name: str, why: str
+) -> None:
+    from cdam_control import controllers
+
+    shipped = CONTROLLERS["ladrc"]
+    monkeypatch.syspath_prepend(str(installed_plugin(tmp_path, value, name)))
+    try:
+        with pytest.warns(UserWarning, match=why):
+            assert controllers.discover() == []
+        assert CONTROLLERS["ladrc"] is shipped and "toy" not in CONTROLLERS
+    finally:
+        CONTROLLERS.pop("toy", None)
+
+
+def test_cdam_sim_runs_an_installed_controller(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(installed_plugin(tmp_path / "site")), str(root)])}
+    argv = ["--controller", "toy", "--scenario", "sim1", "--duration", "0.3", "--no-bags", "--no-plots"]
+    run = subprocess.run(
+        [sys.executable, "-m", "cdam_control.sim", *argv, "--out", str(tmp_path / "out")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "toy" in run.stdout

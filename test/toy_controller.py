@@ -1,5 +1,6 @@
 """A controller that is not the package's: a PD law on the measurement, written the way a new
-controller is added (this one module, and one `register` line), for test_registry."""
+controller is added (this one module, and one `register` line or one entry point naming `SPEC`),
+for test_registry."""
 
 from __future__ import annotations
 
@@ -95,5 +96,8 @@ class Toy(Controller):
         return None, None
 
 
+SPEC = ControllerSpec(Toy, ToyParams, SPACE)  # what an entry point names (test_registry)
+
+
 def install() -> None:
-    register("toy", ControllerSpec(Toy, ToyParams, SPACE))
+    register("toy", SPEC)

@@ -2,8 +2,10 @@
 and the two baselines it is compared with.
 
 The registry: a controller is its module (parameter dataclass, compiled law and restart, the
-class, the tuner's search space) plus one line below. Everything else (the params file, the
-node's parameters, cdam-sim, the compiled batch, cdam-tune) reads this table.
+class, the tuner's search space, its stability conditions) plus one line below, or, from another
+installed package, one entry point in the group `cdam_control.controllers` naming its
+`ControllerSpec` (`toy = my_package.toy:SPEC`). Everything else (the params file, the node's
+parameters, cdam-sim, the compiled batch, cdam-tune) reads this table.
 """
 
 from __future__ import annotations
@@ -69,8 +71,48 @@ def make_controller(name: str, params: Any, h: float, torque_limit: Vector) -> C
     return spec.cls(params, h, torque_limit)
 
 
+ENTRY_POINT_GROUP = "cdam_control.controllers"
+
+
+def discover() -> list[str]:
+    """Register the controllers installed packages declare in the entry-point group
+    `cdam_control.controllers` (each names a `ControllerSpec`, or a function returning one, under
+    the controller's name). Returns the names added. A plug-in that fails to load, or that would
+    replace a controller already registered, is skipped with a warning saying why: the shipped
+    laws keep running."""
+    import warnings
+    from importlib.metadata import entry_points
+
+    added = []
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in CONTROLLERS:
+            if ep.name not in added and ep.name in _SHIPPED:
+                warnings.warn(
+                    f"controller plug-in '{ep.name}' ({ep.value}): a shipped controller has that name; skipped",
+                    stacklevel=2,
+                )
+            continue
+        try:
+            spec = ep.load()
+            if not isinstance(spec, ControllerSpec) and callable(spec):
+                spec = spec()
+            if not isinstance(spec, ControllerSpec):
+                raise ParamsError(f"it names a {type(spec).__name__}, not a ControllerSpec")
+            register(ep.name, spec)
+        except Exception as exc:  # a broken plug-in must not take the shipped laws down with it
+            warnings.warn(f"controller plug-in '{ep.name}' ({ep.value}) not registered: {exc}", stacklevel=2)
+            continue
+        added.append(ep.name)
+    return added
+
+
+_SHIPPED = frozenset(CONTROLLERS)
+discover()
+
+
 __all__ = [
     "CONTROLLERS",
+    "ENTRY_POINT_GROUP",
     "SIGNALS",
     "Controller",
     "ControllerSpec",
@@ -83,6 +125,7 @@ __all__ = [
     "Proposed",
     "ProposedParams",
     "Space",
+    "discover",
     "make_controller",
     "register",
 ]
