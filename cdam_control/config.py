@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import math
 import re
 import sys
+from collections.abc import Callable, Sequence
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -63,3 +66,42 @@ def load_yaml(path: str | Path) -> tuple[Path, Any]:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{p}: malformed YAML{where}: {getattr(exc, 'problem', exc)}") from None
+
+
+# --- parameter sets from mappings (params files, the nodes' parameters) --------------------------
+
+
+class ParamsError(ConfigError):
+    """A controller parameter breaks a rule; the message names the parameter and the rule."""
+
+
+def check_pairs(
+    obj: Any, prefix: str, names: Sequence[str], rule: Callable[[float], bool], text: str, n: int = 2
+) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        if not (isinstance(v, tuple) and len(v) == n):
+            raise ParamsError(f"{prefix}.{name}: expected a list of {n} numbers (one per joint), got {v!r}")
+        for x in v:
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or not rule(x):
+                raise ParamsError(f"{prefix}.{name}: every value must be {text}, got {list(v)}")
+
+
+def params_from_mapping(cls: type, data: Any, prefix: str, complete: bool = True) -> Any:
+    """Build a frozen parameter dataclass from a YAML/ROS mapping, refusing unknown keys and,
+    when `complete`, a section given in part (as controller_node does): half a set of gains
+    never runs with the other half silently taken from Table 1."""
+    if not isinstance(data, dict):
+        raise ParamsError(f"{prefix}: expected a mapping of parameters, got {type(data).__name__}")
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ParamsError(f"{prefix}: unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(names))}")
+    missing = sorted(names - set(data))
+    if complete and missing:
+        raise ParamsError(f"{prefix}: a section given must be complete; missing {', '.join(missing)}")
+    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # missing required fields
+        raise ParamsError(f"{prefix}: {exc}") from None

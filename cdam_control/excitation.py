@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cdam_control.controllers.base import filtered_rate, lowpass_coefficient
+from cdam_control.filters import filtered_rate, lowpass_coefficient
 from cdam_control.model import Plant, PlantParams
 from cdam_control.rig import Rig
 

@@ -36,8 +36,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from cdam_control.config import ConfigError, load_yaml, resolve
-from cdam_control.controllers.base import params_from_mapping
+from cdam_control.config import ConfigError, load_yaml, params_from_mapping, resolve
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.rig import RigEffects
 from cdam_control.rig_ranges import RIG_RANGES, Range, RigRanges, cable_damping

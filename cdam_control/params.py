@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cdam_control.config import ConfigError, load_yaml
-from cdam_control.controllers import CONTROLLERS, ParamsError, params_from_mapping
+from cdam_control.config import ConfigError, load_yaml, params_from_mapping
+from cdam_control.controllers import CONTROLLERS, ParamsError
 from cdam_control.guard import GuardParams
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT
 

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cdam_control.filters import lowpass_coefficient
 from cdam_control.model import PlantParams, effective_inertia
 from cdam_control.observers import leso_gains
 
@@ -145,7 +146,6 @@ def rotor_loop_radius(k_v: float, j_m: float, h: float, cutoff_hz: float, d_m: f
     ω_{k−1} + h·u_{k−1}/(2 J_m), the filter f_k = f_{k−1} + λ(d_k − f_{k−1}), the command
     c_k = −k_v f_k, the torque applied over the period u_k = c_{k−1}, and
     ω_{k+1} = ω_k + h·(u_k − d_m ω_k)/J_m."""
-    from cdam_control.controllers.base import lowpass_coefficient
 
     lam = lowpass_coefficient(cutoff_hz, h)
     f = np.array([0.0, lam, lam * h / (2.0 * j_m), 1.0 - lam, 0.0])

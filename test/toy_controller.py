@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cdam_control.config import check_pairs
 from cdam_control.controllers import ControllerSpec, register
 from cdam_control.controllers.base import (
     SIG_DE,
@@ -19,7 +20,6 @@ from cdam_control.controllers.base import (
     FloatArray,
     Pair,
     Space,
-    check_pairs,
     law,
     reset_law,
     saturate,

@@ -14,15 +14,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from cdam_control import stability
+from cdam_control.config import params_from_mapping
 from cdam_control.controllers import composite, fntsmc, ladrc, proposed
-from cdam_control.controllers.base import (
-    SIGNALS,
-    Controller,
-    Dim,
-    ParamsError,
-    Space,
-    params_from_mapping,
-)
+from cdam_control.controllers.base import SIGNALS, Controller, Dim, ParamsError, Space
 from cdam_control.controllers.fntsmc import Fntsmc, FntsmcParams
 from cdam_control.controllers.ladrc import Ladrc, LadrcParams
 from cdam_control.controllers.proposed import Proposed, ProposedParams

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit, types
 from numpy.typing import NDArray
 
-from cdam_control.config import ConfigError
+from cdam_control.config import ParamsError
 from cdam_control.model import Vector
 from cdam_control.observers import DQ_HAT, HELD, Q_HAT
 
@@ -97,57 +97,10 @@ def saturate(u0: float, u1: float, lim: FloatArray, sig: FloatArray) -> int:
     return flags
 
 
-def lowpass_coefficient(cutoff_hz: float, dt: float) -> float:
-    """λ = 1 − e^(−2π f_c dt): the step of a first-order low-pass of cut-off f_c sampled every dt."""
-    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def filtered_rate(rate: float, x: float, x_prev: float, lam: float, dt: float) -> float:
-    """One step of a filtered difference: the rate estimate moved by λ towards (x − x_prev)/dt."""
-    return rate + lam * ((x - x_prev) / dt - rate)
-
-
 @njit(cache=True, nogil=True, inline="always")
 def sig_pow(x: float, p: float) -> float:
     """sig(x)^p = |x|^p·sgn(x)."""
     return math.copysign(abs(x) ** p, x)
-
-
-class ParamsError(ConfigError):
-    """A controller parameter breaks a rule; the message names the parameter and the rule."""
-
-
-def check_pairs(
-    obj: Any, prefix: str, names: Sequence[str], rule: Callable[[float], bool], text: str, n: int = 2
-) -> None:
-    for name in names:
-        v = getattr(obj, name)
-        if not (isinstance(v, tuple) and len(v) == n):
-            raise ParamsError(f"{prefix}.{name}: expected a list of {n} numbers (one per joint), got {v!r}")
-        for x in v:
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or not rule(x):
-                raise ParamsError(f"{prefix}.{name}: every value must be {text}, got {list(v)}")
-
-
-def params_from_mapping(cls: type, data: Any, prefix: str, complete: bool = True) -> Any:
-    """Build a frozen parameter dataclass from a YAML/ROS mapping, refusing unknown keys and,
-    when `complete`, a section given in part (as controller_node does): half a set of gains
-    never runs with the other half silently taken from Table 1."""
-    if not isinstance(data, dict):
-        raise ParamsError(f"{prefix}: expected a mapping of parameters, got {type(data).__name__}")
-    names = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ParamsError(f"{prefix}: unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(names))}")
-    missing = sorted(names - set(data))
-    if complete and missing:
-        raise ParamsError(f"{prefix}: a section given must be complete; missing {', '.join(missing)}")
-    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:  # missing required fields
-        raise ParamsError(f"{prefix}: {exc}") from None
 
 
 # --- the tuner's search space, declared beside each law ---------------------------------------

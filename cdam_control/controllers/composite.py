@@ -28,6 +28,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from cdam_control.config import check_pairs
 from cdam_control.controllers.base import (
     FAULTED,
     SIG_U,
@@ -36,10 +37,7 @@ from cdam_control.controllers.base import (
     Pair,
     ParamsError,
     Space,
-    check_pairs,
-    filtered_rate,
     law,
-    lowpass_coefficient,
     reset_law,
     saturate,
 )
@@ -52,6 +50,7 @@ from cdam_control.controllers.proposed import (
     proposed_reset,
 )
 from cdam_control.controllers.proposed import SPACE as PROPOSED_SPACE
+from cdam_control.filters import filtered_rate, lowpass_coefficient
 from cdam_control.model import Vector
 from cdam_control.observers import DQ_HAT, HELD
 

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from cdam_control.config import check_pairs
 from cdam_control.controllers.base import (
     SIG_DE,
     SIG_DQ_HAT,
@@ -47,14 +48,12 @@ from cdam_control.controllers.base import (
     Pair,
     ParamsError,
     Space,
-    check_pairs,
-    filtered_rate,
     law,
-    lowpass_coefficient,
     reset_law,
     saturate,
     sig_pow,
 )
+from cdam_control.filters import filtered_rate, lowpass_coefficient
 from cdam_control.model import Vector
 
 

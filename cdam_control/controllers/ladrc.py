@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cdam_control.config import check_pairs
 from cdam_control.controllers.base import (
     SIG_S,
     SIG_U,
@@ -23,7 +24,6 @@ from cdam_control.controllers.base import (
     FloatArray,
     Pair,
     Space,
-    check_pairs,
     law,
     leso_epilogue,
     reset_law,

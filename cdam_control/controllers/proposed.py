@@ -23,6 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
+from cdam_control.config import check_pairs
 from cdam_control.controllers.base import (
     SIG_ETA1,
     SIG_ETA2,
@@ -33,7 +34,6 @@ from cdam_control.controllers.base import (
     Pair,
     ParamsError,
     Space,
-    check_pairs,
     law,
     leso_epilogue,
     reset_law,
