@@ -616,3 +616,26 @@ def test_the_blocks_jackknife_sees_a_model_error_that_repeats_with_the_period(
         assert both.m_bar[j] == periods_only.m_bar[j]  # the same fit; only its errors differ
         assert abs(both.m_bar[j] - want[j]) > 2.0 * periods_only.m_bar_se[j]  # the bias, unseen
         assert both.m_bar_se[j] > 3.0 * periods_only.m_bar_se[j]
+
+
+def test_a_cable_damping_the_model_cannot_hold_on_held_out_data_is_not_taken(drawn: list, tmp_path: Path) -> None:
+    """K_d is a small term beside K_s: fit 2 puts what the model misses on it. A torque the model
+    lacks (10 mN m·sin 7q in the measured torque) takes joint 1's held-out VAF below MIN_VAF; the
+    damping fitted there is then not taken, the prior's is written, and the notes say why."""
+    from dataclasses import replace
+
+    truth, pose, path = drawn[0]
+    prior = PlantParams.from_yaml()
+    clean = identify.fit([identify.load_recording(path, JOINTS)], prior)
+    assert {e.name: e for e in clean.estimates}["k_d1"].identifiable  # the run drives joint 1's mode
+    sc = rig_scenario("identify", pose)
+    cfg = load_controller_config("controller_tuned.yaml")
+    plant = draw_variants(prior, 3, seed=11)[0].plant
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 30.0, 0, plant)
+    write_bag(replace(run, u_applied=run.u_applied + 0.1 * np.sin(7.0 * run.q)), tmp_path / "ripple")
+    ident = identify.fit([identify.load_recording(tmp_path / "ripple", JOINTS)], prior, force=True)
+    est = {e.name: e for e in ident.estimates}
+    assert not est["k_d1"].identifiable and "held-out VAF" in est["k_d1"].note
+    assert ident.params.k_d[0] == prior.k_d[0]
+    assert any(n.startswith("joint 1: the model holds the held-out data to") for n in ident.notes)
+    assert "k_d1: not identifiable, the prior's k_d1 used" in identify.plant_yaml(ident, "")

@@ -23,6 +23,7 @@ from cdam_control.identify.thresholds import (
     LADDER_SPREAD,
     MIN_INERTIAL_EXCITATION,
     MIN_MOVING_SHARE,
+    MIN_VAF,
     MODE_BAND,
     MODE_TORQUE,
     NOT_IDENTIFIABLE_RSE,
@@ -414,6 +415,29 @@ def _assemble(
         ident.vaf, ident.nrmse, ident.validation = validation(
             params, recs, validate, window, cutoff, offsets, ident.disturbances
         )
+        # The cable damping is a small term beside the stiffness: where the model misses the
+        # held-out data, fit 2 puts the miss on it (open loop on soft, lightly damped cables: 7x
+        # and 14x the truth at 84 and 80 % VAF), and its standard error does not say so.
+        weak = [
+            i
+            for i in range(2)
+            if f"k_d{i + 1}" in fitted and fitted[f"k_d{i + 1}"].identifiable and ident.vaf[i] < MIN_VAF
+        ]
+        for i in weak:
+            e = fitted[f"k_d{i + 1}"]
+            e.identifiable = False
+            e.note = f"not identifiable (joint {i + 1}'s held-out VAF {ident.vaf[i]:.1f} % < {MIN_VAF:g} %)"
+            notes.append(
+                f"joint {i + 1}: the model holds the held-out data to {ident.vaf[i]:.1f} % VAF only (at least "
+                f"{MIN_VAF:g} % is needed), so the cable damping fitted ({e.value:.3g} N m s/rad) is not taken: "
+                "the prior's is written"
+            )
+        if weak:
+            kd = (prior.k_d[0] if 0 in weak else kd[0], prior.k_d[1] if 1 in weak else kd[1])
+            ident.params = params = params.with_(k_d=kd)
+            ident.vaf, ident.nrmse, ident.validation = validation(
+                params, recs, validate, window, cutoff, offsets, ident.disturbances
+            )
     return ident
 
 
