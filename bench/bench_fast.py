@@ -1,4 +1,4 @@
-"""Benchmark: the compiled closed loop (cdam_control.fast) beside the scalar reference loop, in the
+"""Benchmark: the compiled closed loop (cdam_control.kernel) beside the scalar reference loop, in the
 same run, and the kernels' compile time on a cold and a warm cache. Prints figures; asserts nothing.
 
     .venv/bin/python bench/bench_fast.py [--runs 64] [--duration 20] [--workers N]
@@ -22,7 +22,7 @@ import warnings
 
 import numpy as np
 
-from cdam_control import fast
+from cdam_control import kernel
 from cdam_control.controllers import CONTROLLERS, make_controller
 from cdam_control.model import PlantParams
 from cdam_control.params import load_controller_config
@@ -52,10 +52,10 @@ def variants(n: int, seed: int = 0) -> list[PlantParams]:
 
 COMPILE = (
     "import time, warnings; warnings.simplefilter('ignore'); t0 = time.perf_counter();"
-    "from cdam_control import fast; from cdam_control.controllers import make_controller;"
+    "from cdam_control import kernel; from cdam_control.controllers import make_controller;"
     "from cdam_control.scenarios import SCENARIOS; t1 = time.perf_counter();"
     "c = make_controller('proposed', None, 1e-3, (1.8, 1.8));"
-    "fast.simulate(SCENARIOS['experiment'], c, 0.01); t2 = time.perf_counter();"
+    "kernel.simulate(SCENARIOS['experiment'], c, 0.01); t2 = time.perf_counter();"
     "print(f'{t1 - t0:.2f} {t2 - t1:.2f}')"
 )
 
@@ -78,7 +78,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None)
     args = ap.parse_args()
     warnings.simplefilter("ignore")
-    workers = args.workers or fast.workers_default()
+    workers = args.workers or kernel.workers_default()
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
         f"({workers} workers), Python {platform.python_version()}, numpy {np.__version__}"
@@ -90,7 +90,7 @@ def main() -> None:
     cfg = load_controller_config("controller_retuned.yaml")
     sc = SCENARIOS["experiment"]
     plants = variants(args.runs)
-    fast.run_jobs([fast.Job("ladrc", cfg.ladrc, sc, plants[0], duration=0.01)], progress=False)  # warm
+    kernel.run_jobs([kernel.Job("ladrc", cfg.ladrc, sc, plants[0], duration=0.01)], progress=False)  # warm
     print(f"\nexperiment scenario, {args.duration:g} s runs: batch of {args.runs} plant variants vs one scalar run")
     head = (
         f"{'controller':<10} {'scalar sim-s/s':>14} {'batch sim-s/s':>14} {'speed-up':>9} "
@@ -103,9 +103,9 @@ def main() -> None:
         t0 = time.perf_counter()
         simulate(sc, ctrl, args.duration, plant_params=plants[0])
         scalar = args.duration / (time.perf_counter() - t0)
-        jobs = [fast.Job(name, cfg.params_for(name), sc, p, duration=args.duration) for p in plants]
+        jobs = [kernel.Job(name, cfg.params_for(name), sc, p, duration=args.duration) for p in plants]
         t0 = time.perf_counter()
-        res = fast.run_jobs(jobs, workers=workers, progress=False)
+        res = kernel.run_jobs(jobs, workers=workers, progress=False)
         wall = time.perf_counter() - t0
         batch = args.runs * args.duration / wall
         per_tick = wall * workers / (args.runs * args.duration / sc.h) * 1e6

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from cdam_control import fast, identify
+from cdam_control import identify, kernel
 from cdam_control.controllers import make_controller
 from cdam_control.model import PlantParams
 from cdam_control.params import load_controller_config
@@ -44,7 +44,7 @@ def main() -> None:
         for i, v in enumerate(tqdm(draw_variants(base, args.plants, args.seed), desc="plants")):
             sc = rig_scenario("identify", v.pose)
             ctrl = make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit)
-            run = fast.simulate(sc, ctrl, args.duration, seed=i, plant_params=v.plant)
+            run = kernel.simulate(sc, ctrl, args.duration, seed=i, plant_params=v.plant)
             truth = sc.plant(v.plant)
             row: dict = {"plant": i, "pose": v.pose, "k_s": truth.k_s, "payload": truth.payload}
             if len(run.t) < round(args.duration / sc.h) or not np.all(np.isfinite(run.y)):

@@ -112,7 +112,7 @@ def gl_push(
     tail filters y, f enters the window, out[s, o] = window · w[s, o] + tail · g[s, o]. Returns the
     next ring index.
 
-    Compiled, and called by both `FractionalBank.push` and the closed loop of `fast.py`, so the two
+    Compiled, and called by both `FractionalBank.push` and the closed loop of `kernel.py`, so the two
     sum in the same order and agree to the last bit. Every dot product is summed in index order
     (no reassociation); the 4 × 2 bank of the proposed controller runs its eight sums side by side,
     which gives the same sums with eight independent add chains instead of two.

@@ -1,5 +1,5 @@
 """One closed-loop run: what it starts from (`prepare`, `Setup`) and what it produced (`Run`),
-shared by the scalar reference loop (`sim.simulate`) and the compiled one (`fast.simulate`)."""
+shared by the scalar reference loop (`sim.simulate`) and the compiled one (`kernel.simulate`)."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ class Run:
 @dataclass(frozen=True)
 class Setup:
     """What a run starts from: tick times, the sampled reference, the external torque of every
-    period and the plant at its initial state. One place for both loops (this one and fast.py)."""
+    period and the plant at its initial state. One place for both loops (this one and kernel.py)."""
 
     t: FloatArray
     q_r: FloatArray

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cdam_control import fast
+from cdam_control import kernel
 from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
@@ -48,13 +48,13 @@ def simulate(
 ) -> Run:
     """Run `controller` on `scenario` for `duration` seconds. Deterministic for a given seed.
 
-    The scalar reference loop; `fast.simulate` is the same loop compiled (and is what cdam-sim
+    The scalar reference loop; `kernel.simulate` is the same loop compiled (and is what cdam-sim
     runs on model.py). `plant` runs another plant instead (the MuJoCo truth: runs.prepare)."""
     setup = prepare(scenario, duration, seed, plant_params, plant)
     h = scenario.h
     t, q_r, dq_r, ddq_r, plant = setup.t, setup.q_r, setup.dq_r, setup.ddq_r, setup.plant
     n = len(t)
-    rig = Rig(plant, scenario.effects, h, seed)  # draws the τ_ext stream that prepare() drew for fast.py
+    rig = Rig(plant, scenario.effects, h, seed)  # draws the τ_ext stream that prepare() drew for kernel.py
 
     # The loop runs on Python floats and lists; arrays are built once at the end.
     x_true: list[list[float]] = []
@@ -224,7 +224,7 @@ def _simulate(
 ) -> Run:
     """model.py's plant on the compiled loop, or the MuJoCo rig of `model_file` on the scalar one."""
     if model_file is None:
-        return fast.simulate(scenario, controller, duration, seed, plant, guard)
+        return kernel.simulate(scenario, controller, duration, seed, plant, guard)
     from cdam_control.mujoco_plant import for_scenario
 
     return simulate(scenario, controller, duration, seed, plant=for_scenario(model_file, scenario), guard=guard)
@@ -334,7 +334,7 @@ def run_cli(argv: list[str] | None = None) -> int:
     records: list[dict[str, Any]] = []
     steps = len(cases) * (1 if args.no_bags else 2)
     with (
-        ThreadPoolExecutor(max_workers=fast.workers_default()) as pool,
+        ThreadPoolExecutor(max_workers=kernel.workers_default()) as pool,
         tqdm(total=steps, desc="cdam-sim", unit="step", delay=1.0, disable=None) as bar,
     ):
         # The compiled loop releases the GIL: the runs go on on every core while bags are written.

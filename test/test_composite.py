@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from cdam_common.errors import ConfigError
-from cdam_control import fast
+from cdam_control import kernel
 from cdam_control.controllers import ParamsError, make_controller
 from cdam_control.controllers.composite import CompositeParams
 from cdam_control.params import ControllerConfig, load_controller_config
@@ -55,12 +55,12 @@ def test_every_shipped_composite_keeps_its_rotor_loop_stable() -> None:
 def test_without_damping_it_is_the_proposed_law_bit_for_bit() -> None:
     proposed, composite = tuned()
     sc = SCENARIOS["sim1"]
-    ref = fast.simulate(sc, make_controller("proposed", proposed, H, LIMIT), 3.0)
-    run = fast.simulate(sc, make_controller("composite", replace(composite, k_v=(0.0, 0.0)), H, LIMIT), 3.0)
+    ref = kernel.simulate(sc, make_controller("proposed", proposed, H, LIMIT), 3.0)
+    run = kernel.simulate(sc, make_controller("composite", replace(composite, k_v=(0.0, 0.0)), H, LIMIT), 3.0)
     np.testing.assert_array_equal(run.u, ref.u)
     # and the scalar loop, which reads θ through rig.Rig, is the kernel
     scalar = simulate(sc, make_controller("composite", composite, H, LIMIT), 3.0)
-    compiled = fast.simulate(sc, make_controller("composite", composite, H, LIMIT), 3.0)
+    compiled = kernel.simulate(sc, make_controller("composite", composite, H, LIMIT), 3.0)
     np.testing.assert_array_equal(scalar.u, compiled.u)
     assert not np.array_equal(compiled.u, ref.u)  # the damping acts
 
@@ -91,8 +91,8 @@ def test_it_damps_the_cable_on_the_nominal_plant() -> None:
     proposed, composite = tuned()
     for name in ("sim1", "experiment"):
         sc = SCENARIOS[name]
-        a = fast.simulate(sc, make_controller("proposed", proposed, H, LIMIT), 20.0).metrics.rmse_deg
-        b = fast.simulate(sc, make_controller("composite", composite, H, LIMIT), 20.0).metrics.rmse_deg
+        a = kernel.simulate(sc, make_controller("proposed", proposed, H, LIMIT), 20.0).metrics.rmse_deg
+        b = kernel.simulate(sc, make_controller("composite", composite, H, LIMIT), 20.0).metrics.rmse_deg
         assert b[0] < a[0] and b[1] < a[1], (name, a, b)
 
 

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cdam_control import fast, sim
+from cdam_control import kernel, sim
 from cdam_control.controllers import ParamsError
 from cdam_control.guard import GuardParams, guard_check, new_state
 from cdam_control.params import ControllerConfig, load_controller_config
@@ -150,7 +150,7 @@ def test_a_lost_arm_is_stopped_alike_in_the_scalar_loop_and_the_kernel(path: str
     cfg = cfg_of(path, controller, **gains)
     sc = SCENARIOS["experiment"]
     a = sim.simulate(sc, build(cfg), 12.0)
-    b = fast.simulate(sc, build(cfg), 12.0)
+    b = kernel.simulate(sc, build(cfg), 12.0)
     assert a.stopped.startswith("guard tripped") and b.stopped.startswith("guard tripped")
     np.testing.assert_array_equal(a.u, b.u)
     k = int(np.argmax(np.all(a.u == 0.0, axis=1) & (np.arange(len(a.u)) > 0)))
@@ -161,13 +161,15 @@ def test_a_lost_arm_is_stopped_alike_in_the_scalar_loop_and_the_kernel(path: str
 
 def test_a_stopped_job_is_reported_as_stopped_not_ok() -> None:
     cfg = cfg_of("controller.yaml", "proposed")
-    job = fast.Job("proposed", cfg.params_for("proposed"), SCENARIOS["experiment"], sim.PlantParams.from_yaml(), 0, 3.0)
-    (r,) = fast.run_jobs([job], workers=1, progress=False)
+    job = kernel.Job(
+        "proposed", cfg.params_for("proposed"), SCENARIOS["experiment"], sim.PlantParams.from_yaml(), 0, 3.0
+    )
+    (r,) = kernel.run_jobs([job], workers=1, progress=False)
     assert r.status == "stopped" and not r.ok and "guard tripped" in r.reason
 
 
 def test_the_shipped_sets_do_not_trip_the_guard() -> None:
     for controller in ("proposed", "ladrc", "fntsmc", "composite"):
         for sc in ("sim1", "sim2", "experiment", "identify"):
-            run = fast.simulate(SCENARIOS[sc], build(cfg_of("controller_tuned.yaml", controller)), 20.0)
+            run = kernel.simulate(SCENARIOS[sc], build(cfg_of("controller_tuned.yaml", controller)), 20.0)
             assert not run.stopped, (controller, sc, run.stopped)

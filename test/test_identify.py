@@ -10,7 +10,7 @@ import pytest
 
 from cdam_control import bag, identify
 from cdam_control.controllers import make_controller
-from cdam_control.fast import simulate
+from cdam_control.kernel import simulate
 from cdam_control.model import Plant, PlantParams, effective_inertia
 from cdam_control.params import load_controller_config
 from cdam_control.scenarios import SCENARIOS
@@ -624,7 +624,7 @@ def test_a_cable_damping_the_model_cannot_hold_on_held_out_data_is_not_taken(dra
     damping fitted there is then not taken, the prior's is written, and the notes say why."""
     from dataclasses import replace
 
-    truth, pose, path = drawn[0]
+    _, pose, path = drawn[0]
     prior = PlantParams.from_yaml()
     clean = identify.fit([identify.load_recording(path, JOINTS)], prior)
     assert {e.name: e for e in clean.estimates}["k_d1"].identifiable  # the run drives joint 1's mode

@@ -106,7 +106,9 @@ def test_the_checker_finds_each_kind_of_violation() -> None:
     assert sum("ROS-free module imports" in v for v in common) == 2  # rclpy and the node shell
     assert sum("private name" in v for v in common) == 2
     assert any("cdam_driver imports" in v for v in violations("cdam_driver.core", bad, set()))
-    assert violations("cdam_control.sim", "from cdam_control import fast\nfast.simulate\n", {"cdam_control.sim"}) == []
+    assert (
+        violations("cdam_control.sim", "from cdam_control import kernel\nkernel.simulate\n", {"cdam_control.sim"}) == []
+    )
 
 
 def test_the_ros_free_list_names_modules_that_exist() -> None:

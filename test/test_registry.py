@@ -12,7 +12,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from cdam_control import fast, sim, tune
+from cdam_control import kernel, sim, tune
 from cdam_control.config import ConfigError
 from cdam_control.controllers import CONTROLLERS, ParamsError, make_controller
 from cdam_control.model import PlantParams
@@ -36,13 +36,13 @@ def toy() -> Iterator[ModuleType]:
 def test_the_toy_runs_in_the_scalar_loop_and_the_kernel_alike(toy: ModuleType) -> None:
     sc = SCENARIOS["sim1"]
     ref = sim.simulate(sc, make_controller("toy", None, sc.h, (1.8, 1.8)), 2.0, seed=1)
-    run = fast.simulate(sc, make_controller("toy", None, sc.h, (1.8, 1.8)), 2.0, seed=1)
+    run = kernel.simulate(sc, make_controller("toy", None, sc.h, (1.8, 1.8)), 2.0, seed=1)
     np.testing.assert_array_equal(run.u, ref.u)
     np.testing.assert_array_equal(run.y, ref.y)
     np.testing.assert_array_equal(run.signals, ref.signals)  # NaN where the toy has no such signal
     # a PD law with these gains tracks, loosely: a law, not zeros
     assert 0.1 < max(ref.metrics.rmse_deg) < 6.0 and np.abs(ref.u).max() > 0.1
-    b = fast.batch("toy", [toy.ToyParams()], [PlantParams.from_yaml()], [sc], (1,), duration=2.0, progress=False)
+    b = kernel.batch("toy", [toy.ToyParams()], [PlantParams.from_yaml()], [sc], (1,), duration=2.0, progress=False)
     assert (b.status == "ok").all()
     np.testing.assert_allclose(b.rmse_deg[0, 0, 0, 0], run.metrics.rmse_deg, rtol=1e-12)
 

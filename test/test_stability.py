@@ -116,7 +116,7 @@ def test_the_rotor_loop_boundary_is_where_the_composite_loses_the_plant() -> Non
     from dataclasses import replace
     from pathlib import Path
 
-    from cdam_control import fast
+    from cdam_control import kernel
     from cdam_control.controllers import make_controller
     from cdam_control.model import PlantParams
     from cdam_control.params import load_controller_config
@@ -133,7 +133,7 @@ def test_the_rotor_loop_boundary_is_where_the_composite_loses_the_plant() -> Non
     rmse = {}
     for f in (0.8, 1.25):
         p = replace(cfg.composite, k_v=(f * k_crit, f * k_crit))
-        run = fast.simulate(SCENARIOS["sim1"], make_controller("composite", p, H, (1.8, 1.8)), 6.0)
+        run = kernel.simulate(SCENARIOS["sim1"], make_controller("composite", p, H, (1.8, 1.8)), 6.0)
         rmse[f] = max(run.metrics.rmse_deg)
         flagged = violations("composite", p, H, (1.8, 1.8), plant)
         assert bool(flagged) == (f > 1.0) and not violations("composite", p, H, (1.8, 1.8))

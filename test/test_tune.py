@@ -18,7 +18,7 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from cdam_control import fast, sim, tune
+from cdam_control import kernel, sim, tune
 from cdam_control.model import PlantParams
 from cdam_control.params import load_controller_config
 from cdam_control.rig import CURRENT_RESOLUTION, ENCODER_RESOLUTION
@@ -78,10 +78,10 @@ def test_search_space_round_trip(controller: str) -> None:
 
 
 def test_score_penalises_failure_saturation_and_chatter() -> None:
-    ok = fast.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (10.0, 10.0), 100)
-    sat = fast.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.5, 0.5), (10.0, 10.0), 100)
-    chat = fast.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (3000.0, 3000.0), 100)
-    bad = fast.RunResult("diverged", "plant state non-finite", *([(math.nan, math.nan)] * 4), 3)
+    ok = kernel.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (10.0, 10.0), 100)
+    sat = kernel.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.5, 0.5), (10.0, 10.0), 100)
+    chat = kernel.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (3000.0, 3000.0), 100)
+    bad = kernel.RunResult("diverged", "plant state non-finite", *([(math.nan, math.nan)] * 4), 3)
     obj = tune.Objective()
     base, d = tune.score([ok] * 10, obj)
     assert base == pytest.approx(0.5 + 1e-3 * 10.0) and d["not_ok"] == 0
@@ -92,7 +92,7 @@ def test_score_penalises_failure_saturation_and_chatter() -> None:
 
 
 def test_the_hold_rule_penalises_a_run_that_moves_at_its_start_by_the_degrees_over() -> None:
-    still = fast.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (0.0, 0.0), 100, (0.3, 0.9))
+    still = kernel.RunResult("ok", "", (0.5, 0.2), (1.0, 1.0), (0.0, 0.0), (0.0, 0.0), 100, (0.3, 0.9))
     moving = replace(still, hold_deg=(0.4, 1.6))
     obj = tune.Objective(statistic="worst", hold_limit=1.0)
     assert tune.held_over(still, obj) == 0.0 and tune.held_over(moving, obj) == pytest.approx(0.6)
@@ -101,7 +101,7 @@ def test_the_hold_rule_penalises_a_run_that_moves_at_its_start_by_the_degrees_ov
     assert tune.score([still] * 9 + [moving], tune.Objective(statistic="worst"))[0] == pytest.approx(0.5)  # no rule
     assert tune.score([still] * 10, obj)[0] == pytest.approx(0.5)
     # a run that failed is scored as failed, not also for its (NaN) hold
-    bad = fast.RunResult("diverged", "plant state non-finite", *([(math.nan, math.nan)] * 4), 3)
+    bad = kernel.RunResult("diverged", "plant state non-finite", *([(math.nan, math.nan)] * 4), 3)
     assert tune.held_over(bad, obj) == 0.0
     with pytest.raises(ValueError, match="hold_limit"):
         tune.Objective(hold_limit=-1.0)
@@ -300,7 +300,7 @@ def test_a_kicked_family_scores_the_larger_settled_hold_of_each_run_and_its_kick
     assert all(e.disturbance_stop == tune.KICK_STOP and e.disturbance_amplitude > 0 for e in kicks)
     assert all(isinstance(j.scenario.reference, Held) and j.scenario.reference.hold == tune.KICK_HOLD for j in extra)
     own = plain.run("ladrc", cfg.ladrc, cfg.torque_limit, 1)
-    alone = fast.run_jobs(extra, workers=1, progress=False)
+    alone = kernel.run_jobs(extra, workers=1, progress=False)
     both = kicked.run("ladrc", cfg.ladrc, cfg.torque_limit, 1)
     assert len(both) == n and [r.rmse_deg for r in both] == [r.rmse_deg for r in own]
     assert [r.hold_deg for r in both] == [

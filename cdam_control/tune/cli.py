@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cdam_control import fast
+from cdam_control import kernel
 from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS
@@ -173,7 +173,7 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
     plant = PlantParams.from_mapping(data, source=str(plant_path))
     base_config(args.base)  # refuse a bad base file before anything starts
     storage = args.storage or f"journal:{out / JOURNAL}"
-    threads = max(1, fast.workers_default() // args.workers)
+    threads = max(1, kernel.workers_default() // args.workers)
     if not (math.isfinite(args.spread) and 0.0 <= args.spread <= 1.0):
         raise UsageError(f"--spread: a number in [0, 1], got {args.spread}")
     if not (math.isfinite(args.hold) and 0.0 <= args.hold < args.duration):
@@ -314,7 +314,9 @@ def run_cli(argv: list[str] | None = None) -> int:
         cfg = base_config(args.evaluate)
         rows = []
         for c in setup.controllers:
-            e = evaluate(c, cfg.params_for(c), setup.family, cfg.torque_limit, fast.workers_default(), setup.objective)
+            e = evaluate(
+                c, cfg.params_for(c), setup.family, cfg.torque_limit, kernel.workers_default(), setup.objective
+            )
             rows.append((c, e))
         print(format_table(rows, args.format))
         return 0

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from cdam_control import fast
+from cdam_control import kernel
 from cdam_control.cli import UsageError
 from cdam_control.config import ConfigError
 from cdam_control.identify.report import Identification, base_values
@@ -320,14 +320,14 @@ class Family:
     def variants_drawn(self) -> list[Variant]:
         return self.draws()[0]
 
-    def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[fast.Job]:
+    def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[kernel.Job]:
         """A run per (variant, scenario); with `kick`, then each one's kicked hold in the same order."""
 
-        def job(v: Variant, s: str, hold: float | None, duration: float, stop: float = 0.0) -> fast.Job:
+        def job(v: Variant, s: str, hold: float | None, duration: float, stop: float = 0.0) -> kernel.Job:
             sc = self.scenario(s, v.pose, hold)
             sc = sc.with_effects(v.effects) if v.effects is not None else sc
             sc = sc.with_effect(disturbance_stop=stop) if stop else sc
-            return fast.Job(controller, params, sc, v.plant, 0, duration, torque_limit)
+            return kernel.Job(controller, params, sc, v.plant, 0, duration, torque_limit)
 
         out, kicked = [], []
         for v in self.variants_drawn():
@@ -337,10 +337,10 @@ class Family:
                     kicked.append(job(v, s, KICK_HOLD, KICK_HOLD, KICK_STOP))
         return out + kicked
 
-    def run(self, controller: str, params: Any, torque_limit: Pair, threads: int) -> list[fast.RunResult]:
+    def run(self, controller: str, params: Any, torque_limit: Pair, threads: int) -> list[kernel.RunResult]:
         """One result per (variant, scenario): its run, with the larger settled hold of it and
         its kicked hold if the family kicks (a kicked hold that fails or diverges fails the run)."""
-        res = fast.run_jobs(self.jobs(controller, params, torque_limit), workers=threads, progress=False)
+        res = kernel.run_jobs(self.jobs(controller, params, torque_limit), workers=threads, progress=False)
         if not self.kick:
             return res
         n = len(res) // 2

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from cdam_control import fast
+from cdam_control import kernel
 from cdam_control.controllers import CONTROLLERS, Dim
 
 STATISTICS = ("percentile", "cvar", "worst")
@@ -25,7 +25,7 @@ class Objective:
     # or above that percentile) or its worst run
     statistic: str = "percentile"
     # the hold rule: a run whose largest joint excursion in the second half of its hold at the start
-    # pose (`fast.RunResult.hold_deg`) exceeds `hold_limit` [deg] has `w_hold` deg per degree over
+    # pose (`kernel.RunResult.hold_deg`) exceeds `hold_limit` [deg] has `w_hold` deg per degree over
     # it added to its max(RMSE), so a set that oscillates at the start loses to one that holds
     # still (0: no rule)
     hold_limit: float = 0.0
@@ -62,14 +62,14 @@ def tail(rmse: np.ndarray, obj: Objective) -> float:
     return p
 
 
-def held_over(r: fast.RunResult, obj: Objective) -> float:
+def held_over(r: kernel.RunResult, obj: Objective) -> float:
     """Degrees by which an ok run's excursion while holding its start exceeds the hold rule's limit."""
     if not obj.hold_limit or not r.ok or not all(math.isfinite(v) for v in r.hold_deg):
         return 0.0
     return max(0.0, max(r.hold_deg) - obj.hold_limit)
 
 
-def score(results: Sequence[fast.RunResult], obj: Objective) -> tuple[float, dict[str, Any]]:
+def score(results: Sequence[kernel.RunResult], obj: Objective) -> tuple[float, dict[str, Any]]:
     over = np.array([held_over(r, obj) for r in results])
     rmse = np.array([max(r.rmse_deg) if r.ok else obj.failed_rmse for r in results]) + obj.w_hold * over
     ok = [r for r in results if r.ok]

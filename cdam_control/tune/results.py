@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from cdam_control import fast
+from cdam_control import kernel
 from cdam_control.controllers import CONTROLLERS
 from cdam_control.params import ControllerConfig
 from cdam_control.scenarios import SCENARIOS
@@ -41,8 +41,8 @@ def evaluate(
     """Figures of one set: the nominal plant in `experiment` (20 s) and the family, scored by `obj`."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        nominal = fast.run_jobs(
-            [fast.Job(controller, params, SCENARIOS["experiment"], family.plant, 0, 20.0, torque_limit)],
+        nominal = kernel.run_jobs(
+            [kernel.Job(controller, params, SCENARIOS["experiment"], family.plant, 0, 20.0, torque_limit)],
             workers=1,
             progress=False,
         )[0]

@@ -6,7 +6,7 @@ Each controller's law and restart (`controllers.*`, compiled with the common sig
 `controllers.base`) are passed in as first-class functions and run on copies of the
 controller's own arrays; the plant is `model.plant_step`; the encoders and the ESC are
 `rig.quantise` and `rig.motor_torque`. What is left here is the loop, the delay line, the
-supervisor's restart rule, recording, metrics and batches. `test/test_fast.py` checks that the
+supervisor's restart rule, recording, metrics and batches. `test/test_kernel.py` checks that the
 same inputs give the same torques as `sim.simulate` over whole runs for every controller and
 scenario.
 

@@ -9,7 +9,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from cdam_control import fast
+from cdam_control import kernel
 from cdam_control.controllers import CONTROLLERS, Controller, make_controller
 from cdam_control.model import PlantParams
 from cdam_control.params import load_controller_config
@@ -43,7 +43,7 @@ def test_same_run_as_the_scalar_reference(controller: str, scenario: str, params
         return make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
 
     ref = simulate(sc, ctrl(), 20.0, seed=3)
-    run = fast.simulate(sc, ctrl(), 20.0, seed=3)
+    run = kernel.simulate(sc, ctrl(), 20.0, seed=3)
     assert run.u.shape == ref.u.shape == (20_000, 2)
     assert np.max(np.abs(run.u - ref.u)) <= 1e-9
     np.testing.assert_array_equal(run.y, ref.y)
@@ -59,12 +59,12 @@ def test_batch_figures_are_those_of_the_recorded_run() -> None:
     plant = PlantParams.from_yaml()
     soft = plant.with_(k_s=(plant.k_s[0] * 0.3, plant.k_s[1] * 0.3), payload=0.1)
     seeds = (0, 1)
-    b = fast.batch("ladrc", [cfg.ladrc], [plant, soft], [sc], seeds, duration=2.0, progress=False)
+    b = kernel.batch("ladrc", [cfg.ladrc], [plant, soft], [sc], seeds, duration=2.0, progress=False)
     assert b.rmse_deg.shape == (1, 2, 1, 2, 2) and (b.status == "ok").all()
     for m, pl in enumerate((plant, soft)):
         for k, seed in enumerate(seeds):
             ctrl = make_controller("ladrc", cfg.ladrc, sc.h, cfg.torque_limit)
-            run = fast.simulate(sc, ctrl, 2.0, seed=seed, plant_params=pl)
+            run = kernel.simulate(sc, ctrl, 2.0, seed=seed, plant_params=pl)
             np.testing.assert_allclose(b.rmse_deg[0, m, 0, k], run.metrics.rmse_deg, rtol=1e-12)
             np.testing.assert_allclose(b.mae_deg[0, m, 0, k], run.metrics.mae_deg, rtol=1e-12)
             sat = np.mean(ctrl.torque_limit <= np.abs(run.u) + 1e-12, axis=0)
@@ -85,14 +85,14 @@ def test_the_hold_figure_is_the_settled_half_of_the_hold_in_the_recorded_run() -
     plant = PlantParams.from_yaml()
     held = replace(base, reference=Held(base.reference, 1.5))
     jobs = [
-        fast.Job(c, cfg.params_for(c), sc, plant, 2, 3.0, cfg.torque_limit)
+        kernel.Job(c, cfg.params_for(c), sc, plant, 2, 3.0, cfg.torque_limit)
         for c in ("fntsmc", "ladrc")
         for sc in (held, base)
     ]
-    res = fast.run_jobs(jobs, workers=1, progress=False)
-    assert fast.hold_ticks(held, base.h) == 1500 and fast.hold_ticks(base, base.h) == 0
+    res = kernel.run_jobs(jobs, workers=1, progress=False)
+    assert kernel.hold_ticks(held, base.h) == 1500 and kernel.hold_ticks(base, base.h) == 0
     for job, r in zip(jobs, res, strict=True):
-        run = fast.simulate(
+        run = kernel.simulate(
             job.scenario, make_controller(job.controller, job.params, base.h, cfg.torque_limit), 3.0, seed=2
         )
         if job.scenario is base:
@@ -115,7 +115,7 @@ def test_bad_parameter_set_fails_with_its_reason_and_the_others_finish() -> None
         {**{f.name: getattr(good, f.name) for f in fields(good)}, "a1": (math.nan, 1.0)},
         {"omgea_o": (1.0, 2.0)},
     ]
-    b = fast.batch("proposed", sets, [PlantParams.from_yaml()], [SCENARIOS["sim1"]], duration=0.5, progress=False)
+    b = kernel.batch("proposed", sets, [PlantParams.from_yaml()], [SCENARIOS["sim1"]], duration=0.5, progress=False)
     assert list(b.status[:, 0, 0, 0]) == ["ok", "failed", "failed", "failed"]
     assert "proposed.c1" in b.reason[1, 0, 0, 0] and "in (0, 1)" in b.reason[1, 0, 0, 0]
     assert "proposed.a1" in b.reason[2, 0, 0, 0]
@@ -127,11 +127,11 @@ def test_a_plant_that_blows_up_is_marked_diverged_not_scored() -> None:
     cfg = CFG["controller_retuned.yaml"]
     blow = replace(SCENARIOS["sim1"], name="blow").with_effect(disturbance_amplitude=1e308)
     jobs = [
-        fast.Job("fntsmc", cfg.fntsmc, blow, PlantParams.from_yaml(), duration=1.0),
-        fast.Job("fntsmc", cfg.fntsmc, SCENARIOS["sim1"], PlantParams.from_yaml(), duration=1.0),
+        kernel.Job("fntsmc", cfg.fntsmc, blow, PlantParams.from_yaml(), duration=1.0),
+        kernel.Job("fntsmc", cfg.fntsmc, SCENARIOS["sim1"], PlantParams.from_yaml(), duration=1.0),
     ]
     seen: list[int] = []
-    res = fast.run_jobs(jobs, progress=False, on_result=lambda i, _r: seen.append(i))
+    res = kernel.run_jobs(jobs, progress=False, on_result=lambda i, _r: seen.append(i))
     assert res[0].status == "diverged" and "non-finite" in res[0].reason and 0 < res[0].ticks < 1000
     assert math.isnan(res[0].rmse_deg[0])
     assert res[1].ok and res[1].ticks == 1000 and sorted(seen) == [0, 1]
@@ -187,7 +187,7 @@ def test_a_nan_torque_gives_zero_and_a_restart_in_both_paths(controller: str) ->
         return make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
 
     ref = simulate(sc, ctrl(), 2.0, seed=3)
-    run = fast.simulate(sc, ctrl(), 2.0, seed=3)
+    run = kernel.simulate(sc, ctrl(), 2.0, seed=3)
     k = round(1.0 / sc.h)
     assert np.all(ref.u[k : k + 2] == 0.0) and np.all(np.isfinite(ref.u))
     assert np.max(np.abs(run.u - ref.u)) <= 1e-9
@@ -207,13 +207,13 @@ def test_the_laws_and_the_kernel_interpreted_are_the_compiled_ones(tmp_path) -> 
         "import sys, warnings\n"
         "import numpy as np\n"
         "warnings.simplefilter('ignore')\n"
-        "from cdam_control import fast\n"
+        "from cdam_control import kernel\n"
         "from cdam_control.controllers import CONTROLLERS, make_controller\n"
         "from cdam_control.params import load_controller_config\n"
         "from cdam_control.scenarios import SCENARIOS\n"
         "cfg = load_controller_config('controller_tuned.yaml')\n"
         "sc = SCENARIOS['experiment']\n"
-        "np.savez(sys.argv[1], **{n: fast.simulate(sc, make_controller(n, cfg.params_for(n), sc.h, cfg.torque_limit),"
+        "np.savez(sys.argv[1], **{n: kernel.simulate(sc, make_controller(n, cfg.params_for(n), sc.h, cfg.torque_limit),"
         " 0.2, seed=2).u for n in CONTROLLERS})\n"
     )
     out = tmp_path / "interpreted.npz"
@@ -224,6 +224,6 @@ def test_the_laws_and_the_kernel_interpreted_are_the_compiled_ones(tmp_path) -> 
     sc = SCENARIOS["experiment"]
     assert set(interpreted.files) == set(CONTROLLERS)
     for n in CONTROLLERS:
-        u = fast.simulate(sc, make_controller(n, cfg.params_for(n), sc.h, cfg.torque_limit), 0.2, seed=2).u
+        u = kernel.simulate(sc, make_controller(n, cfg.params_for(n), sc.h, cfg.torque_limit), 0.2, seed=2).u
         assert np.abs(u).max() > 0.0
         np.testing.assert_array_equal(interpreted[n], u)
