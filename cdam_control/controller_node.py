@@ -174,7 +174,13 @@ class ControllerNode(LifecycleNode):
         self.declare_parameter(
             "max_reference_jump",
             0.05,
-            describe("a trajectory starting this far [rad] from the reference in force is refused", False, 0.0, 10.0),
+            describe(
+                "a trajectory starting this far [rad] from the reference in force is refused (one taken over 0.25 s "
+                "after its first point, while the reference rests, is joined instead)",
+                False,
+                0.0,
+                10.0,
+            ),
         )
         self.declare_parameter(
             "monitor_decimation",

@@ -10,7 +10,7 @@ Every tick, before the law runs, the measured link angles are checked against
 A broken bound trips the guard: zero torque from that tick on, latched (the caller restarts
 nothing on the next tick); only a deliberate reset clears it. The check is one compiled
 function, `guard_check`, which both the supervisor (node, `cdam-sim`'s scalar loop) and
-`fast.closed_loop` call, on the constants `GuardParams.constants` and a state array of
+`kernel.closed_loop` call, on the constants `GuardParams.constants` and a state array of
 `GUARD_STATE` values.
 """
 

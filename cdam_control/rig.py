@@ -1,6 +1,6 @@
 """The rig around the plant: what the joint encoders read, what the C610 + M2006 deliver, the
 transport delay and the external torques. ROS-free, and the one model of them: `cdam-sim`
-(`sim.simulate`, whose compiled twin `fast.closed_loop` is held to it bit for bit) and
+(`sim.simulate`, whose compiled twin `kernel.closed_loop` is held to it bit for bit) and
 `plant_sim_node` in both modes run this code.
 
 One period of the rig, as the controller sees it (docs/design.md §3):

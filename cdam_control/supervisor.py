@@ -34,12 +34,19 @@ from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
 
 FloatArray = NDArray[np.float64]
 TICK_BURST = 3.0  # ticks a run of closely stamped joint_states may have before the rate bound
+# How long the join of a trajectory already under way may take [s], tried in turn (the shortest
+# its rate limits allow): reference_node's own lead time, then longer for a faraway hold.
+JOIN_TIMES = (1.0, 2.0, 4.0, 8.0)
+# A trajectory taken more than this after its first point's time [s] was missed, and is joined;
+# one taken sooner that starts away from the reference asks for a jump, and is refused.
+LATE = 0.25
 COUNTERS = (
     "ticks",
     "zero_torque",
     "saturated",
     "rejected_joint_states",
     "rejected_trajectories",
+    "joined_trajectories",
     "non_finite_output",
     "stale",
     "future_joint_states",
@@ -311,9 +318,18 @@ class Supervisor:
             self.ready_key = (0, 0)
             self.reject("rejected_trajectories", f"reference_trajectory refused, keeping the current one: {exc}")
             return
-        q0 = traj.sample((stamp - start) * 1e-9)[0]
+        t_in = (stamp - start) * 1e-9
+        q0 = traj.sample(t_in)[0]
         jump = float(np.max(np.abs(q0 - current)))
         limit = float(self.max_reference_jump)
+        resting = self.traj is None or (stamp - self.traj_start) * 1e-9 >= self.traj.duration
+        if jump > limit and resting and t_in > float(traj.times[0]) + LATE:
+            # Missed, not a jump asked for: its first point is past by more than delivery takes
+            # (a controller started after it, or restarted by its activation). Joined from the
+            # hold without a jump, and followed in its own time from there.
+            joined = self._join(traj, current, t_in, f"reference_trajectory started {t_in:.3g} s before this tick")
+            if joined is not None:
+                traj, jump = joined, 0.0
         if jump > limit:
             self.ready_key = (0, 0)
             self.reject(
@@ -324,6 +340,42 @@ class Supervisor:
             )
             return
         self.traj, self.traj_start, self.traj_key = traj, start, key
+
+    def _join(
+        self, traj: JointTrajectorySampler, current: FloatArray, t_in: float, why: str
+    ) -> JointTrajectorySampler | None:
+        """`traj`, `t_in` s under way, joined from rest at `current` over the first of
+        JOIN_TIMES its rate limits allow; None when none does. `why` starts the log line."""
+        for duration in JOIN_TIMES:
+            try:
+                joined = traj.joining(current, t_in, duration)
+            except TrajectoryError:
+                continue
+            self.counts["joined_trajectories"] += 1
+            self.log(
+                "warning", f"{why}: joined from {np.round(current, 3).tolist()} over {duration:g} s, then followed"
+            )
+            return joined
+        return None
+
+    def _rejoin(self, stamp: int, q: FloatArray) -> None:
+        """The law restarts (after a zero) with a trajectory in force: where the arm is now away
+        from it (it fell, swung or was pushed while the torque was zero, or the law waited for its
+        inputs while the trajectory's time ran), the trajectory is joined again from the arm, or,
+        where no join keeps its rate limits, dropped for a hold where the arm is."""
+        assert self.traj is not None
+        t_in = (stamp - self.traj_start) * 1e-9
+        off = float(np.max(np.abs(self.traj.sample(t_in)[0] - q)))
+        if off <= float(self.max_reference_jump):
+            return
+        joined = self._join(self.traj, q, t_in, f"the law restarts {off:.3g} rad from the trajectory in force")
+        if joined is not None:
+            self.traj = joined
+            return
+        self.log("warning", f"the law restarts {off:.3g} rad from the trajectory in force, beyond a join: held")
+        self.traj = None
+        self.traj_key = (0, 0)
+        self.hold = q.copy()
 
     def restart_from_arm(self) -> None:
         """A deliberate restart (activation, `~/reset`): the guard cleared, the trajectory in
@@ -342,6 +394,8 @@ class Supervisor:
             # After a zero the arm may have moved (fallen, been pushed): hold it where it is
             # rather than step the torque towards where it was.
             self.hold = np.array(q)
+        elif self._restarted and self.traj_ready is None and not self.tripped:  # (a trip ends in a reset)
+            self._rejoin(stamp, np.array(q))
         if self.traj_ready is not None:
             self._take_trajectory(stamp, self.last_ref if self.traj is not None else self.hold)
         if self.traj is not None:

@@ -311,6 +311,9 @@ class JointTrajectorySampler:
     lead_in: FloatArray | None = None
     limits: tuple[float | None, float | None] = (None, None)  # max velocity, max acceleration
     joints: tuple[str, ...] = ()
+    # Joined while under way (`joining`): (t_a, t_b, the pose joined from, and the trajectory's
+    # position, velocity and acceleration at t_b); None: followed from its start.
+    join: tuple[float, float, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
 
     @classmethod
     def from_points(
@@ -398,6 +401,23 @@ class JointTrajectorySampler:
             raise TrajectoryError(f"from the reference in force to the first point: {exc}") from None
         return replace(self, lead_in=start)
 
+    def joining(self, start: ArrayLike, at: float, duration: float) -> JointTrajectorySampler:
+        """This trajectory, under way at `at` [s], joined from `start` (at rest): a segment from
+        `start` at `at` to the trajectory's own position, velocity and acceleration at `at` +
+        `duration`, then the trajectory in its own time. The segment obeys the same rate limits
+        (TrajectoryError otherwise). O(1): the points are not copied."""
+        start = np.asarray(start, dtype=float)
+        t_b = at + duration
+        p, v, a = self.sample(t_b)
+        z = np.zeros_like(start)
+        vel = None if self.velocities is None else np.stack([z, v])
+        acc = None if self.accelerations is None else np.stack([z, a])
+        try:
+            check_rates(self.joints, np.array([0.0, duration]), np.stack([start, p]), vel, acc, *self.limits)
+        except TrajectoryError as exc:
+            raise TrajectoryError(f"joining it from the reference in force over {duration:g} s: {exc}") from None
+        return replace(self, join=(float(at), float(t_b), start, p, v, a))
+
     @property
     def duration(self) -> float:
         return float(self.times[-1])
@@ -406,6 +426,15 @@ class JointTrajectorySampler:
         """Position, velocity and acceleration at `t` [s] from the trajectory's start."""
         times, pos = self.times, self.positions
         n_j = pos.shape[1]
+        j = self.join
+        if j is not None and t < j[1]:  # joining it: at rest before t_a, then the join segment
+            if t <= j[0]:
+                z = np.zeros(n_j)
+                return j[2].copy(), z, z.copy()
+            rows = self._coefficients(-2)
+            tau = t - j[0]
+            out = rows @ np.array((1.0, tau, tau * tau, tau**3, tau**4, tau**5))
+            return out[:n_j], out[n_j : 2 * n_j], out[2 * n_j :]
         if t < times[0] and self.lead_in is not None:  # the lead-in from the start, at rest
             k, t0 = -1, 0.0
         elif t >= times[-1] or len(times) == 1:
@@ -423,7 +452,8 @@ class JointTrajectorySampler:
         return out[:n_j], out[n_j : 2 * n_j], out[2 * n_j :]
 
     def _coefficients(self, k: int) -> FloatArray:
-        """(3·J, 6): position, velocity and acceleration of segment `k` (-1: the lead-in) as
+        """(3·J, 6): position, velocity and acceleration of segment `k` (-1: the lead-in, -2: the
+        join) as
         polynomials in the time since its start, cached for the last segment asked for."""
         cached = self.__dict__.get("_segment_cache")
         if cached is not None and cached[0] == k:
@@ -431,7 +461,13 @@ class JointTrajectorySampler:
         times, pos, v, a = self.times, self.positions, self.velocities, self.accelerations
         z = np.zeros(pos.shape[1])
         args: tuple[Any, ...]
-        if k < 0:
+        if k == -2:  # the join segment
+            assert self.join is not None
+            t_a, t_b, p0, p1, vb, ab = self.join
+            args = (t_a, t_b, p0, p1, None if v is None else z, None if v is None else vb, z, ab)
+            if a is None:
+                args = (*args[:6], None, None)
+        elif k < 0:
             assert self.lead_in is not None
             v1 = None if v is None else v[0]
             a1 = None if a is None else a[0]

@@ -137,7 +137,6 @@ def test_a_joint_state_that_cannot_be_read_gives_zero_torque(driven: Driven) -> 
 @pytest.mark.parametrize(
     ("case", "reason"),
     [
-        ("stamped 10 s in the past", "away from the reference in force"),
         ("first point at 0, stamped a year ahead, elsewhere", "away from the reference in force"),
         ("points 1 ns and 1 rad apart", "above max_velocity"),
         ("one point 1 ms ahead and 3.1 rad away", "above max_velocity"),
@@ -145,10 +144,7 @@ def test_a_joint_state_that_cannot_be_read_gives_zero_torque(driven: Driven) -> 
     ],
 )
 def test_references_that_would_jump_are_refused(driven: Driven, case: str, reason: str) -> None:
-    t, q = cycloid(1001)
-    if case == "stamped 10 s in the past":
-        msg = trajectory(t, q, stamp=driven.now - 10_000 * MS)
-    elif case == "first point at 0, stamped a year ahead, elsewhere":
+    if case == "first point at 0, stamped a year ahead, elsewhere":
         msg = trajectory([0.0, 1.0], [[0.0, 0.0], [0.1, 0.1]], stamp=driven.now + 365 * 86400 * 10**9)
     elif case == "points 1 ns and 1 rad apart":
         msg = trajectory([0.0, 1e-9], [HOLD, [HOLD[0] + 1.0, HOLD[1]]])
@@ -164,6 +160,31 @@ def test_references_that_would_jump_are_refused(driven: Driven, case: str, reaso
     u = np.array([e for _, e in driven.torque.msgs[-3:]])
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 1.8)
     assert driven.node.sup.last_ref.tolist() == pytest.approx(HOLD, abs=1e-3)
+
+
+def test_a_trajectory_already_under_way_is_joined_from_the_hold(driven: Driven) -> None:
+    """A trajectory stamped 10 s before the tick that takes it (a controller started, or
+    activated, after reference_node published it): joined from the hold without a jump, over
+    JOIN_TIMES' first segment its rate limits allow, then followed in its own time."""
+    driven.set_clock(30_000 * MS)
+    driven.ticks(5)
+    t, q = cycloid(2001)  # 20 s from HOLD to HOLD + 0.5 rad
+    stamp = driven.now - 10_000 * MS
+    driven.trajectory(trajectory(t, q.tolist(), stamp=stamp))
+    rejected, joined = driven.node.counts["rejected_trajectories"], driven.node.counts["joined_trajectories"]
+    refs = []
+    for _ in range(1500):
+        driven.ticks(1)
+        refs.append(driven.node.sup.last_ref.copy())
+    assert driven.node.counts["rejected_trajectories"] == rejected
+    assert driven.node.counts["joined_trajectories"] == joined + 1
+    r = np.array(refs)
+    assert r[0].tolist() == pytest.approx(HOLD, abs=1e-3)  # from the hold
+    assert np.max(np.abs(np.diff(r, axis=0))) < 2e-3  # no jump: under 2 rad/s at 1 kHz
+    own = [np.interp((driven.now - stamp) * 1e-9, t, q[:, j]) for j in range(2)]
+    assert r[-1].tolist() == pytest.approx(own, abs=1e-6)  # on the trajectory, in its own time
+    u = np.array([e for _, e in driven.torque.msgs[-1500:]])
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 1.8)
 
 
 def test_a_trajectory_that_starts_at_the_reference_is_followed(driven: Driven) -> None:

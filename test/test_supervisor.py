@@ -153,3 +153,30 @@ def test_the_sampler_meets_its_points_and_its_rates_are_the_derivatives(order: s
         assert np.allclose((qp - qm) / (2 * e), dq, atol=1e-5)
         assert np.allclose((dqp - dqm) / (2 * e), ddq, atol=1e-4)
     assert np.allclose(s.sample(5.0)[0], p[-1]) and not np.any(s.sample(5.0)[1])
+
+
+def test_after_a_zero_the_trajectory_is_joined_again_from_where_the_arm_is(sup: Supervisor) -> None:
+    """While the torque is zero (here: no joint states for 1.5 s; the composite waiting for
+    motor_states likewise) the trajectory's time runs on and the arm drifts; the law restarts
+    from the arm, on a join to the trajectory, not with a step towards where it has got to."""
+    feed(sup, 3)
+    t = np.linspace(0.0, 10.0, 101)
+    w = np.pi / 10.0
+    q = np.array(HOLD) + 0.15 * np.sin(w * t)[:, None] * np.ones(2)
+    v = 0.15 * w * np.cos(w * t)[:, None] * np.ones(2)
+    a = -0.15 * w * w * np.sin(w * t)[:, None] * np.ones(2)
+    traj = JointTrajectorySampler.from_points(J, tuple(J), t, q, v, a, None, None, 10.0, 100.0)
+    sup.offer(traj, 4 * MS, (4 * MS, 101))
+    feed(sup, 500, t0=3 * MS)  # following it, the arm where the test says (at HOLD)
+    assert sup.traj is not None
+    drifted = [HOLD[0] - 0.1, HOLD[1] + 0.1]
+    silent = sup.on_watchdog(2000 * MS)  # 1.5 s without a joint state: zero torque
+    assert silent is not None and silent.zero
+    back = feed(sup, 1100, t0=2000 * MS, q=drifted)
+    assert sup.counts["joined_trajectories"] == 1 and sup.traj is not None
+    assert all(c is not None and not c.zero for c in back)
+    refs = np.array([c.q_r for c in back])
+    assert refs[0].tolist() == pytest.approx(drifted, abs=1e-9)  # from the arm
+    assert np.max(np.abs(np.diff(refs, axis=0))) < 1e-3  # no step
+    own = traj.sample(3.1 - 0.004)[0]  # past the 1 s join: on it, in its own time
+    assert refs[-1].tolist() == pytest.approx(own.tolist(), abs=1e-9)

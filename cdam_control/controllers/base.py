@@ -4,7 +4,7 @@ compiled law's calling convention, saturation and the tuner's search-space descr
 Arithmetic once: every controller's per-tick arithmetic is one compiled function, `law`, in its
 own module, with the signature `LAW` below, and its restart is one compiled `reset` (`RESET`).
 The class (`Controller`) validates, builds the law's constant and state arrays, and calls the law
-on them; `fast.closed_loop` calls the very same functions on the same arrays (it receives them as
+on them; `kernel.closed_loop` calls the very same functions on the same arrays (it receives them as
 first-class functions, so the kernel is compiled once and cached for every controller). This is
 python-control's `NonlinearIOSystem(updfcn, ...)` pattern: the dynamics are functions, the class
 wraps them.
