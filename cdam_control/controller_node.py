@@ -82,8 +82,9 @@ MIN_SWITCH_INTERVAL = 0.02
 # Parameter set requests per second (the node's clock) the node validates (a token bucket).
 PARAM_RATE = 10.0
 PARAM_BURST = 20.0
-# How long start-up waits to discover a motor_states publisher for a law that reads the motor side [s].
-MOTOR_STATES_WAIT = 2.0
+# How long start-up waits to discover a motor_states publisher for a law that reads the motor side
+# [s]: Fast DDS found sim_rig's driver 2.3 s after a new process started, here on two cores.
+MOTOR_STATES_WAIT = 10.0
 TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 
 
