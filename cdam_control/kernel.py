@@ -46,7 +46,7 @@ from cdam_control.controllers.base import F1, F2, F3, FAULTED, LAW, N_SIG, RESET
 from cdam_control.guard import GUARD_STATE, GuardParams, guard_check, trip_kind
 from cdam_control.model import Plant, PlantParams, plant_step
 from cdam_control.rig import actuate, delay_line, rig_constants, sense
-from cdam_control.runs import Run, Setup, prepare
+from cdam_control.runs import Run, RunStart, prepare
 from cdam_control.scenarios import Scenario
 from cdam_control.trajectories import Held
 
@@ -272,7 +272,7 @@ def trip_reason(metrics: FloatArray, h: float) -> str:
     return f"guard tripped at t = {t:.3f} s: {trip_kind(int(metrics[11]))}; zero torque from then on"
 
 
-def _compiled(setup: Setup) -> Plant:
+def _compiled(setup: RunStart) -> Plant:
     """The model.py plant of a setup: the kernel integrates model.plant_step, nothing else."""
     if not isinstance(setup.plant, Plant):
         raise TypeError(f"the compiled loop runs model.py's plant, not {type(setup.plant).__name__} (use sim.simulate)")
@@ -377,9 +377,9 @@ class _Inputs:
     """References and disturbances, built once per (scenario, duration, seed) and shared."""
 
     def __init__(self) -> None:
-        self._cache: dict[tuple[Any, ...], Setup] = {}
+        self._cache: dict[tuple[Any, ...], RunStart] = {}
 
-    def get(self, job: Job) -> Setup:
+    def get(self, job: Job) -> RunStart:
         key = (job.scenario, job.duration, job.seed, job.plant)
         if key not in self._cache:
             self._cache[key] = prepare(job.scenario, job.duration, job.seed, job.plant)

@@ -1,4 +1,4 @@
-"""One closed-loop run: what it starts from (`prepare`, `Setup`) and what it produced (`Run`),
+"""One closed-loop run: what it starts from (`prepare`, `RunStart`) and what it produced (`Run`),
 shared by the scalar reference loop (`sim.simulate`) and the compiled one (`kernel.simulate`)."""
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class Run:
 
 
 @dataclass(frozen=True)
-class Setup:
+class RunStart:
     """What a run starts from: tick times, the sampled reference, the external torque of every
     period and the plant at its initial state. One place for both loops (this one and kernel.py)."""
 
@@ -64,7 +64,7 @@ def prepare(
     seed: int = 0,
     plant_params: PlantParams | None = None,
     plant: PlantLike | None = None,
-) -> Setup:
+) -> RunStart:
     """`plant`: a plant to run instead of model.py's of `plant_params` (a MuJoCo truth plant,
     with the scenario's additions already made: mujoco_plant.for_scenario)."""
     if not (duration > 0 and math.isfinite(duration)):
@@ -77,4 +77,4 @@ def prepare(
         plant = Plant(scenario.plant(plant_params or PlantParams.from_yaml()))
     tau = ExternalTorque(scenario.effects, h, seed).block(n)
     plant.reset(q_r[0])
-    return Setup(t, q_r, dq_r, ddq_r, tau, plant)
+    return RunStart(t, q_r, dq_r, ddq_r, tau, plant)

@@ -86,7 +86,9 @@ class Feedback:
 
 
 @dataclass(frozen=True)
-class Command:
+class CommandFrames:
+    """The command frames for a set of ESC currents, and which of those were clipped."""
+
     frames: tuple[Frame, ...]
     saturated: frozenset[int]  # ESC IDs whose request exceeded ±10 A and was clipped
 
@@ -113,7 +115,7 @@ def check_config(esc_ids: Iterable[int], gm6020_ids: Iterable[int] = ()) -> tupl
     return ids
 
 
-def encode_currents(currents_a: Mapping[int, float]) -> Command:
+def encode_currents(currents_a: Mapping[int, float]) -> CommandFrames:
     """Command frames for per-ESC currents [A]. Non-finite requests are refused; requests beyond
     ±10 A are clipped and reported in `saturated`. ESCs not named get 0 A in their frame."""
     slots = {COMMAND_ID_LOW: [0, 0, 0, 0], COMMAND_ID_HIGH: [0, 0, 0, 0]}
@@ -135,7 +137,7 @@ def encode_currents(currents_a: Mapping[int, float]) -> Command:
     frames = tuple(
         Frame(cid, struct.pack(">4h", *slots[cid])) for cid in (COMMAND_ID_LOW, COMMAND_ID_HIGH) if cid in used
     )
-    return Command(frames, frozenset(saturated))
+    return CommandFrames(frames, frozenset(saturated))
 
 
 def decode_command(frame: Frame) -> dict[int, int]:
