@@ -172,7 +172,18 @@ def analyse(
     if bag.u is not None:
         u = bag.u[keep]
         dt = float(np.median(np.diff(t[keep]))) if keep.sum() > 1 else 1e-3
-        out["torque_tv_per_s"] = [float(v) for v in total_variation_rate(u, dt)]
+        # A tick whose torque_command the bag lacks (a recorder drops one now and then) is left
+        # out of the torque's figures, not made a NaN of them: TV over the pairs of ticks that
+        # both have one, the spectrum and saturation over the ticks that have one.
+        have = np.all(np.isfinite(u), axis=1)
+        out["ticks_without_torque"] = int((~have).sum())
+        if have.all():
+            tv = total_variation_rate(u, dt)
+        else:
+            pairs = have[1:] & have[:-1]
+            tv = np.abs(np.diff(u, axis=0))[pairs].sum(axis=0) / (dt * max(int(pairs.sum()), 1))
+            u = u[have]
+        out["torque_tv_per_s"] = [float(v) for v in tv]
         out["torque_power_above_cutoff"] = [float(v) for v in high_frequency_share(u, dt, cutoff_hz)]
         out["saturation_share"] = [float(v) for v in np.mean(np.abs(u) >= torque_limit * (1 - 1e-9), axis=0)]
     bag.figures = out
@@ -309,10 +320,16 @@ def run_cli(argv: list[str] | None = None) -> int:
     if reference not in names:
         raise AnalysisError(f"--reference: no bag named '{reference}'; bags: {', '.join(names)}")
     figs = [analyse(b, args.start, args.end, args.cutoff_hz, args.torque_limit) for b in bags]
-    for b in bags:
+    for b, f in zip(bags, figs, strict=True):
         if b.non_finite:
             print(
                 f"cdam-analyze: {b.name}: {b.non_finite} tick(s) with a non-finite position left out", file=sys.stderr
+            )
+        if f.get("ticks_without_torque"):
+            print(
+                f"cdam-analyze: {b.name}: {f['ticks_without_torque']} tick(s) without a torque_command in the bag: "
+                "the torque's figures are over the others",
+                file=sys.stderr,
             )
     print(render(figs, args.format, reference if len(bags) > 1 else None))
     if args.plot:

@@ -43,6 +43,7 @@ def synthetic_bag(
     n: int = 500,
     extra_topic: bool = True,
     nan_at: tuple[int, ...] = (),
+    no_torque_at: tuple[int, ...] = (),
 ) -> None:
     """A bag as `ros2 bag record` writes it: Jazzy types, CDR, leading-slash topics."""
     topics = dict(bag.TOPICS)
@@ -55,7 +56,8 @@ def synthetic_bag(
                 q[1] = math.nan
             w.write("/joint_states", ns, bag.joint_state(ns, JOINTS[::-1], position=q[::-1]))  # by name
             w.write("/reference_sample", ns, bag.reference_sample(ns, JOINTS, qr, [0.0, 0.0], [0.0, 0.0]))
-            w.write("/torque_command", ns, bag.joint_state(ns, JOINTS, effort=[0.1 * (-1) ** k, 1.8]))
+            if k not in no_torque_at:
+                w.write("/torque_command", ns, bag.joint_state(ns, JOINTS, effort=[0.1 * (-1) ** k, 1.8]))
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -86,6 +88,22 @@ def test_non_finite_joint_state_is_left_out_and_json_stays_strict(
     assert b["ticks"] == 498 and b["non_finite_ticks"] == 2
     np.testing.assert_allclose(b["rmse_deg"], np.degrees([0.01, 0.02]), rtol=1e-12)
     assert "a: 2 tick(s) with a non-finite position left out" in cap.err
+
+
+def test_ticks_whose_torque_the_bag_lacks_are_left_out_of_the_torque_figures(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A recorder that dropped three torque_command messages: the tracking figures keep every
+    tick, the torque's are over the ticks that have one (TV over the pairs that both do), never NaN."""
+    synthetic_bag(tmp_path / "a", "mcap", (0.01, -0.02), no_torque_at=(10, 11, 250))
+    assert analyze([str(tmp_path / "a"), "--format", "json"]) == 0
+    cap = capsys.readouterr()
+    b = json.loads(cap.out)["bags"][0]
+    assert b["ticks"] == 500 and b["ticks_without_torque"] == 3
+    np.testing.assert_allclose(b["torque_tv_per_s"], [200.0, 0.0])  # |Δu| = 0.2 each ms, as without the gaps
+    assert b["saturation_share"] == [0.0, 1.0]
+    assert all(math.isfinite(v) for v in b["torque_power_above_cutoff"])
+    assert "a: 3 tick(s) without a torque_command in the bag" in cap.err
 
 
 def test_window_and_reductions(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
