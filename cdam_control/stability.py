@@ -241,13 +241,9 @@ FNTSMC = Conditions(rules=fntsmc_rules)
 
 def conditions(name: str) -> Conditions | None:
     """The stability conditions controller `name` declares (None: it declares none)."""
-    from cdam_control.controllers import CONTROLLERS
+    from cdam_control.controllers import spec_of
 
-    if name not in CONTROLLERS:
-        from cdam_control.controllers.base import ParamsError
-
-        raise ParamsError(f"unknown controller '{name}'; accepted: {', '.join(CONTROLLERS)}")
-    return CONTROLLERS[name].conditions
+    return spec_of(name).conditions
 
 
 def unstable(name: str, params: Any, h: float, plant: PlantParams | None = None) -> list[str]:

@@ -390,16 +390,31 @@ class JointTrajectorySampler:
         start = np.asarray(start, dtype=float)
         if self.times[0] <= 0:
             return self
-        t = np.array([0.0, self.times[0]])
-        pos = np.stack([start, self.positions[0]])
-        z = np.zeros_like(start)
-        vel = None if self.velocities is None else np.stack([z, self.velocities[0]])
-        acc = None if self.accelerations is None else np.stack([z, self.accelerations[0]])
-        try:
-            check_rates(self.joints, t, pos, vel, acc, *self.limits)
-        except TrajectoryError as exc:
-            raise TrajectoryError(f"from the reference in force to the first point: {exc}") from None
+        v1 = None if self.velocities is None else self.velocities[0]
+        a1 = None if self.accelerations is None else self.accelerations[0]
+        self._check_from_rest(
+            start, self.positions[0], v1, a1, float(self.times[0]), "from the reference in force to the first point"
+        )
         return replace(self, lead_in=start)
+
+    def _check_from_rest(
+        self,
+        start: FloatArray,
+        p1: FloatArray,
+        v1: FloatArray | None,
+        a1: FloatArray | None,
+        duration: float,
+        what: str,
+    ) -> None:
+        """A segment from `start` at rest to (p1, v1, a1) over `duration` keeps the rate limits
+        (the lead-in's and a join's); TrajectoryError saying `what` otherwise."""
+        z = np.zeros_like(start)
+        vel = None if v1 is None else np.stack([z, v1])
+        acc = None if a1 is None else np.stack([z, a1])
+        try:
+            check_rates(self.joints, np.array([0.0, duration]), np.stack([start, p1]), vel, acc, *self.limits)
+        except TrajectoryError as exc:
+            raise TrajectoryError(f"{what}: {exc}") from None
 
     def joining(self, start: ArrayLike, at: float, duration: float) -> JointTrajectorySampler:
         """This trajectory, under way at `at` [s], joined from `start` (at rest): a segment from
@@ -409,13 +424,14 @@ class JointTrajectorySampler:
         start = np.asarray(start, dtype=float)
         t_b = at + duration
         p, v, a = self.sample(t_b)
-        z = np.zeros_like(start)
-        vel = None if self.velocities is None else np.stack([z, v])
-        acc = None if self.accelerations is None else np.stack([z, a])
-        try:
-            check_rates(self.joints, np.array([0.0, duration]), np.stack([start, p]), vel, acc, *self.limits)
-        except TrajectoryError as exc:
-            raise TrajectoryError(f"joining it from the reference in force over {duration:g} s: {exc}") from None
+        self._check_from_rest(
+            start,
+            p,
+            None if self.velocities is None else v,
+            None if self.accelerations is None else a,
+            duration,
+            f"joining it from the reference in force over {duration:g} s",
+        )
         return replace(self, join=(float(at), float(t_b), start, p, v, a))
 
     @property
@@ -427,15 +443,12 @@ class JointTrajectorySampler:
         times, pos = self.times, self.positions
         n_j = pos.shape[1]
         j = self.join
-        if j is not None and t < j[1]:  # joining it: at rest before t_a, then the join segment
-            if t <= j[0]:
-                z = np.zeros(n_j)
-                return j[2].copy(), z, z.copy()
-            rows = self._coefficients(-2)
-            tau = t - j[0]
-            out = rows @ np.array((1.0, tau, tau * tau, tau**3, tau**4, tau**5))
-            return out[:n_j], out[n_j : 2 * n_j], out[2 * n_j :]
-        if t < times[0] and self.lead_in is not None:  # the lead-in from the start, at rest
+        if j is not None and t <= j[0]:  # joined: at rest where it was joined from, until then
+            z = np.zeros(n_j)
+            return j[2].copy(), z, z.copy()
+        if j is not None and t < j[1]:  # the join segment
+            k, t0 = -2, j[0]
+        elif t < times[0] and self.lead_in is not None:  # the lead-in from the start, at rest
             k, t0 = -1, 0.0
         elif t >= times[-1] or len(times) == 1:
             z = np.zeros(n_j)
@@ -453,8 +466,7 @@ class JointTrajectorySampler:
 
     def _coefficients(self, k: int) -> FloatArray:
         """(3·J, 6): position, velocity and acceleration of segment `k` (-1: the lead-in, -2: the
-        join) as
-        polynomials in the time since its start, cached for the last segment asked for."""
+        join) as polynomials in the time since its start, cached for the last segment asked for."""
         cached = self.__dict__.get("_segment_cache")
         if cached is not None and cached[0] == k:
             return cached[1]
@@ -464,9 +476,9 @@ class JointTrajectorySampler:
         if k == -2:  # the join segment
             assert self.join is not None
             t_a, t_b, p0, p1, vb, ab = self.join
-            args = (t_a, t_b, p0, p1, None if v is None else z, None if v is None else vb, z, ab)
-            if a is None:
-                args = (*args[:6], None, None)
+            v0, v1 = (None, None) if v is None else (z, vb)
+            a0, a1 = (None, None) if a is None else (z, ab)
+            args = (t_a, t_b, p0, p1, v0, v1, a0, a1)
         elif k < 0:
             assert self.lead_in is not None
             v1 = None if v is None else v[0]

@@ -53,11 +53,16 @@ def register(name: str, spec: ControllerSpec) -> None:
     CONTROLLERS[name] = spec
 
 
-def make_controller(name: str, params: Any, h: float, torque_limit: Vector) -> Controller:
-    """Build controller `name` from its parameter dataclass (or a mapping of its parameters)."""
+def spec_of(name: str) -> ControllerSpec:
+    """The registered controller `name`; ParamsError naming the ones there are otherwise."""
     if name not in CONTROLLERS:
         raise ParamsError(f"unknown controller '{name}'; accepted: {', '.join(CONTROLLERS)}")
-    spec = CONTROLLERS[name]
+    return CONTROLLERS[name]
+
+
+def make_controller(name: str, params: Any, h: float, torque_limit: Vector) -> Controller:
+    """Build controller `name` from its parameter dataclass (or a mapping of its parameters)."""
+    spec = spec_of(name)
     if params is None:
         params = spec.params()
     elif not isinstance(params, spec.params):
@@ -79,12 +84,13 @@ def discover() -> list[str]:
 
     added = []
     for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in CONTROLLERS:
-            if ep.name not in added and ep.name in _SHIPPED:
-                warnings.warn(
-                    f"controller plug-in '{ep.name}' ({ep.value}): a shipped controller has that name; skipped",
-                    stacklevel=2,
-                )
+        if ep.name in _SHIPPED:
+            warnings.warn(
+                f"controller plug-in '{ep.name}' ({ep.value}): a shipped controller has that name; skipped",
+                stacklevel=2,
+            )
+            continue
+        if ep.name in CONTROLLERS:  # registered already (an earlier discover, or register)
             continue
         try:
             spec = ep.load()
@@ -122,4 +128,5 @@ __all__ = [
     "discover",
     "make_controller",
     "register",
+    "spec_of",
 ]
