@@ -402,9 +402,12 @@ def test_non_finite_reference_samples_are_left_out_with_a_warning(tmp_path: Path
     assert np.ptp(rec.q_r[:, 0]) > 0.1  # the reference is still the run's
 
 
-def _closed_loop_bag(path: Path, run, js_shift: tuple[int, float] = (0, 0.0), ref_ns=None, points: bool = True) -> Path:
+def _closed_loop_bag(
+    path: Path, run, js_shift: tuple[int, float] = (0, 0.0), ref_ns=None, points: bool = True, reference: bool = True
+) -> Path:
     """A closed-loop run as write_bag writes it, damaged: joint_states stamps from index
-    js_shift[0] on moved by js_shift[1] s, the reference's stamps replaced, its points dropped."""
+    js_shift[0] on moved by js_shift[1] s, the reference's stamps replaced, its points dropped,
+    or (`reference` false) its topic recorded with no message on it."""
     from dataclasses import replace
 
     stamps = np.round(run.t * 1e9).astype(np.int64)
@@ -417,10 +420,28 @@ def _closed_loop_bag(path: Path, run, js_shift: tuple[int, float] = (0, 0.0), re
         for k, ns in enumerate(stamps.tolist()):
             w.write("/joint_states", ns, bag.joint_state(int(js[k]), JOINTS, position=run.y[k]))
             w.write("/motor_states", ns, bag.joint_state(ns, JOINTS, m_pos[k], m_vel[k], m_eff[k]))
-            r = bag.reference_sample(int(ref[k]), JOINTS, run.q_r[k], run.dq_r[k], run.ddq_r[k])
-            w.write("/reference_sample", ns, r if points else replace(r, points=[]))
+            if reference:
+                r = bag.reference_sample(int(ref[k]), JOINTS, run.q_r[k], run.dq_r[k], run.ddq_r[k])
+                w.write("/reference_sample", ns, r if points else replace(r, points=[]))
             w.write("/torque_command", ns, bag.joint_state(ns, JOINTS, effort=run.u[k]))
     return path
+
+
+def test_a_reference_topic_recorded_with_no_message_is_an_open_loop_bag(tmp_path: Path) -> None:
+    """excitation_node's run recorded with the closed loop's topic list (reference_sample among
+    them, which nothing publishes): the bag holds the topic with no message, and is read as the
+    open-loop run it is, keyed on its torque, not refused as a reference of fewer than two samples."""
+    sc = rig_scenario("identify", (-0.6, 0.6))
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 12.0, 0)
+    path = _closed_loop_bag(tmp_path / "open", run, reference=False)
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([path]) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections}["/reference_sample"] == 0
+    rec = identify.load_recording(path, JOINTS)
+    assert rec.q_r is None
+    np.testing.assert_allclose(rec.q, run.y)  # the whole run, read from its joint_states
 
 
 def test_a_damaged_bag_is_refused_for_what_is_wrong_with_it(tmp_path: Path, capsys) -> None:

@@ -99,7 +99,9 @@ def load_recording(
                 t_u, u_raw = t_m, effort
                 measured = True
             reference = None  # a closed-loop bag: where the excitation repeats is where its reference does
-            if "reference_sample" in conns:
+            # A topic recorded by name but never published (an open-loop run recorded with the
+            # closed loop's topic list) is an open-loop bag, not a damaged reference.
+            if "reference_sample" in conns and conns["reference_sample"].msgcount > 0:
                 decoded = _decode(reader, conns["reference_sample"], True)
                 sent = conns["reference_sample"].msgcount
                 if len(decoded) < sent:
