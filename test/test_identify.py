@@ -444,6 +444,42 @@ def test_a_reference_topic_recorded_with_no_message_is_an_open_loop_bag(tmp_path
     np.testing.assert_allclose(rec.q, run.y)  # the whole run, read from its joint_states
 
 
+def test_an_open_loop_bag_is_averaged_on_its_command_through_sensor_noise_and_stamp_jitter(tmp_path: Path) -> None:
+    """excitation_node's run over CAN: the measured torque (motor_states' effort) carries the
+    current sensor's noise, and the stamps are the loop's wake-ups, 150 ns early a tick until a
+    late one catches up (a median interval of 0.99985 ms). The periods are found on the
+    command as sent (torque_command), on a grid of 1 ms: a grid of the median interval would put
+    a 2 s period 0.3 ms off a whole number of samples, which the high band does not forgive."""
+    from cdam_control.excitation import Envelope, Player, TorqueExcitation, Watch, play
+    from cdam_control.rig import Rig, RigEffects
+
+    hanging = (-math.pi / 2, 0.0)
+    prior = PlantParams.from_yaml()
+    plant = Plant(prior)
+    plant.reset(hanging)
+    exc = TorqueExcitation(hanging, (0.05, 0.03), (0.5, 4.0), 2.0, 6, 1.0, high_torque=(0.02, 0.02))
+    played = play(Player(exc, Watch(Envelope(hanging, (0.5, 0.5), 5.0))), Rig(plant, RigEffects(), 1e-3), 1e-3)
+    assert played.ended[0] == 0, played.ended
+    run = played.as_run()
+    k = np.arange(len(run.t))
+    stamps = np.round(run.t * 1e9).astype(np.int64) - 150 * (k % 1000)
+    assert np.median(np.diff(stamps)) == 999_850
+    m_pos, m_vel, m_eff = motor_states(run.motor, run.u_applied)
+    m_eff = m_eff + np.random.default_rng(1).normal(0.0, 0.004, m_eff.shape)  # 4 mN m of sensor noise
+    topics = {t: bag.TOPICS[t] for t in ("/joint_states", "/motor_states", "/reference_sample", "/torque_command")}
+    path = tmp_path / "open"
+    with bag.BagWriter(path, topics) as w:
+        for i, ns in enumerate(stamps.tolist()):
+            w.write("/joint_states", ns, bag.joint_state(ns, JOINTS, position=run.y[i]))
+            w.write("/motor_states", ns, bag.joint_state(ns, JOINTS, m_pos[i], m_vel[i], m_eff[i]))
+            w.write("/torque_command", ns, bag.joint_state(ns, JOINTS, effort=run.u[i]))
+    rec = identify.load_recording(path, JOINTS)
+    assert rec.dt == 0.001 and rec.u_command is not None
+    assert np.std(rec.u - rec.u_command) > 0.002  # the fit's torque is the measured one
+    avg = identify.period_average(rec, 2.0)
+    assert avg.periods >= 5 and "closed-loop" not in avg.note, avg.note
+
+
 def test_a_damaged_bag_is_refused_for_what_is_wrong_with_it(tmp_path: Path, capsys) -> None:
     """A clock step, a NaN burst, reference samples without a point, a reference on another
     clock or with reversed stamps: each refused naming that, not as a run that excites too little."""

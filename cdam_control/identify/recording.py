@@ -29,6 +29,10 @@ class Recording:
     angle: str
     u_held: FloatArray | None = None  # (n, 2) the torque held from each instant on (for simulation)
     q_r: FloatArray | None = None  # (n, 2) the controller's reference, in a closed-loop bag
+    # (n, 2) the commanded torque (torque_command) where `u` is the measured one (motor_states'
+    # effort): an open-loop excitation repeats exactly in its command, in its measurement only to
+    # within the current sensor's noise
+    u_command: FloatArray | None = None
 
 
 # --- reading ---------------------------------------------------------------------------------
@@ -90,10 +94,13 @@ def load_recording(
             motor = _decode(reader, conns["motor_states"])
             t_m, theta = _series(motor, conns["motor_states"], joints, p, 0)
             _, effort = _series(motor, conns["motor_states"], joints, p, 2)
+            command = None
+            if "torque_command" in conns and conns["torque_command"].msgcount > 1:
+                command = _series(_decode(reader, conns["torque_command"]), conns["torque_command"], joints, p, 2)
             if effort.shape[0] != t_m.shape[0] or not np.any(effort):
-                if "torque_command" not in conns:
+                if command is None:
                     raise IdentifyError(f"{p}: 'motor_states' carries no effort and there is no 'torque_command'")
-                t_u, u_raw = _series(_decode(reader, conns["torque_command"]), conns["torque_command"], joints, p, 2)
+                t_u, u_raw = command
                 measured = False
             else:
                 t_u, u_raw = t_m, effort
@@ -128,7 +135,10 @@ def load_recording(
         if len(t) < 2:
             raise IdentifyError(f"{p}: '{name}' holds fewer than two samples")
         _check_series(p, name, t, values)
-    dt = round(float(np.median(np.diff(t_q))), 9)  # stamps are integer nanoseconds
+    # The grid's step: the stamps' median interval to the microsecond. A loop stamped by its
+    # wake-ups has a median interval off its period by tens of ns (0.999928 ms at 1 kHz), which
+    # would make a period of the excitation a fraction of a sample off a whole number of them.
+    dt = round(float(np.median(np.diff(t_q))), 6)
     if not dt > 0:
         raise IdentifyError(f"{p}: the joint-state stamps do not increase")
     start, end = max(t_q[0], t_m[0], t_u[0]), min(t_q[-1], t_m[-1], t_u[-1])
@@ -163,7 +173,11 @@ def load_recording(
         if len(t_r) >= 2:
             q_r = np.column_stack([np.interp(grid, t_r, r_raw[:, j]) for j in range(2)])
             _check_reference_clock(p, q, q_r, dt)
-    return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r)
+    u_command = None
+    if measured and command is not None and len(command[0]) >= 2 and np.all(np.isfinite(command[1])):
+        t_c, c_raw = command  # a command holds from its stamp on
+        u_command = np.column_stack([np.interp(grid - 0.5 * dt_u, t_c, c_raw[:, j]) for j in range(2)])
+    return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r, u_command)
 
 
 # A reference leads the measured angle by the loop's lag, milliseconds to a few tenths of a second

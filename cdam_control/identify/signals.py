@@ -100,10 +100,14 @@ def period_average(rec: Recording, period: float, validate: float = 0.0, leave_o
         raise IdentifyError(
             f"{rec.path}: --period {period:g} s needs at least two whole periods ({end * rec.dt:.1f} s of data)"
         )
-    # The excitation: the torque of an open-loop run; in a closed-loop one (a reference that
-    # moves was recorded) the reference, since the torque carries whatever the controller rejects.
+    # The excitation: the torque of an open-loop run (as commanded, where the bag has it); in a
+    # closed-loop one (a reference that moves was recorded) the reference, since the torque
+    # carries whatever the controller rejects.
     closed = rec.q_r is not None and float(np.max(np.ptp(rec.q_r, axis=0))) > 1e-6
-    u = rec.q_r - np.mean(rec.q_r, axis=0) if closed and rec.q_r is not None else rec.u
+    if closed and rec.q_r is not None:
+        u = rec.q_r - np.mean(rec.q_r, axis=0)
+    else:
+        u = rec.u if rec.u_command is None else rec.u_command
     diff = np.sqrt(np.mean((u[n_t:] - u[:-n_t]) ** 2, axis=1))
     scale = float(np.sqrt(np.mean(u**2)))
     # a sample repeats when the excitation one period later is the same within REPEAT_SHARE of its RMS
