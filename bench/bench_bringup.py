@@ -19,7 +19,13 @@ Prints per rig: how the excitation ended, the largest excursion while holding th
 M̄ / K_s / gravity errors against the truth, whether each error lies within twice the reported
 standard error, the held-out VAF, and the wall time. `--json` writes the rows.
 
+`--rig FILE` plays a rig geometry file instead of the drawn rigs (bench/rigs/ holds one written
+by hand; on the bench: no disturbance unless `--effects`); `--rigs N` runs it N times, differing
+only in the seed of its noise.
+
     .venv/bin/python bench/bench_bringup.py --rigs 12
+    .venv/bin/python bench/bench_bringup.py --rig bench/rigs/soft_lightly_damped.yaml --rigs 2 \
+        --torque 0.03 0.015 --target 0.15 0.15
     .venv/bin/python bench/bench_bringup.py --rigs 12 --closed-loop config/controller_tuned.yaml
 """
 
@@ -57,6 +63,7 @@ AVERAGE = True
 HIGH_TORQUE = (0.02, 0.02)  # excitation_node's high_torque: over the cable modes
 FORCE = False  # --force: cdam-identify's, past its excitation and VAF gates
 POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
+RIG: tuple[str, float, float, float] | None = None  # --rig FILE and its --effects
 
 
 def truth_terms(plant: MujocoPlant) -> dict[str, float]:
@@ -150,7 +157,13 @@ def closed_loop_run(
 def rig_setup(seed: int) -> tuple[Any, MujocoPlant, dict[str, float], dict[str, Any], PlantParams]:
     """Rig `seed`, its MuJoCo plant, the truth, its row, and the prior a user would give (the
     package plant with the rig's measured link lengths and payload)."""
-    drawn = draw_rig(seed)
+    if RIG is None:
+        drawn = draw_rig(seed)
+    else:
+        from cdam_control.mujoco_plant import DrawnRig, RigGeometry
+        from cdam_control.rig import RigEffects
+
+        drawn = DrawnRig(seed, RigGeometry.from_yaml(RIG[0]), RigEffects.experiment(*RIG[1:]), True)
     geo = drawn.geometry
     plant = MujocoPlant(geo)
     prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
@@ -222,7 +235,7 @@ def _se(est: dict[str, identify.Estimate], link: str, motor: str) -> float:
 
 
 def main() -> None:
-    global AVERAGE, FORCE, HIGH_TORQUE
+    global AVERAGE, FORCE, HIGH_TORQUE, RIG
     ap = argparse.ArgumentParser()
     ap.add_argument("--rigs", type=int, default=12)
     ap.add_argument("--first", type=int, default=0, help="seed of the first rig")
@@ -252,11 +265,21 @@ def main() -> None:
     )
     ap.add_argument("--band", type=float, nargs=2, default=(0.2, 2.0), help="with --closed-loop: its band [Hz]")
     ap.add_argument("--force", action="store_true", help="fit past cdam-identify's gates (what would it write?)")
+    ap.add_argument("--rig", default=None, help="a RigGeometry file instead of the drawn rigs")
+    ap.add_argument(
+        "--effects",
+        type=float,
+        nargs=3,
+        default=(0.0, 1.0, 0.0),
+        metavar=("A", "F", "NOISE"),
+        help="with --rig: its periodic disturbance [N m] at [Hz] and torque noise [N m] (default: none)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     AVERAGE = not args.no_average
     HIGH_TORQUE = tuple(args.high_torque)
     FORCE = args.force
+    RIG = None if args.rig is None else (args.rig, *args.effects)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         seeds = args.seeds or list(range(args.first, args.first + args.rigs))

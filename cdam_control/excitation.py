@@ -264,6 +264,9 @@ class Player:
         self._levelling_periods = 0
         self._guarded = -1
         self.halved = 0  # times the guard cut the amplitudes
+        # per joint, the lowest scale at which it went past `overshoot` × its target: later raises
+        # stay below it (an arm whose friction lets go moves 4× as far for 1.3× the torque)
+        self.ceiling = [math.inf, math.inf]
 
     @property
     def end(self) -> float:
@@ -300,7 +303,9 @@ class Player:
         p = int(t // e.period)
         if p == self._guarded:
             return
-        if any(abs(q[j] - e.rest[j]) > lv.overshoot * lv.target[j] for j in range(2)):
+        past = [abs(q[j] - e.rest[j]) > lv.overshoot * lv.target[j] for j in range(2)]
+        if any(past):
+            self.ceiling = [min(c, s) if hit else c for c, s, hit in zip(self.ceiling, self.scale, past, strict=True)]
             self.scale = [GUARD_CUT * s for s in self.scale]
             self._guarded = p
             self.halved += 1
@@ -330,6 +335,9 @@ class Player:
                 return
             for j in range(2):
                 s = self.scale[j] * min(max(ratio[j], 1.0), lv.step)
+                if s > self.scale[j] and math.isfinite(self.ceiling[j]):
+                    # below a scale that overshot: halfway there (geometrically), never onto it
+                    s = min(s, math.sqrt(self.scale[j] * self.ceiling[j]))
                 room = (lv.torque_limit[j] - abs(e.hold[j]) - e.high_torque[j]) / max(e.torque[j], 1e-12)
                 self.scale[j] = min(s, room)
             self._peak = [0.0, 0.0]

@@ -241,3 +241,28 @@ def test_a_joint_past_twice_its_target_halves_the_torque_before_the_envelope_mus
     assert player.halved >= 1
     assert player.ended is not None and player.ended[0] == 0
     assert np.abs(played.y - np.array(HANGING)).max() < 0.5
+
+
+def test_levelling_settles_below_a_level_that_overshot_instead_of_cycling_through_it() -> None:
+    """An arm whose excursion leaps with the torque (friction letting go: 0.03 rad per unit of
+    scale, 0.075 past a scale of 3), so only scales 3 to 3.2 move it its target without passing
+    twice it. Raising by 1.4× overshoots from below every time; after a cut the raises stay
+    under the lowest scale that overshot, and it levels there."""
+    target = 0.12
+
+    def excursion(scale: float) -> float:
+        return (0.075 if scale >= 3.0 else 0.03) * scale
+
+    exc = TorqueExcitation(HANGING, (0.03, 0.015), (0.5, 2.0), 1.0, 2, 0.0)
+    player = Player(exc, Watch(Envelope(HANGING, (0.5, 0.5), 50.0)), Levelling((target, target), (1.8, 1.8), 20))
+    k = 0
+    while player.ended is None and k < 40_000:
+        t = k * 1e-3
+        s = math.sin(2 * math.pi * t)
+        player.on_state(t, (HANGING[0] + excursion(player.scale[0]) * s, excursion(player.scale[1]) * s))
+        k += 1
+    assert player.ended is not None and player.ended[0] == 0, player.ended
+    assert "levelled in" in player.level_note and "not levelled" not in player.level_note, player.level_note
+    assert all(3.0 <= s < 3.2 for s in player.scale), player.scale
+    assert 1 <= player.halved <= 3
+    assert all(3.0 <= c <= 3.84 for c in player.ceiling), player.ceiling

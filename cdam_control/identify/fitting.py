@@ -349,9 +349,10 @@ def _assemble(
 
     def add(name: str, v: float, s: float, positive: bool = True) -> Estimate:
         e = Estimate(name, float(v), float(s), units[name if name in units else name[:-1]])
-        e.identifiable = math.isfinite(v) and (v > 0 if positive else v >= 0) and e.rse <= NOT_IDENTIFIABLE_RSE
+        x = e.value  # a Python float: a numpy bool here would not go into the json report
+        e.identifiable = math.isfinite(x) and (x > 0 if positive else x >= 0) and e.rse <= NOT_IDENTIFIABLE_RSE
         if not e.identifiable:
-            e.note = "not identifiable" + ("" if math.isfinite(v) and v > 0 else " (non-physical estimate)")
+            e.note = "not identifiable" + ("" if math.isfinite(x) and x > 0 else " (non-physical estimate)")
         estimates.append(e)
         return e
 
