@@ -30,6 +30,10 @@ from cdam_control.trajectories import Multisine
 
 Pair = tuple[float, float]
 GUARD_CUT = 0.7  # what the guard leaves of every amplitude
+# A level reached and then cut by the guard while its periods play is levelled again for at most
+# RELEVEL_PERIODS periods, at most MAX_RELEVELS times; one more cut ends the run.
+RELEVEL_PERIODS = 3
+MAX_RELEVELS = 2
 
 
 # The longest excitation planned [s]: the check before moving simulates all of it.
@@ -264,6 +268,8 @@ class Player:
         self._levelling_periods = 0
         self._guarded = -1
         self.halved = 0  # times the guard cut the amplitudes
+        self.relevelled = 0  # times a level reached was cut while its periods played
+        self.log: list[str] = []  # what the levelling did, period by period (excitation_node logs it)
         # per joint, the lowest scale at which it went past `overshoot` × its target: later raises
         # stay below it (an arm whose friction lets go moves 4× as far for 1.3× the torque)
         self.ceiling = [math.inf, math.inf]
@@ -274,6 +280,27 @@ class Player:
         e = self.excitation
         return math.inf if self.levelled is None else self.levelled + e.periods * e.period
 
+    @property
+    def longest(self) -> float:
+        """The longest the plan can take [s]: every levelling period, every levelling again a
+        cut may start (each after up to all of the periods), then the periods; past it the run
+        has gone wrong (excitation_node stops it)."""
+        e, lv = self.excitation, self.levelling
+        periods = e.periods + 1
+        if lv is not None:
+            periods += lv.periods + MAX_RELEVELS * (e.periods + RELEVEL_PERIODS + 1)
+        return periods * e.period + e.ramp
+
+    def limit(self, j: int) -> float:
+        """How far joint `j` may move from rest [rad] before the guard cuts every level: twice
+        its target while levelling; once a level is reached (it held a whole period), halfway
+        from there to the envelope's edge, so that the scatter of a stick-slip arm from period
+        to period does not cut a level that held."""
+        lv = self.levelling
+        assert lv is not None
+        cut = lv.overshoot * lv.target[j]
+        return cut if self.levelled is None else 0.5 * (cut + self.watch.envelope.excursion[j])
+
     def on_state(self, t: float, q: Pair) -> Pair:
         if self.ended is not None:
             return 0.0, 0.0
@@ -283,6 +310,8 @@ class Player:
             return 0.0, 0.0
         if self.levelling is not None:
             self._guard(t, q)
+            if self.ended is not None:
+                return 0.0, 0.0
             if self.levelled is None:
                 self._level(t, q)
         if t >= self.end:
@@ -303,16 +332,30 @@ class Player:
         p = int(t // e.period)
         if p == self._guarded:
             return
-        past = [abs(q[j] - e.rest[j]) > lv.overshoot * lv.target[j] for j in range(2)]
+        past = [abs(q[j] - e.rest[j]) > self.limit(j) for j in range(2)]
         if any(past):
+            j = past.index(True)
+            self.log.append(
+                f"joint {j + 1} at {math.degrees(abs(q[j] - e.rest[j])):.1f} deg, past "
+                f"{math.degrees(self.limit(j)):.1f}, at {t:.1f} s: every level cut to {GUARD_CUT:g}"
+            )
             self.ceiling = [min(c, s) if hit else c for c, s, hit in zip(self.ceiling, self.scale, past, strict=True)]
             self.scale = [GUARD_CUT * s for s in self.scale]
             self._guarded = p
             self.halved += 1
             if self.levelled is not None:
+                if self.relevelled >= MAX_RELEVELS:
+                    self.ended = (
+                        1,
+                        f"the level does not hold: cut while its periods played {self.relevelled + 1} times "
+                        f"(joint {j + 1} past {math.degrees(self.limit(j)):.1f} deg)",
+                    )
+                    return
+                self.relevelled += 1
                 self.levelled = None
                 self._period = p
                 self._peak = [0.0, 0.0]
+                self._levelling_periods = lv.periods - RELEVEL_PERIODS
 
     def _level(self, t: float, q: Pair) -> None:
         lv, e = self.levelling, self.excitation
@@ -326,6 +369,10 @@ class Player:
                 return
             ratio = [lv.target[j] / max(self._peak[j], 1e-9) for j in range(2)]
             reached = all(r <= 1.0 + lv.tolerance for r in ratio)
+            self.log.append(
+                f"period {p}: {math.degrees(self._peak[0]):.1f} / {math.degrees(self._peak[1]):.1f} deg at levels "
+                f"x{self.scale[0]:.2f} / x{self.scale[1]:.2f}"
+            )
             if reached or self._levelling_periods >= lv.periods:
                 self.levelled = p * e.period
                 got = ", ".join(f"{math.degrees(x):.1f}" for x in self._peak)
@@ -385,11 +432,7 @@ class Played:
 def play(player: Player, rig: Rig, h: float) -> Played:
     """The excitation of `player` on `rig` (one command per period, as the node on the rig does
     it: the command of a state acts from that period on), until it ends."""
-    lv = player.levelling
-    e = player.excitation
-    # levelling, and a level the guard had to halve levelled again, add periods: at most this many
-    most = e.duration + ((lv.periods + 40) * e.period if lv is not None else 0.0)
-    n = math.ceil(most / h) + 2
+    n = math.ceil(player.longest / h) + 2
     x: list[list[float]] = []
     y: list[list[float]] = []
     u: list[Pair] = []

@@ -109,9 +109,7 @@ class ExcitationNode(Node):
             levelling = Levelling(target, limit, int(g("levelling_periods").value))
             levelling.check_envelope(self.watch.envelope)
         self.player = Player(self.excitation, self.watch, levelling)
-        # The longest the plan can take by the clock: every levelling period, then the periods.
-        e = self.excitation
-        self.longest = ((levelling.periods if levelling else 0) + e.periods + 1) * e.period + e.ramp
+        self.longest = self.player.longest  # by the clock: levelling and levelling again included
         check_before_moving(self.excitation, self.watch.envelope, prior, limit)  # refused: exit 2
         self.state_timeout = float(g("state_timeout").value)
         self.max_lead = float(g("max_stamp_lead").value)
@@ -168,6 +166,10 @@ class ExcitationNode(Node):
             self._stop(1, f"joint_states stamps {t:.3f} s into the run, the clock {elapsed:.3f} s: they disagree")
             return
         u = self.player.on_state(t, (q[0], q[1]))
+        if self.player.log:  # once a period at most: what the levelling did
+            for line in self.player.log:
+                self.get_logger().info(line)
+            self.player.log.clear()
         if self.player.ended is not None:
             code, why = self.player.ended
             if code == 0 and elapsed < self.player.end - CLOCK_SLIP:

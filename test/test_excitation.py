@@ -266,3 +266,55 @@ def test_levelling_settles_below_a_level_that_overshot_instead_of_cycling_throug
     assert all(3.0 <= s < 3.2 for s in player.scale), player.scale
     assert 1 <= player.halved <= 3
     assert all(3.0 <= c <= 3.84 for c in player.ceiling), player.ceiling
+
+
+def _drive(player: Player, excursion: Any, spike: float = 0.0, steps: int = 200_000) -> float:
+    """`player` on a synthetic arm: joint j at rest + excursion(scale_j)·sin 2πt, plus `spike`
+    rad for 10 ms at the top of every period's swing once a level is reached. Returns when it ended."""
+    k = 0
+    while player.ended is None and k < steps:
+        t = k * 1e-3
+        s = math.sin(2 * math.pi * t)
+        kick = spike if player.levelled is not None and 0.25 <= t % 1.0 < 0.26 else 0.0
+        player.on_state(t, (HANGING[0] + excursion(player.scale[0]) * s + kick, excursion(player.scale[1]) * s))
+        k += 1
+    return k * 1e-3
+
+
+def test_a_level_that_held_is_not_cut_for_scatter_short_of_halfway_to_the_envelope() -> None:
+    """Once a level has held a whole period, a joint past twice its target (the period-to-period
+    scatter of a stick-slip arm) no longer cuts it: only one halfway from there to the
+    envelope's edge does. While levelling, twice the target cuts, as before."""
+    lv = Levelling((0.1, 0.1), (1.8, 1.8), 8)
+    player = Player(
+        TorqueExcitation(HANGING, (0.03, 0.015), (0.5, 2.0), 1.0, 4, 0.0),
+        Watch(Envelope(HANGING, (0.5, 0.5), 50.0)),
+        lv,
+    )
+    assert player.limit(0) == pytest.approx(0.2)
+    _drive(player, lambda s: 0.1 * s, spike=0.12)  # 0.22 rad: past 2 x 0.1, short of (0.2 + 0.5) / 2
+    assert player.limit(0) == pytest.approx(0.35)
+    assert player.ended is not None and player.ended[0] == 0, player.ended
+    assert player.relevelled == 0 and player.halved == 0
+    assert any(line.startswith("period 1: ") for line in player.log), player.log
+
+
+def test_a_level_cut_again_and_again_while_its_periods_play_ends_the_run_within_its_longest_plan() -> None:
+    """A level reached, then cut while its periods play: levelled again (a few periods), at
+    most MAX_RELEVELS times; the next cut ends the run with zero torque and the reason, inside
+    the longest plan excitation_node allows (its watchdog stops a run past it)."""
+    from cdam_control.excitation import MAX_RELEVELS
+
+    lv = Levelling((0.1, 0.1), (1.8, 1.8), 8)
+    player = Player(
+        TorqueExcitation(HANGING, (0.03, 0.015), (0.5, 2.0), 1.0, 4, 0.0),
+        Watch(Envelope(HANGING, (0.5, 0.5), 50.0)),
+        lv,
+    )
+    ended = _drive(player, lambda s: 0.1 * s, spike=0.3)  # 0.4 rad: past halfway, inside the envelope
+    assert player.ended is not None and player.ended[0] == 1, player.ended
+    assert "the level does not hold" in player.ended[1], player.ended
+    assert player.relevelled == MAX_RELEVELS
+    assert ended < player.longest
+    assert sum("every level cut" in line for line in player.log) == MAX_RELEVELS + 1, player.log
+    assert player.on_state(ended, (HANGING[0], 0.0)) == (0.0, 0.0)

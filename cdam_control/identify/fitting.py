@@ -255,6 +255,18 @@ def fit(
     ident = _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window, disturbances)
     if period is not None and jackknife_periods and _leave_out is None and _leave_block is None and len(recs) == 1:
         jackknife(ident, recs, prior, cutoff, validate, window, period, averaged)
+        # The rest was chosen on the least-squares errors; a cable damping the periods and blocks
+        # do not agree on (as large a spread as its value) the run has not determined.
+        by_name = {e.name: e for e in ident.estimates}
+        undetermined = {
+            i: (
+                f"standard error {100 * e.rse:.0f} % of it over the periods and blocks",
+                f"its standard error over the periods and blocks is {100 * e.rse:.0f} % of it",
+            )
+            for i in range(2)
+            if (e := by_name.get(f"k_d{i + 1}")) is not None and e.identifiable and e.rse > NOT_IDENTIFIABLE_RSE
+        }
+        prior_cable_damping(ident, prior, undetermined, recs, shares, window, cutoff, cable)
     return ident
 
 
@@ -409,37 +421,61 @@ def _assemble(
     ident.samples = sum(len(r.q) for r in recs)
     ident.bags = [str(r.path) for r in recs]
     if any(v > 0 for v in validate):
-        offsets = [
-            (cable.get(f"offset1.{k}", (0.0, 0.0))[0], cable.get(f"offset2.{k}", (0.0, 0.0))[0])
-            for k in range(len(recs))
-        ]
         ident.vaf, ident.nrmse, ident.validation = validation(
-            params, recs, validate, window, cutoff, offsets, ident.disturbances
+            params, recs, validate, window, cutoff, _offsets(cable, len(recs)), ident.disturbances
         )
         # The cable damping is a small term beside the stiffness: where the model misses the
         # held-out data, fit 2 puts the miss on it (open loop on soft, lightly damped cables: 7x
         # and 14x the truth at 84 and 80 % VAF), and its standard error does not say so.
-        weak = [
-            i
+        weak = {
+            i: (
+                f"joint {i + 1}'s held-out VAF {ident.vaf[i]:.1f} % < {MIN_VAF:g} %",
+                f"the model holds the held-out data to {ident.vaf[i]:.1f} % VAF only "
+                f"(at least {MIN_VAF:g} % is needed)",
+            )
             for i in range(2)
             if f"k_d{i + 1}" in fitted and fitted[f"k_d{i + 1}"].identifiable and ident.vaf[i] < MIN_VAF
-        ]
-        for i in weak:
-            e = fitted[f"k_d{i + 1}"]
-            e.identifiable = False
-            e.note = f"not identifiable (joint {i + 1}'s held-out VAF {ident.vaf[i]:.1f} % < {MIN_VAF:g} %)"
-            notes.append(
-                f"joint {i + 1}: the model holds the held-out data to {ident.vaf[i]:.1f} % VAF only (at least "
-                f"{MIN_VAF:g} % is needed), so the cable damping fitted ({e.value:.3g} N m s/rad) is not taken: "
-                "the prior's is written"
-            )
-        if weak:
-            kd = (prior.k_d[0] if 0 in weak else kd[0], prior.k_d[1] if 1 in weak else kd[1])
-            ident.params = params = params.with_(k_d=kd)
-            ident.vaf, ident.nrmse, ident.validation = validation(
-                params, recs, validate, window, cutoff, offsets, ident.disturbances
-            )
+        }
+        prior_cable_damping(ident, prior, weak, recs, validate, window, cutoff, cable)
     return ident
+
+
+def _offsets(cable: dict[str, tuple[float, float]], bags: int) -> list[tuple[float, float]]:
+    """Fit 2's θ_rel − q at zero cable torque, per bag and joint (0 where not fitted)."""
+    return [(cable.get(f"offset1.{k}", (0.0, 0.0))[0], cable.get(f"offset2.{k}", (0.0, 0.0))[0]) for k in range(bags)]
+
+
+def prior_cable_damping(
+    ident: Identified,
+    prior: PlantParams,
+    why: dict[int, tuple[str, str]],
+    recs: list[Recording],
+    shares: list[float],
+    window: float,
+    cutoff: float,
+    cable: dict[str, tuple[float, float]],
+) -> None:
+    """The prior's K_d written for the joints of `why` (joint index → why the fitted one is not
+    taken, briefly for the estimate and in full for the notes and so the plant file), and the plant
+    validated again with it (`shares`: each bag's share held out)."""
+    if not why:
+        return
+    by_name = {e.name: e for e in ident.estimates}
+    kd = list(ident.params.k_d)
+    for i, (brief, reason) in why.items():
+        e = by_name[f"k_d{i + 1}"]
+        e.identifiable = False
+        e.note = f"not identifiable ({brief})"
+        ident.notes.append(
+            f"joint {i + 1}: {reason}, so the cable damping fitted ({e.value:.3g} N m s/rad) is not taken: "
+            "the prior's is written"
+        )
+        kd[i] = prior.k_d[i]
+    ident.params = ident.params.with_(k_d=(kd[0], kd[1]))
+    if any(v > 0 for v in shares):
+        ident.vaf, ident.nrmse, ident.validation = validation(
+            ident.params, recs, shares, window, cutoff, _offsets(cable, len(recs)), ident.disturbances
+        )
 
 
 def physical_values(prior: PlantParams, a: float, d: float, g1: float, g2: float) -> dict[str, float]:
