@@ -696,3 +696,39 @@ def test_a_cable_damping_the_model_cannot_hold_on_held_out_data_is_not_taken(dra
     assert ident.params.k_d[0] == prior.k_d[0]
     assert any(n.startswith("joint 1: the model holds the held-out data to") for n in ident.notes)
     assert "k_d1: not identifiable, the prior's k_d1 used" in identify.plant_yaml(ident, "")
+
+
+@pytest.mark.slow
+def test_the_hand_written_arm_levels_identifies_and_refuses_a_damping_its_periods_do_not_agree_on(
+    tmp_path: Path,
+) -> None:
+    """bench/rigs/soft_lightly_damped.yaml (soft cables at 2-3 % of critical, sticky rotors),
+    hanging, excitation_node's defaults offline: joint 2's excursion leaps with the torque
+    (friction letting go), and the levelling settles below the level that overshot. Its plant
+    is then identified; joint 1's cable damping, 5x the truth with a jackknife error as large as
+    itself, is the prior's, and the plant file says why."""
+    from cdam_control.excitation import Envelope, Levelling, Player, TorqueExcitation, Watch, hold_torque, play
+    from cdam_control.mujoco_plant import MujocoPlant, RigGeometry
+    from cdam_control.rig import Rig, RigEffects
+
+    hanging = (-math.pi / 2, 0.0)
+    geo = RigGeometry.from_yaml(Path(__file__).parents[1] / "bench" / "rigs" / "soft_lightly_damped.yaml")
+    plant = MujocoPlant(geo)
+    plant.reset(hanging)
+    prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
+    exc = TorqueExcitation(
+        hanging, (0.03, 0.015), periods=6, hold=hold_torque(prior, hanging), high_torque=(0.02, 0.02)
+    )
+    player = Player(exc, Watch(Envelope(hanging, (0.5, 0.5), 5.0)), Levelling((0.15, 0.15), (1.8, 1.8)))
+    played = play(player, Rig(plant, RigEffects.experiment(), 1e-3, 0), 1e-3)
+    assert played.ended[0] == 0 and "not levelled" not in played.ended[1], played.ended
+    assert player.halved >= 1 and player.ceiling[1] < math.inf  # joint 2 overshot once, and was held below
+    write_bag(played.as_run(), tmp_path / "b")
+    ident = identify.fit([identify.load_recording(tmp_path / "b", JOINTS)], prior, period=10.0)
+    est = {e.name: e for e in ident.estimates}
+    got, truth = effective_inertia(ident.params), plant.mass_matrix(0.6)
+    for j in range(2):
+        assert got[j] == pytest.approx(truth[j, j] + geo.rotor_inertia[j], rel=0.10)
+    assert not est["k_d1"].identifiable and "over the periods and blocks" in est["k_d1"].note
+    assert ident.params.k_d[0] == prior.k_d[0]
+    assert "its standard error over the periods and blocks is" in identify.plant_yaml(ident, "")
