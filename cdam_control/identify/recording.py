@@ -31,7 +31,7 @@ class Recording:
     q_r: FloatArray | None = None  # (n, 2) the controller's reference, in a closed-loop bag
     # (n, 2) the commanded torque (torque_command) where `u` is the measured one (motor_states'
     # effort): an open-loop excitation repeats exactly in its command, in its measurement only to
-    # within the current sensor's noise
+    # within the current loop's lag, the feedback's stamps and the sensor's noise
     u_command: FloatArray | None = None
 
 
