@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import rclpy
@@ -31,6 +31,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from cdam_common import schema
 from cdam_common.errors import ConfigError, enable_faulthandler
 from cdam_common.timing import LoopStats, PeriodicLoop, Realtime
 
@@ -53,6 +54,7 @@ TRAJECTORY_PUB_QOS = QoSProfile(
 )
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+T = TypeVar("T")
 
 
 def stamp_ns(stamp: Any) -> int:
@@ -153,20 +155,25 @@ def _field_name(prefix: str, name: str) -> str:
     return f"{prefix}.{name}" if prefix else name
 
 
+INT32 = 2**31 - 1
+
+
 def declare_dataclass(node: Node, prefix: str, obj: Any) -> None:
     """Declare `prefix.field` (`field` for an empty prefix) for every field of a parameter
-    dataclass, with its value, the description, the range and whether it may change at run time
-    written once, in the field's metadata ("doc", "range", "live": default true); the
+    dataclass (a controller's gains, the rig effects, a node's own schema: cdam_common.schema),
+    with its value, the description, the range or choices and whether it may change at run time
+    written once, in the field's metadata ("doc", "range", "choices", "live": default true); the
     dataclass's own check enforces the same rules."""
     for f in fields(obj):
         v = getattr(obj, f.name)
         name = _field_name(prefix, f.name)
-        desc = ParameterDescriptor(description=f.metadata.get("doc", name), read_only=not f.metadata.get("live", True))
-        if isinstance(v, int) and not isinstance(v, bool):
-            lo, hi = f.metadata["range"]  # every integer field states its range
-            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-        elif isinstance(v, float) and "range" in f.metadata:
-            lo, hi = f.metadata["range"]
+        desc = ParameterDescriptor(description=schema.description(f), read_only=not f.metadata.get("live", True))
+        lo, hi = f.metadata.get("range", (-math.inf, math.inf))
+        if isinstance(v, int) and not isinstance(v, bool) and "range" in f.metadata:
+            desc.integer_range = [
+                IntegerRange(from_value=int(max(lo, -INT32 - 1)), to_value=int(min(hi, INT32)), step=1)
+            ]
+        elif isinstance(v, float) and math.isfinite(lo) and math.isfinite(hi):
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
         node.declare_parameter(name, ros_value(v), desc)
 
@@ -176,14 +183,31 @@ def is_sequence(v: Any) -> bool:
     return isinstance(v, (list, tuple, np.ndarray, array.array))
 
 
+def _as_field(default: Any, v: Any) -> Any:
+    """A parameter value as its field holds it: an array as a tuple of the default's element type
+    (floats where the default gives none), a number as the default's type."""
+    if is_sequence(v):
+        kind = type(default[0]) if isinstance(default, tuple) and default else float
+        return tuple(kind(x) for x in v)
+    if isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
+        return float(v)
+    return v
+
+
 def dataclass_values(node: Node, prefix: str, cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
     """Current values of `prefix.*`, with pending `overrides` (name → value) on top."""
     out: dict[str, Any] = {}
     for f in fields(cls):
         name = _field_name(prefix, f.name)
         v = overrides[name] if name in overrides else node.get_parameter(name).value
-        out[f.name] = tuple(float(x) for x in v) if is_sequence(v) else v
+        out[f.name] = _as_field(f.default, v)
     return out
+
+
+def read_dataclass(node: Node, prefix: str, cls: type[T]) -> T:
+    """The declared `prefix.*` parameters as an instance of `cls`, checked by its `__post_init__`
+    (a ValueError naming the parameter ends the node's start with that one line)."""
+    return cls(**dataclass_values(node, prefix, cls, {}))
 
 
 def live_parameters(node: Node, names: Sequence[str]) -> dict[str, Any]:

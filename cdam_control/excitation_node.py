@@ -25,14 +25,17 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import dataclass
 from typing import Any
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from cdam_common.node import SENSOR_QOS, check_overrides, describe, pair_value, run, set_stamp, stamp_ns
+from cdam_common.node import SENSOR_QOS, check_overrides, declare_dataclass, read_dataclass, run, set_stamp, stamp_ns
+from cdam_common.schema import check, param
 from cdam_common.wire import MAX_STAMP_LEAD
 from cdam_control.excitation import (
+    MAX_LEVELLING_PERIODS,
     Envelope,
     Levelling,
     Player,
@@ -48,71 +51,79 @@ HANGING = (-math.pi / 2, 0.0)
 CLOCK_SLIP = 0.25  # s, stamps this far from the clock's elapsed time end the run
 
 
+Pair = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class ExcitationParameters:
+    """excitation_node's parameters (cdam_common.schema), all read at start."""
+
+    joints: tuple[str, str] = param(("joint1", "joint2"), "joint names")
+    rest: Pair = param(HANGING, "the rest pose the excitation plays about [rad]")
+    torque: Pair = param((0.03, 0.015), "peak multisine torque per joint at the start [N m]", lo=0.0)
+    target_excursion: Pair = param(
+        (0.15, 0.15),
+        "levelling: raise each joint's torque until a period moves it this far from rest [rad] (0: off)",
+        lo=0.0,
+    )
+    levelling_periods: int = param(8, "levelling: at most this many periods", lo=1, hi=MAX_LEVELLING_PERIODS)
+    band: Pair = param((0.5, 4.0), "multisine band [Hz]", lo=0.0)
+    high_torque: Pair = param(
+        (0.02, 0.02), "peak of a second multisine over the cable modes, never levelled [N m] (0: none)", lo=0.0
+    )
+    high_band: Pair = param((15.0, 60.0), "its band [Hz]: where the cable modes lie", lo=0.0)
+    period: float = param(10.0, "multisine period [s]", lo=0.1, hi=1000.0)
+    periods: int = param(6, "whole periods played", lo=1, hi=10_000)
+    ramp: float = param(5.0, "the torque ramps up from zero over this [s]", lo=0.0, hi=1000.0)
+    excursion: Pair = param(
+        (0.5, 0.5), "envelope: largest distance from the rest pose per joint [rad]", lo=0.0, hi=math.pi
+    )
+    max_velocity: float = param(5.0, "envelope: fastest joint speed [rad/s]", lo=1e-3, hi=100.0)
+    torque_limit: Pair = param((1.8, 1.8), "largest torque per joint [N m]")
+    plant_file: str = param("plant.yaml", "the prior plant the envelope check simulates")
+    state_timeout: float = param(0.1, "no joint state for this long [s]: zero torque and stop", lo=1e-3, hi=1.0)
+    max_stamp_lead: float = param(
+        0.05,
+        f"joint_states stamped more than this [s] ahead of the clock are refused; at most {MAX_STAMP_LEAD:g} s",
+        lo=0.0,
+        hi=MAX_STAMP_LEAD,
+    )
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
 class ExcitationNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("excitation", **kwargs)
-        p = self.declare_parameter
-        p("joints", ["joint1", "joint2"], describe("joint names", True))
-        p("rest", list(HANGING), describe("the rest pose the excitation plays about [rad]", True))
-        p("torque", [0.03, 0.015], describe("peak multisine torque per joint at the start [N m]", True))
-        level = "levelling: raise each joint's torque until a period moves it this far from rest [rad] (0: off)"
-        p("target_excursion", [0.15, 0.15], describe(level, True))
-        p("levelling_periods", 8, describe("levelling: at most this many periods", True))
-        p("band", [0.5, 4.0], describe("multisine band [Hz]", True))
-        p(
-            "high_torque",
-            [0.02, 0.02],
-            describe("peak of a second multisine over the cable modes, never levelled [N m] (0: none)", True),
-        )
-        p("high_band", [15.0, 60.0], describe("its band [Hz]: where the cable modes lie", True))
-        p("period", 10.0, describe("multisine period [s]", True, 0.1, 1000.0))
-        p("periods", 6, describe("whole periods played", True))
-        p("ramp", 5.0, describe("the torque ramps up from zero over this [s]", True, 0.0, 1000.0))
-        p("excursion", [0.5, 0.5], describe("envelope: largest distance from the rest pose per joint [rad]", True))
-        p("max_velocity", 5.0, describe("envelope: fastest joint speed [rad/s]", True, 1e-3, 100.0))
-        p("torque_limit", [1.8, 1.8], describe("largest torque per joint [N m]", True))
-        p("plant_file", "plant.yaml", describe("the prior plant the envelope check simulates", True))
-        p("state_timeout", 0.1, describe("no joint state for this long [s]: zero torque and stop", True, 1e-3, 1.0))
-        p(
-            "max_stamp_lead",
-            0.05,
-            describe(
-                f"joint_states stamped more than this [s] ahead of the clock are refused; at most {MAX_STAMP_LEAD:g} s",
-                True,
-                0.0,
-                MAX_STAMP_LEAD,
-            ),
-        )
+        declare_dataclass(self, "", ExcitationParameters())
         check_overrides(self)
-        g = self.get_parameter
-
-        self.joints = [str(j) for j in g("joints").value]
-        rest = pair_value(self, "rest")
-        prior = PlantParams.from_yaml(str(g("plant_file").value))
+        cfg = read_dataclass(self, "", ExcitationParameters)
+        self.joints = list(cfg.joints)
+        prior = PlantParams.from_yaml(cfg.plant_file)
         self.excitation = TorqueExcitation(
-            rest,
-            pair_value(self, "torque"),
-            pair_value(self, "band"),
-            float(g("period").value),
-            int(g("periods").value),
-            float(g("ramp").value),
-            hold_torque(prior, rest),
-            pair_value(self, "high_torque"),
-            pair_value(self, "high_band"),
+            cfg.rest,
+            cfg.torque,
+            cfg.band,
+            cfg.period,
+            cfg.periods,
+            cfg.ramp,
+            hold_torque(prior, cfg.rest),
+            cfg.high_torque,
+            cfg.high_band,
         )
-        self.watch = Watch(Envelope(rest, pair_value(self, "excursion"), float(g("max_velocity").value)))
-        limit = pair_value(self, "torque_limit")
+        self.watch = Watch(Envelope(cfg.rest, cfg.excursion, cfg.max_velocity))
+        limit = cfg.torque_limit
         check_torque_limit(limit)
-        target = pair_value(self, "target_excursion")
         levelling = None
-        if any(target):
-            levelling = Levelling(target, limit, int(g("levelling_periods").value))
+        if any(cfg.target_excursion):
+            levelling = Levelling(cfg.target_excursion, limit, cfg.levelling_periods)
             levelling.check_envelope(self.watch.envelope)
         self.player = Player(self.excitation, self.watch, levelling)
         self.longest = self.player.longest  # by the clock: levelling and levelling again included
         check_before_moving(self.excitation, self.watch.envelope, prior, limit)  # refused: exit 2
-        self.state_timeout = float(g("state_timeout").value)
-        self.max_lead = float(g("max_stamp_lead").value)
+        self.state_timeout = cfg.state_timeout
+        self.max_lead = cfg.max_stamp_lead
         self.refused = 0  # joint states refused by the stamp rules
         self.pub = self.create_publisher(JointState, "torque_command", SENSOR_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_states, SENSOR_QOS)
@@ -126,7 +137,7 @@ class ExcitationNode(Node):
         self.exit_code: int | None = None  # cdam_common.node.run stops the node when set
         self.get_logger().info(
             f"excitation of {list(self.excitation.torque)} N m peak, {self.excitation.periods} x "
-            f"{self.excitation.period:g} s about {[round(v, 3) for v in rest]} rad"
+            f"{self.excitation.period:g} s about {[round(v, 3) for v in cfg.rest]} rad"
         )
 
     def _send(self, stamp: int, u: tuple[float, float]) -> None:

@@ -177,18 +177,22 @@ def test_the_node_levels_by_default_and_says_where_it_got() -> None:
     [
         ("torque", [math.nan, 0.04], "torque: two finite numbers"),
         ("rest", [0.0], "rest: two finite numbers"),
-        ("periods", 0, "periods: a whole number >= 1"),
+        ("periods", 0, "periods out of range. Min: 1"),
         ("excursion", [math.inf, 0.5], "excursion: two finite numbers"),
         ("torque_limit", [1e9, 1e9], r"torque_limit: each in \(0, 18\]"),
-        ("target_excursion", [0.1, -0.1], "target_excursion: two angles > 0"),
+        ("target_excursion", [0.1, -0.1], r"target_excursion: each in \[0, inf\]"),
         ("target_excursion", [math.nan, 0.1], "target_excursion: two finite numbers"),
-        ("levelling_periods", 0, "levelling_periods: a whole number >= 1"),
+        ("levelling_periods", 0, "levelling_periods out of range. Min: 1"),
     ],
 )
 def test_the_node_refuses_malformed_settings_with_the_reason(name: str, value: Any, message: str) -> None:
+    from rclpy.exceptions import ParameterException
+
     from cdam_control.excitation_node import ExcitationNode
 
-    with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
+    # a range the descriptor states is refused by rclpy as the parameter is declared; the rest by
+    # the schema's check (both end the executable with the one line, cdam_common.node.run)
+    with ros_session() as (ctx, _), pytest.raises((ValueError, ParameterException), match=message):
         ExcitationNode(context=ctx, parameter_overrides=[Parameter(name, value=value)])
 
 
