@@ -28,11 +28,13 @@ def param(
     hi: float | None = None,
     live: bool = False,
     choices: Sequence[str] = (),
+    any_length: bool = False,
 ) -> Any:
     """A dataclass field that is a node parameter. `lo`/`hi`: its range (an integer's, or each
     number of a list's, inclusive); `choices`: the strings it may be; `live`: it may change at
-    run time (read-only otherwise). A tuple default is a ROS array of its element's type."""
-    md: dict[str, Any] = {"doc": doc, "live": live}
+    run time (read-only otherwise). A tuple default is a ROS array of its element's type, as
+    long as the default unless `any_length`; an array of strings holds distinct names."""
+    md: dict[str, Any] = {"doc": doc, "live": live, "any_length": any_length}
     if lo is not None or hi is not None:
         md["range"] = (-math.inf if lo is None else lo, math.inf if hi is None else hi)
     if choices:
@@ -60,10 +62,13 @@ def check(obj: Any) -> None:
         v, d = getattr(obj, f.name), defaults[f.name]
         values = list(v) if isinstance(v, tuple) else [v]
         numbers = [x for x in values if isinstance(x, (int, float)) and not isinstance(x, bool)]
-        if isinstance(d, tuple) and len(d) and len(values) != len(d):
-            what = "two" if len(d) == 2 else str(len(d))
-            kind = "names" if isinstance(d[0], str) else "finite numbers"
-            raise ValueError(f"{f.name}: {what} {kind}, got {list(values)}")
+        names = isinstance(d, tuple) and bool(d) and isinstance(d[0], str)
+        sized = isinstance(d, tuple) and bool(d) and not f.metadata.get("any_length")
+        count = ("two " if len(d) == 2 else f"{len(d)} ") if sized else ""
+        if names and (len(set(values)) != len(values) or not all(values) or (sized and len(values) != len(d))):
+            raise ValueError(f"{f.name}: {count}distinct names, none empty, got {list(values)}")
+        if sized and len(values) != len(d):
+            raise ValueError(f"{f.name}: {count}finite numbers, got {list(values)}")
         if not all(math.isfinite(x) for x in numbers):
             what = f"{'two' if len(values) == 2 else len(values)} finite numbers" if isinstance(d, tuple) else "finite"
             raise ValueError(f"{f.name}: {what}, got {list(values) if isinstance(d, tuple) else v}")

@@ -17,92 +17,71 @@ from __future__ import annotations
 import math
 import struct
 import sys
+from dataclasses import dataclass
 from typing import Any
 
 from builtin_interfaces.msg import Duration
-from rcl_interfaces.msg import IntegerRange
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cdam_common.node import (
-    TRAJECTORY_PUB_QOS,
-    check_overrides,
-    declare_choice,
-    describe,
-    pair_names,
-    pair_value,
-    run,
-    set_stamp,
-)
+from cdam_common.node import TRAJECTORY_PUB_QOS, check_overrides, declare_dataclass, read_dataclass, run, set_stamp
+from cdam_common.schema import check, param
 from cdam_control.model import Plant, PlantParams
 from cdam_control.params import MAX_JOINT_TORQUE, check_torque_limit
 from cdam_control.scenarios import POSE
 from cdam_control.trajectories import REFERENCE_KINDS as KINDS
 from cdam_control.trajectories import build_reference, reference_points
 
+Pair = tuple[float, float]
+LIMIT = math.radians(150.0)
+
+
+@dataclass(frozen=True)
+class ReferenceParameters:
+    """reference_node's parameters (cdam_common.schema), all read at start."""
+
+    joints: tuple[str, str] = param(("joint1", "joint2"), "joint names")
+    reference: str = param("cycloidal", "the trajectory's shape", choices=KINDS)
+    start: Pair = param(POSE, "start (cycloidal, step) or offset (sine) [rad] per joint")
+    amplitude: Pair = param((0.8, 0.8), "move (cycloidal, step) or amplitude (sine) [rad] per joint")
+    period: float = param(2.0, "seconds per move (cycloidal) or per cycle (sine); step at period/2", lo=1e-3, hi=1e4)
+    repetitions: int = param(10, "moves (cycloidal) or cycles (sine, multisine) to publish", lo=1)
+    band: Pair = param((0.2, 2.0), "multisine: lowest and highest frequency [Hz]")
+    joint_lower: Pair = param((-LIMIT, -LIMIT), "a reference below this [rad] is refused before it starts")
+    joint_upper: Pair = param((LIMIT, LIMIT), "a reference above this [rad] is refused before it starts")
+    torque_limit: Pair = param(
+        (1.8, 1.8),
+        f"a reference needing more [N m] on plant_file is refused; each in (0, {MAX_JOINT_TORQUE:g}] "
+        "(what the actuators can give); set it to the controller's torque_limit",
+    )
+    plant_file: str = param("plant.yaml", "plant for the torque check (a bare name: the package's config/)")
+    spacing: float = param(0.01, "time between trajectory points [s]", lo=1e-4, hi=10.0)
+    lead_time: float = param(1.0, "time from the start to the first point [s]", lo=0.0, hi=60.0)
+    republish_period: float = param(0.0, "also republish every ... s (0: only for new subscribers)", lo=0.0, hi=3600.0)
+
+    def __post_init__(self) -> None:
+        check(self)
+
 
 class ReferenceNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("reference", **kwargs)
-        p = self.declare_parameter
-        p("joints", ["joint1", "joint2"], describe("joint names", True))
-        kind = declare_choice(self, "reference", "cycloidal", KINDS, "the trajectory's shape")
-        p("start", list(POSE), describe("start (cycloidal, step) or offset (sine) [rad] per joint", True))
-        p("amplitude", [0.8, 0.8], describe("move (cycloidal, step) or amplitude (sine) [rad] per joint", True))
-        p(
-            "period",
-            2.0,
-            describe("seconds per move (cycloidal) or per cycle (sine); step at period/2", True, 1e-3, 1e4),
-        )
-        reps = describe("moves (cycloidal) or cycles (sine, multisine) to publish", True)
-        reps.integer_range = [IntegerRange(from_value=1, to_value=2**31 - 1, step=1)]  # the points: below
-        p("repetitions", 10, reps)
-        p("band", [0.2, 2.0], describe("multisine: lowest and highest frequency [Hz]", True))
-        lim = math.radians(150.0)
-        p("joint_lower", [-lim, -lim], describe("a reference below this [rad] is refused before it starts", True))
-        p("joint_upper", [lim, lim], describe("a reference above this [rad] is refused before it starts", True))
-        p(
-            "torque_limit",
-            [1.8, 1.8],
-            describe(
-                f"a reference needing more [N m] on plant_file is refused; each in (0, {MAX_JOINT_TORQUE:g}] "
-                "(what the actuators can give); set it to the controller's torque_limit",
-                True,
-            ),
-        )
-        p("plant_file", "plant.yaml", describe("plant for the torque check (a bare name: the package's config/)", True))
-        p("spacing", 0.01, describe("time between trajectory points [s]", True, 1e-4, 10.0))
-        p("lead_time", 1.0, describe("time from the start to the first point [s]", True, 0.0, 60.0))
-        p(
-            "republish_period",
-            0.0,
-            describe("also republish every ... s (0: only for new subscribers)", True, 0.0, 3600.0),
-        )
+        declare_dataclass(self, "", ReferenceParameters())
         check_overrides(self)
-        g = self.get_parameter
-        joints = list(pair_names(self, "joints"))
-        start, amplitude = pair_value(self, "start"), pair_value(self, "amplitude")
-        reps = int(g("repetitions").value)
-        period = float(g("period").value)
-        ref = build_reference(kind, start, amplitude, period, pair_value(self, "band"))
-        limit = pair_value(self, "torque_limit")
+        cfg = read_dataclass(self, "", ReferenceParameters)
+        reps, period = cfg.repetitions, cfg.period
+        ref = build_reference(cfg.reference, cfg.start, cfg.amplitude, period, cfg.band)
+        limit = cfg.torque_limit
         check_torque_limit(limit)
         # Refused before anything moves: the size, the range, and the torque the plant model says it takes.
-        plant = Plant(PlantParams.from_yaml(str(g("plant_file").value)))
+        plant = Plant(PlantParams.from_yaml(cfg.plant_file))
         t, (q, dq, ddq) = reference_points(
-            ref,
-            reps,
-            period,
-            float(g("spacing").value),
-            plant.rigid_torque,
-            pair_value(self, "joint_lower"),
-            pair_value(self, "joint_upper"),
-            limit,
+            ref, reps, period, cfg.spacing, plant.rigid_torque, cfg.joint_lower, cfg.joint_upper, limit
         )
-        lead = float(g("lead_time").value)
+        lead = cfg.lead_time
         msg = JointTrajectory()
-        msg.joint_names = joints
+        msg.joint_names = list(cfg.joints)
         for k in range(len(t)):
             sec, nsec = divmod(round((t[k] + lead) * 1e9), 1_000_000_000)
             msg.points.append(
@@ -120,14 +99,14 @@ class ReferenceNode(Node):
         self._raw = bytearray(serialize_message(msg))
         self.pub = self.create_publisher(JointTrajectory, "reference_trajectory", TRAJECTORY_PUB_QOS)
         self._stamp: int | None = None
-        self._republish = float(g("republish_period").value)
+        self._republish = cfg.republish_period
         self._subscribers = 0
         self._again: float | None = None
         self._last_publish = 0.0
         self.publish()
         # Watch for new subscribers (and retry until the clock runs: under simulated time it starts at 0).
         self.create_timer(0.1, self._on_watch)
-        self.get_logger().info(f"{g('reference').value}: {len(t)} points over {reps * period + lead:g} s")
+        self.get_logger().info(f"{cfg.reference}: {len(t)} points over {reps * period + lead:g} s")
 
     def _on_watch(self) -> None:
         n = self.pub.get_subscription_count()

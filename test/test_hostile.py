@@ -566,7 +566,7 @@ def test_a_flood_of_parameter_requests_is_bounded_before_it_is_validated(driven:
         ("repetitions", 0, "repetitions"),
         ("start", [0.1], "start: two finite numbers"),
         ("amplitude", [0.1, math.nan], "amplitude: two finite numbers"),
-        ("joints", ["only"], "joints: two distinct joint names"),
+        ("joints", ["only"], "joints: two distinct names, none empty"),
         ("joint_lower", [-1.0], "joint_lower: two finite numbers"),
         ("band", [0.2], "band: two finite numbers"),
     ],

@@ -31,7 +31,8 @@ class Example:
     ("changes", "message"),
     [
         ({"gain": (0.5,)}, r"gain: two finite numbers, got \[0.5\]"),
-        ({"joints": ("a",)}, r"joints: two names"),
+        ({"joints": ("a",)}, r"joints: two distinct names, none empty, got \['a'\]"),
+        ({"joints": ("a", "a")}, "joints: two distinct names"),
         ({"gain": (math.nan, 0.5)}, "gain: two finite numbers"),
         ({"period": math.inf}, "period: finite"),
         ({"gain": (0.5, 1.5)}, r"gain: each in \[0, 1\]"),
