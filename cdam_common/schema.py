@@ -57,7 +57,7 @@ def live_names(cls: type, prefix: str = "") -> list[str]:
 def check(obj: Any) -> None:
     """Hold every field of `obj` to its declaration: finite numbers, a list as long as its default,
     within its range, one of its choices; a ValueError names the parameter and the rule."""
-    defaults = {f.name: f.default for f in fields(obj)}
+    defaults: dict[str, Any] = {f.name: f.default for f in fields(obj)}
     for f in fields(obj):
         v, d = getattr(obj, f.name), defaults[f.name]
         values = list(v) if isinstance(v, tuple) else [v]
