@@ -13,11 +13,11 @@ from __future__ import annotations
 import queue
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import IntegerRange
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -26,46 +26,57 @@ from cdam_common.node import (
     OK,
     WARN,
     check_overrides,
-    declare_choice,
-    describe,
+    declare_dataclass,
     diagnostic,
     message_class,
+    read_dataclass,
     run,
 )
+from cdam_common.schema import check, param
 from cdam_control.bag import open_run, parse_topic
 
-DEFAULT_TOPICS = [
+DEFAULT_TOPICS = (
     "joint_states",
     "reference_sample",
     "torque_command",
     "motor_states",
     "controller_state",
     "reference_trajectory",
-]
+)
 # Best effort accepts every publisher (reliable or not); deep, so that a burst is not lost
 # before the callback runs.
 RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1000)
 _STOP = object()
 
 
+@dataclass(frozen=True)
+class RecorderParameters:
+    """bag_recorder_node's parameters (cdam_common.schema), all read at start."""
+
+    topics: tuple[str, ...] = param(
+        DEFAULT_TOPICS, "topics to record: a package topic, or name:package/msg/Type", any_length=True
+    )
+    storage: str = param("mcap", "the bag's storage format", choices=("mcap", "sqlite3"))
+    output_dir: str = param("bags", "directory for the run directories")
+    prefix: str = param("run", "run directory name prefix")
+    # at least 1: 0 would make queue.Queue unbounded
+    queue_size: int = param(200_000, "messages buffered for the writer thread", lo=1, hi=2**31 - 1)
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
 class BagRecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bag_recorder", **kwargs)
-        p = self.declare_parameter
-        p("topics", DEFAULT_TOPICS, describe("topics to record: a package topic, or name:package/msg/Type", True))
-        storage = declare_choice(self, "storage", "mcap", ("mcap", "sqlite3"), "the bag's storage format")
-        p("output_dir", "bags", describe("directory for the run directories", True))
-        p("prefix", "run", describe("run directory name prefix", True))
-        depth = describe("messages buffered for the writer thread", True)
-        depth.integer_range = [IntegerRange(from_value=1, to_value=2**31 - 1, step=1)]  # 0: unbounded to queue.Queue
-        p("queue_size", 200_000, depth)
+        declare_dataclass(self, "", RecorderParameters())
         check_overrides(self)
-        g = self.get_parameter
-        topics = [parse_topic(str(t)) for t in g("topics").value]
+        cfg = read_dataclass(self, "", RecorderParameters)
+        topics = [parse_topic(t) for t in cfg.topics]
         types = {name: message_class(name, msgtype) for name, msgtype in topics}
-        size = int(g("queue_size").value)
+        size = cfg.queue_size
         self.path, self.writer = open_run(
-            Path(str(g("output_dir").value)), str(g("prefix").value), {"/" + n: t for n, t in topics}, storage
+            Path(cfg.output_dir), cfg.prefix, {"/" + n: t for n, t in topics}, cfg.storage
         )
         self.queue: queue.Queue[Any] = queue.Queue(maxsize=size)
         self.received = 0
@@ -81,7 +92,7 @@ class BagRecorderNode(Node):
         self.create_timer(1.0, self._on_diagnostics)
         self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self._thread.start()
-        self.get_logger().info(f"recording {[n for n, _ in topics]} to {self.path} ({storage})")
+        self.get_logger().info(f"recording {[n for n, _ in topics]} to {self.path} ({cfg.storage})")
 
     def _enqueue(self, topic: str) -> Any:
         def callback(raw: bytes) -> None:
