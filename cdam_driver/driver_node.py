@@ -24,6 +24,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -33,30 +34,106 @@ from std_srvs.srv import Trigger
 
 from cdam_common.node import (
     ERROR,
+    LOOP_KINDS,
     OK,
     SENSOR_QOS,
     NodeClock,
     SinglePublisher,
     answer_every_transition,
-    check_loop_kind,
     check_overrides,
     declare_autostart,
+    declare_dataclass,
     declare_realtime,
     declare_stats,
-    describe,
     diagnostic,
     live_parameters,
+    read_dataclass,
     run,
     start_loop,
     start_managed,
     write_stats,
 )
+from cdam_common.schema import check, live_names, param
 from cdam_common.timing import LoopStats
 from cdam_common.wire import MAX_STAMP_LEAD, JointStateReader, Template
 from cdam_driver.bus import open_bus, to_frame, to_message
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT, Frame
-from cdam_driver.core import DEFAULT_RULES, LIVE, DriverCore, Motor
+from cdam_driver.core import DEFAULT_RULES, DriverCore, Motor
 from cdam_driver.currents import MAX_COMMAND_TIMEOUT, MAX_FEEDBACK_TIMEOUT, MAX_VELOCITY_RANGE
+
+
+@dataclass(frozen=True)
+class DriverParameters:
+    """driver_node's parameters (cdam_common.schema): the bus and the joints, read at start; the
+    safety rules (cdam_driver.core.LIVE) may change at run time, within their bounds."""
+
+    interface: str = param("socketcan", "the CAN bus", choices=("socketcan", "virtual", "inprocess"))
+    channel: str = param("can0", "CAN channel")
+    joints: tuple[str, ...] = param(("joint1", "joint2"), "joint names, one per ESC", any_length=True)
+    esc_ids: tuple[int, ...] = param((1, 2), "C610 ESC IDs (1-8), one per joint", lo=1, hi=8, any_length=True)
+    gm6020_ids: tuple[int, ...] = param((0,), "GM6020 motor IDs on the same bus (0: none)", lo=0, hi=7, any_length=True)
+    torque_constant: float = param(TORQUE_CONSTANT, "M2006 P36 torque constant at the output [N m/A]", lo=0.1, hi=0.3)
+    transmission_ratio: tuple[float, ...] = param(
+        (1.0, 1.0),
+        f"cable reduction joint/motor output per joint, {1 / MAX_TRANSMISSION:g} to {MAX_TRANSMISSION:g}",
+        lo=1 / MAX_TRANSMISSION,
+        hi=MAX_TRANSMISSION,
+        any_length=True,
+    )
+    direction: tuple[int, ...] = param((1, 1), "+1 or -1 per joint", lo=-1, hi=1, any_length=True)
+    current_limit: float = param(
+        DEFAULT_RULES["current_limit"],
+        f"|current| limit [A], at most the C610's {CURRENT_LIMIT:g} A",
+        lo=0.0,
+        hi=CURRENT_LIMIT,
+        live=True,
+    )
+    command_timeout: float = param(
+        DEFAULT_RULES["command_timeout"],
+        f"older torque commands give zero current [s]; a safety function: at most {MAX_COMMAND_TIMEOUT:g} s",
+        lo=1e-3,
+        hi=MAX_COMMAND_TIMEOUT,
+        live=True,
+    )
+    feedback_timeout: float = param(
+        DEFAULT_RULES["feedback_timeout"],
+        f"a motor silent this long [s] is offline: zero current; at most {MAX_FEEDBACK_TIMEOUT:g} s",
+        lo=1e-3,
+        hi=MAX_FEEDBACK_TIMEOUT,
+        live=True,
+    )
+    max_stamp_lead: float = param(
+        DEFAULT_RULES["max_stamp_lead"],
+        f"torque commands stamped more than this [s] ahead of the clock are refused; at most {MAX_STAMP_LEAD:g} s",
+        lo=0.0,
+        hi=MAX_STAMP_LEAD,
+        live=True,
+    )
+    max_velocity: float = param(
+        DEFAULT_RULES["max_velocity"],
+        "a motor faster than this [rad/s, joint units] trips the motor guard: zero current, latched until "
+        f"deactivate/activate or ~/reset; {MAX_VELOCITY_RANGE[0]:g} to {MAX_VELOCITY_RANGE[1]:g}",
+        lo=MAX_VELOCITY_RANGE[0],
+        hi=MAX_VELOCITY_RANGE[1],
+        live=True,
+    )
+    send_rate_hz: float = param(1000.0, "command frames per second", lo=1.0, hi=2000.0)
+    enabled: bool = param(DEFAULT_RULES["enabled"], "false: send zero current (deactivated)", live=True)
+    loop: str = param(
+        "thread",
+        "how frames are sent: thread (absolute deadlines), timer (an executor timer), none (call cycle())",
+        choices=LOOP_KINDS,
+    )
+    send_on_command: bool = param(True, "send a frame as soon as a valid command arrives (lower latency)")
+    publish_joint_states: bool = param(
+        False, "a rig without joint encoders: also publish joint_states from the motor feedback"
+    )
+    joint_offsets: tuple[float, ...] = param(
+        (0.0, 0.0), "with publish_joint_states: joint angle at start-up or home [rad]", any_length=True
+    )
+
+    def __post_init__(self) -> None:
+        check(self)
 
 
 class DriverNode(LifecycleNode):
@@ -70,113 +147,29 @@ class DriverNode(LifecycleNode):
     def __init__(self, in_process: bool = False, **kwargs: Any) -> None:
         super().__init__("driver", **kwargs)
         answer_every_transition(self)
-        p = self.declare_parameter
-        p("interface", "socketcan", describe("socketcan | virtual | inprocess", True))
-        p("channel", "can0", describe("CAN channel", True))
-        p("joints", ["joint1", "joint2"], describe("joint names, one per ESC", True))
-        p("esc_ids", [1, 2], describe("C610 ESC IDs (1-8), one per joint", True))
-        p("gm6020_ids", [0], describe("GM6020 motor IDs on the same bus (0: none)", True))
-        p(
-            "torque_constant",
-            TORQUE_CONSTANT,
-            describe("M2006 P36 torque constant at the output [N m/A]", True, 0.1, 0.3),
-        )
-        p(
-            "transmission_ratio",
-            [1.0, 1.0],
-            describe(
-                f"cable reduction joint/motor output per joint, {1 / MAX_TRANSMISSION:g} to {MAX_TRANSMISSION:g}",
-                True,
-            ),
-        )
-        p("direction", [1, 1], describe("+1 or -1 per joint", True))
-        p(
-            "current_limit",
-            DEFAULT_RULES["current_limit"],
-            describe(f"|current| limit [A], at most the C610's {CURRENT_LIMIT:g} A", False, 0.0, CURRENT_LIMIT),
-        )
-        p(
-            "command_timeout",
-            DEFAULT_RULES["command_timeout"],
-            describe(
-                f"older torque commands give zero current [s]; a safety function: at most {MAX_COMMAND_TIMEOUT:g} s",
-                False,
-                1e-3,
-                MAX_COMMAND_TIMEOUT,
-            ),
-        )
-        p(
-            "feedback_timeout",
-            DEFAULT_RULES["feedback_timeout"],
-            describe(
-                f"a motor silent this long [s] is offline: zero current; at most {MAX_FEEDBACK_TIMEOUT:g} s",
-                False,
-                1e-3,
-                MAX_FEEDBACK_TIMEOUT,
-            ),
-        )
-        p(
-            "max_stamp_lead",
-            DEFAULT_RULES["max_stamp_lead"],
-            describe(
-                "torque commands stamped more than this [s] ahead of the clock are refused; "
-                f"at most {MAX_STAMP_LEAD:g} s",
-                False,
-                0.0,
-                MAX_STAMP_LEAD,
-            ),
-        )
-        p(
-            "max_velocity",
-            DEFAULT_RULES["max_velocity"],
-            describe(
-                "a motor faster than this [rad/s, joint units] trips the motor guard: zero current, latched until "
-                f"deactivate/activate or ~/reset; {MAX_VELOCITY_RANGE[0]:g} to {MAX_VELOCITY_RANGE[1]:g}",
-                False,
-                *MAX_VELOCITY_RANGE,
-            ),
-        )
-        p("send_rate_hz", 1000.0, describe("command frames per second", True, 1.0, 2000.0))
-        p("enabled", DEFAULT_RULES["enabled"], describe("false: send zero current (deactivated)"))
-        p(
-            "loop",
-            "thread",
-            describe("thread (absolute deadlines) | timer (an executor timer) | none (call cycle())", True),
-        )
-        p("send_on_command", True, describe("send a frame as soon as a valid command arrives (lower latency)", True))
-        p(
-            "publish_joint_states",
-            False,
-            describe("a rig without joint encoders: also publish joint_states from the motor feedback", True),
-        )
-        p(
-            "joint_offsets",
-            [0.0, 0.0],
-            describe("with publish_joint_states: joint angle at start-up or home [rad]", True),
-        )
+        declare_dataclass(self, "", DriverParameters())
         autostart = declare_autostart(self)
         declare_stats(self)
         self.realtime = declare_realtime(self)
         check_overrides(self)
-        g = self.get_parameter
-        esc_ids = [int(v) for v in g("esc_ids").value]
-        gm = [int(v) for v in g("gm6020_ids").value if int(v) != 0]
-        self.live = live_parameters(self, list(LIVE))
+        cfg = read_dataclass(self, "", DriverParameters)
+        esc_ids = list(cfg.esc_ids)
+        self.live = live_parameters(self, live_names(DriverParameters))
         self.core = DriverCore(
-            [str(j) for j in g("joints").value],
+            list(cfg.joints),
             esc_ids,
-            [float(v) for v in g("transmission_ratio").value],
-            [int(v) for v in g("direction").value],
-            [float(v) for v in g("joint_offsets").value],
-            gm,
-            float(g("torque_constant").value),
+            list(cfg.transmission_ratio),
+            list(cfg.direction),
+            list(cfg.joint_offsets),
+            [v for v in cfg.gm6020_ids if v != 0],
+            cfg.torque_constant,
             self.live,
             self._log,
-            bool(g("send_on_command").value),
+            cfg.send_on_command,
         )
         self.joints = self.core.joints
-        self.period = 1.0 / float(g("send_rate_hz").value)
-        self._interface, self._channel = str(g("interface").value), str(g("channel").value)
+        self.period = 1.0 / cfg.send_rate_hz
+        self._interface, self._channel = cfg.interface, cfg.channel
         self._closed = False
         self.bus: Any = None  # opened by configure, closed by cleanup and shutdown
         self.transition_error = ""  # why the last lifecycle transition failed
@@ -185,7 +178,7 @@ class DriverNode(LifecycleNode):
         self._motor_tpl = _joint_state_template(self.joints, 3)
         self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
         self.pub_joints = None
-        if bool(g("publish_joint_states").value):
+        if cfg.publish_joint_states:
             self._joint_tpl = _joint_state_template(self.joints, 2)
             self.pub_joints = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -203,8 +196,7 @@ class DriverNode(LifecycleNode):
         self._diag_last: tuple[float, dict[str, int]] | None = None
         self.create_timer(1.0, self._on_diagnostics)
         self.stats = LoopStats(self.period)
-        self._loop_kind = str(g("loop").value)
-        check_loop_kind(self._loop_kind)
+        self._loop_kind = cfg.loop
         self.ticks_on_executor = self._loop_kind == "timer"  # cdam_common.node.run sets that thread up
         self._loop: Any = None
         if self._loop_kind == "timer":  # one timer for the node's life: it cycles while active

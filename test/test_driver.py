@@ -609,3 +609,40 @@ def test_a_driver_that_cannot_open_its_bus_refuses_configure_and_stays_unconfigu
         assert driver.trigger_configure() == TransitionCallbackReturn.FAILURE
         assert driver._state_machine.current_state[1] == "unconfigured"
         assert "cannot open socketcan bus 'no_such_can9'" in driver.transition_error and driver.bus is None
+
+
+def test_the_rules_that_may_change_at_run_time_are_the_ones_the_core_reads_live() -> None:
+    """driver_node's schema says which parameters are live; the core reads exactly those on
+    every use (cdam_driver.core.LIVE): a rule declared read-only there, or live here only, would
+    be a change that never takes effect, or one refused although the core would follow it."""
+    from cdam_common.schema import live_names
+    from cdam_driver.core import DEFAULT_RULES, LIVE
+    from cdam_driver.driver_node import DriverParameters
+
+    assert sorted(live_names(DriverParameters)) == sorted(LIVE)
+    d = DriverParameters()
+    assert {k: getattr(d, k) for k in LIVE} == DEFAULT_RULES
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "message"),
+    [
+        ("esc_ids", [0, 2], r"esc_ids: each in \[1, 8\]"),
+        ("direction", [1, -2], r"direction: each in \[-1, 1\]"),
+        ("transmission_ratio", [1.0, math.nan], "transmission_ratio: two finite numbers"),
+        ("joints", ["a", "a"], "joints: distinct names"),
+        ("interface", "usb", "interface: 'usb' is not one of socketcan, virtual, inprocess"),
+        ("loop", "fast", "loop: 'fast' is not one of thread, timer, none"),
+    ],
+)
+def test_driver_node_refuses_a_malformed_setting_naming_it(name: str, value: object, message: str) -> None:
+    with ros_session() as (ctx, _), pytest.raises(ValueError, match=message):
+        DriverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("interface", value="virtual"),
+                Parameter("channel", value="schema"),
+                Parameter("loop", value="none"),
+                Parameter(name, value=value),
+            ],
+        )
