@@ -49,20 +49,18 @@ from cdam_common.node import (
     check_overrides,
     dataclass_values,
     declare_autostart,
-    declare_choice,
     declare_dataclass,
     declare_realtime,
     declare_stats,
-    describe,
     diagnostic,
-    is_sequence,
     live_parameters,
     run,
     start_managed,
     write_stats,
 )
+from cdam_common.schema import live_names
 from cdam_common.timing import shorten_switch_interval
-from cdam_common.wire import MAX_STAMP_LEAD, JointStateReader
+from cdam_common.wire import JointStateReader
 from cdam_control.bag import (
     joint_state_template,
     parse_trajectory,
@@ -72,20 +70,18 @@ from cdam_control.bag import (
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.proposed import ThetaOrderWarning
 from cdam_control.guard import GuardParams
-from cdam_control.params import MAX_STATE_TIMEOUT, RATE_RANGE, ControllerConfig, check_joint_range
+from cdam_control.params import CONFIG_NAMES, ControllerConfig, ControllerNodeParameters, check_joint_range
 from cdam_control.stability import check_stable, violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
 from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 
 # Switches stay at most one per 20 ms, whatever a runtime change asks (a safety rule).
-MIN_SWITCH_INTERVAL = 0.02
 # Parameter set requests per second (the node's clock) the node validates (a token bucket).
 PARAM_RATE = 10.0
 PARAM_BURST = 20.0
 # How long start-up waits to discover a motor_states publisher for a law that reads the motor side
 # [s]: Fast DDS found sim_rig's driver 2.3 s after a new process started, here on two cores.
 MOTOR_STATES_WAIT = 10.0
-TOP = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
 
 
 class ControllerNode(LifecycleNode):
@@ -110,89 +106,10 @@ class ControllerNode(LifecycleNode):
         with warnings.catch_warnings():  # Table 1's own warning is logged once the file is read
             warnings.simplefilter("ignore")
             d = ControllerConfig()
-        self.declare_parameter(
-            "joints", list(d.joints), describe("joint names, in the order of every per-joint list", True)
-        )
-        self.declare_parameter(
-            "rate_hz", d.rate_hz, describe("nominal sample rate [Hz]; restart to change", True, *RATE_RANGE)
-        )
-        self.declare_parameter("controller", d.controller, describe(f"active controller: {', '.join(CONTROLLERS)}"))
-        self.declare_parameter("torque_limit", list(d.torque_limit), describe("|u| limit per joint [N m], > 0"))
-        self.declare_parameter(
-            "state_timeout",
-            d.state_timeout,
-            describe(
-                f"joint_states older than this [s] give zero torque; a safety function: "
-                f"at most {MAX_STATE_TIMEOUT:g} s",
-                False,
-                1e-4,
-                MAX_STATE_TIMEOUT,
-            ),
-        )
-        trigger = declare_choice(
-            self, "trigger", "joint_states", ("joint_states", "timer"), "tick on each message or on a timer"
-        )
-        self.declare_parameter(
-            "max_stamp_lead",
-            0.05,
-            describe(
-                f"joint_states stamped more than this [s] ahead of the node's clock are refused; at most "
-                f"{MAX_STAMP_LEAD:g} s",
-                False,
-                0.0,
-                MAX_STAMP_LEAD,
-            ),
-        )
-        self.declare_parameter(
-            "switch_min_interval",
-            0.25,
-            describe(
-                "a controller or gain change is refused within this time [s] of the last one (or while a blend "
-                f"runs); at least {MIN_SWITCH_INTERVAL:g} s, and a request is checked against the interval in "
-                "force before it",
-                False,
-                MIN_SWITCH_INTERVAL,
-                60.0,
-            ),
-        )
-        self.declare_parameter(
-            "switch_blend", 0.05, describe("blend time [s] when the controller or its gains change", False, 0.0, 5.0)
-        )
+        declare_dataclass(self, "", ControllerNodeParameters())
         declare_stats(self)
         self.realtime = declare_realtime(self)  # applied by cdam_common.node.run: ticks run on its thread
         self.ticks_on_executor = True
-        lim = math.radians(150.0)
-        self.declare_parameter("joint_lower", [-lim, -lim], describe("lowest reference position per joint [rad]"))
-        self.declare_parameter("joint_upper", [lim, lim], describe("highest reference position per joint [rad]"))
-        self.declare_parameter(
-            "max_velocity", 10.0, describe("a trajectory faster than this [rad/s] is refused", False, 1e-3, 1e3)
-        )
-        self.declare_parameter(
-            "max_acceleration",
-            500.0,
-            describe("a trajectory accelerating more than this [rad/s^2] is refused", False, 1e-3, 1e6),
-        )
-        self.declare_parameter(
-            "max_reference_jump",
-            0.05,
-            describe(
-                "a trajectory starting this far [rad] from the reference in force is refused (one taken over 0.25 s "
-                "after its first point, while the reference rests, is joined instead)",
-                False,
-                0.0,
-                10.0,
-            ),
-        )
-        self.declare_parameter(
-            "monitor_decimation",
-            10,
-            describe(
-                "in control_manager: torque_command (for bags and monitors) every n-th tick, while subscribed",
-                True,
-                1,
-                1000,
-            ),
-        )
         autostart = declare_autostart(self)
         for name in CONTROLLERS:
             declare_dataclass(self, name, d.params_for(name))
@@ -243,9 +160,7 @@ class ControllerNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.sup.max_lead_ns = round(float(self.get_parameter("max_stamp_lead").value) * 1e9)
         # read by the trajectory thread and the tick; kept current after every accepted change
-        self.live = live_parameters(
-            self, ["joint_lower", "joint_upper", "max_velocity", "max_acceleration", "max_reference_jump"]
-        )
+        self.live = live_parameters(self, live_names(ControllerNodeParameters))
         self.sup.max_reference_jump = float(self.live["max_reference_jump"])
         # Simulated time reset or set: the ordering of stamps starts again (a backward step of
         # the system clock has no callback; _on_joint_states catches that one itself).
@@ -253,6 +168,7 @@ class ControllerNode(LifecycleNode):
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=True),
             post_callback=lambda _jump: self.sup.clock_jumped(self._now()),
         )
+        trigger = str(self.get_parameter("trigger").value)
         self._timer_trigger = trigger == "timer"
         if self._timer_trigger:
             self.create_timer(self.h, self._on_timer)
@@ -351,25 +267,18 @@ class ControllerNode(LifecycleNode):
     def _config(self, overrides: dict[str, Any]) -> ControllerConfig:
         """The whole parameter set with `overrides` applied, validated (raises ParamsError)."""
 
-        def top(name: str) -> Any:
-            v = overrides[name] if name in overrides else self.get_parameter(name).value
-            return tuple(v) if is_sequence(v) else v
-
+        node = ControllerNodeParameters(**dataclass_values(self, "", ControllerNodeParameters, overrides))
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             sets = {n: c.params(**dataclass_values(self, n, c.params, overrides)) for n, c in CONTROLLERS.items()}
             cfg = ControllerConfig(
-                joints=tuple(str(j) for j in top("joints")),
-                rate_hz=float(top("rate_hz")),
-                controller=str(top("controller")),
-                torque_limit=tuple(float(x) for x in top("torque_limit")),  # type: ignore[arg-type]
-                state_timeout=float(top("state_timeout")),
+                **{name: getattr(node, name) for name in CONFIG_NAMES},
                 gains=sets,
                 guard=GuardParams(**dataclass_values(self, GuardParams.SECTION, GuardParams, overrides)),
             )
             for name in CONTROLLERS:
                 cfg.params_for(name).check(cfg.h)
-            check_joint_range(top("joint_lower"), top("joint_upper"))
+            check_joint_range(node.joint_lower, node.joint_upper)
         for w in caught:  # a remark on a set that does not run is no warning
             if not issubclass(w.category, ThetaOrderWarning) or str(w.message).startswith(f"{cfg.controller}."):
                 self.get_logger().warning(str(w.message))

@@ -4,38 +4,19 @@ without ROS, into validated frozen dataclasses. The controller node reads the sa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from cdam_common.schema import check, param
+from cdam_common.timing import Realtime
+from cdam_common.wire import MAX_STAMP_LEAD
 from cdam_control.config import ConfigError, load_yaml, params_from_mapping
 from cdam_control.controllers import CONTROLLERS, ParamsError
 from cdam_control.guard import GuardParams
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT
 
 NODE_NAME = "controller"
-# Parameters of controller_node that do not change the offline loop (timing, input checks,
-# real-time settings): cdam-sim accepts a node's params file with them and leaves them to the
-# node. test_controller_node checks that this is exactly what the node declares besides the set.
-NODE_ONLY = (
-    "trigger",
-    "switch_blend",
-    "switch_min_interval",
-    "max_stamp_lead",
-    "joint_lower",
-    "joint_upper",
-    "max_velocity",
-    "max_acceleration",
-    "max_reference_jump",
-    "stats_file",
-    "stats_seconds",
-    "thread_priority",
-    "cpu_affinity",
-    "lock_memory",
-    "cpu_dma_latency",
-    "autostart",
-    "monitor_decimation",
-)
 # What the actuator can give at the joint: C610 10 A x M2006 P36 0.18 N m/A, through the largest
 # cable reduction the driver accepts.
 MAX_JOINT_TORQUE = CURRENT_LIMIT * TORQUE_CONSTANT * MAX_TRANSMISSION
@@ -148,6 +129,95 @@ class ControllerConfig:
             raise AttributeError(f"ControllerConfig has no attribute or controller '{name}'") from None
 
 
+# What the controller's supervisor asks of a request to switch controller or gains [s].
+MIN_SWITCH_INTERVAL = 0.02
+# The trajectory rules' defaults: the joints' range, and the speeds a trajectory may ask.
+JOINT_LIMIT = math.radians(150.0)
+
+
+@dataclass(frozen=True)
+class ControllerNodeParameters:
+    """controller_node's own parameters (cdam_common.schema; its gains and guard are declared
+    from their own dataclasses, the real-time ones by cdam_common.node). The first five are the
+    ControllerConfig a params file also gives cdam-sim; the rest are the node's alone."""
+
+    joints: tuple[str, str] = param(ControllerConfig.joints, "joint names, in the order of every per-joint list")
+    rate_hz: float = param(
+        ControllerConfig.rate_hz, "nominal sample rate [Hz]; restart to change", lo=RATE_RANGE[0], hi=RATE_RANGE[1]
+    )
+    controller: str = param(ControllerConfig.controller, "active controller", choices=tuple(CONTROLLERS), live=True)
+    torque_limit: tuple[float, float] = param(
+        ControllerConfig.torque_limit, "|u| limit per joint [N m], > 0", live=True
+    )
+    state_timeout: float = param(
+        ControllerConfig.state_timeout,
+        f"joint_states older than this [s] give zero torque; a safety function: at most {MAX_STATE_TIMEOUT:g} s",
+        lo=1e-4,
+        hi=MAX_STATE_TIMEOUT,
+        live=True,
+    )
+    trigger: str = param("joint_states", "tick on each message or on a timer", choices=("joint_states", "timer"))
+    max_stamp_lead: float = param(
+        0.05,
+        f"joint_states stamped more than this [s] ahead of the node's clock are refused; at most {MAX_STAMP_LEAD:g} s",
+        lo=0.0,
+        hi=MAX_STAMP_LEAD,
+        live=True,
+    )
+    switch_min_interval: float = param(
+        0.25,
+        "a controller or gain change is refused within this time [s] of the last one (or while a blend runs); at "
+        f"least {MIN_SWITCH_INTERVAL:g} s, and a request is checked against the interval in force before it",
+        lo=MIN_SWITCH_INTERVAL,
+        hi=60.0,
+        live=True,
+    )
+    switch_blend: float = param(
+        0.05, "blend time [s] when the controller or its gains change", lo=0.0, hi=5.0, live=True
+    )
+    joint_lower: tuple[float, float] = param(
+        (-JOINT_LIMIT, -JOINT_LIMIT), "lowest reference position per joint [rad]", live=True
+    )
+    joint_upper: tuple[float, float] = param(
+        (JOINT_LIMIT, JOINT_LIMIT), "highest reference position per joint [rad]", live=True
+    )
+    max_velocity: float = param(10.0, "a trajectory faster than this [rad/s] is refused", lo=1e-3, hi=1e3, live=True)
+    max_acceleration: float = param(
+        500.0, "a trajectory accelerating more than this [rad/s^2] is refused", lo=1e-3, hi=1e6, live=True
+    )
+    max_reference_jump: float = param(
+        0.05,
+        "a trajectory starting this far [rad] from the reference in force is refused (one taken over 0.25 s "
+        "after its first point, while the reference rests, is joined instead)",
+        lo=0.0,
+        hi=10.0,
+        live=True,
+    )
+    monitor_decimation: int = param(
+        10,
+        "in control_manager: torque_command (for bags and monitors) every n-th tick, while subscribed",
+        lo=1,
+        hi=1000,
+    )
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+# The fields of a ControllerConfig among the node's parameters (a params file gives them to cdam-sim).
+CONFIG_NAMES = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
+# controller_node's parameters that are no part of a ControllerConfig (its trajectory rules,
+# real-time settings): cdam-sim accepts a node's params file with them and leaves them to the
+# node. test_controller_node checks that this is exactly what the node declares besides the set.
+NODE_ONLY = (
+    *(f.name for f in fields(ControllerNodeParameters) if f.name not in CONFIG_NAMES),
+    *(f.name for f in fields(Realtime)),
+    "stats_file",
+    "stats_seconds",
+    "autostart",
+)
+
+
 def load_controller_config(path: str | Path = "controller.yaml") -> ControllerConfig:
     """Read a params file; unknown keys, wrong types and broken rules raise ConfigError."""
     p, data = load_yaml(path)
@@ -167,7 +237,7 @@ def load_controller_config(path: str | Path = "controller.yaml") -> ControllerCo
             kwargs["guard"] = params_from_mapping(GuardParams, params.pop(GuardParams.SECTION), "guard", False)
         for name in NODE_ONLY:
             params.pop(name, None)
-        known = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
+        known = set(CONFIG_NAMES)
         unknown = sorted(set(params) - known)
         if unknown:
             accepted = ", ".join(sorted(known | set(CONTROLLERS) | set(NODE_ONLY) | {GuardParams.SECTION}))
