@@ -35,6 +35,7 @@ from cdam_common.node import SENSOR_QOS, check_overrides, declare_dataclass, rea
 from cdam_common.schema import check, param
 from cdam_common.wire import MAX_STAMP_LEAD
 from cdam_control.excitation import (
+    MAX_DURATION,
     MAX_LEVELLING_PERIODS,
     Envelope,
     Levelling,
@@ -73,7 +74,7 @@ class ExcitationParameters:
     )
     high_band: Pair = param((15.0, 60.0), "its band [Hz]: where the cable modes lie", lo=0.0)
     period: float = param(10.0, "multisine period [s]", lo=0.1, hi=1000.0)
-    periods: int = param(6, "whole periods played", lo=1, hi=10_000)
+    periods: int = param(6, f"whole periods played (periods x period at most {MAX_DURATION:g} s)", lo=1)
     ramp: float = param(5.0, "the torque ramps up from zero over this [s]", lo=0.0, hi=1000.0)
     excursion: Pair = param(
         (0.5, 0.5), "envelope: largest distance from the rest pose per joint [rad]", lo=0.0, hi=math.pi

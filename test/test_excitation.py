@@ -177,7 +177,7 @@ def test_the_node_levels_by_default_and_says_where_it_got() -> None:
     [
         ("torque", [math.nan, 0.04], "torque: two finite numbers"),
         ("rest", [0.0], "rest: two finite numbers"),
-        ("periods", 0, "periods out of range. Min: 1"),
+        ("periods", 0, "periods out of range. Min: 1,"),
         ("excursion", [math.inf, 0.5], "excursion: two finite numbers"),
         ("torque_limit", [1e9, 1e9], r"torque_limit: each in \(0, 18\]"),
         ("target_excursion", [0.1, -0.1], r"target_excursion: each in \[0, inf\]"),
