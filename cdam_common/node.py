@@ -100,30 +100,6 @@ def describe(
     return d
 
 
-def check_choice(name: str, value: str, choices: Sequence[str]) -> str:
-    """`value` if it is one of `choices`, else the one refusal every node gives."""
-    if value not in choices:
-        shown = ", ".join(c or "''" for c in choices)
-        raise ValueError(f"{name}: '{value}' is not one of {shown}")
-    return value
-
-
-def declare_choice(node: Node, name: str, default: str, choices: Sequence[str], text: str) -> str:
-    """A read-only string parameter that must be one of `choices`: declared with them in its
-    description, read and checked once."""
-    shown = " | ".join(c or "''" for c in choices)
-    node.declare_parameter(name, default, describe(f"{shown}: {text}", True))
-    return check_choice(name, str(node.get_parameter(name).value), choices)
-
-
-def pair_value(node: Node, name: str) -> tuple[float, float]:
-    """A declared parameter of two finite numbers (one per joint, or x and y), read and checked."""
-    v = [float(x) for x in node.get_parameter(name).value]
-    if len(v) != 2 or not all(math.isfinite(x) for x in v):
-        raise ValueError(f"{name}: two finite numbers, got {v}")
-    return v[0], v[1]
-
-
 def message_class(topic: str, msgtype: str) -> type:
     """The Python class of a topic's 'package/msg/Type', or a ValueError naming the topic."""
     import importlib
@@ -136,14 +112,6 @@ def message_class(topic: str, msgtype: str) -> type:
     except (AttributeError, ModuleNotFoundError, ValueError):
         raise ValueError(f"topics: message type '{msgtype}' of '{topic}' is not available") from None
     return cls
-
-
-def pair_names(node: Node, name: str) -> tuple[str, str]:
-    """A declared parameter of two distinct non-empty names (the joints), read and checked."""
-    v = [str(x) for x in node.get_parameter(name).value]
-    if len(v) != 2 or len(set(v)) != 2 or not all(v):
-        raise ValueError(f"{name}: two distinct joint names, got {v}")
-    return v[0], v[1]
 
 
 def ros_value(v: Any) -> Any:

@@ -36,6 +36,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 from rclpy.node import Node
@@ -43,23 +44,23 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from cdam_common.node import (
+    LOOP_KINDS,
     SENSOR_QOS,
     check_overrides,
     dataclass_values,
-    declare_choice,
     declare_dataclass,
     declare_realtime,
     declare_stats,
-    describe,
     finite,
     live_parameters,
-    pair_value,
+    read_dataclass,
     run,
     set_stamp,
     stamp_ns,
     start_loop,
     write_stats,
 )
+from cdam_common.schema import check, live_names, param
 from cdam_common.timing import LoopStats
 from cdam_control.model import Plant, PlantParams
 from cdam_control.mujoco_plant import MujocoPlant
@@ -74,7 +75,7 @@ from cdam_control.rig import (
     rotor_rpm,
 )
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
-from cdam_driver.bus import open_bus, to_frame, to_message
+from cdam_driver.bus import INTERFACES, open_bus, to_frame, to_message
 from cdam_driver.c610 import (
     COMMAND_IDS,
     COUNTS_PER_TURN,
@@ -88,94 +89,116 @@ from cdam_driver.c610 import (
     torque_of_current,
 )
 
+Pair = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class RigSource:
+    """What plant_sim_node plays (cdam_common.schema): declared first, since the payload's
+    default follows from them."""
+
+    scenario: str = param("", "the rig's defaults ('': the parameters alone)", choices=("", *SCENARIOS))
+    mode: str = param("topic", "torque_command in, joint_states out | C610 frames", choices=("topic", "can"))
+    engine: str = param("model", "model.py's equations (plant_file) | MuJoCo (model_file)", choices=ENGINES)
+    plant_file: str = param("plant.yaml", "engine model: plant parameters (a bare name: config/)")
+    model_file: str = param("rig_mujoco.yaml", "engine mujoco: rig geometry .yaml or MJCF .xml (a bare name: config/)")
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+@dataclass(frozen=True)
+class PlantSimParameters:
+    """How plant_sim_node plays it (cdam_common.schema); its rig effects are rig.RigEffects."""
+
+    joints: tuple[str, str] = param(("joint1", "joint2"), "joint names")
+    rate_hz: float = param(1000.0, "simulation and encoder rate [Hz]", lo=1.0, hi=1e4)
+    initial_position: Pair = param(POSE, "link angles at start [rad]")
+    payload: float = param(
+        0.0,
+        "end-effector payload [kg]; engine model: in all (default: the file's plus the scenario's); "
+        "engine mujoco: added to the model file's payload body (default: the scenario's)",
+        lo=0.0,
+        hi=1.0,
+    )
+    base_acceleration: Pair = param(
+        (0.0, 0.0), "engine mujoco: the base's sinusoidal acceleration, amplitude along x, y in the arm's plane [m/s^2]"
+    )
+    base_frequency: float = param(0.0, "engine mujoco: frequency of the base motion [Hz]", lo=0.0, hi=100.0)
+    encoders: bool = param(True, "publish joint_states (false: a rig without joint encoders)")
+    command_timeout: float = param(0.05, "older torque commands count as zero [s]", lo=1e-4, hi=10.0, live=True)
+    publish_clock: bool = param(False, "be the time source: publish /clock in simulated time")
+    loop: str = param(
+        "thread", "thread (absolute deadlines) | timer (executor) | none (call tick())", choices=LOOP_KINDS
+    )
+    seed: int = param(0, "noise seed")
+    interface: str = param("virtual", "can mode: the CAN bus", choices=INTERFACES)
+    channel: str = param("cdam_sim", "can mode: CAN channel")
+    esc_ids: tuple[int, ...] = param((1, 2), "can mode: C610 IDs played, one per joint", lo=1, hi=8, any_length=True)
+    transmission_ratio: Pair = param((1.0, 1.0), "can mode: cable reduction per joint")
+    direction: tuple[int, int] = param((1, 1), "can mode: +1 or -1 per joint", lo=-1, hi=1)
+    current_lag: float = param(0.0005, "can mode: current-loop time constant [s]", lo=0.0, hi=0.1)
+
+    def __post_init__(self) -> None:
+        check(self)
+
 
 class PlantSimNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant_sim", **kwargs)
-        p = self.declare_parameter
-        name = declare_choice(self, "scenario", "", ("", *SCENARIOS), "the rig's defaults ('': the parameters alone)")
-        sc = SCENARIOS.get(name)
+        declare_dataclass(self, "", RigSource())
+        src = read_dataclass(self, "", RigSource)
+        sc = SCENARIOS.get(src.scenario)
         fx = sc.effects if sc is not None else RigEffects(encoder_resolution=ENCODER_RESOLUTION)
-        mode = declare_choice(
-            self, "mode", "topic", ("topic", "can"), "torque_command in, joint_states out | C610 frames"
-        )
-        p("joints", ["joint1", "joint2"], describe("joint names", True))
-        p("rate_hz", 1000.0, describe("simulation and encoder rate [Hz]", True, 1.0, 1e4))
-        engine = declare_choice(
-            self, "engine", "model", ENGINES, "model.py's equations (plant_file) | MuJoCo (model_file)"
-        )
-        p("plant_file", "plant.yaml", describe("engine model: plant parameters (a bare name: config/)", True))
-        mj = describe("engine mujoco: rig geometry .yaml or MJCF .xml (a bare name: config/)", True)
-        p("model_file", "rig_mujoco.yaml", mj)
-        p("initial_position", list(POSE), describe("link angles at start [rad]", True))
-        file_plant = PlantParams.from_yaml(str(self.get_parameter("plant_file").value)) if engine == "model" else None
+        file_plant = PlantParams.from_yaml(src.plant_file) if src.engine == "model" else None
         carried = (file_plant.payload if file_plant else 0.0) + (sc.payload if sc else 0.0)
-        payload = "end-effector payload [kg]; engine model: in all (default: the file's plus the scenario's); "
-        payload += "engine mujoco: added to the model file's payload body (default: the scenario's)"
-        p("payload", carried, describe(payload, True, 0.0, 1.0))
-        base = "engine mujoco: the base's sinusoidal acceleration, amplitude along x, y in the arm's plane [m/s^2]"
-        p("base_acceleration", [0.0, 0.0], describe(base, True))
-        p("base_frequency", 0.0, describe("engine mujoco: frequency of the base motion [Hz]", True, 0.0, 100.0))
+        declare_dataclass(self, "", replace(PlantSimParameters(), payload=carried))
         declare_dataclass(self, "", fx)  # the rig effects, as rig.RigEffects describes them
-        p("encoders", True, describe("publish joint_states (false: a rig without joint encoders)", True))
-        p("command_timeout", 0.05, describe("older torque commands count as zero [s]", False, 1e-4, 10.0))
-        p("publish_clock", False, describe("be the time source: publish /clock in simulated time", True))
-        p("loop", "thread", describe("thread (absolute deadlines) | timer (executor) | none (call tick())", True))
         declare_stats(self)
         self.realtime = declare_realtime(self)
-        p("seed", 0, describe("noise seed", True))
-        p("interface", "virtual", describe("can mode: socketcan | virtual | inprocess", True))
-        p("channel", "cdam_sim", describe("can mode: CAN channel", True))
-        p("esc_ids", [1, 2], describe("can mode: C610 IDs played, one per joint", True))
-        p("transmission_ratio", [1.0, 1.0], describe("can mode: cable reduction per joint", True))
-        p("direction", [1, 1], describe("can mode: +1 or -1 per joint", True))
-        p("current_lag", 0.0005, describe("can mode: current-loop time constant [s]", True, 0.0, 0.1))
         check_overrides(self)
-        check_base_acceleration(pair_value(self, "base_acceleration"), engine)
-        g = self.get_parameter
-        self.joints = [str(j) for j in g("joints").value]
-        self.h = 1.0 / float(g("rate_hz").value)
+        cfg = self.cfg = read_dataclass(self, "", PlantSimParameters)
+        check_base_acceleration(cfg.base_acceleration, src.engine)
+        self.joints = list(cfg.joints)
+        self.h = 1.0 / cfg.rate_hz
         self.plant: Plant | MujocoPlant
         if file_plant is not None:
             params = sc.plant(file_plant) if sc is not None else file_plant
-            self.plant = Plant(params.with_(payload=float(g("payload").value)))  # compiled, without the GIL
+            self.plant = Plant(params.with_(payload=cfg.payload))  # compiled, without the GIL
         else:
-            self.plant = self._mujoco(sc)
-        self.plant.reset([float(v) for v in g("initial_position").value])
-        self.rig = Rig(self.plant, self._effects(), self.h, int(g("seed").value))
+            self.plant = self._mujoco(sc, src.model_file)
+        self.plant.reset(list(cfg.initial_position))
+        self.rig = Rig(self.plant, self._effects(), self.h, cfg.seed)
         self.add_post_set_parameters_callback(lambda _: self.rig.set_effects(self._effects()))
         self._u = [0.0, 0.0]
         self._u_stamp: int | None = None
         self.rejected = 0
         self.steps = 0
-        self._clock_master = bool(g("publish_clock").value)
+        self._clock_master = cfg.publish_clock
         self._sim_ns = 0
-        self.live = live_parameters(self, ["command_timeout"])
+        self.live = live_parameters(self, live_names(PlantSimParameters))
         self._js = JointState()
         self._js.name = self.joints
-        self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS) if g("encoders").value else None
+        self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS) if cfg.encoders else None
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self._clock_master else None
         self.bus: Any = None
-        if mode == "can":
+        if src.mode == "can":
             self._setup_can()
         else:
             self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.stats = LoopStats(self.h)
         # Called at the end of every period, on the loop's thread (sim_rig: the driver's cycle).
         self.after_period: Callable[[], None] | None = None
-        loop = str(g("loop").value)
+        loop = cfg.loop
         self.ticks_on_executor = loop == "timer"  # cdam_common.node.run sets that thread up
         self._loop = start_loop(self, loop, self.h, self._on_period, "plant-loop", self.realtime)
-        rig = g("plant_file").value if engine == "model" else f"MuJoCo {g('model_file').value}"
-        self.get_logger().info(f"{mode} mode, plant {rig}, {1 / self.h:g} Hz")
+        rig = src.plant_file if src.engine == "model" else f"MuJoCo {src.model_file}"
+        self.get_logger().info(f"{src.mode} mode, plant {rig}, {1 / self.h:g} Hz")
 
-    def _mujoco(self, sc: Scenario | None) -> MujocoPlant:
-        g = self.get_parameter
-        base = pair_value(self, "base_acceleration")
-        plant = MujocoPlant(
-            str(g("model_file").value), (self.joints[0], self.joints[1]), base, g("base_frequency").value
-        )
-        plant.add(float(g("payload").value), sc.slack if sc is not None and sc.slack else (0.0, 0.0))
+    def _mujoco(self, sc: Scenario | None, model_file: str) -> MujocoPlant:
+        cfg = self.cfg
+        plant = MujocoPlant(model_file, (self.joints[0], self.joints[1]), cfg.base_acceleration, cfg.base_frequency)
+        plant.add(cfg.payload, sc.slack if sc is not None and sc.slack else (0.0, 0.0))
         return plant
 
     def _on_torque(self, msg: JointState) -> None:
@@ -191,16 +214,16 @@ class PlantSimNode(Node):
         self._u_stamp = stamp_ns(msg.header.stamp)
 
     def _setup_can(self) -> None:
-        g = self.get_parameter
-        self.esc_ids = [int(v) for v in g("esc_ids").value]
+        cfg = self.cfg
+        self.esc_ids = list(cfg.esc_ids)
         check_config(self.esc_ids)
-        self.kt = float(g("torque_constant").value)
-        self.ratio = [float(v) for v in g("transmission_ratio").value]
-        self.direction = [int(v) for v in g("direction").value]
-        lag = float(g("current_lag").value)
+        self.kt = float(self.get_parameter("torque_constant").value)  # a rig effect (live)
+        self.ratio = list(cfg.transmission_ratio)
+        self.direction = list(cfg.direction)
+        lag = cfg.current_lag
         self.escs = [Esc(self.h, lag, self.rig.effects.current_limit) for _ in self.esc_ids]
         self.frames_refused = 0
-        self.bus = open_bus(str(g("interface").value), str(g("channel").value))
+        self.bus = open_bus(cfg.interface, cfg.channel)
 
     def _read_commands(self) -> None:
         while True:

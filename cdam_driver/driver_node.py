@@ -56,7 +56,7 @@ from cdam_common.node import (
 from cdam_common.schema import check, live_names, param
 from cdam_common.timing import LoopStats
 from cdam_common.wire import MAX_STAMP_LEAD, JointStateReader, Template
-from cdam_driver.bus import open_bus, to_frame, to_message
+from cdam_driver.bus import INTERFACES, open_bus, to_frame, to_message
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT, Frame
 from cdam_driver.core import DEFAULT_RULES, DriverCore, Motor
 from cdam_driver.currents import MAX_COMMAND_TIMEOUT, MAX_FEEDBACK_TIMEOUT, MAX_VELOCITY_RANGE
@@ -67,7 +67,7 @@ class DriverParameters:
     """driver_node's parameters (cdam_common.schema): the bus and the joints, read at start; the
     safety rules (cdam_driver.core.LIVE) may change at run time, within their bounds."""
 
-    interface: str = param("socketcan", "the CAN bus", choices=("socketcan", "virtual", "inprocess"))
+    interface: str = param("socketcan", "the CAN bus", choices=INTERFACES)
     channel: str = param("can0", "CAN channel")
     joints: tuple[str, ...] = param(("joint1", "joint2"), "joint names, one per ESC", any_length=True)
     esc_ids: tuple[int, ...] = param((1, 2), "C610 ESC IDs (1-8), one per joint", lo=1, hi=8, any_length=True)

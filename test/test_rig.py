@@ -182,8 +182,9 @@ def test_plant_sim_node_refuses_an_engine_it_cannot_run(
 
 
 def test_one_refusal_for_a_choice_every_node_gives() -> None:
-    from cdam_common.node import check_choice
+    """A choice is a schema's (cdam_common.schema): '' among them is shown as such."""
+    from cdam_control.plant_sim_node import RigSource
 
-    assert check_choice("engine", "mujoco", ("model", "mujoco")) == "mujoco"
-    with pytest.raises(ValueError, match=r"^scenario: 'sim3' is not one of '', sim1, sim2$"):
-        check_choice("scenario", "sim3", ("", "sim1", "sim2"))
+    assert RigSource(engine="mujoco").engine == "mujoco"
+    with pytest.raises(ValueError, match=r"^scenario: 'sim3' is not one of '', sim1, sim2, "):
+        RigSource(scenario="sim3")
