@@ -145,7 +145,8 @@ class ControllerNodeParameters:
     rate_hz: float = param(
         ControllerConfig.rate_hz, "nominal sample rate [Hz]; restart to change", lo=RATE_RANGE[0], hi=RATE_RANGE[1]
     )
-    controller: str = param(ControllerConfig.controller, "active controller", choices=tuple(CONTROLLERS), live=True)
+    # not choices: a controller registered after this module loaded is one too (ControllerConfig checks)
+    controller: str = param(ControllerConfig.controller, f"active controller: {', '.join(CONTROLLERS)}", live=True)
     torque_limit: tuple[float, float] = param(
         ControllerConfig.torque_limit, "|u| limit per joint [N m], > 0", live=True
     )
