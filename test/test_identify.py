@@ -732,3 +732,21 @@ def test_the_hand_written_arm_levels_identifies_and_refuses_a_damping_its_period
     assert not est["k_d1"].identifiable and "over the periods and blocks" in est["k_d1"].note
     assert ident.params.k_d[0] == prior.k_d[0]
     assert "its standard error over the periods and blocks is" in identify.plant_yaml(ident, "")
+
+
+def test_a_plant_whose_held_out_simulation_diverges_is_refused_saying_so(
+    drawn: list, tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A held-out VAF that is no number means the identified plant's simulation diverged on
+    every held-out window: the refusal says that, not 'VAF nan %'."""
+    real = identify.cli.fit
+
+    def diverging(*args, **kwargs):  # the fit as it is, its simulation of joint 1 diverged
+        ident = real(*args, **kwargs)
+        ident.vaf = (math.nan, ident.vaf[1])
+        return ident
+
+    monkeypatch.setattr(identify.cli, "fit", diverging)
+    msg = _refused(capsys, [str(drawn[0][2]), "--out", str(tmp_path / "p.yaml")])
+    assert "(VAF joint 1: its simulation diverges; at least 90 % is needed)" in msg
+    assert not (tmp_path / "p.yaml").exists()

@@ -141,7 +141,12 @@ def run_cli(argv: list[str] | None = None) -> int:
         check_excitation(rec, args.torque_limit, args.encoder_resolution)
         recs.append(rec)
     ident = fit(recs, prior, args.cutoff, args.validate, args.window, args.force, args.period)
-    poor = [f"joint {i + 1}: {v:.1f} %" for i, v in enumerate(ident.vaf) if not v >= MIN_VAF]
+    # a VAF that is not a number: the plant's simulation of every held-out window diverged
+    poor = [
+        f"joint {i + 1}: {v:.1f} %" if math.isfinite(v) else f"joint {i + 1}: its simulation diverges"
+        for i, v in enumerate(ident.vaf)
+        if not v >= MIN_VAF
+    ]
     if poor and args.validate > 0:
         if not args.force:
             raise IdentifyError(
