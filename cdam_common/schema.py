@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import field, fields
-from typing import Any
+from typing import Any, cast
 
 
 def param(
@@ -42,11 +42,15 @@ def param(
     return field(default=default, metadata=md)
 
 
+def _shown(choices: Sequence[str], sep: str) -> str:
+    return sep.join(c or "''" for c in choices)
+
+
 def description(f: Any) -> str:
     """A field's parameter description: its choices first, where it has them."""
     doc = str(f.metadata.get("doc", f.name))
     choices = f.metadata.get("choices")
-    return f"{' | '.join(c or repr('') for c in choices)}: {doc}" if choices else doc
+    return f"{_shown(choices, ' | ')}: {doc}" if choices else doc
 
 
 def live_names(cls: type, prefix: str = "") -> list[str]:
@@ -57,9 +61,8 @@ def live_names(cls: type, prefix: str = "") -> list[str]:
 def check(obj: Any) -> None:
     """Hold every field of `obj` to its declaration: finite numbers, a list as long as its default,
     within its range, one of its choices; a ValueError names the parameter and the rule."""
-    defaults: dict[str, Any] = {f.name: f.default for f in fields(obj)}
     for f in fields(obj):
-        v, d = getattr(obj, f.name), defaults[f.name]
+        v, d = getattr(obj, f.name), cast(Any, f.default)
         values = list(v) if isinstance(v, tuple) else [v]
         numbers = [x for x in values if isinstance(x, (int, float)) and not isinstance(x, bool)]
         names = isinstance(d, tuple) and bool(d) and isinstance(d[0], str)
@@ -77,5 +80,4 @@ def check(obj: Any) -> None:
             raise ValueError(f"{f.name}: each in [{lo:g}, {hi:g}], got {v}")
         choices = f.metadata.get("choices")
         if choices and any(x not in choices for x in values):
-            shown = ", ".join(c or "''" for c in choices)
-            raise ValueError(f"{f.name}: '{v}' is not one of {shown}")
+            raise ValueError(f"{f.name}: '{v}' is not one of {_shown(choices, ', ')}")

@@ -39,6 +39,7 @@ from cdam_control.excitation import (
     MAX_LEVELLING_PERIODS,
     Envelope,
     Levelling,
+    Pair,
     Player,
     TorqueExcitation,
     Watch,
@@ -50,9 +51,6 @@ from cdam_control.params import check_torque_limit
 
 HANGING = (-math.pi / 2, 0.0)
 CLOCK_SLIP = 0.25  # s, stamps this far from the clock's elapsed time end the run
-
-
-Pair = tuple[float, float]
 
 
 @dataclass(frozen=True)

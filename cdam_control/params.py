@@ -205,8 +205,9 @@ class ControllerNodeParameters:
         check(self)
 
 
-# The fields of a ControllerConfig among the node's parameters (a params file gives them to cdam-sim).
-CONFIG_NAMES = ("joints", "rate_hz", "controller", "torque_limit", "state_timeout")
+# The fields of a ControllerConfig among the node's parameters (a params file gives them to
+# cdam-sim); its gains and guard are sections of their own.
+CONFIG_NAMES = tuple(f.name for f in fields(ControllerConfig) if f.name not in ("gains", "guard"))
 # controller_node's parameters that are no part of a ControllerConfig (its trajectory rules,
 # real-time settings): cdam-sim accepts a node's params file with them and leaves them to the
 # node. test_controller_node checks that this is exactly what the node declares besides the set.

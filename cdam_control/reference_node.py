@@ -14,7 +14,6 @@ the start, so the controller moves there from wherever it holds.
 
 from __future__ import annotations
 
-import math
 import struct
 import sys
 from dataclasses import dataclass
@@ -28,13 +27,12 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from cdam_common.node import TRAJECTORY_PUB_QOS, check_overrides, declare_dataclass, read_dataclass, run, set_stamp
 from cdam_common.schema import check, param
 from cdam_control.model import Plant, PlantParams
-from cdam_control.params import MAX_JOINT_TORQUE, check_torque_limit
+from cdam_control.params import JOINT_LIMIT, MAX_JOINT_TORQUE, check_torque_limit
 from cdam_control.scenarios import POSE
 from cdam_control.trajectories import REFERENCE_KINDS as KINDS
 from cdam_control.trajectories import build_reference, reference_points
 
 Pair = tuple[float, float]
-LIMIT = math.radians(150.0)
 
 
 @dataclass(frozen=True)
@@ -48,8 +46,8 @@ class ReferenceParameters:
     period: float = param(2.0, "seconds per move (cycloidal) or per cycle (sine); step at period/2", lo=1e-3, hi=1e4)
     repetitions: int = param(10, "moves (cycloidal) or cycles (sine, multisine) to publish", lo=1)
     band: Pair = param((0.2, 2.0), "multisine: lowest and highest frequency [Hz]")
-    joint_lower: Pair = param((-LIMIT, -LIMIT), "a reference below this [rad] is refused before it starts")
-    joint_upper: Pair = param((LIMIT, LIMIT), "a reference above this [rad] is refused before it starts")
+    joint_lower: Pair = param((-JOINT_LIMIT, -JOINT_LIMIT), "a reference below this [rad] is refused before it starts")
+    joint_upper: Pair = param((JOINT_LIMIT, JOINT_LIMIT), "a reference above this [rad] is refused before it starts")
     torque_limit: Pair = param(
         (1.8, 1.8),
         f"a reference needing more [N m] on plant_file is refused; each in (0, {MAX_JOINT_TORQUE:g}] "

@@ -149,12 +149,8 @@ def load_recording(
     grid = start + dt * np.arange(int((end - start) / dt + 1e-6) + 1)
     q = np.column_stack([np.interp(grid, t_q, q_raw[:, j]) for j in range(2)])
     th = np.column_stack([np.interp(grid, t_m, theta[:, j]) for j in range(2)])
-    # The torque about a state's instant is the mean of the held torques either side. A
-    # command (torque_command) holds from its stamp on; a measured current (motor_states, the
-    # C610's feedback) is what flowed over the period before its stamp.
+    u = _about_instants(grid, t_u, u_raw, measured)
     dt_u = float(np.median(np.diff(t_u)))
-    lead = 0.5 * dt_u if measured else -0.5 * dt_u
-    u = np.column_stack([np.interp(grid + lead, t_u, u_raw[:, j]) for j in range(2)])
     after = grid + (dt_u if measured else 0.0) + 1e-6 * dt
     held = u_raw[np.clip(np.searchsorted(t_u, after, side="right") - 1, 0, len(t_u) - 1)]
     if not np.all(np.isfinite(u)):
@@ -175,9 +171,16 @@ def load_recording(
             _check_reference_clock(p, q, q_r, dt)
     u_command = None
     if measured and command is not None and len(command[0]) >= 2 and np.all(np.isfinite(command[1])):
-        t_c, c_raw = command  # a command holds from its stamp on
-        u_command = np.column_stack([np.interp(grid - 0.5 * dt_u, t_c, c_raw[:, j]) for j in range(2)])
+        u_command = _about_instants(grid, *command, measured=False)
     return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r, u_command)
+
+
+def _about_instants(grid: FloatArray, t: FloatArray, raw: FloatArray, measured: bool) -> FloatArray:
+    """A torque series about each instant of `grid`: the mean of the held torques either side.
+    A command (torque_command) holds from its stamp on; a measured current (motor_states, the
+    C610's feedback) is what flowed over the period before its stamp."""
+    half = 0.5 * float(np.median(np.diff(t)))
+    return np.column_stack([np.interp(grid + (half if measured else -half), t, raw[:, j]) for j in range(2)])
 
 
 # A reference leads the measured angle by the loop's lag, milliseconds to a few tenths of a second
