@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from cdam_control.law_arrays import ArrayLayout
 from cdam_control.model import Vector
 
 FloatArray = NDArray[np.float64]
@@ -65,21 +66,20 @@ def as_floats(x: Vector) -> list[float]:
     return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
 
-# The LESO block of a law's arrays (two joints): constants C[0:10] = M̄ (2), b₀ = 1/M̄ (2),
-# l₁ (2), l₂ (2), l₃ (2); state S[0:8] = q̂ (2), q̂̇ (2), x̂₃ (2), the torque held over the last
-# period (2).
-LESO_CONSTANTS = 10
-LESO_STATE = 8
+# The LESO block of a law's arrays (two joints each): constants M̄, b₀ = 1/M̄, the gains l₁, l₂, l₃;
+# state q̂, q̂̇, x̂₃ and the torque held over the last period. A LESO law's own blocks follow.
+LESO_C = ArrayLayout.of("m_bar", "b0", "l1", "l2", "l3")
+LESO_S = ArrayLayout.of("q_hat", "dq_hat", "x3_hat", "held")
 # Where each pair starts (joint 1 there, joint 2 next): C[M_BAR + i], S[Q_HAT + i], ...
-M_BAR, B0, L1, L2, L3 = 0, 2, 4, 6, 8
-Q_HAT, DQ_HAT, X3_HAT, HELD = 0, 2, 4, 6
+M_BAR, B0, L1, L2, L3 = LESO_C.starts
+Q_HAT, DQ_HAT, X3_HAT, HELD = LESO_S.starts
 
 
 def leso_constants(omega_o: Vector, m_bar: Vector, h: float) -> FloatArray:
     """The LESO block of a law's constants for bandwidths `omega_o` and inertias `m_bar`."""
     m = np.asarray(m_bar, dtype=float)
     lc = leso_gains(omega_o, h)
-    return np.concatenate([m, 1.0 / m, lc[:, 0], lc[:, 1], lc[:, 2]])
+    return LESO_C.pack({"m_bar": m, "b0": 1.0 / m, "l1": lc[:, 0], "l2": lc[:, 1], "l3": lc[:, 2]})
 
 
 @njit(cache=True, nogil=True)
@@ -106,6 +106,11 @@ def leso_reset(C: FloatArray, S: FloatArray, q: FloatArray, dq: FloatArray, n_ha
         S[HELD + i] = 0.0
 
 
+def leso_n_hat(C: FloatArray, S: FloatArray) -> list[float]:
+    """N̂ = −M̄·x̂₃ per joint, from a LESO law's arrays."""
+    return (-LESO_C.view(C, "m_bar") * LESO_S.view(S, "x3_hat")).tolist()
+
+
 class Leso:
     """LESO for two decoupled joints: ẑ = [q̂, q̂̇, x̂₃] per joint, N̂ = −M̄ x̂₃. The arithmetic is
     `leso_update`, which the LESO controllers' laws call on their own arrays."""
@@ -117,24 +122,25 @@ class Leso:
         if len(self.m_bar) != 2 or len(self.omega_o) != 2:
             raise ValueError("Leso: two joints")
         self.C = leso_constants(self.omega_o, self.m_bar, self.h)
-        self.S = np.zeros(LESO_STATE)
+        self.S = np.zeros(LESO_S.size)
 
     @property
     def gains(self) -> tuple[list[float], list[float], list[float]]:
         """The current-observer gains L_c (l₁, l₂, l₃), per joint."""
-        return self.C[4:6].tolist(), self.C[6:8].tolist(), self.C[8:10].tolist()
+        l1, l2, l3 = (LESO_C.view(self.C, n).tolist() for n in ("l1", "l2", "l3"))
+        return l1, l2, l3
 
     @property
     def q(self) -> list[float]:
-        return self.S[0:2].tolist()
+        return LESO_S.view(self.S, "q_hat").tolist()
 
     @property
     def dq(self) -> list[float]:
-        return self.S[2:4].tolist()
+        return LESO_S.view(self.S, "dq_hat").tolist()
 
     @property
     def x3(self) -> list[float]:
-        return self.S[4:6].tolist()
+        return LESO_S.view(self.S, "x3_hat").tolist()
 
     def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
         zero = np.zeros(2)
@@ -144,9 +150,9 @@ class Leso:
     @property
     def n_hat(self) -> list[float]:
         """Lumped-disturbance estimate N̂ = −M̄·x̂₃."""
-        return (-self.C[0:2] * self.S[4:6]).tolist()
+        return leso_n_hat(self.C, self.S)
 
     def update(self, y: Vector, u_prev: Vector) -> None:
         """One sample: predict with the torque held over the last period, correct with y."""
-        self.S[6:8] = np.asarray(u_prev, dtype=float)
+        LESO_S.view(self.S, "held")[:] = np.asarray(u_prev, dtype=float)
         leso_update(self.C, self.S, np.asarray(y, dtype=float), self.h)

@@ -24,6 +24,7 @@ from cdam_control.controllers.base import (
     reset_law,
     saturate,
 )
+from cdam_control.law_arrays import ArrayLayout
 from cdam_control.model import Vector
 
 
@@ -40,6 +41,12 @@ class ToyParams:
 
 
 SPACE = Space((Dim("kp", 0.5, 50.0), Dim("kd", 0.01, 1.0)))
+
+# C: the gains, named as the parameters; S: the previous measurement.
+TOY_C = ArrayLayout.of("kp", "kd")
+TOY_S = ArrayLayout.of("q_prev")
+KP, KD = TOY_C.starts
+(Q_PREV,) = TOY_S.starts
 
 
 @law
@@ -62,11 +69,11 @@ def toy_law(
 ) -> int:
     v = np.empty(2)
     for i in range(2):
-        dq = (y[i] - S[i]) / h
-        S[i] = y[i]
+        dq = (y[i] - S[Q_PREV + i]) / h
+        S[Q_PREV + i] = y[i]
         e = qr[i] - y[i]
         de = dqr[i] - dq
-        v[i] = C[i] * e + C[2 + i] * de
+        v[i] = C[KP + i] * e + C[KD + i] * de
         sig[SIG_E + i] = e
         sig[SIG_DE + i] = de
         for j in range(SIG_Q_HAT, SIG_U, 2):  # no estimates, surface or adaptive gains
@@ -78,8 +85,8 @@ def toy_law(
 def toy_reset(
     C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
 ) -> None:
-    S[0] = q[0]
-    S[1] = q[1]
+    S[Q_PREV] = q[0]
+    S[Q_PREV + 1] = q[1]
 
 
 class Toy(Controller):
@@ -89,8 +96,8 @@ class Toy(Controller):
 
     def __init__(self, params: ToyParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
-        self.C = np.array([*params.kp, *params.kd])
-        self.S = np.zeros(2)
+        self.C = TOY_C.pack({"kp": params.kp, "kd": params.kd})
+        self.S = np.zeros(TOY_S.size)
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
         return None, None

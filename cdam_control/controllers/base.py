@@ -10,8 +10,8 @@ python-control's `NonlinearIOSystem(updfcn, ...)` pattern: the dynamics are func
 wraps them.
 
 The law's arguments (float64, C-contiguous):
-    C    constants (1-d), laid out by the controller's module
-    S    state (1-d), laid out by the controller's module
+    C    constants (1-d), laid out by the controller's module (a `law_arrays.ArrayLayout`)
+    S    state (1-d), laid out likewise
     W, G, DEC, B, Y   a fractional bank (`fractional.gl_push`): window weights, tail weights, node
          decays, window ring and tail filters; laws without one get `NO_MEMORY`'s placeholders
     y    the link-side measurement q (2)

@@ -42,8 +42,8 @@ from cdam_control.controllers.base import (
     saturate,
 )
 from cdam_control.controllers.proposed import (
-    C_SIZE,
-    S_SIZE,
+    PROPOSED_C,
+    PROPOSED_S,
     Proposed,
     ProposedParams,
     proposed_law,
@@ -94,8 +94,10 @@ SPACE = Space(
 # C: the proposed law's, then K_v (2), the θ̇ filter coefficient λ, +∞ (2: the slow law's limits,
 # the sum is what is saturated). S: the proposed law's, then the previous θ (2, NaN right after a
 # restart), the filtered θ̇ (2).
-_KV, _LP, _UNLIMITED = C_SIZE, C_SIZE + 2, C_SIZE + 3
-_TH, _DTH = S_SIZE, S_SIZE + 2
+COMPOSITE_C = PROPOSED_C.then("k_v", ("lp", 1), "unlimited")
+_KV, _LP, _UNLIMITED = COMPOSITE_C.starts
+COMPOSITE_S = PROPOSED_S.then("theta_prev", "dtheta")
+_TH, _DTH = COMPOSITE_S.starts
 
 
 @law
@@ -153,5 +155,5 @@ class Composite(Proposed):
     def __init__(self, params: CompositeParams, h: float, torque_limit: Vector) -> None:
         super().__init__(params, h, torque_limit)
         lp = lowpass_coefficient(params.motor_velocity_cutoff_hz, h)
-        self.C = np.concatenate([self.C, params.k_v, [lp, np.inf, np.inf]])
-        self.S = np.concatenate([self.S, [np.nan, np.nan, 0.0, 0.0]])
+        self.C = COMPOSITE_C.pack({"k_v": params.k_v, "lp": lp, "unlimited": (np.inf, np.inf)}, self.C)
+        self.S = COMPOSITE_S.pack({"theta_prev": (np.nan, np.nan), "dtheta": (0.0, 0.0)}, self.S)

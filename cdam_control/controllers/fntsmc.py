@@ -54,6 +54,7 @@ from cdam_control.controllers.base import (
     sig_pow,
 )
 from cdam_control.filters import filtered_rate, lowpass_coefficient
+from cdam_control.law_arrays import ArrayLayout
 from cdam_control.model import Vector
 
 
@@ -160,10 +161,13 @@ SPACE = Space(
     _variants,
 )
 
-# C: α, β, k₁, k₂, ω, M̄ (two joints each), the filter coefficient λ, then φ, k₀ (two each).
-_ALPHA, _BETA, _K1, _K2, _OMEGA, _M, _LP, _PHI, _K0 = 0, 2, 4, 6, 8, 10, 12, 13, 15
-# S: the previous measurement (2), the filtered q̇ (2), the conditional integrator σ (2).
-_QPREV, _DQ, _SIGMA = 0, 2, 4
+# C: α, β, k₁, k₂, ω, M̄ (two joints each), the filter coefficient λ, then φ, k₀ (two each);
+# the pairs are named as the parameters they hold.
+FNTSMC_C = ArrayLayout.of("alpha", "beta", "k1", "k2", "omega", "m_bar", ("lp", 1), "boundary_layer", "integral_rate")
+_ALPHA, _BETA, _K1, _K2, _OMEGA, _M, _LP, _PHI, _K0 = FNTSMC_C.starts
+# S: the previous measurement, the filtered q̇, the conditional integrator σ.
+FNTSMC_S = ArrayLayout.of("q_prev", "dq", "sigma")
+_QPREV, _DQ, _SIGMA = FNTSMC_S.starts
 
 
 @law
@@ -241,10 +245,9 @@ class Fntsmc(Controller):
         super().__init__(params, h, torque_limit)
         p = params
         lp = lowpass_coefficient(p.velocity_cutoff_hz, h)
-        self.C = np.array(
-            [*p.alpha, *p.beta, *p.k1, *p.k2, *p.omega, *p.m_bar, lp, *p.boundary_layer, *p.integral_rate]
-        )
-        self.S = np.zeros(6)
+        values = {name: getattr(p, name) for name in FNTSMC_C.names if name != "lp"}
+        self.C = FNTSMC_C.pack({**values, "lp": lp})
+        self.S = np.zeros(FNTSMC_S.size)
 
     @property
     def velocity_filter(self) -> float:
@@ -252,4 +255,4 @@ class Fntsmc(Controller):
         return float(self.C[_LP])
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
-        return self.S[_DQ : _DQ + 2].tolist(), None
+        return FNTSMC_S.view(self.S, "dq").tolist(), None

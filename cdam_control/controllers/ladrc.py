@@ -32,13 +32,14 @@ from cdam_control.controllers.base import (
 from cdam_control.model import Vector
 from cdam_control.observers import (
     DQ_HAT,
-    LESO_CONSTANTS,
-    LESO_STATE,
+    LESO_C,
+    LESO_S,
     M_BAR,
     Q_HAT,
     X3_HAT,
     check_observer_bandwidth,
     leso_constants,
+    leso_n_hat,
     leso_reset,
     leso_update,
 )
@@ -61,8 +62,9 @@ class LadrcParams:
 
 SPACE = Space((Dim("omega_c", 1.0, 300.0), Dim("omega_o", 20.0, 3000.0), Dim("m_bar", 1e-3, 0.1)))
 
-# C: the LESO block, then k_p (2), k_d (2). S: the LESO block.
-_KP, _KD = LESO_CONSTANTS, LESO_CONSTANTS + 2
+# C: the LESO block, then k_p, k_d. S: the LESO block.
+LADRC_C = LESO_C.then("k_p", "k_d")
+_KP, _KD = LADRC_C.starts
 
 
 @law
@@ -114,13 +116,13 @@ class Ladrc(Controller):
         super().__init__(params, h, torque_limit)
         kp = [w * w for w in params.omega_c]
         kd = [2.0 * w for w in params.omega_c]
-        self.C = np.concatenate([leso_constants(params.omega_o, params.m_bar, h), kp, kd])
-        self.S = np.zeros(LESO_STATE)
+        self.C = LADRC_C.pack({"k_p": kp, "k_d": kd}, leso_constants(params.omega_o, params.m_bar, h))
+        self.S = np.zeros(LESO_S.size)
 
     @property
     def gains(self) -> tuple[list[float], list[float]]:
         """(k_p, k_d) per joint: ω_c², 2ω_c."""
-        return self.C[_KP : _KP + 2].tolist(), self.C[_KD : _KD + 2].tolist()
+        return LADRC_C.view(self.C, "k_p").tolist(), LADRC_C.view(self.C, "k_d").tolist()
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
-        return self.S[2:4].tolist(), (-self.C[0:2] * self.S[4:6]).tolist()
+        return LESO_S.view(self.S, "dq_hat").tolist(), leso_n_hat(self.C, self.S)

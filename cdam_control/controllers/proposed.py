@@ -44,13 +44,14 @@ from cdam_control.fractional import FractionalBank, FractionalMemory, gl_push
 from cdam_control.model import Vector
 from cdam_control.observers import (
     DQ_HAT,
-    LESO_CONSTANTS,
-    LESO_STATE,
+    LESO_C,
+    LESO_S,
     M_BAR,
     Q_HAT,
     X3_HAT,
     check_observer_bandwidth,
     leso_constants,
+    leso_n_hat,
     leso_reset,
     leso_update,
 )
@@ -200,11 +201,15 @@ SPACE = Space(
     _from_params,
 )
 
-# C: the LESO block, then a₁, a₂, c₁, c₂, η_min, η_max, θ₁, θ₂, θ₃, Δ, η̂₁(0), two joints each.
-_A1, _A2, _C1, _C2, _EMIN, _EMAX, _TH1, _TH2, _TH3, _DELTA, _EINIT = range(LESO_CONSTANTS, LESO_CONSTANTS + 22, 2)
-# S: the LESO block, then η̂₁ (2), ∫sgn(s)dt (2), the fractional ring index.
-_ETA, _INT, _RING = LESO_STATE, LESO_STATE + 2, LESO_STATE + 4
-C_SIZE, S_SIZE = LESO_CONSTANTS + 22, LESO_STATE + 5  # what a law built on this one appends after
+# C: the LESO block, then a₁, a₂, c₁, c₂, η_min, η_max, θ₁, θ₂, θ₃, Δ, η̂₁(0), two joints each,
+# named as the parameters they hold.
+PROPOSED_C = LESO_C.then(
+    "a1", "a2", "c1", "c2", "eta_min", "eta_max", "theta1", "theta2", "theta3", "delta", "eta_init"
+)  # fmt: skip
+_A1, _A2, _C1, _C2, _EMIN, _EMAX, _TH1, _TH2, _TH3, _DELTA, _EINIT = PROPOSED_C.starts
+# S: the LESO block, then η̂₁, ∫sgn(s)dt, the fractional ring index.
+PROPOSED_S = LESO_S.then("eta1", "int_sgn", ("ring", 1))
+_ETA, _INT, _RING = PROPOSED_S.starts
 
 
 @law
@@ -295,16 +300,15 @@ class Proposed(Controller):
         b1, b2 = p.b1, p.b2
         orders = [[b1[0], b1[0] + 1], [b1[1], b1[1] + 1], [b2[0] - 1, b2[0]], [b2[1] - 1, b2[1]]]
         self.fractional = FractionalBank(orders, h, FractionalMemory(window=p.frac_window, horizon=p.frac_horizon))
-        gains = [p.a1, p.a2, p.c1, p.c2, p.eta_min, p.eta_max, p.theta1, p.theta2, p.theta3, p.delta, p.eta_init]
-        self.C = np.concatenate([leso_constants(p.omega_o, p.m_bar, h), np.ravel(gains)])
-        self.S = np.zeros(S_SIZE)
-        self.S[_ETA : _ETA + 2] = p.eta_init
+        gains = {name: getattr(p, name) for name in PROPOSED_C.names}  # named as the parameters
+        self.C = PROPOSED_C.pack(gains, leso_constants(p.omega_o, p.m_bar, h))
+        self.S = PROPOSED_S.pack({"eta1": p.eta_init, "int_sgn": (0.0, 0.0), "ring": 0.0}, np.zeros(LESO_S.size))
         w, g, dec = self.fractional.weights
         self.memory = (w, g, dec, np.zeros((4, 2 * p.frac_window)), np.zeros((4, dec.shape[0])))
 
     @property
     def eta1(self) -> list[float]:
-        return self.S[_ETA : _ETA + 2].tolist()
+        return PROPOSED_S.view(self.S, "eta1").tolist()
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
-        return self.S[2:4].tolist(), (-self.C[0:2] * self.S[4:6]).tolist()
+        return LESO_S.view(self.S, "dq_hat").tolist(), leso_n_hat(self.C, self.S)
