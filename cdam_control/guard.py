@@ -25,6 +25,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from cdam_control.controllers.base import ParamsError
+from cdam_control.law_arrays import ArrayLayout
 
 FloatArray = NDArray[np.float64]
 
@@ -33,9 +34,13 @@ VELOCITY_TAU = 0.01  # s, the velocity filter's time constant
 MAX_ERROR_RANGE = (0.01, 1.0)  # rad
 MAX_VELOCITY_RANGE = (0.1, 50.0)  # rad/s
 LIMIT = math.radians(170.0)  # the default range, rad (wider than the reference's ±150°)
-# Layout of the constants (`GuardParams.constants`): lower (2), upper (2), max_error,
-# max_velocity, velocity tau. Layout of the state: filtered velocity (2), previous angle (2), primed (0/1).
-GUARD_STATE = 5
+# The constants (`GuardParams.constants`), and the state: the filtered velocity, the previous
+# angle, and whether an angle has been seen (0/1).
+GUARD_CONSTANTS = ArrayLayout.of("lower", "upper", ("max_error", 1), ("max_velocity", 1), ("velocity_tau", 1))
+_LOWER, _UPPER, _MAX_ERROR, _MAX_VELOCITY, _TAU = GUARD_CONSTANTS.starts
+GUARD_STATE_LAYOUT = ArrayLayout.of("dq", "q_prev", ("primed", 1))
+_DQ, _QPREV, _PRIMED = GUARD_STATE_LAYOUT.starts
+GUARD_STATE = GUARD_STATE_LAYOUT.size
 KINDS = ("", "below its lower limit", "above its upper limit", "tracking error", "velocity")
 
 
@@ -90,7 +95,8 @@ class GuardParams:
     @property
     def constants(self) -> FloatArray:
         """The array `guard_check` reads."""
-        return np.array([*self.lower, *self.upper, self.max_error, self.max_velocity, VELOCITY_TAU])
+        values = {"lower": self.lower, "upper": self.upper, "max_error": self.max_error}
+        return GUARD_CONSTANTS.pack({**values, "max_velocity": self.max_velocity, "velocity_tau": VELOCITY_TAU})
 
 
 def new_state() -> FloatArray:
@@ -103,29 +109,29 @@ def guard_check(gc: FloatArray, gs: FloatArray, y: FloatArray, qr0: float, qr1: 
     """One tick's check of the measured angles `y` against the reference (qr0, qr1), `dt` [s]
     after the previous check (the velocity filter's step; ignored on the first, and when ≤ 0). Updates the
     state `gs`. Returns 0, or 2·kind + joint of the first broken bound (kind: KINDS' index)."""
-    if gs[4] == 0.0:
-        gs[0] = 0.0
-        gs[1] = 0.0
-        gs[4] = 1.0
-        gs[2] = y[0]
-        gs[3] = y[1]
+    if gs[_PRIMED] == 0.0:
+        gs[_DQ] = 0.0
+        gs[_DQ + 1] = 0.0
+        gs[_PRIMED] = 1.0
+        gs[_QPREV] = y[0]
+        gs[_QPREV + 1] = y[1]
     elif dt > 0.0:  # a timer tick on the same sample has no new difference
-        a = dt / (gc[6] + dt)
-        gs[0] += a * ((y[0] - gs[2]) / dt - gs[0])
-        gs[1] += a * ((y[1] - gs[3]) / dt - gs[1])
-        gs[2] = y[0]
-        gs[3] = y[1]
+        a = dt / (gc[_TAU] + dt)
+        gs[_DQ] += a * ((y[0] - gs[_QPREV]) / dt - gs[_DQ])
+        gs[_DQ + 1] += a * ((y[1] - gs[_QPREV + 1]) / dt - gs[_DQ + 1])
+        gs[_QPREV] = y[0]
+        gs[_QPREV + 1] = y[1]
     for j in range(2):
-        if not y[j] >= gc[j]:  # a NaN is out of range too
+        if not y[j] >= gc[_LOWER + j]:  # a NaN is out of range too
             return 2 * 1 + j
-        if not y[j] <= gc[2 + j]:
+        if not y[j] <= gc[_UPPER + j]:
             return 2 * 2 + j
-    if not abs(qr0 - y[0]) <= gc[4]:
+    if not abs(qr0 - y[0]) <= gc[_MAX_ERROR]:
         return 2 * 3
-    if not abs(qr1 - y[1]) <= gc[4]:
+    if not abs(qr1 - y[1]) <= gc[_MAX_ERROR]:
         return 2 * 3 + 1
     for j in range(2):
-        if not abs(gs[j]) <= gc[5]:
+        if not abs(gs[_DQ + j]) <= gc[_MAX_VELOCITY]:
             return 2 * 4 + j
     return 0
 
@@ -140,11 +146,11 @@ def describe_trip(code: int, gc: FloatArray, gs: FloatArray, y: FloatArray, qr: 
     """The reason a trip `code` gives, with the values that broke the bound."""
     kind, j = divmod(code, 2)
     if kind == 1:
-        detail = f"{y[j]:.4g} rad < guard.lower {gc[j]:.4g}"
+        detail = f"{y[j]:.4g} rad < guard.lower {gc[_LOWER + j]:.4g}"
     elif kind == 2:
-        detail = f"{y[j]:.4g} rad > guard.upper {gc[2 + j]:.4g}"
+        detail = f"{y[j]:.4g} rad > guard.upper {gc[_UPPER + j]:.4g}"
     elif kind == 3:
-        detail = f"|q_r - q| = {abs(qr[j] - y[j]):.4g} rad > guard.max_error {gc[4]:.4g}"
+        detail = f"|q_r - q| = {abs(qr[j] - y[j]):.4g} rad > guard.max_error {gc[_MAX_ERROR]:.4g}"
     else:
-        detail = f"|dq| = {abs(gs[j]):.4g} rad/s > guard.max_velocity {gc[5]:.4g}"
+        detail = f"|dq| = {abs(gs[_DQ + j]):.4g} rad/s > guard.max_velocity {gc[_MAX_VELOCITY]:.4g}"
     return f"guard tripped: {trip_kind(code)} ({detail}); zero torque until a reset"

@@ -18,12 +18,13 @@ kernel costs about as much as its arithmetic (bench/bench_fast.py measures both)
 of one signature, the kernel is compiled once (and cached) for every controller, a registered
 one included.
 
-Kernel layout (float64 arrays):
-    P  plant: `model.Plant.constants`
-    R  h, torque limit 1, 2, ticks holding the start (`trajectories.Held`), then the guard's
-       constants (`guard.GuardParams.constants`)
-    RC the rig: `rig.rig_constants(scenario.effects)`
-    C, S, W, G, DEC, B, Y  the controller's law arrays (`controllers.base`)
+The kernel's arrays (float64), each laid out by a `law_arrays.ArrayLayout`:
+    plant      `model.Plant.constants` (`model.PLANT_CONSTANTS`)
+    run        RUN_CONSTANTS: h, the torque limits, the ticks holding the start
+               (`trajectories.Held`), the guard's constants (`guard.GUARD_CONSTANTS`)
+    rig, ring  `rig.rig_constants(scenario.effects)` and its delay line
+    consts, state, and w, g, dec, buf, tail   the controller's law arrays (`controllers.base`)
+    metrics    METRICS
 """
 
 from __future__ import annotations
@@ -42,8 +43,9 @@ from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, make_controller
-from cdam_control.controllers.base import F1, F2, F3, FAULTED, LAW, N_SIG, RESET, U_SLOT
-from cdam_control.guard import GUARD_STATE, GuardParams, guard_check, trip_kind
+from cdam_control.controllers.base import ARRAY1D, ARRAY2D, ARRAY3D, FAULTED, LAW, N_SIG, RESET, U_SLOT
+from cdam_control.guard import GUARD_CONSTANTS, GUARD_STATE, GuardParams, guard_check, trip_kind
+from cdam_control.law_arrays import ArrayLayout
 from cdam_control.model import Plant, PlantParams, plant_step
 from cdam_control.rig import actuate, delay_line, rig_constants, sense
 from cdam_control.runs import Run, RunStart, prepare
@@ -53,13 +55,20 @@ from cdam_control.trajectories import Held
 FloatArray = NDArray[np.float64]
 
 STATUS = ("ok", "diverged", "stopped")
-# Σe² (2), max|e| (2), saturated ticks (2), Σ|Δu| (2), max|e| settled in the hold (2), then the
-# guard's trip: its tick + 1 (0: none) and its code
-N_METRICS = 12
+RUN_CONSTANTS = ArrayLayout.of(("h", 1), "torque_limit", ("hold_ticks", 1), ("guard", GUARD_CONSTANTS.size))
+_H, _LIM, _HOLD, _GUARD = RUN_CONSTANTS.starts
+# per joint Σe², max|e|, saturated ticks, Σ|Δu|, max|e| settled in the hold; then the guard's
+# trip: its tick + 1 (0: none) and its code
+METRICS = ArrayLayout.of(
+    "sum_sq_error", "max_error", "saturated", "sum_du", "hold_error", ("trip_tick", 1), ("trip_code", 1)
+)  # fmt: skip
+_SSE, _MAXE, _SAT, _TV, _HOLDE, _TRIP_TICK, _TRIP_CODE = METRICS.starts
+N_METRICS = METRICS.size
 
 _KERNEL = types.UniTuple(types.int64, 2)(
-    LAW, RESET, F1, types.int64, F1, F1, F2, F1, F1, F3, F3, F1, F2, F2, F1, F2, F2, F2, F2, F1,
-    F2, F2, F2, F2, F2,
+    LAW, RESET, ARRAY1D, types.int64, ARRAY1D, ARRAY1D, ARRAY2D, ARRAY1D, ARRAY1D, ARRAY3D, ARRAY3D, ARRAY1D,
+    ARRAY2D, ARRAY2D, ARRAY1D, ARRAY2D, ARRAY2D, ARRAY2D, ARRAY2D, ARRAY1D, ARRAY2D, ARRAY2D, ARRAY2D, ARRAY2D,
+    ARRAY2D,
 )  # fmt: skip
 
 
@@ -70,18 +79,18 @@ _KERNEL = types.UniTuple(types.int64, 2)(
 def closed_loop(
     law: Any,
     reset: Any,
-    P: FloatArray,
+    plant: FloatArray,
     n_sub: int,
-    R: FloatArray,
-    RC: FloatArray,
+    run: FloatArray,
+    rig: FloatArray,
     ring: FloatArray,
-    C: FloatArray,
-    S: FloatArray,
-    W: FloatArray,
-    G: FloatArray,
-    DEC: FloatArray,
-    B: FloatArray,
-    Y: FloatArray,
+    consts: FloatArray,
+    state: FloatArray,
+    w: FloatArray,
+    g: FloatArray,
+    dec: FloatArray,
+    buf: FloatArray,
+    tail: FloatArray,
     x0: FloatArray,
     qr: FloatArray,
     dqr: FloatArray,
@@ -94,25 +103,28 @@ def closed_loop(
     rec_ua: FloatArray,
     rec_sig: FloatArray,
 ) -> tuple[int, int]:
-    """One closed-loop run, `sim.simulate` step for step: the controller's own `law` and `reset`
-    (first-class functions) on its arrays S, B, Y, the rig's `rig.sense` and `rig.actuate` on its
-    constants RC and delay line `ring` (S, B, Y and ring change in place: pass copies), and
-    model.plant_step. R = [h, torque limit
-    1, 2, hold ticks, the guard's constants]. The guard (`guard.guard_check`, the supervisor's)
-    is checked before the law each tick; once it trips, the torque is zero to the end. Returns
-    (ticks done, status index: "stopped" when the guard tripped).
+    """One closed-loop run, `sim.simulate` step for step.
 
-    `metrics` (N_METRICS,) receives Σe², max|e|, saturated ticks and Σ|Δu| per joint (e = q_r − y,
-    radians), and max|e| over the second half of the first R[3] ticks: the hold at the start pose
-    once the start's transient is over (a loaded pose sags while an observer learns gravity). The
+    The controller's own `law` and `reset` (first-class functions) run on its arrays `consts`,
+    `state` and fractional bank `w, g, dec, buf, tail`; the rig's `rig.sense` and `rig.actuate`
+    on its constants `rig` and delay line `ring`; the plant is `model.plant_step` on `plant`, in
+    `n_sub` substeps from `x0`. `state`, `buf`, `tail` and `ring` change in place: pass copies.
+    `run` is laid out by RUN_CONSTANTS. The guard (`guard.guard_check`, the supervisor's) is
+    checked before the law each tick; once it trips, the torque is zero to the end.
+
+    `metrics` (METRICS) receives Σe², max|e|, saturated ticks and Σ|Δu| per joint (e = q_r − y,
+    radians), and max|e| over the second half of the hold ticks: the hold at the start pose once
+    the start's transient is over (a loaded pose sags while an observer learns gravity). The
     rec_* arrays record every tick when they have n rows, nothing when they have 0.
+
+    Returns (ticks done, status index into STATUS: "stopped" when the guard tripped).
     """
     n = qr.shape[0]
     rec = rec_q.shape[0] == n
-    h = R[0]
-    lim = R[1:3].copy()
-    holding = int(R[3])
-    gc = R[4:]
+    h = run[_H]
+    lim = run[_LIM : _LIM + 2].copy()
+    holding = int(run[_HOLD])
+    gc = run[_GUARD:]
     gs = np.zeros(GUARD_STATE)
     tripped = False
     x = x0.copy()
@@ -130,9 +142,9 @@ def closed_loop(
     u_last0 = 0.0
     u_last1 = 0.0
     for k in range(n):
-        sense(RC, x, y, theta)
+        sense(rig, x, y, theta)
         if restart:
-            reset(C, S, B, Y, y, zero, zero)
+            reset(consts, state, buf, tail, y, zero, zero)
             sig[U_SLOT] = 0.0  # as Controller.reset
             sig[U_SLOT + 1] = 0.0
             restart = False
@@ -140,21 +152,21 @@ def closed_loop(
             code = guard_check(gc, gs, y, qr[k, 0], qr[k, 1], h)
             if code:  # `Supervisor._law`: zero torque from this tick on, the law restarted
                 tripped = True
-                metrics[10] = k + 1.0
-                metrics[11] = code
+                metrics[_TRIP_TICK] = k + 1.0
+                metrics[_TRIP_CODE] = code
         if tripped:
             u0 = 0.0
             u1 = 0.0
             restart = True
         else:
-            flags = law(C, S, W, G, DEC, B, Y, y, theta, qr[k], dqr[k], ddqr[k], lim, h, sig)
+            flags = law(consts, state, w, g, dec, buf, tail, y, theta, qr[k], dqr[k], ddqr[k], lim, h, sig)
             u0 = sig[U_SLOT]
             u1 = sig[U_SLOT + 1]
             if flags & FAULTED:  # `Supervisor._law`: zero torque, and a restart at the next tick
                 u0 = 0.0
                 u1 = 0.0
                 restart = True
-        slot = actuate(RC, ring, slot, u0, u1, ua)  # commands in flight, then the ESC
+        slot = actuate(rig, ring, slot, u0, u1, ua)  # commands in flight, then the ESC
         ua0 = ua[0]
         ua1 = ua[1]
         if rec:
@@ -170,23 +182,23 @@ def closed_loop(
                 rec_sig[k, j] = sig[j]
         ea = qr[k, 0] - y[0]
         eb = qr[k, 1] - y[1]
-        metrics[0] += ea * ea
-        metrics[1] += eb * eb
-        metrics[2] = max(metrics[2], abs(ea))
-        metrics[3] = max(metrics[3], abs(eb))
+        metrics[_SSE] += ea * ea
+        metrics[_SSE + 1] += eb * eb
+        metrics[_MAXE] = max(metrics[_MAXE], abs(ea))
+        metrics[_MAXE + 1] = max(metrics[_MAXE + 1], abs(eb))
         if holding // 2 <= k < holding:
-            metrics[8] = max(metrics[8], abs(ea))
-            metrics[9] = max(metrics[9], abs(eb))
+            metrics[_HOLDE] = max(metrics[_HOLDE], abs(ea))
+            metrics[_HOLDE + 1] = max(metrics[_HOLDE + 1], abs(eb))
         if lim[0] <= abs(u0) + 1e-12:
-            metrics[4] += 1.0
+            metrics[_SAT] += 1.0
         if lim[1] <= abs(u1) + 1e-12:
-            metrics[5] += 1.0
+            metrics[_SAT + 1] += 1.0
         if k > 0:
-            metrics[6] += abs(u0 - u_last0)
-            metrics[7] += abs(u1 - u_last1)
+            metrics[_TV] += abs(u0 - u_last0)
+            metrics[_TV + 1] += abs(u1 - u_last1)
         u_last0 = u0
         u_last1 = u1
-        plant_step(P, x, ua0, ua1, tau[k, 0], tau[k, 1], h, n_sub)
+        plant_step(plant, x, ua0, ua1, tau[k, 0], tau[k, 1], h, n_sub)
         for i in range(8):
             if not math.isfinite(x[i]):
                 return k + 1, 1
@@ -204,13 +216,13 @@ class Packed:
 
     law: Any
     reset: Any
-    P: FloatArray
+    plant: FloatArray
     n_sub: int
-    R: FloatArray
-    RC: FloatArray
+    run: FloatArray
+    rig: FloatArray
     ring: FloatArray
-    C: FloatArray
-    S: FloatArray
+    consts: FloatArray
+    state: FloatArray
     memory: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
     x0: FloatArray
 
@@ -228,7 +240,9 @@ def pack(
     by `guard` (default: `GuardParams()`, the node's)."""
     lim = controller.torque_limit
     gc = (guard or GuardParams()).constants
-    R = np.array([controller.h, lim[0], lim[1], hold_ticks(scenario, controller.h), *gc])
+    run = RUN_CONSTANTS.pack(
+        {"h": controller.h, "torque_limit": lim, "hold_ticks": hold_ticks(scenario, controller.h), "guard": gc}
+    )
     c = controller.compiled()
     w, g, dec, buf, tail = (np.ascontiguousarray(a, dtype=np.float64) for a in c.memory)
     return Packed(
@@ -236,7 +250,7 @@ def pack(
         c.reset,
         plant.constants,
         plant.substeps(controller.h),
-        R,
+        run,
         rig_constants(scenario.effects),
         delay_line(scenario.effects),
         np.ascontiguousarray(c.C, dtype=np.float64),
@@ -255,8 +269,8 @@ def run_packed(
     w, g, dec, buf, tail = pk.memory
     c = np.ascontiguousarray
     done, status = closed_loop(
-        pk.law, pk.reset, pk.P, pk.n_sub, pk.R, pk.RC, pk.ring.copy(), pk.C, pk.S.copy(), w, g, dec, buf.copy(),
-        tail.copy(), pk.x0, c(qr), c(dqr), c(ddqr), c(tau), metrics, *recs,
+        pk.law, pk.reset, pk.plant, pk.n_sub, pk.run, pk.rig, pk.ring.copy(), pk.consts, pk.state.copy(),
+        w, g, dec, buf.copy(), tail.copy(), pk.x0, c(qr), c(dqr), c(ddqr), c(tau), metrics, *recs,
     )  # fmt: skip
     return done, status, metrics, recs
 
@@ -266,10 +280,10 @@ def run_packed(
 
 def trip_reason(metrics: FloatArray, h: float) -> str:
     """Why and when the guard stopped a run, from the kernel's metrics; "" if it did not."""
-    if metrics[10] == 0.0:
+    if metrics[_TRIP_TICK] == 0.0:
         return ""
-    t = (metrics[10] - 1.0) * h
-    return f"guard tripped at t = {t:.3f} s: {trip_kind(int(metrics[11]))}; zero torque from then on"
+    t = (metrics[_TRIP_TICK] - 1.0) * h
+    return f"guard tripped at t = {t:.3f} s: {trip_kind(int(metrics[_TRIP_CODE]))}; zero torque from then on"
 
 
 def _compiled(setup: RunStart) -> Plant:
@@ -364,12 +378,14 @@ def _failed(reason: str) -> RunResult:
 def _figures(metrics: FloatArray, n: int, h: float) -> dict[str, tuple[float, float]]:
     deg = 180.0 / math.pi
     pair = lambda a, b: (float(a), float(b))  # noqa: E731
+    m = {name: METRICS.view(metrics, name) for name in METRICS.names}
+    ticks = h * max(n - 1, 1)
     return {
-        "rmse_deg": pair(deg * math.sqrt(metrics[0] / n), deg * math.sqrt(metrics[1] / n)),
-        "mae_deg": pair(deg * metrics[2], deg * metrics[3]),
-        "saturation_share": pair(metrics[4] / n, metrics[5] / n),
-        "torque_tv": pair(metrics[6] / (h * max(n - 1, 1)), metrics[7] / (h * max(n - 1, 1))),
-        "hold_deg": pair(deg * metrics[8], deg * metrics[9]),
+        "rmse_deg": pair(*(deg * math.sqrt(v / n) for v in m["sum_sq_error"])),
+        "mae_deg": pair(*(deg * m["max_error"])),
+        "saturation_share": pair(*(m["saturated"] / n)),
+        "torque_tv": pair(*(m["sum_du"] / ticks)),
+        "hold_deg": pair(*(deg * m["hold_error"])),
     }
 
 

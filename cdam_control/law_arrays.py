@@ -12,9 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
@@ -85,7 +86,7 @@ class ArrayLayout:
         k = self.starts[i]
         return a[k : k + self.blocks[i][1]]
 
-    def pack(self, values: Mapping[str, ArrayLike], before: FloatArray | None = None) -> FloatArray:
+    def pack(self, values: Mapping[str, Any], before: FloatArray | None = None) -> FloatArray:
         """The array with every block of this layout from `values` (by name), after `before`: the
         extended layout's array (None when this layout starts at 0). A block missing, unknown or
         of the wrong size is refused (ValueError)."""

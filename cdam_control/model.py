@@ -29,6 +29,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError, load_yaml
+from cdam_control.law_arrays import ArrayLayout
 
 FloatArray = NDArray[np.float64]
 Pair = tuple[float, float]
@@ -166,12 +167,21 @@ def cable_torque(k: float, kd: float, slack: float, deflection: float, rate: flo
     return 0.0
 
 
+# `Plant.constants`, what `derivative` and `plant_step` take: a, b, d, g₁, g₂ (M, C, G), then
+# per joint K_s, K_d, slack, J, D, F_c, and the one friction velocity v_c.
+PLANT_CONSTANTS = ArrayLayout.of(
+    ("a", 1), ("b", 1), ("d", 1), ("g1", 1), ("g2", 1),
+    "k_s", "k_d", "slack", "j_m", "d_m", "coulomb", ("coulomb_velocity", 1),
+)  # fmt: skip
+_A, _B, _D, _G1, _G2, _KS, _KD, _SLACK, _JM, _DM, _FC, _VC = PLANT_CONSTANTS.starts
+
+
 @njit(cache=True, nogil=True, inline="always")
 def derivative(P: FloatArray, x: FloatArray, u1: float, u2: float, e1: float, e2: float, out: FloatArray) -> None:
-    """ẋ = f(x, u, τ_ext) of eqs (1)–(2) into `out`; `P` is `Plant.constants`:
+    """ẋ = f(x, u, τ_ext) of eqs (1)–(2) into `out`; `P` is `Plant.constants` (PLANT_CONSTANTS):
     a, b, d, g₁, g₂ (M = [[a + 2b cos q₂, d + b cos q₂], [d + b cos q₂, d]], G), K_s (2), K_d (2),
     slack (2), J (2), D (2), F_c (2), v_c. x = q₁, q₂, q̇₁, q̇₂, θ₁, θ₂, θ̇₁, θ̇₂."""
-    a, b, d, g1c, g2c = P[0], P[1], P[2], P[3], P[4]
+    a, b, d, g1c, g2c = P[_A], P[_B], P[_D], P[_G1], P[_G2]
     q1, q2, dq1, dq2, t1, t2, dt1, dt2 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
     c2 = math.cos(q2)
     m11 = a + 2.0 * b * c2
@@ -182,20 +192,20 @@ def derivative(P: FloatArray, x: FloatArray, u1: float, u2: float, e1: float, e2
     cq2 = -hh * dq1 * dq1
     g2 = g2c * math.cos(q1 + q2)
     g1 = g1c * math.cos(q1) + g2
-    tc1 = cable_torque(P[5], P[7], P[9], t1 - q1, dt1 - dq1)
-    tc2 = cable_torque(P[6], P[8], P[10], t2 - q2, dt2 - dq2)
+    tc1 = cable_torque(P[_KS], P[_KD], P[_SLACK], t1 - q1, dt1 - dq1)
+    tc2 = cable_torque(P[_KS + 1], P[_KD + 1], P[_SLACK + 1], t2 - q2, dt2 - dq2)
     r1 = tc1 - cq1 - g1 - e1
     r2 = tc2 - cq2 - g2 - e2
     det = m11 * d - m12 * m12
-    vc = P[17]
+    vc = P[_VC]
     out[0] = dq1
     out[1] = dq2
     out[2] = (d * r1 - m12 * r2) / det
     out[3] = (m11 * r2 - m12 * r1) / det
     out[4] = dt1
     out[5] = dt2
-    out[6] = (u1 - P[13] * dt1 - P[15] * math.tanh(dt1 / vc) - tc1) / P[11]
-    out[7] = (u2 - P[14] * dt2 - P[16] * math.tanh(dt2 / vc) - tc2) / P[12]
+    out[6] = (u1 - P[_DM] * dt1 - P[_FC] * math.tanh(dt1 / vc) - tc1) / P[_JM]
+    out[7] = (u2 - P[_DM + 1] * dt2 - P[_FC + 1] * math.tanh(dt2 / vc) - tc2) / P[_JM + 1]
 
 
 @njit(cache=True, nogil=True)
@@ -247,9 +257,10 @@ class Plant:
         self.substep_limit = substep_limit
         # The constants `derivative` and `plant_step` take (one copy of the dynamics for the class,
         # cdam-sim's compiled loop and plant_sim_node).
-        inertia_gravity = [self._a, self._b, self._d, self._g1, self._g2]
-        cable_motor = [*p.k_s, *p.k_d, *p.slack, *p.j_m, *p.d_m, *p.coulomb, self._vc]
-        self.constants = np.array(inertia_gravity + cable_motor)
+        rigid = {"a": self._a, "b": self._b, "d": self._d, "g1": self._g1, "g2": self._g2}
+        cable_motor = {"k_s": p.k_s, "k_d": p.k_d, "slack": p.slack, "j_m": p.j_m, "d_m": p.d_m}
+        friction = {"coulomb": p.coulomb, "coulomb_velocity": self._vc}
+        self.constants = PLANT_CONSTANTS.pack({**rigid, **cable_motor, **friction})
         self._xa = np.zeros(8)
         # compiled (or loaded from numba's cache) now, at start-up, not in a 1 kHz period
         plant_step(self.constants, self._xa, 0.0, 0.0, 0.0, 0.0, 1e-3, 1)

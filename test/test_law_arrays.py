@@ -67,3 +67,18 @@ def test_names_may_not_repeat_and_a_view_by_an_unknown_name_says_which() -> None
 def test_each_controller_s_arrays_are_its_layouts(name: str, c_layout: ArrayLayout, s_layout: ArrayLayout) -> None:
     c = make_controller(name, None, 1e-3, (1.8, 1.8))
     assert c.C.shape == (c_layout.size,) and c.S.shape == (s_layout.size,)
+
+
+def test_the_plant_guard_and_run_arrays_are_their_layouts() -> None:
+    from cdam_control import kernel
+    from cdam_control.guard import GUARD_CONSTANTS, GUARD_STATE_LAYOUT, GuardParams, new_state
+    from cdam_control.model import PLANT_CONSTANTS, Plant, PlantParams
+    from cdam_control.scenarios import SCENARIOS
+
+    plant = Plant(PlantParams.from_yaml())
+    assert plant.constants.shape == (PLANT_CONSTANTS.size,)
+    assert GuardParams().constants.shape == (GUARD_CONSTANTS.size,) and new_state().shape == (GUARD_STATE_LAYOUT.size,)
+    sc = SCENARIOS["sim1"]
+    pk = kernel.pack(sc, make_controller("ladrc", None, sc.h, (1.8, 1.2)), plant, plant.x)
+    np.testing.assert_array_equal(kernel.RUN_CONSTANTS.view(pk.run, "torque_limit"), [1.8, 1.2])
+    np.testing.assert_array_equal(kernel.RUN_CONSTANTS.view(pk.run, "guard"), GuardParams().constants)

@@ -55,11 +55,12 @@ SIG_E, SIG_DE, SIG_Q_HAT, SIG_DQ_HAT, SIG_N_HAT, SIG_S, SIG_ETA1, SIG_ETA2, SIG_
 U_SLOT = SIG_U  # sig[U_SLOT], sig[U_SLOT + 1]: the torque that goes out
 
 # numba's types of the C-contiguous float64 arrays the laws (and the kernel) take
-F1 = types.float64[::1]
-F2 = types.float64[:, ::1]
-F3 = types.float64[:, :, ::1]
-LAW_SIGNATURE = types.int64(F1, F1, F3, F3, F1, F2, F2, F1, F1, F1, F1, F1, F1, types.float64, F1)
-RESET_SIGNATURE = types.void(F1, F1, F2, F2, F1, F1, F1)
+ARRAY1D = types.float64[::1]
+ARRAY2D = types.float64[:, ::1]
+ARRAY3D = types.float64[:, :, ::1]
+_1D, _2D, _3D = ARRAY1D, ARRAY2D, ARRAY3D
+LAW_SIGNATURE = types.int64(_1D, _1D, _3D, _3D, _1D, _2D, _2D, _1D, _1D, _1D, _1D, _1D, _1D, types.float64, _1D)
+RESET_SIGNATURE = types.void(_1D, _1D, _2D, _2D, _1D, _1D, _1D)
 LAW = types.FunctionType(LAW_SIGNATURE)
 RESET = types.FunctionType(RESET_SIGNATURE)
 
