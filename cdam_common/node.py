@@ -58,10 +58,12 @@ T = TypeVar("T")
 
 
 def stamp_ns(stamp: Any) -> int:
+    """A message stamp (builtin_interfaces/Time) in integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def set_stamp(stamp: Any, ns: int) -> None:
+    """Write integer nanoseconds `ns` into a message stamp, in place."""
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
 
 
@@ -94,6 +96,8 @@ class NodeClock:
 def describe(
     text: str, read_only: bool = False, lo: float | None = None, hi: float | None = None
 ) -> ParameterDescriptor:
+    """A parameter descriptor: `text`, read-only or not, and a float range [lo, hi] when both are
+    given."""
     d = ParameterDescriptor(description=text, read_only=read_only)
     if lo is not None and hi is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
@@ -196,6 +200,7 @@ LOOP_KINDS = ("thread", "timer", "none")
 
 
 def check_loop_kind(kind: str) -> None:
+    """Refuse (ValueError) a `loop` parameter that is not one of LOOP_KINDS."""
     if kind not in LOOP_KINDS:
         raise ValueError(f"loop: '{kind}' is not one of {', '.join(LOOP_KINDS)}")
 
@@ -350,11 +355,14 @@ def declare_realtime(node: Node) -> Realtime:
 
 
 def log_refusals(node: Node, warnings: list[str]) -> None:
+    """Log each of `warnings` (what a real-time setting could not apply, and why) at WARN on `node`."""
     for w in warnings:
         node.get_logger().warning(w)
 
 
 def declare_stats(node: Node) -> None:
+    """Declare the loop-statistics parameters every real-time node has (`stats_file`,
+    `stats_seconds`)."""
     node.declare_parameter("stats_file", "", describe("write loop statistics (JSON) here on shutdown ('': no)", True))
     node.declare_parameter(
         "stats_seconds", 0.0, describe("...over the last this many seconds (0: all)", True, 0.0, 1e6)
@@ -362,6 +370,7 @@ def declare_stats(node: Node) -> None:
 
 
 def write_stats(node: Node, stats: LoopStats, extra: dict[str, float]) -> None:
+    """Write `stats` (and `extra`) as JSON to the node's `stats_file`, if it names one."""
     path = str(node.get_parameter("stats_file").value)
     if path:
         seconds = float(node.get_parameter("stats_seconds").value)
@@ -369,6 +378,8 @@ def write_stats(node: Node, stats: LoopStats, extra: dict[str, float]) -> None:
 
 
 def diagnostic(node: Node, name: str, level: int, message: str, values: Sequence[tuple[str, str]]) -> DiagnosticArray:
+    """A DiagnosticArray of one status: `name`, `level`, `message` and key-value pairs, stamped
+    now."""
     arr = DiagnosticArray()
     arr.header.stamp = node.get_clock().now().to_msg()
     st = DiagnosticStatus(level=level, name=name, message=message, hardware_id=node.get_name())
@@ -378,6 +389,7 @@ def diagnostic(node: Node, name: str, level: int, message: str, values: Sequence
 
 
 def finite(values: Sequence[float]) -> bool:
+    """Every one of `values` is finite (no NaN, no ±inf)."""
     return all(math.isfinite(v) for v in values)
 
 

@@ -30,6 +30,7 @@ class Ring:
         self._full = False
 
     def append(self, v: float) -> None:
+        """Add `v`, overwriting the oldest value once the ring is full."""
         self._a[self._i] = v
         self._i += 1
         if self._i == self._a.size:
@@ -58,6 +59,7 @@ class LoopStats:
         self._window_misses = 0
 
     def tick(self, now: float) -> None:
+        """Count a period that started at `now` [s] and record its length since the last one."""
         self.ticks += 1
         if self._last is not None:
             p = now - self._last
@@ -69,6 +71,7 @@ class LoopStats:
         self._last = now
 
     def latency(self, seconds: float) -> None:
+        """Record one wake-up latency [s]."""
         self.latencies.append(seconds)
 
     def summary(self, last: int | None = None) -> dict[str, float]:
@@ -112,6 +115,8 @@ class LoopStats:
         return vals
 
     def write(self, path: str | Path, extra: dict[str, Any] | None = None, last: int | None = None) -> None:
+        """Write the summary (over the last `last` periods, all if None) and `extra` to `path` as
+        JSON."""
         data = {**self.summary(last), **(extra or {})}
         Path(path).write_text(json.dumps(data, indent=2) + "\n")
 
@@ -267,10 +272,12 @@ class PeriodicLoop:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
+        """Start the loop's thread (with the interpreter's switch interval shortened first)."""
         shorten_switch_interval()
         self._thread.start()
 
     def stop(self) -> None:
+        """Ask the loop to end and wait for its thread (up to 2 s; not from the thread itself)."""
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=2.0)

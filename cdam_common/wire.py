@@ -24,6 +24,8 @@ def stamp_value(sec: int, nanosec: int) -> int:
 
 
 class Cdr:
+    """A reader of little- or big-endian CDR: each read aligns as CDR does and moves on."""
+
     __slots__ = ("buf", "end", "pos")
 
     def __init__(self, raw: bytes | memoryview) -> None:
@@ -34,30 +36,36 @@ class Cdr:
         self.pos = 4
 
     def align(self, n: int) -> None:
+        """Skip to the next multiple of `n` bytes after the 4-byte encapsulation header."""
         self.pos += (-(self.pos - 4)) % n
 
     def u32(self) -> int:
+        """Read an unsigned 32-bit integer."""
         self.align(4)
         (v,) = struct.unpack_from(self.end + "I", self.buf, self.pos)
         self.pos += 4
         return v
 
     def i32(self) -> int:
+        """Read a signed 32-bit integer."""
         self.align(4)
         (v,) = struct.unpack_from(self.end + "i", self.buf, self.pos)
         self.pos += 4
         return v
 
     def string(self) -> str:
+        """Read a CDR string (its length, with the NUL, then the bytes)."""
         n = self.u32()
         s = self.buf[self.pos : self.pos + n - 1].decode()
         self.pos += n
         return s
 
     def strings(self) -> list[str]:
+        """Read a sequence of strings."""
         return [self.string() for _ in range(self.u32())]
 
     def stamp(self) -> int:
+        """Read a std_msgs/Header (stamp, frame_id) and return the stamp in nanoseconds."""
         sec = self.i32()
         nsec = self.u32()
         self.string()  # frame_id
@@ -133,6 +141,8 @@ class JointStateReader:
         self._pos = (0, 0)
 
     def read(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
+        """(stamp [ns], names, values) of one serialised JointState: a message laid out as the last
+        one is read in place, any other is parsed."""
         if len(raw) == self._size and all(raw[a:b] == part for a, b, part in self._fixed):
             off, n = self._pos
             return stamp_value(*struct.unpack_from("<iI", raw, 4)), self._names, struct.unpack_from(f"<{n}d", raw, off)

@@ -41,6 +41,9 @@ class AnalysisError(Exception):
 
 @dataclass
 class BagSeries:
+    """One recorded run as the analysis reads it: the tick stamps, reference, measured angle and
+    torque per joint, and the figures `analyse` adds."""
+
     path: Path
     joints: list[str]
     t_ns: NDArray[np.int64]  # tick stamps
@@ -52,6 +55,7 @@ class BagSeries:
 
     @property
     def name(self) -> str:
+        """The bag's directory name, which names its row."""
         return self.path.name
 
 
@@ -64,6 +68,8 @@ def _warn(text: str) -> None:
 
 
 def load_bag(path: str | Path) -> BagSeries:
+    """Read a rosbag2 directory's reference, joint angles and torque into a BagSeries;
+    AnalysisError saying what is missing or malformed."""
     from cdam_control.bag import NotABagError, open_bag
 
     p = Path(path)
@@ -150,6 +156,9 @@ def load_bag(path: str | Path) -> BagSeries:
 def analyse(
     bag: BagSeries, start: float | None, end: float | None, cutoff_hz: float, torque_limit: float
 ) -> dict[str, Any]:
+    """The tracking figures of `bag` between `start` and `end` [s from the first tick]: RMSE, MAE,
+    torque variation and the share of torque above `cutoff_hz` per joint, and the saturated share
+    against `torque_limit`."""
     t = (bag.t_ns - bag.t_ns[0]) * 1e-9
     keep = np.ones(t.size, dtype=bool)
     if start is not None:
@@ -200,6 +209,8 @@ def high_frequency_share(u: FloatArray, dt: float, cutoff_hz: float) -> FloatArr
 
 
 def reduction_lines(figs: list[dict[str, Any]], reference: str) -> list[str]:
+    """One line per bag: how much its RMSE and MAE decrease (or increase) against bag `reference`,
+    the paper's percentages."""
     ref = next(f for f in figs if f["name"] == reference)
     lines = []
     for f in figs:
@@ -216,6 +227,8 @@ def reduction_lines(figs: list[dict[str, Any]], reference: str) -> list[str]:
 
 
 def render(figs: list[dict[str, Any]], fmt: str, reference: str | None) -> str:
+    """The table of `figs` as text, markdown, csv or json (`fmt`), with the reduction lines against
+    `reference` when given."""
     head = [
         "bag",
         "RMSE e1",
@@ -276,6 +289,7 @@ def _finite_or_null(x: Any) -> Any:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """cdam-analyze's argument parser."""
     ap = argparse.ArgumentParser(prog="cdam-analyze", description=__doc__.split("\n\n")[0])
     ap.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directories")
     ap.add_argument("--start", type=float, default=None, help="seconds from the first tick (default: the start)")
@@ -295,6 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_cli(argv: list[str] | None = None) -> int:
+    """cdam-analyze on `argv`: read the bags, print or write the table and plots; returns the exit
+    code."""
     args = build_parser().parse_args(argv)
     for name in ("start", "end", "cutoff_hz", "torque_limit"):
         v = getattr(args, name)
@@ -351,6 +367,7 @@ def run_cli(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The `cdam-analyze` entry point: a refused input ends in one line and exit code 2."""
     return run_main("cdam-analyze", run_cli, argv, (AnalysisError,))
 
 

@@ -97,6 +97,7 @@ _EMPTY = np.zeros(0, dtype=np.float64)
 
 
 def header(stamp_ns: int, frame_id: str = "") -> Any:
+    """A std_msgs/Header stamped `stamp_ns` [ns]."""
     return _Header(
         stamp=_Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000)), frame_id=frame_id
     )
@@ -105,6 +106,8 @@ def header(stamp_ns: int, frame_id: str = "") -> Any:
 def joint_state(
     stamp_ns: int, names: Sequence[str], position: Any = None, velocity: Any = None, effort: Any = None
 ) -> Any:
+    """A sensor_msgs/JointState (the rosbags type) stamped `stamp_ns`; an array not given is empty."""
+
     def arr(v: Any) -> np.ndarray:
         return _EMPTY if v is None else np.asarray(v, dtype=np.float64)
 
@@ -114,6 +117,7 @@ def joint_state(
 
 
 def reference_sample(stamp_ns: int, names: Sequence[str], q: Any, dq: Any, ddq: Any) -> Any:
+    """A trajectory_msgs/JointTrajectory of one point (q, q̇, q̈): what `reference_sample` carries."""
     point = _JointTrajectoryPoint(
         positions=np.asarray(q, dtype=np.float64),
         velocities=np.asarray(dq, dtype=np.float64),
@@ -137,6 +141,8 @@ def state_layout(fields: Sequence[str], joints: Sequence[str]) -> Any:
 
 
 def controller_state(layout: Any, values: Any) -> Any:
+    """A std_msgs/Float64MultiArray of `values` laid out by `layout`: what `controller_state`
+    carries."""
     return _Float64MultiArray(layout=layout, data=np.ascontiguousarray(values, dtype=np.float64).ravel())
 
 
@@ -165,6 +171,7 @@ class BagWriter:
         self.count = 0
 
     def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        """Serialise `msg` and write it on `topic` at `stamp_ns`."""
         self.write_raw(topic, stamp_ns, TYPESTORE.serialize_cdr(msg, self._types[topic]))
 
     def write_raw(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
@@ -173,6 +180,7 @@ class BagWriter:
         self.count += 1
 
     def close(self) -> None:
+        """Finish the bag: the metadata is written and the file closed."""
         self._writer.close()
 
     def __enter__(self) -> BagWriter:
@@ -405,6 +413,8 @@ def read_batch(raws: list[bytes], first_point: bool) -> list[tuple[int, list[str
 
 
 def joint_state_template(names: Sequence[str], n_position: int, n_velocity: int, n_effort: int) -> Template:
+    """A Template that writes JointState messages of these `names` and array sizes in place (the
+    layout serialised once)."""
     raw = TYPESTORE.serialize_cdr(
         joint_state(0, names, np.zeros(n_position), np.zeros(n_velocity), np.zeros(n_effort)), JOINT_STATE
     )
@@ -505,6 +515,8 @@ class ScannedMcap:
         self.message_count = len(self._msgs)
 
     def messages(self, connections: Sequence[ScannedConnection] = ()) -> Any:
+        """(connection, stamp [ns], raw bytes) of every message, in file order, on `connections`
+        (all when empty)."""
         by_id = {c.id: c for c in connections or self.connections}
         for cid, t, raw in self._msgs:
             conn = by_id.get(cid)
@@ -512,6 +524,7 @@ class ScannedMcap:
                 yield conn, t, raw
 
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        """One raw CDR message of type `msgtype`."""
         return TYPESTORE.deserialize_cdr(raw, msgtype)
 
     def __enter__(self) -> ScannedMcap:

@@ -67,6 +67,9 @@ class RecorderParameters:
 
 
 class BagRecorderNode(Node):
+    """Records the listed topics, serialised as received, into a rosbag2 directory (`storage`: mcap
+    or sqlite3); the bag is closed, and readable, on shutdown."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bag_recorder", **kwargs)
         declare_dataclass(self, "", RecorderParameters())
@@ -145,6 +148,7 @@ class BagRecorderNode(Node):
         self.get_logger().info(f"closed {self.path}: {self.writer.count} messages, {self.dropped} dropped")
 
     def on_shutdown(self) -> None:
+        """Close the bag."""
         self.close()
 
     def _on_diagnostics(self) -> None:
@@ -161,6 +165,7 @@ class BagRecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `bag_recorder_node` entry point."""
     return run(lambda: BagRecorderNode(), args)
 
 

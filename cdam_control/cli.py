@@ -20,6 +20,8 @@ def run_main(
     argv: list[str] | None,
     refused: tuple[type[BaseException], ...],
 ) -> int:
+    """Run a command-line tool: `run_cli(argv)`'s exit code, or 2 with one line `prog: error: ...`
+    for an exception of `refused`, or 130 on Ctrl-C."""
     enable_faulthandler()
     try:
         return run_cli(argv)

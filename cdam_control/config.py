@@ -55,6 +55,8 @@ def resolve(path: str | Path) -> Path:
 
 
 def load_yaml(path: str | Path) -> tuple[Path, Any]:
+    """(resolved path, contents) of a YAML file; ConfigError naming the file, and the line of a
+    syntax error."""
     p = resolve(path)
     try:
         text = p.read_text()
@@ -78,6 +80,8 @@ class ParamsError(ConfigError):
 def check_pairs(
     obj: Any, prefix: str, names: Sequence[str], rule: Callable[[float], bool], text: str, n: int = 2
 ) -> None:
+    """Refuse (ParamsError) any of `obj`'s fields `names` that is not `n` numbers each satisfying
+    `rule` (`text` says the rule)."""
     for name in names:
         v = getattr(obj, name)
         if not (isinstance(v, tuple) and len(v) == n):

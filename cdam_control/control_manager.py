@@ -60,6 +60,7 @@ def make(driver_overrides: list[Parameter] | None = None) -> list:
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `control_manager` entry point."""
     return run(make, args)
 
 

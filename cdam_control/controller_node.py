@@ -185,6 +185,8 @@ class ControllerNode(LifecycleNode):
     # --- the lifecycle (ros2_control's controllers: configure loads the gains, activate runs) ---
     @property
     def counts(self) -> dict[str, int]:
+        """The supervisor's counters by name (`supervisor.COUNTERS`): ticks, zero-torque and
+        saturated ticks, refused inputs, restarts."""
         return self.sup.counts
 
     @property
@@ -251,10 +253,12 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        """Lifecycle cleanup: the next configure loads the gains again."""
         self._loaded_at_start = False  # the next configure loads the gains again
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: State) -> TransitionCallbackReturn:
+        """Lifecycle error: zero torque, loop stopped."""
         self._zero_and_stop("lifecycle error")
         return TransitionCallbackReturn.SUCCESS
 
@@ -480,6 +484,7 @@ class ControllerNode(LifecycleNode):
             self._emit(cmd)
 
     def destroy_node(self) -> None:
+        """Wait for a trajectory being processed off the loop, then destroy the node."""
         self._traj_jobs.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
 
@@ -502,6 +507,7 @@ class ControllerNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `controller_node` entry point."""
     return run(lambda: ControllerNode(), args)
 
 

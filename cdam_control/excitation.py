@@ -48,6 +48,9 @@ class ExcitationError(ValueError):
 
 @dataclass(frozen=True)
 class TorqueExcitation:
+    """An open-loop torque excitation about the rest pose: the torque that holds it, a multisine of
+    `torque` peak per joint over `band`, repeated `periods` times of `period` seconds."""
+
     rest: Pair  # link angles at rest [rad]
     torque: Pair  # peak multisine torque per joint [N m]
     band: Pair = (0.5, 4.0)  # [Hz]
@@ -98,6 +101,7 @@ class TorqueExcitation:
 
     @property
     def duration(self) -> float:
+        """The seconds the periods play (the ramp and the levelling not counted)."""
         return self.periods * self.period
 
     def torque_at(self, t: np.ndarray) -> np.ndarray:
@@ -138,6 +142,9 @@ class TorqueExcitation:
 
 @dataclass(frozen=True)
 class Envelope:
+    """Where an excitation may take the arm: `excursion` [rad] either side of `rest` per joint and
+    `max_velocity` [rad/s]; `check` says what left it."""
+
     rest: Pair
     excursion: Pair  # [rad] from the rest pose, per joint
     max_velocity: float  # [rad/s]
@@ -157,6 +164,7 @@ class Envelope:
 
 
 def hold_torque(prior: PlantParams, rest: Pair) -> Pair:
+    """The torque that holds `rest` against the prior's gravity, per joint [N m]."""
     g = Plant(prior).gravity(rest[0], rest[1])
     return float(g[0]), float(g[1])
 
@@ -199,6 +207,7 @@ class Watch:
         self.dq = [0.0, 0.0]
 
     def update(self, t: float, q: Pair) -> str:
+        """Take the joint angles `q` at `t` [s]: '' while inside the envelope, else what left it."""
         if self._last is not None and t > self._last[0]:
             dt = t - self._last[0]
             lam = lowpass_coefficient(self.cutoff_hz, dt)
@@ -302,6 +311,8 @@ class Player:
         return cut if self.levelled is None else 0.5 * (cut + self.watch.envelope.excursion[j])
 
     def on_state(self, t: float, q: Pair) -> Pair:
+        """The torque for the joint angles `q` at `t` [s]: the excitation, levelled and guarded;
+        zero once it has ended (`ended` says why)."""
         if self.ended is not None:
             return 0.0, 0.0
         why = self.watch.update(t, q)

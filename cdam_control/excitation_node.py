@@ -93,6 +93,10 @@ class ExcitationParameters:
 
 
 class ExcitationNode(Node):
+    """Plays the bring-up excitation on `torque_command`, one command per joint state, inside its
+    envelope; zero torque when it ends, leaves the envelope or loses the joint states (the module
+    says how)."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("excitation", **kwargs)
         declare_dataclass(self, "", ExcitationParameters())
@@ -209,10 +213,12 @@ class ExcitationNode(Node):
             self._stop(1, f"still running {(now - self._start_clock) * 1e-9:.1f} s in, past its longest plan")
 
     def on_shutdown(self) -> None:
+        """Send zero torque."""
         self._send(self.get_clock().now().nanoseconds, (0.0, 0.0))
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `excitation_node` entry point."""
     return run(lambda: ExcitationNode(), args)
 
 

@@ -215,6 +215,7 @@ class FractionalBank:
 
     @property
     def n_nodes(self) -> int:
+        """The number of exponential nodes that stand in for the memory beyond the window."""
         return int(self._s.size)
 
     @property
@@ -223,11 +224,14 @@ class FractionalBank:
         return self._w, self._g, self._decay
 
     def reset(self) -> None:
+        """Forget the past: the window and the tail filters back to zero."""
         self._buf.fill(0.0)
         self._y.fill(0.0)
         self._i = 0
 
     def push(self, f: ArrayLike) -> FloatArray:
+        """Take one sample of each signal (`f`, shape (signals,)) and return every operator's
+        output, shape (signals, orders)."""
         out = np.empty(self.orders.shape)
         self._i = gl_push(self._w, self._g, self._decay, self._buf, self._y, self._i, np.asarray(f, dtype=float), out)
         return out

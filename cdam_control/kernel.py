@@ -263,6 +263,8 @@ def pack(
 def run_packed(
     pk: Packed, qr: FloatArray, dqr: FloatArray, ddqr: FloatArray, tau: FloatArray, record: bool
 ) -> tuple[int, int, FloatArray, tuple[FloatArray, ...]]:
+    """Run `pk` on the reference (q_r, q̇_r, q̈_r) and disturbance `tau`, on copies of what the
+    kernel changes: (ticks done, status index, metrics, recorded traces if `record`)."""
     n = qr.shape[0] if record else 0
     recs = (np.zeros((n, 8)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, N_SIG)))
     metrics = np.zeros(N_METRICS)
@@ -365,6 +367,7 @@ class RunResult:
 
     @property
     def ok(self) -> bool:
+        """The run finished with the arm held (not diverged, stopped or refused)."""
         return self.status == "ok"
 
 
@@ -424,6 +427,7 @@ def _run_job(job: Job, inputs: _Inputs) -> RunResult:
 
 
 def workers_default() -> int:
+    """The threads a batch uses by default: the CPUs this process may run on."""
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 

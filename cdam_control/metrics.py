@@ -19,6 +19,7 @@ class TrackingMetrics:
 
 
 def tracking_metrics(q_r: ArrayLike, q: ArrayLike) -> TrackingMetrics:
+    """RMSE and MAE [deg] per joint of the error q_r − q (arrays of shape (n, joints) [rad])."""
     e = np.degrees(np.asarray(q_r, dtype=float) - np.asarray(q, dtype=float))
     if e.ndim != 2 or e.shape[0] == 0:
         raise ValueError(f"expected errors of shape (n > 0, joints), got {e.shape}")

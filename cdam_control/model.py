@@ -123,6 +123,8 @@ class PlantParams:
 
     @classmethod
     def from_mapping(cls, data: Any, source: str = "plant parameters") -> PlantParams:
+        """A plant from a mapping of its parameters; ConfigError naming `source` and the parameter
+        that is unknown, missing or breaks a rule."""
         if not isinstance(data, dict):
             raise ConfigError(f"{source}: expected a mapping of plant parameters, got {type(data).__name__}")
         names = [f.name for f in fields(cls)]
@@ -140,17 +142,22 @@ class PlantParams:
 
     @classmethod
     def from_yaml(cls, path: str | Path | None = None) -> PlantParams:
+        """A plant from a YAML file (default: the package's `plant.yaml`)."""
         path, data = load_yaml("plant.yaml" if path is None else path)
         return cls.from_mapping(data, source=str(path))
 
     def with_(self, **changes: Any) -> PlantParams:
+        """A copy with `changes` (checked as any set is)."""
         return replace(self, **changes)
 
     def as_dict(self) -> dict[str, Any]:
+        """The parameters as a plain mapping (what a plant file holds)."""
         return asdict(self)
 
     # Effective link-2 parameters with the payload at the tip (parallel-axis theorem).
     def link2(self) -> tuple[float, float, float]:
+        """Link 2 with the payload at its tip: (mass [kg], centre of mass from joint 2 [m], inertia
+        about it [kg m^2])."""
         m = self.m2 + self.payload
         lc = (self.m2 * self.lc2 + self.payload * self.l2) / m
         i = self.i2 + self.m2 * (self.lc2 - lc) ** 2 + self.payload * (self.l2 - lc) ** 2
@@ -268,11 +275,13 @@ class Plant:
 
     # --- model terms -------------------------------------------------------------------
     def mass_matrix(self, q2: float) -> FloatArray:
+        """M(q₂) of eq (1), 2×2 [kg m^2]."""
         c2 = math.cos(q2)
         m12 = self._d + self._b * c2
         return np.array([[self._a + 2 * self._b * c2, m12], [m12, self._d]])
 
     def gravity(self, q1: float, q2: float) -> FloatArray:
+        """G(q) of eq (1), per joint [N m]."""
         c12 = math.cos(q1 + q2)
         return np.array([self._g1 * math.cos(q1) + self._g2 * c12, self._g2 * c12])
 
@@ -298,6 +307,8 @@ class Plant:
         return max(math.sqrt(k * (1.0 / j + 1.0 / m_min)) for k, j in zip(self._ks, self._j, strict=False))
 
     def substeps(self, h: float) -> int:
+        """Integration substeps per sample time `h`, so that each resolves the fastest cable mode
+        (ω_flex·h/n ≤ substep_limit)."""
         return max(1, math.ceil(self.flex_frequency() * h / self.substep_limit))
 
     def energy(self, x: list[float] | FloatArray) -> float:

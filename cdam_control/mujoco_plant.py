@@ -108,14 +108,17 @@ class RigGeometry:
 
     @classmethod
     def from_mapping(cls, data: Any, source: str = "rig geometry") -> RigGeometry:
+        """A rig from a mapping of its fields; ConfigError naming `source` and the field."""
         return params_from_mapping(cls, data, source)
 
     @classmethod
     def from_yaml(cls, path: str | Path = "rig_mujoco.yaml") -> RigGeometry:
+        """A rig from a YAML file (default: the package's `rig_mujoco.yaml`)."""
         p, data = load_yaml(path)
         return cls.from_mapping(data, source=str(p))
 
     def as_mapping(self) -> dict[str, Any]:
+        """The fields as a YAML-ready mapping (tuples as lists)."""
         values = {f.name: getattr(self, f.name) for f in fields(self)}
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in values.items()}
 
@@ -288,6 +291,7 @@ class MujocoPlant:
 
     # --- model.Plant's interface ----------------------------------------------------------
     def substeps(self, h: float) -> int:
+        """MuJoCo steps per sample time `h`, none longer than `max_timestep`."""
         return max(1, math.ceil(h / self.max_timestep - 1e-9))
 
     def _read(self) -> list[float]:

@@ -132,17 +132,22 @@ class Leso:
 
     @property
     def q(self) -> list[float]:
+        """q̂ per joint."""
         return LESO_S.view(self.S, "q_hat").tolist()
 
     @property
     def dq(self) -> list[float]:
+        """q̂̇ per joint."""
         return LESO_S.view(self.S, "dq_hat").tolist()
 
     @property
     def x3(self) -> list[float]:
+        """x̂₃ per joint, the extended state (N̂ = −M̄·x̂₃)."""
         return LESO_S.view(self.S, "x3_hat").tolist()
 
     def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:
+        """Start from a measured position; `dq`, `n_hat` warm-start q̂̇ and N̂ (zero when not
+        given)."""
         zero = np.zeros(2)
         f = lambda v: zero if v is None else np.asarray(v, dtype=float)  # noqa: E731
         leso_reset(self.C, self.S, np.asarray(q, dtype=float), f(dq), f(n_hat))

@@ -50,6 +50,9 @@ def check_joint_range(lower: tuple[float, ...], upper: tuple[float, ...]) -> Non
 
 @dataclass(frozen=True)
 class ControllerConfig:
+    """controller_node's set, as a params file or the node's parameters give it: joints, rate, the
+    active controller, torque limits, the guard, and every registered controller's gains."""
+
     joints: tuple[str, ...] = ("joint1", "joint2")
     rate_hz: float = 1000.0
     controller: str = "proposed"
@@ -111,9 +114,11 @@ class ControllerConfig:
 
     @property
     def h(self) -> float:
+        """The sample time 1/rate_hz [s]."""
         return 1.0 / self.rate_hz
 
     def params_for(self, name: str) -> Any:
+        """The gains of controller `name`; ParamsError naming the ones there are otherwise."""
         for n, p in self.gains:
             if n == name:
                 return p

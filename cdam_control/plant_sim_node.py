@@ -144,6 +144,9 @@ class PlantSimParameters:
 
 
 class PlantSimNode(Node):
+    """Plays the rig in real or simulated time: on topics, or as C610s and encoders behind a CAN
+    bus (the module says which parameters choose what)."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant_sim", **kwargs)
         declare_dataclass(self, "", RigSource())
@@ -260,6 +263,7 @@ class PlantSimNode(Node):
             self.bus.send(to_message(frame))
 
     def on_shutdown(self) -> None:
+        """Stop the loop thread and release the bus."""
         if self._loop is not None:
             self._loop.stop()
         if self.bus is not None:
@@ -268,10 +272,13 @@ class PlantSimNode(Node):
         write_stats(self, self.stats, {"steps": float(self.steps)})
 
     def destroy_node(self) -> None:
+        """Stop the loop thread, release the bus, then destroy the node."""
         self.on_shutdown()  # the loop thread stops with its node; the bus is released
         super().destroy_node()
 
     def now_ns(self) -> int:
+        """The plant's time [ns]: its own simulated clock when it is the clock master, the node's
+        clock otherwise."""
         return self._sim_ns if self._clock_master else self.get_clock().now().nanoseconds
 
     def _torque(self, now: int) -> list[float]:
@@ -292,6 +299,7 @@ class PlantSimNode(Node):
             self._send_feedback()
 
     def measured(self) -> list[float]:
+        """The link angles as the encoders read them now [rad]."""
         return self.rig.measured()
 
     def tick(self) -> None:
@@ -309,6 +317,8 @@ class PlantSimNode(Node):
             self.publish_state(self.now_ns())  # the encoders are read now, after the period
 
     def publish_state(self, stamp: int) -> None:
+        """Publish the measured joint state stamped `stamp` [ns], where the node publishes joint
+        states (topic mode)."""
         if self.pub_js is None:
             return
         msg = self._js  # reused: publish serialises it at once
@@ -324,6 +334,7 @@ class PlantSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `plant_sim_node` entry point."""
     return run(lambda: PlantSimNode(), args)
 
 

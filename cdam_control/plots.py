@@ -14,6 +14,8 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Series:
+    """One run as the plots draw it: times, reference and measured angles, and the torque."""
+
     name: str
     t: FloatArray  # (n,) [s]
     q_r: FloatArray  # (n, 2) [rad]

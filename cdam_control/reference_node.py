@@ -63,6 +63,9 @@ class ReferenceParameters:
 
 
 class ReferenceNode(Node):
+    """Publishes one stamped reference trajectory, checked against the joint range and the torque
+    limit first, and again to each new subscriber."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("reference", **kwargs)
         declare_dataclass(self, "", ReferenceParameters())
@@ -122,6 +125,7 @@ class ReferenceNode(Node):
         self._subscribers = n
 
     def publish(self) -> None:
+        """Publish the trajectory, stamped with its start the first time someone can receive it."""
         if self._stamp is None:
             now = self.get_clock().now().nanoseconds
             if now == 0 or self.pub.get_subscription_count() == 0:
@@ -138,6 +142,7 @@ class ReferenceNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `reference_node` entry point."""
     return run(lambda: ReferenceNode(), args)
 
 

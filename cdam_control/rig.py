@@ -223,6 +223,8 @@ class Esc:
         self.current = 0.0  # A, what the loop delivers
 
     def step(self) -> float:
+        """One period of the current loop: the current delivered [A], in 1 mA steps within the
+        limit."""
         c = self.current + self.alpha * (self.target - self.current)
         self.current = min(max(from_milliamps(to_milliamps(c)), -self.limit), self.limit)
         return self.current
@@ -239,6 +241,7 @@ class ExternalTorque:
         self.rng = np.random.default_rng(seed)
 
     def block(self, n: int) -> FloatArray:
+        """τ_ext [N m] of the next `n` periods, shape (n, 2)."""
         e = self.effects
         tau = np.zeros((n, 2))
         if e.disturbance_amplitude:
@@ -258,11 +261,15 @@ class PlantLike(Protocol):
 
     x: list[float]
 
-    def reset(self, q: Any, dq: Any = ..., u: Any = ...) -> None: ...
+    def reset(self, q: Any, dq: Any = ..., u: Any = ...) -> None:
+        """Start at the link angles `q` (with `dq` and the torque `u` where given)."""
 
-    def step(self, u: list[float], tau_ext: list[float], h: float, n_sub: int | None = None) -> list[float]: ...
+    def step(self, u: list[float], tau_ext: list[float], h: float, n_sub: int | None = None) -> list[float]:
+        """Advance one period `h` under the rotor torques `u` and the external torques `tau_ext`
+        (in `n_sub` substeps, or the plant's own number); returns the new state."""
 
-    def substeps(self, h: float) -> int: ...
+    def substeps(self, h: float) -> int:
+        """Integration substeps per period `h`."""
 
 
 class Rig:
@@ -301,6 +308,7 @@ class Rig:
         sense(self._rc, np.asarray(self.plant.x, dtype=np.float64), self._y, self._theta)
 
     def measured(self) -> list[float]:
+        """The link angles as the encoders read them now [rad]."""
         self._sense()
         return self._y.tolist()
 
@@ -311,6 +319,7 @@ class Rig:
         return self._y.tolist(), self._theta.tolist()
 
     def next_external(self) -> list[float]:
+        """τ_ext [N m] of the next period, per joint."""
         if not self._tau:
             self._tau = self.external.block(self.BLOCK).tolist()[::-1]
         return self._tau.pop()
@@ -325,6 +334,8 @@ class Rig:
         self.plant.step(torque, self.next_external(), self.h, self.n_sub)
 
     def step(self, u: list[float]) -> list[float]:
+        """One period: the commands through the delay and the ESC onto the plant; returns the
+        torque applied."""
         applied = self.actuate(u)
         self.advance(applied)
         return applied

@@ -115,6 +115,7 @@ def cable_damping_ratio(damping: float, stiffness: float, rotor_inertia: float, 
 
 
 def main() -> int:
+    """Print the rig-ranges table as markdown (the table the docs state)."""
     sys.stdout.write(RIG_RANGES.markdown())
     return 0
 

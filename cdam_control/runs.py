@@ -42,6 +42,7 @@ class Run:
 
     @property
     def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
         return float(self.t[-1] + (self.t[1] - self.t[0])) / self.wall_time if self.wall_time > 0 else math.inf
 
 

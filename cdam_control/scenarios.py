@@ -29,6 +29,9 @@ POSE = (-0.6, 0.6)
 
 @dataclass(frozen=True)
 class Scenario:
+    """One of the paper's scenarios: its reference, the payload, and the rig effects it plays
+    (`effects`)."""
+
     name: str
     description: str
     reference: Reference

@@ -160,6 +160,8 @@ def format_table(runs: list[Run]) -> str:
 
 
 def reduction_figures(rs: list[Run]) -> dict[str, dict[str, list[float]]]:
+    """Per baseline, how much the proposed controller reduces its RMSE and MAE [%] (the paper's
+    Table 2 reductions); empty without a proposed run."""
     prop = next((r for r in rs if r.controller == "proposed"), None)
     out: dict[str, dict[str, list[float]]] = {}
     if prop is None:
@@ -175,6 +177,7 @@ def reduction_figures(rs: list[Run]) -> dict[str, dict[str, list[float]]]:
 
 
 def reductions(rs: list[Run]) -> list[str]:
+    """The reduction figures as lines of the printed table."""
     return [
         f"{'proposed vs ' + name:<20} " + " ".join(f"{v:+8.1f}%" for v in (*f["rmse_pct"], *f["mae_pct"]))
         for name, f in reduction_figures(rs).items()
@@ -231,6 +234,7 @@ def _simulate(
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """cdam-sim's argument parser."""
     ap = argparse.ArgumentParser(
         prog="cdam-sim",
         description="Simulate the paper's scenarios with the proposed controller and its baselines; "
@@ -270,7 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_cli(argv: list[str] | None = None) -> int:
-
+    """cdam-sim on `argv`: run the scenarios × controllers, print the table, write results.json,
+    plots and bags; returns the exit code."""
     from cdam_control.controllers.proposed import ThetaOrderWarning
     from cdam_control.params import load_controller_config
 
@@ -401,6 +406,7 @@ def run_cli(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The `cdam-sim` entry point: a refused input ends in one line and exit code 2."""
     return run_main("cdam-sim", run_cli, argv, (UsageError, ConfigError, ValueError, FileExistsError))
 
 

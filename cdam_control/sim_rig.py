@@ -38,6 +38,8 @@ EPILOG = (
 
 
 def build(driver_loop: str = "lockstep", manager: bool = False) -> list:
+    """The nodes of the simulated rig: plant_sim_node in CAN mode on an in-process bus, and
+    driver_node (its loop `driver_loop`) or, with `manager`, the one-process control manager."""
     bus = [Parameter("interface", value="inprocess"), Parameter("channel", value=CHANNEL)]
     plant = PlantSimNode(parameter_overrides=[Parameter("mode", value="can"), *bus])
     try:
@@ -65,6 +67,7 @@ def _with_driver(plant: PlantSimNode, bus: list[Parameter], driver_loop: str) ->
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `sim_rig` entry point: the rig's nodes in one process."""
     argv = sys.argv if args is None else args
     ros_at = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
     ap = argparse.ArgumentParser(prog="sim_rig", description=DESCRIPTION, epilog=EPILOG)

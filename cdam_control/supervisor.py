@@ -84,6 +84,7 @@ class Command:
 
     @property
     def zero(self) -> bool:
+        """The command is zero torque (`reason` says why)."""
         return bool(self.reason)
 
 
@@ -95,11 +96,16 @@ class _Switch:
 
 
 def build(cfg: ControllerConfig) -> Controller:
+    """The active controller of `cfg`, built from its gains."""
     return make_controller(cfg.controller, cfg.params_for(cfg.controller), cfg.h, cfg.torque_limit)
 
 
 @dataclass
 class Supervisor:
+    """What stands between the law and the wire, free of ROS: it checks each joint state and
+    reference, holds or follows the reference in force, runs the law under the guard, and turns
+    every doubt into zero torque with the reason (docs/safety.md)."""
+
     cfg: ControllerConfig
     max_lead_ns: int = 50_000_000
     max_reference_jump: float = 0.05
@@ -139,6 +145,7 @@ class Supervisor:
 
     @property
     def joints(self) -> tuple[str, ...]:
+        """The joint names, in the law's order."""
         return self.cfg.joints
 
     # --- configuration ----------------------------------------------------------------------
@@ -214,6 +221,7 @@ class Supervisor:
         self.log("warning", "clock jumped: joint_states ordering restarted")
 
     def reject(self, counter: str, text: str) -> None:
+        """Count a refused input under `counter` and log why."""
         self.counts[counter] += 1
         self.log("rejected", text)
 
@@ -285,6 +293,8 @@ class Supervisor:
         return self.tick(self.last_state[0], self.last_state[1], now)
 
     def on_watchdog(self, now: int) -> Command | None:
+        """At `now` [ns]: zero torque when no valid joint state came within `state_timeout`, else
+        None (also None before the first one)."""
         if self.last_valid_clock is None:
             return None  # nothing received yet: nothing was ever commanded
         if self.last_valid_clock - now > self.max_lead_ns:
@@ -390,6 +400,8 @@ class Supervisor:
         self.traj_key = self.ready_key = (0, 0)
 
     def reference(self, stamp: int, q: list[float]) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(q_r, q̇_r, q̈_r) at `stamp` [ns]: the trajectory in force, or a hold where the arm is
+        (at the start, and after a zero with no trajectory to rejoin)."""
         if self.hold is None or (self._restarted and self.traj is None):
             # After a zero the arm may have moved (fallen, been pushed): hold it where it is
             # rather than step the torque towards where it was.

@@ -20,7 +20,10 @@ Sample = tuple[FloatArray, FloatArray, FloatArray]
 
 
 class Reference(Protocol):
-    def sample(self, t: ArrayLike) -> Sample: ...
+    """A reference trajectory: `sample(t)` gives (q_r, q̇_r, q̈_r) at the times `t` [s]."""
+
+    def sample(self, t: ArrayLike) -> Sample:
+        """(q_r, q̇_r, q̈_r) at the times `t` [s], each of shape t.shape + (2,)."""
 
 
 def _pair(name: str, v: Pair, positive: bool = False, nonnegative: bool = False) -> None:
@@ -55,6 +58,7 @@ class Sine:
         _pair("period", self.period, positive=True)
 
     def sample(self, t: ArrayLike) -> Sample:
+        """(q_r, q̇_r, q̈_r) at the times `t` [s]."""
         t = np.asarray(t, dtype=float)[..., None]
         w = 2.0 * math.pi / np.array(self.period)
         a = np.array(self.amplitude)
@@ -85,6 +89,7 @@ class Cycloidal:
             raise ValueError(f"period: expected a number > 0, got {self.period!r}")
 
     def sample(self, t: ArrayLike) -> Sample:
+        """(q_r, q̇_r, q̈_r) at the times `t` [s]."""
         t = np.asarray(t, dtype=float)
         T = float(self.period)
         if self.back_and_forth:
@@ -118,6 +123,7 @@ class Held:
             raise ValueError(f"hold: expected a number of seconds >= 0, got {self.hold!r}")
 
     def sample(self, t: ArrayLike) -> Sample:
+        """The start pose, still, until `hold` [s], then the wrapped reference delayed by it."""
         t = np.asarray(t, dtype=float)
         q, dq, ddq = self.reference.sample(np.maximum(t - self.hold, 0.0))
         waiting = (t < self.hold)[..., None]
@@ -137,6 +143,7 @@ class Step:
         _pair("delta", self.delta)
 
     def sample(self, t: ArrayLike) -> Sample:
+        """(q_r, q̇_r, q̈_r) at the times `t` [s]: the start, then start + delta from `t_step`."""
         t = np.asarray(t, dtype=float)[..., None]
         q = np.array(self.start) + np.array(self.delta) * (t >= self.t_step)
         z = np.zeros_like(q)
@@ -174,6 +181,7 @@ class Multisine:
             raise ValueError(f"band: {self.band!r} Hz holds no harmonic of 1/period = {1 / self.period:g} Hz per joint")
 
     def harmonics(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The harmonics of 1/period in the band: (even ones, odd ones), one set per joint."""
         lo, hi = self.band
         k = np.arange(max(1, math.ceil(lo * self.period)), math.floor(hi * self.period) + 1)
         return k[k % 2 == 0], k[k % 2 == 1]
@@ -189,6 +197,7 @@ class Multisine:
         return w, phase, self.amplitude[joint] / peak
 
     def sample(self, t: ArrayLike) -> Sample:
+        """(q_r, q̇_r, q̈_r) at the times `t` [s], faded in and out."""
         t = np.asarray(t, dtype=float)
         out = [np.zeros((*t.shape, 2)) for _ in range(3)]
         r, dr, ddr = self._fade(t)
@@ -436,6 +445,7 @@ class JointTrajectorySampler:
 
     @property
     def duration(self) -> float:
+        """The time of the last point [s]."""
         return float(self.times[-1])
 
     def sample(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -38,6 +38,7 @@ class InProcessBus(can.BusABC):
             self._channels.setdefault(self._channel, []).append(self)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Deliver `msg` to every other bus open on this channel."""
         if not self._open:
             raise can.CanOperationError("send on a bus that was shut down")
         now = time.time()
@@ -77,6 +78,7 @@ class InProcessBus(can.BusABC):
             return (self._rx.popleft() if self._rx else None), False
 
     def shutdown(self) -> None:
+        """Close this end: it leaves the channel and its readers are woken."""
         if self._open:
             self._open = False
             with self._channels_lock:
@@ -102,8 +104,10 @@ def open_bus(interface: str, channel: str) -> Any:
 
 
 def to_frame(msg: Any) -> Frame:
+    """A python-can Message as the codec's Frame."""
     return Frame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame)
 
 
 def to_message(frame: Frame) -> Any:
+    """A codec Frame as a python-can Message (standard id)."""
     return can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False)

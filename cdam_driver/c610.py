@@ -70,6 +70,8 @@ class C610Error(ValueError):
 
 @dataclass(frozen=True)
 class Frame:
+    """One CAN frame as the codec sees it, free of python-can."""
+
     arbitration_id: int
     data: bytes
     is_extended_id: bool = False
@@ -79,6 +81,8 @@ class Frame:
 
 @dataclass(frozen=True)
 class Feedback:
+    """One C610 feedback frame decoded: rotor angle [counts], rotor speed [rpm], current [mA]."""
+
     esc_id: int
     angle: int  # rotor counts 0…8191
     rpm: int  # rotor speed
@@ -150,6 +154,8 @@ def decode_command(frame: Frame) -> dict[int, int]:
 
 
 def encode_feedback(fb: Feedback) -> Frame:
+    """The CAN frame a C610 sends for `fb` (what the simulated rig plays); C610Error for values out
+    of range."""
     if fb.esc_id not in ESC_IDS or not 0 <= fb.angle < COUNTS_PER_TURN:
         raise C610Error(f"feedback out of range: {fb}")
     return Frame(FEEDBACK_BASE + fb.esc_id, struct.pack(">Hhh2x", fb.angle, fb.rpm, fb.current_ma))

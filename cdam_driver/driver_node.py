@@ -210,22 +210,27 @@ class DriverNode(LifecycleNode):
     # The core's state, as the node's (diagnostics, tests, sim_rig).
     @property
     def motors(self) -> list[Motor]:
+        """The motors' states, in joint order."""
         return self.core.motors
 
     @property
     def counts(self) -> Counter[str]:
+        """Events counted by name (commands taken, late, refused, coalesced; saturated currents)."""
         return self.core.counts
 
     @property
     def refused(self) -> Counter[str]:
+        """Refused inputs counted by reason."""
         return self.core.refused
 
     @property
     def tripped(self) -> str:
+        """Why the motor guard tripped ('' while it holds)."""
         return self.core.tripped
 
     @property
     def last_currents(self) -> dict[int, float]:
+        """The last current commanded per ESC id [A]."""
         return self.core.last_currents
 
     def _log(self, kind: str, text: str) -> None:
@@ -397,6 +402,7 @@ class DriverNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self) -> None:
+        """Stop the loop thread and release the bus, then destroy the node."""
         self.on_shutdown()  # no loop thread may outlive its node, and the bus is released
         super().destroy_node()
 
@@ -453,6 +459,7 @@ def _joint_state_template(joints: list[str], arrays: int) -> Template:
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `driver_node` entry point."""
     return run(lambda: DriverNode(), args)
 
 

@@ -1,4 +1,5 @@
-"""The three controllers: the equations as written, tracking on the plant, parameter rules."""
+"""The controllers (the paper's three, and the composite in places; test_composite has the rest): the
+equations as written, tracking on the plant, parameter rules."""
 
 from __future__ import annotations
 

@@ -252,6 +252,7 @@ class Controller(ABC):
         return self._sig.tolist()
 
     def compiled(self) -> Compiled:
+        """The law, restart and arrays the compiled loop runs this controller on (`kernel.pack`)."""
         return Compiled(type(self).LAW, type(self).RESET, self.C, self.S, self.memory)
 
     def reset(self, q: Vector, dq: Vector | None = None, n_hat: Vector | None = None) -> None:

@@ -77,6 +77,7 @@ class CompositeParams(ProposedParams):
             raise ParamsError(f"composite.motor_velocity_cutoff_hz: must be a positive number, got {v!r}")
 
     def check(self, h: float) -> None:
+        """The proposed controller's sample-time rules, and the θ̇ filter's cut-off below Nyquist."""
         super().check(h)
         if self.motor_velocity_cutoff_hz >= 0.5 / h:
             raise ParamsError(
@@ -138,6 +139,7 @@ def composite_law(
 def composite_reset(
     C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
 ) -> None:
+    """The proposed law's restart, and no previous θ: the first sample after it starts θ̇ at q̂̇."""
     proposed_reset(C, S, B, Y, q, dq, n_hat)
     for i in range(2):
         S[_TH + i] = np.nan

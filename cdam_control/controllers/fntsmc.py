@@ -60,6 +60,8 @@ from cdam_control.model import Vector
 
 @dataclass(frozen=True)
 class FntsmcParams:
+    """The FNTSMC baseline's gains (Table 1), with the rules each must keep."""
+
     alpha: Pair = field(default=(3.5, 4.0), metadata={"doc": "α of s = e + k1 sig(e)^α + k2 sig(ė)^β, > beta"})
     beta: Pair = field(default=(1.6, 1.6), metadata={"doc": "β, 1 < beta < 2"})
     k1: Pair = field(default=(2.0, 2.0), metadata={"doc": "k₁, > 0"})
@@ -97,6 +99,7 @@ class FntsmcParams:
             raise ParamsError(f"fntsmc.velocity_cutoff_hz: must be a positive number, got {v!r}")
 
     def check(self, h: float) -> None:
+        """The rule that depends on the sample time: the conditional integrator's rate below 1/h."""
         if any(k * h >= 1.0 for k in self.integral_rate):
             raise ParamsError(
                 f"fntsmc.integral_rate must be below 1/h ({1.0 / h:g} 1/s), got {list(self.integral_rate)}"
@@ -230,6 +233,8 @@ def fntsmc_law(
 def fntsmc_reset(
     C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
 ) -> None:
+    """Start from a measured position: the previous measurement `q`, the velocity `dq`, no
+    integral."""
     for i in range(2):
         S[_QPREV + i] = q[i]
         S[_DQ + i] = dq[i]
@@ -237,6 +242,8 @@ def fntsmc_reset(
 
 
 class Fntsmc(Controller):
+    """The FNTSMC baseline on the measured angle, with a filtered difference for q̇ (no observer)."""
+
     name = "fntsmc"
     LAW = fntsmc_law
     RESET = fntsmc_reset
@@ -255,4 +262,5 @@ class Fntsmc(Controller):
         return float(self.C[_LP])
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
+        """(the filtered velocity, None): FNTSMC has no disturbance estimate."""
         return FNTSMC_S.view(self.S, "dq").tolist(), None

@@ -47,6 +47,8 @@ from cdam_control.observers import (
 
 @dataclass(frozen=True)
 class LadrcParams:
+    """The LADRC baseline's bandwidths and b₀ = 1/M̄, with the rules each must keep."""
+
     omega_c: Pair = field(
         default=(26.0, 78.0), metadata={"doc": "controller bandwidth ω_c [rad/s]: k_p = ω_c², k_d = 2ω_c, > 0"}
     )
@@ -57,6 +59,7 @@ class LadrcParams:
         check_pairs(self, "ladrc", ("omega_c", "omega_o", "m_bar"), lambda x: x > 0, "> 0")
 
     def check(self, h: float) -> None:
+        """The rule that depends on the sample time: the LESO's ω_o·h within its stable range."""
         check_observer_bandwidth("ladrc", self.omega_o, h)
 
 
@@ -104,10 +107,13 @@ def ladrc_law(
 def ladrc_reset(
     C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
 ) -> None:
+    """The LESO's restart from a measured position (warm-started q̂̇ and N̂)."""
     leso_reset(C, S, q, dq, n_hat)
 
 
 class Ladrc(Controller):
+    """LESO + a PD law on the estimated states, for two joints."""
+
     name = "ladrc"
     LAW = ladrc_law
     RESET = ladrc_reset
@@ -125,4 +131,5 @@ class Ladrc(Controller):
         return LADRC_C.view(self.C, "k_p").tolist(), LADRC_C.view(self.C, "k_d").tolist()
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
+        """(q̂̇, N̂) of the LESO."""
         return LESO_S.view(self.S, "dq_hat").tolist(), leso_n_hat(self.C, self.S)

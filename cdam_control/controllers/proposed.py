@@ -278,6 +278,8 @@ def proposed_law(
 def proposed_reset(
     C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
 ) -> None:
+    """The LESO's restart, η̂₁ at its initial value, no integral of sgn(s), the fractional memory
+    cleared."""
     leso_reset(C, S, q, dq, n_hat)
     for i in range(2):
         S[_ETA + i] = C[_EINIT + i]
@@ -308,7 +310,9 @@ class Proposed(Controller):
 
     @property
     def eta1(self) -> list[float]:
+        """The adaptive gain η̂₁ per joint (eq 16)."""
         return PROPOSED_S.view(self.S, "eta1").tolist()
 
     def estimates(self) -> tuple[list[float] | None, list[float] | None]:
+        """(q̂̇, N̂) of the LESO."""
         return LESO_S.view(self.S, "dq_hat").tolist(), leso_n_hat(self.C, self.S)

@@ -79,6 +79,8 @@ def validation(
 
 
 def check_excitation(rec: Recording, torque_limit: float, resolution: float) -> None:
+    """Refuse (IdentifyError) a run that cannot be fitted: joints that moved less than 20 encoder
+    steps of `resolution` [rad], or a torque at `torque_limit` most of the time."""
     span = np.ptp(rec.q, axis=0)
     if np.any(span < 20 * resolution):
         raise IdentifyError(

@@ -59,6 +59,7 @@ from cdam_control.model import PlantParams
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """cdam-identify's argument parser."""
     ap = argparse.ArgumentParser(
         prog="cdam-identify",
         description="Identify the plant of model.py (inertias, friction, gravity, cable) from recorded bags "
@@ -108,6 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_cli(argv: list[str] | None = None) -> int:
+    """cdam-identify on `argv`: fit the bags, write the plant file and the report; returns the exit
+    code."""
     args = build_parser().parse_args(argv)
     joints = [j.strip() for j in args.joints.split(",") if j.strip()]
     if len(joints) != 2:
@@ -168,6 +171,7 @@ def run_cli(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The `cdam-identify` entry point: a refused input ends in one line and exit code 2."""
     return run_main("cdam-identify", run_cli, argv, (UsageError, IdentifyError, ConfigError))
 
 

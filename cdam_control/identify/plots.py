@@ -11,6 +11,8 @@ from cdam_control.identify.report import Identified
 
 
 def plot(ident: Identified, recs: list[Recording], out: Path, cutoff: float) -> list[Path]:
+    """Write the held-out validation plot, and the cable's frequency response where the bags carry
+    the motor angle, into `out`; returns the files written."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -17,6 +17,9 @@ from cdam_control.model import PlantParams
 
 @dataclass
 class Estimate:
+    """One fitted quantity: its value and standard error in `unit`, and whether the run determined
+    it (`identifiable`)."""
+
     name: str
     value: float
     se: float
@@ -26,6 +29,7 @@ class Estimate:
 
     @property
     def rse(self) -> float:
+        """The relative standard error se/|value| (inf at zero)."""
         return self.se / abs(self.value) if self.value else math.inf
 
 
@@ -45,6 +49,9 @@ class Disturbance:
 
 @dataclass
 class Identified:
+    """What cdam-identify found: the plant it writes (fitted where identifiable, the prior's
+    elsewhere), the estimates, M̄ and the held-out VAF; cdam-tune reads it back."""
+
     params: PlantParams  # what the file holds: fitted values where identifiable, the prior's elsewhere
     estimates: list[Estimate]
     m_bar: tuple[float, float]
@@ -68,6 +75,7 @@ def _fmt(e: Estimate) -> tuple[str, str, str]:
 
 
 def render(ident: Identified, fmt: str) -> str:
+    """The report of `ident` as text, markdown or json (`fmt`)."""
     if fmt == "json":
         return json.dumps(as_json(ident), indent=2, allow_nan=False)
     rows = [_fmt(e) for e in ident.estimates]
@@ -89,6 +97,7 @@ def _finite(v: float) -> float | None:
 
 
 def as_json(ident: Identified) -> dict[str, Any]:
+    """The report of `ident` as a JSON-ready mapping (non-finite numbers as null)."""
     return {
         "estimates": {
             e.name: {"value": _finite(e.value), "se": _finite(e.se), "unit": e.unit, "identifiable": e.identifiable}

@@ -14,6 +14,9 @@ from cdam_control.identify.thresholds import MAX_PERIOD_JUMP, REPEAT_SHARE, Floa
 
 @dataclass
 class Filtered:
+    """The angles low-passed and differentiated: link q, q̇, q̈ and, where recorded, motor θ, θ̇,
+    θ̈."""
+
     q: FloatArray
     dq: FloatArray
     ddq: FloatArray
@@ -69,6 +72,9 @@ class NotPeriodicError(IdentifyError):
 
 @dataclass
 class Averaged:
+    """The recording's periods averaged into one (repeated three times, so filters settle), and
+    where they and the held-out ones lie."""
+
     rec: Recording  # the averaged period, three times over
     periods: int
     note: str

@@ -71,6 +71,7 @@ from cdam_control.tune.study import (
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """cdam-tune's argument parser."""
     ap = argparse.ArgumentParser(prog="cdam-tune", description=__doc__.split("\n\n")[0])
     ap.add_argument("--controller", default=",".join(CONTROLLERS), help="comma-separated (default: %(default)s)")
     ap.add_argument("--plant", default="plant.yaml", help="plant file (default: the package's %(default)s)")
@@ -158,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
+    """The study's Setup from the parsed arguments (results into `out`); UsageError naming the
+    argument that is wrong."""
     controllers = tuple(n.strip() for n in args.controller.split(",") if n.strip())
     if not controllers or any(c not in CONTROLLERS for c in controllers):
         raise UsageError(f"--controller: give some of {', '.join(CONTROLLERS)}, got '{args.controller}'")
@@ -249,6 +252,7 @@ def check_out(out: Path, setup: Setup) -> None:
 
 
 def check_storage(setup: Setup) -> None:
+    """Refuse (UsageError) a study storage that cannot be opened, before any worker starts."""
     try:
         import optuna
 
@@ -300,6 +304,8 @@ def progress_loop(setup: Setup, procs: list[Any]) -> None:
 
 
 def run_cli(argv: list[str] | None = None) -> int:
+    """cdam-tune on `argv`: run or resume the studies, then write the tuned file, the table and the
+    plots; returns the exit code."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -400,6 +406,7 @@ def main(argv: list[str] | None = None) -> int:
     # Ctrl-C ends a study cleanly (after the running trial), also when a shell started us with
     # SIGINT ignored (a background job): the finished trials are in the storage, the same
     # command resumes.
+    """The `cdam-tune` entry point: a refused input ends in one line and exit code 2."""
     signal.signal(signal.SIGINT, on_sigint)
     # a Ctrl-C outside the trials (start-up, the report) has nothing to keep: exit 130
     return run_main("cdam-tune", run_cli, argv, (UsageError, ConfigError, ValueError))

@@ -30,6 +30,9 @@ POSES: tuple[Pair, ...] = (POSE, HANGING, (-0.3, 1.0))
 
 @dataclass(frozen=True)
 class Variant:
+    """One plant of a family: its parameters, the pose it starts from, and its own external torques
+    if it has any."""
+
     plant: PlantParams
     pose: Pair
     effects: RigEffects | None = None  # external torques of its own (else the scenario's)
@@ -318,6 +321,7 @@ class Family:
         return replace(sc, reference=Held(sc.reference, hold)) if hold > 0 else sc
 
     def variants_drawn(self) -> list[Variant]:
+        """The family's variants (`draws` without the clip counts)."""
         return self.draws()[0]
 
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[kernel.Job]:
@@ -355,6 +359,7 @@ class Family:
         return out
 
     def spec(self) -> dict[str, Any]:
+        """The family as the study's identity (a changed family is a new study)."""
         d = asdict(self)
         d["plant"] = self.plant.as_dict()
         if not self.hold:

@@ -17,6 +17,9 @@ STATISTICS = ("percentile", "cvar", "worst")
 
 @dataclass(frozen=True)
 class Objective:
+    """How a set's runs score: a tail statistic of the worst joint's RMSE over the family, plus
+    weights on saturation, torque variation and a hold beyond its limit."""
+
     percentile: float = 90.0
     w_saturation: float = 5.0  # deg per unit of mean saturation share
     w_tv: float = 1e-3  # deg per N·m/s of mean torque total variation
@@ -40,6 +43,7 @@ class Objective:
             raise ValueError(f"objective w_hold: deg per deg > 0, got {self.w_hold}")
 
     def spec(self) -> dict[str, Any]:
+        """The objective as the study's identity (a changed objective is a new study)."""
         d = asdict(self)
         if self.statistic == "percentile":
             del d["statistic"]  # studies made before there was a choice keep their identity
@@ -48,6 +52,7 @@ class Objective:
         return d
 
     def describe(self) -> str:
+        """The statistic in words (P90, CVaR90, the worst)."""
         what = {"percentile": f"P{self.percentile:g}", "cvar": f"CVaR{self.percentile:g}", "worst": "the worst"}
         return what[self.statistic]
 
@@ -70,6 +75,7 @@ def held_over(r: kernel.RunResult, obj: Objective) -> float:
 
 
 def score(results: Sequence[kernel.RunResult], obj: Objective) -> tuple[float, dict[str, Any]]:
+    """The score of one set's `results` under `obj` (lower is better), and its parts."""
     over = np.array([held_over(r, obj) for r in results])
     rmse = np.array([max(r.rmse_deg) if r.ok else obj.failed_rmse for r in results]) + obj.w_hold * over
     ok = [r for r in results if r.ok]
@@ -107,6 +113,7 @@ def params_from_values(controller: str, values: dict[str, float], base: Any) -> 
 
 
 def suggest(trial: Any, controller: str) -> dict[str, float]:
+    """A trial's point of `controller`'s search space (flat `name_1`/`name_2` keys)."""
     out = {}
     for d in space(controller):
         keys = [f"{d.name}_1", f"{d.name}_2"] if d.per_joint else [d.name]

@@ -66,6 +66,7 @@ def evaluate(
 
 
 def format_table(rows: list[tuple[str, dict[str, Any]]], fmt: str = "text") -> str:
+    """The tuned sets' figures as text or markdown (`fmt`)."""
     head = [
         "controller",
         "score",
@@ -116,6 +117,7 @@ def fmt_float(x: float) -> str:
 
 
 def yaml_value(v: Any) -> str:
+    """A parameter value as YAML flow text (tuples as lists, floats as fmt_float writes them)."""
     if isinstance(v, tuple):
         return "[" + ", ".join(yaml_value(x) for x in v) + "]"
     if isinstance(v, bool) or isinstance(v, int):
@@ -126,6 +128,8 @@ def yaml_value(v: Any) -> str:
 
 
 def write_params(path: Path, cfg: ControllerConfig, tuned: dict[str, Any], header: list[str]) -> None:
+    """Write a params file: `cfg`'s node settings with the `tuned` gains, under the comment lines
+    `header`."""
     lines = [f"# {h}" if h else "#" for h in header]
     lines += ["controller:", "  ros__parameters:"]
     lines.append(f"    joints: [{', '.join(cfg.joints)}]")
@@ -146,6 +150,7 @@ def write_params(path: Path, cfg: ControllerConfig, tuned: dict[str, Any], heade
 
 
 def plot_curves(curves: dict[str, list[list[float]]], path: Path) -> None:
+    """Plot the best score so far against the trials, every repeat of each controller, into `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -174,6 +179,8 @@ def plot_curves(curves: dict[str, list[list[float]]], path: Path) -> None:
 
 
 def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
+    """The studies' best sets: write the tuned params file, the table and the plots into `out`, and
+    return the report."""
     import optuna
 
     storage = make_storage(setup.storage_url, setup.heartbeat)

@@ -43,6 +43,7 @@ class Setup:
     heartbeat: int = 10
 
     def spec(self, controller: str) -> dict[str, Any]:
+        """What defines controller `controller`'s study: a changed one is a new study."""
         return {
             "controller": controller,
             "family": self.family.spec(),
@@ -52,14 +53,18 @@ class Setup:
         }
 
     def study_name(self, controller: str, repeat: int) -> str:
+        """The storage's name of one repeat's study."""
         return f"{self.study}.{controller}.{repeat}"
 
 
 def spec_hash(spec: dict[str, Any]) -> str:
+    """A short stable hash of a study's spec."""
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def make_storage(url: str, heartbeat: int = 10) -> Any:
+    """The Optuna storage at `url` (an RDB URL, or `journal:PATH`), with heartbeats every
+    `heartbeat` s."""
     import optuna
 
     if url.startswith("journal:"):
@@ -145,6 +150,8 @@ def enqueue_starts(study: Any, controller: str, setup: Setup) -> None:
 
 
 def make_objective(setup: Setup, controller: str, base: Any, torque_limit: Pair) -> Callable[[Any], float]:
+    """The Optuna objective of `controller` on the family: a trial's set run on every variant,
+    scored."""
     worker = f"{socket.gethostname()}:{os.getpid()}"
 
     def objective(trial: Any) -> float:
@@ -196,6 +203,7 @@ IN_OBJECTIVE = threading.Event()
 
 
 def on_sigint(signum: int, frame: Any) -> None:
+    """Ctrl-C: end after the running trial; a second one during a trial interrupts it."""
     if STOP.is_set() and IN_OBJECTIVE.is_set():
         raise KeyboardInterrupt
     STOP.set()
@@ -247,6 +255,7 @@ def _on_sigint_worker(signum: int, frame: Any) -> None:
 
 
 def worker_process(setup: Setup, index: int) -> None:
+    """A worker process: run the studies' trials until they are done or a stop is asked."""
     signal.signal(signal.SIGINT, _on_sigint_worker)
     try:
         run_worker(setup, index)
@@ -255,6 +264,7 @@ def worker_process(setup: Setup, index: int) -> None:
 
 
 def base_config(path: str) -> ControllerConfig:
+    """The params file the tuned sets start from (its rule-of-thumb warnings silenced)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return load_controller_config(path)
