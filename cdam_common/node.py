@@ -33,6 +33,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from cdam_common import schema
 from cdam_common.errors import ConfigError, enable_faulthandler
+from cdam_common.shared_parameters import REALTIME, ManagedParameters, StatsParameters
 from cdam_common.timing import LoopStats, PeriodicLoop, Realtime
 
 # 1 kHz topics: best effort, depth 10 (depth 1 silently drops samples when the executor is
@@ -147,7 +148,17 @@ def declare_dataclass(node: Node, prefix: str, obj: Any) -> None:
             ]
         elif isinstance(v, float) and math.isfinite(lo) and math.isfinite(hi):
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-        node.declare_parameter(name, ros_value(v), desc)
+        if v == () and f.metadata.get("element") is not None:  # an empty list has no type of its own
+            node.declare_parameter(name, _ARRAY_TYPES[f.metadata["element"]], desc)
+        else:
+            node.declare_parameter(name, ros_value(v), desc)
+
+
+_ARRAY_TYPES = {
+    int: Parameter.Type.INTEGER_ARRAY,
+    float: Parameter.Type.DOUBLE_ARRAY,
+    str: Parameter.Type.STRING_ARRAY,
+}
 
 
 def is_sequence(v: Any) -> bool:
@@ -155,11 +166,11 @@ def is_sequence(v: Any) -> bool:
     return isinstance(v, (list, tuple, np.ndarray, array.array))
 
 
-def _as_field(default: Any, v: Any) -> Any:
+def _as_field(default: Any, v: Any, element: type | None = None) -> Any:
     """A parameter value as its field holds it: an array as a tuple of the default's element type
-    (floats where the default gives none), a number as the default's type."""
+    (`element`, else floats, where the default gives none), a number as the default's type."""
     if is_sequence(v):
-        kind = type(default[0]) if isinstance(default, tuple) and default else float
+        kind = type(default[0]) if isinstance(default, tuple) and default else (element or float)
         return tuple(kind(x) for x in v)
     if isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
         return float(v)
@@ -171,8 +182,11 @@ def dataclass_values(node: Node, prefix: str, cls: type, overrides: dict[str, An
     out: dict[str, Any] = {}
     for f in fields(cls):
         name = _field_name(prefix, f.name)
-        v = overrides[name] if name in overrides else node.get_parameter(name).value
-        out[f.name] = _as_field(f.default, v)
+        try:
+            v = overrides[name] if name in overrides else node.get_parameter(name).value
+        except ParameterUninitializedException:  # declared by type (an empty list), not given
+            v = f.default
+        out[f.name] = _as_field(f.default, v, f.metadata.get("element"))
     return out
 
 
@@ -206,13 +220,9 @@ def check_loop_kind(kind: str) -> None:
 
 
 def declare_autostart(node: Node) -> bool:
-    """A managed node's `autostart`: configure and activate at start (ros2 run just runs)."""
-    node.declare_parameter(
-        "autostart",
-        True,
-        describe("configure and activate at start, as `ros2 run` expects (false: wait for the lifecycle)", True),
-    )
-    return bool(node.get_parameter("autostart").value)
+    """A managed node's `autostart` (`ManagedParameters`): configure and activate at start."""
+    declare_dataclass(node, "", ManagedParameters())
+    return read_dataclass(node, "", ManagedParameters).autostart
 
 
 def answer_every_transition(node: Any) -> None:
@@ -305,53 +315,11 @@ def start_loop(
     return None
 
 
-# The real-time profile is on by default, as ros2_control's controller_manager has it: SCHED_FIFO
-# 50 for the loop, the process's memory locked, and the PM QoS request that keeps CPUs out of
-# deep idle states. Each is tried at start; a refusal is one warning naming the missing right and
-# how to grant it, and the node runs on (docs/realtime.md).
-REALTIME_DEFAULTS = Realtime(thread_priority=50, lock_memory=True, cpu_dma_latency=0)
-
-
 def declare_realtime(node: Node) -> Realtime:
-    """ros2_control's real-time parameters (docs/realtime.md), validated once."""
-    d = REALTIME_DEFAULTS
-    node.declare_parameter(
-        "thread_priority",
-        d.thread_priority,
-        ParameterDescriptor(
-            description="SCHED_FIFO priority of the loop thread, 1-99 (0: normal scheduling); refused -> warning",
-            read_only=True,
-            integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
-        ),
-    )
-    node.declare_parameter(
-        "cpu_affinity",
-        Parameter.Type.INTEGER_ARRAY,
-        ParameterDescriptor(description="CPUs the loop thread may run on (unset or []: all)", read_only=True),
-    )
-    node.declare_parameter(
-        "lock_memory", d.lock_memory, describe("mlockall the process memory (no paging); refused -> warning", True)
-    )
-    node.declare_parameter(
-        "cpu_dma_latency",
-        d.cpu_dma_latency,
-        ParameterDescriptor(
-            description="PM QoS: no CPU idle state slower to leave than this [us] while running (-1: no request); "
-            "system-wide while held; refused -> warning",
-            read_only=True,
-        ),
-    )
-    g = node.get_parameter
-    try:
-        cpus = g("cpu_affinity").value
-    except ParameterUninitializedException:  # not given: all CPUs
-        cpus = None
-    return Realtime(
-        int(g("thread_priority").value),
-        tuple(int(c) for c in (cpus or ())),
-        bool(g("lock_memory").value),
-        int(g("cpu_dma_latency").value),
-    )
+    """ros2_control's real-time parameters (docs/realtime.md) with the nodes' profile as defaults
+    (`shared_parameters.REALTIME`), validated once."""
+    declare_dataclass(node, "", REALTIME)
+    return read_dataclass(node, "", Realtime)
 
 
 def log_refusals(node: Node, warnings: list[str]) -> None:
@@ -361,20 +329,16 @@ def log_refusals(node: Node, warnings: list[str]) -> None:
 
 
 def declare_stats(node: Node) -> None:
-    """Declare the loop-statistics parameters every real-time node has (`stats_file`,
-    `stats_seconds`)."""
-    node.declare_parameter("stats_file", "", describe("write loop statistics (JSON) here on shutdown ('': no)", True))
-    node.declare_parameter(
-        "stats_seconds", 0.0, describe("...over the last this many seconds (0: all)", True, 0.0, 1e6)
-    )
+    """Declare the loop-statistics parameters every real-time node has (`StatsParameters`)."""
+    declare_dataclass(node, "", StatsParameters())
 
 
 def write_stats(node: Node, stats: LoopStats, extra: dict[str, float]) -> None:
     """Write `stats` (and `extra`) as JSON to the node's `stats_file`, if it names one."""
-    path = str(node.get_parameter("stats_file").value)
-    if path:
-        seconds = float(node.get_parameter("stats_seconds").value)
-        stats.write(path, extra, last=round(seconds / stats.nominal) if seconds > 0 else None)
+    cfg = read_dataclass(node, "", StatsParameters)
+    if cfg.stats_file:
+        seconds = cfg.stats_seconds
+        stats.write(cfg.stats_file, extra, last=round(seconds / stats.nominal) if seconds > 0 else None)
 
 
 def diagnostic(node: Node, name: str, level: int, message: str, values: Sequence[tuple[str, str]]) -> DiagnosticArray:

@@ -29,12 +29,17 @@ def param(
     live: bool = False,
     choices: Sequence[str] = (),
     any_length: bool = False,
+    element: type | None = None,
 ) -> Any:
     """A dataclass field that is a node parameter. `lo`/`hi`: its range (an integer's, or each
     number of a list's, inclusive); `choices`: the strings it may be; `live`: it may change at
     run time (read-only otherwise). A tuple default is a ROS array of its element's type, as
-    long as the default unless `any_length`; an array of strings holds distinct names."""
-    md: dict[str, Any] = {"doc": doc, "live": live, "any_length": any_length}
+    long as the default unless `any_length`; an array of strings holds distinct names. An empty
+    tuple default names its `element` type (int, float or str): it is declared by that type,
+    with no value, and reads back as the empty tuple while none is given."""
+    if default == () and element not in (int, float, str):
+        raise TypeError(f"param: an empty tuple default needs element=int, float or str, got {element!r}")
+    md: dict[str, Any] = {"doc": doc, "live": live, "any_length": any_length, "element": element}
     if lo is not None or hi is not None:
         md["range"] = (-math.inf if lo is None else lo, math.inf if hi is None else hi)
     if choices:

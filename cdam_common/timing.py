@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from cdam_common.schema import param
+
 # The last 2 minutes at 1 kHz, in fixed numpy rings (8 bytes a sample, ~1 MB each): the memory a
 # node uses must not grow with run time.
 MAX_SAMPLES = 120_000
@@ -131,10 +133,21 @@ class Realtime:
     sleeps most of each period otherwise wakes on a CPU that halted and runs its callback several
     times slower (bench/trace_loop.py)."""
 
-    thread_priority: int = 0
-    cpu_affinity: tuple[int, ...] = ()
-    lock_memory: bool = False
-    cpu_dma_latency: int = -1
+    # a node's read-only parameters, declared from the nodes' profile (shared_parameters.REALTIME)
+    thread_priority: int = param(
+        0, "SCHED_FIFO priority of the loop thread, 1-99 (0: normal scheduling); refused -> warning", lo=0, hi=99
+    )
+    cpu_affinity: tuple[int, ...] = param(
+        (), "CPUs the loop thread may run on (unset or []: all)", any_length=True, element=int
+    )
+    lock_memory: bool = param(False, "mlockall the process memory (no paging); refused -> warning")
+    cpu_dma_latency: int = param(
+        -1,
+        "PM QoS: no CPU idle state slower to leave than this [us] while running (-1: no request); "
+        "system-wide while held; refused -> warning",
+        lo=-1,
+        hi=2_000_000_000,  # MAX_DMA_LATENCY_US
+    )
 
     def __post_init__(self) -> None:
         if isinstance(self.thread_priority, bool) or not 0 <= self.thread_priority <= 99:

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from cdam_common.schema import check, param
+from cdam_common.shared_parameters import ManagedParameters, StatsParameters
 from cdam_common.timing import Realtime
 from cdam_common.wire import MAX_STAMP_LEAD
 from cdam_control.config import ConfigError, load_yaml, params_from_mapping
@@ -218,10 +219,7 @@ CONFIG_NAMES = tuple(f.name for f in fields(ControllerConfig) if f.name not in (
 # node. test_controller_node checks that this is exactly what the node declares besides the set.
 NODE_ONLY = (
     *(f.name for f in fields(ControllerNodeParameters) if f.name not in CONFIG_NAMES),
-    *(f.name for f in fields(Realtime)),
-    "stats_file",
-    "stats_seconds",
-    "autostart",
+    *(f.name for cls in (Realtime, StatsParameters, ManagedParameters) for f in fields(cls)),
 )
 
 

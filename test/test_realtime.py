@@ -79,6 +79,8 @@ def test_controller_node_refuses_bad_settings_and_applies_good_ones() -> None:
         before = os.sched_getscheduler(0), os.sched_getaffinity(0), _locked_kb(os.getpid())
         node = ControllerNode(context=ctx, cli_args=RETUNED, parameter_overrides=[Parameter("cpu_affinity", value=[0])])
         assert node.realtime.cpu_affinity == (0,) and node.realtime.thread_priority == 50
+        unset = ControllerNode(context=ctx, cli_args=RETUNED)  # declared by type: no CPU list given
+        assert unset.realtime.cpu_affinity == () and unset.realtime.cpu_dma_latency == 0
         assert (os.sched_getscheduler(0), os.sched_getaffinity(0), _locked_kb(os.getpid())) == before
 
 

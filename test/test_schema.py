@@ -75,3 +75,27 @@ def test_declared_to_a_node_and_read_back_with_the_types_of_the_schema() -> None
             assert node.describe_parameter("mode").description.startswith("thread | timer: ")
         finally:
             node.destroy_node()
+
+
+@dataclass(frozen=True)
+class OpenList:
+    cpus: tuple[int, ...] = param((), "CPUs (empty: all)", any_length=True, element=int)
+
+
+def test_an_empty_list_is_declared_by_its_element_type_and_reads_back_typed() -> None:
+    """An empty default has no ROS type of its own: it is declared by the element type it names,
+    reads back as () while nothing is given, and a given list reads back as that type."""
+    with pytest.raises(TypeError, match="element=int, float or str"):
+        param((), "no element type")
+    with ros_session() as (ctx, _):
+        unset = Node("schema_unset", context=ctx)
+        given = Node("schema_given", context=ctx, parameter_overrides=[Parameter("cpus", value=[1, 0])])
+        try:
+            for node in (unset, given):
+                declare_dataclass(node, "", OpenList())
+            assert read_dataclass(unset, "", OpenList) == OpenList()
+            got = read_dataclass(given, "", OpenList)
+            assert got == OpenList((1, 0)) and isinstance(got.cpus[0], int)
+        finally:
+            unset.destroy_node()
+            given.destroy_node()
