@@ -43,7 +43,19 @@ from numpy.typing import NDArray
 
 from cdam_control.config import ConfigError
 from cdam_control.controllers import SIGNALS, Controller, make_controller
-from cdam_control.controllers.base import ARRAY1D, ARRAY2D, ARRAY3D, FAULTED, LAW, N_SIG, RESET, U_SLOT
+from cdam_control.controllers.base import (
+    ARRAY1D,
+    ARRAY2D,
+    ARRAY3D,
+    FAULTED,
+    LAW,
+    MEMORY,
+    N_SIG,
+    Q_R,
+    RESET,
+    U_SLOT,
+    Memory,
+)
 from cdam_control.guard import GUARD_CONSTANTS, GUARD_STATE, GuardParams, guard_check, trip_kind
 from cdam_control.law_arrays import ArrayLayout
 from cdam_control.model import Plant, PlantParams, plant_step
@@ -66,9 +78,8 @@ _SSE, _MAXE, _SAT, _TV, _HOLDE, _TRIP_TICK, _TRIP_CODE = METRICS.starts
 N_METRICS = METRICS.size
 
 _KERNEL = types.UniTuple(types.int64, 2)(
-    LAW, RESET, ARRAY1D, types.int64, ARRAY1D, ARRAY1D, ARRAY2D, ARRAY1D, ARRAY1D, ARRAY3D, ARRAY3D, ARRAY1D,
-    ARRAY2D, ARRAY2D, ARRAY1D, ARRAY2D, ARRAY2D, ARRAY2D, ARRAY2D, ARRAY1D, ARRAY2D, ARRAY2D, ARRAY2D, ARRAY2D,
-    ARRAY2D,
+    LAW, RESET, ARRAY1D, types.int64, ARRAY1D, ARRAY1D, ARRAY2D, ARRAY1D, ARRAY1D, MEMORY, ARRAY1D,
+    ARRAY3D, ARRAY2D, ARRAY1D, ARRAY2D, ARRAY2D, ARRAY2D, ARRAY2D, ARRAY2D,
 )  # fmt: skip
 
 
@@ -86,15 +97,9 @@ def closed_loop(
     ring: FloatArray,
     consts: FloatArray,
     state: FloatArray,
-    w: FloatArray,
-    g: FloatArray,
-    dec: FloatArray,
-    buf: FloatArray,
-    tail: FloatArray,
+    mem: Memory,
     x0: FloatArray,
-    qr: FloatArray,
-    dqr: FloatArray,
-    ddqr: FloatArray,
+    ref: FloatArray,
     tau: FloatArray,
     metrics: FloatArray,
     rec_q: FloatArray,
@@ -106,11 +111,13 @@ def closed_loop(
     """One closed-loop run, `sim.simulate` step for step.
 
     The controller's own `law` and `reset` (first-class functions) run on its arrays `consts`,
-    `state` and fractional bank `w, g, dec, buf, tail`; the rig's `rig.sense` and `rig.actuate`
-    on its constants `rig` and delay line `ring`; the plant is `model.plant_step` on `plant`, in
-    `n_sub` substeps from `x0`. `state`, `buf`, `tail` and `ring` change in place: pass copies.
-    `run` is laid out by RUN_CONSTANTS. The guard (`guard.guard_check`, the supervisor's) is
-    checked before the law each tick; once it trips, the torque is zero to the end.
+    `state` and fractional bank `mem`; the rig's `rig.sense` and `rig.actuate` on its constants
+    `rig` and delay line `ring`; the plant is `model.plant_step` on `plant`, in `n_sub` substeps
+    from `x0`. `state`, `mem`'s window ring and tail filters, and `ring` change in place: pass
+    copies. `run` is laid out by RUN_CONSTANTS; `ref` (n, 3, 2) holds the reference sample of each
+    tick (`controllers.base`: rows q_r, q̇_r, q̈_r), `tau` (n, 2) the external torques. The guard
+    (`guard.guard_check`, the supervisor's) is checked before the law each tick; once it trips,
+    the torque is zero to the end.
 
     `metrics` (METRICS) receives Σe², max|e|, saturated ticks and Σ|Δu| per joint (e = q_r − y,
     radians), and max|e| over the second half of the hold ticks: the hold at the start pose once
@@ -119,7 +126,7 @@ def closed_loop(
 
     Returns (ticks done, status index into STATUS: "stopped" when the guard tripped).
     """
-    n = qr.shape[0]
+    n = ref.shape[0]
     rec = rec_q.shape[0] == n
     h = run[_H]
     lim = run[_LIM : _LIM + 2].copy()
@@ -144,12 +151,12 @@ def closed_loop(
     for k in range(n):
         sense(rig, x, y, theta)
         if restart:
-            reset(consts, state, buf, tail, y, zero, zero)
+            reset(consts, state, mem, y, zero, zero)
             sig[U_SLOT] = 0.0  # as Controller.reset
             sig[U_SLOT + 1] = 0.0
             restart = False
         if not tripped:
-            code = guard_check(gc, gs, y, qr[k, 0], qr[k, 1], h)
+            code = guard_check(gc, gs, y, ref[k, Q_R, 0], ref[k, Q_R, 1], h)
             if code:  # `Supervisor._law`: zero torque from this tick on, the law restarted
                 tripped = True
                 metrics[_TRIP_TICK] = k + 1.0
@@ -159,7 +166,7 @@ def closed_loop(
             u1 = 0.0
             restart = True
         else:
-            flags = law(consts, state, w, g, dec, buf, tail, y, theta, qr[k], dqr[k], ddqr[k], lim, h, sig)
+            flags = law(consts, state, mem, y, theta, ref[k], lim, h, sig)
             u0 = sig[U_SLOT]
             u1 = sig[U_SLOT + 1]
             if flags & FAULTED:  # `Supervisor._law`: zero torque, and a restart at the next tick
@@ -180,8 +187,8 @@ def closed_loop(
             rec_ua[k, 1] = ua1
             for j in range(N_SIG):
                 rec_sig[k, j] = sig[j]
-        ea = qr[k, 0] - y[0]
-        eb = qr[k, 1] - y[1]
+        ea = ref[k, Q_R, 0] - y[0]
+        eb = ref[k, Q_R, 1] - y[1]
         metrics[_SSE] += ea * ea
         metrics[_SSE + 1] += eb * eb
         metrics[_MAXE] = max(metrics[_MAXE], abs(ea))
@@ -223,7 +230,7 @@ class Packed:
     ring: FloatArray
     consts: FloatArray
     state: FloatArray
-    memory: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+    memory: Memory
     x0: FloatArray
 
 
@@ -269,10 +276,10 @@ def run_packed(
     recs = (np.zeros((n, 8)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, N_SIG)))
     metrics = np.zeros(N_METRICS)
     w, g, dec, buf, tail = pk.memory
-    c = np.ascontiguousarray
+    ref = np.stack([qr, dqr, ddqr], axis=1)  # (n, 3, 2): each tick's sample contiguous
     done, status = closed_loop(
         pk.law, pk.reset, pk.plant, pk.n_sub, pk.run, pk.rig, pk.ring.copy(), pk.consts, pk.state.copy(),
-        w, g, dec, buf.copy(), tail.copy(), pk.x0, c(qr), c(dqr), c(ddqr), c(tau), metrics, *recs,
+        (w, g, dec, buf.copy(), tail.copy()), pk.x0, ref, np.ascontiguousarray(tau), metrics, *recs,
     )  # fmt: skip
     return done, status, metrics, recs
 

@@ -11,6 +11,8 @@ import numpy as np
 from cdam_control.config import check_pairs
 from cdam_control.controllers import ControllerSpec, register
 from cdam_control.controllers.base import (
+    DQ_R,
+    Q_R,
     SIG_DE,
     SIG_E,
     SIG_Q_HAT,
@@ -18,9 +20,11 @@ from cdam_control.controllers.base import (
     Controller,
     Dim,
     FloatArray,
+    Memory,
     Pair,
     Space,
     law,
+    no_signals,
     reset_law,
     saturate,
 )
@@ -53,16 +57,10 @@ KP, KD = TOY_C.starts
 def toy_law(
     C: FloatArray,
     S: FloatArray,
-    W: FloatArray,
-    G: FloatArray,
-    DEC: FloatArray,
-    B: FloatArray,
-    Y: FloatArray,
+    mem: Memory,
     y: FloatArray,
     th: FloatArray,
-    qr: FloatArray,
-    dqr: FloatArray,
-    ddqr: FloatArray,
+    ref: FloatArray,
     lim: FloatArray,
     h: float,
     sig: FloatArray,
@@ -71,20 +69,17 @@ def toy_law(
     for i in range(2):
         dq = (y[i] - S[Q_PREV + i]) / h
         S[Q_PREV + i] = y[i]
-        e = qr[i] - y[i]
-        de = dqr[i] - dq
+        e = ref[Q_R, i] - y[i]
+        de = ref[DQ_R, i] - dq
         v[i] = C[KP + i] * e + C[KD + i] * de
         sig[SIG_E + i] = e
         sig[SIG_DE + i] = de
-        for j in range(SIG_Q_HAT, SIG_U, 2):  # no estimates, surface or adaptive gains
-            sig[j + i] = np.nan
+    no_signals(sig, SIG_Q_HAT, SIG_U)  # no estimates, surface or adaptive gains
     return saturate(v[0], v[1], lim, sig)
 
 
 @reset_law
-def toy_reset(
-    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
-) -> None:
+def toy_reset(C: FloatArray, S: FloatArray, mem: Memory, q: FloatArray, dq: FloatArray, n_hat: FloatArray) -> None:
     S[Q_PREV] = q[0]
     S[Q_PREV + 1] = q[1]
 

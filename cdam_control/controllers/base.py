@@ -12,17 +12,18 @@ wraps them.
 The law's arguments (float64, C-contiguous):
     C    constants (1-d), laid out by the controller's module (a `law_arrays.ArrayLayout`)
     S    state (1-d), laid out likewise
-    W, G, DEC, B, Y   a fractional bank (`fractional.gl_push`): window weights, tail weights, node
-         decays, window ring and tail filters; laws without one get `NO_MEMORY`'s placeholders
+    mem  a fractional bank (`fractional.gl_push`), the tuple (window weights, tail weights,
+         node decays, window ring, tail filters); a law without one gets `NO_MEMORY`, ignored
     y    the link-side measurement q (2)
     th   the motor-side measurement θ (2), NaN where the driver gives none
-    qr, dqr, ddqr   the reference sample (2 each)
+    ref  the reference sample (3, 2): rows Q_R, DQ_R, DDQ_R = q_r, q̇_r, q̈_r
     lim  the torque limits (2)
     h    the sample time
     sig  out: the signals of this sample in the SIGNALS layout (len(SIGNALS)·2, joint fastest);
          the saturated torque is sig[-2:]
 and it returns `saturate`'s flags: bit 0 a non-finite torque came in (it went out as zero),
-bits 1 and 2 joint 1 and joint 2 saturated.
+bits 1 and 2 joint 1 and joint 2 saturated. The restart takes (C, S, mem, q, dq, n_hat): the
+measured position and the warm starts of q̂̇ and N̂ (2 each).
 """
 
 from __future__ import annotations
@@ -58,9 +59,14 @@ U_SLOT = SIG_U  # sig[U_SLOT], sig[U_SLOT + 1]: the torque that goes out
 ARRAY1D = types.float64[::1]
 ARRAY2D = types.float64[:, ::1]
 ARRAY3D = types.float64[:, :, ::1]
-_1D, _2D, _3D = ARRAY1D, ARRAY2D, ARRAY3D
-LAW_SIGNATURE = types.int64(_1D, _1D, _3D, _3D, _1D, _2D, _2D, _1D, _1D, _1D, _1D, _1D, _1D, types.float64, _1D)
-RESET_SIGNATURE = types.void(_1D, _1D, _2D, _2D, _1D, _1D, _1D)
+# the fractional bank: window weights, tail weights, node decays, window ring, tail filters
+MEMORY = types.Tuple((ARRAY3D, ARRAY3D, ARRAY1D, ARRAY2D, ARRAY2D))
+Memory = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+LAW_SIGNATURE = types.int64(
+    ARRAY1D, ARRAY1D, MEMORY, ARRAY1D, ARRAY1D, ARRAY2D, ARRAY1D, types.float64, ARRAY1D
+)  # C, S, mem, y, th, ref, lim, h, sig
+RESET_SIGNATURE = types.void(ARRAY1D, ARRAY1D, MEMORY, ARRAY1D, ARRAY1D, ARRAY1D)  # C, S, mem, q, dq, n_hat
+Q_R, DQ_R, DDQ_R = 0, 1, 2  # the rows of a law's reference sample `ref`
 LAW = types.FunctionType(LAW_SIGNATURE)
 RESET = types.FunctionType(RESET_SIGNATURE)
 
@@ -96,6 +102,13 @@ def saturate(u0: float, u1: float, lim: FloatArray, sig: FloatArray) -> int:
     sig[n - 2] = min(max(u0, -lim[0]), lim[0])
     sig[n - 1] = min(max(u1, -lim[1]), lim[1])
     return flags
+
+
+@njit(cache=True, nogil=True, inline="always")
+def no_signals(sig: FloatArray, first: int, stop: int) -> None:
+    """NaN in the signal slots [first, stop) (SLOT offsets): the signals a law does not have."""
+    for j in range(first, stop):
+        sig[j] = math.nan
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -160,7 +173,7 @@ class Space:
 
 NAN = math.nan
 # The fractional-bank placeholders of a law that has none (shapes gl_push would accept).
-NO_MEMORY: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] = (
+NO_MEMORY: Memory = (
     np.zeros((1, 1, 1)),
     np.zeros((1, 1, 1)),
     np.zeros(1),
@@ -185,7 +198,7 @@ class Compiled:
     reset: Any
     C: FloatArray
     S: FloatArray
-    memory: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+    memory: Memory
 
 
 class Controller(ABC):
@@ -225,7 +238,9 @@ class Controller(ABC):
         self._flags = 0
         self._law = type(self).LAW
         # the law's inputs, filled element by element (cheaper than an array per call)
-        self._y, self._theta, self._qr, self._dqr, self._ddqr = (np.zeros(2) for _ in range(5))
+        self._y, self._theta = np.zeros(2), np.zeros(2)
+        self._ref = np.zeros((3, 2))
+        self._ref_flat = self._ref.reshape(-1)
 
     @property
     def faulted(self) -> bool:
@@ -259,9 +274,13 @@ class Controller(ABC):
         """Start from a measured position; `dq`, `n_hat` warm-start the estimates (e.g. from
         the controller this one replaces), zero when not given."""
         zero = np.zeros(2)
-        _w, _g, _d, buf, tail = self.memory
         type(self).RESET(
-            self.C, self.S, buf, tail, _f64(q), zero if dq is None else _f64(dq), zero if n_hat is None else _f64(n_hat)
+            self.C,
+            self.S,
+            self.memory,
+            _f64(q),
+            zero if dq is None else _f64(dq),
+            zero if n_hat is None else _f64(n_hat),
         )
         self._sig[U_SLOT:] = 0.0
 
@@ -271,23 +290,22 @@ class Controller(ABC):
 
     def step(self, q: Vector, q_r: Vector, dq_r: Vector, ddq_r: Vector, theta: Vector | None = None) -> FloatArray:
         """One sample: the law on this controller's arrays. `theta`: the motor-side angles."""
-        y, r, dr, ddr = self._y, self._qr, self._dqr, self._ddqr
+        y, r = self._y, self._ref_flat  # a flat view: scalar stores are cheaper than 2-d ones
         y[0] = q[0]
         y[1] = q[1]
-        r[0] = q_r[0]
-        r[1] = q_r[1]
-        dr[0] = dq_r[0]
-        dr[1] = dq_r[1]
-        ddr[0] = ddq_r[0]
-        ddr[1] = ddq_r[1]
+        r[2 * Q_R] = q_r[0]
+        r[2 * Q_R + 1] = q_r[1]
+        r[2 * DQ_R] = dq_r[0]
+        r[2 * DQ_R + 1] = dq_r[1]
+        r[2 * DDQ_R] = ddq_r[0]
+        r[2 * DDQ_R + 1] = ddq_r[1]
         if theta is None:
             th = _NO_THETA
         else:
             th = self._theta
             th[0] = theta[0]
             th[1] = theta[1]
-        w, g, dec, buf, tail = self.memory
-        self._flags = self._law(self.C, self.S, w, g, dec, buf, tail, y, th, r, dr, ddr, self._lim, self.h, self._sig)
+        self._flags = self._law(self.C, self.S, self.memory, y, th, self._ref, self._lim, self.h, self._sig)
         return self._sig[U_SLOT:].copy()
 
 

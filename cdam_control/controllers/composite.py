@@ -34,6 +34,7 @@ from cdam_control.controllers.base import (
     SIG_U,
     Dim,
     FloatArray,
+    Memory,
     Pair,
     ParamsError,
     Space,
@@ -105,22 +106,16 @@ _TH, _DTH = COMPOSITE_S.starts
 def composite_law(
     C: FloatArray,
     S: FloatArray,
-    W: FloatArray,
-    G: FloatArray,
-    DEC: FloatArray,
-    B: FloatArray,
-    Y: FloatArray,
+    mem: Memory,
     y: FloatArray,
     th: FloatArray,
-    qr: FloatArray,
-    dqr: FloatArray,
-    ddqr: FloatArray,
+    ref: FloatArray,
     lim: FloatArray,
     h: float,
     sig: FloatArray,
 ) -> int:
     """u = u_s + K_v(q̂̇ − θ̇), u_s the proposed law (Spong 1987, eq 4.10)."""
-    slow = proposed_law(C, S, W, G, DEC, B, Y, y, th, qr, dqr, ddqr, C[_UNLIMITED : _UNLIMITED + 2], h, sig)
+    slow = proposed_law(C, S, mem, y, th, ref, C[_UNLIMITED : _UNLIMITED + 2], h, sig)
     v = np.empty(2)
     for i in range(2):
         if S[_TH + i] != S[_TH + i]:  # the first sample after a restart: no difference yet
@@ -137,10 +132,10 @@ def composite_law(
 
 @reset_law
 def composite_reset(
-    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
+    C: FloatArray, S: FloatArray, mem: Memory, q: FloatArray, dq: FloatArray, n_hat: FloatArray
 ) -> None:
     """The proposed law's restart, and no previous θ: the first sample after it starts θ̇ at q̂̇."""
-    proposed_reset(C, S, B, Y, q, dq, n_hat)
+    proposed_reset(C, S, mem, q, dq, n_hat)
     for i in range(2):
         S[_TH + i] = np.nan
         S[_DTH + i] = 0.0

@@ -34,6 +34,9 @@ import numpy as np
 
 from cdam_control.config import check_pairs
 from cdam_control.controllers.base import (
+    DDQ_R,
+    DQ_R,
+    Q_R,
     SIG_DE,
     SIG_DQ_HAT,
     SIG_E,
@@ -45,6 +48,7 @@ from cdam_control.controllers.base import (
     Controller,
     Dim,
     FloatArray,
+    Memory,
     Pair,
     ParamsError,
     Space,
@@ -177,16 +181,10 @@ _QPREV, _DQ, _SIGMA = FNTSMC_S.starts
 def fntsmc_law(
     C: FloatArray,
     S: FloatArray,
-    W: FloatArray,
-    G: FloatArray,
-    DEC: FloatArray,
-    B: FloatArray,
-    Y: FloatArray,
+    mem: Memory,
     y: FloatArray,
     th: FloatArray,
-    qr: FloatArray,
-    dqr: FloatArray,
-    ddqr: FloatArray,
+    ref: FloatArray,
     lim: FloatArray,
     h: float,
     sig: FloatArray,
@@ -200,8 +198,8 @@ def fntsmc_law(
         b = C[_BETA + i]
         k1 = C[_K1 + i]
         k2 = C[_K2 + i]
-        ei = qr[i] - y[i]
-        dei = dqr[i] - S[_DQ + i]
+        ei = ref[Q_R, i] - y[i]
+        dei = ref[DQ_R, i] - S[_DQ + i]
         k0 = C[_K0 + i]
         si = ei + k1 * sig_pow(ei, a) + k2 * sig_pow(dei, b) + k0 * S[_SIGMA + i]
         eq = sig_pow(dei, 2.0 - b) * (1.0 + k1 * a * abs(ei) ** (a - 1.0)) / (k2 * b)
@@ -219,7 +217,7 @@ def fntsmc_law(
         sig[SIG_S + i] = si
         sig[SIG_ETA1 + i] = np.nan
         sig[SIG_ETA2 + i] = np.nan
-        v = C[_M + i] * (ddqr[i] + eq + C[_OMEGA + i] * sgn)
+        v = C[_M + i] * (ref[DDQ_R, i] + eq + C[_OMEGA + i] * sgn)
         if i == 0:
             v0 = v
         else:
@@ -230,9 +228,7 @@ def fntsmc_law(
 
 
 @reset_law
-def fntsmc_reset(
-    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
-) -> None:
+def fntsmc_reset(C: FloatArray, S: FloatArray, mem: Memory, q: FloatArray, dq: FloatArray, n_hat: FloatArray) -> None:
     """Start from a measured position: the previous measurement `q`, the velocity `dq`, no
     integral."""
     for i in range(2):

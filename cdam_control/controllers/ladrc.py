@@ -17,15 +17,20 @@ import numpy as np
 
 from cdam_control.config import check_pairs
 from cdam_control.controllers.base import (
+    DDQ_R,
+    DQ_R,
+    Q_R,
     SIG_S,
     SIG_U,
     Controller,
     Dim,
     FloatArray,
+    Memory,
     Pair,
     Space,
     law,
     leso_epilogue,
+    no_signals,
     reset_law,
     saturate,
 )
@@ -74,39 +79,30 @@ _KP, _KD = LADRC_C.starts
 def ladrc_law(
     C: FloatArray,
     S: FloatArray,
-    W: FloatArray,
-    G: FloatArray,
-    DEC: FloatArray,
-    B: FloatArray,
-    Y: FloatArray,
+    mem: Memory,
     y: FloatArray,
     th: FloatArray,
-    qr: FloatArray,
-    dqr: FloatArray,
-    ddqr: FloatArray,
+    ref: FloatArray,
     lim: FloatArray,
     h: float,
     sig: FloatArray,
 ) -> int:
     """u = M̄·(k_p(q_r − q̂) + k_d(q̇_r − q̂̇) + q̈_r − x̂₃), after the LESO sample (eq 9)."""
     leso_update(C, S, y, h)
-    e0 = qr[0] - S[Q_HAT]
-    e1 = qr[1] - S[Q_HAT + 1]
-    de0 = dqr[0] - S[DQ_HAT]
-    de1 = dqr[1] - S[DQ_HAT + 1]
-    v0 = C[M_BAR] * (C[_KP] * e0 + C[_KD] * de0 + ddqr[0] - S[X3_HAT])
-    v1 = C[M_BAR + 1] * (C[_KP + 1] * e1 + C[_KD + 1] * de1 + ddqr[1] - S[X3_HAT + 1])
+    e0 = ref[Q_R, 0] - S[Q_HAT]
+    e1 = ref[Q_R, 1] - S[Q_HAT + 1]
+    de0 = ref[DQ_R, 0] - S[DQ_HAT]
+    de1 = ref[DQ_R, 1] - S[DQ_HAT + 1]
+    v0 = C[M_BAR] * (C[_KP] * e0 + C[_KD] * de0 + ref[DDQ_R, 0] - S[X3_HAT])
+    v1 = C[M_BAR + 1] * (C[_KP + 1] * e1 + C[_KD + 1] * de1 + ref[DDQ_R, 1] - S[X3_HAT + 1])
     flags = saturate(v0, v1, lim, sig)
     leso_epilogue(S, sig, e0, e1, de0, de1, -C[M_BAR] * S[X3_HAT], -C[M_BAR + 1] * S[X3_HAT + 1])
-    for j in range(SIG_S, SIG_U):  # no surface, no adaptive gains
-        sig[j] = np.nan
+    no_signals(sig, SIG_S, SIG_U)  # no surface, no adaptive gains
     return flags
 
 
 @reset_law
-def ladrc_reset(
-    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
-) -> None:
+def ladrc_reset(C: FloatArray, S: FloatArray, mem: Memory, q: FloatArray, dq: FloatArray, n_hat: FloatArray) -> None:
     """The LESO's restart from a measured position (warm-started q̂̇ and N̂)."""
     leso_reset(C, S, q, dq, n_hat)
 

@@ -25,12 +25,16 @@ from numba import njit
 
 from cdam_control.config import check_pairs
 from cdam_control.controllers.base import (
+    DDQ_R,
+    DQ_R,
+    Q_R,
     SIG_ETA1,
     SIG_ETA2,
     SIG_S,
     Controller,
     Dim,
     FloatArray,
+    Memory,
     Pair,
     ParamsError,
     Space,
@@ -216,16 +220,10 @@ _ETA, _INT, _RING = PROPOSED_S.starts
 def proposed_law(
     C: FloatArray,
     S: FloatArray,
-    W: FloatArray,
-    G: FloatArray,
-    DEC: FloatArray,
-    B: FloatArray,
-    Y: FloatArray,
+    mem: Memory,
     y: FloatArray,
     th: FloatArray,
-    qr: FloatArray,
-    dqr: FloatArray,
-    ddqr: FloatArray,
+    ref: FloatArray,
     lim: FloatArray,
     h: float,
     sig: FloatArray,
@@ -233,10 +231,10 @@ def proposed_law(
     """LESO sample (eq 9), the FONTSM surface (eq 10) with its fractional operators, the adaptive
     gains (eqs 16–17) and the super-twisting law (eqs 18–19)."""
     leso_update(C, S, y, h)
-    e0 = qr[0] - S[Q_HAT]
-    e1 = qr[1] - S[Q_HAT + 1]
-    de0 = dqr[0] - S[DQ_HAT]
-    de1 = dqr[1] - S[DQ_HAT + 1]
+    e0 = ref[Q_R, 0] - S[Q_HAT]
+    e1 = ref[Q_R, 1] - S[Q_HAT + 1]
+    de0 = ref[DQ_R, 0] - S[DQ_HAT]
+    de1 = ref[DQ_R, 1] - S[DQ_HAT + 1]
     nh0 = -C[M_BAR] * S[X3_HAT]
     nh1 = -C[M_BAR + 1] * S[X3_HAT + 1]
     # signals sig(e)^c₁ (joints 1, 2), sig(e)^c₂; operators (D^{b₁}, D^{b₁+1}), (D^{b₂−1}, D^{b₂})
@@ -246,7 +244,8 @@ def proposed_law(
     f[2] = sig_pow(e0, C[_C2])
     f[3] = sig_pow(e1, C[_C2 + 1])
     d = np.empty((4, 2))
-    S[_RING] = gl_push(W, G, DEC, B, Y, int(S[_RING]), f, d)
+    w, g, dec, buf, tail = mem
+    S[_RING] = gl_push(w, g, dec, buf, tail, int(S[_RING]), f, d)
     v0 = 0.0
     v1 = 0.0
     for i in range(2):
@@ -260,7 +259,7 @@ def proposed_law(
         eta2 = C[_TH3 + i] * eta
         sgn = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0)
         S[_INT + i] += h * sgn
-        phi = ddqr[i] + a1 * d[i, 1] + a2 * d[2 + i, 1] + eta * math.copysign(math.sqrt(abs(si)), si)
+        phi = ref[DDQ_R, i] + a1 * d[i, 1] + a2 * d[2 + i, 1] + eta * math.copysign(math.sqrt(abs(si)), si)
         phi += eta2 * S[_INT + i]
         sig[SIG_S + i] = si
         sig[SIG_ETA1 + i] = eta
@@ -275,9 +274,7 @@ def proposed_law(
 
 
 @reset_law
-def proposed_reset(
-    C: FloatArray, S: FloatArray, B: FloatArray, Y: FloatArray, q: FloatArray, dq: FloatArray, n_hat: FloatArray
-) -> None:
+def proposed_reset(C: FloatArray, S: FloatArray, mem: Memory, q: FloatArray, dq: FloatArray, n_hat: FloatArray) -> None:
     """The LESO's restart, η̂₁ at its initial value, no integral of sgn(s), the fractional memory
     cleared."""
     leso_reset(C, S, q, dq, n_hat)
@@ -285,8 +282,9 @@ def proposed_reset(
         S[_ETA + i] = C[_EINIT + i]
         S[_INT + i] = 0.0
     S[_RING] = 0.0
-    B[:, :] = 0.0
-    Y[:, :] = 0.0
+    _w, _g, _dec, buf, tail = mem
+    buf[:, :] = 0.0
+    tail[:, :] = 0.0
 
 
 class Proposed(Controller):
