@@ -1,6 +1,6 @@
 """The console scripts' entry points: each imports its node or tool only once a Ctrl-C can end
 the start-up cleanly (numba, rclpy and the rosbags type store take seconds to import, and a
-SIGINT during that used to print a KeyboardInterrupt traceback)."""
+SIGINT while they import would otherwise print a KeyboardInterrupt traceback)."""
 
 from __future__ import annotations
 

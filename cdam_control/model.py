@@ -37,7 +37,7 @@ Vector = Sequence[float] | FloatArray  # a per-joint value: a list, a tuple or a
 
 
 # What an arm of this package can be (SI units): generous for a bench-scale rig, and far below
-# what overflows the dynamics (a link of 1e10 m used to be simulated; of 1e300 m, overflow).
+# what overflows the dynamics (a link of 1e10 m would still be simulated; of 1e300 m, it overflows).
 PLANT_UPPER_BOUNDS: dict[str, float] = {
     "m1": 50.0,
     "m2": 50.0,

@@ -363,11 +363,11 @@ class Family:
         d = asdict(self)
         d["plant"] = self.plant.as_dict()
         if not self.hold:
-            del d["hold"]  # studies made before there was a hold keep their identity
+            del d["hold"]  # a default field is left out: a study keeps its identity as fields are added
         if not self.kick:
-            del d["kick"]  # and before there was a kick
+            del d["kick"]
         if self.kind == "around":
-            del d["kind"]  # and before there was a choice of family
+            del d["kind"]
         if self.kind != "identified":
             for k in ("identification", "margin", "model_error"):
                 del d[k]

@@ -46,9 +46,9 @@ class Objective:
         """The objective as the study's identity (a changed objective is a new study)."""
         d = asdict(self)
         if self.statistic == "percentile":
-            del d["statistic"]  # studies made before there was a choice keep their identity
+            del d["statistic"]  # a default field is left out: a study keeps its identity as fields are added
         if not self.hold_limit:
-            del d["hold_limit"], d["w_hold"]  # and before there was a hold rule
+            del d["hold_limit"], d["w_hold"]
         return d
 
     def describe(self) -> str:
