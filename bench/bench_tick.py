@@ -14,9 +14,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from cdam_control.joint_trajectory import JointTrajectorySampler
 from cdam_control.params import load_controller_config
 from cdam_control.supervisor import Supervisor
-from cdam_control.trajectories import JointTrajectorySampler
 from cdam_driver.c610 import Feedback, encode_feedback
 from cdam_driver.core import DEFAULT_RULES, DriverCore
 

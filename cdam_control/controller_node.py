@@ -70,10 +70,10 @@ from cdam_control.bag import (
 from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.proposed import ThetaOrderWarning
 from cdam_control.guard import GuardParams
+from cdam_control.joint_trajectory import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 from cdam_control.params import CONFIG_NAMES, ControllerConfig, ControllerNodeParameters, check_joint_range
 from cdam_control.stability import check_stable, violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
-from cdam_control.trajectories import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
 
 # Switches stay at most one per 20 ms, whatever a runtime change asks (a safety rule).
 # Parameter set requests per second (the node's clock) the node validates (a token bucket).

@@ -29,8 +29,8 @@ from numpy.typing import NDArray
 from cdam_common.timing import LoopStats
 from cdam_control.controllers import Controller, make_controller
 from cdam_control.guard import describe_trip, guard_check, new_state
+from cdam_control.joint_trajectory import JointTrajectorySampler, TrajectoryError
 from cdam_control.params import ControllerConfig
-from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
 
 FloatArray = NDArray[np.float64]
 TICK_BURST = 3.0  # ticks a run of closely stamped joint_states may have before the rate bound

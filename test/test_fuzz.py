@@ -15,7 +15,7 @@ from cdam_control.controllers import ParamsError, make_controller
 from cdam_control.controllers.fntsmc import FntsmcParams
 from cdam_control.controllers.ladrc import LadrcParams
 from cdam_control.controllers.proposed import ProposedParams
-from cdam_control.trajectories import JointTrajectorySampler, TrajectoryError
+from cdam_control.joint_trajectory import JointTrajectorySampler, TrajectoryError
 
 JOINTS = ("joint1", "joint2")
 anyfloat = st.floats(allow_nan=True, allow_infinity=True, width=64)

@@ -10,12 +10,13 @@ import pytest
 
 from cdam_control import bag, identify
 from cdam_control.controllers import make_controller
+from cdam_control.joint_trajectory import TrajectoryError, check_motion
 from cdam_control.kernel import simulate
 from cdam_control.model import Plant, PlantParams, effective_inertia
 from cdam_control.params import load_controller_config
 from cdam_control.scenarios import SCENARIOS
 from cdam_control.sim import motor_states, write_bag
-from cdam_control.trajectories import Multisine, TrajectoryError, check_motion
+from cdam_control.trajectories import Multisine
 from cdam_control.tune import draw_variants, rig_scenario
 
 JOINTS = ["joint1", "joint2"]

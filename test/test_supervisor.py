@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from cdam_control.controllers import make_controller
+from cdam_control.joint_trajectory import JointTrajectorySampler
 from cdam_control.params import load_controller_config
 from cdam_control.supervisor import TICK_BURST, Supervisor
-from cdam_control.trajectories import JointTrajectorySampler
 
 MS = 1_000_000
 J = ["joint1", "joint2"]
