@@ -148,7 +148,7 @@ def closed_loop_run(
     run = simulate(sc, ctrl, (periods + 1) * ref.period, seed, plant=plant)
     row["excite_s"] = time.perf_counter() - t0
     e = np.degrees(run.q_r - run.y)
-    row["ended"] = f"tracked with RMSE {np.sqrt(np.mean(e**2, axis=0)).round(2).tolist()} deg"
+    row["ended"] = run.stopped or f"tracked with RMSE {np.sqrt(np.mean(e**2, axis=0)).round(2).tolist()} deg"
     row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(run.y - np.array(HANGING)).max(axis=0))]
     row["saturation"] = float(np.mean(np.abs(run.u) >= np.asarray(cfg.torque_limit) - 1e-9))
     return run, row, prior, truth, ref.period

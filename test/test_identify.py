@@ -85,10 +85,16 @@ def test_check_motion_refuses_range_and_torque() -> None:
     check_motion(t, q, torque, [-2, -2], [2, 2], [3.0, 3.0])
 
 
-def _excitation_bag(tmp: Path, plant: PlantParams, pose: tuple[float, float], duration: float, seed: int) -> Path:
+def _excitation_bag(
+    tmp: Path, plant: PlantParams, pose: tuple[float, float], duration: float, seed: int
+) -> Path | None:
+    """The shipped LADRC's identify excitation on `plant`, as a bag; None where its guard stopped
+    the arm (the bag would be a few seconds of run and then the arm at rest)."""
     sc = rig_scenario("identify", pose)
     cfg = load_controller_config("controller_tuned.yaml")
     run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), duration, seed, plant)
+    if run.stopped:
+        return None
     path = tmp / f"excite-{seed}"
     write_bag(run, path)
     return path
@@ -96,13 +102,34 @@ def _excitation_bag(tmp: Path, plant: PlantParams, pose: tuple[float, float], du
 
 @pytest.fixture(scope="module")
 def drawn(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[PlantParams, tuple[float, float], Path]]:
-    """Three plants drawn like cdam-tune's family, each with a 30 s excitation bag."""
+    """Three plants drawn like cdam-tune's family, each with a 30 s excitation bag: the first
+    three of the draw whose excitation ran to its end (the third draw's is stopped by the guard
+    at 4.2 s, and `test_a_stopped_excitation_is_refused_for_it` takes that one)."""
     tmp = tmp_path_factory.mktemp("identify")
     out = []
-    for i, v in enumerate(draw_variants(PlantParams.from_yaml(), 3, seed=11)):
+    for i, v in enumerate(draw_variants(PlantParams.from_yaml(), 6, seed=11)):
         truth = rig_scenario("identify", v.pose).plant(v.plant)
-        out.append((truth, v.pose, _excitation_bag(tmp, v.plant, v.pose, 30.0, i)))
+        path = _excitation_bag(tmp, v.plant, v.pose, 30.0, i)
+        if path is not None:
+            out.append((truth, v.pose, path))
+        if len(out) == 3:
+            break
+    assert len(out) == 3
     return out
+
+
+def test_a_stopped_excitation_is_refused_for_it(tmp_path: Path) -> None:
+    """The third plant of the draw: the shipped LADRC loses it 4.2 s into the excitation and the
+    guard stops it; the bag (zero torque from then on) is refused for being too short a run, not
+    fitted on the arm at rest."""
+    v = draw_variants(PlantParams.from_yaml(), 3, seed=11)[2]
+    sc = rig_scenario("identify", v.pose)
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 30.0, 2, v.plant)
+    assert run.stopped.startswith("guard tripped at t = 4.2")
+    write_bag(run, tmp_path / "stopped")
+    with pytest.raises(identify.IdentifyError, match=r"the torque is zero from t = 4\.2\d s on"):
+        identify.load_recording(tmp_path / "stopped", JOINTS)
 
 
 def test_identifies_drawn_plants_within_the_targets(drawn: list) -> None:
@@ -751,3 +778,28 @@ def test_a_plant_whose_held_out_simulation_diverges_is_refused_saying_so(
     msg = _refused(capsys, [str(drawn[0][2]), "--out", str(tmp_path / "p.yaml")])
     assert "(VAF joint 1: its simulation diverges; at least 90 % is needed)" in msg
     assert not (tmp_path / "p.yaml").exists()
+
+
+def test_a_bag_whose_torque_ends_in_zero_is_cut_there_and_a_run_too_short_then_is_refused() -> None:
+    """What follows the last commanded torque (a stopped controller, an excitation that ended
+    before the recorder did) is not the run: the recording ends at it and says so; a zero tail
+    under a second is left, and a run cut below MIN_SECONDS is refused saying why."""
+    from cdam_control.identify.recording import without_idle_end
+
+    dt, n = 1e-3, 30_000
+    t = np.arange(n) * dt
+    u = np.column_stack([0.1 * np.sin(t), 0.05 * np.cos(t)])
+    q = np.column_stack([np.sin(t), np.cos(t)])
+    stopped = u.copy()
+    stopped[20_000:] = 0.0
+    cut = without_idle_end(identify.Recording(Path("stopped"), dt, q, q + 0.001, stopped, "joint", stopped.copy()))
+    assert len(cut.q) == len(cut.u) == len(cut.u_held) == len(cut.theta) == 20_000
+    assert "the torque is zero from t = 20.00 s to the end (10.0 s)" in cut.note
+    short = u.copy()
+    short[n - 500 :] = 0.0  # half a second: the end of a run, not a stop
+    kept = without_idle_end(identify.Recording(Path("ended"), dt, q, q, short, "joint"))
+    assert len(kept.q) == n and kept.note == ""
+    early = u.copy()
+    early[5_000:] = 0.0
+    with pytest.raises(identify.IdentifyError, match=r"zero from t = 5.00 s on .*at least 10 s are needed"):
+        without_idle_end(identify.Recording(Path("early"), dt, q, q, early, "joint"))

@@ -139,6 +139,8 @@ def run_cli(argv: list[str] | None = None) -> int:
     recs = []
     for b in args.bags:
         rec = load_recording(b, joints, args.angle, offsets)  # type: ignore[arg-type]
+        if rec.note:  # said now too: a refusal below may follow from it
+            print(f"cdam-identify: note: {rec.note}", file=sys.stderr)
         if args.cutoff >= 0.25 / rec.dt:
             raise UsageError(f"--cutoff: {args.cutoff} Hz must be below a quarter of the sample rate")
         check_excitation(rec, args.torque_limit, args.encoder_resolution)

@@ -61,6 +61,7 @@ def fit(
     shares: list[float] = []  # held out per bag (with --period: its last periods)
     averaged = 0  # periods averaged (one bag)
     averages: list[Averaged | None] = []  # per bag, where its periods were averaged
+    notes += [rec.note for rec in recs if rec.note]
     for rec in recs:
         n = len(rec.q)
         n_fit = round(n * (1.0 - validate))

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cdam_control.identify.thresholds import MIN_SECONDS, FloatArray
+from cdam_control.identify.thresholds import IDLE_END, MIN_SECONDS, FloatArray
 
 
 class IdentifyError(Exception):
@@ -33,6 +33,7 @@ class Recording:
     # effort): an open-loop excitation repeats exactly in its command, in its measurement only to
     # within the current loop's lag, the feedback's stamps and the sensor's noise
     u_command: FloatArray | None = None
+    note: str = ""  # what was cut from the bag on reading (`without_idle_end`), if anything
 
 
 # --- reading ---------------------------------------------------------------------------------
@@ -172,7 +173,35 @@ def load_recording(
     u_command = None
     if measured and command is not None and len(command[0]) >= 2 and np.all(np.isfinite(command[1])):
         u_command = _about_instants(grid, *command, measured=False)
-    return Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r, u_command)
+    return without_idle_end(Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r, u_command))
+
+
+def without_idle_end(rec: Recording) -> Recording:
+    """The recording up to its last commanded torque: a bag that goes on after the torque went
+    to zero for good (excitation_node's end before the recorder was stopped, or a controller
+    whose guard stopped the arm) is cut there, and `note` says so. What follows the last torque
+    is the arm at rest or falling, not the run, and the held-out validation would be made on it.
+    A bag that never commands a torque is left whole (`check_excitation` refuses it)."""
+    cmd = rec.u_command if rec.u_command is not None else rec.u
+    busy = np.flatnonzero(np.any(cmd != 0.0, axis=1))
+    n = len(rec.q)
+    if busy.size == 0 or n - (busy[-1] + 1) < round(IDLE_END / rec.dt):
+        return rec
+    end = int(busy[-1]) + 1
+    if end * rec.dt < MIN_SECONDS:
+        raise IdentifyError(
+            f"{rec.path}: the torque is zero from t = {end * rec.dt:.2f} s on (the run stopped: its controller's "
+            f"guard, say): {end * rec.dt:.1f} s of run, at least {MIN_SECONDS:g} s are needed"
+        )
+    note = (
+        f"{rec.path}: the torque is zero from t = {end * rec.dt:.2f} s to the end ({(n - end) * rec.dt:.1f} s): "
+        "the run is taken up to there"
+    )
+    cut = {f.name: getattr(rec, f.name) for f in fields(rec)}
+    for name in ("q", "theta", "u", "u_held", "q_r", "u_command"):
+        if cut[name] is not None:
+            cut[name] = cut[name][:end]
+    return Recording(**{**cut, "note": note})
 
 
 def _about_instants(grid: FloatArray, t: FloatArray, raw: FloatArray, measured: bool) -> FloatArray:

@@ -9,6 +9,7 @@ FloatArray = NDArray[np.float64]
 FORMATS = ("text", "markdown", "json")
 ANGLES = ("joint", "motor")
 MIN_SECONDS = 10.0
+IDLE_END = 1.0  # s: a bag whose torque is zero for longer than this at its end is cut there
 NOT_IDENTIFIABLE_RSE = 0.5
 SPLIT_CORRELATION = 0.9
 TAUT_SHARE = 0.2
