@@ -2,14 +2,15 @@
 
 On each of `--seeds` rigs (`mujoco_plant.draw_rig`, as bench_bringup and bench_transfer draw
 them): the closed-loop excitation of the README's step 1 (bench_bringup `--closed-loop`: the
-shipped LADRC tracking the identify multisine about the hanging pose, 6 × 10 s after a faded-in
-period), written as a bag; `cdam-identify --period 10` on it with the prior a user would give
-(the package plant with the rig's measured link lengths and payload), writing the plant file and
-the json report; then `cdam-tune` on that plant with `--controller ladrc,composite --trials N
---repeats 1 --variants 12 --hold 2 --statistic cvar --scenarios experiment`, once on the
-identified family (`--family identified --identified REPORT`) and once on the narrow family
-about the plant (`--spread 0.25`, the recipe before it); and the sets each wrote, and the shipped
-`controller_tuned.yaml`, on the rig itself (bench_transfer's run: a 3 s hanging hold, then
+shipped composite, `--step1`, tracking a multisine in `--band` 0.2-1.5 Hz about the hanging
+pose, 6 × 10 s after a faded-in period), written as a bag; `cdam-identify --period 10` on it
+with the prior a user would give (the package plant with the rig's measured link lengths and
+payload), writing the plant file and the json report; then `cdam-tune` on that plant with
+`--controller ladrc,composite --trials N --repeats 1 --variants 12 --hold 2 --statistic cvar
+--scenarios experiment`, once on the identified family (`--family identified --identified
+REPORT`) and once on the narrow family about the plant (`--spread 0.25`, the recipe before it);
+and the sets each wrote, and the shipped `controller_tuned.yaml`, on the rig itself
+(bench_transfer's run: a 3 s hanging hold, then
 0.5 / 0.4 rad cycloidal moves for 8 s).
 
 Prints per rig the wall time of each step and, per set and controller, the hold excursion [deg],
@@ -55,14 +56,16 @@ def prior_file(path: Path, seed: int) -> Path:
     return path
 
 
-def one_rig(seed: int, root: Path, trials: int, workers: int) -> dict[str, Any]:
+def one_rig(
+    seed: int, root: Path, trials: int, workers: int, step1: str = "composite", band: tuple[float, float] = (0.2, 1.5)
+) -> dict[str, Any]:
     d = root / f"rig{seed}"
     d.mkdir(parents=True, exist_ok=True)
     row: dict[str, Any] = {"rig": seed, "wall_s": {}}
     t0 = time.perf_counter()
     bag = d / f"rig{seed}"
     if not bag.exists():  # the closed-loop excitation, written as its bag (kept for a rerun)
-        run = bench_bringup.closed_loop_run(seed, "config/controller_tuned.yaml", "ladrc", 6)[0]
+        run = bench_bringup.closed_loop_run(seed, "config/controller_tuned.yaml", step1, 6, band=band)[0]
         bench_bringup.write_bag(run, bag)
     row["wall_s"]["excite"] = time.perf_counter() - t0
     prior = prior_file(d / "prior.yaml", seed)
@@ -103,12 +106,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(12)))
     ap.add_argument("--trials", type=int, default=200, help="per controller and family")
     ap.add_argument("--workers", type=int, default=1, help="cdam-tune's")
+    ap.add_argument("--step1", default="composite", help="the shipped set that tracks step 1's multisine")
+    ap.add_argument("--band", type=float, nargs=2, default=(0.2, 1.5), help="step 1's multisine band [Hz]")
     ap.add_argument("--root", default="e2e", help="where each rig's bag, plant, report and studies go (kept)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     rows = []
     for seed in tqdm(args.seeds, desc="rigs"):
-        r = one_rig(seed, Path(args.root), args.trials, args.workers)
+        r = one_rig(seed, Path(args.root), args.trials, args.workers, args.step1, tuple(args.band))
         rows.append(r)
         walls = ", ".join(f"{k} {v:.0f} s" for k, v in r["wall_s"].items())
         print(f"rig {seed}: {walls}" + (f"; {r['refused'][:150]}" if "refused" in r else ""), flush=True)
