@@ -1,21 +1,19 @@
 # The gains for a rig: tuned to hold over the stated rig ranges, not one plant (docs/tuning.md).
 # Tuned by cdam-tune (cdam_control/tune.py); each study whole (spec, every repeat, importances) is
-# in config/controller_tuned.json. proposed, fntsmc, composite: one study of all four controllers on
-# the rig family whose cables are drawn at 2-20 % of critical damping (rig_ranges):
+# in config/controller_tuned.json. All four sets are one study on the rig family whose cables are
+# drawn at 2-20 % of critical damping (rig_ranges):
 #   cdam-tune --controller proposed,ladrc,fntsmc,composite --family rig --hold 2 --statistic cvar
 #   --variants 24 --hold-limit 1 --kick --trials 300 --repeats 2 --workers 2 --out DIR (3804 s on 2 cores)
-# ladrc: the set before, from the family whose cable damping was drawn absolute (--trials 150, no
-#   hold rule): it tracks the bring-up's multisine closely enough to identify from (that study's
-#   LADRC does not: held-out VAF below 0), and where it does not hold a rig the guard stops it.
 # Family: 24 plant variants (seed 0, the stated rig ranges with their disturbances) x scenarios experiment, sim1, 8 s each (the first 2 s holding the start), each also held 4 s with its disturbance ending at 1 s, rig effects of experiment.
 # Objective: CVaR90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV; a run holding its start more than 1 deg off adds 10 deg per degree over.
 # Scores on the family of the study they come from (docs/results.md has them on MuJoCo rigs):
 # proposed: score 1.7704
-# ladrc: score 0.8070 (its own family, with the hold rule)
+# ladrc: score 1.8440
 # fntsmc: score 3.0124
 # composite: score 2.1154
-# controller: ladrc, the file's choice: it needs no motor_states (on the MuJoCo rigs FNTSMC and the
-# composite track closer; docs/results.md).
+# controller: ladrc, the file's choice: it needs no motor_states, and it held every drawn MuJoCo
+# rig measured within 1.01 deg (the arm written by hand within 2.5 deg); the composite tracks
+# 3-4x closer on most (docs/results.md).
 controller:
   ros__parameters:
     joints: [joint1, joint2]
@@ -44,9 +42,9 @@ controller:
       frac_horizon: 3600.0
 
     ladrc:                       # tuned
-      omega_c: [31.2696, 62.6647]
-      omega_o: [29.7118, 352.499]
-      m_bar: [0.0430056, 0.00105682]
+      omega_c: [9.72071, 94.4567]
+      omega_o: [33.9904, 155.001]
+      m_bar: [0.0348013, 0.00130671]
 
     fntsmc:                       # tuned
       alpha: [1.81021, 3.2055]
