@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -103,8 +104,8 @@ def _excitation_bag(
 @pytest.fixture(scope="module")
 def drawn(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[PlantParams, tuple[float, float], Path]]:
     """Three plants drawn like cdam-tune's family, each with a 30 s excitation bag: the first
-    three of the draw whose excitation ran to its end (the third draw's is stopped by the guard
-    at 4.2 s, and `test_a_stopped_excitation_is_refused_for_it` takes that one)."""
+    three of the draw whose excitation ran to its end (a run the guard stopped is
+    `test_a_stopped_excitation_is_refused_for_it`'s)."""
     tmp = tmp_path_factory.mktemp("identify")
     out = []
     for i, v in enumerate(draw_variants(PlantParams.from_yaml(), 6, seed=11)):
@@ -119,13 +120,17 @@ def drawn(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[PlantParams, t
 
 
 def test_a_stopped_excitation_is_refused_for_it(tmp_path: Path) -> None:
-    """The third plant of the draw: the shipped LADRC loses it 4.2 s into the excitation and the
-    guard stops it; the bag (zero torque from then on) is refused for being too short a run, not
-    fitted on the arm at rest."""
+    """The third plant of the draw under the LADRC set shipped before the cables were drawn by
+    their damping ratio: it loses the plant 4.2 s into the excitation and the guard stops it; the
+    bag (zero torque from then on) is refused for being too short a run, not fitted on the arm at
+    rest."""
     v = draw_variants(PlantParams.from_yaml(), 3, seed=11)[2]
     sc = rig_scenario("identify", v.pose)
     cfg = load_controller_config("controller_tuned.yaml")
-    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 30.0, 2, v.plant)
+    before = replace(
+        cfg.params_for("ladrc"), omega_c=(31.2696, 62.6647), omega_o=(29.7118, 352.499), m_bar=(0.0430056, 0.00105682)
+    )
+    run = simulate(sc, make_controller("ladrc", before, sc.h, cfg.torque_limit), 30.0, 2, v.plant)
     assert run.stopped.startswith("guard tripped at t = 4.2")
     write_bag(run, tmp_path / "stopped")
     with pytest.raises(identify.IdentifyError, match=r"the torque is zero from t = 4\.2\d s on"):
