@@ -11,14 +11,15 @@
 # ladrc: score 1.8440
 # fntsmc: score 3.0124
 # composite: score 2.1154
-# controller: ladrc, the file's choice: it needs no motor_states, and it held every drawn MuJoCo
-# rig measured within 1.01 deg (the arm written by hand within 2.5 deg); the composite tracks
-# 3-4x closer on most (docs/results.md).
+# controller: fntsmc, the file's choice: it needs no motor_states, the guard stopped it on none
+# of the MuJoCo rigs measured, and its worst is the lowest of the four there (0.73 deg on 24 drawn
+# rigs, 0.36 / 0.54 deg over CAN on the arm written by hand, where LADRC lost the arm); the
+# composite tracks closer on most (docs/results.md).
 controller:
   ros__parameters:
     joints: [joint1, joint2]
     rate_hz: 1000.0
-    controller: ladrc            # proposed | ladrc | fntsmc | composite
+    controller: fntsmc           # proposed | ladrc | fntsmc | composite
     torque_limit: [1.8, 1.8]
     state_timeout: 0.02
 
