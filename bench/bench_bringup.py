@@ -10,10 +10,11 @@ cdam-sim writes one, and `cdam-identify`'s fit runs on it with the prior a user 
 (config/plant.yaml with the rig's measured link lengths and its payload). The truth is MuJoCo's:
 its joint-space inertia and gravity at the identification's pose, its tendon stiffness.
 
-`--closed-loop PARAMS [--controller ladrc]` plays the bring-up's closed-loop round instead: that
-controller tracks a multisine about the hanging pose (faded in over a first period, then
-`--periods` periods of 10 s, ±`--amplitude` rad), and the bag is identified with `--period 10`,
-the periods found where its reference repeats.
+`--closed-loop PARAMS [--controller composite]` plays the bring-up's closed-loop round instead
+(the README's step 1): that controller tracks a multisine about the hanging pose (faded in over
+a first period, then `--periods` periods of 10 s, ±`--amplitude` rad in `--band`, by default
+0.2-1.5 Hz), and the bag is identified with `--period 10`, the periods found where its reference
+repeats.
 
 Prints per rig: how the excitation ended, the largest excursion while holding the first second,
 M̄ / K_s / gravity errors against the truth, whether each error lies within twice the reported
@@ -121,7 +122,7 @@ def closed_loop_run(
     controller: str,
     periods: int,
     amplitude: tuple[float, float] = (0.35, 0.35),
-    band: tuple[float, float] = (0.2, 2.0),
+    band: tuple[float, float] = (0.2, 1.5),
 ) -> tuple[Any, dict[str, Any], PlantParams, dict[str, float], float]:
     """`controller` of `params` (gains that hold a rig not yet identified: the rig family's)
     tracks the identify scenario's multisine about the hanging pose (±`amplitude` rad per joint
@@ -259,11 +260,11 @@ def main() -> None:
         help="instead of the open-loop excitation: this params file's --controller tracks a multisine about the "
         "hanging pose, and its bag is identified",
     )
-    ap.add_argument("--controller", default="ladrc", help="with --closed-loop (default %(default)s)")
+    ap.add_argument("--controller", default="composite", help="with --closed-loop (default %(default)s)")
     ap.add_argument(
         "--amplitude", type=float, nargs=2, default=(0.35, 0.35), help="with --closed-loop: the multisine's [rad]"
     )
-    ap.add_argument("--band", type=float, nargs=2, default=(0.2, 2.0), help="with --closed-loop: its band [Hz]")
+    ap.add_argument("--band", type=float, nargs=2, default=(0.2, 1.5), help="with --closed-loop: its band [Hz]")
     ap.add_argument("--force", action="store_true", help="fit past cdam-identify's gates (what would it write?)")
     ap.add_argument("--rig", default=None, help="a RigGeometry file instead of the drawn rigs")
     ap.add_argument(
