@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -197,11 +197,9 @@ def without_idle_end(rec: Recording) -> Recording:
         f"{rec.path}: the torque is zero from t = {end * rec.dt:.2f} s to the end ({(n - end) * rec.dt:.1f} s): "
         "the run is taken up to there"
     )
-    cut = {f.name: getattr(rec, f.name) for f in fields(rec)}
-    for name in ("q", "theta", "u", "u_held", "q_r", "u_command"):
-        if cut[name] is not None:
-            cut[name] = cut[name][:end]
-    return Recording(**{**cut, "note": note})
+    series = ("q", "theta", "u", "u_held", "q_r", "u_command")
+    cut = {name: getattr(rec, name)[:end] for name in series if getattr(rec, name) is not None}
+    return replace(rec, **cut, note=note)
 
 
 def _about_instants(grid: FloatArray, t: FloatArray, raw: FloatArray, measured: bool) -> FloatArray:
