@@ -65,6 +65,9 @@ HIGH_TORQUE = (0.02, 0.02)  # excitation_node's high_torque: over the cable mode
 FORCE = False  # --force: cdam-identify's, past its excitation and VAF gates
 POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
 RIG: tuple[str, float, float, float] | None = None  # --rig FILE and its --effects
+# the README's step 1 (--closed-loop): the shipped set that tracks the multisine, and its band
+STEP1_CONTROLLER = "composite"
+STEP1_BAND = (0.2, 1.5)
 
 
 def truth_terms(plant: MujocoPlant) -> dict[str, float]:
@@ -122,7 +125,7 @@ def closed_loop_run(
     controller: str,
     periods: int,
     amplitude: tuple[float, float] = (0.35, 0.35),
-    band: tuple[float, float] = (0.2, 1.5),
+    band: tuple[float, float] = STEP1_BAND,
 ) -> tuple[Any, dict[str, Any], PlantParams, dict[str, float], float]:
     """`controller` of `params` (gains that hold a rig not yet identified: the rig family's)
     tracks the identify scenario's multisine about the hanging pose (±`amplitude` rad per joint
@@ -260,11 +263,11 @@ def main() -> None:
         help="instead of the open-loop excitation: this params file's --controller tracks a multisine about the "
         "hanging pose, and its bag is identified",
     )
-    ap.add_argument("--controller", default="composite", help="with --closed-loop (default %(default)s)")
+    ap.add_argument("--controller", default=STEP1_CONTROLLER, help="with --closed-loop (default %(default)s)")
     ap.add_argument(
         "--amplitude", type=float, nargs=2, default=(0.35, 0.35), help="with --closed-loop: the multisine's [rad]"
     )
-    ap.add_argument("--band", type=float, nargs=2, default=(0.2, 1.5), help="with --closed-loop: its band [Hz]")
+    ap.add_argument("--band", type=float, nargs=2, default=STEP1_BAND, help="with --closed-loop: its band [Hz]")
     ap.add_argument("--force", action="store_true", help="fit past cdam-identify's gates (what would it write?)")
     ap.add_argument("--rig", default=None, help="a RigGeometry file instead of the drawn rigs")
     ap.add_argument(

@@ -57,7 +57,12 @@ def prior_file(path: Path, seed: int) -> Path:
 
 
 def one_rig(
-    seed: int, root: Path, trials: int, workers: int, step1: str = "composite", band: tuple[float, float] = (0.2, 1.5)
+    seed: int,
+    root: Path,
+    trials: int,
+    workers: int,
+    step1: str = bench_bringup.STEP1_CONTROLLER,
+    band: tuple[float, float] = bench_bringup.STEP1_BAND,
 ) -> dict[str, Any]:
     d = root / f"rig{seed}"
     d.mkdir(parents=True, exist_ok=True)
@@ -106,8 +111,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(12)))
     ap.add_argument("--trials", type=int, default=200, help="per controller and family")
     ap.add_argument("--workers", type=int, default=1, help="cdam-tune's")
-    ap.add_argument("--step1", default="composite", help="the shipped set that tracks step 1's multisine")
-    ap.add_argument("--band", type=float, nargs=2, default=(0.2, 1.5), help="step 1's multisine band [Hz]")
+    ap.add_argument(
+        "--step1", default=bench_bringup.STEP1_CONTROLLER, help="the shipped set that tracks step 1's multisine"
+    )
+    ap.add_argument(
+        "--band", type=float, nargs=2, default=bench_bringup.STEP1_BAND, help="step 1's multisine band [Hz]"
+    )
     ap.add_argument("--root", default="e2e", help="where each rig's bag, plant, report and studies go (kept)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
