@@ -241,7 +241,7 @@ def _se(est: dict[str, identify.Estimate], link: str, motor: str) -> float:
 def main() -> None:
     global AVERAGE, FORCE, HIGH_TORQUE, RIG
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rigs", type=int, default=12)
+    ap.add_argument("--rigs", type=int, default=None, help="how many rigs (default 12; with --rig, 1)")
     ap.add_argument("--first", type=int, default=0, help="seed of the first rig")
     ap.add_argument("--seeds", type=int, nargs="*", default=None, help="these rigs instead of --first/--rigs")
     ap.add_argument("--torque", type=float, nargs=2, default=(0.08, 0.04), help="excitation_node's torque")
@@ -286,7 +286,9 @@ def main() -> None:
     RIG = None if args.rig is None else (args.rig, *args.effects)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        seeds = args.seeds or list(range(args.first, args.first + args.rigs))
+        # a --rig file is one plant: its runs differ only by the seed of its noise
+        count = args.rigs if args.rigs is not None else (12 if args.rig is None else 1)
+        seeds = args.seeds or list(range(args.first, args.first + count))
         for seed in tqdm(seeds, desc="rigs"):
             if args.closed_loop:  # the bring-up's second round, and the same fit on its bag
                 run, row, prior, truth, period = closed_loop_run(
