@@ -65,9 +65,11 @@ HIGH_TORQUE = (0.02, 0.02)  # excitation_node's high_torque: over the cable mode
 FORCE = False  # --force: cdam-identify's, past its excitation and VAF gates
 POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
 RIG: tuple[str, float, float, float] | None = None  # --rig FILE and its --effects
-# the README's step 1 (--closed-loop): the shipped set that tracks the multisine, and its band
-STEP1_CONTROLLER = "composite"
+# the README's step 1 (--closed-loop): the shipped set that tracks the multisine (the file's
+# choice), its band, and the band of step 1 again where step 2 refuses the first
+STEP1_CONTROLLER = "fntsmc"
 STEP1_BAND = (0.2, 1.5)
+STEP1_AGAIN_BAND = (0.2, 2.0)
 
 
 def truth_terms(plant: MujocoPlant) -> dict[str, float]:

@@ -2,13 +2,15 @@
 
 On each of `--seeds` rigs (`mujoco_plant.draw_rig`, as bench_bringup and bench_transfer draw
 them): the closed-loop excitation of the README's step 1 (bench_bringup `--closed-loop`: the
-shipped composite, `--step1`, tracking a multisine in `--band` 0.2-1.5 Hz about the hanging
+shipped file's choice, `--step1`, tracking a multisine in `--band` 0.2-1.5 Hz about the hanging
 pose, 6 × 10 s after a faded-in period), written as a bag; `cdam-identify --period 10` on it
 with the prior a user would give (the package plant with the rig's measured link lengths and
-payload), writing the plant file and the json report; then `cdam-tune` on that plant with
-`--controller ladrc,composite --trials N --repeats 1 --variants 12 --hold 2 --statistic cvar
---scenarios experiment`, once on the identified family (`--family identified --identified
-REPORT`) and once on the narrow family about the plant (`--spread 0.25`, the recipe before it);
+payload), writing the plant file and the json report; where it refuses, step 1 again in
+`--again` 0.2-2 Hz and step 2 on that bag, as the README says; then `cdam-tune` on that plant
+with `--controller ladrc,composite --trials N --repeats 1 --variants 12 --hold 2 --statistic
+cvar --scenarios experiment`, on the `--families`: the identified family (`--family identified
+--identified REPORT`) and the narrow family about the plant (`--spread 0.25`, the recipe before
+it);
 and the sets each wrote, and the shipped `controller_tuned.yaml`, on the rig itself
 (bench_transfer's run: a 3 s hanging hold, then
 0.5 / 0.4 rad cycloidal moves for 8 s).
@@ -56,23 +58,17 @@ def prior_file(path: Path, seed: int) -> Path:
     return path
 
 
-def one_rig(
-    seed: int,
-    root: Path,
-    trials: int,
-    workers: int,
-    step1: str = bench_bringup.STEP1_CONTROLLER,
-    band: tuple[float, float] = bench_bringup.STEP1_BAND,
-) -> dict[str, Any]:
-    d = root / f"rig{seed}"
-    d.mkdir(parents=True, exist_ok=True)
-    row: dict[str, Any] = {"rig": seed, "wall_s": {}}
+def steps_1_and_2(
+    seed: int, d: Path, step1: str, band: tuple[float, float], name: str, row: dict[str, Any]
+) -> tuple[int, str, str]:
+    """Step 1 (`step1` tracking the multisine in `band`, its bag kept under `d` as `name` for a
+    rerun) and step 2 on its bag. Returns cdam-identify's exit code, its stdout and stderr."""
     t0 = time.perf_counter()
-    bag = d / f"rig{seed}"
-    if not bag.exists():  # the closed-loop excitation, written as its bag (kept for a rerun)
+    bag = d / name
+    if not bag.exists():
         run = bench_bringup.closed_loop_run(seed, "config/controller_tuned.yaml", step1, 6, band=band)[0]
         bench_bringup.write_bag(run, bag)
-    row["wall_s"]["excite"] = time.perf_counter() - t0
+    row["wall_s"][f"excite_{name}"] = time.perf_counter() - t0
     prior = prior_file(d / "prior.yaml", seed)
     t1 = time.perf_counter()
     out, err = io.StringIO(), io.StringIO()
@@ -80,20 +76,43 @@ def one_rig(
         rc = identify.main(
             [str(bag), "--period", "10", "--prior", str(prior), "--out", str(d / "rig.yaml"), "--format", "json"]
         )
-    row["wall_s"]["identify"] = time.perf_counter() - t1
+    row["wall_s"][f"identify_{name}"] = time.perf_counter() - t1
+    return rc, out.getvalue(), err.getvalue()
+
+
+def one_rig(
+    seed: int,
+    root: Path,
+    trials: int,
+    workers: int,
+    step1: str = bench_bringup.STEP1_CONTROLLER,
+    band: tuple[float, float] = bench_bringup.STEP1_BAND,
+    again: tuple[float, float] | None = bench_bringup.STEP1_AGAIN_BAND,
+    families: tuple[str, ...] = ("identified", "around"),
+) -> dict[str, Any]:
+    d = root / f"rig{seed}"
+    d.mkdir(parents=True, exist_ok=True)
+    row: dict[str, Any] = {"rig": seed, "wall_s": {}}
+    rc, out, err = steps_1_and_2(seed, d, step1, band, f"rig{seed}", row)
+    row["band"] = list(band)
+    if rc != 0 and again is not None:  # the README: where step 2 refuses the run, step 1 again up to 2 Hz
+        row["refused_first"] = err.strip().splitlines()[-1]
+        rc, out, err = steps_1_and_2(seed, d, step1, again, f"rig{seed}_again", row)
+        row["band"] = list(again)
     if rc != 0:
-        row["refused"] = err.getvalue().strip().splitlines()[-1]
+        row["refused"] = err.strip().splitlines()[-1]
         return row
-    (d / "report.json").write_text(out.getvalue())
+    (d / "report.json").write_text(out)
     common = ["--plant", str(d / "rig.yaml"), "--controller", ",".join(CONTROLLERS), "--trials", str(trials)]
     common += ["--repeats", "1", "--variants", "12", "--hold", "2", "--statistic", "cvar"]
     common += ["--scenarios", "experiment", "--workers", str(workers)]
-    families = {
+    families_argv = {
         "identified": ["--family", "identified", "--identified", str(d / "report.json")],
         "around": ["--spread", "0.25"],
     }
     params = {"shipped": "controller_tuned.yaml"}
-    for name, extra in families.items():
+    for name in families:
+        extra = families_argv[name]
         t2 = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
             rc = tune.main([*common, *extra, "--out", str(d / name)])
@@ -117,15 +136,29 @@ def main() -> None:
     ap.add_argument(
         "--band", type=float, nargs=2, default=bench_bringup.STEP1_BAND, help="step 1's multisine band [Hz]"
     )
+    ap.add_argument(
+        "--again",
+        type=float,
+        nargs=2,
+        default=bench_bringup.STEP1_AGAIN_BAND,
+        help="where step 2 refuses step 1's bag, step 1 again in this band (the README's recipe)",
+    )
+    ap.add_argument("--no-again", action="store_true", help="no second step 1")
+    ap.add_argument(
+        "--families", default="identified,around", help="the tuning families of step 3 (identified, around)"
+    )
     ap.add_argument("--root", default="e2e", help="where each rig's bag, plant, report and studies go (kept)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     rows = []
     for seed in tqdm(args.seeds, desc="rigs"):
-        r = one_rig(seed, Path(args.root), args.trials, args.workers, args.step1, tuple(args.band))
+        again = None if args.no_again else tuple(args.again)
+        families = tuple(args.families.split(","))
+        r = one_rig(seed, Path(args.root), args.trials, args.workers, args.step1, tuple(args.band), again, families)
         rows.append(r)
         walls = ", ".join(f"{k} {v:.0f} s" for k, v in r["wall_s"].items())
-        print(f"rig {seed}: {walls}" + (f"; {r['refused'][:150]}" if "refused" in r else ""), flush=True)
+        first = f"; first refused ({r['refused_first'][:120]})" if "refused_first" in r else ""
+        print(f"rig {seed}: {walls}{first}" + (f"; {r['refused'][:150]}" if "refused" in r else ""), flush=True)
         for s, per in r.get("runs", {}).items():
             for c, x in per.items():
                 rm = x["rmse_deg"]
