@@ -65,6 +65,7 @@ HIGH_TORQUE = (0.02, 0.02)  # excitation_node's high_torque: over the cable mode
 FORCE = False  # --force: cdam-identify's, past its excitation and VAF gates
 POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
 RIG: tuple[str, float, float, float] | None = None  # --rig FILE and its --effects
+DELAY: int | None = None  # --delay: the transport delay [periods] instead of the rig effects' one
 # the README's step 1 (--closed-loop): the shipped set that tracks the multisine (the file's
 # choice), its band, and the band of step 1 again where step 2 refuses the first
 STEP1_CONTROLLER = "fntsmc"
@@ -170,6 +171,10 @@ def rig_setup(seed: int) -> tuple[Any, MujocoPlant, dict[str, float], dict[str, 
         from cdam_control.rig import RigEffects
 
         drawn = DrawnRig(seed, RigGeometry.from_yaml(RIG[0]), RigEffects.experiment(*RIG[1:]), True)
+    if DELAY is not None:
+        from dataclasses import replace
+
+        drawn = replace(drawn, effects=replace(drawn.effects, delay_samples=DELAY))
     geo = drawn.geometry
     plant = MujocoPlant(geo)
     prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)
@@ -241,7 +246,7 @@ def _se(est: dict[str, identify.Estimate], link: str, motor: str) -> float:
 
 
 def main() -> None:
-    global AVERAGE, FORCE, HIGH_TORQUE, RIG
+    global AVERAGE, DELAY, FORCE, HIGH_TORQUE, RIG
     ap = argparse.ArgumentParser()
     ap.add_argument("--rigs", type=int, default=None, help="how many rigs (default 12; with --rig, 1)")
     ap.add_argument("--first", type=int, default=0, help="seed of the first rig")
@@ -280,12 +285,20 @@ def main() -> None:
         metavar=("A", "F", "NOISE"),
         help="with --rig: its periodic disturbance [N m] at [Hz] and torque noise [N m] (default: none)",
     )
+    ap.add_argument(
+        "--delay",
+        type=int,
+        default=None,
+        help="the transport delay [periods] (default the rig effects' 1; sim_rig's loop over CAN applies a "
+        "command from the period it was computed in: 0)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     AVERAGE = not args.no_average
     HIGH_TORQUE = tuple(args.high_torque)
     FORCE = args.force
     RIG = None if args.rig is None else (args.rig, *args.effects)
+    DELAY = args.delay
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         # a --rig file is one plant: its runs differ only by the seed of its noise

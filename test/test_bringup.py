@@ -69,13 +69,14 @@ def tracking(params_file: Path, plant_file: Path, seconds: float = 5.0) -> np.nd
 def test_bring_up_a_new_rig(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     truth = drawn_plant(1)
     rig = write_plant(truth, tmp_path / "truth.yaml")
-    # 1. the excitation, recorded as on the rig: the shipped composite on a multisine up to 1.5 Hz
+    # 1. the excitation, recorded as on the rig: the shipped file's choice (FNTSMC) on a
+    #    multisine up to 1.5 Hz
     excitation = {"reference": "multisine", "start": list(POSE), "amplitude": [0.3, 0.3], "period": 10.0}
     excitation |= {"band": [0.2, 1.5], "repetitions": 3, "lead_time": 1.0}
     with ros_session() as (ctx, executor):
         rec = excitation_recorder(ctx, tmp_path)
         executor.add_node(rec)
-        loop = CanLoop(ctx, executor, SHIPPED, "composite", excitation, {"plant_file": str(rig)})
+        loop = CanLoop(ctx, executor, SHIPPED, "fntsmc", excitation, {"plant_file": str(rig)})
         n = rec.per_topic
 
         def recorded() -> bool:
