@@ -45,6 +45,7 @@ def one(
     seconds: float,
     disturbance_stop: float = 0.0,
     rig: tuple[str, float, float, float] | None = None,
+    delay: int | None = None,
 ) -> dict[str, Any]:
     """`controller` of the params file `params` on rig `seed` (`run_rig`)."""
     from cdam_control.params import load_controller_config
@@ -52,7 +53,8 @@ def one(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cfg = load_controller_config(params)
-    return run_rig(seed, controller, cfg.params_for(controller), cfg.torque_limit, hold, seconds, disturbance_stop, rig)
+    gains = cfg.params_for(controller)
+    return run_rig(seed, controller, gains, cfg.torque_limit, hold, seconds, disturbance_stop, rig, delay)
 
 
 def run_rig(
@@ -64,11 +66,13 @@ def run_rig(
     seconds: float,
     disturbance_stop: float = 0.0,
     rig: tuple[str, float, float, float] | None = None,
+    delay: int | None = None,
 ) -> dict[str, Any]:
     """`controller` with its parameter set `gains` on MuJoCo rig `seed` (or on the rig file of
     `rig`, (path, disturbance amplitude [N m], its frequency [Hz], torque noise [N m]), the seed
     then only seeding its noise): the hanging hold, then the moves; the rig's periodic
-    disturbance ends at `disturbance_stop` [s] if > 0. Returns the row the tables are made of."""
+    disturbance ends at `disturbance_stop` [s] if > 0; the transport delay is `delay` periods
+    where given (else the rig effects' one). Returns the row the tables are made of."""
     from dataclasses import replace
 
     from cdam_control.controllers import make_controller
@@ -86,6 +90,8 @@ def run_rig(
 
         drawn = DrawnRig(seed, RigGeometry.from_yaml(rig[0]), RigEffects.experiment(*rig[1:]), True)
     fx = replace(drawn.effects, disturbance_stop=disturbance_stop)
+    if delay is not None:
+        fx = replace(fx, delay_samples=delay)
     moves = Held(Cycloidal(start=HANGING, delta=(0.5, 0.4), period=2.0), hold)
     sc = replace(SCENARIOS["experiment"], name=f"rig{seed}", reference=moves, slack=None).with_effects(fx)
     with warnings.catch_warnings():
@@ -148,6 +154,12 @@ def main() -> None:
         metavar=("A", "F", "NOISE"),
         help="with --rig: its periodic disturbance [N m] at [Hz] and torque noise [N m] (default %(default)s)",
     )
+    ap.add_argument(
+        "--delay",
+        type=int,
+        default=None,
+        help="the transport delay [periods] (default the rig effects' 1; sim_rig's loop over CAN: 0)",
+    )
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -159,11 +171,15 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers) as pool:
         rig = None if args.rig is None else (args.rig, *args.effects)
         futures = [
-            pool.submit(one, s, c, args.params, args.hold, args.moves, args.disturbance_stop, rig) for s, c in cases
+            pool.submit(one, s, c, args.params, args.hold, args.moves, args.disturbance_stop, rig, args.delay)
+            for s, c in cases
         ]
         rows = [f.result() for f in tqdm(futures, desc="runs")]
     on = f" on {args.rig} (disturbance {args.effects[0]:g} N m at {args.effects[1]:g} Hz)" if args.rig else ""
-    print(f"{args.params}{on}, hold {args.hold:g} s at the hanging pose, then 0.5 / 0.4 rad cycloidal moves in 2 s")
+    delay = "" if args.delay is None else f", transport delay {args.delay} periods"
+    print(
+        f"{args.params}{on}{delay}, hold {args.hold:g} s at the hanging pose, then 0.5 / 0.4 rad cycloidal moves in 2 s"
+    )
     if after:
         print(f"the disturbance ends {args.disturbance_stop:g} s into the hold; after: the hold's last second")
     width = 34 if after else 27
