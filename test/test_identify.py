@@ -808,3 +808,34 @@ def test_a_bag_whose_torque_ends_in_zero_is_cut_there_and_a_run_too_short_then_i
     early[5_000:] = 0.0
     with pytest.raises(identify.IdentifyError, match=r"zero from t = 5.00 s on .*at least 10 s are needed"):
         without_idle_end(identify.Recording(Path("early"), dt, q, q, early, "joint"))
+
+
+def test_a_closed_loop_bag_recorded_past_its_trajectory_is_cut_where_the_reference_stopped() -> None:
+    """A recorder left running after reference_node's trajectory ended records the arm held at
+    its last point: the recording ends where the reference last moved and says so; a still tail
+    under a second, an open-loop bag and a reference that never moves are left; a run cut below
+    MIN_SECONDS is refused saying why."""
+    from cdam_control.identify.recording import without_still_reference_end
+
+    dt, n = 1e-3, 30_000
+    t = np.arange(n) * dt
+    u = np.column_stack([0.1 * np.sin(t), 0.05 * np.cos(t)])
+    q = np.column_stack([np.sin(t), np.cos(t)])
+    held = q.copy()
+    held[20_000:] = held[19_999]  # the trajectory's last point, held for 10 s
+    rec = identify.Recording(Path("held"), dt, q, q + 0.001, u, "joint", u.copy(), held, u.copy())
+    cut = without_still_reference_end(rec)
+    assert len(cut.q) == len(cut.u) == len(cut.q_r) == len(cut.u_command) == len(cut.theta) == 20_000
+    assert np.array_equal(cut.q_r, held[:20_000])
+    assert "the reference stays still from t = 20.00 s to the end (10.0 s" in cut.note
+    short = q.copy()
+    short[n - 500 :] = short[n - 501]
+    assert without_still_reference_end(identify.Recording(Path("s"), dt, q, q, u, "joint", q_r=short)).note == ""
+    assert without_still_reference_end(identify.Recording(Path("open"), dt, q, q, u, "joint")).note == ""
+    still = np.tile(q[0], (n, 1))
+    kept = without_still_reference_end(identify.Recording(Path("hold"), dt, q, q, u, "joint", q_r=still))
+    assert len(kept.q) == n and kept.note == ""
+    early = q.copy()
+    early[5_000:] = early[4_999]
+    with pytest.raises(identify.IdentifyError, match=r"still from t = 5.00 s on: .*at least 10 s are needed"):
+        without_still_reference_end(identify.Recording(Path("early"), dt, q, q, u, "joint", q_r=early))

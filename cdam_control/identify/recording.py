@@ -33,7 +33,7 @@ class Recording:
     # effort): an open-loop excitation repeats exactly in its command, in its measurement only to
     # within the current loop's lag, the feedback's stamps and the sensor's noise
     u_command: FloatArray | None = None
-    note: str = ""  # what was cut from the bag on reading (`without_idle_end`), if anything
+    note: str = ""  # what was cut from the bag on reading (`without_idle_end`, `without_still_reference_end`)
 
 
 # --- reading ---------------------------------------------------------------------------------
@@ -173,7 +173,8 @@ def load_recording(
     u_command = None
     if measured and command is not None and len(command[0]) >= 2 and np.all(np.isfinite(command[1])):
         u_command = _about_instants(grid, *command, measured=False)
-    return without_idle_end(Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r, u_command))
+    rec = Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r, u_command)
+    return without_still_reference_end(without_idle_end(rec))
 
 
 def without_idle_end(rec: Recording) -> Recording:
@@ -197,9 +198,39 @@ def without_idle_end(rec: Recording) -> Recording:
         f"{rec.path}: the torque is zero from t = {end * rec.dt:.2f} s to the end ({(n - end) * rec.dt:.1f} s): "
         "the run is taken up to there"
     )
+    return _cut(rec, end, note)
+
+
+def without_still_reference_end(rec: Recording) -> Recording:
+    """A closed-loop recording up to where its reference last moved: a bag recorded on after
+    the excitation's trajectory ended holds the arm at the trajectory's last point, which is not
+    the excitation (and the held-out validation, made on the bag's end, would be made on that
+    hold). Cut there where the reference stays still for more than IDLE_END, with a note; an
+    open-loop bag, or one whose reference never moves, is left whole."""
+    if rec.q_r is None:
+        return rec
+    moving = np.flatnonzero(np.any(np.abs(np.diff(rec.q_r, axis=0)) > 1e-12, axis=1))
+    n = len(rec.q)
+    if moving.size == 0 or n - (moving[-1] + 2) < round(IDLE_END / rec.dt):
+        return rec
+    end = int(moving[-1]) + 2
+    if end * rec.dt < MIN_SECONDS:
+        raise IdentifyError(
+            f"{rec.path}: the reference stays still from t = {end * rec.dt:.2f} s on: {end * rec.dt:.1f} s of "
+            f"excitation, at least {MIN_SECONDS:g} s are needed"
+        )
+    note = (
+        f"{rec.path}: the reference stays still from t = {end * rec.dt:.2f} s to the end "
+        f"({(n - end) * rec.dt:.1f} s, the trajectory over): the run is taken up to there"
+    )
+    return _cut(rec, end, note)
+
+
+def _cut(rec: Recording, end: int, note: str) -> Recording:
+    """`rec`'s first `end` samples, with `note` added to its notes."""
     series = ("q", "theta", "u", "u_held", "q_r", "u_command")
     cut = {name: getattr(rec, name)[:end] for name in series if getattr(rec, name) is not None}
-    return replace(rec, **cut, note=note)
+    return replace(rec, **cut, note="; ".join(x for x in (rec.note, note) if x))
 
 
 def _about_instants(grid: FloatArray, t: FloatArray, raw: FloatArray, measured: bool) -> FloatArray:
