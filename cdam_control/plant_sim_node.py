@@ -15,8 +15,10 @@ command frames (0x200/0x1FF) for its `esc_ids`, applies the current through a fi
 current loop (`current_lag`), 1 mA steps and ±10 A, and each period sends feedback frames
 (rotor angle before the 36:1 gearbox, rotor rpm, current) from the motor-side state of the
 model. Like an ESC whose host went quiet, it keeps the last current: the driver must zero it.
-The bus itself is the transport delay here; `delay_samples` and `current_resolution` are for
-topic mode.
+The bus is the only transport delay here, and it is less than a period: a command the
+controller answers within the period flows from the next period on, where the offline rig holds
+it one period more (docs/simulation.md); `delay_samples` and `current_resolution` are for topic
+mode.
 
 `mode: topic`: subscribes `torque_command` (joint torque, matched by name), integrates the plant
 with the torque held over each period, and publishes `joint_states` as the joint encoders would
