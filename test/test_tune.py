@@ -312,6 +312,28 @@ def test_a_kicked_family_scores_the_larger_settled_hold_of_each_run_and_its_kick
         tune.Family(base, kick=True)
 
 
+def test_a_family_with_delays_runs_every_run_once_per_transport_delay(tmp_path: Path, capsys) -> None:
+    """--delays 0,1: each (variant, scenario) run, and its kicked hold, once at each delay, the
+    rest of its rig effects its own; the delays are part of the study's identity, and a delay
+    the rig cannot play is refused."""
+    base = PlantParams.from_yaml()
+    plain = tune.Family(base, variants=2, scenarios=("experiment",), duration=3.0, hold=1.0, kind="rig", kick=True)
+    both = replace(plain, delays=(0, 1))
+    one, two = plain.jobs("ladrc", None, (1.8, 1.8)), both.jobs("ladrc", None, (1.8, 1.8))
+    assert len(two) == 2 * len(one)
+    assert [j.scenario.effects.delay_samples for j in one] == [1] * len(one)
+    assert [j.scenario.effects.delay_samples for j in two] == [0, 1] * len(one)
+    assert [replace(j.scenario.effects, delay_samples=1) for j in two[::2]] == [j.scenario.effects for j in one]
+    assert "delays" not in plain.spec() and both.spec()["delays"] == [0, 1]
+    for bad in ((1, 1), (-1,), (101,)):
+        with pytest.raises(ValueError, match="delays are distinct periods"):
+            replace(plain, delays=bad)
+    for bad in ("0,x", "1,1", "-1"):
+        assert tune.main(["--delays", bad, "--trials", "1", "--out", str(tmp_path / "t")]) == 2
+        assert "--delays" in capsys.readouterr().err
+    assert not (tmp_path / "t").exists()
+
+
 def test_embedded_study_writes_a_params_file_both_loaders_take_and_resumes(tmp_path: Path, capsys) -> None:
     out = tmp_path / "t"
     argv = ["--controller", "ladrc,fntsmc", "--trials", "4", *SMALL, "--out", str(out)]

@@ -147,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
         f"{KICK_STOP:g} s, and its settled hold there counts too (a limit cycle a kick reaches; docs/tuning.md)",
     )
     ap.add_argument(
+        "--delays",
+        default="",
+        help="comma-separated transport delays [periods]: every run once at each (default: the scenario's, 1; "
+        "0 is the loop over CAN, docs/simulation.md)",
+    )
+    ap.add_argument(
         "--statistic",
         choices=STATISTICS,
         default="percentile",
@@ -185,6 +191,12 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         raise UsageError(f"--hold-limit: degrees >= 0 (0: no rule), got {args.hold_limit}")
     if args.kick and not args.hold:
         raise UsageError("--kick: only with --hold (the kicked hold is scored by the hold's rule)")
+    try:
+        delays = tuple(int(x) for x in args.delays.split(",") if x.strip())
+    except ValueError:
+        raise UsageError(f"--delays: comma-separated whole periods, got '{args.delays}'") from None
+    if len(set(delays)) != len(delays) or any(not 0 <= d <= 100 for d in delays):
+        raise UsageError(f"--delays: distinct periods in [0, 100], got '{args.delays}'")
     identification = None
     if args.family == "identified":
         if args.identified is None:
@@ -209,6 +221,7 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         args.margin,
         args.model_error,
         args.kick,
+        delays,
     )
     if identification is not None:
         _, clipped = family.draws()  # refuses a spread that leaves no physical plant

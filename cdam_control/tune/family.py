@@ -294,10 +294,16 @@ class Family:
     # every run also held KICK_HOLD s with its disturbance ending KICK_STOP s in; the larger settled
     # hold of the two is the run's (`run`)
     kick: bool = False
+    # each run once per transport delay [periods] here (empty: the scenario's own, one period):
+    # offline a command flows one period after the state it answers, over CAN from the next
+    # period on (docs/simulation.md), and a rig lies between
+    delays: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.kick and not self.hold:
             raise ValueError("family: a kick goes with a hold (--hold)")
+        if len(set(self.delays)) != len(self.delays) or any(not 0 <= d <= 100 for d in self.delays):
+            raise ValueError(f"family: delays are distinct periods in [0, 100], got {list(self.delays)}")
         if self.kind not in FAMILIES:
             raise ValueError(f"family: one of {', '.join(FAMILIES)}, got '{self.kind}'")
         if (self.kind == "identified") != (self.identification is not None):
@@ -325,20 +331,25 @@ class Family:
         return self.draws()[0]
 
     def jobs(self, controller: str, params: Any, torque_limit: Pair) -> list[kernel.Job]:
-        """A run per (variant, scenario); with `kick`, then each one's kicked hold in the same order."""
+        """A run per (variant, scenario, delay); with `kick`, then each one's kicked hold in the
+        same order."""
 
-        def job(v: Variant, s: str, hold: float | None, duration: float, stop: float = 0.0) -> kernel.Job:
+        def job(
+            v: Variant, s: str, hold: float | None, duration: float, delay: int | None, stop: float = 0.0
+        ) -> kernel.Job:
             sc = self.scenario(s, v.pose, hold)
             sc = sc.with_effects(v.effects) if v.effects is not None else sc
             sc = sc.with_effect(disturbance_stop=stop) if stop else sc
+            sc = sc.with_effect(delay_samples=delay) if delay is not None else sc
             return kernel.Job(controller, params, sc, v.plant, 0, duration, torque_limit)
 
         out, kicked = [], []
         for v in self.variants_drawn():
             for s in self.scenarios:
-                out.append(job(v, s, None, self.duration))
-                if self.kick:
-                    kicked.append(job(v, s, KICK_HOLD, KICK_HOLD, KICK_STOP))
+                for d in self.delays or (None,):
+                    out.append(job(v, s, None, self.duration, d))
+                    if self.kick:
+                        kicked.append(job(v, s, KICK_HOLD, KICK_HOLD, d, KICK_STOP))
         return out + kicked
 
     def run(self, controller: str, params: Any, torque_limit: Pair, threads: int) -> list[kernel.RunResult]:
@@ -366,6 +377,10 @@ class Family:
             del d["hold"]  # a default field is left out: a study keeps its identity as fields are added
         if not self.kick:
             del d["kick"]
+        if not self.delays:
+            del d["delays"]
+        else:
+            d["delays"] = list(self.delays)
         if self.kind == "around":
             del d["kind"]
         if self.kind != "identified":
