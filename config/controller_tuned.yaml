@@ -1,13 +1,16 @@
 # The gains for a rig: tuned to hold over the stated rig ranges, not one plant (docs/tuning.md).
-# Tuned by cdam-tune (cdam_control/tune.py); each study whole (spec, every repeat, importances) is
-# in config/controller_tuned.json. All four sets are one study on the rig family whose cables are
-# drawn at 2-20 % of critical damping (rig_ranges):
+# Tuned by cdam-tune (cdam_control/tune/); each study whole (spec, every repeat, importances) is
+# in config/controller_tuned.json. LADRC, FNTSMC and the composite are one study on the rig
+# family whose cables are drawn at 2-20 % of critical damping (rig_ranges):
 #   cdam-tune --controller proposed,ladrc,fntsmc,composite --family rig --hold 2 --statistic cvar
 #   --variants 24 --hold-limit 1 --kick --trials 300 --repeats 2 --workers 2 --out DIR (3804 s on 2 cores)
+# The proposed set is the same study with every run at both transport delays (0 and 1 periods:
+# over CAN a command flows from the next period on, offline one period later; docs/simulation.md):
+#   the same with --controller proposed --delays 0,1 --base controller_tuned.yaml (994 s)
 # Family: 24 plant variants (seed 0, the stated rig ranges with their disturbances) x scenarios experiment, sim1, 8 s each (the first 2 s holding the start), each also held 4 s with its disturbance ending at 1 s, rig effects of experiment.
 # Objective: CVaR90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV; a run holding its start more than 1 deg off adds 10 deg per degree over.
 # Scores on the family of the study they come from (docs/results.md has them on MuJoCo rigs):
-# proposed: score 1.7704
+# proposed: score 0.9359 (on the family at both delays)
 # ladrc: score 1.8440
 # fntsmc: score 3.0124
 # composite: score 2.1154
@@ -24,21 +27,21 @@ controller:
     state_timeout: 0.02
 
     proposed:                       # tuned
-      m_bar: [0.0561532, 0.0110117]
-      a1: [0.904524, 1.58011]
-      a2: [79.4511, 22.8668]
-      b1: [0.295247, 0.458743]
-      b2: [0.327258, 0.512836]
-      c1: [0.977972, 0.956681]
-      c2: [0.959194, 0.758786]
-      eta_max: [0.373012, 29.1222]
-      eta_min: [0.202925, 0.478451]
-      theta1: [1.78613, 86.9472]
-      theta2: [300.25, 432.169]
-      theta3: [2.13545, 0.0101509]
-      omega_o: [25.6266, 40.4994]
-      delta: [0.171035, 0.98061]
-      eta_init: [0.202925, 0.478451]
+      m_bar: [0.0512869, 0.0193539]
+      a1: [0.843211, 0.446268]
+      a2: [136.006, 21.2182]
+      b1: [0.463223, 0.551098]
+      b2: [0.375546, 0.487216]
+      c1: [0.928067, 0.919728]
+      c2: [0.963013, 0.693875]
+      eta_max: [0.123505, 41.4612]
+      eta_min: [0.0570987, 0.568528]
+      theta1: [0.211083, 323.063]
+      theta2: [922.141, 376.58]
+      theta3: [3.46809, 0.0364935]
+      omega_o: [22.676, 23.9605]
+      delta: [0.417468, 0.391698]
+      eta_init: [0.0570987, 0.568528]
       frac_window: 500
       frac_horizon: 3600.0
 
