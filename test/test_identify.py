@@ -837,5 +837,5 @@ def test_a_closed_loop_bag_recorded_past_its_trajectory_is_cut_where_the_referen
     assert len(kept.q) == n and kept.note == ""
     early = q.copy()
     early[5_000:] = early[4_999]
-    with pytest.raises(identify.IdentifyError, match=r"still from t = 5.00 s on: .*at least 10 s are needed"):
+    with pytest.raises(identify.IdentifyError, match=r"still from t = 5.00 s on .*at least 10 s are needed"):
         without_still_reference_end(identify.Recording(Path("early"), dt, q, q, u, "joint", q_r=early))

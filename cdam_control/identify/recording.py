@@ -185,20 +185,9 @@ def without_idle_end(rec: Recording) -> Recording:
     A bag that never commands a torque is left whole (`check_excitation` refuses it)."""
     cmd = rec.u_command if rec.u_command is not None else rec.u
     busy = np.flatnonzero(np.any(cmd != 0.0, axis=1))
-    n = len(rec.q)
-    if busy.size == 0 or n - (busy[-1] + 1) < round(IDLE_END / rec.dt):
+    if busy.size == 0:
         return rec
-    end = int(busy[-1]) + 1
-    if end * rec.dt < MIN_SECONDS:
-        raise IdentifyError(
-            f"{rec.path}: the torque is zero from t = {end * rec.dt:.2f} s on (the run stopped: its controller's "
-            f"guard, say): {end * rec.dt:.1f} s of run, at least {MIN_SECONDS:g} s are needed"
-        )
-    note = (
-        f"{rec.path}: the torque is zero from t = {end * rec.dt:.2f} s to the end ({(n - end) * rec.dt:.1f} s): "
-        "the run is taken up to there"
-    )
-    return _cut(rec, end, note)
+    return _cut_after(rec, int(busy[-1]) + 1, "the torque is zero", " (the run stopped: its controller's guard, say)")
 
 
 def without_still_reference_end(rec: Recording) -> Recording:
@@ -210,24 +199,24 @@ def without_still_reference_end(rec: Recording) -> Recording:
     if rec.q_r is None:
         return rec
     moving = np.flatnonzero(np.any(np.abs(np.diff(rec.q_r, axis=0)) > 1e-12, axis=1))
-    n = len(rec.q)
-    if moving.size == 0 or n - (moving[-1] + 2) < round(IDLE_END / rec.dt):
+    if moving.size == 0:
         return rec
-    end = int(moving[-1]) + 2
-    if end * rec.dt < MIN_SECONDS:
+    return _cut_after(rec, int(moving[-1]) + 2, "the reference stays still", " (the trajectory over)")
+
+
+def _cut_after(rec: Recording, end: int, what: str, why: str) -> Recording:
+    """`rec`'s first `end` samples where `what` holds for more than IDLE_END after them, with a
+    note added to its notes; refused (IdentifyError) where that leaves less than MIN_SECONDS."""
+    n = len(rec.q)
+    if n - end < round(IDLE_END / rec.dt):
+        return rec
+    t = end * rec.dt
+    if t < MIN_SECONDS:
         raise IdentifyError(
-            f"{rec.path}: the reference stays still from t = {end * rec.dt:.2f} s on: {end * rec.dt:.1f} s of "
-            f"excitation, at least {MIN_SECONDS:g} s are needed"
+            f"{rec.path}: {what} from t = {t:.2f} s on{why}: {t:.1f} s of run, at least {MIN_SECONDS:g} s are needed"
         )
-    note = (
-        f"{rec.path}: the reference stays still from t = {end * rec.dt:.2f} s to the end "
-        f"({(n - end) * rec.dt:.1f} s, the trajectory over): the run is taken up to there"
-    )
-    return _cut(rec, end, note)
-
-
-def _cut(rec: Recording, end: int, note: str) -> Recording:
-    """`rec`'s first `end` samples, with `note` added to its notes."""
+    tail = (n - end) * rec.dt
+    note = f"{rec.path}: {what} from t = {t:.2f} s to the end ({tail:.1f} s): the run is taken up to there"
     series = ("q", "theta", "u", "u_held", "q_r", "u_command")
     cut = {name: getattr(rec, name)[:end] for name in series if getattr(rec, name) is not None}
     return replace(rec, **cut, note="; ".join(x for x in (rec.note, note) if x))
