@@ -14,10 +14,11 @@
 # ladrc: score 1.8440
 # fntsmc: score 3.0124
 # composite: score 2.1154
-# controller: fntsmc, the file's choice: it needs no motor_states, the guard stopped it on none
-# of the MuJoCo rigs measured, and its worst is the lowest of the four there (0.73 deg on 24 drawn
-# rigs, 0.36 / 0.54 deg over CAN on the arm written by hand, where LADRC lost the arm); the
-# composite tracks closer on most (docs/results.md).
+# controller: fntsmc, the file's choice: it needs no motor_states, and the guard stopped it on
+# none of the MuJoCo rigs measured, at either transport delay, the arm written by hand included
+# (0.73 deg worst on 24 drawn rigs; 0.36 / 0.54 deg over CAN on the arm written by hand, where
+# LADRC lost the arm and the guard stops the proposed set); the proposed set and the composite
+# track closer on most drawn rigs (docs/results.md).
 controller:
   ros__parameters:
     joints: [joint1, joint2]
