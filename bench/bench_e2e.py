@@ -150,10 +150,12 @@ def main() -> None:
     ap.add_argument("--root", default="e2e", help="where each rig's bag, plant, report and studies go (kept)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    again = None if args.no_again else tuple(args.again)
+    families = tuple(f.strip() for f in args.families.split(","))
+    if not families or not set(families) <= set(SETS[:2]):
+        ap.error(f"--families: some of {', '.join(SETS[:2])}, got '{args.families}'")
     rows = []
     for seed in tqdm(args.seeds, desc="rigs"):
-        again = None if args.no_again else tuple(args.again)
-        families = tuple(args.families.split(","))
         r = one_rig(seed, Path(args.root), args.trials, args.workers, args.step1, tuple(args.band), again, families)
         rows.append(r)
         walls = ", ".join(f"{k} {v:.0f} s" for k, v in r["wall_s"].items())

@@ -41,6 +41,7 @@ CURRENT_RESOLUTION = CURRENT_STEP  # A
 ENCODER_RESOLUTION = math.radians(0.044)  # AMT102-V at the joint
 # The C610's rotor angle at the joint: 8192 counts per rotor turn through the 36:1 gearbox.
 MOTOR_RESOLUTION = OUTPUT_RAD_PER_COUNT
+MAX_DELAY_SAMPLES = 100  # the longest transport delay a rig plays [periods]
 # What integrates the plant: model.py's equations (model.Plant) or MuJoCo (mujoco_plant.MujocoPlant).
 ENGINES = ("model", "mujoco")
 
@@ -64,7 +65,8 @@ class RigEffects:
         default=0.0, metadata=_fx("ESC current step [A] (0: ideal; topic mode)", 0.0, 1.0, False)
     )
     delay_samples: int = field(
-        default=0, metadata=_fx("periods from a command to the current it sets (topic mode)", 0, 100, False)
+        default=0,
+        metadata=_fx("periods from a command to the current it sets (topic mode)", 0, MAX_DELAY_SAMPLES, False),
     )
     disturbance_amplitude: float = field(
         default=0.0, metadata=_fx("tau_d = A sin(2 pi f t) on both joints [N m]", 0.0, 10.0, True)
@@ -107,8 +109,10 @@ class RigEffects:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"rig: '{name}' must be a positive number, got {v!r}")
-        if not (isinstance(self.delay_samples, int) and 0 <= self.delay_samples <= 100):
-            raise ConfigError(f"rig: 'delay_samples' must be an integer in [0, 100], got {self.delay_samples!r}")
+        if not (isinstance(self.delay_samples, int) and 0 <= self.delay_samples <= MAX_DELAY_SAMPLES):
+            raise ConfigError(
+                f"rig: 'delay_samples' must be an integer in [0, {MAX_DELAY_SAMPLES}], got {self.delay_samples!r}"
+            )
 
 
 def rig_constants(effects: RigEffects) -> FloatArray:

@@ -44,6 +44,7 @@ from cdam_control.controllers import CONTROLLERS
 from cdam_control.model import PlantParams
 from cdam_control.scenarios import SCENARIOS
 from cdam_control.tune.family import (
+    DELAYS_RULE,
     FAMILIES,
     IDENTIFIED_MARGIN,
     IDENTIFIED_MODEL_ERROR,
@@ -51,6 +52,7 @@ from cdam_control.tune.family import (
     KICK_STOP,
     Family,
     Identification,
+    delays_ok,
 )
 from cdam_control.tune.objective import STATISTICS, Objective
 from cdam_control.tune.results import JOURNAL, PARAMS_FILE, SIDECAR, evaluate, format_table, report
@@ -195,8 +197,8 @@ def parse_setup(args: argparse.Namespace, out: Path) -> Setup:
         delays = tuple(int(x) for x in args.delays.split(",") if x.strip())
     except ValueError:
         raise UsageError(f"--delays: comma-separated whole periods, got '{args.delays}'") from None
-    if len(set(delays)) != len(delays) or any(not 0 <= d <= 100 for d in delays):
-        raise UsageError(f"--delays: distinct periods in [0, 100], got '{args.delays}'")
+    if not delays_ok(delays):
+        raise UsageError(f"--delays: {DELAYS_RULE}, got '{args.delays}'")
     identification = None
     if args.family == "identified":
         if args.identified is None:

@@ -15,7 +15,7 @@ from cdam_control.cli import UsageError
 from cdam_control.config import ConfigError
 from cdam_control.identify.report import Identification, base_values
 from cdam_control.model import PlantParams, effective_inertia
-from cdam_control.rig import RigEffects
+from cdam_control.rig import MAX_DELAY_SAMPLES, RigEffects
 from cdam_control.rig_ranges import RIG_RANGES, Range, RigRanges, cable_damping, cable_damping_ratio
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_control.trajectories import Cycloidal, Held, Multisine, Sine
@@ -272,6 +272,14 @@ def rig_scenario(name: str, pose: Pair) -> Scenario:
     )
 
 
+DELAYS_RULE = f"distinct periods in [0, {MAX_DELAY_SAMPLES}]"  # what a family's `delays` must be
+
+
+def delays_ok(delays: tuple[int, ...]) -> bool:
+    """`delays` are DELAYS_RULE: each a transport delay a rig plays, none twice."""
+    return len(set(delays)) == len(delays) and all(0 <= d <= MAX_DELAY_SAMPLES for d in delays)
+
+
 @dataclass(frozen=True)
 class Family:
     """The runs every trial is scored on."""
@@ -302,8 +310,8 @@ class Family:
     def __post_init__(self) -> None:
         if self.kick and not self.hold:
             raise ValueError("family: a kick goes with a hold (--hold)")
-        if len(set(self.delays)) != len(self.delays) or any(not 0 <= d <= 100 for d in self.delays):
-            raise ValueError(f"family: delays are distinct periods in [0, 100], got {list(self.delays)}")
+        if not delays_ok(self.delays):
+            raise ValueError(f"family: delays are {DELAYS_RULE}, got {list(self.delays)}")
         if self.kind not in FAMILIES:
             raise ValueError(f"family: one of {', '.join(FAMILIES)}, got '{self.kind}'")
         if (self.kind == "identified") != (self.identification is not None):

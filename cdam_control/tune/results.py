@@ -259,13 +259,13 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
         f"{identified_words(setup.family)}) x scenarios "
         f"{', '.join(setup.family.scenarios)}, {setup.family.duration:g} s each"
         f"{f' (the first {setup.family.hold:g} s holding the start)' if setup.family.hold else ''}"
-        f"{kick_words(setup.family)}, "
+        f"{kick_words(setup.family)}, rig effects of experiment"
         + (
-            f"rig effects of experiment, each run at transport delays {', '.join(map(str, setup.family.delays))} "
-            "periods."
+            f", each run at transport delays {', '.join(map(str, setup.family.delays))} periods"
             if setup.family.delays
-            else "rig effects of experiment."
-        ),
+            else ""
+        )
+        + ".",
         f"Objective: {setup.objective.describe()} of per-run max(RMSE) + {setup.objective.w_saturation:g} deg x "
         f"saturation share + {setup.objective.w_tv:g} deg/(N m/s) x torque TV"
         + (
