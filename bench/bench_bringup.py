@@ -55,7 +55,7 @@ from cdam_control.excitation import (
     play,
 )
 from cdam_control.model import PlantParams, base_parameters
-from cdam_control.mujoco_plant import MujocoPlant, draw_rig
+from cdam_control.mujoco_plant import MujocoPlant, RigFile, chosen_rig
 from cdam_control.rig import Rig
 from cdam_control.sim import write_bag
 
@@ -64,7 +64,7 @@ AVERAGE = True
 HIGH_TORQUE = (0.02, 0.02)  # excitation_node's high_torque: over the cable modes
 FORCE = False  # --force: cdam-identify's, past its excitation and VAF gates
 POSE = (-0.6, 0.6)  # where identify reports M̄ (model.effective_inertia)
-RIG: tuple[str, float, float, float] | None = None  # --rig FILE and its --effects
+RIG: RigFile | None = None  # --rig FILE and its --effects
 DELAY: int | None = None  # --delay: the transport delay [periods] instead of the rig effects' one
 # the README's step 1 (--closed-loop): the shipped set that tracks the multisine (the file's
 # choice), its band, and the band of step 1 again where step 2 refuses the first
@@ -164,17 +164,7 @@ def closed_loop_run(
 def rig_setup(seed: int) -> tuple[Any, MujocoPlant, dict[str, float], dict[str, Any], PlantParams]:
     """Rig `seed`, its MuJoCo plant, the truth, its row, and the prior a user would give (the
     package plant with the rig's measured link lengths and payload)."""
-    if RIG is None:
-        drawn = draw_rig(seed)
-    else:
-        from cdam_control.mujoco_plant import DrawnRig, RigGeometry
-        from cdam_control.rig import RigEffects
-
-        drawn = DrawnRig(seed, RigGeometry.from_yaml(RIG[0]), RigEffects.experiment(*RIG[1:]), True)
-    if DELAY is not None:
-        from dataclasses import replace
-
-        drawn = replace(drawn, effects=replace(drawn.effects, delay_samples=DELAY))
+    drawn = chosen_rig(seed, RIG, DELAY)
     geo = drawn.geometry
     plant = MujocoPlant(geo)
     prior = PlantParams.from_yaml().with_(l1=geo.l1, l2=geo.l2, payload=geo.payload)

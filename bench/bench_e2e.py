@@ -41,6 +41,7 @@ import bench_transfer
 from tqdm.auto import tqdm
 
 from cdam_control import identify, tune
+from cdam_control.mujoco_plant import draw_rig
 
 CONTROLLERS = ("ladrc", "composite")
 SETS = ("identified", "around", "shipped")
@@ -48,7 +49,7 @@ SETS = ("identified", "around", "shipped")
 
 def prior_file(path: Path, seed: int) -> Path:
     """The package plant file with rig `seed`'s measured link lengths and payload."""
-    geo = bench_bringup.draw_rig(seed).geometry
+    geo = draw_rig(seed).geometry
     lines = []
     for line in (Path(__file__).resolve().parents[1] / "config" / "plant.yaml").read_text().splitlines():
         key = line.split(":")[0]

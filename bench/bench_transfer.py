@@ -29,10 +29,13 @@ import math
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from tqdm.auto import tqdm
+
+if TYPE_CHECKING:
+    from cdam_control.mujoco_plant import RigFile
 
 HANGING = (-math.pi / 2, 0.0)
 
@@ -44,7 +47,7 @@ def one(
     hold: float,
     seconds: float,
     disturbance_stop: float = 0.0,
-    rig: tuple[str, float, float, float] | None = None,
+    rig: RigFile | None = None,
     delay: int | None = None,
 ) -> dict[str, Any]:
     """`controller` of the params file `params` on rig `seed` (`run_rig`)."""
@@ -65,7 +68,7 @@ def run_rig(
     hold: float,
     seconds: float,
     disturbance_stop: float = 0.0,
-    rig: tuple[str, float, float, float] | None = None,
+    rig: RigFile | None = None,
     delay: int | None = None,
 ) -> dict[str, Any]:
     """`controller` with its parameter set `gains` on MuJoCo rig `seed` (or on the rig file of
@@ -76,22 +79,14 @@ def run_rig(
     from dataclasses import replace
 
     from cdam_control.controllers import make_controller
-    from cdam_control.mujoco_plant import MujocoPlant, draw_rig
+    from cdam_control.mujoco_plant import MujocoPlant, chosen_rig
     from cdam_control.scenarios import SCENARIOS
     from cdam_control.sim import simulate
     from cdam_control.trajectories import Cycloidal, Held
     from cdam_control.tune import cable_damping_ratios
 
-    if rig is None:
-        drawn = draw_rig(seed)
-    else:
-        from cdam_control.mujoco_plant import DrawnRig, RigGeometry
-        from cdam_control.rig import RigEffects
-
-        drawn = DrawnRig(seed, RigGeometry.from_yaml(rig[0]), RigEffects.experiment(*rig[1:]), True)
+    drawn = chosen_rig(seed, rig, delay)
     fx = replace(drawn.effects, disturbance_stop=disturbance_stop)
-    if delay is not None:
-        fx = replace(fx, delay_samples=delay)
     moves = Held(Cycloidal(start=HANGING, delta=(0.5, 0.4), period=2.0), hold)
     sc = replace(SCENARIOS["experiment"], name=f"rig{seed}", reference=moves, slack=None).with_effects(fx)
     with warnings.catch_warnings():

@@ -464,6 +464,23 @@ def draw_rig(
     return DrawnRig(seed, geometry, effects, in_band)
 
 
+# A rig file with what it meets: (path, periodic disturbance [N m], its frequency [Hz], torque noise [N m]).
+RigFile = tuple[str, float, float, float]
+
+
+def chosen_rig(seed: int, rig: RigFile | None = None, delay: int | None = None) -> DrawnRig:
+    """Rig `seed` of the drawn family (`draw_rig`), or the rig file of `rig` with its
+    disturbance and noise (the seed then seeds only the noise); with a transport delay of
+    `delay` periods where given, else the rig effects' own. What the benchmarks run."""
+    if rig is None:
+        drawn = draw_rig(seed)
+    else:
+        drawn = DrawnRig(seed, RigGeometry.from_yaml(rig[0]), RigEffects.experiment(*rig[1:]), True)
+    if delay is not None:
+        drawn = replace(drawn, effects=replace(drawn.effects, delay_samples=delay))
+    return drawn
+
+
 def for_scenario(source: str | Path | RigGeometry, scenario: Scenario) -> MujocoPlant:
     """The rig of `source` with `scenario`'s payload and slack added (as Scenario.plant adds them
     to a plant file's)."""
