@@ -226,6 +226,7 @@ def identify_row(
     # the cable damping: an estimate where identify made one, else the prior's (and it says so)
     row["kd_err_pct"] = [100.0 * (ident.params.k_d[i] - row["k_d"][i]) / row["k_d"][i] for i in range(2)]
     row["kd_identified"] = [bool(est[f"k_d{i + 1}"].identifiable) for i in range(2)]
+    row["notes"] = list(ident.notes)
     return row
 
 

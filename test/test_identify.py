@@ -839,3 +839,25 @@ def test_a_closed_loop_bag_recorded_past_its_trajectory_is_cut_where_the_referen
     early[5_000:] = early[4_999]
     with pytest.raises(identify.IdentifyError, match=r"still from t = 5.00 s on .*at least 10 s are needed"):
         without_still_reference_end(identify.Recording(Path("early"), dt, q, q, u, "joint", q_r=early))
+
+
+def test_a_rotor_inertia_the_run_does_not_determine_is_the_priors() -> None:
+    """Fit 1's J is used (by fit 2's cable torque and the cable mode's frequency) only where it is
+    told apart from the link inertia and is a positive value the run determines: a J of −5e-5
+    kg m² with a standard error of 2.6e-4 (a closed-loop run over CAN on a soft-cable arm) made
+    the mode 28 kHz and the cable damping not identifiable."""
+    from cdam_control.identify.fitting import motor_inertias
+
+    prior = PlantParams.from_yaml()
+    beta = np.array([5.2e-4, 1e-3, 0.05, -5.4e-5, 2e-4, 0.04, 0.025, 0.0047, 0.3, 0.1])
+    se = np.array([1.0e-4, 1e-4, 1e-3, 2.6e-4, 1e-5, 1e-3, 2e-3, 1e-4, 1e-3, 1e-3])
+    corr = np.eye(10)
+    split, j_used = motor_inertias(beta, se, corr, prior)
+    assert split == [True, False]
+    assert j_used == [5.2e-4, prior.j_m[1]]
+    corr[0, 6] = corr[6, 0] = 0.95  # J₁ and the link inertia too alike to tell apart
+    split, j_used = motor_inertias(beta, se, corr, prior)
+    assert split == [False, False] and j_used == [prior.j_m[0], prior.j_m[1]]
+    se[0] = 0.6 * beta[0]  # positive, but the run does not determine it
+    corr[0, 6] = corr[6, 0] = 0.0
+    assert motor_inertias(beta, se, corr, prior)[0] == [False, False]

@@ -165,11 +165,11 @@ def fit(
         if excitation[i] < MIN_INERTIAL_EXCITATION
     ]
     # J and the link inertia are told apart only by the cable's deflection (θ̈ − q̈): where their
-    # estimates are this correlated, only the sum is identified, and the prior's J is kept.
-    split = [abs(corr[0, 6]) < SPLIT_CORRELATION, abs(corr[3, 7]) < SPLIT_CORRELATION]
-    j_used = [beta[0] if split[0] else prior.j_m[0], beta[3] if split[1] else prior.j_m[1]]
-    link_beta = beta[6:].copy()  # a, d, g1, g2 with a = (J1 + a) − J1 used
-    link_beta[0] = beta[0] + beta[6] - j_used[0]
+    # estimates are this correlated, or the J fitted is not a positive one the run determines,
+    # only the sum is identified, and the prior's J is kept (fit 2's cable torque and the cable
+    # mode's frequency are then made with it, not with a J of −5e-5 kg m², a mode at 28 kHz).
+    split, j_used = motor_inertias(beta, se, corr, prior)
+    link_side = [beta[0] + beta[6] - j_used[0], beta[3] + beta[7] - j_used[1]]  # each sum less the J used
     prior_base = base_parameters(prior)
     # Fit 2: the cable, per joint.
     cable: dict[str, tuple[float, float]] = {}
@@ -212,7 +212,7 @@ def fit(
                     )
                 # A mode's damping shows only in data around the mode: the run must drive the
                 # cable there (excitation_node's high band), and fit 2 see the whole of it.
-                link = link_beta[0] if i == 0 else link_beta[1]  # a or d: the link side of the cable
+                link = link_side[i]
                 f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(link, 1e-9))) / (2 * math.pi)
                 drive = min(band_rms(r.u[:, i], r.dt, f_mode / MODE_BAND, f_mode * MODE_BAND) for r in recs)
                 if f_mode * MODE_BAND <= CABLE_CUTOFF and drive >= MODE_TORQUE:
@@ -269,6 +269,20 @@ def fit(
         }
         prior_cable_damping(ident, prior, undetermined, recs, shares, window, cutoff, cable)
     return ident
+
+
+def motor_inertias(
+    beta: FloatArray, se: FloatArray, corr: FloatArray, prior: PlantParams
+) -> tuple[list[bool], list[float]]:
+    """Fit 1's rotor inertias: per joint, whether J is told apart from the link inertia (their
+    estimates correlated below SPLIT_CORRELATION, and J positive with a standard error within
+    NOT_IDENTIFIABLE_RSE of it), and the J used after (the fitted one, else the prior's)."""
+    split = []
+    for i, (j, link) in enumerate(((0, 6), (3, 7))):
+        value, error = float(beta[j]), float(se[j])
+        determined = math.isfinite(value) and value > 0 and error <= NOT_IDENTIFIABLE_RSE * value
+        split.append(bool(abs(corr[j, link]) < SPLIT_CORRELATION and determined))
+    return split, [float(beta[0]) if split[0] else prior.j_m[0], float(beta[3]) if split[1] else prior.j_m[1]]
 
 
 def jackknife(
