@@ -278,7 +278,7 @@ def motor_inertias(
     estimates correlated below SPLIT_CORRELATION, and J positive with a standard error within
     NOT_IDENTIFIABLE_RSE of it), and the J used after (the fitted one, else the prior's)."""
     split = []
-    for i, (j, link) in enumerate(((0, 6), (3, 7))):
+    for j, link in ((0, 6), (3, 7)):
         value, error = float(beta[j]), float(se[j])
         determined = math.isfinite(value) and value > 0 and error <= NOT_IDENTIFIABLE_RSE * value
         split.append(bool(abs(corr[j, link]) < SPLIT_CORRELATION and determined))
