@@ -1,24 +1,25 @@
 # The gains for a rig: tuned to hold over the stated rig ranges, not one plant (docs/tuning.md).
 # Tuned by cdam-tune (cdam_control/tune/); each study whole (spec, every repeat, importances) is
-# in config/controller_tuned.json. LADRC, FNTSMC and the composite are one study on the rig
-# family whose cables are drawn at 2-20 % of critical damping (rig_ranges):
+# in config/controller_tuned.json. LADRC and the composite are one study on the rig family whose
+# cables are drawn at 2-20 % of critical damping (rig_ranges):
 #   cdam-tune --controller proposed,ladrc,fntsmc,composite --family rig --hold 2 --statistic cvar
 #   --variants 24 --hold-limit 1 --kick --trials 300 --repeats 2 --workers 2 --out DIR (3804 s on 2 cores)
-# The proposed set is the same study with every run at both transport delays (0 and 1 periods:
-# over CAN a command flows from the next period on, offline one period later; docs/simulation.md):
-#   the same with --controller proposed --delays 0,1 --base controller_tuned.yaml (994 s)
+# The proposed and FNTSMC sets are the same study with every run at both transport delays (0 and
+# 1 periods: over CAN a command flows from the next period on, offline one period later;
+# docs/simulation.md): the same with --controller proposed (994 s), and fntsmc (538 s),
+# --delays 0,1 --base controller_tuned.yaml
 # Family: 24 plant variants (seed 0, the stated rig ranges with their disturbances) x scenarios experiment, sim1, 8 s each (the first 2 s holding the start), each also held 4 s with its disturbance ending at 1 s, rig effects of experiment.
 # Objective: CVaR90 of per-run max(RMSE) + 5 deg x saturation share + 0.001 deg/(N m/s) x torque TV; a run holding its start more than 1 deg off adds 10 deg per degree over.
 # Scores on the family of the study they come from (docs/results.md has them on MuJoCo rigs):
 # proposed: score 0.9359 (on the family at both delays)
 # ladrc: score 1.8440
-# fntsmc: score 3.0124
+# fntsmc: score 1.3007 (on the family at both delays)
 # composite: score 2.1154
-# controller: fntsmc, the file's choice: it needs no motor_states, and the guard stopped it on
-# none of the MuJoCo rigs measured, at either transport delay, the arm written by hand included
-# (0.73 deg worst on 24 drawn rigs; 0.36 / 0.54 deg over CAN on the arm written by hand, where
-# LADRC lost the arm and the guard stops the proposed set); the proposed set and the composite
-# track closer on most drawn rigs (docs/results.md).
+# controller: fntsmc, the file's choice: it needs no motor_states, the guard stopped it on none
+# of the MuJoCo rigs measured, at either transport delay, the arm written by hand included (0.87
+# deg worst on 36 drawn rigs), and as the bring-up's step 1 its runs are identified with either
+# timing, on that arm over CAN too, where the set before rang at its cable mode and was refused;
+# the proposed set and the composite track closer on most drawn rigs (docs/results.md).
 controller:
   ros__parameters:
     joints: [joint1, joint2]
@@ -52,15 +53,15 @@ controller:
       m_bar: [0.0348013, 0.00130671]
 
     fntsmc:                       # tuned
-      alpha: [1.81021, 3.2055]
-      beta: [1.45898, 1.84023]
-      k1: [10.9709, 16.6719]
-      k2: [0.0152486, 0.0080572]
-      omega: [736.973, 506.633]
-      m_bar: [0.0020023, 0.0010149]
-      velocity_cutoff_hz: 22.3322
-      boundary_layer: [0.089328, 0.0795084]
-      integral_rate: [1.47148, 2.67255]
+      alpha: [1.62238, 3.53524]
+      beta: [1.49888, 1.82224]
+      k1: [3.09503, 41.3115]
+      k2: [0.00339108, 0.00687274]
+      omega: [1502.87, 513.177]
+      m_bar: [0.00100113, 0.00102127]
+      velocity_cutoff_hz: 17.3327
+      boundary_layer: [0.0858422, 0.0802954]
+      integral_rate: [1.34615, 2.11012]
 
     composite:                       # tuned
       m_bar: [0.01514, 0.00150504]
