@@ -861,3 +861,26 @@ def test_a_rotor_inertia_the_run_does_not_determine_is_the_priors() -> None:
     se[0] = 0.6 * beta[0]  # positive, but the run does not determine it
     corr[0, 6] = corr[6, 0] = 0.0
     assert motor_inertias(beta, se, corr, prior)[0] == [False, False]
+
+
+def test_a_run_stopped_by_its_guard_is_cut_before_its_reference_clock_is_checked(tmp_path: Path) -> None:
+    """After a guard's stop the arm hangs still while the reference goes on: over the whole bag
+    the angle matches the reference best at another lag, which read as a reference on another
+    clock. The run is cut at its last torque first, and the clock is checked on the run."""
+    from dataclasses import replace
+
+    from cdam_control.identify.recording import _check_reference_clock
+
+    sc = rig_scenario("identify", (-0.6, 0.6))
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 40.0, 0)
+    stop = 12_000  # 12 s in: zero torque from there, the arm still where it was
+    u, applied, y, motor = run.u.copy(), run.u_applied.copy(), run.y.copy(), run.motor.copy()
+    u[stop:] = applied[stop:] = 0.0
+    y[stop:], motor[stop:] = y[stop], motor[stop]
+    stopped = replace(run, u=u, u_applied=applied, y=y, motor=motor)
+    with pytest.raises(identify.IdentifyError, match="stamped on another clock"):
+        _check_reference_clock(Path("whole"), y, run.q_r, 0.001)  # what the whole bag shows
+    rec = identify.load_recording(_closed_loop_bag(tmp_path / "stopped", stopped), JOINTS)
+    assert "the torque is zero from t = 12.00 s" in rec.note
+    assert abs(len(rec.q) - stop) <= 1  # the torque about each instant: the mean either side

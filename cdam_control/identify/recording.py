@@ -169,12 +169,16 @@ def load_recording(
             t_r, r_raw = t_r[finite], r_raw[finite]
         if len(t_r) >= 2:
             q_r = np.column_stack([np.interp(grid, t_r, r_raw[:, j]) for j in range(2)])
-            _check_reference_clock(p, q, q_r, dt)
     u_command = None
     if measured and command is not None and len(command[0]) >= 2 and np.all(np.isfinite(command[1])):
         u_command = _about_instants(grid, *command, measured=False)
     rec = Recording(p, dt, q, th if angle == "joint" else None, u, angle, held, q_r, u_command)
-    return without_still_reference_end(without_idle_end(rec))
+    rec = without_still_reference_end(without_idle_end(rec))
+    if rec.q_r is not None:
+        # on the run itself: after a guard's stop the arm hangs wherever the reference goes, and
+        # would match it best at some other lag
+        _check_reference_clock(p, rec.q, rec.q_r, dt)
+    return rec
 
 
 def without_idle_end(rec: Recording) -> Recording:
