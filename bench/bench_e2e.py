@@ -15,6 +15,9 @@ and the sets each wrote, and the shipped `controller_tuned.yaml`, on the rig its
 (bench_transfer's run: a 3 s hanging hold, then
 0.5 / 0.4 rad cycloidal moves for 8 s).
 
+`--delay N` plays every run (step 1 and the runs after it) with a transport delay of N periods
+(bench_bringup's `--delay`; 0 is the timing of `sim_rig`'s loop over CAN).
+
 Prints per rig the wall time of each step and, per set and controller, the hold excursion [deg],
 RMSE per joint [deg] and the saturated share; then per set the counts against the targets: RMSE
 ≤ 0.5° on both joints, hold ≤ 1°, saturation ≤ 5 %. `--json` writes the rows.
@@ -121,7 +124,9 @@ def one_rig(
         if rc == 0:
             params[name] = str(d / name / tune.PARAMS_FILE)
     row["runs"] = {
-        s: {c: bench_transfer.one(seed, c, params[s], 3.0, 8.0) for c in CONTROLLERS} for s in SETS if s in params
+        s: {c: bench_transfer.one(seed, c, params[s], 3.0, 8.0, delay=bench_bringup.DELAY) for c in CONTROLLERS}
+        for s in SETS
+        if s in params
     }
     return row
 
@@ -148,9 +153,13 @@ def main() -> None:
     ap.add_argument(
         "--families", default="identified,around", help="the tuning families of step 3 (identified, around)"
     )
+    ap.add_argument(
+        "--delay", type=int, default=None, help="the rigs' transport delay [periods] (default 1; sim_rig's over CAN: 0)"
+    )
     ap.add_argument("--root", default="e2e", help="where each rig's bag, plant, report and studies go (kept)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    bench_bringup.DELAY = args.delay  # step 1 and the runs after it
     again = None if args.no_again else tuple(args.again)
     families = tuple(f.strip() for f in args.families.split(","))
     if not families or not set(families) <= set(SETS[:2]):
