@@ -884,3 +884,30 @@ def test_a_run_stopped_by_its_guard_is_cut_before_its_reference_clock_is_checked
     rec = identify.load_recording(_closed_loop_bag(tmp_path / "stopped", stopped), JOINTS)
     assert "the torque is zero from t = 12.00 s" in rec.note
     assert abs(len(rec.q) - stop) <= 1  # the torque about each instant: the mean either side
+
+
+def test_an_encoders_steps_are_read_as_the_line_through_their_transitions() -> None:
+    """`dequantized`: a slow ramp read in 0.044° steps comes back within a hundredth of a step
+    between its first and last transitions (the staircase is off by up to half of one, 0.29 of
+    a step RMS); a sine, whose turnarounds stay inside one step, closer than the staircase; a
+    reading that changes every sample is smoothed (1, 2, 1)/4; one that never changes is
+    returned as it is."""
+    from cdam_control.identify.signals import dequantized
+
+    dt, step = 0.001, math.radians(0.044)
+    t = np.arange(0.0, 10.0, dt)
+    ramp = 0.0123 * step / dt * t + 0.3 * step  # 0.0123 steps per sample
+    read = step * np.round(ramp / step)
+    change = np.flatnonzero(np.diff(read)) + 1
+    inside = slice(int(change[0]), int(change[-1]))
+    assert np.sqrt(np.mean((read - ramp)[inside] ** 2)) > 0.25 * step
+    assert np.max(np.abs(dequantized(read, dt) - ramp)[inside]) < 0.01 * step
+    q = 0.3 * np.sin(2 * math.pi * 0.3 * t) + 0.05 * np.sin(2 * math.pi * 1.1 * t)
+    read = step * np.round(q / step)
+    staircase = float(np.sqrt(np.mean((read - q)[100:-100] ** 2)))
+    assert float(np.sqrt(np.mean((dequantized(read, dt) - q)[100:-100] ** 2))) < 0.8 * staircase
+    smooth = np.random.default_rng(0).normal(size=50)
+    expected = (smooth[:-2] + 2 * smooth[1:-1] + smooth[2:]) / 4
+    assert np.allclose(dequantized(smooth, dt)[1:-1], expected)
+    still = np.full(20, 0.1)
+    assert np.array_equal(dequantized(still, dt), still)

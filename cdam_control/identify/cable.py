@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from cdam_control.identify.columns import raw_keep, rotor_moving
 from cdam_control.identify.recording import Recording
-from cdam_control.identify.signals import lowpass, lstsq
+from cdam_control.identify.signals import dequantized, lowpass, lstsq
 from cdam_control.identify.thresholds import (
     CABLE_CUTOFF,
     CABLE_HOLD,
@@ -47,7 +47,8 @@ def cable_columns(
     dt = rec.dt
     assert rec.theta is not None
     fc = min(cutoff, 0.2 / dt)
-    th, q, u = (lowpass(x[:n, joint], fc, dt) for x in (rec.theta, rec.q, rec.u))
+    # the joint encoder's steps as the line through their transitions (`dequantized`)
+    th, q, u = (lowpass(x, fc, dt) for x in (rec.theta[:n, joint], dequantized(rec.q[:n, joint], dt), rec.u[:n, joint]))
     dth = np.gradient(th, dt)
     ddth = np.gradient(dth, dt)
     relv = dth - np.gradient(q, dt)

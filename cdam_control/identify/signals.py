@@ -66,6 +66,22 @@ def lowpass(x: FloatArray, cutoff: float, dt: float) -> FloatArray:
     return np.asarray(sosfiltfilt(butter(4, cutoff, fs=1.0 / dt, output="sos"), x, axis=0))
 
 
+def dequantized(x: FloatArray, dt: float) -> FloatArray:
+    """A quantised angle (an encoder's steps) as the line through its transitions: where the
+    reading changes between two samples, the angle passed the boundary between the two codes,
+    half-way between them, half a sample before the new one; between transitions, linear. The
+    staircase's error is correlated with the motion (it is a function of the angle), so a fit
+    that takes it as noise is biased by it: fit 2's cable stiffness read 0.3–3 % low with the
+    joint encoder's 0.044° steps. A reading that changes every sample is smoothed (1, 2, 1)/4;
+    one with fewer than two transitions is returned as it is."""
+    x = np.asarray(x, dtype=float)
+    change = np.flatnonzero(np.diff(x) != 0.0) + 1
+    if len(change) < 2:
+        return x
+    t = (change - 0.5) * dt
+    return np.interp(np.arange(len(x)) * dt, t, 0.5 * (x[change] + x[change - 1]))
+
+
 class NotPeriodicError(IdentifyError):
     """The torque repeats but the response does not: no average to fit."""
 
