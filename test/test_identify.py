@@ -890,8 +890,7 @@ def test_an_encoders_steps_are_read_as_the_line_through_their_transitions() -> N
     """`dequantized`: a slow ramp read in 0.044° steps comes back within a hundredth of a step
     between its first and last transitions (the staircase is off by up to half of one, 0.29 of
     a step RMS); a sine, whose turnarounds stay inside one step, closer than the staircase; a
-    reading that changes every sample is smoothed (1, 2, 1)/4; one that never changes is
-    returned as it is."""
+    reading that is not a staircase (a continuous one), or never changes, is returned as it is."""
     from cdam_control.identify.signals import dequantized
 
     dt, step = 0.001, math.radians(0.044)
@@ -907,7 +906,6 @@ def test_an_encoders_steps_are_read_as_the_line_through_their_transitions() -> N
     staircase = float(np.sqrt(np.mean((read - q)[100:-100] ** 2)))
     assert float(np.sqrt(np.mean((dequantized(read, dt) - q)[100:-100] ** 2))) < 0.8 * staircase
     smooth = np.random.default_rng(0).normal(size=50)
-    expected = (smooth[:-2] + 2 * smooth[1:-1] + smooth[2:]) / 4
-    assert np.allclose(dequantized(smooth, dt)[1:-1], expected)
+    assert np.array_equal(dequantized(smooth, dt), smooth)
     still = np.full(20, 0.1)
     assert np.array_equal(dequantized(still, dt), still)

@@ -31,7 +31,7 @@ from cdam_control.identify.thresholds import (
     STICK_VELOCITY,
     FloatArray,
 )
-from cdam_control.model import PlantParams, base_parameters, effective_inertia
+from cdam_control.model import PLANT_UPPER_BOUNDS, PlantParams, base_parameters, effective_inertia
 
 
 def fit(
@@ -200,7 +200,12 @@ def fit(
             offs = np.column_stack([(bag_of == k).astype(float) for k in range(len(parts))])
             b, s, rungs, with_slack = cable_ladder(np.column_stack([C[:, :3], offs, C[:, 3]]), defl, level)
             comp, comp_se = b[0], s[0]
-            if comp > 0:
+            if comp > 0 and 1.0 / comp > PLANT_UPPER_BOUNDS["k_s"]:
+                notes.append(
+                    f"joint {i + 1}: the cable deflects too little for this run to resolve ({1.0 / comp:.3g} N m/rad, "
+                    f"above {PLANT_UPPER_BOUNDS['k_s']:g}): its stiffness and damping are not identifiable"
+                )
+            if PLANT_UPPER_BOUNDS["k_s"] * comp >= 1.0:
                 ks = 1.0 / comp
                 cable[f"k_s{i + 1}"] = (ks, comp_se / comp**2)
                 if len(rungs) > 1 and max(rungs) > LADDER_SPREAD * min(rungs) > 0:

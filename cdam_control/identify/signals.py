@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from cdam_control.identify.recording import IdentifyError, Recording
-from cdam_control.identify.thresholds import MAX_PERIOD_JUMP, REPEAT_SHARE, FloatArray
+from cdam_control.identify.thresholds import MAX_PERIOD_JUMP, REPEAT_SHARE, STAIRCASE_HOLDS, FloatArray
 
 
 @dataclass
@@ -70,13 +70,15 @@ def dequantized(x: FloatArray, dt: float) -> FloatArray:
     """A quantised angle (an encoder's steps) as the line through its transitions: where the
     reading changes between two samples, the angle passed the boundary between the two codes,
     half-way between them, half a sample before the new one; between transitions, linear. The
-    staircase's error is correlated with the motion (it is a function of the angle), so a fit
-    that takes it as noise is biased by it: fit 2's cable stiffness read 0.3–3 % low with the
-    joint encoder's 0.044° steps. A reading that changes every sample is smoothed (1, 2, 1)/4;
-    one with fewer than two transitions is returned as it is."""
+    staircase's error is a function of the angle, so it follows the motion, and a fit that
+    takes it as noise is biased by it (fit 2's cable stiffness read 0.3–3 % low with the joint
+    encoder's 0.044° steps, which hold on 10–25 % of a bring-up run's samples). Only a
+    staircase is read so: a reading that holds on fewer than STAIRCASE_HOLDS of its samples (a
+    continuous one, which never repeats a value exactly), or changes fewer than twice, is
+    returned as it is."""
     x = np.asarray(x, dtype=float)
     change = np.flatnonzero(np.diff(x) != 0.0) + 1
-    if len(change) < 2:
+    if len(change) < 2 or len(change) > (1.0 - STAIRCASE_HOLDS) * (len(x) - 1):
         return x
     t = (change - 0.5) * dt
     return np.interp(np.arange(len(x)) * dt, t, 0.5 * (x[change] + x[change - 1]))

@@ -21,6 +21,7 @@ CABLE_CUTOFF = 100.0  # Hz, fit 2's low-pass (at most 0.2/dt): the rotor's bandw
 MODE_BAND = 1.5
 MODE_TORQUE = 1e-3  # N m: 5 mA at the ESC, five current steps
 RUNG_MINORITY = 0.05
+STAIRCASE_HOLDS = 0.05  # a quantised reading repeats a value on at least this share of its samples (`dequantized`)
 CABLE_HOLD = 0.005  # s either side: a sample is taut when all of this window is (`cable_columns`)
 LADDER_SPREAD = 1.2  # a note when the rungs' compliances differ by more than this factor
 # Acceptance: the inertial torque of the run against the fit's residual (per joint), and the
