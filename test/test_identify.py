@@ -648,13 +648,10 @@ def test_the_cable_columns_trust_only_samples_whose_whole_window_is_taut() -> No
     assert not 0.8 < 1.0 / b15[0] / 500.0 < 1.2
 
 
-def test_an_average_is_fitted_on_the_average_of_the_raw_columns_not_on_the_averaged_angles() -> None:
-    """A rigid arm whose rotors rattle (1 mrad at 31.7 Hz, which does not repeat with the 2 s
-    period) about a periodic motion, the bag starting half a second before it: the rattle's
-    velocity, ±0.2 rad/s, flips tanh(θ̇/v_c) wherever the motion is slow, so the period
-    average of the dry friction is not tanh of the averaged velocity. Fitted on the average of
-    the raw columns, F_c comes out within 1 % and M̄ within 0.2 % (measured: 0.1 % and 0.03 %);
-    on the columns of the averaged angles they were 13-15 % and up to 2.8 % off."""
+def _rattling_rigid_arm() -> tuple[PlantParams, identify.Recording, float]:
+    """The package plant as a rigid arm whose rotors rattle (1 mrad at 31.7 Hz) about a periodic
+    motion (2 s), the bag starting half a second before it: its parameters, the recording (the
+    rotor angle is the joint angle) and the period."""
     params = PlantParams.from_yaml()
     plant = Plant(params)
     dt, period, periods = 1e-3, 2.0, 8
@@ -670,7 +667,17 @@ def test_an_average_is_fitted_on_the_average_of_the_raw_columns_not_on_the_avera
     ddq = ddq - rattle * wr**2 * np.sin(wr * t[:, None] + phase)
     u = plant.rigid_torque(q, dq, ddq)
     # (the reference repeats, as in a closed-loop run; the torque, with the rattle's, does not)
-    rec = identify.Recording(Path("rattle"), dt, q, q.copy(), u, "joint", u, q_r)
+    return params, identify.Recording(Path("rattle"), dt, q, q.copy(), u, "joint", u, q_r), period
+
+
+def test_an_average_is_fitted_on_the_average_of_the_raw_columns_not_on_the_averaged_angles() -> None:
+    """A rigid arm whose rotors rattle (1 mrad at 31.7 Hz, which does not repeat with the 2 s
+    period) about a periodic motion, the bag starting half a second before it: the rattle's
+    velocity, ±0.2 rad/s, flips tanh(θ̇/v_c) wherever the motion is slow, so the period
+    average of the dry friction is not tanh of the averaged velocity. Fitted on the average of
+    the raw columns, F_c comes out within 1 % and M̄ within 0.2 % (measured: 0.1 % and 0.03 %);
+    on the columns of the averaged angles they were 13-15 % and up to 2.8 % off."""
+    params, rec, period = _rattling_rigid_arm()
     ident = identify.fit([rec], params, period=period, validate=0.25, force=True, jackknife_periods=False)
     est = {e.name: e.value for e in ident.estimates}
     want = effective_inertia(params, (-0.6, 0.6))
@@ -909,3 +916,22 @@ def test_an_encoders_steps_are_read_as_the_line_through_their_transitions() -> N
     assert np.array_equal(dequantized(smooth, dt), smooth)
     still = np.full(20, 0.1)
     assert np.array_equal(dequantized(still, dt), still)
+
+
+def test_a_cable_too_stiff_to_resolve_is_not_identifiable_rather_than_a_plant_refused() -> None:
+    """A rotor angle a hair off the joint angle (θ − q = 1e-9 rad per N m: K_s 1e9 N m/rad, above
+    what an arm of this package can be) is fitted as a cable too stiff for the run to resolve,
+    with a note; it made the plant raise before."""
+    from dataclasses import replace
+
+    params, rec, period = _rattling_rigid_arm()
+    assert rec.theta is not None
+    rec = replace(rec, theta=rec.theta + 1e-9 * rec.u)
+    ident = identify.fit([rec], params, period=period, validate=0.25, force=True, jackknife_periods=False)
+    est = {e.name: e for e in ident.estimates}
+    for j in range(2):
+        assert not est[f"k_s{j + 1}"].identifiable and not est[f"k_d{j + 1}"].identifiable
+        assert ident.params.k_s[j] == params.k_s[j]  # the prior's
+        assert any(
+            n.startswith(f"joint {j + 1}: the cable deflects too little for this run to resolve") for n in ident.notes
+        )

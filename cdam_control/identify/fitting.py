@@ -200,11 +200,6 @@ def fit(
             offs = np.column_stack([(bag_of == k).astype(float) for k in range(len(parts))])
             b, s, rungs, with_slack = cable_ladder(np.column_stack([C[:, :3], offs, C[:, 3]]), defl, level)
             comp, comp_se = b[0], s[0]
-            if comp > 0 and 1.0 / comp > PLANT_UPPER_BOUNDS["k_s"]:
-                notes.append(
-                    f"joint {i + 1}: the cable deflects too little for this run to resolve ({1.0 / comp:.3g} N m/rad, "
-                    f"above {PLANT_UPPER_BOUNDS['k_s']:g}): its stiffness and damping are not identifiable"
-                )
             if PLANT_UPPER_BOUNDS["k_s"] * comp >= 1.0:
                 ks = 1.0 / comp
                 cable[f"k_s{i + 1}"] = (ks, comp_se / comp**2)
@@ -235,6 +230,12 @@ def fit(
                         "identifiable: the prior's is written"
                     )
             else:
+                if comp > 0:  # a positive compliance, but stiffer than an arm of this package can be
+                    notes.append(
+                        f"joint {i + 1}: the cable deflects too little for this run to resolve "
+                        f"({1.0 / comp:.3g} N m/rad, above {PLANT_UPPER_BOUNDS['k_s']:g}): its stiffness and "
+                        "damping are not identifiable"
+                    )
                 cable[f"k_s{i + 1}"] = (math.nan, math.inf)
                 cable[f"k_d{i + 1}"] = (math.nan, math.inf)
             if with_slack:
