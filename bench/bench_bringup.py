@@ -40,6 +40,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import bench_transfer
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -278,7 +279,7 @@ def main() -> None:
     )
     ap.add_argument(
         "--delay",
-        type=int,
+        type=bench_transfer.delay_periods,
         default=None,
         help="the transport delay [periods] (default the rig effects' 1; sim_rig's loop over CAN applies a "
         "command from the period it was computed in: 0)",

@@ -154,7 +154,10 @@ def main() -> None:
         "--families", default="identified,around", help="the tuning families of step 3 (identified, around)"
     )
     ap.add_argument(
-        "--delay", type=int, default=None, help="the rigs' transport delay [periods] (default 1; sim_rig's over CAN: 0)"
+        "--delay",
+        type=bench_transfer.delay_periods,
+        default=None,
+        help="the rigs' transport delay [periods] (default 1; sim_rig's over CAN: 0)",
     )
     ap.add_argument("--root", default="e2e", help="where each rig's bag, plant, report and studies go (kept)")
     ap.add_argument("--json", default=None)

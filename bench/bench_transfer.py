@@ -40,6 +40,19 @@ if TYPE_CHECKING:
 HANGING = (-math.pi / 2, 0.0)
 
 
+def delay_periods(text: str) -> int:
+    """`--delay`'s value (argparse type, the benches share it): a whole transport delay a rig plays."""
+    from cdam_control.rig import MAX_DELAY_SAMPLES
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a whole number of periods, got '{text}'") from None
+    if not 0 <= value <= MAX_DELAY_SAMPLES:
+        raise argparse.ArgumentTypeError(f"periods in [0, {MAX_DELAY_SAMPLES}], got {value}")
+    return value
+
+
 def one(
     seed: int,
     controller: str,
@@ -151,7 +164,7 @@ def main() -> None:
     )
     ap.add_argument(
         "--delay",
-        type=int,
+        type=delay_periods,
         default=None,
         help="the transport delay [periods] (default the rig effects' 1; sim_rig's loop over CAN: 0)",
     )
