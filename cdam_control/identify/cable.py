@@ -47,8 +47,9 @@ def cable_columns(
     dt = rec.dt
     assert rec.theta is not None
     fc = min(cutoff, 0.2 / dt)
-    # the joint encoder's steps as the line through their transitions (`dequantized`)
-    th, q, u = (lowpass(x, fc, dt) for x in (rec.theta[:n, joint], dequantized(rec.q[:n, joint], dt), rec.u[:n, joint]))
+    th = lowpass(rec.theta[:n, joint], fc, dt)
+    q = lowpass(dequantized(rec.q[:n, joint], dt), fc, dt)  # the joint encoder's steps, as a line
+    u = lowpass(rec.u[:n, joint], fc, dt)
     dth = np.gradient(th, dt)
     ddth = np.gradient(dth, dt)
     relv = dth - np.gradient(q, dt)
