@@ -195,7 +195,7 @@ class ControllerNodeParameters:
     max_reference_jump: float = param(
         0.05,
         "a trajectory starting this far [rad] from the reference in force is refused (one taken over 0.25 s "
-        "after its first point, while the reference rests, is joined instead)",
+        "after its start, while the reference rests, is joined instead)",
         lo=0.0,
         hi=10.0,
         live=True,

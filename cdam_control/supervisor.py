@@ -37,8 +37,9 @@ TICK_BURST = 3.0  # ticks a run of closely stamped joint_states may have before 
 # How long the join of a trajectory already under way may take [s], tried in turn (the shortest
 # its rate limits allow): reference_node's own lead time, then longer for a faraway hold.
 JOIN_TIMES = (1.0, 2.0, 4.0, 8.0)
-# A trajectory taken more than this after its first point's time [s] was missed, and is joined;
-# one taken sooner that starts away from the reference asks for a jump, and is refused.
+# A trajectory taken more than this after its start [s] was delivered or taken late (a controller
+# started after it, a stall), and where that puts it away from the reference it is joined; one
+# taken sooner that starts away from the reference asks for a jump, and is refused.
 LATE = 0.25
 COUNTERS = (
     "ticks",
@@ -333,10 +334,11 @@ class Supervisor:
         jump = float(np.max(np.abs(q0 - current)))
         limit = float(self.max_reference_jump)
         resting = self.traj is None or (stamp - self.traj_start) * 1e-9 >= self.traj.duration
-        if jump > limit and resting and t_in > float(traj.times[0]) + LATE:
-            # Missed, not a jump asked for: its first point is past by more than delivery takes
-            # (a controller started after it, or restarted by its activation). Joined from the
-            # hold without a jump, and followed in its own time from there.
+        if jump > limit and resting and t_in > LATE:
+            # Late, not a jump asked for: its start is past by more than delivery takes (a
+            # controller started after it or restarted by its activation, a stall in the lead-in,
+            # which then runs from a hold the restart has moved). Joined from the hold without a
+            # jump, and followed in its own time from there.
             joined = self._join(traj, current, t_in, f"reference_trajectory started {t_in:.3g} s before this tick")
             if joined is not None:
                 traj, jump = joined, 0.0
@@ -474,6 +476,8 @@ class Supervisor:
         sw = self.switch
         if theta is None and (self.ctrl.uses_motor_angle or (sw is not None and sw.old.uses_motor_angle)):
             self.counts["stale_motor_states"] += 1
+            if self.last_motor is None:  # at the start, joint_states first: nothing lost yet
+                return self.zero(stamp, f"{self.cfg.controller} waiting for its first motor_states", fault=False)
             return self.zero(stamp, f"{self.cfg.controller} needs motor_states within state_timeout of joint_states")
         u = self.ctrl.step(q, q_r, dq_r, ddq_r, theta)
         if sw is not None:

@@ -103,16 +103,19 @@ def test_without_the_motor_angle_it_gives_zero_never_the_link_side_law() -> None
     u = c.step(POSE, [POSE[0] + 0.1, POSE[1]], (0.0, 0.0), (0.0, 0.0))  # no theta
     assert c.faulted and np.array_equal(u, [0.0, 0.0])
     cfg = ControllerConfig(controller="composite", gains={"composite": composite})
-    sup = Supervisor(cfg)
+    logged: list[tuple[str, str]] = []
+    sup = Supervisor(cfg, log=lambda kind, text: logged.append((kind, text)))
     cmd = sup.on_joint_state(1_000_000, ["joint1", "joint2"], list(POSE), 1_000_000)
-    assert cmd is not None and cmd.zero and "needs motor_states" in cmd.reason
-    assert sup.counts["stale_motor_states"] == 1
+    # none yet (joint_states came first): waited for, not an error
+    assert cmd is not None and cmd.zero and "waiting for its first motor_states" in cmd.reason
+    assert sup.counts["stale_motor_states"] == 1 and logged[-1][0] == "zero_info"
     sup.on_motor_state(2_000_000, ["joint1", "joint2"], list(POSE))
     cmd = sup.on_joint_state(2_000_000, ["joint1", "joint2"], list(POSE), 2_000_000)
     assert cmd is not None and not cmd.zero
     # θ older than state_timeout (20 ms) is no θ
     cmd = sup.on_joint_state(30_000_000, ["joint1", "joint2"], list(POSE), 30_000_000)
     assert cmd is not None and cmd.zero and sup.counts["stale_motor_states"] == 2
+    assert "needs motor_states within state_timeout" in cmd.reason and logged[-1][0] == "zero"
     # a malformed motor state is refused and counted, the last good one kept
     sup.on_motor_state(31_000_000, ["joint1"], [0.0])
     sup.on_motor_state(32_000_000, ["joint1", "joint2"], [math.nan, 0.0])

@@ -120,6 +120,34 @@ def test_a_trajectory_starts_only_where_the_reference_is(sup: Supervisor) -> Non
     assert sup.known_trajectory(5 * MS, 3)  # a republished copy is recognised
 
 
+def test_a_trajectory_taken_late_in_its_lead_in_is_joined_not_refused(sup: Supervisor) -> None:
+    """A stall between a trajectory's stamp and the tick that takes it (here 0.9 s, inside its 1 s
+    lead-in): the lead-in, run from its stamp, is by then most of the way to a first point the
+    sender set 0.3 rad from the hold. That is lateness, not a jump asked for: joined from the hold
+    without a step, then followed in its own time."""
+    feed(sup, 3)
+    t = np.linspace(1.0, 5.0, 41)
+    first = np.array(HOLD) + np.array([0.3, -0.2])
+    w = np.pi / 4.0
+    q = first + 0.1 * np.sin(w * (t - 1.0))[:, None] * np.ones(2)
+    v = 0.1 * w * np.cos(w * (t - 1.0))[:, None] * np.ones(2)
+    a = -0.1 * w * w * np.sin(w * (t - 1.0))[:, None] * np.ones(2)
+    traj = JointTrajectorySampler.from_points(J, tuple(J), t, q, v, a, None, None, 10.0, 100.0)
+    sup.offer(traj, 3 * MS, (3 * MS, 41))
+    arm, refs = HOLD, []
+    for k in range(2000):  # the first tick 0.9 s after its stamp; the arm on its reference
+        cmd = feed(sup, 1, t0=(900 + k) * MS, q=arm)[0]
+        assert cmd is not None and not cmd.zero
+        arm = cmd.q_r.tolist()
+        refs.append(cmd.q_r)
+    refs = np.array(refs)
+    assert sup.counts["rejected_trajectories"] == 0 and sup.counts["joined_trajectories"] == 1
+    assert refs[0].tolist() == pytest.approx(HOLD, abs=1e-9)  # from the hold
+    assert np.max(np.abs(np.diff(refs, axis=0))) < 2e-3  # no step
+    own = traj.sample(2.9 - 0.003)[0]  # 2 s later, past the join
+    assert refs[-1].tolist() == pytest.approx(own.tolist(), abs=1e-9)
+
+
 def test_a_timer_tick_is_stamped_with_the_joint_state_it_used(sup: Supervisor) -> None:
     assert sup.on_joint_state(1 * MS, J, HOLD, 1 * MS, tick=False) is None  # kept for the timer
     cmd = sup.on_timer(3 * MS)
