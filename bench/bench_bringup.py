@@ -219,9 +219,18 @@ def identify_row(
         "k_s1": est["k_s1"].se if est["k_s1"].identifiable else math.inf,
         "k_s2": est["k_s2"].se if est["k_s2"].identifiable else math.inf,
     }
+    # the 95 % intervals: each standard error with its degrees of freedom (report.interval95)
+    dof = {"m_bar1": ident.m_bar_dof[0], "m_bar2": ident.m_bar_dof[1]}
+    if not math.isfinite(ident.m_bar_se[0]):
+        dof["m_bar1"] = math.inf
+    if not math.isfinite(ident.m_bar_se[1]):
+        dof["m_bar2"] = math.inf
+    dof |= {k: est[k].dof for k in ("g1", "g2", "k_s1", "k_s2")}
+    ci = {k: identify.interval95(se[k], dof[k]) for k in truth}
     del a, b, d, j
     row["err_pct"] = {k: 100.0 * (got[k] - truth[k]) / truth[k] for k in truth}
-    row["covered"] = {k: bool(abs(got[k] - truth[k]) <= 2.0 * se[k]) for k in truth}
+    row["covered"] = {k: bool(abs(got[k] - truth[k]) <= ci[k]) for k in truth}
+    row["covered_2se"] = {k: bool(abs(got[k] - truth[k]) <= 2.0 * se[k]) for k in truth}
     row["se_pct"] = {k: 100.0 * se[k] / abs(truth[k]) for k in truth}
     row["vaf"] = list(ident.vaf)
     # the cable damping: an estimate where identify made one, else the prior's (and it says so)
@@ -355,7 +364,11 @@ def main() -> None:
             f"(the prior's within 50 % on {prior_within})"
         )
         pairs = [r["covered"][k] for r in ok for k in keys]
-        print(f"2 s.e. cover the error: {100 * np.mean(pairs):.0f} % of {len(pairs)} (rig, parameter) pairs")
+        two = [r["covered_2se"][k] for r in ok for k in keys]
+        print(
+            f"the 95 % intervals cover the error: {100 * np.mean(pairs):.0f} % of {len(pairs)} (rig, parameter) "
+            f"pairs (2 s.e.: {100 * np.mean(two):.0f} %)"
+        )
     walls = [r.get("excite_s", 0) + r.get("identify_s", 0) for r in rows]
     print(f"wall per rig (simulated excitation + fit): {np.mean(walls):.1f} s mean, {max(walls):.1f} s max")
     if args.json:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -354,6 +355,17 @@ def test_the_period_average_refuses_what_does_not_repeat(tmp_path: Path, capsys)
     assert "--period: the excitation's period" in _refused(capsys, [str(tmp_path), "--out", "x.yaml", "--period", "-1"])
 
 
+def test_the_95_percent_interval_is_students_t_on_the_errors_degrees_of_freedom() -> None:
+    """Least squares (many degrees of freedom): 1.96 s.e.; a jackknife over 4 periods (3): 3.18
+    s.e., where ±2 s.e. would be an 86 % interval; a non-finite error gives no interval."""
+    assert identify.interval95(1.0, math.inf) == pytest.approx(1.95996, abs=1e-5)
+    assert identify.interval95(2.0, 3) == pytest.approx(2.0 * 3.18245, abs=1e-4)
+    assert identify.interval95(1.0, 4) == pytest.approx(2.77645, abs=1e-4)
+    assert identify.interval95(math.inf, 3) == math.inf
+    e = identify.Estimate("k_s1", 30.0, 0.5, "N m/rad", dof=3)
+    assert e.ci95 == pytest.approx(1.591, abs=1e-3)
+
+
 @pytest.mark.slow
 def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: Path) -> None:
     """The bring-up on an independent MuJoCo rig (draw_rig(2): a soft joint-2 cable with 0.33° of
@@ -383,6 +395,13 @@ def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: 
     ls = {e.name: e.se for e in plain.estimates}
     assert all(e.se >= ls[e.name] for e in ident.estimates)
     assert any(e.se > ls[e.name] for e in ident.estimates)  # the periods vary more than least squares says
+    # where a jackknife set the error, its few fits set the interval: t with P − 1 degrees of freedom
+    widened = [e for e in ident.estimates if e.se > ls[e.name]]
+    assert all(e.dof in (3, 4) and e.ci95 > 2.7 * e.se for e in widened), [(e.name, e.dof) for e in widened]
+    assert all(d in (3, 4) for d in ident.m_bar_dof)
+    report = json.loads(identify.render(ident, "json"))
+    assert all(v > 0 for v in report["m_bar_ci95"])
+    assert report["estimates"][widened[0].name]["ci95"] == pytest.approx(widened[0].ci95)
 
 
 def test_a_periodic_disturbance_is_fitted_with_the_plant_and_continued_in_the_validation(

@@ -322,7 +322,7 @@ def jackknife(
             return None
         return {e.name: e.value for e in sub.estimates} | {"m_bar1": sub.m_bar[0], "m_bar2": sub.m_bar[1]}
 
-    spreads: list[dict[str, float]] = []
+    spreads: list[tuple[dict[str, float], int]] = []  # (each estimate's spread, its dof)
     over: list[str] = []
     for what, count, key in (("periods", periods, "_leave_out"), ("blocks", JACKKNIFE_BLOCKS, "_leave_block")):
         runs = [r for r in (leave_one_out(**{key: k}) for k in range(count)) if r is not None]
@@ -335,7 +335,9 @@ def jackknife(
             v = np.array([r[name] for r in runs if name in r and math.isfinite(r[name])])
             return float(math.sqrt((n - 1) / n * np.sum((v - v.mean()) ** 2))) if len(v) == n else math.inf
 
-        spreads.append({name: spread(name) for name in [e.name for e in ident.estimates] + ["m_bar1", "m_bar2"]})
+        spreads.append(
+            ({name: spread(name) for name in [e.name for e in ident.estimates] + ["m_bar1", "m_bar2"]}, n - 1)
+        )
         over.append(f"{n} {what}")
     if not spreads:
         return
@@ -343,14 +345,16 @@ def jackknife(
         f"standard errors: the largest of least squares and the jackknife over {' and over '.join(over)}"
     )
 
-    def largest(name: str) -> float:
-        return max((sp[name] for sp in spreads if math.isfinite(sp[name])), default=math.inf)
+    def largest(name: str) -> tuple[float, float]:
+        """The larger jackknife's standard error of `name`, and its degrees of freedom."""
+        return max(((sp[name], dof) for sp, dof in spreads if math.isfinite(sp[name])), default=(math.inf, math.inf))
 
     for e in ident.estimates:
-        jk = largest(e.name)
+        jk, dof = largest(e.name)
         if math.isfinite(jk) and jk > e.se:
-            e.se = jk  # (what is written was chosen on the least-squares errors)
-    ident.m_bar_se = (largest("m_bar1"), largest("m_bar2"))
+            e.se, e.dof = jk, dof  # (what is written was chosen on the least-squares errors)
+    (se1, dof1), (se2, dof2) = largest("m_bar1"), largest("m_bar2")
+    ident.m_bar_se, ident.m_bar_dof = (se1, se2), (dof1, dof2)
 
 
 def _assemble(

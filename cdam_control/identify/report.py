@@ -15,10 +15,23 @@ from cdam_control.model import PlantParams
 # --- the fit ---------------------------------------------------------------------------------
 
 
+def interval95(se: float, dof: float) -> float:
+    """The half-width of the 95 % interval of an estimate whose standard error `se` has `dof`
+    degrees of freedom: Student's t quantile times `se` (1.96·se for least squares, dof = inf).
+    A jackknife over P leave-one-out fits has P − 1: over 4 periods, ±2 s.e. is an 86 % interval
+    even where the standard error is right, ±3.18 s.e. the 95 % one."""
+    if not math.isfinite(se):
+        return math.inf
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, dof)) * se if math.isfinite(dof) else 1.959963984540054 * se
+
+
 @dataclass
 class Estimate:
     """One fitted quantity: its value and standard error in `unit`, and whether the run determined
-    it (`identifiable`)."""
+    it (`identifiable`); `dof`, the degrees of freedom of the standard error (inf: least
+    squares'; P − 1: a jackknife's over P fits, where that decided it)."""
 
     name: str
     value: float
@@ -26,11 +39,17 @@ class Estimate:
     unit: str
     identifiable: bool = True
     note: str = ""
+    dof: float = math.inf
 
     @property
     def rse(self) -> float:
         """The relative standard error se/|value| (inf at zero)."""
         return self.se / abs(self.value) if self.value else math.inf
+
+    @property
+    def ci95(self) -> float:
+        """The half-width of its 95 % interval (`interval95`)."""
+        return interval95(self.se, self.dof)
 
 
 @dataclass
@@ -62,6 +81,7 @@ class Identified:
     notes: list[str] = field(default_factory=list)
     validation: list[tuple[FloatArray, FloatArray, FloatArray]] = field(default_factory=list)  # t, y, ŷ
     m_bar_se: tuple[float, float] = (math.nan, math.nan)  # the jackknife's, where one was made
+    m_bar_dof: tuple[float, float] = (math.inf, math.inf)  # of m_bar_se (`Estimate.dof`)
     disturbances: list[Disturbance] = field(default_factory=list)  # fitted with the model (fit 1)
 
 
@@ -71,7 +91,7 @@ class Identified:
 def _fmt(e: Estimate) -> tuple[str, str, str]:
     if not e.identifiable:
         return e.name, "not identifiable", e.unit
-    return e.name, f"{e.value:.4g} ± {e.se:.2g}", e.unit
+    return e.name, f"{e.value:.4g} ± {e.se:.2g} (95 %: ± {e.ci95:.2g})", e.unit
 
 
 def render(ident: Identified, fmt: str) -> str:
@@ -79,17 +99,24 @@ def render(ident: Identified, fmt: str) -> str:
     if fmt == "json":
         return json.dumps(as_json(ident), indent=2, allow_nan=False)
     rows = [_fmt(e) for e in ident.estimates]
-    rows += [(f"m_bar{i + 1}", f"{ident.m_bar[i]:.4g}", "kg m^2") for i in range(2)]
+    rows += [(f"m_bar{i + 1}", _m_bar(ident, i), "kg m^2") for i in range(2)]
     rows += [(f"vaf{i + 1}", f"{ident.vaf[i]:.1f}", "%") for i in range(2)]
     rows += [(f"nrmse{i + 1}", f"{ident.nrmse[i]:.2f}", "%") for i in range(2)]
     if fmt == "markdown":
-        lines = ["| parameter | estimate (± standard error) | unit |", "|---|---|---|"]
+        lines = ["| parameter | estimate (± standard error, 95 % interval) | unit |", "|---|---|---|"]
         lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     else:
-        lines = [f"{'parameter':<10} {'estimate (± standard error)':<28} unit", "-" * 48]
-        lines += [f"{a:<10} {b:<28} {c}" for a, b, c in rows]
+        lines = [f"{'parameter':<10} {'estimate (± standard error, 95 % interval)':<44} unit", "-" * 64]
+        lines += [f"{a:<10} {b:<44} {c}" for a, b, c in rows]
     lines += [f"note: {n}" for n in ident.notes]
     return "\n".join(lines)
+
+
+def _m_bar(ident: Identified, i: int) -> str:
+    se = ident.m_bar_se[i]
+    if not math.isfinite(se):
+        return f"{ident.m_bar[i]:.4g}"
+    return f"{ident.m_bar[i]:.4g} ± {se:.2g} (95 %: ± {interval95(se, ident.m_bar_dof[i]):.2g})"
 
 
 def _finite(v: float) -> float | None:
@@ -100,11 +127,18 @@ def as_json(ident: Identified) -> dict[str, Any]:
     """The report of `ident` as a JSON-ready mapping (non-finite numbers as null)."""
     return {
         "estimates": {
-            e.name: {"value": _finite(e.value), "se": _finite(e.se), "unit": e.unit, "identifiable": e.identifiable}
+            e.name: {
+                "value": _finite(e.value),
+                "se": _finite(e.se),
+                "ci95": _finite(e.ci95),
+                "unit": e.unit,
+                "identifiable": e.identifiable,
+            }
             for e in ident.estimates
         },
         "m_bar": list(ident.m_bar),
         "m_bar_se": [_finite(v) for v in ident.m_bar_se],
+        "m_bar_ci95": [_finite(interval95(se, dof)) for se, dof in zip(ident.m_bar_se, ident.m_bar_dof, strict=True)],
         "vaf_pct": [_finite(v) for v in ident.vaf],
         "nrmse_pct": [_finite(v) for v in ident.nrmse],
         "notes": ident.notes,
@@ -134,7 +168,7 @@ def plant_yaml(ident: Identified, settings: str) -> str:
             if e is None:
                 parts.append(f"{n}: prior")
             elif e.identifiable:
-                parts.append(f"{n} = {e.value:.4g} ± {e.se:.2g}")
+                parts.append(f"{n} = {e.value:.4g} ± {e.se:.2g} (95 %: ± {e.ci95:.2g})")
             elif e.note.startswith("not identifiable apart"):
                 parts.append(f"{n}: only the sum J + M_ii is identified; split with the prior's J")
             else:
