@@ -13,6 +13,7 @@ from cdam_control.identify.signals import Averaged, Filtered, filtered, lowpass
 from cdam_control.identify.thresholds import (
     CABLE_CUTOFF,
     CABLE_HOLD,
+    DISTURBANCE_SHARE,
     JACKKNIFE_BLOCKS,
     STICK_VELOCITY,
     STICK_WINDOW,
@@ -111,7 +112,14 @@ def absolute(
     """Each disturbance's phasor in its bag's own time. A raw bag's is the fitted sin/cos
     amplitudes. An averaged one's is fitted again on the bag's raw samples (`raw`, None for a
     bag fitted raw) to what the plant (`beta`) leaves there: the average holds the periods'
-    disturbances with their phases mixed (nothing of one whose phase turns over the periods)."""
+    disturbances with their phases mixed (nothing of one whose phase turns over the periods).
+
+    A line found on one joint is also fitted on the other joint's raw samples, and kept there
+    where it explains DISTURBANCE_SHARE of that joint's residual: one source (a rotor, a
+    vibrating base) drives the whole arm, and the average can leave one joint's share of it
+    below the search's threshold while the raw samples, which the validation simulates, hold
+    all of it. (Drawn rig 8, 0.09 N m at 1.03 Hz on both joints, found on joint 2 only: held-out
+    VAF 87 / 61 %; with joint 1's line as well, 99.9 / 99.5 %.) Returned after `found`."""
     n_p = len(RIGID_NAMES)
     for dist in found:
         w = 2.0 * math.pi * dist.frequency
@@ -120,12 +128,33 @@ def absolute(
             if cols is None:
                 dist.phasors[bag] = complex(coef[col - n_p], coef[col + 1 - n_p])
                 continue
-            t = cols["t"]
-            b = np.linalg.lstsq(
-                np.column_stack([np.sin(w * t), np.cos(w * t)]), residual(cols, dist.joint, beta), rcond=None
-            )[0]
-            dist.phasors[bag] = complex(b[0], b[1])
-    return found
+            dist.phasors[bag] = _phasor(cols, dist.joint, beta, w)[0]
+    also: list[Disturbance] = []
+    runs = [(bag, cols) for bag, cols in enumerate(raw) if cols is not None]
+    if not runs:
+        return found  # fitted raw: fit 1's own search saw every joint's whole residual
+    span = max(float(np.ptp(cols["t"])) for _, cols in runs)
+    for dist in found:
+        other = 1 - dist.joint
+        if any(d.joint == other and abs(d.frequency - dist.frequency) * span < 1.0 for d in found + also):
+            continue  # found there too
+        fits = {bag: _phasor(cols, other, beta, 2.0 * math.pi * dist.frequency) for bag, cols in runs}
+        phasor, share = max(fits.values(), key=lambda f: f[1])
+        if share >= DISTURBANCE_SHARE:
+            phasors = {bag: ph for bag, (ph, _) in fits.items()}
+            also.append(Disturbance(other, dist.frequency, abs(phasor), share, [], phasors))
+    return found + also
+
+
+def _phasor(cols: dict[str, FloatArray], joint: int, beta: FloatArray, w: float) -> tuple[complex, float]:
+    """The sinusoid at `w` [rad/s] fitted to what the plant (`beta`) leaves of `joint`'s torque on
+    `cols` (`fit_columns`): its phasor (sin, cos amplitudes) and the share of the residual it explains."""
+    t = cols["t"]
+    r = residual(cols, joint, beta)
+    a = np.column_stack([np.sin(w * t), np.cos(w * t)])
+    b = np.linalg.lstsq(a, r, rcond=None)[0]
+    share = 1.0 - float(np.sum((r - a @ b) ** 2) / max(float(r @ r), 1e-300))
+    return complex(b[0], b[1]), share
 
 
 def in_block(phase: FloatArray, block: int) -> NDArray[np.bool_]:

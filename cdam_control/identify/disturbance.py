@@ -9,7 +9,13 @@ from numpy.typing import NDArray
 
 from cdam_control.identify.columns import RIGID_NAMES, residual
 from cdam_control.identify.report import Disturbance
-from cdam_control.identify.thresholds import DISTURBANCE_SHARE, LINE_GUARD, MAX_DISTURBANCES, FloatArray
+from cdam_control.identify.thresholds import (
+    DISTURBANCE_SHARE,
+    EXCITED_LINE,
+    LINE_GUARD,
+    MAX_DISTURBANCES,
+    FloatArray,
+)
 
 
 def _sinusoid_power(t: FloatArray, r: FloatArray, freqs: FloatArray) -> FloatArray:
@@ -37,6 +43,7 @@ def with_disturbance(
     cutoff: float,
     period: float | None = None,
     raw: dict[str, FloatArray] | None = None,
+    excited: frozenset[int] | None = None,
 ) -> tuple[FloatArray, list[Disturbance]]:
     """Fit 1's regressor with a periodic disturbance torque where the residual holds one: per
     joint, up to MAX_DISTURBANCES sinusoids, each the strongest line of the residual's
@@ -51,7 +58,12 @@ def with_disturbance(
     (the columns are filled on every row). `period`: the data are averaged over periods of it,
     and a line within LINE_GUARD of a multiple of 1/period is the excitation's or its harmonics'
     (what the plant's model has to explain), not a disturbance's; `raw` (`fit_columns` of the run
-    the average came from) sets the frequency finer than one averaged period can."""
+    the average came from) sets the frequency finer than one averaged period can. `excited`: the
+    lines (multiples k of 1/period) the excitation drives (`excited_lines`); a multiple of
+    1/period outside them is searched as any other frequency (a disturbance on a line of the
+    period does not average out: drawn rig 4's 0.07 N m at 3.7998 Hz under a 0.2–1.5 Hz
+    excitation biased M̄ by −6 / −8 % and left 2–4× the inertial torque's share in the
+    residual, refused). None: every multiple is the excitation's."""
     found: list[Disturbance] = []
     n_p = len(RIGID_NAMES)
     for joint in (0, 1):
@@ -89,7 +101,12 @@ def with_disturbance(
                 f = float(fine[int(np.argmax(_sinusoid_power(raw["t"], r_raw, fine)))])
             # a line of the excitation (or its harmonics), or one already fitted (what a gap in
             # the fitted samples leaves of it leaks into its neighbours)
-            harmonic = period is not None and period > 0 and abs(f * period - round(f * period)) < LINE_GUARD
+            harmonic = (
+                period is not None
+                and period > 0
+                and abs(f * period - round(f * period)) < LINE_GUARD
+                and (excited is None or round(f * period) in excited)
+            )
             if harmonic or any(d.joint == joint and abs(d.frequency - f) < 1.0 / span for d in found):
                 search &= np.abs(freqs - f) >= 1.0 / span
                 continue
@@ -108,3 +125,13 @@ def with_disturbance(
             found.append(Disturbance(joint, f, float(np.hypot(*coef)), share, bags))
             terms += 1
     return X, found
+
+
+def excited_lines(signal: FloatArray) -> frozenset[int]:
+    """The lines one averaged period of an excitation `signal` (samples along axis 0, a column per
+    joint) drives: every k ≥ 1 whose power, on some joint, is EXCITED_LINE of the strongest."""
+    spec = np.abs(np.fft.rfft(signal - signal.mean(axis=0), axis=0)) ** 2
+    spec[0] = 0.0
+    top = spec.max(axis=0)
+    on = np.any(spec >= EXCITED_LINE * np.where(top > 0, top, np.inf), axis=1)
+    return frozenset(int(k) for k in np.nonzero(on)[0])

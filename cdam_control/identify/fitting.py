@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from cdam_control.identify.cable import band_rms, cable_columns, cable_ladder
 from cdam_control.identify.checks import validation
 from cdam_control.identify.columns import RIGID_NAMES, absolute, decimation, dropped, fit_columns, in_block, raw_keep
-from cdam_control.identify.disturbance import with_disturbance
+from cdam_control.identify.disturbance import excited_lines, with_disturbance
 from cdam_control.identify.recording import IdentifyError, Recording
 from cdam_control.identify.report import Disturbance, Estimate, Identified
 from cdam_control.identify.signals import Averaged, NotPeriodicError, lstsq, period_average
@@ -122,7 +122,14 @@ def fit(
         for r, a in zip(recs, averages, strict=True)
     ]
     first = next((x for x in raw if x is not None), None)
-    X_all, found = with_disturbance(X_all, y_all, halves_all, t_all, bag_rows, moving, cutoff, lines, first)
+    # the lines the excitation drives: the reference's in a closed-loop run, else the torque's
+    drives = [
+        excited_lines(a.mean(r.q_r if r.q_r is not None else r.u)[: a.samples])
+        for r, a in zip(recs, averages, strict=True)
+        if a is not None
+    ]
+    excited = frozenset().union(*drives) if drives else None
+    X_all, found = with_disturbance(X_all, y_all, halves_all, t_all, bag_rows, moving, cutoff, lines, first, excited)
     X, y, halves = X_all[moving], y_all[moving], halves_all[moving]
     notes += [
         f"joint {d.joint + 1}: a periodic disturbance of {d.amplitude * 1e3:.1f} mN m at {d.frequency:.3f} Hz is "
@@ -135,6 +142,11 @@ def fit(
     n_p = len(RIGID_NAMES)  # the columns after them: the disturbance's amplitudes, not the plant's
     d_all = X_all[:, n_p:] @ beta[n_p:]  # the fitted disturbance torque at every sample
     disturbances = absolute(found, beta[n_p:], raw, beta[:n_p])
+    notes += [
+        f"joint {d.joint + 1}: the line at {d.frequency:.3f} Hz found on joint {2 - d.joint} is also on this joint's "
+        f"raw samples: {d.amplitude * 1e3:.1f} mN m ({100 * d.share:.0f} % of the residual), fitted there"
+        for d in disturbances[len(found) :]
+    ]
     beta, se, X, corr = beta[:n_p], se[:n_p], X[:, :n_p], corr[:n_p, :n_p]
     est = dict(zip(RIGID_NAMES, zip(beta, se, strict=True), strict=True))
     # The effective inertias J + M_ii are the sums the controllers use; their standard errors

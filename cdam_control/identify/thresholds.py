@@ -42,6 +42,9 @@ DISTURBANCE_SHARE = 0.2
 MAX_DISTURBANCES = 2
 JACKKNIFE_BLOCKS = 5  # stretches of the period, each left out once (`jackknife`)
 LINE_GUARD = 0.03  # of the line spacing 1/period, in a period average
+# A line of the period the excitation drives (`excited_lines`): one with this share of the power
+# of its strongest line, in the averaged reference (closed loop) or torque (open loop).
+EXCITED_LINE = 1e-4
 MIN_WINDOW = 0.05
 EXCITE_MORE = (
     "excite more: a larger amplitude or a band up to 2 Hz (the bring-up excitation, or "
