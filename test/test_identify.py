@@ -439,6 +439,61 @@ def test_a_periodic_disturbance_is_fitted_with_the_plant_and_continued_in_the_va
         identify.fit([rec], prior, period=10.0, jackknife_periods=False)
 
 
+def test_a_disturbance_on_a_line_of_the_period_outside_the_excitation_is_fitted(tmp_path: Path) -> None:
+    """0.07 N m at 5.6 Hz on both joints, a multiple of the 10 s period (it does not average out)
+    but outside the multisine's 0.2–2 Hz: not one of the lines the reference drives, so fitted as
+    a disturbance; before, every multiple of 1/period counted as the excitation's and the bag was
+    refused (the inertial torque under 5x the residual)."""
+    from dataclasses import replace
+
+    sc = SCENARIOS["identify"]
+    assert isinstance(sc.reference, Multisine)
+    sc = replace(sc, reference=replace(sc.reference, offset=(-math.pi / 2, 0.0), fade_in=10.0))
+    sc = sc.with_effects(replace(sc.effects, disturbance_amplitude=0.07, disturbance_frequency=5.6))
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 60.0, 0)
+    write_bag(run, tmp_path / "b")
+    rec = identify.load_recording(tmp_path / "b", JOINTS)
+    assert rec.q_r is not None
+    lines = identify.excited_lines(rec.q_r[20_000:30_000])  # one period of the reference
+    assert 2 in lines and 20 in lines and 56 not in lines  # 0.2 and 2 Hz driven, 5.6 Hz not
+    prior = PlantParams.from_yaml()
+    ident = identify.fit([rec], prior, period=10.0, jackknife_periods=False)
+    assert sorted(d.joint for d in ident.disturbances) == [0, 1], ident.notes
+    for d in ident.disturbances:
+        assert d.frequency == pytest.approx(5.6, abs=0.002)
+        assert abs(abs(d.phasors[0]) - 0.07) < 0.01
+    got, truth = effective_inertia(ident.params), effective_inertia(sc.plant(prior))
+    for j in range(2):
+        assert got[j] == pytest.approx(truth[j], rel=0.02)
+        assert ident.vaf[j] >= 95.0
+
+
+def test_a_line_found_on_one_joint_is_fitted_on_the_other_where_its_raw_samples_hold_it() -> None:
+    """`absolute`: a disturbance the average showed on joint 2 only is fitted on joint 1's raw
+    samples too, where it explains a fifth of the residual or more; on a joint that holds only
+    noise it is not added."""
+    from cdam_control.identify.columns import RIGID_NAMES, absolute
+
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 40.0, 0.01)
+    n, n_p = len(t), len(RIGID_NAMES)
+    f = 1.0257
+    line = np.sin(2 * math.pi * f * t + 0.4)
+    found = [identify.Disturbance(1, f, 0.003, 0.5, [(0, n_p)])]
+
+    def cols(u1: np.ndarray) -> dict[str, np.ndarray]:
+        u = np.column_stack([u1, 0.09 * line + 0.001 * rng.standard_normal(n)])
+        return {"X1": np.zeros((n, n_p)), "X2": np.zeros((n, n_p)), "u": u, "t": t}
+
+    both = absolute([replace(found[0], phasors={})], np.zeros(2), [cols(0.05 * line)], np.zeros(n_p))
+    assert [d.joint for d in both] == [1, 0]
+    assert abs(both[1].phasors[0]) == pytest.approx(0.05, rel=0.01) and both[1].share > 0.99
+    assert abs(both[0].phasors[0]) == pytest.approx(0.09, rel=0.01)
+    noise = absolute([replace(found[0], phasors={})], np.zeros(2), [cols(0.01 * rng.standard_normal(n))], np.zeros(n_p))
+    assert [d.joint for d in noise] == [1]
+
+
 def test_non_finite_reference_samples_are_left_out_with_a_warning(tmp_path: Path, capsys) -> None:
     """A closed-loop bag in which some reference_sample messages carry NaN: they are left out
     (with a warning on stderr), and the reference the fit keys its periods on stays finite."""

@@ -25,7 +25,7 @@ from cdam_control.identify.columns import (
     residual,
     rotor_moving,
 )
-from cdam_control.identify.disturbance import with_disturbance
+from cdam_control.identify.disturbance import excited_lines, with_disturbance
 from cdam_control.identify.fitting import fit, jackknife, physical_values
 from cdam_control.identify.plots import plot
 from cdam_control.identify.recording import (
@@ -132,6 +132,7 @@ __all__ = [
     "check_excitation",
     "decimation",
     "dropped",
+    "excited_lines",
     "filtered",
     "fit",
     "fit_columns",
