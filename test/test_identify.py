@@ -16,7 +16,7 @@ from cdam_control.joint_trajectory import TrajectoryError, check_motion
 from cdam_control.kernel import simulate
 from cdam_control.model import Plant, PlantParams, effective_inertia
 from cdam_control.params import load_controller_config
-from cdam_control.scenarios import SCENARIOS
+from cdam_control.scenarios import SCENARIOS, Scenario
 from cdam_control.sim import motor_states, write_bag
 from cdam_control.trajectories import Multisine
 from cdam_control.tune import draw_variants, rig_scenario
@@ -404,6 +404,21 @@ def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: 
     assert report["estimates"][widened[0].name]["ci95"] == pytest.approx(widened[0].ci95)
 
 
+def _disturbed_run(tmp_path: Path, amplitude: float, frequency: float) -> tuple[Scenario, identify.Recording]:
+    """The identify multisine from hanging, tracked by the shipped LADRC on the package plant for
+    60 s with a periodic disturbance torque on both joints; its scenario and recording."""
+    from dataclasses import replace
+
+    sc = SCENARIOS["identify"]
+    assert isinstance(sc.reference, Multisine)
+    sc = replace(sc, reference=replace(sc.reference, offset=(-math.pi / 2, 0.0), fade_in=10.0))
+    sc = sc.with_effects(replace(sc.effects, disturbance_amplitude=amplitude, disturbance_frequency=frequency))
+    cfg = load_controller_config("controller_tuned.yaml")
+    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 60.0, 0)
+    write_bag(run, tmp_path / "b")
+    return sc, identify.load_recording(tmp_path / "b", JOINTS)
+
+
 def test_a_periodic_disturbance_is_fitted_with_the_plant_and_continued_in_the_validation(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -411,16 +426,7 @@ def test_a_periodic_disturbance_is_fitted_with_the_plant_and_continued_in_the_va
     periodic disturbance torque of 0.08 N m at 5.61 Hz on both joints: the period average keeps
     77 % of it (its phase turns 36° a period), which the fit finds, at its frequency, and the
     held-out simulation continues. Without the term the same bag is refused."""
-    from dataclasses import replace
-
-    sc = SCENARIOS["identify"]
-    assert isinstance(sc.reference, Multisine)
-    sc = replace(sc, reference=replace(sc.reference, offset=(-math.pi / 2, 0.0), fade_in=10.0))
-    sc = sc.with_effects(replace(sc.effects, disturbance_amplitude=0.08, disturbance_frequency=5.61))
-    cfg = load_controller_config("controller_tuned.yaml")
-    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 60.0, 0)
-    write_bag(run, tmp_path / "b")
-    rec = identify.load_recording(tmp_path / "b", JOINTS)
+    sc, rec = _disturbed_run(tmp_path, 0.08, 5.61)
     prior = PlantParams.from_yaml()
     ident = identify.fit([rec], prior, period=10.0, jackknife_periods=False)
     assert {d.joint for d in ident.disturbances} == {0, 1}
@@ -444,16 +450,7 @@ def test_a_disturbance_on_a_line_of_the_period_outside_the_excitation_is_fitted(
     but outside the multisine's 0.2–2 Hz: not one of the lines the reference drives, so fitted as
     a disturbance; before, every multiple of 1/period counted as the excitation's and the bag was
     refused (the inertial torque under 5x the residual)."""
-    from dataclasses import replace
-
-    sc = SCENARIOS["identify"]
-    assert isinstance(sc.reference, Multisine)
-    sc = replace(sc, reference=replace(sc.reference, offset=(-math.pi / 2, 0.0), fade_in=10.0))
-    sc = sc.with_effects(replace(sc.effects, disturbance_amplitude=0.07, disturbance_frequency=5.6))
-    cfg = load_controller_config("controller_tuned.yaml")
-    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 60.0, 0)
-    write_bag(run, tmp_path / "b")
-    rec = identify.load_recording(tmp_path / "b", JOINTS)
+    sc, rec = _disturbed_run(tmp_path, 0.07, 5.6)
     assert rec.q_r is not None
     lines = identify.excited_lines(rec.q_r[20_000:30_000])  # one period of the reference
     assert 2 in lines and 20 in lines and 56 not in lines  # 0.2 and 2 Hz driven, 5.6 Hz not
