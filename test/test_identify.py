@@ -404,9 +404,12 @@ def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: 
     assert report["estimates"][widened[0].name]["ci95"] == pytest.approx(widened[0].ci95)
 
 
-def _disturbed_run(tmp_path: Path, amplitude: float, frequency: float) -> tuple[Scenario, identify.Recording]:
-    """The identify multisine from hanging, tracked by the shipped LADRC on the package plant for
-    60 s with a periodic disturbance torque on both joints; its scenario and recording."""
+def _disturbed_run(
+    tmp_path: Path, amplitude: float, frequency: float, plant: PlantParams | None = None, controller: str = "ladrc"
+) -> tuple[Scenario, identify.Recording]:
+    """The identify multisine from hanging, tracked by the shipped `controller` on the package
+    plant (or `plant`) for 60 s with a periodic disturbance torque on both joints; its scenario
+    and recording."""
     from dataclasses import replace
 
     sc = SCENARIOS["identify"]
@@ -414,7 +417,8 @@ def _disturbed_run(tmp_path: Path, amplitude: float, frequency: float) -> tuple[
     sc = replace(sc, reference=replace(sc.reference, offset=(-math.pi / 2, 0.0), fade_in=10.0))
     sc = sc.with_effects(replace(sc.effects, disturbance_amplitude=amplitude, disturbance_frequency=frequency))
     cfg = load_controller_config("controller_tuned.yaml")
-    run = simulate(sc, make_controller("ladrc", cfg.params_for("ladrc"), sc.h, cfg.torque_limit), 60.0, 0)
+    ctrl = make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
+    run = simulate(sc, ctrl, 60.0, 0, plant)
     write_bag(run, tmp_path / "b")
     return sc, identify.load_recording(tmp_path / "b", JOINTS)
 
@@ -489,6 +493,41 @@ def test_a_line_found_on_one_joint_is_fitted_on_the_other_where_its_raw_samples_
     assert abs(both[0].phasors[0]) == pytest.approx(0.09, rel=0.01)
     noise = absolute([replace(found[0], phasors={})], np.zeros(2), [cols(0.01 * rng.standard_normal(n))], np.zeros(n_p))
     assert [d.joint for d in noise] == [1]
+
+
+@pytest.mark.slow
+def test_a_rotor_inertia_the_jackknifes_do_not_determine_is_the_priors(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A J₂ least squares tells from the link inertia, that the periods and blocks spread by twice
+    its value (as over CAN on the hand-written arm: J₂ 2.2e-4 ± 4.3e-4): the fit is made again
+    with the prior's J₂, the file says so, J₁ and the sum M̄₂ stay."""
+    import cdam_control.identify.fitting as fitting
+
+    prior = PlantParams.from_yaml()
+    soft = prior.with_(k_s=(40.0, 35.0), k_d=(0.01, 0.006))  # a cable that deflects
+    _, rec = _disturbed_run(tmp_path, 0.0, 1.0, soft, "fntsmc")
+    # J and the link inertia are told apart here by least squares alone (J₂'s error 3 % of it),
+    # whatever their correlation: the rule under test is the jackknifes'
+    monkeypatch.setattr(fitting, "SPLIT_CORRELATION", 1.0)
+    plain = identify.fit([rec], prior, period=10.0)
+    assert {e.name: e for e in plain.estimates}["j_m2"].identifiable
+    real = fitting.jackknife
+
+    def spread(ident: identify.Identified, *args, **kwargs) -> None:
+        real(ident, *args, **kwargs)
+        for e in ident.estimates:
+            if e.name == "j_m2" and e.identifiable:
+                e.se = 2.0 * abs(e.value)
+
+    monkeypatch.setattr(fitting, "jackknife", spread)
+    ident = identify.fit([rec], prior, period=10.0)
+    est = {e.name: e for e in ident.estimates}
+    assert not est["j_m2"].identifiable and ident.params.j_m[1] == prior.j_m[1]
+    assert est["j_m1"].identifiable and ident.params.j_m[0] == pytest.approx(plain.params.j_m[0], rel=1e-6)
+    assert any("j_m2: its standard error over the periods and blocks is 200 % of it" in n for n in ident.notes)
+    assert "j_m2: only the sum J + M_ii is identified" in identify.plant_yaml(ident, "")
+    assert ident.m_bar[1] == pytest.approx(plain.m_bar[1], rel=0.01)
 
 
 def test_non_finite_reference_samples_are_left_out_with_a_warning(tmp_path: Path, capsys) -> None:

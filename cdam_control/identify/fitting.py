@@ -45,6 +45,7 @@ def fit(
     jackknife_periods: bool = True,
     _leave_out: int | None = None,
     _leave_block: int | None = None,
+    _prior_j: tuple[bool, bool] = (False, False),
 ) -> Identified:
     """Fit the plant to `recs`. Raises IdentifyError for a run that cannot determine it (too
     little inertial excitation, a non-physical fit), unless `force`. With the excitation's
@@ -180,7 +181,7 @@ def fit(
     # estimates are this correlated, or the J fitted is not a positive one the run determines,
     # only the sum is identified, and the prior's J is kept (fit 2's cable torque and the cable
     # mode's frequency are then made with it, not with a J of −5e-5 kg m², a mode at 28 kHz).
-    split, j_used = motor_inertias(beta, se, corr, prior)
+    split, j_used = motor_inertias(beta, se, corr, prior, _prior_j)
     link_side = [beta[0] + beta[6] - j_used[0], beta[3] + beta[7] - j_used[1]]  # each sum less the J used
     prior_base = base_parameters(prior)
     # Fit 2: the cable, per joint.
@@ -273,10 +274,30 @@ def fit(
         shares = [0.0] * len(recs)  # a jackknife fit: only its estimates are used, not the validation
     ident = _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window, disturbances)
     if period is not None and jackknife_periods and _leave_out is None and _leave_block is None and len(recs) == 1:
-        jackknife(ident, recs, prior, cutoff, validate, window, period, averaged)
-        # The rest was chosen on the least-squares errors; a cable damping the periods and blocks
-        # do not agree on (as large a spread as its value) the run has not determined.
+        jackknife(ident, recs, prior, cutoff, validate, window, period, averaged, _prior_j)
+        # The rest was chosen on the least-squares errors. A rotor inertia the periods and blocks
+        # do not agree on the run has not told apart from the link's: the fit is made again with
+        # the prior's J (fit 2's cable torque and mode are made with it), as where least squares
+        # said so. (The hand-written arm over CAN: J₂ 2.2e-4 ± 4.3e-4 was written, and cdam-tune's
+        # family drew J₂ down to its clip, 4e-5, where no composite set holds.)
         by_name = {e.name: e for e in ident.estimates}
+        loose = [
+            i
+            for i in range(2)
+            if split[i] and (e := by_name.get(f"j_m{i + 1}")) is not None and e.rse > NOT_IDENTIFIABLE_RSE
+        ]
+        if loose:
+            forced = (_prior_j[0] or 0 in loose, _prior_j[1] or 1 in loose)
+            again = fit(recs, prior, cutoff, validate, window, force, period, jackknife_periods, _prior_j=forced)
+            rse = {i: 100 * by_name[f"j_m{i + 1}"].rse for i in loose}
+            again.notes += [
+                f"j_m{i + 1}: its standard error over the periods and blocks is {rse[i]:.0f} % of it, so it is "
+                "not told apart from the link inertia: the fit is made with the prior's J"
+                for i in loose
+            ]
+            return again
+        # A cable damping the periods and blocks do not agree on (as large a spread as its value)
+        # the run has not determined.
         undetermined = {
             i: (
                 f"standard error {100 * e.rse:.0f} % of it over the periods and blocks",
@@ -290,16 +311,17 @@ def fit(
 
 
 def motor_inertias(
-    beta: FloatArray, se: FloatArray, corr: FloatArray, prior: PlantParams
+    beta: FloatArray, se: FloatArray, corr: FloatArray, prior: PlantParams, forced: tuple[bool, bool] = (False, False)
 ) -> tuple[list[bool], list[float]]:
     """Fit 1's rotor inertias: per joint, whether J is told apart from the link inertia (their
     estimates correlated below SPLIT_CORRELATION, and J positive with a standard error within
-    NOT_IDENTIFIABLE_RSE of it), and the J used after (the fitted one, else the prior's)."""
+    NOT_IDENTIFIABLE_RSE of it; not where `forced`: the jackknifes' error was over that), and
+    the J used after (the fitted one, else the prior's)."""
     split = []
     for j, link in ((0, 6), (3, 7)):
         value, error = float(beta[j]), float(se[j])
         determined = math.isfinite(value) and value > 0 and error <= NOT_IDENTIFIABLE_RSE * value
-        split.append(bool(abs(corr[j, link]) < SPLIT_CORRELATION and determined))
+        split.append(bool(abs(corr[j, link]) < SPLIT_CORRELATION and determined and not forced[j // 3]))
     return split, [float(beta[0]) if split[0] else prior.j_m[0], float(beta[3]) if split[1] else prior.j_m[1]]
 
 
@@ -312,6 +334,7 @@ def jackknife(
     window: float,
     period: float,
     periods: int,
+    prior_j: tuple[bool, bool] = (False, False),
 ) -> None:
     """The uncertainty of every estimate, from two jackknifes (se² = (P−1)/P·Σ(θₖ − θ̄)² over
     P leave-one-out fits). Over periods: the fit repeated on the average of all periods but one,
@@ -323,13 +346,14 @@ def jackknife(
     repeats from period to period and the first jackknife cannot see it. The least-squares
     standard error assumes the model exact and the residuals white, and reads far smaller.
     Each estimate's standard error becomes the largest of the three. `periods`: how many the
-    fit averaged (the same `validate` holds the same ones out)."""
+    fit averaged (the same `validate` holds the same ones out); `prior_j`, the rotor inertias
+    the fit takes from the prior (`fit`'s `_prior_j`)."""
     if periods < 3:
         return
 
     def leave_one_out(**kw: int) -> dict[str, float] | None:
         try:
-            sub = fit(recs, prior, cutoff, validate, window, True, period, **kw)  # type: ignore[arg-type]
+            sub = fit(recs, prior, cutoff, validate, window, True, period, **kw, _prior_j=prior_j)  # type: ignore[arg-type]
         except IdentifyError:
             return None
         return {e.name: e.value for e in sub.estimates} | {"m_bar1": sub.m_bar[0], "m_bar2": sub.m_bar[1]}
