@@ -219,12 +219,9 @@ def identify_row(
         "k_s1": est["k_s1"].se if est["k_s1"].identifiable else math.inf,
         "k_s2": est["k_s2"].se if est["k_s2"].identifiable else math.inf,
     }
-    # the 95 % intervals: each standard error with its degrees of freedom (report.interval95)
+    # the 95 % intervals: each standard error with its degrees of freedom (report.interval95;
+    # M̄'s is inf wherever no jackknife gave M̄ an error, the least-squares fallback above)
     dof = {"m_bar1": ident.m_bar_dof[0], "m_bar2": ident.m_bar_dof[1]}
-    if not math.isfinite(ident.m_bar_se[0]):
-        dof["m_bar1"] = math.inf
-    if not math.isfinite(ident.m_bar_se[1]):
-        dof["m_bar2"] = math.inf
     dof |= {k: est[k].dof for k in ("g1", "g2", "k_s1", "k_s2")}
     ci = {k: identify.interval95(se[k], dof[k]) for k in truth}
     del a, b, d, j

@@ -84,6 +84,12 @@ class Identified:
     m_bar_dof: tuple[float, float] = (math.inf, math.inf)  # of m_bar_se (`Estimate.dof`)
     disturbances: list[Disturbance] = field(default_factory=list)  # fitted with the model (fit 1)
 
+    @property
+    def m_bar_ci95(self) -> tuple[float, float]:
+        """The half-widths of M̄'s 95 % intervals (`interval95`; inf without a jackknife's error)."""
+        (s1, s2), (d1, d2) = self.m_bar_se, self.m_bar_dof
+        return interval95(s1, d1), interval95(s2, d2)
+
 
 # --- output ----------------------------------------------------------------------------------
 
@@ -116,7 +122,7 @@ def _m_bar(ident: Identified, i: int) -> str:
     se = ident.m_bar_se[i]
     if not math.isfinite(se):
         return f"{ident.m_bar[i]:.4g}"
-    return f"{ident.m_bar[i]:.4g} ± {se:.2g} (95 %: ± {interval95(se, ident.m_bar_dof[i]):.2g})"
+    return f"{ident.m_bar[i]:.4g} ± {se:.2g} (95 %: ± {ident.m_bar_ci95[i]:.2g})"
 
 
 def _finite(v: float) -> float | None:
@@ -138,7 +144,7 @@ def as_json(ident: Identified) -> dict[str, Any]:
         },
         "m_bar": list(ident.m_bar),
         "m_bar_se": [_finite(v) for v in ident.m_bar_se],
-        "m_bar_ci95": [_finite(interval95(se, dof)) for se, dof in zip(ident.m_bar_se, ident.m_bar_dof, strict=True)],
+        "m_bar_ci95": [_finite(v) for v in ident.m_bar_ci95],
         "vaf_pct": [_finite(v) for v in ident.vaf],
         "nrmse_pct": [_finite(v) for v in ident.nrmse],
         "notes": ident.notes,
