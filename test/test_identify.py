@@ -755,7 +755,31 @@ def test_the_cable_columns_trust_only_samples_whose_whole_window_is_taut() -> No
     assert b[4] == pytest.approx(math.radians(0.1), rel=0.05)
     C15, defl15, level15 = identify.cable_columns(rec, 0, n, 6e-4, 5e-4, 0.03, 0.01, cutoff=15.0)
     b15, _, _, _ = identify.cable_ladder(np.column_stack([C15[:, :3], offs[: len(defl15)], C15[:, 3]]), defl15, level15)
-    assert not 0.8 < 1.0 / b15[0] / 500.0 < 1.2
+    assert abs(1.0 / b15[0] / 500.0 - 1.0) > 0.1  # (−18 %)
+
+
+def test_fit_2_filters_the_dry_friction_as_it_filters_the_torque() -> None:
+    """A taut cable ringing at 40 Hz on a slow swing, the rotor reversing at each ring, with a dry
+    friction that steps at every reversal (u = J θ̈ + D θ̇ + F_c sgn θ̇ + τ_c exactly): fit 2
+    finds K_s and the band. With the friction column left unfiltered (tanh of the filtered
+    velocity: the steps the torque's low-pass smooths kept sharp) K_s came out +6 % and the
+    band +10 %; the hand-written arm's sticky rotors gave +8 / +13 %."""
+    dt, k_s, slack, fc = 1e-3, 40.0, math.radians(0.2), 0.045
+    t = np.arange(round(12.0 / dt)) * dt
+    q = 0.3 * np.sin(2 * math.pi * 0.5 * t)
+    tension = 0.3 * np.sin(2 * math.pi * 0.35 * t + 0.4) * (1.0 + 0.5 * np.sin(2 * math.pi * 40.0 * t))
+    theta = q + tension / k_s + slack * np.sign(tension)
+    dth = np.gradient(theta, dt)
+    assert np.sum(np.diff(np.sign(dth)) != 0) > 400  # the rotor reverses at the rings
+    u = 6e-4 * np.gradient(dth, dt) + 5e-4 * dth + fc * np.sign(dth) + tension
+    two = lambda x: np.column_stack([x, x])  # noqa: E731
+    rec = identify.Recording(Path("ring"), dt, two(q), two(theta), two(u), "joint")
+    C, defl, level = identify.cable_columns(rec, 0, len(t), 6e-4, 5e-4, fc, 0.01)
+    offs = np.ones((len(defl), 1))
+    b, _, _, with_slack = identify.cable_ladder(np.column_stack([C[:, :3], offs, C[:, 3]]), defl, level)
+    assert with_slack
+    assert 1.0 / b[0] == pytest.approx(k_s, rel=0.01)
+    assert b[-1] == pytest.approx(slack, rel=0.02)
 
 
 def _rattling_rigid_arm() -> tuple[PlantParams, identify.Recording, float]:

@@ -34,7 +34,8 @@ def cable_columns(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Fit 2's columns for one joint on `rec`'s first `n` raw samples, low-passed at
     CABLE_CUTOFF (the rotor's bandwidth, not fit 1's): the cable torque from the motor side,
-    τ̂ = u − J θ̈ − D θ̇ − F_c tanh(θ̇/v_c) with fit 1's J, D, F_c (eq. (1); the rotor's 8192
+    τ̂ = u − J θ̈ − D θ̇ − F_c L[tanh(θ̇/v_c)] with fit 1's J, D, F_c (eq. (1), the friction
+    passing the same low-pass L as the torque: parallel filtering, as fit 1's columns; the rotor's 8192
     counts per turn bear two derivatives at this bandwidth, the joint encoder's steps would
     not), θ̇ − q̇, θ̈ (so a J that fit 1 could not split from the link inertia does not bias
     1/K_s) and sgn τ̂; the deflection θ − q; and each sample's tension level, the least |τ̂|
@@ -53,7 +54,9 @@ def cable_columns(
     dth = np.gradient(th, dt)
     ddth = np.gradient(dth, dt)
     relv = dth - np.gradient(q, dt)
-    tau = u - j_m * ddth - d_m * dth - coulomb * np.tanh(dth / vc)
+    # the dry friction filtered as the torque is (its steps at each reversal would otherwise be
+    # noise in the tension at the cable mode, and bias 1/K_s towards zero)
+    tau = u - j_m * ddth - d_m * dth - coulomb * lowpass(np.tanh(dth / vc), fc, dt)
     size = 2 * max(1, round(CABLE_HOLD / dt)) + 1
     sign = np.sign(tau)
     steady = minimum_filter1d(sign, size) == maximum_filter1d(sign, size)
