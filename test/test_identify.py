@@ -731,8 +731,13 @@ def _rattling_cable(k_s: float, slack: float, seconds: float = 12.0) -> identify
     dth = np.gradient(theta, dt)
     tau_c = np.where(np.abs(z) > slack, k_s * (z - slack * np.sign(z)), 0.0)
     u = 6e-4 * np.gradient(dth, dt) + 5e-4 * dth + 0.03 * np.tanh(dth / 0.01) + tau_c
+    return _both_joints("rattle", dt, q, theta, u)
+
+
+def _both_joints(name: str, dt: float, q: np.ndarray, theta: np.ndarray, u: np.ndarray) -> identify.Recording:
+    """A recording whose two joints both carry one joint's link angle, rotor angle and torque."""
     two = lambda x: np.column_stack([x, x])  # noqa: E731
-    return identify.Recording(Path("rattle"), dt, two(q), two(theta), two(u), "joint")
+    return identify.Recording(Path(name), dt, two(q), two(theta), two(u), "joint")
 
 
 def test_the_cable_columns_trust_only_samples_whose_whole_window_is_taut() -> None:
@@ -764,17 +769,16 @@ def test_fit_2_filters_the_dry_friction_as_it_filters_the_torque() -> None:
     finds K_s and the band. With the friction column left unfiltered (tanh of the filtered
     velocity: the steps the torque's low-pass smooths kept sharp) K_s came out +6 % and the
     band +10 %; the hand-written arm's sticky rotors gave +8 / +13 %."""
-    dt, k_s, slack, fc = 1e-3, 40.0, math.radians(0.2), 0.045
+    dt, k_s, slack, coulomb = 1e-3, 40.0, math.radians(0.2), 0.045
     t = np.arange(round(12.0 / dt)) * dt
     q = 0.3 * np.sin(2 * math.pi * 0.5 * t)
     tension = 0.3 * np.sin(2 * math.pi * 0.35 * t + 0.4) * (1.0 + 0.5 * np.sin(2 * math.pi * 40.0 * t))
     theta = q + tension / k_s + slack * np.sign(tension)
     dth = np.gradient(theta, dt)
     assert np.sum(np.diff(np.sign(dth)) != 0) > 400  # the rotor reverses at the rings
-    u = 6e-4 * np.gradient(dth, dt) + 5e-4 * dth + fc * np.sign(dth) + tension
-    two = lambda x: np.column_stack([x, x])  # noqa: E731
-    rec = identify.Recording(Path("ring"), dt, two(q), two(theta), two(u), "joint")
-    C, defl, level = identify.cable_columns(rec, 0, len(t), 6e-4, 5e-4, fc, 0.01)
+    u = 6e-4 * np.gradient(dth, dt) + 5e-4 * dth + coulomb * np.sign(dth) + tension
+    rec = _both_joints("ring", dt, q, theta, u)
+    C, defl, level = identify.cable_columns(rec, 0, len(t), 6e-4, 5e-4, coulomb, 0.01)
     offs = np.ones((len(defl), 1))
     b, _, _, with_slack = identify.cable_ladder(np.column_stack([C[:, :3], offs, C[:, 3]]), defl, level)
     assert with_slack
