@@ -7,6 +7,7 @@ The only rclpy code outside the nodes themselves; the math modules never import 
 from __future__ import annotations
 
 import array
+import ctypes
 import gc
 import math
 import os
@@ -14,6 +15,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import fields
 from pathlib import Path
@@ -286,6 +288,196 @@ class SinglePublisher:
             who = "?"
         self.problem = f"{self.count} publishers on {self.topic} ({who}): every message refused until one remains"
         self.node.get_logger().error(self.problem)
+
+
+# --- DDS writes that do not hold the GIL -----------------------------------------------------
+# rclpy's `publish` holds the GIL for the whole DDS write, and FastDDS can block a write for
+# ~335 ms while it sets up the transport to a reader that has just joined (the writer waits on the
+# participant's send-resource mutex): every Python thread of the process then waits with it, a
+# CAN loop's included (docs/realtime.md). rcl's serialized publish, called through ctypes, drops
+# the GIL for the write; a queued `Writer` also takes the write off the loop's thread.
+
+
+class _SerializedMessage(ctypes.Structure):
+    """rcutils_uint8_array_t (rcl_serialized_message_t); rcl's publish reads only the buffer and
+    its length."""
+
+    _fields_ = [
+        ("buffer", ctypes.c_char_p),
+        ("buffer_length", ctypes.c_size_t),
+        ("buffer_capacity", ctypes.c_size_t),
+        ("allocator", ctypes.c_void_p * 5),  # rcutils_allocator_t: four functions and a state
+    ]
+
+
+class _ErrorString(ctypes.Structure):
+    _fields_ = [("str", ctypes.c_char * 1024)]  # rcutils_error_string_t
+
+
+def _loaded_library(name: str) -> str:
+    """The path of shared library `name` as this process loaded it (rclpy's, so the same rcl)."""
+    with open("/proc/self/maps") as maps:
+        for line in maps:
+            path = line.rsplit(None, 1)[-1]
+            if path.endswith("/" + name):
+                return path
+    raise OSError(f"{name} is not loaded (is rclpy imported?)")
+
+
+_RCL: dict[str, Any] = {}
+
+
+def _rcl() -> dict[str, Any]:
+    """rcl's serialized publish and rcutils' error string, as ctypes functions (which release the
+    GIL while they run), loaded once."""
+    if not _RCL:
+        rcl = ctypes.CDLL(_loaded_library("librcl.so"))
+        rcutils = ctypes.CDLL(_loaded_library("librcutils.so"))
+        publish = rcl.rcl_publish_serialized_message
+        publish.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage), ctypes.c_void_p]
+        publish.restype = ctypes.c_int
+        error = rcutils.rcutils_get_error_string
+        error.argtypes, error.restype = [], _ErrorString
+        rcutils.rcutils_reset_error.argtypes, rcutils.rcutils_reset_error.restype = [], None
+        _RCL.update(publish=publish, error=error, reset=rcutils.rcutils_reset_error)
+    return _RCL
+
+
+def rcl_write(publisher: Any, raw: bytes, message: _SerializedMessage | None = None) -> str:
+    """Publish serialized message `raw` on rclpy `publisher` with the GIL released during the DDS
+    write; '' or rcl's error. `message` is a struct to reuse (one per calling thread)."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
+    lib = _rcl()
+    m = message if message is not None else _SerializedMessage()
+    m.buffer = raw
+    m.buffer_length = m.buffer_capacity = len(raw)
+    try:
+        with publisher.handle:  # the publisher is not destroyed while rcl writes
+            ret = lib["publish"](publisher.handle.pointer, ctypes.byref(m), None)
+    except rclpy_implementation.InvalidHandle:
+        return "the publisher is destroyed"
+    if ret == 0:
+        return ""
+    text = lib["error"]().str.decode(errors="replace")
+    lib["reset"]()
+    return f"rcl_publish_serialized_message returned {ret}: {text}"
+
+
+class WriterPublisher:
+    """A publisher whose messages go out through its node's `Writer`, with rclpy's
+    `get_subscription_count`. `publish` takes the serialized message (a `wire.Template`'s, on the
+    1 kHz path) or a message, which rclpy serializes: exactly for messages without arrays of
+    doubles (diagnostics, the clock), not always for others (`wire.JointStateReader.size`)."""
+
+    def __init__(self, writer: Writer, publisher: Any) -> None:
+        self.writer = writer
+        self.publisher = publisher
+        self.topic = publisher.topic
+
+    def publish(self, msg: Any) -> None:
+        """Queue (or, unqueued, write) `msg`; never waits on DDS with the GIL held."""
+        from rclpy.serialization import serialize_message
+
+        self.writer.put(self.publisher, msg if isinstance(msg, bytes) else serialize_message(msg))
+
+    def get_subscription_count(self) -> int:
+        """How many subscriptions are matched (rclpy's count)."""
+        return int(self.publisher.get_subscription_count())
+
+
+class Writer:
+    """A node's DDS writes, none with the GIL held. Queued (for a node whose loop must keep its
+    period: the driver, and whatever shares its process), `publish` puts the serialized message on
+    a bounded queue and returns, and the writer's thread hands each to rcl in order: a write that
+    blocks holds up that thread alone, and what it held up goes out after it (the oldest dropped,
+    and counted, past `depth`). Unqueued, the caller writes, with the GIL released.
+
+    `write` is the write itself (`rcl_write`; a test gives one that blocks)."""
+
+    def __init__(
+        self,
+        node: Node,
+        queued: bool,
+        depth: int = 1000,
+        write: Callable[[Any, bytes, _SerializedMessage], str] = rcl_write,
+    ) -> None:
+        self.node = node
+        self.queued = queued
+        self.write = write
+        self.dropped = 0  # queued messages dropped, the queue full
+        self.errors = 0  # writes rcl refused
+        self.longest = 0.0  # s, the longest single write
+        self._queue: deque[tuple[Any, bytes]] = deque(maxlen=depth)
+        self._message = _SerializedMessage()  # the thread's, reused
+        self._wake = threading.Event()
+        self._stopping = False
+        # started by the first message: a node that fails to start, or never publishes, has none
+        self._thread: threading.Thread | None = None
+        self._start = threading.Lock()
+
+    def publisher(self, msg_type: type, topic: str, qos: Any) -> WriterPublisher:
+        """A publisher of `node` on `topic` whose messages go through this writer."""
+        return WriterPublisher(self, self.node.create_publisher(msg_type, topic, qos))
+
+    def put(self, publisher: Any, raw: bytes) -> None:
+        """Write `raw` on `publisher`: queued, or here."""
+        if not self.queued:
+            self._write(publisher, raw, _SerializedMessage())  # callers on several threads: one each
+            return
+        if self._thread is None:
+            self._start_thread()
+        if len(self._queue) == self._queue.maxlen:
+            self.dropped += 1
+        self._queue.append((publisher, raw))
+        self._wake.set()
+
+    def _start_thread(self) -> None:
+        with self._start:
+            if self._thread is None and not self._stopping:
+                self._thread = threading.Thread(target=self._run, name=f"{self.node.get_name()}-writer", daemon=True)
+                self._thread.start()
+
+    def values(self) -> list[tuple[str, str]]:
+        """The writer's figures, for diagnostics."""
+        return [
+            ("writes_longest_ms", f"{1e3 * self.longest:.1f}"),
+            ("writes_dropped", str(self.dropped)),
+            ("writes_refused", str(self.errors)),
+        ]
+
+    @property
+    def pending(self) -> int:
+        """Messages queued and not yet written."""
+        return len(self._queue)
+
+    def _write(self, publisher: Any, raw: bytes, message: _SerializedMessage) -> None:
+        t0 = time.monotonic()
+        problem = self.write(publisher, raw, message)
+        self.longest = max(self.longest, time.monotonic() - t0)
+        if problem:
+            self.errors += 1
+            self.node.get_logger().error(f"{publisher.topic}: {problem}", throttle_duration_sec=1.0)
+
+    def _run(self) -> None:
+        while True:
+            self._wake.wait()
+            self._wake.clear()  # before the drain: a message put during it wakes the next round
+            while self._queue:
+                publisher, raw = self._queue.popleft()
+                self._write(publisher, raw, self._message)
+            if self._stopping:
+                return
+
+    def close(self, timeout: float = 1.0) -> None:
+        """Write what is queued (for up to `timeout` s), then stop the thread. Before the node's
+        publishers are destroyed."""
+        with self._start:
+            self._stopping = True
+            thread, self._thread = self._thread, None
+        if thread is not None:
+            self._wake.set()
+            thread.join(timeout)
 
 
 def start_managed(node: Any) -> None:

@@ -149,6 +149,17 @@ class JointStateReader:
         return self._parse(raw)
 
     def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
+        stamp, names, values, _ = self._parse_whole(raw)
+        return stamp, names, values
+
+    def size(self, raw: bytes) -> int:
+        """Where the CDR of serialized JointState `raw` ends: what rclpy's `serialize_message`
+        gives can run past it (rmw_fastrtps sizes the buffer by an estimate that pads an empty
+        array of doubles, and leaves the padding unwritten), and a message carrying those stray
+        bytes is refused by a strict reader (rosbags: "CDR message size mismatch")."""
+        return self._parse_whole(raw)[3]
+
+    def _parse_whole(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...], int]:
         spans = [(0, 4)]  # the bytes that carry meaning besides stamp and arrays (not padding)
         try:
             c = Cdr(raw)
@@ -183,4 +194,4 @@ class JointStateReader:
         if c.end == "<":  # the layout of the next ones
             self._fixed = tuple((a, b, bytes(raw[a:b])) for a, b in spans if b > a)
             self._size, self._names, self._pos = len(raw), names, arrays[self._field]
-        return stamp, names, values
+        return stamp, names, values, c.pos

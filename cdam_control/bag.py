@@ -232,6 +232,19 @@ def _time(buf: bytes, end: str, at: int) -> float:
     return sec + 1e-9 * nsec
 
 
+def trajectory_size(raw: bytes) -> int:
+    """Where the CDR of serialized JointTrajectory `raw` ends (rclpy's `serialize_message` can
+    give more: `wire.JointStateReader.size` says why)."""
+    c = Cdr(raw)
+    c.stamp()
+    c.strings()
+    for _ in range(c.u32()):
+        _point(c)
+    if c.pos > len(raw):
+        raise ValueError(f"not a serialized trajectory_msgs/JointTrajectory (it ends at {c.pos} of {len(raw)} bytes)")
+    return c.pos
+
+
 def parse_trajectory(raw: bytes | memoryview, max_points: int | None = None) -> TrajectoryColumns:
     """A serialized JointTrajectory, read without building a Python object per point.
 

@@ -45,6 +45,7 @@ from cdam_common.node import (
     WARN,
     NodeClock,
     SinglePublisher,
+    Writer,
     answer_every_transition,
     check_overrides,
     dataclass_values,
@@ -133,10 +134,13 @@ class ControllerNode(LifecycleNode):
         shorten_switch_interval()
         self._traj_job: Future[None] | None = None
 
-        self.pub_torque = self.create_publisher(JointState, "torque_command", SENSOR_QOS)
-        self.pub_ref = self.create_publisher(JointTrajectory, "reference_sample", SENSOR_QOS)
-        self.pub_state = self.create_publisher(Float64MultiArray, "controller_state", SENSOR_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # No write holds the GIL; beside the driver (control_manager) none is on the loop's thread
+        # either, since a blocked DDS write would hold up the frames (cdam_common.node.Writer).
+        self.writer = Writer(self, queued=sink is not None)
+        self.pub_torque = self.writer.publisher(JointState, "torque_command", SENSOR_QOS)
+        self.pub_ref = self.writer.publisher(JointTrajectory, "reference_sample", SENSOR_QOS)
+        self.pub_state = self.writer.publisher(Float64MultiArray, "controller_state", SENSOR_QOS)
+        self.pub_diag = self.writer.publisher(DiagnosticArray, "/diagnostics", 10)
         # Serialized in and out on the 1 kHz path (cdam_common.wire): no message
         # objects to build and convert on each tick. A joint state of a layout not seen before is
         # parsed field by field; bytes that are no JointState are refused (zero torque).
@@ -486,6 +490,7 @@ class ControllerNode(LifecycleNode):
     def destroy_node(self) -> None:
         """Wait for a trajectory being processed off the loop, then destroy the node."""
         self._traj_jobs.shutdown(wait=True, cancel_futures=True)
+        self.writer.close()
         super().destroy_node()
 
     def on_shutdown(self, state: State | None = None) -> TransitionCallbackReturn:
@@ -503,6 +508,7 @@ class ControllerNode(LifecycleNode):
         values += [(k, str(v)) for k, v in self.counts.items()]
         values.append(("watchdog", fault or "ok"))
         values.append(("guard", self.sup.tripped or "ok"))
+        values += self.writer.values()
         self.pub_diag.publish(diagnostic(self, "controller: loop", level, fault or "running", values))
 
 

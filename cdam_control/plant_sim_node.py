@@ -48,6 +48,7 @@ from sensor_msgs.msg import JointState
 from cdam_common.node import (
     LOOP_KINDS,
     SENSOR_QOS,
+    Writer,
     check_overrides,
     dataclass_values,
     declare_dataclass,
@@ -64,6 +65,7 @@ from cdam_common.node import (
 )
 from cdam_common.schema import check, live_names, param
 from cdam_common.timing import LoopStats
+from cdam_control.bag import joint_state_template
 from cdam_control.model import Plant, PlantParams
 from cdam_control.mujoco_plant import MujocoPlant
 from cdam_control.rig import (
@@ -182,10 +184,11 @@ class PlantSimNode(Node):
         self._clock_master = cfg.publish_clock
         self._sim_ns = 0
         self.live = live_parameters(self, live_names(PlantSimParameters))
-        self._js = JointState()
-        self._js.name = self.joints
-        self.pub_js = self.create_publisher(JointState, "joint_states", SENSOR_QOS) if cfg.encoders else None
-        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self._clock_master else None
+        self._js = joint_state_template(self.joints, len(self.joints), 0, 0)  # filled in place each period
+        # Off the loop's thread, as the driver's (sim_rig runs the driver's cycle on this thread).
+        self.writer = Writer(self, queued=True)
+        self.pub_js = self.writer.publisher(JointState, "joint_states", SENSOR_QOS) if cfg.encoders else None
+        self.pub_clock = self.writer.publisher(Clock, "/clock", 10) if self._clock_master else None
         self.bus: Any = None
         if src.mode == "can":
             self._setup_can()
@@ -276,6 +279,7 @@ class PlantSimNode(Node):
     def destroy_node(self) -> None:
         """Stop the loop thread, release the bus, then destroy the node."""
         self.on_shutdown()  # the loop thread stops with its node; the bus is released
+        self.writer.close()
         super().destroy_node()
 
     def now_ns(self) -> int:
@@ -323,10 +327,7 @@ class PlantSimNode(Node):
         states (topic mode)."""
         if self.pub_js is None:
             return
-        msg = self._js  # reused: publish serialises it at once
-        set_stamp(msg.header.stamp, stamp)
-        msg.position = self.measured()
-        self.pub_js.publish(msg)
+        self.pub_js.publish(self._js.fill(stamp, self.measured()))
 
     def _on_period(self) -> None:
         self.stats.tick(time.monotonic())

@@ -26,6 +26,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cdam_common.node import TRAJECTORY_PUB_QOS, check_overrides, declare_dataclass, read_dataclass, run, set_stamp
 from cdam_common.schema import check, param
+from cdam_control.bag import trajectory_size
 from cdam_control.model import Plant, PlantParams
 from cdam_control.params import JOINT_LIMIT, MAX_JOINT_TORQUE, check_torque_limit
 from cdam_control.scenarios import POSE
@@ -97,7 +98,8 @@ class ReferenceNode(Node):
         # Serialised once, here: a 100,000-point message takes about a second to serialise, and
         # a stamp taken before that second would tell the controller the trajectory began a
         # second ago. Each publish patches the stamp into the bytes and sends them as they are.
-        self._raw = bytearray(serialize_message(msg))
+        raw = serialize_message(msg)
+        self._raw = bytearray(raw[: trajectory_size(raw)])  # no stray bytes past the CDR
         self.pub = self.create_publisher(JointTrajectory, "reference_trajectory", TRAJECTORY_PUB_QOS)
         self._stamp: int | None = None
         self._republish = cfg.republish_period

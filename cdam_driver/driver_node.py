@@ -39,6 +39,7 @@ from cdam_common.node import (
     SENSOR_QOS,
     NodeClock,
     SinglePublisher,
+    Writer,
     answer_every_transition,
     check_overrides,
     declare_autostart,
@@ -176,12 +177,15 @@ class DriverNode(LifecycleNode):
         self.now_ns: Callable[[], int] = NodeClock(self)
         # Serialized once, rewritten in place for each message (cdam_common.wire.Template)
         self._motor_tpl = _joint_state_template(self.joints, 3)
-        self.pub_motor = self.create_publisher(JointState, "motor_states", SENSOR_QOS)
+        # Every write off the loop's thread and without the GIL: a DDS write that blocks (a reader
+        # joining) must not hold up the frames (cdam_common.node.Writer).
+        self.writer = Writer(self, queued=True)
+        self.pub_motor = self.writer.publisher(JointState, "motor_states", SENSOR_QOS)
         self.pub_joints = None
         if cfg.publish_joint_states:
             self._joint_tpl = _joint_state_template(self.joints, 2)
-            self.pub_joints = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self.pub_joints = self.writer.publisher(JointState, "joint_states", SENSOR_QOS)
+        self.pub_diag = self.writer.publisher(DiagnosticArray, "/diagnostics", 10)
         self._cmd_reader = JointStateReader("effort")
         # One commander: a second torque_command publisher (another controller, a replay, a peer
         # on the domain) is a fault, not a second voice the ESCs follow in turn.
@@ -404,6 +408,7 @@ class DriverNode(LifecycleNode):
     def destroy_node(self) -> None:
         """Stop the loop thread and release the bus, then destroy the node."""
         self.on_shutdown()  # no loop thread may outlive its node, and the bus is released
+        self.writer.close()
         super().destroy_node()
 
     # --- services and diagnostics -----------------------------------------------------------
@@ -440,7 +445,7 @@ class DriverNode(LifecycleNode):
         lifecycle = "active" if self.core.active else ("inactive" if self.bus is not None else "unconfigured")
         values += [("command", problem or "ok"), ("offline", ",".join(offline) or "none"), ("lifecycle", lifecycle)]
         commanders = "in-process" if self.commanders is None else str(self.commanders.count)
-        values += [("guard", self.tripped or "ok"), ("commanders", commanders)]
+        values += [("guard", self.tripped or "ok"), ("commanders", commanders), *self.writer.values()]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))
 
 
@@ -455,7 +460,8 @@ def _joint_state_template(joints: list[str], arrays: int) -> Template:
     msg.position, msg.velocity = marks[0], marks[1]
     if arrays == 3:
         msg.effort = marks[2]
-    return Template.marked(serialize_message(msg), marks)
+    raw = serialize_message(msg)
+    return Template.marked(raw[: JointStateReader().size(raw)], marks)  # no stray bytes past the CDR
 
 
 def main(args: list[str] | None = None) -> int:

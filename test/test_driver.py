@@ -15,7 +15,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from cdam_common.node import set_stamp, stamp_ns
+from cdam_common.node import SENSOR_QOS, set_stamp, stamp_ns
 from cdam_control.controller_node import ControllerNode
 from cdam_control.plant_sim_node import PlantSimNode
 from cdam_control.reference_node import ReferenceNode
@@ -646,3 +646,59 @@ def test_driver_node_refuses_a_malformed_setting_naming_it(name: str, value: obj
                 Parameter(name, value=value),
             ],
         )
+
+
+def test_a_dds_write_that_blocks_holds_up_no_frame_and_a_stale_command_still_ends_in_zero(rig: Rig) -> None:
+    """FastDDS can block a write for ~335 ms while a new reader joins (docs/realtime.md): the
+    driver's periods go on meanwhile, their frames on the bus, zero once the command is stale,
+    and the motor states held up go out after, in order."""
+    import threading
+
+    entered, release = threading.Event(), threading.Event()
+    real = rig.driver.writer.write
+
+    def blocking(publisher: object, raw: bytes, message: object) -> str:
+        entered.set()
+        assert release.wait(10.0)
+        return real(publisher, raw, message)
+
+    from cdam_control.bag_recorder_node import RECORD_QOS
+
+    recorded = rig.probe.record(JointState, "motor_states", RECORD_QOS)  # deep, as a recorder's
+    assert spin_until(rig.executor, lambda: rig.driver.pub_motor.get_subscription_count() == 2, 500)
+    rig.cycle()
+    rig.command([0.18, 0.18])
+    rig.driver.writer.write = blocking
+    assert rig.cycle()[1] == 1000  # its motor_states write blocks on the writer's thread
+    assert entered.wait(5.0)
+    t0, first_zero = rig.t, None
+    for _ in range(60):
+        sent = rig.cycle()  # a frame every period, the write still blocked
+        assert sent, "no frame in a period"
+        if first_zero is None and sent == {1: 0, 2: 0, 3: 0, 4: 0}:
+            first_zero = rig.t
+    assert first_zero is not None and first_zero - t0 <= 50 * MS + 2 * MS
+    assert not release.is_set() and rig.driver.writer.pending >= 59
+    n = len(recorded)
+    release.set()
+    assert spin_until(rig.executor, lambda: len(recorded) >= n + 61, 500)
+    stamps = [stamp_ns(m.header.stamp) for m in recorded[n:]]
+    assert stamps == sorted(stamps) and rig.driver.writer.dropped == 0
+
+
+def test_joint_states_from_the_motor_side_are_exact_cdr_that_a_strict_reader_takes(rig: Rig) -> None:
+    """rclpy's serialize_message pads a JointState with an empty array past its CDR; the
+    driver's template (position and velocity, no effort) must not carry those bytes into bags."""
+    from rosbags.typesys import Stores, get_typestore
+
+    with ros_session() as (ctx, executor):
+        r = Rig(ctx, executor, publish_joint_states=True)
+        raws: list[bytes] = []
+        r.probe.node.create_subscription(JointState, "joint_states", raws.append, SENSOR_QOS, raw=True)
+        assert spin_until(executor, lambda: r.driver.pub_joints.get_subscription_count() == 1, 500)
+        for _ in range(3):
+            r.cycle()
+        assert spin_until(executor, lambda: len(raws) >= 1, 500)
+        msg = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(raws[-1], "sensor_msgs/msg/JointState")
+        assert list(msg.name) == ["joint1", "joint2"] and len(msg.position) == 2 and len(msg.effort) == 0
+        r.close()

@@ -16,11 +16,13 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, ru
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.time import Time
+from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cdam_common.node import set_stamp
-from cdam_control.bag import parse_trajectory
+from cdam_common.wire import JointStateReader
+from cdam_control.bag import parse_trajectory, trajectory_size
 from cdam_control.controller_node import ControllerNode
 from cdam_control.supervisor import Supervisor
 from test.rosutil import RETUNED, ros_session
@@ -262,6 +264,47 @@ def test_trajectory_reader_matches_rclpy(msg: JointTrajectory) -> None:
         assert list(map(float, c.velocities[k])) == list(p.velocities)
         assert list(map(float, c.accelerations[k])) == list(p.accelerations)
         assert c.times[k] == pytest.approx(p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec, abs=1e-9)
+
+
+_STRICT = get_typestore(Stores.ROS2_JAZZY)
+
+
+@given(trajectories())
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_a_trajectory_cut_at_its_size_is_the_whole_message_and_a_strict_reader_takes_it(msg: JointTrajectory) -> None:
+    raw = serialize_message(msg)  # may run past the CDR (rmw_fastrtps's estimate)
+    exact = raw[: trajectory_size(raw)]
+    msg = deserialize_message(raw, JointTrajectory)  # what is on the wire (C strings end at a NUL)
+    strict = _STRICT.deserialize_cdr(exact, "trajectory_msgs/msg/JointTrajectory")
+    assert list(strict.joint_names) == list(msg.joint_names) and len(strict.points) == len(msg.points)
+    for p, q in zip(strict.points, msg.points, strict=True):
+        assert [list(p.positions), list(p.velocities), list(p.accelerations), list(p.effort)] == [
+            list(q.positions),
+            list(q.velocities),
+            list(q.accelerations),
+            list(q.effort),
+        ]
+        assert (p.time_from_start.sec, p.time_from_start.nanosec) == (q.time_from_start.sec, q.time_from_start.nanosec)
+
+
+@given(
+    st.lists(st.text(alphabet="abcdefgh_12", min_size=1, max_size=9), max_size=4).flatmap(
+        lambda names: st.tuples(
+            st.just(names),
+            *(
+                st.one_of(st.just([]), st.lists(st.floats(-9, 9), min_size=len(names), max_size=len(names)))
+                for _ in range(3)
+            ),
+        )
+    )
+)
+@settings(max_examples=200, deadline=None)
+def test_a_joint_state_cut_at_its_size_is_the_whole_message_and_a_strict_reader_takes_it(case: tuple) -> None:
+    names, position, velocity, effort = case
+    raw = serialize_message(JointState(name=names, position=position, velocity=velocity, effort=effort))
+    exact = raw[: JointStateReader().size(raw)]
+    strict = _STRICT.deserialize_cdr(exact, "sensor_msgs/msg/JointState")
+    assert list(strict.name) == names and list(strict.effort) == effort and list(strict.position) == position
 
 
 @given(st.binary(max_size=200))

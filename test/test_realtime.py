@@ -171,3 +171,66 @@ def test_the_node_clock_reads_the_system_clock_and_follows_simulated_time() -> N
         clock._set_ros_time_is_active(False)
         assert abs(now() - time.time_ns()) < 50_000_000
         node.destroy_node()
+
+
+def _blocking_write() -> tuple[threading.Event, threading.Event, list[bytes], object]:
+    """A write that blocks (as FastDDS's does while it sets up a reader that joined) until
+    `release`, recording what it was given; `entered` is set once it blocks."""
+    entered, release = threading.Event(), threading.Event()
+    written: list[bytes] = []
+
+    def write(publisher: object, raw: bytes, message: object) -> str:
+        entered.set()
+        assert release.wait(10.0)
+        written.append(raw)
+        return ""
+
+    return entered, release, written, write
+
+
+@pytest.mark.parametrize("queued", [True, False])
+def test_a_writer_publishes_through_rcl_what_rclpy_would(queued: bool) -> None:
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from cdam_common.node import SENSOR_QOS, Writer, set_stamp
+    from test.rosutil import Probe, spin_until, wait_for_subscribers
+
+    with ros_session() as (ctx, executor):
+        node = Node("writer_probe", context=ctx)
+        executor.add_node(node)
+        writer = Writer(node, queued=queued)
+        pub = writer.publisher(JointState, "written", SENSOR_QOS)
+        got = Probe(ctx, executor).record(JointState, "written")
+        assert wait_for_subscribers(executor, node, "written") and pub.get_subscription_count() == 1
+        for i in range(5):
+            m = JointState(name=["joint1"], position=[0.1 * i])
+            set_stamp(m.header.stamp, 1_000_000 * (i + 1))
+            pub.publish(m)  # a message: serialized here
+        assert spin_until(executor, lambda: len(got) == 5, 500)
+        assert [m.position[0] for m in got] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])
+        assert [m.header.stamp.nanosec for m in got] == [1_000_000 * (i + 1) for i in range(5)]
+        assert (writer.dropped, writer.errors) == (0, 0)
+        writer.close()
+
+
+def test_a_blocked_write_holds_up_the_writers_thread_only_and_what_it_held_goes_out_after() -> None:
+    from rclpy.node import Node
+    from std_msgs.msg import Int32
+
+    from cdam_common.node import Writer
+
+    entered, release, written, write = _blocking_write()
+    with ros_session() as (ctx, _):
+        node = Node("writer_probe", context=ctx)
+        writer = Writer(node, queued=True, depth=10, write=write)
+        pub = writer.publisher(Int32, "held", 10)
+        pub.publish(b"0")
+        assert entered.wait(5.0)  # the writer's thread is in the write, and stays there
+        for i in range(1, 50):  # the caller is not held up: each returns at once
+            pub.publish(str(i).encode())
+        assert writer.pending == 10 and writer.dropped == 39 and not written
+        release.set()
+        writer.close(5.0)
+        assert written == [b"0", *(str(i).encode() for i in range(40, 50))]  # in order, the oldest dropped
+        node.destroy_node()
