@@ -453,7 +453,10 @@ class Writer:
 
     def _write(self, publisher: Any, raw: bytes, message: _SerializedMessage) -> None:
         t0 = time.monotonic()
-        problem = self.write(publisher, raw, message)
+        try:
+            problem = self.write(publisher, raw, message)
+        except Exception as exc:  # the writer's thread must outlive a write that fails
+            problem = f"write failed: {exc!r}"
         self.longest = max(self.longest, time.monotonic() - t0)
         if problem:
             self.errors += 1

@@ -234,3 +234,28 @@ def test_a_blocked_write_holds_up_the_writers_thread_only_and_what_it_held_goes_
         writer.close(5.0)
         assert written == [b"0", *(str(i).encode() for i in range(40, 50))]  # in order, the oldest dropped
         node.destroy_node()
+
+
+def test_a_write_that_raises_is_counted_and_the_next_ones_still_go_out() -> None:
+    from rclpy.node import Node
+    from std_msgs.msg import Int32
+
+    from cdam_common.node import Writer
+
+    written: list[bytes] = []
+
+    def write(publisher: object, raw: bytes, message: object) -> str:
+        if raw == b"bad":
+            raise RuntimeError("no")
+        written.append(raw)
+        return ""
+
+    with ros_session() as (ctx, _):
+        node = Node("writer_probe", context=ctx)
+        writer = Writer(node, queued=True, write=write)
+        pub = writer.publisher(Int32, "raises", 10)
+        for raw in (b"1", b"bad", b"2"):
+            pub.publish(raw)
+        writer.close(5.0)
+        assert written == [b"1", b"2"] and writer.errors == 1
+        node.destroy_node()
