@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import array
 import ctypes
+import functools
 import gc
 import math
 import os
@@ -27,10 +28,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from cdam_common import schema
@@ -324,43 +327,37 @@ def _loaded_library(name: str) -> str:
     raise OSError(f"{name} is not loaded (is rclpy imported?)")
 
 
-_RCL: dict[str, Any] = {}
-
-
-def _rcl() -> dict[str, Any]:
-    """rcl's serialized publish and rcutils' error string, as ctypes functions (which release the
-    GIL while they run), loaded once."""
-    if not _RCL:
-        rcl = ctypes.CDLL(_loaded_library("librcl.so"))
-        rcutils = ctypes.CDLL(_loaded_library("librcutils.so"))
-        publish = rcl.rcl_publish_serialized_message
-        publish.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage), ctypes.c_void_p]
-        publish.restype = ctypes.c_int
-        error = rcutils.rcutils_get_error_string
-        error.argtypes, error.restype = [], _ErrorString
-        rcutils.rcutils_reset_error.argtypes, rcutils.rcutils_reset_error.restype = [], None
-        _RCL.update(publish=publish, error=error, reset=rcutils.rcutils_reset_error)
-    return _RCL
+@functools.cache
+def _rcl() -> tuple[Any, Any, Any]:
+    """rcl's serialized publish, rcutils' error string and its reset, as ctypes functions (which
+    release the GIL while they run), loaded once."""
+    rcl = ctypes.CDLL(_loaded_library("librcl.so"))
+    rcutils = ctypes.CDLL(_loaded_library("librcutils.so"))
+    publish = rcl.rcl_publish_serialized_message
+    publish.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage), ctypes.c_void_p]
+    publish.restype = ctypes.c_int
+    error, reset = rcutils.rcutils_get_error_string, rcutils.rcutils_reset_error
+    error.argtypes, error.restype = [], _ErrorString
+    reset.argtypes, reset.restype = [], None
+    return publish, error, reset
 
 
 def rcl_write(publisher: Any, raw: bytes, message: _SerializedMessage | None = None) -> str:
     """Publish serialized message `raw` on rclpy `publisher` with the GIL released during the DDS
     write; '' or rcl's error. `message` is a struct to reuse (one per calling thread)."""
-    from rclpy.impl.implementation_singleton import rclpy_implementation
-
-    lib = _rcl()
+    publish, error, reset = _rcl()
     m = message if message is not None else _SerializedMessage()
     m.buffer = raw
     m.buffer_length = m.buffer_capacity = len(raw)
     try:
         with publisher.handle:  # the publisher is not destroyed while rcl writes
-            ret = lib["publish"](publisher.handle.pointer, ctypes.byref(m), None)
+            ret = publish(publisher.handle.pointer, ctypes.byref(m), None)
     except rclpy_implementation.InvalidHandle:
         return "the publisher is destroyed"
     if ret == 0:
         return ""
-    text = lib["error"]().str.decode(errors="replace")
-    lib["reset"]()
+    text = error().str.decode(errors="replace")
+    reset()
     return f"rcl_publish_serialized_message returned {ret}: {text}"
 
 
@@ -373,12 +370,9 @@ class WriterPublisher:
     def __init__(self, writer: Writer, publisher: Any) -> None:
         self.writer = writer
         self.publisher = publisher
-        self.topic = publisher.topic
 
     def publish(self, msg: Any) -> None:
         """Queue (or, unqueued, write) `msg`; never waits on DDS with the GIL held."""
-        from rclpy.serialization import serialize_message
-
         self.writer.put(self.publisher, msg if isinstance(msg, bytes) else serialize_message(msg))
 
     def get_subscription_count(self) -> int:
@@ -400,7 +394,7 @@ class Writer:
         node: Node,
         queued: bool,
         depth: int = 1000,
-        write: Callable[[Any, bytes, _SerializedMessage], str] = rcl_write,
+        write: Callable[[Any, bytes, _SerializedMessage | None], str] = rcl_write,
     ) -> None:
         self.node = node
         self.queued = queued
@@ -423,7 +417,7 @@ class Writer:
     def put(self, publisher: Any, raw: bytes) -> None:
         """Write `raw` on `publisher`: queued, or here."""
         if not self.queued:
-            self._write(publisher, raw, _SerializedMessage())  # callers on several threads: one each
+            self._write(publisher, raw, None)  # callers on several threads: a struct each
             return
         if self._thread is None:
             self._start_thread()
@@ -451,7 +445,7 @@ class Writer:
         """Messages queued and not yet written."""
         return len(self._queue)
 
-    def _write(self, publisher: Any, raw: bytes, message: _SerializedMessage) -> None:
+    def _write(self, publisher: Any, raw: bytes, message: _SerializedMessage | None) -> None:
         t0 = time.monotonic()
         try:
             problem = self.write(publisher, raw, message)

@@ -146,10 +146,7 @@ class JointStateReader:
         if len(raw) == self._size and all(raw[a:b] == part for a, b, part in self._fixed):
             off, n = self._pos
             return stamp_value(*struct.unpack_from("<iI", raw, 4)), self._names, struct.unpack_from(f"<{n}d", raw, off)
-        return self._parse(raw)
-
-    def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
-        stamp, names, values, _ = self._parse_whole(raw)
+        stamp, names, values, _ = self._parse(raw)
         return stamp, names, values
 
     def size(self, raw: bytes) -> int:
@@ -157,9 +154,10 @@ class JointStateReader:
         gives can run past it (rmw_fastrtps sizes the buffer by an estimate that pads an empty
         array of doubles, and leaves the padding unwritten), and a message carrying those stray
         bytes is refused by a strict reader (rosbags: "CDR message size mismatch")."""
-        return self._parse_whole(raw)[3]
+        return self._parse(raw)[3]
 
-    def _parse_whole(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...], int]:
+    def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...], int]:
+        """Stamp, names, values and the CDR's end of a message parsed field by field."""
         spans = [(0, 4)]  # the bytes that carry meaning besides stamp and arrays (not padding)
         try:
             c = Cdr(raw)
