@@ -185,8 +185,10 @@ class PlantSimNode(Node):
         self._sim_ns = 0
         self.live = live_parameters(self, live_names(PlantSimParameters))
         self._js = joint_state_template(self.joints, len(self.joints), 0, 0)  # filled in place each period
-        # Off the loop's thread, as the driver's (sim_rig runs the driver's cycle on this thread).
-        self.writer = Writer(self, queued=True)
+        # Off the loop's thread, as the driver's (sim_rig runs the driver's cycle on this thread),
+        # unless this node is the clock: then nothing keeps wall time, and each period's /clock and
+        # joint states must be out, in that order, before the next period starts.
+        self.writer = Writer(self, queued=not self._clock_master)
         self.pub_js = self.writer.publisher(JointState, "joint_states", SENSOR_QOS) if cfg.encoders else None
         self.pub_clock = self.writer.publisher(Clock, "/clock", 10) if self._clock_master else None
         self.bus: Any = None
