@@ -361,6 +361,12 @@ def rcl_write(publisher: Any, raw: bytes, message: _SerializedMessage | None = N
     return f"rcl_publish_serialized_message returned {ret}: {text}"
 
 
+# A backlog's pace: at most one write per 0.1 ms (10 kHz) while more than WRITER_BURST are queued
+# (a 1 kHz loop puts 2-3 a period: joint and motor states, now and then diagnostics).
+WRITER_PACE = 1e-4  # s
+WRITER_BURST = 16
+
+
 class WriterPublisher:
     """A publisher whose messages go out through its node's `Writer`, with rclpy's
     `get_subscription_count`. `publish` takes the serialized message (a `wire.Template`'s, on the
@@ -387,7 +393,12 @@ class Writer:
     blocks holds up that thread alone, and what it held up goes out after it (the oldest dropped,
     and counted, past `depth`). Unqueued, the caller writes, with the GIL released.
 
-    `write` is the write itself (`rcl_write`; a test gives one that blocks)."""
+    A backlog (what a blocked write held up) goes out paced, `pace` s after each write while more
+    than `burst` are queued: sent at once, the third of a second a FastDDS stall holds overflowed a
+    reader's transport queue, and a recorder lost 56-246 ms of `motor_states` (6-39 ms paced;
+    docs/realtime.md). Paced so, a backlog still drains faster than a 1 kHz loop fills it.
+
+    `write` is the write itself (`rcl_write`; a test gives one that blocks), `sleep` the pause."""
 
     def __init__(
         self,
@@ -395,10 +406,16 @@ class Writer:
         queued: bool,
         depth: int = 1000,
         write: Callable[[Any, bytes, _SerializedMessage | None], str] = rcl_write,
+        pace: float = WRITER_PACE,
+        burst: int = WRITER_BURST,
+        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.node = node
         self.queued = queued
         self.write = write
+        self.pace = pace
+        self.burst = burst
+        self.sleep = sleep
         self.dropped = 0  # queued messages dropped, the queue full
         self.errors = 0  # writes rcl refused
         self.longest = 0.0  # s, the longest single write
@@ -463,6 +480,8 @@ class Writer:
             while self._queue:
                 publisher, raw = self._queue.popleft()
                 self._write(publisher, raw, self._message)
+                if len(self._queue) > self.burst and not self._stopping:
+                    self.sleep(self.pace)
             if self._stopping:
                 return
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -153,7 +154,6 @@ def test_a_loop_thread_carries_its_name_where_the_kernel_shows_it() -> None:
 
 
 def test_the_node_clock_reads_the_system_clock_and_follows_simulated_time() -> None:
-    import time
 
     from rclpy.node import Node
     from rclpy.time import Time
@@ -233,6 +233,37 @@ def test_a_blocked_write_holds_up_the_writers_thread_only_and_what_it_held_goes_
         release.set()
         writer.close(5.0)
         assert written == [b"0", *(str(i).encode() for i in range(40, 50))]  # in order, the oldest dropped
+        node.destroy_node()
+
+
+def test_a_backlog_goes_out_paced_and_a_steady_stream_does_not_wait() -> None:
+    from rclpy.node import Node
+    from std_msgs.msg import Int32
+
+    from cdam_common.node import Writer
+
+    entered, release, written, write = _blocking_write()
+    pauses: list[float] = []
+    with ros_session() as (ctx, _):
+        node = Node("writer_probe", context=ctx)
+        writer = Writer(node, queued=True, depth=100, write=write, pace=2e-4, burst=16, sleep=pauses.append)
+        pub = writer.publisher(Int32, "paced", 10)
+        pub.publish(b"0")
+        assert entered.wait(5.0)
+        for i in range(1, 50):
+            pub.publish(str(i).encode())
+        release.set()
+        deadline = time.monotonic() + 5.0
+        while len(written) < 50 and time.monotonic() < deadline:
+            time.sleep(0.001)
+        # a pause after each write that left more than 16 queued: 49 left after the first, then 48 .. 17
+        assert written == [str(i).encode() for i in range(50)]
+        assert pauses == [2e-4] * 33
+        pauses.clear()
+        for i in range(16):  # never more than `burst` queued: no pause
+            pub.publish(str(i).encode())
+        writer.close(5.0)
+        assert len(written) == 66 and pauses == []
         node.destroy_node()
 
 
