@@ -122,6 +122,42 @@ class Template:
         return bytes(buf)
 
 
+def joint_state_template(names: Sequence[str], n_position: int, n_velocity: int, n_effort: int) -> Template:
+    """A Template of sensor_msgs/JointState with these `names` and array sizes, the non-empty
+    arrays filled in order, written as little-endian CDR field by field (an empty frame_id), so
+    that it ends where its CDR does (rclpy's `serialize_message` can run past it:
+    `JointStateReader.size`)."""
+    buf = bytearray(b"\x00\x01\x00\x00")
+
+    def align(n: int) -> None:
+        buf.extend(bytes((-(len(buf) - 4)) % n))
+
+    def u32(v: int) -> None:
+        align(4)
+        buf.extend(struct.pack("<I", v))
+
+    def string(text: str) -> None:
+        data = text.encode()
+        u32(len(data) + 1)
+        buf.extend(data + b"\x00")
+
+    buf.extend(struct.pack("<iI", 0, 0))  # the stamp, rewritten by `fill`
+    string("")  # frame_id
+    u32(len(names))
+    for name in names:
+        string(name)
+    arrays = []
+    for n in (n_position, n_velocity, n_effort):
+        if n < 0:
+            raise ValueError(f"an array of {n} values")
+        u32(n)
+        if n:
+            align(8)
+            arrays.append((len(buf), n))
+            buf.extend(bytes(8 * n))
+    return Template(bytes(buf), arrays)
+
+
 class JointStateReader:
     """Stamp, names and one array (`field`: position, velocity or effort) of serialized
     sensor_msgs/JointState messages. A message is parsed field by field the first time its

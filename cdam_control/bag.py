@@ -425,17 +425,6 @@ def read_batch(raws: list[bytes], first_point: bool) -> list[tuple[int, list[str
 # --- templates of the loop's messages (cdam_common.wire.Template) ------------------------------
 
 
-def joint_state_template(names: Sequence[str], n_position: int, n_velocity: int, n_effort: int) -> Template:
-    """A Template that writes JointState messages of these `names` and array sizes in place (the
-    layout serialised once)."""
-    raw = TYPESTORE.serialize_cdr(
-        joint_state(0, names, np.zeros(n_position), np.zeros(n_velocity), np.zeros(n_effort)), JOINT_STATE
-    )
-    lay = _layout(bytes(raw), first_point=False)
-    assert lay is not None
-    return Template(bytes(raw), [a for a in lay[1] if a[1]])  # filled with the non-empty arrays, in order
-
-
 def reference_template(names: Sequence[str]) -> Template:
     """reference_sample: positions, velocities, accelerations of one point."""
     z = np.zeros(len(names))

@@ -61,9 +61,8 @@ from cdam_common.node import (
 )
 from cdam_common.schema import live_names
 from cdam_common.timing import shorten_switch_interval
-from cdam_common.wire import JointStateReader
+from cdam_common.wire import JointStateReader, joint_state_template
 from cdam_control.bag import (
-    joint_state_template,
     parse_trajectory,
     reference_template,
     state_template,

@@ -65,7 +65,7 @@ from cdam_common.node import (
 )
 from cdam_common.schema import check, live_names, param
 from cdam_common.timing import LoopStats
-from cdam_control.bag import joint_state_template
+from cdam_common.wire import joint_state_template
 from cdam_control.model import Plant, PlantParams
 from cdam_control.mujoco_plant import MujocoPlant
 from cdam_control.rig import (

@@ -56,7 +56,7 @@ from cdam_common.node import (
 )
 from cdam_common.schema import check, live_names, param
 from cdam_common.timing import LoopStats
-from cdam_common.wire import MAX_STAMP_LEAD, JointStateReader, Template
+from cdam_common.wire import MAX_STAMP_LEAD, JointStateReader, joint_state_template
 from cdam_driver.bus import INTERFACES, open_bus, to_frame, to_message
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT, Frame
 from cdam_driver.core import DEFAULT_RULES, DriverCore, Motor
@@ -176,14 +176,14 @@ class DriverNode(LifecycleNode):
         self.transition_error = ""  # why the last lifecycle transition failed
         self.now_ns: Callable[[], int] = NodeClock(self)
         # Serialized once, rewritten in place for each message (cdam_common.wire.Template)
-        self._motor_tpl = _joint_state_template(self.joints, 3)
+        self._motor_tpl = joint_state_template(self.joints, len(self.joints), len(self.joints), len(self.joints))
         # Every write off the loop's thread and without the GIL: a DDS write that blocks (a reader
         # joining) must not hold up the frames (cdam_common.node.Writer).
         self.writer = Writer(self, queued=True)
         self.pub_motor = self.writer.publisher(JointState, "motor_states", SENSOR_QOS)
         self.pub_joints = None
         if cfg.publish_joint_states:
-            self._joint_tpl = _joint_state_template(self.joints, 2)
+            self._joint_tpl = joint_state_template(self.joints, len(self.joints), len(self.joints), 0)
             self.pub_joints = self.writer.publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_diag = self.writer.publisher(DiagnosticArray, "/diagnostics", 10)
         self._cmd_reader = JointStateReader("effort")
@@ -447,21 +447,6 @@ class DriverNode(LifecycleNode):
         commanders = "in-process" if self.commanders is None else str(self.commanders.count)
         values += [("guard", self.tripped or "ok"), ("commanders", commanders), *self.writer.values()]
         self.pub_diag.publish(diagnostic(self, "driver: C610 bus", level, text, values))
-
-
-def _joint_state_template(joints: list[str], arrays: int) -> Template:
-    """A JointState of `joints` with position, velocity (and effort, `arrays` 3) as a template."""
-    from rclpy.serialization import serialize_message
-
-    n = len(joints)
-    marks = [[-123456.789 - 1.5 * (k * n + i) for i in range(n)] for k in range(arrays)]  # distinct doubles
-    msg = JointState()
-    msg.name = joints
-    msg.position, msg.velocity = marks[0], marks[1]
-    if arrays == 3:
-        msg.effort = marks[2]
-    raw = serialize_message(msg)
-    return Template.marked(raw[: JointStateReader().size(raw)], marks)  # no stray bytes past the CDR
 
 
 def main(args: list[str] | None = None) -> int:

@@ -13,9 +13,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from cdam_common.wire import JointStateReader
+from cdam_common.wire import JointStateReader, joint_state_template
 from cdam_control.bag import (
-    joint_state_template,
     reference_template,
     state_template,
 )

@@ -307,6 +307,28 @@ def test_a_joint_state_cut_at_its_size_is_the_whole_message_and_a_strict_reader_
     assert list(strict.name) == names and list(strict.effort) == effort and list(strict.position) == position
 
 
+@given(
+    st.lists(st.text(st.characters(exclude_characters="\x00"), max_size=9), max_size=4),  # rcl's strings end at a NUL
+    st.tuples(*(st.integers(0, 4) for _ in range(3))),
+    st.integers(0, (2**31 - 1) * 1_000_000_000),
+)
+@settings(max_examples=200, deadline=None)
+def test_a_joint_state_template_is_the_exact_cdr_a_strict_reader_writes_back(
+    names: list[str], sizes: tuple[int, int, int], stamp: int
+) -> None:
+    from cdam_common.wire import joint_state_template
+
+    arrays = [[0.25 * k - i for k in range(n)] for i, n in enumerate(sizes)]
+    raw = joint_state_template(names, *sizes).fill(stamp, *(a for a in arrays if a))
+    strict = _STRICT.deserialize_cdr(raw, "sensor_msgs/msg/JointState")
+    assert bytes(_STRICT.serialize_cdr(strict, "sensor_msgs/msg/JointState")) == raw  # not a byte more or less
+    assert list(strict.name) == names and strict.header.frame_id == ""
+    assert strict.header.stamp.sec * 1_000_000_000 + strict.header.stamp.nanosec == stamp
+    assert [list(strict.position), list(strict.velocity), list(strict.effort)] == arrays
+    rclpy_msg = deserialize_message(raw, JointState)
+    assert list(rclpy_msg.name) == names and list(rclpy_msg.effort) == arrays[2]
+
+
 @given(st.binary(max_size=200))
 @settings(max_examples=300, deadline=None)
 def test_trajectory_reader_refuses_garbage_with_value_error(raw: bytes) -> None:
