@@ -5,12 +5,18 @@ SIGINT while they import would otherwise print a KeyboardInterrupt traceback).""
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 from collections.abc import Callable
 
 
 def _launch(module: str) -> Callable[[], int]:
     def main() -> int:
+        # A process started in the background by a script inherits SIGINT ignored: a Ctrl-C or
+        # `kill -INT` during the imports would be lost, and the node would run on once started
+        # (`cdam_common.node.run` handles SIGINT from there on). Heard from the first instant.
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
             target = importlib.import_module(module)
         except KeyboardInterrupt:

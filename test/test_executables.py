@@ -157,6 +157,29 @@ def test_ctrl_c_while_a_node_is_still_importing_ends_without_a_traceback() -> No
     assert "Traceback" not in out and proc.returncode in (0, 130), out
 
 
+def test_a_node_started_with_sigint_ignored_still_ends_on_a_sigint_during_its_imports() -> None:
+    # as a script's `controller_node &` starts it: the shell ignores SIGINT in background jobs
+    exe = Path(sys.executable).with_name("controller_node")
+    if not exe.exists():
+        pytest.skip("the console scripts are not installed")
+    proc = subprocess.Popen(
+        [str(exe)],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    time.sleep(0.3)  # inside the imports
+    proc.send_signal(signal.SIGINT)
+    try:
+        out = proc.communicate(timeout=60)[0]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("the SIGINT was lost: the node ran on") from None
+    assert "Traceback" not in out and proc.returncode in (0, 130), out
+
+
 def test_sim_rig_on_a_mujoco_model_without_a_cable_exits_2_naming_file_and_tendon(tmp_path: Path) -> None:
     from cdam_control.mujoco_plant import RigGeometry
 
