@@ -308,7 +308,9 @@ def test_a_joint_state_cut_at_its_size_is_the_whole_message_and_a_strict_reader_
 
 
 @given(
-    st.lists(st.text(st.characters(exclude_characters="\x00"), max_size=9), max_size=4),  # rcl's strings end at a NUL
+    st.lists(
+        st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=9), max_size=4
+    ),  # rcl's strings end at a NUL
     st.tuples(*(st.integers(0, 4) for _ in range(3))),
     st.integers(0, (2**31 - 1) * 1_000_000_000),
 )
