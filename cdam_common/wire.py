@@ -1,7 +1,8 @@
 """The wire codec of the 1 kHz messages, with nothing behind it but `struct`: CDR as rclpy
 serializes it, the serialized sensor_msgs/JointState reader the controller and the driver take
-their inputs with, and the serialized templates they rewrite in place to send. (Reading bags,
-building templates and other message types: cdam_control.bag, which uses rosbags.)"""
+their inputs with, and the serialized templates they rewrite in place to send, JointState's
+written here. (Reading bags, the other templates and message types: cdam_control.bag, which
+uses rosbags.)"""
 
 from __future__ import annotations
 
