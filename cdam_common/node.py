@@ -395,7 +395,7 @@ class Writer:
 
     A backlog (what a blocked write held up) goes out paced, `pace` s after each write while more
     than `burst` are queued: sent at once, the third of a second a FastDDS stall holds overflowed a
-    reader's transport queue, and a recorder lost 56-246 ms of `motor_states` (6-39 ms paced;
+    reader's transport queue, and a recorder lost 56-246 ms of `motor_states` (2-109 ms paced;
     docs/realtime.md). Paced so, a backlog still drains faster than a 1 kHz loop fills it.
 
     `write` is the write itself (`rcl_write`; a test gives one that blocks), `sleep` the pause."""
