@@ -371,7 +371,7 @@ class WriterPublisher:
     """A publisher whose messages go out through its node's `Writer`, with rclpy's
     `get_subscription_count`. `publish` takes the serialized message (a `wire.Template`'s, on the
     1 kHz path) or a message, which rclpy serializes: exactly for messages without arrays of
-    doubles (diagnostics, the clock), not always for others (`wire.JointStateReader.size`)."""
+    doubles (diagnostics, the clock), not always for others (`wire.joint_state_template`)."""
 
     def __init__(self, writer: Writer, publisher: Any) -> None:
         self.writer = writer

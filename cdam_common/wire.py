@@ -93,23 +93,6 @@ class Template:
         self.arrays = tuple(arrays)
         self.stamped = stamped
 
-    @classmethod
-    def marked(cls, raw: bytes, marks: Sequence[Sequence[float]]) -> Template:
-        """The template of `raw`, a message serialized with each array to rewrite holding
-        distinct marker values (`marks`, in order): each array is where its markers are."""
-        arrays = []
-        for values in marks:
-            first = struct.pack("<d", values[0])
-            off = raw.find(first)
-            if (
-                off < 0
-                or raw.find(first, off + 1) >= 0
-                or raw[off : off + 8 * len(values)] != struct.pack(f"<{len(values)}d", *values)
-            ):
-                raise ValueError(f"template: the markers {list(values)} are not found once, in order")
-            arrays.append((off, len(values)))
-        return cls(raw, arrays)
-
     def fill(self, stamp_ns: int, *values: Sequence[float]) -> bytes:
         """The message with this stamp and these arrays (each of the template's length)."""
         buf = bytearray(self._raw)
@@ -126,8 +109,9 @@ class Template:
 def joint_state_template(names: Sequence[str], n_position: int, n_velocity: int, n_effort: int) -> Template:
     """A Template of sensor_msgs/JointState with these `names` and array sizes, the non-empty
     arrays filled in order, written as little-endian CDR field by field (an empty frame_id), so
-    that it ends where its CDR does (rclpy's `serialize_message` can run past it:
-    `JointStateReader.size`)."""
+    that it ends where its CDR does. rclpy's `serialize_message` can run past that: it sizes the
+    buffer by rmw_fastrtps's estimate, which pads an empty array of doubles and leaves the padding
+    unwritten, and a strict reader (rosbags) refuses such a message ("CDR message size mismatch")."""
     buf = bytearray(b"\x00\x01\x00\x00")
 
     def align(n: int) -> None:
@@ -183,18 +167,10 @@ class JointStateReader:
         if len(raw) == self._size and all(raw[a:b] == part for a, b, part in self._fixed):
             off, n = self._pos
             return stamp_value(*struct.unpack_from("<iI", raw, 4)), self._names, struct.unpack_from(f"<{n}d", raw, off)
-        stamp, names, values, _ = self._parse(raw)
-        return stamp, names, values
+        return self._parse(raw)
 
-    def size(self, raw: bytes) -> int:
-        """Where the CDR of serialized JointState `raw` ends: what rclpy's `serialize_message`
-        gives can run past it (rmw_fastrtps sizes the buffer by an estimate that pads an empty
-        array of doubles, and leaves the padding unwritten), and a message carrying those stray
-        bytes is refused by a strict reader (rosbags: "CDR message size mismatch")."""
-        return self._parse(raw)[3]
-
-    def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...], int]:
-        """Stamp, names, values and the CDR's end of a message parsed field by field."""
+    def _parse(self, raw: bytes) -> tuple[int, list[str], tuple[float, ...]]:
+        """Stamp, names and values of a message parsed field by field."""
         spans = [(0, 4)]  # the bytes that carry meaning besides stamp and arrays (not padding)
         try:
             c = Cdr(raw)
@@ -229,4 +205,4 @@ class JointStateReader:
         if c.end == "<":  # the layout of the next ones
             self._fixed = tuple((a, b, bytes(raw[a:b])) for a, b in spans if b > a)
             self._size, self._names, self._pos = len(raw), names, arrays[self._field]
-        return stamp, names, values, c.pos
+        return stamp, names, values

@@ -234,7 +234,7 @@ def _time(buf: bytes, end: str, at: int) -> float:
 
 def trajectory_size(raw: bytes) -> int:
     """Where the CDR of serialized JointTrajectory `raw` ends (rclpy's `serialize_message` can
-    give more: `wire.JointStateReader.size` says why)."""
+    give more: `wire.joint_state_template` says why)."""
     c = Cdr(raw)
     c.stamp()
     c.strings()

@@ -117,18 +117,3 @@ def test_templates_are_what_rclpy_reads(stamp: int, u: list[float]) -> None:
 def test_a_template_refuses_an_array_of_another_length() -> None:
     with pytest.raises(ValueError, match="3 values for 2"):
         joint_state_template(["joint1", "joint2"], 0, 0, 2).fill(0, [0.0, 0.0, 0.0])
-
-
-def test_a_template_found_by_its_markers_is_what_rclpy_reads() -> None:
-    from rclpy.serialization import serialize_message
-
-    from cdam_common.wire import Template
-
-    msg = JointState()
-    msg.name, msg.position, msg.velocity = ["a", "b", "c"], [-7.25, -8.25, -9.25], [-10.25, -11.25, -12.25]
-    tpl = Template.marked(serialize_message(msg), [list(msg.position), list(msg.velocity)])
-    out = deserialize_message(tpl.fill(3_000_000_007, [1.0, 2.0, 3.0], [4.0, 5.0, 6.0]), JointState)
-    assert (out.header.stamp.sec, out.header.stamp.nanosec) == (3, 7) and list(out.name) == ["a", "b", "c"]
-    assert list(out.position) == [1.0, 2.0, 3.0] and list(out.velocity) == [4.0, 5.0, 6.0] and not len(out.effort)
-    with pytest.raises(ValueError, match="not found once, in order"):
-        Template.marked(serialize_message(msg), [[-7.25, -9.25]])

@@ -21,7 +21,6 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cdam_common.node import set_stamp
-from cdam_common.wire import JointStateReader
 from cdam_control.bag import parse_trajectory, trajectory_size
 from cdam_control.controller_node import ControllerNode
 from cdam_control.supervisor import Supervisor
@@ -285,26 +284,6 @@ def test_a_trajectory_cut_at_its_size_is_the_whole_message_and_a_strict_reader_t
             list(q.effort),
         ]
         assert (p.time_from_start.sec, p.time_from_start.nanosec) == (q.time_from_start.sec, q.time_from_start.nanosec)
-
-
-@given(
-    st.lists(st.text(alphabet="abcdefgh_12", min_size=1, max_size=9), max_size=4).flatmap(
-        lambda names: st.tuples(
-            st.just(names),
-            *(
-                st.one_of(st.just([]), st.lists(st.floats(-9, 9), min_size=len(names), max_size=len(names)))
-                for _ in range(3)
-            ),
-        )
-    )
-)
-@settings(max_examples=200, deadline=None)
-def test_a_joint_state_cut_at_its_size_is_the_whole_message_and_a_strict_reader_takes_it(case: tuple) -> None:
-    names, position, velocity, effort = case
-    raw = serialize_message(JointState(name=names, position=position, velocity=velocity, effort=effort))
-    exact = raw[: JointStateReader().size(raw)]
-    strict = _STRICT.deserialize_cdr(exact, "sensor_msgs/msg/JointState")
-    assert list(strict.name) == names and list(strict.effort) == effort and list(strict.position) == position
 
 
 @given(
