@@ -147,30 +147,22 @@ def test_sim_rig_takes_a_plant_by_node_prefix_and_refuses_an_unprefixed_one(tmp_
     assert "plant_sim:plant_file:=" in helped and "so that" not in helped
 
 
-def test_ctrl_c_while_a_node_is_still_importing_ends_without_a_traceback() -> None:
-    proc = subprocess.Popen(
-        command("controller_node"), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
-    time.sleep(0.3)  # inside the imports (numba, rclpy: seconds)
-    proc.send_signal(signal.SIGINT)
-    out = proc.communicate(timeout=60)[0]
-    assert "Traceback" not in out and proc.returncode in (0, 130), out
-
-
-def test_a_node_started_with_sigint_ignored_still_ends_on_a_sigint_during_its_imports() -> None:
-    # as a script's `controller_node &` starts it: the shell ignores SIGINT in background jobs
-    exe = Path(sys.executable).with_name("controller_node")
-    if not exe.exists():
+@pytest.mark.parametrize("sigint_ignored", [False, True])
+def test_ctrl_c_while_a_node_is_still_importing_ends_without_a_traceback(sigint_ignored: bool) -> None:
+    # SIGINT ignored: as a script's `controller_node &` starts it (the shell ignores SIGINT in
+    # background jobs); only the console script hears it then, `python -m` after its imports
+    cmd = command("controller_node")
+    if sigint_ignored and Path(cmd[0]).name != "controller_node":
         pytest.skip("the console scripts are not installed")
     proc = subprocess.Popen(
-        [str(exe)],
+        cmd,
         env=_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if sigint_ignored else None,
     )
-    time.sleep(0.3)  # inside the imports
+    time.sleep(0.3)  # inside the imports (numba, rclpy: seconds)
     proc.send_signal(signal.SIGINT)
     try:
         out = proc.communicate(timeout=60)[0]

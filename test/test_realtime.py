@@ -154,7 +154,6 @@ def test_a_loop_thread_carries_its_name_where_the_kernel_shows_it() -> None:
 
 
 def test_the_node_clock_reads_the_system_clock_and_follows_simulated_time() -> None:
-
     from rclpy.node import Node
     from rclpy.time import Time
 
