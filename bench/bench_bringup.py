@@ -71,6 +71,7 @@ DELAY: int | None = None  # --delay: the transport delay [periods] instead of th
 # choice), its band, and the band of step 1 again where step 2 refuses the first
 STEP1_CONTROLLER = "fntsmc"
 STEP1_BAND = (0.2, 1.5)
+STEP1_KICK = (0.25, 0.25)  # controller_node's kick.torque [N m] (its interval and min_velocity the defaults)
 STEP1_AGAIN_BAND = (0.2, 2.0)
 
 
@@ -130,6 +131,7 @@ def closed_loop_run(
     periods: int,
     amplitude: tuple[float, float] = (0.35, 0.35),
     band: tuple[float, float] = STEP1_BAND,
+    kick: tuple[float, float] = STEP1_KICK,
 ) -> tuple[Any, dict[str, Any], PlantParams, dict[str, float], float]:
     """`controller` of `params` (gains that hold a rig not yet identified: the rig family's)
     tracks the identify scenario's multisine about the hanging pose (±`amplitude` rad per joint
@@ -139,6 +141,7 @@ def closed_loop_run(
     from dataclasses import replace
 
     from cdam_control.controllers import make_controller
+    from cdam_control.kicks import KickParams
     from cdam_control.params import load_controller_config
     from cdam_control.scenarios import SCENARIOS
     from cdam_control.sim import simulate
@@ -153,7 +156,7 @@ def closed_loop_run(
         cfg = load_controller_config(params)
     ctrl = make_controller(controller, cfg.params_for(controller), sc.h, cfg.torque_limit)
     t0 = time.perf_counter()
-    run = simulate(sc, ctrl, (periods + 1) * ref.period, seed, plant=plant)
+    run = simulate(sc, ctrl, (periods + 1) * ref.period, seed, plant=plant, kick=KickParams(torque=kick))
     row["excite_s"] = time.perf_counter() - t0
     e = np.degrees(run.q_r - run.y)
     row["ended"] = run.stopped or f"tracked with RMSE {np.sqrt(np.mean(e**2, axis=0)).round(2).tolist()} deg"
@@ -273,6 +276,9 @@ def main() -> None:
         "--amplitude", type=float, nargs=2, default=(0.35, 0.35), help="with --closed-loop: the multisine's [rad]"
     )
     ap.add_argument("--band", type=float, nargs=2, default=STEP1_BAND, help="with --closed-loop: its band [Hz]")
+    ap.add_argument(
+        "--kick", type=float, nargs=2, default=STEP1_KICK, help="with --closed-loop: kick.torque [N m] (0 0: none)"
+    )
     ap.add_argument("--force", action="store_true", help="fit past cdam-identify's gates (what would it write?)")
     ap.add_argument("--rig", default=None, help="a RigGeometry file instead of the drawn rigs")
     ap.add_argument(
@@ -305,7 +311,13 @@ def main() -> None:
         for seed in tqdm(seeds, desc="rigs"):
             if args.closed_loop:  # the bring-up's second round, and the same fit on its bag
                 run, row, prior, truth, period = closed_loop_run(
-                    seed, args.closed_loop, args.controller, args.periods, tuple(args.amplitude), tuple(args.band)
+                    seed,
+                    args.closed_loop,
+                    args.controller,
+                    args.periods,
+                    tuple(args.amplitude),
+                    tuple(args.band),
+                    tuple(args.kick),
                 )
                 rows.append(identify_row(row, run, Path(tmp) / f"rig{seed}", prior, truth, period))
                 continue

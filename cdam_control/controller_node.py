@@ -71,6 +71,7 @@ from cdam_control.controllers import CONTROLLERS, SIGNALS, ParamsError
 from cdam_control.controllers.proposed import ThetaOrderWarning
 from cdam_control.guard import GuardParams
 from cdam_control.joint_trajectory import MAX_TRAJECTORY_POINTS, JointTrajectorySampler, TrajectoryError
+from cdam_control.kicks import KickParams
 from cdam_control.params import CONFIG_NAMES, ControllerConfig, ControllerNodeParameters, check_joint_range
 from cdam_control.stability import check_stable, violations
 from cdam_control.supervisor import Command, Supervisor, law_changes
@@ -114,6 +115,7 @@ class ControllerNode(LifecycleNode):
         for name in CONTROLLERS:
             declare_dataclass(self, name, d.params_for(name))
         declare_dataclass(self, GuardParams.SECTION, d.guard)
+        declare_dataclass(self, KickParams.SECTION, d.kick)
         check_overrides(self, tuple(CONTROLLERS))
 
         cfg = self._config({})  # refuses to start on a bad params file
@@ -282,6 +284,7 @@ class ControllerNode(LifecycleNode):
                 **{name: getattr(node, name) for name in CONFIG_NAMES},
                 gains=sets,
                 guard=GuardParams(**dataclass_values(self, GuardParams.SECTION, GuardParams, overrides)),
+                kick=KickParams(**dataclass_values(self, KickParams.SECTION, KickParams, overrides)),
             )
             for name in CONTROLLERS:
                 cfg.params_for(name).check(cfg.h)

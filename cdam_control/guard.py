@@ -104,6 +104,11 @@ def new_state() -> FloatArray:
     return np.zeros(GUARD_STATE)
 
 
+def filtered_velocity(gs: FloatArray) -> tuple[float, float]:
+    """The link velocities [rad/s] the guard checks (its 10 ms filter), from state `gs`."""
+    return float(gs[_DQ]), float(gs[_DQ + 1])
+
+
 @njit(cache=True, nogil=True)
 def guard_check(gc: FloatArray, gs: FloatArray, y: FloatArray, qr0: float, qr1: float, dt: float) -> int:
     """One tick's check of the measured angles `y` against the reference (qr0, qr1), `dt` [s]

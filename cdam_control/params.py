@@ -15,6 +15,7 @@ from cdam_common.wire import MAX_STAMP_LEAD
 from cdam_control.config import ConfigError, load_yaml, params_from_mapping
 from cdam_control.controllers import CONTROLLERS, ParamsError
 from cdam_control.guard import GuardParams
+from cdam_control.kicks import KickParams
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT
 
 NODE_NAME = "controller"
@@ -64,6 +65,8 @@ class ControllerConfig:
     gains: Any = ()  # Mapping[str, params] given; tuple[tuple[str, params], ...] kept
     # The arm's bounds, checked before the law every tick (cdam_control/guard.py).
     guard: GuardParams = field(default_factory=GuardParams)
+    # Motor-side kicks added to the law's torque for an identification run (cdam_control/kicks.py).
+    kick: KickParams = field(default_factory=KickParams)
 
     def __post_init__(self) -> None:
         given = dict(self.gains)
@@ -88,6 +91,8 @@ class ControllerConfig:
             raise ParamsError(f"joints: expected two distinct joint names, got {self.joints!r}")
         if not isinstance(self.guard, GuardParams):
             raise ParamsError(f"guard: expected GuardParams, got {type(self.guard).__name__}")
+        if not isinstance(self.kick, KickParams):
+            raise ParamsError(f"kick: expected KickParams, got {type(self.kick).__name__}")
         if self.controller not in CONTROLLERS:
             raise ParamsError(f"controller: '{self.controller}' is not one of {', '.join(CONTROLLERS)}")
         for name in ("rate_hz", "state_timeout"):
@@ -212,8 +217,11 @@ class ControllerNodeParameters:
 
 
 # The fields of a ControllerConfig among the node's parameters (a params file gives them to
-# cdam-sim); its gains and guard are sections of their own.
-CONFIG_NAMES = tuple(f.name for f in fields(ControllerConfig) if f.name not in ("gains", "guard"))
+# cdam-sim); its gains, guard and kicks are sections of their own.
+SECTIONS = (GuardParams, KickParams)
+CONFIG_NAMES = tuple(
+    f.name for f in fields(ControllerConfig) if f.name not in ("gains", *(c.SECTION for c in SECTIONS))
+)
 # controller_node's parameters that are no part of a ControllerConfig (its trajectory rules,
 # real-time settings): cdam-sim accepts a node's params file with them and leaves them to the
 # node. test_controller_node checks that this is exactly what the node declares besides the set.
@@ -238,14 +246,15 @@ def load_controller_config(path: str | Path = "controller.yaml") -> ControllerCo
         for name, spec in CONTROLLERS.items():
             if name in params:
                 sets[name] = params_from_mapping(spec.params, params.pop(name), name)
-        if GuardParams.SECTION in params:  # may be given in part: each bound has a safe default
-            kwargs["guard"] = params_from_mapping(GuardParams, params.pop(GuardParams.SECTION), "guard", False)
+        for cls in SECTIONS:  # may be given in part: each value has a safe default
+            if cls.SECTION in params:
+                kwargs[cls.SECTION] = params_from_mapping(cls, params.pop(cls.SECTION), cls.SECTION, False)
         for name in NODE_ONLY:
             params.pop(name, None)
         known = set(CONFIG_NAMES)
         unknown = sorted(set(params) - known)
         if unknown:
-            accepted = ", ".join(sorted(known | set(CONTROLLERS) | set(NODE_ONLY) | {GuardParams.SECTION}))
+            accepted = ", ".join(sorted(known | set(CONTROLLERS) | set(NODE_ONLY) | {c.SECTION for c in SECTIONS}))
             raise ParamsError(f"unknown parameter(s) {', '.join(unknown)}; accepted: {accepted}")
         for k, v in params.items():
             kwargs[k] = tuple(v) if isinstance(v, list) else v

@@ -24,6 +24,7 @@ from cdam_control.cli import UsageError, run_main
 from cdam_control.config import ConfigError, load_yaml
 from cdam_control.controllers import CONTROLLERS, SIGNALS, Controller, make_controller
 from cdam_control.guard import GuardParams
+from cdam_control.kicks import KickParams
 from cdam_control.metrics import reduction
 from cdam_control.model import PlantParams
 from cdam_control.params import ControllerConfig
@@ -45,8 +46,10 @@ def simulate(
     plant_params: PlantParams | None = None,
     plant: PlantLike | None = None,
     guard: GuardParams | None = None,
+    kick: KickParams | None = None,
 ) -> Run:
     """Run `controller` on `scenario` for `duration` seconds. Deterministic for a given seed.
+    `kick`: motor-side kicks added to the law's torque, as controller_node's `kick.*` adds them.
 
     The scalar reference loop; `kernel.simulate` is the same loop compiled (and is what cdam-sim
     runs on model.py). `plant` runs another plant instead (the MuJoCo truth: runs.prepare)."""
@@ -69,7 +72,11 @@ def simulate(
         warnings.simplefilter("ignore")
         limit = (float(controller.torque_limit[0]), float(controller.torque_limit[1]))
         cfg = ControllerConfig(
-            controller=controller.name, rate_hz=1.0 / h, torque_limit=limit, guard=guard or GuardParams()
+            controller=controller.name,
+            rate_hz=1.0 / h,
+            torque_limit=limit,
+            guard=guard or GuardParams(),
+            kick=kick or KickParams(),
         )
     sup = Supervisor(cfg, law=controller)
     track = sup.track

@@ -28,8 +28,9 @@ from numpy.typing import NDArray
 
 from cdam_common.timing import LoopStats
 from cdam_control.controllers import Controller, make_controller
-from cdam_control.guard import describe_trip, guard_check, new_state
+from cdam_control.guard import describe_trip, filtered_velocity, guard_check, new_state
 from cdam_control.joint_trajectory import JointTrajectorySampler, TrajectoryError
+from cdam_control.kicks import Kicks
 from cdam_control.params import ControllerConfig
 
 FloatArray = NDArray[np.float64]
@@ -143,6 +144,7 @@ class Supervisor:
         self._gy = np.zeros(2)
         self._guard_stamp = 0
         self._restarted = False  # this tick starts the law afresh (after a zero)
+        self.kicks = Kicks(self.cfg.kick)
 
     @property
     def joints(self) -> tuple[str, ...]:
@@ -156,14 +158,16 @@ class Supervisor:
         takes over at the next tick (blending over `blend_ticks`), which needs a measured state."""
         base = self.pending[0] if self.pending is not None else self.cfg
         if law_changes(base, cfg):
-            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout, guard=cfg.guard)
+            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout, guard=cfg.guard, kick=cfg.kick)
             self.pending = (cfg, blend_ticks)
         elif self.pending is not None:
             self.pending = (cfg, self.pending[1])
-            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout, guard=cfg.guard)
+            self.cfg = replace(self.cfg, state_timeout=cfg.state_timeout, guard=cfg.guard, kick=cfg.kick)
         else:
             self.cfg = cfg
         self._gc = cfg.guard.constants
+        if cfg.kick != self.kicks.params:
+            self.kicks = Kicks(cfg.kick)
 
     def _apply_pending(self, q: list[float]) -> None:
         assert self.pending is not None
@@ -493,6 +497,11 @@ class Supervisor:
             return self.zero(stamp, f"{self.cfg.controller} produced a non-finite torque; restarting it")
         if any(self.ctrl.saturated):
             self.counts["saturated"] += 1
+        if self.kicks.params.on:  # after the law: its observers take a kick as a disturbance
+            kick = self.kicks.pulse(stamp, filtered_velocity(self._gs))
+            if kick[0] or kick[1]:
+                limit = np.asarray(self.cfg.torque_limit)
+                u = np.clip(u + np.asarray(kick), -limit, limit)
         self.fault = ""
         return Command(stamp, u, q_r, dq_r, ddq_r)
 
@@ -500,6 +509,7 @@ class Supervisor:
         """Zero torque now, and a fresh start of the controller when valid data returns."""
         self.counts["zero_torque"] += 1
         self.need_reset = True
+        self.kicks.reset(stamp)
         if reason != self.fault:
             self.log("zero" if fault else "zero_info", f"zero torque: {reason}")
         self.fault = reason

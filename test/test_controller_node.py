@@ -77,6 +77,19 @@ def test_set_parameters_accepts_valid_and_refuses_invalid() -> None:
         assert not r.successful  # read-only
 
 
+def test_kicks_are_off_unless_asked_and_bounded_at_run_time() -> None:
+    with ros_session() as (ctx, _):
+        node = ControllerNode(context=ctx, cli_args=TABLE1)
+        assert not node.sup.kicks.params.on
+        node = ControllerNode(context=ctx, cli_args=[*TABLE1, "-p", "kick.torque:=[0.25, 0.1]"])
+        assert node.sup.kicks.params.torque == (0.25, 0.1) and node.sup.kicks.params.interval == 0.1
+        r = node.set_parameters([Parameter("kick.torque", value=[0.6, 0.0])])[0]
+        assert not r.successful and "kick.torque: two values of 0 to 0.5 N m" in r.reason
+        assert node.sup.kicks.params.torque == (0.25, 0.1)
+        assert node.set_parameters([Parameter("kick.torque", value=[0.0, 0.0])])[0].successful
+        assert not node.sup.kicks.params.on
+
+
 def test_set_parameters_service_as_ros2_param_set_calls_it() -> None:
     with ros_session() as (ctx, executor):
         node = ControllerNode(context=ctx, cli_args=TABLE1)
@@ -470,7 +483,7 @@ def test_the_node_declares_exactly_the_set_and_the_node_only_parameters(tmp_path
     with ros_session() as (ctx, _):
         node = ControllerNode(context=ctx, cli_args=RETUNED)
         names = set(node._parameters) - {"use_sim_time", "start_type_description_service"}  # rclpy's own
-    sets = {n for n in names if n.split(".")[0] in (*CONTROLLERS, "guard")}
+    sets = {n for n in names if n.split(".")[0] in (*CONTROLLERS, "guard", "kick")}
     top = {"joints", "rate_hz", "controller", "torque_limit", "state_timeout"}
     assert names - sets - top == set(NODE_ONLY)
     text = (

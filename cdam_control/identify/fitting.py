@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from cdam_control.identify.cable import band_rms, cable_columns, cable_ladder
 from cdam_control.identify.checks import validation
 from cdam_control.identify.columns import RIGID_NAMES, absolute, decimation, dropped, fit_columns, in_block, raw_keep
+from cdam_control.identify.decay import Decays, cable_decays
 from cdam_control.identify.disturbance import excited_lines, with_disturbance
 from cdam_control.identify.recording import IdentifyError, Recording
 from cdam_control.identify.report import Disturbance, Estimate, Identified
@@ -192,19 +193,14 @@ def fit(
         for i in range(2):
             # the cable at the rotor's bandwidth, on each bag's raw samples (a slack cable that
             # rattles through its band does not repeat from period to period)
-            cc = [
-                cable_columns(
-                    r,
-                    i,
-                    a.held_out if a is not None else round(len(r.q) * (1.0 - validate)),
-                    j_used[i],
-                    beta[3 * i + 1],
-                    beta[3 * i + 2],
-                    vc,
-                    CABLE_CUTOFF,
-                    dropped(len(r.q), a, _leave_block),
-                )
+            n_raw = [
+                a.held_out if a is not None else round(len(r.q) * (1.0 - validate))
                 for r, a in zip(recs, averages, strict=True)
+            ]
+            drops = [dropped(len(r.q), a, _leave_block) for r, a in zip(recs, averages, strict=True)]
+            cc = [
+                cable_columns(r, i, n_raw[k], j_used[i], beta[3 * i + 1], beta[3 * i + 2], vc, CABLE_CUTOFF, drops[k])
+                for k, r in enumerate(recs)
             ]
             C = np.vstack([c[0] for c in cc])
             defl, level = np.concatenate([c[1] for c in cc]), np.concatenate([c[2] for c in cc])
@@ -224,12 +220,36 @@ def fit(
                         "this run does not resolve it better than that; its standard error spans them"
                     )
                 # A mode's damping shows only in data around the mode: the run must drive the
-                # cable there (excitation_node's high band), and fit 2 see the whole of it.
+                # cable there (excitation_node's high band, controller_node's kicks).
                 link = link_side[i]
                 f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(link, 1e-9))) / (2 * math.pi)
                 drive = min(band_rms(r.u[:, i], r.dt, f_mode / MODE_BAND, f_mode * MODE_BAND) for r in recs)
-                if f_mode * MODE_BAND <= CABLE_CUTOFF and drive >= MODE_TORQUE:
+                # The damping: fit 2's where it sees the mode driven; above that, from the free
+                # decays of the run's kicks, whose pole no timing moves.
+                sees = f_mode * MODE_BAND <= CABLE_CUTOFF and drive >= MODE_TORQUE
+                decays: Decays | str = (
+                    ""
+                    if sees
+                    else cable_decays(
+                        recs,
+                        i,
+                        n_raw,
+                        ks,
+                        f_mode,
+                        [float(b[3 + k]) for k in range(len(parts))],
+                        float(b[-1]) if with_slack else 0.0,
+                        drops,
+                        spread=_leave_out is None and _leave_block is None,
+                    )
+                )
+                if sees:
                     cable[f"k_d{i + 1}"] = (-b[1] * ks, s[1] * ks)
+                elif isinstance(decays, Decays):
+                    cable[f"k_d{i + 1}"] = (decays.k_d, decays.se)
+                    notes.append(
+                        f"joint {i + 1}: the cable damping from {decays.windows} free decays of the kicks "
+                        f"(mode {decays.f_mode:.0f} Hz, damping ratio {decays.zeta:.3f})"
+                    )
                 else:
                     cable[f"k_d{i + 1}"] = (math.nan, math.inf)
                     why = (
@@ -239,8 +259,8 @@ def fit(
                         "excitation_node's high_torque)"
                     )
                     notes.append(
-                        f"joint {i + 1}: the cable mode (~{f_mode:.0f} Hz) {why}, so the cable damping is not "
-                        "identifiable: the prior's is written"
+                        f"joint {i + 1}: the cable mode (~{f_mode:.0f} Hz) {why}, and {decays}, so the cable "
+                        "damping is not identifiable: the prior's is written"
                     )
             else:
                 if comp > 0:  # a positive compliance, but stiffer than an arm of this package can be

@@ -20,6 +20,17 @@ CABLE_CUTOFF = 100.0  # Hz, fit 2's low-pass (at most 0.2/dt): the rotor's bandw
 # the joint's torque within ×/÷ MODE_BAND of its frequency, all of it below CABLE_CUTOFF.
 MODE_BAND = 1.5
 MODE_TORQUE = 1e-3  # N m: 5 mA at the ESC, five current steps
+# The cable damping from the free decays of controller_node's kicks (`identify.decay`): a kick
+# is a one-period pulse standing this far out of its neighbours' line, each window spans this
+# many periods of the mode (and at least DECAY_MIN_WINDOW), with the rotor slewing faster than
+# DECAY_MIN_VELOCITY one way and the cable taut all through it, else up to where either ends if
+# DECAY_MIN_CYCLES periods are left; at least DECAY_WINDOWS windows are needed.
+KICK_DETECT = 0.08  # N m
+DECAY_CYCLES = 5.0
+DECAY_MIN_CYCLES = 3.0
+DECAY_MIN_WINDOW = 0.04  # s
+DECAY_MIN_VELOCITY = 0.25  # rad/s, joint side
+DECAY_WINDOWS = 10
 RUNG_MINORITY = 0.05
 STAIRCASE_HOLDS = 0.05  # a quantised reading repeats a value on at least this share of its samples (`dequantized`)
 CABLE_HOLD = 0.005  # s either side: a sample is taut when all of this window is (`cable_columns`)
