@@ -22,10 +22,10 @@ from cdam_control.identify.thresholds import (
     DECAY_MIN_CYCLES,
     DECAY_MIN_VELOCITY,
     DECAY_MIN_WINDOW,
+    DECAY_TAUT_SHARE,
     DECAY_WINDOWS,
     JACKKNIFE_BLOCKS,
     KICK_DETECT,
-    TAUT_SHARE,
     FloatArray,
 )
 
@@ -86,7 +86,9 @@ def _windows(
     stretch = np.abs(rec.theta[:n, joint] - lowpass(q, 0.4 * f_mode, dt) - offset) - slack
     top = np.percentile(stretch, 99)
     v = lowpass(np.gradient(rec.theta[:n, joint], dt), 20.0, dt)
-    good = (stretch > TAUT_SHARE * top) if drop is None else (stretch > TAUT_SHARE * top) & ~drop[:n]
+    good = stretch > DECAY_TAUT_SHARE * top
+    if drop is not None:
+        good &= ~drop[:n]
     shortest = round(DECAY_MIN_CYCLES / f_mode / dt)
     out = []
     for k in kick_instants(u_cmd[:n, joint]):

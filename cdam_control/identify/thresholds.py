@@ -24,13 +24,18 @@ MODE_TORQUE = 1e-3  # N m: 5 mA at the ESC, five current steps
 # is a one-period pulse standing this far out of its neighbours' line, each window spans this
 # many periods of the mode (and at least DECAY_MIN_WINDOW), with the rotor slewing faster than
 # DECAY_MIN_VELOCITY one way and the cable taut all through it, else up to where either ends if
-# DECAY_MIN_CYCLES periods are left; at least DECAY_WINDOWS windows are needed.
+# DECAY_MIN_CYCLES periods are left; at least DECAY_WINDOWS windows are needed. Taut: beyond
+# the band by DECAY_TAUT_SHARE of the 99th-percentile stretch all through (a ring is linear
+# wherever the cable stays out of its band; the margin takes fit 2's error in the offset and the
+# band). On the 12 drawn rigs fit 2's TAUT_SHARE (0.2) left rig 11's loose joint-2 cable 6
+# windows, this 14.
 KICK_DETECT = 0.08  # N m
 DECAY_CYCLES = 5.0
 DECAY_MIN_CYCLES = 3.0
 DECAY_MIN_WINDOW = 0.04  # s
 DECAY_MIN_VELOCITY = 0.25  # rad/s, joint side
 DECAY_WINDOWS = 10
+DECAY_TAUT_SHARE = 0.1
 RUNG_MINORITY = 0.05
 STAIRCASE_HOLDS = 0.05  # a quantised reading repeats a value on at least this share of its samples (`dequantized`)
 CABLE_HOLD = 0.005  # s either side: a sample is taut when all of this window is (`cable_columns`)
