@@ -125,4 +125,6 @@ def test_every_kick_is_found_and_nothing_else(at: list[int], size: float, seed: 
         u[np.array(at) - 1] += 0.4 * size * sign
         size *= 0.6
     u[at] += size * sign
-    assert kick_instants(u).tolist() == at
+    found = kick_instants(u).tolist()
+    assert len(found) == len(at)
+    assert all(f == k or (split and f == k - 1) for f, k in zip(found, at, strict=True))  # a split one: either

@@ -93,21 +93,25 @@ def _windows(
     out = []
     for k in kick_instants(u_cmd[:n, joint]):
         a, b = k - PRE, min(k + 3 + length, n)
-        if a < 1 or b - a < shortest:
+        if a < 2 or b - a < shortest:
             continue
         # the window ends where the cable goes slack or the rotor slows (or a jackknife's gap)
         ok = good[a:b] & (np.sign(v[k]) * v[a:b] > DECAY_MIN_VELOCITY)
         m = int(np.argmin(ok)) if not ok.all() else b - a
         if m >= shortest:
             x = defl[a : a + m]
-            out.append((x - x.mean(), u[a - 1 : a + m, joint] - u[a - 1, joint], int(k)))
+            out.append((x - x.mean(), u[a - 2 : a + m, joint] - u[a - 2, joint], int(k)))
     return out
 
 
 def _pole(wins: list[tuple[FloatArray, FloatArray, int]], w0: float, dt: float) -> tuple[float, float]:
     """(σ, ω_d) [1/s, rad/s] of the mode that best explains every window: per window, a free ring
-    and the mode's response to the window's torque (two taps: the torque's timing against the
-    angles is not known to a sample) over a quadratic drift, fitted linearly for each pole."""
+    and the mode's response to the window's torque over a quadratic drift, fitted linearly for
+    each pole. The torque enters one and two samples back (what was held from an instant on acts
+    on the next sample; the second tap takes a sample of doubt in its timing), never the same
+    instant's: at the CAN loop's timing that one is already the law's answer to the angle, and
+    the ring's feedback would be read as the cable's damping (the 12 drawn rigs at delay 0: K_d
+    within 50 % on 16 of 22 joints with the same-instant tap, 21 of 22 without)."""
     from scipy.optimize import least_squares
     from scipy.signal import lfilter
 
@@ -126,7 +130,7 @@ def _pole(wins: list[tuple[FloatArray, FloatArray, int]], w0: float, dt: float) 
         out = []
         for x, du, _ in wins:
             y = lfilter([1.0], den, du)
-            B = np.column_stack([drifts[len(x)], free[len(x)], y[1:], y[:-1]])
+            B = np.column_stack([drifts[len(x)], free[len(x)], y[1:-1], y[:-2]])
             c, *_ = np.linalg.lstsq(B, x, rcond=None)
             out.append(x - B @ c)
         return np.concatenate(out)
