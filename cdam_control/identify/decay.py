@@ -111,7 +111,7 @@ def _pole(wins: list[tuple[FloatArray, FloatArray, int]], w0: float, dt: float) 
     on the next sample; the second tap takes a sample of doubt in its timing), never the same
     instant's: at the CAN loop's timing that one is already the law's answer to the angle, and
     the ring's feedback would be read as the cable's damping (the 12 drawn rigs at delay 0: K_d
-    within 50 % on 16 of 22 joints with the same-instant tap, 21 of 22 without)."""
+    within 50 % on 16 of 22 joints with the same-instant tap, 21 of 24 without)."""
     from scipy.optimize import least_squares
     from scipy.signal import lfilter
 
