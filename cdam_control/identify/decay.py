@@ -71,8 +71,9 @@ def _windows(
     length: int,
     f_mode: float,
     drop: NDArray[np.bool_] | None,
-) -> list[tuple[FloatArray, FloatArray, int]]:
-    """(deflection less its mean, torque increments, kick sample) of each usable kick window."""
+) -> tuple[list[tuple[FloatArray, FloatArray, int]], int]:
+    """(deflection less its mean, torque increments, kick sample) of each usable kick window, and
+    how many kicks there were."""
     assert rec.theta is not None
     dt = rec.dt
     u_cmd = rec.u_command if rec.u_command is not None else rec.u
@@ -91,7 +92,8 @@ def _windows(
         good &= ~drop[:n]
     shortest = round(DECAY_MIN_CYCLES / f_mode / dt)
     out = []
-    for k in kick_instants(u_cmd[:n, joint]):
+    kicks = kick_instants(u_cmd[:n, joint])
+    for k in kicks:
         a, b = k - PRE, min(k + 3 + length, n)
         if a < 2 or b - a < shortest:
             continue
@@ -101,7 +103,7 @@ def _windows(
         if m >= shortest:
             x = defl[a : a + m]
             out.append((x - x.mean(), u[a - 2 : a + m, joint] - u[a - 2, joint], int(k)))
-    return out
+    return out, len(kicks)
 
 
 def _pole(wins: list[tuple[FloatArray, FloatArray, int]], w0: float, dt: float) -> tuple[float, float]:
@@ -171,9 +173,9 @@ def cable_decays(
     wins = []
     kicks = 0
     for r, n, off, drop in zip(recs, ns, offsets, drops, strict=True):
-        u_cmd = r.u_command if r.u_command is not None else r.u
-        kicks += len(kick_instants(u_cmd[:n, joint]))
-        wins += _windows(r, joint, n, off, slack, length, f_mode, drop)
+        taken, found = _windows(r, joint, n, off, slack, length, f_mode, drop)
+        wins += taken
+        kicks += found
     if kicks == 0:
         return "the run has no kicks (controller_node's kick.torque)"
     if len(wins) < DECAY_WINDOWS:
@@ -191,7 +193,7 @@ def cable_decays(
     se = 0.0
     if spread:
         groups = np.array_split(np.arange(len(wins)), JACKKNIFE_BLOCKS)
-        loo = [k_d_of([w for i, w in enumerate(wins) if i not in set(g)])[0] for g in groups]
+        loo = [k_d_of(wins[: g[0]] + wins[g[-1] + 1 :])[0] for g in groups]  # each stretch left out
         g_n = len(groups)
         se = math.sqrt((g_n - 1) / g_n * float(np.sum((np.array(loo) - np.mean(loo)) ** 2)))
     return Decays(k_d, se, f, zeta, len(wins))
