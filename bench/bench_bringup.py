@@ -236,6 +236,11 @@ def identify_row(
     # the cable damping: an estimate where identify made one, else the prior's (and it says so)
     row["kd_err_pct"] = [100.0 * (ident.params.k_d[i] - row["k_d"][i]) / row["k_d"][i] for i in range(2)]
     row["kd_identified"] = [bool(est[f"k_d{i + 1}"].identifiable) for i in range(2)]
+    kd_est = [est[f"k_d{i + 1}"] for i in range(2)]
+    row["kd_covered"] = [
+        bool(abs(e.value - row["k_d"][i]) <= identify.interval95(e.se, e.dof)) if e.identifiable else None
+        for i, e in enumerate(kd_est)
+    ]
     row["notes"] = list(ident.notes)
     return row
 
@@ -372,6 +377,9 @@ def main() -> None:
             f"K_d identified on {sum(k for _, k in kd)} of {2 * len(rows)} joints, within 50 % on {within} "
             f"(the prior's within 50 % on {prior_within})"
         )
+        kd_cov = [c for r in ok for c in r["kd_covered"] if c is not None]
+        if kd_cov:
+            print(f"K_d's 95 % intervals cover the error on {sum(kd_cov)} of the {len(kd_cov)} joints identified")
         pairs = [r["covered"][k] for r in ok for k in keys]
         two = [r["covered_2se"][k] for r in ok for k in keys]
         print(

@@ -23,6 +23,21 @@ MAX_SAMPLES = 120_000
 SWITCH_INTERVAL = 2e-4
 
 
+# A loop is behind real time over a window where more than LATE_SHARE of its periods came late
+# (over 2 periods apart), or one came LATE_LONGEST periods after the one before: longer than the
+# controller's state_timeout at 1 kHz.
+LATE_SHARE = 0.01
+LATE_LONGEST = 20.0
+
+
+def behind_real_time(ticks: int, misses: int, longest_ms: float, nominal: float) -> str:
+    """Why a loop of period `nominal` [s] did not keep real time over a window of `ticks` periods,
+    `misses` of them late and the longest `longest_ms`, or '' where it did."""
+    if ticks <= 0 or not (misses > LATE_SHARE * ticks or longest_ms > 1e3 * LATE_LONGEST * nominal):
+        return ""
+    return f"{misses} of the last {ticks} periods came late, the longest after {longest_ms:.0f} ms"
+
+
 class Ring:
     """The last `n` floats, in a preallocated array."""
 
@@ -270,9 +285,15 @@ def name_os_thread(name: str) -> None:
         pass
 
 
+# A PeriodicLoop makes up at most this many late periods, back to back; further behind, it
+# restarts its schedule from now.
+MAX_CATCH_UP = 10
+
+
 class PeriodicLoop:
-    """Calls `fn()` every `period` seconds from a thread, on absolute deadlines (no drift); a
-    late iteration is not made up by a burst: after 10 missed periods the schedule restarts."""
+    """Calls `fn()` every `period` seconds from a thread, on absolute deadlines (no drift): late
+    iterations are made up back to back, up to MAX_CATCH_UP periods; beyond that the schedule
+    restarts from now."""
 
     def __init__(
         self, period: float, fn: Callable[[], None], name: str, setup: Callable[[], None] | None = None
@@ -306,6 +327,6 @@ class PeriodicLoop:
             delay = next_t - time.monotonic()
             if delay > 0:
                 self._stop.wait(delay)
-            elif delay < -10 * self.period:
+            elif delay < -MAX_CATCH_UP * self.period:
                 self.overruns += 1
                 next_t = time.monotonic()

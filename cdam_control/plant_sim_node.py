@@ -31,6 +31,12 @@ Each period (a loop thread with absolute deadlines; `loop: timer` uses an execut
 publishes `joint_states` stamped with the node clock. With `publish_clock: true` the node is the
 time source: each period advances simulated time by 1/rate_hz and publishes `/clock` first; the
 other nodes run with `use_sim_time: true`.
+
+Each second it reports its loop on `/diagnostics` ("plant_sim: loop"). In real time, a second in
+which more than 1 % of its periods came late, or one came over 20 ms late, is WARN and logged
+(every 10 s at most): the rig it plays then stops and jumps, and what runs against it is not what
+would run on the rig (a computer that cannot give the loop its core; a MuJoCo rig's timestep
+sets the loop's cost).
 """
 
 from __future__ import annotations
@@ -41,19 +47,23 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from cdam_common.node import (
     LOOP_KINDS,
+    OK,
     SENSOR_QOS,
+    WARN,
     Writer,
     check_overrides,
     dataclass_values,
     declare_dataclass,
     declare_realtime,
     declare_stats,
+    diagnostic,
     finite,
     live_parameters,
     read_dataclass,
@@ -64,7 +74,7 @@ from cdam_common.node import (
     write_stats,
 )
 from cdam_common.schema import check, live_names, param
-from cdam_common.timing import LoopStats
+from cdam_common.timing import MAX_CATCH_UP, LoopStats, behind_real_time
 from cdam_common.wire import joint_state_template
 from cdam_control.model import Plant, PlantParams
 from cdam_control.mujoco_plant import MujocoPlant
@@ -183,6 +193,7 @@ class PlantSimNode(Node):
         self.steps = 0
         self._clock_master = cfg.publish_clock
         self._sim_ns = 0
+        self._sample_ns: int | None = None  # the encoders' last stamp in real time
         self.live = live_parameters(self, live_names(PlantSimParameters))
         self._js = joint_state_template(self.joints, len(self.joints), 0, 0)  # filled in place each period
         # Off the loop's thread, as the driver's (sim_rig runs the driver's cycle on this thread),
@@ -197,6 +208,10 @@ class PlantSimNode(Node):
         else:
             self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.stats = LoopStats(self.h)
+        self.pub_diag = self.writer.publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_ticks = 0
+        self.behind = ""  # why the last second did not keep real time, or ''
+        self.create_timer(1.0, self._on_diagnostics)
         # Called at the end of every period, on the loop's thread (sim_rig: the driver's cycle).
         self.after_period: Callable[[], None] | None = None
         loop = cfg.loop
@@ -322,7 +337,21 @@ class PlantSimNode(Node):
             self.publish_state(self._sim_ns)
         else:
             self._advance(self.now_ns())
-            self.publish_state(self.now_ns())  # the encoders are read now, after the period
+            self.publish_state(self.sample_ns())  # the encoders are read after the period
+
+    def sample_ns(self) -> int:
+        """The stamp of this period's encoder reading in real time [ns]: one period after the
+        last one's, as the plant stepped one, while that lies within MAX_CATCH_UP periods before
+        now; else now (the first, a loop that restarted its schedule, or a period run early).
+        Periods the loop makes up back to back so keep their spacing: stamped as they ran, a
+        link that moved 1 ms in each would read as moving ten times as fast (its guard trips)."""
+        now = self.now_ns()
+        step = round(self.h * 1e9)
+        s = None if self._sample_ns is None else self._sample_ns + step
+        if s is None or s > now or now - s > MAX_CATCH_UP * step:
+            s = now
+        self._sample_ns = s
+        return s
 
     def publish_state(self, stamp: int) -> None:
         """Publish the measured joint state stamped `stamp` [ns], where the node publishes joint
@@ -330,6 +359,37 @@ class PlantSimNode(Node):
         if self.pub_js is None:
             return
         self.pub_js.publish(self._js.fill(stamp, self.measured()))
+
+    def _on_diagnostics(self) -> None:
+        first = self._diag_ticks == 0
+        ticks, self._diag_ticks = self.stats.ticks - self._diag_ticks, self.stats.ticks
+        values = self.stats.window()
+        v = dict(values)
+        # In simulated time nothing waits on the plant's wall clock; in real time a plant that
+        # falls behind plays a rig that stops and jumps, and what runs against it says so. (Not
+        # in the first window: the loop starts while its process still builds the other nodes.)
+        self.behind = (
+            ""
+            if self._clock_master or first
+            else behind_real_time(ticks, int(v["deadline_misses"]), float(v.get("period_max_ms", 0.0)), self.h)
+        )
+        if self.behind:
+            self.get_logger().warning(
+                f"not keeping real time: {self.behind}. The rig it plays stops and jumps, so what runs "
+                "against it now is not what would run on the rig; give its loop a core (top -H shows "
+                "plant-loop's share; a MuJoCo rig's timestep sets its cost)",
+                throttle_duration_sec=10.0,
+            )
+        text = f"behind real time: {self.behind}" if self.behind else "running"
+        self.pub_diag.publish(
+            diagnostic(
+                self,
+                "plant_sim: loop",
+                WARN if self.behind else OK,
+                text,
+                [*values, ("steps", str(self.steps)), *self.writer.values()],
+            )
+        )
 
     def _on_period(self) -> None:
         self.stats.tick(time.monotonic())

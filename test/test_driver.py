@@ -326,6 +326,79 @@ def test_plant_sim_can_mode_plays_the_escs() -> None:
         bus.shutdown()
 
 
+def test_plant_sim_says_when_it_does_not_keep_real_time() -> None:
+    """Its loop's periods at explicit start times: a second of 1 ms periods reads OK; a second
+    with one 60 ms stall (a throttled real-time thread) reads WARN, with how many came late and
+    the longest; as the clock of simulated time it is never behind."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    with ros_session() as (ctx, executor):
+        plant = PlantSimNode(context=ctx, parameter_overrides=[Parameter("loop", value="none")])
+        executor.add_node(plant)
+        diags = Probe(ctx, executor).record(DiagnosticArray, "/diagnostics", 10)
+        t = 100.0
+
+        def second(stall: float = 0.0) -> None:
+            nonlocal t
+            for k in range(1000):
+                plant.stats.tick(t)
+                t += 1e-3 + (stall if k == 500 else 0.0)
+            plant._on_diagnostics()
+
+        second()
+        assert plant.behind == ""
+        second(stall=0.06)
+        assert plant.behind == "1 of the last 1000 periods came late, the longest after 61 ms"
+        assert spin_until(executor, lambda: len(diags) >= 2, 300)
+        ok, late = diags[0].status[0], diags[1].status[0]
+        assert ok.name == late.name == "plant_sim: loop"
+        assert ok.level == DiagnosticStatus.OK and ok.message == "running"
+        assert late.level == DiagnosticStatus.WARN and late.message == f"behind real time: {plant.behind}"
+        assert {kv.key: kv.value for kv in late.values}["deadline_misses"] == "1"
+        plant.on_shutdown()
+        clock = PlantSimNode(
+            context=ctx, parameter_overrides=[Parameter("loop", value="none"), Parameter("publish_clock", value=True)]
+        )
+        for k in range(100):
+            clock.stats.tick(1.0 + 0.1 * k)  # its wall periods are whatever the computer gives
+        clock._on_diagnostics()
+        assert clock.behind == ""
+        clock.on_shutdown()
+
+
+def test_plant_sim_stamps_periods_made_up_late_a_period_apart() -> None:
+    """In real time each period's joint state is stamped a period after the last: periods the loop
+    makes up back to back keep the plant's spacing (the guard differentiates the stamps), and
+    beyond MAX_CATCH_UP periods behind, or a period run early, the stamp is the clock's now."""
+    with ros_session() as (ctx, executor):
+        plant = PlantSimNode(context=ctx, parameter_overrides=[Parameter("loop", value="none")])
+        executor.add_node(plant)
+        states = Probe(ctx, executor).record(JointState, "joint_states")
+        assert wait_for_subscribers(executor, plant, "joint_states")
+        ms = 1_000_000
+        base = 1_800_000_000 * 10**9
+        now = [base]
+        plant.now_ns = lambda: now[0]  # type: ignore[method-assign]
+        runs = [0, 1, 2, 8, 8, 8, 8, 8, 100, 100.5]  # [ms]: on time, 6 ms late and made up, a restart, early
+        for t in runs:
+            now[0] = base + round(t * ms)
+            plant.tick()
+        assert spin_until(executor, lambda: len(states) >= len(runs), 500)
+        got = [(stamp_ns(m.header.stamp) - base) / ms for m in states]
+        assert got == [0, 1, 2, 3, 4, 5, 6, 7, 100, 100.5]
+        plant.on_shutdown()
+
+
+def test_the_late_share_and_the_longest_period_tell_a_loop_behind_real_time() -> None:
+    from cdam_common.timing import behind_real_time
+
+    assert behind_real_time(1000, 10, 5.0, 1e-3) == ""  # 1 %: a loaded computer's jitter
+    assert behind_real_time(1000, 11, 5.0, 1e-3).startswith("11 of the last 1000 periods came late")
+    assert behind_real_time(1000, 0, 20.0, 1e-3) == ""
+    assert behind_real_time(1000, 1, 21.0, 1e-3).endswith("the longest after 21 ms")
+    assert behind_real_time(0, 0, 0.0, 1e-3) == ""
+
+
 @pytest.mark.parametrize(("controller", "bound"), [("proposed", 1.5), ("ladrc", 1.0), ("fntsmc", 6.0)])
 def test_full_stack_over_can_tracks_cycloidal(controller: str, bound: float) -> None:
     with ros_session() as (ctx, executor):

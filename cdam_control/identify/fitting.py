@@ -187,6 +187,7 @@ def fit(
     prior_base = base_parameters(prior)
     # Fit 2: the cable, per joint.
     cable: dict[str, tuple[float, float]] = {}
+    decayed: list[str] = []  # the K_d taken from the kicks' decays (their jackknife's dof)
     if recs[0].theta is None:
         notes.append("no joint encoders (--angle motor): the cable's stiffness, damping and slack are not identifiable")
     else:
@@ -246,6 +247,7 @@ def fit(
                     cable[f"k_d{i + 1}"] = (-b[1] * ks, s[1] * ks)
                 elif isinstance(decays, Decays):
                     cable[f"k_d{i + 1}"] = (decays.k_d, decays.se)
+                    decayed.append(f"k_d{i + 1}")
                     notes.append(
                         f"joint {i + 1}: the cable damping from {decays.windows} free decays of the kicks "
                         f"(mode {decays.f_mode:.0f} Hz, damping ratio {decays.zeta:.3f})"
@@ -293,6 +295,9 @@ def fit(
     if _leave_out is not None or _leave_block is not None:
         shares = [0.0] * len(recs)  # a jackknife fit: only its estimates are used, not the validation
     ident = _assemble(est, cable, split, prior, prior_base, recs, notes, cutoff, shares, window, disturbances)
+    for fitted_kd in ident.estimates:
+        if fitted_kd.name in decayed:
+            fitted_kd.dof = JACKKNIFE_BLOCKS - 1.0
     if period is not None and jackknife_periods and _leave_out is None and _leave_block is None and len(recs) == 1:
         jackknife(ident, recs, prior, cutoff, validate, window, period, averaged, _prior_j)
         # The rest was chosen on the least-squares errors. A rotor inertia the periods and blocks
