@@ -1073,3 +1073,33 @@ def test_a_cable_too_stiff_to_resolve_is_not_identifiable_rather_than_a_plant_re
         assert any(
             n.startswith(f"joint {j + 1}: the cable deflects too little for this run to resolve") for n in ident.notes
         )
+
+
+@pytest.mark.slow
+def test_a_stiff_cables_damping_is_taken_from_the_kicks_free_decays(tmp_path: Path) -> None:
+    """The README's step 1 on model.py's plant (300 N m/rad cables: modes near 110 Hz, above
+    what fit 2 sees): the shipped FNTSMC on the multisine about the hanging pose, with kicks.
+    Each joint's K_d comes from the decays, within 50 %, said so in the notes, with the degrees
+    of freedom of the decays' jackknife (or of a wider one over the periods) for its interval."""
+    from cdam_control.kicks import KickParams
+    from cdam_control.sim import simulate as simulate_kicked
+
+    truth = PlantParams.from_yaml()
+    hanging = (-math.pi / 2, 0.0)
+    ref = Multisine(offset=hanging, amplitude=(0.35, 0.35), band=(0.2, 1.5), period=10.0, fade_in=10.0)
+    sc = replace(SCENARIOS["identify"], reference=ref, slack=None)
+    cfg = load_controller_config("controller_tuned.yaml")
+    ctrl = make_controller("fntsmc", cfg.params_for("fntsmc"), sc.h, cfg.torque_limit)
+    run = simulate_kicked(sc, ctrl, 50.0, 0, truth, kick=KickParams(torque=(0.25, 0.25)))
+    assert not run.stopped
+    write_bag(run, tmp_path / "b")
+    rec = identify.load_recording(tmp_path / "b", JOINTS)
+    ident = identify.fit([rec], truth, period=10.0)
+    est = {e.name: e for e in ident.estimates}
+    plant = sc.plant(truth)
+    for j in range(2):
+        kd = est[f"k_d{j + 1}"]
+        assert kd.identifiable
+        assert any(n.startswith(f"joint {j + 1}: the cable damping from ") and "free decays" in n for n in ident.notes)
+        assert abs(kd.value - plant.k_d[j]) <= 0.5 * plant.k_d[j]
+        assert kd.dof < math.inf  # a jackknife's, not least squares'
