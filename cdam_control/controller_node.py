@@ -510,6 +510,8 @@ class ControllerNode(LifecycleNode):
         values += [(k, str(v)) for k, v in self.counts.items()]
         values.append(("watchdog", fault or "ok"))
         values.append(("guard", self.sup.tripped or "ok"))
+        kicks = self.sup.kicks
+        values.append(("kicks", ",".join(str(n) for n in kicks.count) if kicks.params.on else "off"))
         values += self.writer.values()
         self.pub_diag.publish(diagnostic(self, "controller: loop", level, fault or "running", values))
 

@@ -401,6 +401,15 @@ def test_diagnostics_report_the_loop() -> None:
         assert st.level == DiagnosticStatus.OK and values["watchdog"] == "ok" and values["controller"] == "ladrc"
         assert int(values["ticks_total"]) >= 290 and float(values["period_p50_ms"]) == pytest.approx(1.0, abs=1e-6)
         assert "deadline_misses_total" in values and "latency_p99_ms" in values
+        assert values["kicks"] == "off"
+        assert loop.ctrl.set_parameters([Parameter("kick.torque", value=[0.05, 0.05])])[0].successful
+        loop.run(1.5)
+        loop.ctrl._on_diagnostics()
+        counts = list(loop.ctrl.sup.kicks.count)  # as published (the spin below may tick on)
+        assert sum(counts) > 0
+        said = f"{counts[0]},{counts[1]}"
+        kicks = lambda: [kv.value for d in diags for kv in d.status[0].values if kv.key == "kicks"]  # noqa: E731
+        assert spin_until(executor, lambda: said in kicks(), 300), kicks()
 
 
 def test_a_rule_of_thumb_is_warned_about_and_a_computed_stability_condition_refused() -> None:
