@@ -1075,16 +1075,12 @@ def test_a_cable_too_stiff_to_resolve_is_not_identifiable_rather_than_a_plant_re
         )
 
 
-@pytest.mark.slow
-def test_a_stiff_cables_damping_is_taken_from_the_kicks_free_decays(tmp_path: Path) -> None:
-    """The README's step 1 on model.py's plant (300 N m/rad cables: modes near 110 Hz, above
-    what fit 2 sees): the shipped FNTSMC on the multisine about the hanging pose, with kicks.
-    Each joint's K_d comes from the decays, within 50 %, said so in the notes, with the degrees
-    of freedom of the decays' jackknife (or of a wider one over the periods) for its interval."""
+def _kicked_step_1(truth: PlantParams, path: Path) -> tuple[identify.Recording, PlantParams]:
+    """The README's step 1 on `truth` (model.py): the shipped FNTSMC on the multisine about the
+    hanging pose with kicks of 0.25 N m, 50 s, as a bag read back; and the plant it ran."""
     from cdam_control.kicks import KickParams
     from cdam_control.sim import simulate as simulate_kicked
 
-    truth = PlantParams.from_yaml()
     hanging = (-math.pi / 2, 0.0)
     ref = Multisine(offset=hanging, amplitude=(0.35, 0.35), band=(0.2, 1.5), period=10.0, fade_in=10.0)
     sc = replace(SCENARIOS["identify"], reference=ref, slack=None)
@@ -1092,14 +1088,47 @@ def test_a_stiff_cables_damping_is_taken_from_the_kicks_free_decays(tmp_path: Pa
     ctrl = make_controller("fntsmc", cfg.params_for("fntsmc"), sc.h, cfg.torque_limit)
     run = simulate_kicked(sc, ctrl, 50.0, 0, truth, kick=KickParams(torque=(0.25, 0.25)))
     assert not run.stopped
-    write_bag(run, tmp_path / "b")
-    rec = identify.load_recording(tmp_path / "b", JOINTS)
+    write_bag(run, path)
+    return identify.load_recording(path, JOINTS), sc.plant(truth)
+
+
+@pytest.mark.slow
+def test_a_stiff_cables_damping_is_taken_from_the_kicks_free_decays(tmp_path: Path) -> None:
+    """model.py's plant (300 N m/rad cables: modes near 110 Hz, above what fit 2 sees): each
+    joint's K_d comes from the decays, within 50 %, said so in the notes, with the degrees of
+    freedom of the decays' jackknife (or of a wider one over the periods) for its interval."""
+    truth = PlantParams.from_yaml()
+    rec, plant = _kicked_step_1(truth, tmp_path / "b")
     ident = identify.fit([rec], truth, period=10.0)
     est = {e.name: e for e in ident.estimates}
-    plant = sc.plant(truth)
     for j in range(2):
         kd = est[f"k_d{j + 1}"]
         assert kd.identifiable
         assert any(n.startswith(f"joint {j + 1}: the cable damping from ") and "free decays" in n for n in ident.notes)
         assert abs(kd.value - plant.k_d[j]) <= 0.5 * plant.k_d[j]
         assert kd.dof < math.inf  # a jackknife's, not least squares'
+
+
+@pytest.mark.slow
+def test_a_soft_cables_damping_fit_2_sets_aside_is_taken_from_the_decays(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A soft joint-1 cable (40 N m/rad, ζ ≈ 3 %: fit 2 sees its 42 Hz mode) whose fit-2 damping
+    the held-out VAF rule sets aside (a gate at 99.99 % here, above what the exact model holds):
+    the decays of its kicks stand by, and theirs is written, not the prior's, within 15 %."""
+    from cdam_control.identify import fitting
+
+    truth = PlantParams.from_yaml().with_(k_s=(40.0, 300.0), k_d=(0.01, 0.05))
+    rec, plant = _kicked_step_1(truth, tmp_path / "b")
+    prior = truth.with_(k_d=(0.08, 0.08))
+    plain = identify.fit([rec], prior, period=10.0)
+    fit_2 = {e.name: e for e in plain.estimates}["k_d1"]
+    assert fit_2.identifiable and not any(n.startswith("joint 1: the cable damping from") for n in plain.notes)
+    assert not any("instead of the prior's" in n for n in plain.notes)  # fit 2's is taken: nothing stood in
+    monkeypatch.setattr(fitting, "MIN_VAF", 99.99)
+    ident = identify.fit([rec], prior, period=10.0, force=True)
+    kd = {e.name: e for e in ident.estimates}["k_d1"]
+    assert any("so the cable damping fitted" in n and n.startswith("joint 1: the model holds") for n in ident.notes)
+    assert any(n.startswith("joint 1: instead of the prior's, the cable damping from ") for n in ident.notes)
+    assert kd.identifiable and kd.dof == fitting.JACKKNIFE_BLOCKS - 1.0
+    assert ident.params.k_d[0] == kd.value and abs(kd.value - plant.k_d[0]) <= 0.15 * plant.k_d[0]

@@ -188,6 +188,8 @@ def fit(
     # Fit 2: the cable, per joint.
     cable: dict[str, tuple[float, float]] = {}
     decayed: list[str] = []  # the K_d taken from the kicks' decays (their jackknife's dof)
+    standby: dict[int, Decays] = {}  # the decays of a joint whose K_d is fit 2's (below)
+    top = _leave_out is None and _leave_block is None  # not one of the jackknife's fits
     if recs[0].theta is None:
         notes.append("no joint encoders (--angle motor): the cable's stiffness, damping and slack are not identifiable")
     else:
@@ -226,12 +228,11 @@ def fit(
                 f_mode = math.sqrt(ks * (1.0 / max(j_used[i], 1e-9) + 1.0 / max(link, 1e-9))) / (2 * math.pi)
                 drive = min(band_rms(r.u[:, i], r.dt, f_mode / MODE_BAND, f_mode * MODE_BAND) for r in recs)
                 # The damping: fit 2's where it sees the mode driven; above that, from the free
-                # decays of the run's kicks, whose pole no timing moves.
+                # decays of the run's kicks, whose pole no timing moves. Where fit 2 sees it, the
+                # decays stand by: fit 2's may yet be set aside (the held-out VAF, the jackknifes).
                 sees = f_mode * MODE_BAND <= CABLE_CUTOFF and drive >= MODE_TORQUE
                 decays: Decays | str = (
-                    ""
-                    if sees
-                    else cable_decays(
+                    cable_decays(
                         recs,
                         i,
                         n_raw,
@@ -240,11 +241,15 @@ def fit(
                         [float(b[3 + k]) for k in range(len(parts))],
                         float(b[-1]) if with_slack else 0.0,
                         drops,
-                        spread=_leave_out is None and _leave_block is None,
+                        spread=top,
                     )
+                    if top or not sees
+                    else ""
                 )
                 if sees:
                     cable[f"k_d{i + 1}"] = (-b[1] * ks, s[1] * ks)
+                    if isinstance(decays, Decays):
+                        standby[i] = decays
                 elif isinstance(decays, Decays):
                     cable[f"k_d{i + 1}"] = (decays.k_d, decays.se)
                     decayed.append(f"k_d{i + 1}")
@@ -332,6 +337,7 @@ def fit(
             if (e := by_name.get(f"k_d{i + 1}")) is not None and e.identifiable and e.rse > NOT_IDENTIFIABLE_RSE
         }
         prior_cable_damping(ident, prior, undetermined, recs, shares, window, cutoff, cable)
+    decays_for_fit_2(ident, standby, recs, shares, window, cutoff, cable)
     return ident
 
 
@@ -557,6 +563,43 @@ def prior_cable_damping(
             "the prior's is written"
         )
         kd[i] = prior.k_d[i]
+    ident.params = ident.params.with_(k_d=(kd[0], kd[1]))
+    if any(v > 0 for v in shares):
+        ident.vaf, ident.nrmse, ident.validation = validation(
+            ident.params, recs, shares, window, cutoff, _offsets(cable, len(recs)), ident.disturbances
+        )
+
+
+def decays_for_fit_2(
+    ident: Identified,
+    standby: dict[int, Decays],
+    recs: list[Recording],
+    shares: list[float],
+    window: float,
+    cutoff: float,
+    cable: dict[str, tuple[float, float]],
+) -> None:
+    """Where fit 2's K_d of a joint was set aside (the prior's written) and the kicks' free decays
+    of that joint give one within NOT_IDENTIFIABLE_RSE of its standard error, theirs is written
+    instead, and the plant validated again: the ring's pole is the cable's whatever the model
+    misses elsewhere."""
+    by_name = {e.name: e for e in ident.estimates}
+    taken = {
+        i: d
+        for i, d in standby.items()
+        if not by_name[f"k_d{i + 1}"].identifiable and d.k_d > 0 and d.se <= NOT_IDENTIFIABLE_RSE * d.k_d
+    }
+    if not taken:
+        return
+    kd = list(ident.params.k_d)
+    for i, d in taken.items():
+        e = by_name[f"k_d{i + 1}"]
+        e.value, e.se, e.dof, e.identifiable, e.note = float(d.k_d), float(d.se), JACKKNIFE_BLOCKS - 1.0, True, ""
+        kd[i] = float(d.k_d)
+        ident.notes.append(
+            f"joint {i + 1}: instead of the prior's, the cable damping from {d.windows} free decays of the kicks "
+            f"(mode {d.f_mode:.0f} Hz, damping ratio {d.zeta:.3f})"
+        )
     ident.params = ident.params.with_(k_d=(kd[0], kd[1]))
     if any(v > 0 for v in shares):
         ident.vaf, ident.nrmse, ident.validation = validation(
