@@ -4,6 +4,7 @@ the standard errors left a block out at a time."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -337,7 +338,7 @@ def fit(
             if (e := by_name.get(f"k_d{i + 1}")) is not None and e.identifiable and e.rse > NOT_IDENTIFIABLE_RSE
         }
         prior_cable_damping(ident, prior, undetermined, recs, shares, window, cutoff, cable)
-    decays_for_fit_2(ident, standby, recs, shares, window, cutoff, cable)
+    decays_for_fit_2(ident, standby, lambda kd: _revalidated(ident, kd, recs, shares, window, cutoff, cable))
     return ident
 
 
@@ -563,6 +564,19 @@ def prior_cable_damping(
             "the prior's is written"
         )
         kd[i] = prior.k_d[i]
+    _revalidated(ident, kd, recs, shares, window, cutoff, cable)
+
+
+def _revalidated(
+    ident: Identified,
+    kd: list[float],
+    recs: list[Recording],
+    shares: list[float],
+    window: float,
+    cutoff: float,
+    cable: dict[str, tuple[float, float]],
+) -> None:
+    """`kd` written as the plant's cable damping, and the plant validated again with it."""
     ident.params = ident.params.with_(k_d=(kd[0], kd[1]))
     if any(v > 0 for v in shares):
         ident.vaf, ident.nrmse, ident.validation = validation(
@@ -570,19 +584,11 @@ def prior_cable_damping(
         )
 
 
-def decays_for_fit_2(
-    ident: Identified,
-    standby: dict[int, Decays],
-    recs: list[Recording],
-    shares: list[float],
-    window: float,
-    cutoff: float,
-    cable: dict[str, tuple[float, float]],
-) -> None:
+def decays_for_fit_2(ident: Identified, standby: dict[int, Decays], write: Callable[[list[float]], None]) -> None:
     """Where fit 2's K_d of a joint was set aside (the prior's written) and the kicks' free decays
     of that joint give one within NOT_IDENTIFIABLE_RSE of its standard error, theirs is written
-    instead, and the plant validated again: the ring's pole is the cable's whatever the model
-    misses elsewhere."""
+    instead (`write`: the cable damping written and the plant validated again): the ring's pole is
+    the cable's whatever the model misses elsewhere."""
     by_name = {e.name: e for e in ident.estimates}
     taken = {
         i: d
@@ -600,11 +606,7 @@ def decays_for_fit_2(
             f"joint {i + 1}: instead of the prior's, the cable damping from {d.windows} free decays of the kicks "
             f"(mode {d.f_mode:.0f} Hz, damping ratio {d.zeta:.3f})"
         )
-    ident.params = ident.params.with_(k_d=(kd[0], kd[1]))
-    if any(v > 0 for v in shares):
-        ident.vaf, ident.nrmse, ident.validation = validation(
-            ident.params, recs, shares, window, cutoff, _offsets(cable, len(recs)), ident.disturbances
-        )
+    write(kd)
 
 
 def physical_values(prior: PlantParams, a: float, d: float, g1: float, g2: float) -> dict[str, float]:
