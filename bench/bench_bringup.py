@@ -238,7 +238,16 @@ def identify_row(
     row["kd_identified"] = [bool(est[f"k_d{i + 1}"].identifiable) for i in range(2)]
     kd_est = [est[f"k_d{i + 1}"] for i in range(2)]
     row["kd_covered"] = [
-        bool(abs(e.value - row["k_d"][i]) <= identify.interval95(e.se, e.dof)) if e.identifiable else None
+        bool(abs(e.value - row["k_d"][i]) <= e.ci95) if e.identifiable else None for i, e in enumerate(kd_est)
+    ]
+    row["kd_se_pct"] = [100.0 * e.se / row["k_d"][i] if e.identifiable else None for i, e in enumerate(kd_est)]
+    row["kd_dof"] = [e.dof if e.identifiable else None for e in kd_est]
+    row["kd_source"] = [
+        None
+        if not e.identifiable
+        else "decays"
+        if any(n.startswith(f"joint {i + 1}:") and "free decays" in n for n in ident.notes)
+        else "fit 2"
         for i, e in enumerate(kd_est)
     ]
     row["notes"] = list(ident.notes)

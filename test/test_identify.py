@@ -366,6 +366,22 @@ def test_the_95_percent_interval_is_students_t_on_the_errors_degrees_of_freedom(
     assert e.ci95 == pytest.approx(1.591, abs=1e-3)
 
 
+def test_a_model_error_widens_the_interval_not_the_standard_error() -> None:
+    """The cable damping's interval takes CABLE_DAMPING_MODEL_ERROR of its value in quadrature
+    with its standard error (t with the error's dof); the standard error, which cdam-tune's
+    family reads, is the noise's alone, and the report says the interval holds the model."""
+    share = identify.CABLE_DAMPING_MODEL_ERROR
+    e = identify.Estimate("k_d1", 0.02, 0.0015, "N m s/rad", dof=4, model_error=share)
+    assert e.se == 0.0015
+    assert e.ci95 == pytest.approx(2.77645 * math.hypot(0.0015, share * 0.02), rel=1e-5)
+    assert e.ci95 > 2.77645 * e.se
+    assert identify.Estimate("k_d1", 0.02, 0.0015, "N m s/rad", dof=4).ci95 == pytest.approx(2.77645 * 0.0015, rel=1e-5)
+    ident = identify.Identified(PlantParams.from_yaml(), [e], (0.01, 0.005))
+    text = identify.render(ident, "text")
+    assert f"with {100 * share:.0f} % for the model" in text
+    assert identify.as_json(ident)["estimates"]["k_d1"]["model_error"] == share
+
+
 @pytest.mark.slow
 def test_the_periods_jackknife_widens_the_errors_a_disturbance_leaves(tmp_path: Path) -> None:
     """The bring-up on an independent MuJoCo rig (draw_rig(2): a soft joint-2 cable with 0.33° of
@@ -863,6 +879,8 @@ def test_a_cable_damping_the_model_cannot_hold_on_held_out_data_is_not_taken(dra
     prior = PlantParams.from_yaml()
     clean = identify.fit([identify.load_recording(path, JOINTS)], prior)
     assert {e.name: e for e in clean.estimates}["k_d1"].identifiable  # the run drives joint 1's mode
+    # the cable damping's interval holds its model's error; the other estimates' hold none
+    assert {e.name for e in clean.estimates if e.model_error} == {"k_d1", "k_d2"}
     sc = rig_scenario("identify", pose)
     cfg = load_controller_config("controller_tuned.yaml")
     plant = draw_variants(prior, 3, seed=11)[0].plant
@@ -1131,4 +1149,5 @@ def test_a_soft_cables_damping_fit_2_sets_aside_is_taken_from_the_decays(
     assert any("so the cable damping fitted" in n and n.startswith("joint 1: the model holds") for n in ident.notes)
     assert any(n.startswith("joint 1: instead of the prior's, the cable damping from ") for n in ident.notes)
     assert kd.identifiable and kd.dof == fitting.JACKKNIFE_BLOCKS - 1.0
+    assert kd.model_error == fitting.CABLE_DAMPING_MODEL_ERROR  # the decays' standing in keeps it
     assert ident.params.k_d[0] == kd.value and abs(kd.value - plant.k_d[0]) <= 0.15 * plant.k_d[0]

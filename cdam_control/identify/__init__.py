@@ -53,6 +53,7 @@ from cdam_control.identify.signals import Averaged, Filtered, NotPeriodicError, 
 from cdam_control.identify.thresholds import (
     ANGLES,
     CABLE_CUTOFF,
+    CABLE_DAMPING_MODEL_ERROR,
     CABLE_HOLD,
     CABLE_LADDER,
     DISTURBANCE_SHARE,
@@ -83,6 +84,7 @@ from cdam_control.identify.thresholds import (
 __all__ = [
     "ANGLES",
     "CABLE_CUTOFF",
+    "CABLE_DAMPING_MODEL_ERROR",
     "CABLE_HOLD",
     "CABLE_LADDER",
     "DISTURBANCE_SHARE",

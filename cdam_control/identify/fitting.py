@@ -19,6 +19,7 @@ from cdam_control.identify.report import Disturbance, Estimate, Identified
 from cdam_control.identify.signals import Averaged, NotPeriodicError, lstsq, period_average
 from cdam_control.identify.thresholds import (
     CABLE_CUTOFF,
+    CABLE_DAMPING_MODEL_ERROR,
     CABLE_LADDER,
     EXCITE_MORE,
     JACKKNIFE_BLOCKS,
@@ -454,6 +455,8 @@ def _assemble(
 
     def add(name: str, v: float, s: float, positive: bool = True) -> Estimate:
         e = Estimate(name, float(v), float(s), units[name if name in units else name[:-1]])
+        if name.startswith("k_d"):
+            e.model_error = CABLE_DAMPING_MODEL_ERROR
         x = e.value  # a Python float: a numpy bool here would not go into the json report
         e.identifiable = math.isfinite(x) and (x > 0 if positive else x >= 0) and e.rse <= NOT_IDENTIFIABLE_RSE
         if not e.identifiable:

@@ -31,7 +31,9 @@ def interval95(se: float, dof: float) -> float:
 class Estimate:
     """One fitted quantity: its value and standard error in `unit`, and whether the run determined
     it (`identifiable`); `dof`, the degrees of freedom of the standard error (inf: least
-    squares'; P − 1: a jackknife's over P fits, where that decided it)."""
+    squares'; P − 1: a jackknife's over P fits, where that decided it). `model_error`: a share
+    of |value| the model's own errors reach, which the standard error (the noise's, and what
+    cdam-tune's family reads) does not hold; the 95 % interval adds it in quadrature."""
 
     name: str
     value: float
@@ -40,6 +42,7 @@ class Estimate:
     identifiable: bool = True
     note: str = ""
     dof: float = math.inf
+    model_error: float = 0.0
 
     @property
     def rse(self) -> float:
@@ -48,8 +51,8 @@ class Estimate:
 
     @property
     def ci95(self) -> float:
-        """The half-width of its 95 % interval (`interval95`)."""
-        return interval95(self.se, self.dof)
+        """The half-width of its 95 % interval (`interval95`), the model's error included."""
+        return interval95(math.hypot(self.se, self.model_error * abs(self.value)), self.dof)
 
 
 @dataclass
@@ -97,7 +100,11 @@ class Identified:
 def _fmt(e: Estimate) -> tuple[str, str, str]:
     if not e.identifiable:
         return e.name, "not identifiable", e.unit
-    return e.name, f"{e.value:.4g} ± {e.se:.2g} (95 %: ± {e.ci95:.2g})", e.unit
+    return e.name, f"{e.value:.4g} ± {e.se:.2g} (95 %{_with_model(e)}: ± {e.ci95:.2g})", e.unit
+
+
+def _with_model(e: Estimate) -> str:
+    return f", with {100 * e.model_error:.0f} % for the model" if e.model_error else ""
 
 
 def render(ident: Identified, fmt: str) -> str:
@@ -137,6 +144,7 @@ def as_json(ident: Identified) -> dict[str, Any]:
                 "value": _finite(e.value),
                 "se": _finite(e.se),
                 "ci95": _finite(e.ci95),
+                "model_error": e.model_error,
                 "unit": e.unit,
                 "identifiable": e.identifiable,
             }
@@ -174,7 +182,7 @@ def plant_yaml(ident: Identified, settings: str) -> str:
             if e is None:
                 parts.append(f"{n}: prior")
             elif e.identifiable:
-                parts.append(f"{n} = {e.value:.4g} ± {e.se:.2g} (95 %: ± {e.ci95:.2g})")
+                parts.append(f"{n} = {e.value:.4g} ± {e.se:.2g} (95 %{_with_model(e)}: ± {e.ci95:.2g})")
             elif e.note.startswith("not identifiable apart"):
                 parts.append(f"{n}: only the sum J + M_ii is identified; split with the prior's J")
             else:

@@ -30,6 +30,12 @@ MODE_TORQUE = 1e-3  # N m: 5 mA at the ESC, five current steps
 # band). On the 12 drawn rigs fit 2's TAUT_SHARE (0.2) left rig 11's loose joint-2 cable 6
 # windows, this 14.
 KICK_DETECT = 0.08  # N m
+# The cable damping's model error: a share of its value that its 95 % interval takes beyond the
+# noise its standard error holds (fit 2's and the decays' alike). Both read 5-25 % off on the
+# drawn MuJoCo rigs with standard errors of 1-10 %: a bias of what neither model holds (the
+# rotor's friction, the loop's timing), not noise. With this share the intervals covered the
+# error on 23 of 23 joints at either loop timing (21 and 14 without); docs/identification.md.
+CABLE_DAMPING_MODEL_ERROR = 0.1
 DECAY_CYCLES = 5.0
 DECAY_MIN_CYCLES = 3.0
 DECAY_MIN_WINDOW = 0.04  # s
