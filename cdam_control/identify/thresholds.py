@@ -34,7 +34,8 @@ KICK_DETECT = 0.08  # N m
 # noise its standard error holds (fit 2's and the decays' alike). Both read 5-25 % off on the
 # drawn MuJoCo rigs with standard errors of 1-10 %: a bias of what neither model holds (the
 # rotor's friction, the loop's timing), not noise. With this share the intervals covered the
-# error on 23 of 23 joints at either loop timing (21 and 14 without); docs/identification.md.
+# error on 22 and 23 of the 23 joints at the two loop timings (21 and 14 without), and on 80 of
+# the 82 identified on the three samples drawn after; docs/identification.md.
 CABLE_DAMPING_MODEL_ERROR = 0.1
 DECAY_CYCLES = 5.0
 DECAY_MIN_CYCLES = 3.0
