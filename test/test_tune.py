@@ -172,22 +172,10 @@ def test_an_identified_family_draws_by_the_reports_uncertainty_and_counts_what_i
         b = base_parameters(v.plant)
         assert v.plant.payload == base.payload and v.plant.l1 == base.l1 and v.plant.l2 == base.l2
         assert min(b) > 0 and b[0] > b[2]  # physical: a > d > 0, b, g1, g2 > 0
-    # half the variants meet the disturbance identify found (0-1.5x, ±5 %), half the stated rig
-    # ranges' (in the excitation's band, then out of it), which a bench run does not show
-    for i, v in enumerate(a):
         fx = v.effects
-        assert fx is not None and RIG_RANGES.torque_noise.holds(fx.noise_std) and fx.noise_std <= 0.02
-        if i % 4 < 2:
-            assert 0.0 <= fx.disturbance_amplitude <= 1.5 * 0.07
-            assert 0.95 * 5.6 <= fx.disturbance_frequency <= 1.05 * 5.6
-        else:
-            assert RIG_RANGES.disturbance_amplitude.holds(fx.disturbance_amplitude)
-            band = RIG_RANGES.disturbance_in_band if i % 4 == 2 else RIG_RANGES.disturbance_out_of_band
-            assert band.holds(fx.disturbance_frequency)
-    in_use = [v.effects.disturbance_amplitude for i, v in enumerate(a) if i % 4 >= 2 and v.effects]
-    assert max(in_use) > 0.09 and min(in_use) < 0.01  # the range's whole span, not the bench's
+        assert fx is not None and 0.0 <= fx.disturbance_amplitude <= 1.5 * 0.07
+        assert 0.95 * 5.6 <= fx.disturbance_frequency <= 1.05 * 5.6
     assert sum(v.pose == tune.HANGING for v in a) == 100
-    assert {v.pose for i, v in enumerate(a) if i % 4 >= 2} == {tune.HANGING, (-0.3, 1.0)}
     # a spread that reaches below zero: clipped at CLIP_LOW of the value, and counted
     wide, counts = tune.draw_identified_variants(base, ident, 200, 1, margin=3.0, model_error=0.6)
     assert counts["k_s1"] > 0 and min(v.plant.k_s[0] for v in wide) == pytest.approx(tune.CLIP_LOW * base.k_s[0])

@@ -138,23 +138,6 @@ IDENTIFIED_UNKNOWN = 0.5
 CLIP_LOW, CLIP_HIGH = 0.2, 5.0
 
 
-def _identified_effects(ident: Identification, i: int, rng: np.random.Generator) -> RigEffects:
-    """Variant `i`'s disturbance: on half of the variants (i % 4 of 0 and 1) the one identify
-    found on the bench (0-1.5x its amplitude, ±5 % of its frequency; none where it found none),
-    on the other half one of the stated rig ranges' (RIG_RANGES, in the excitation's band on
-    i % 4 = 2, out of it on 3): a bench run shows none of what the arm meets in use, and a set
-    tuned without it rejects none (the hand-written arm's 0.06 N m at 2.3 Hz: 0.67 deg, where
-    its bench run had shown none)."""
-    r = RIG_RANGES
-    noise = float(rng.uniform(0.0, 0.02))
-    if i % 4 >= 2:
-        band = r.disturbance_in_band if i % 4 == 2 else r.disturbance_out_of_band
-        return RigEffects.experiment(r.disturbance_amplitude.draw(rng), band.draw(rng), noise)
-    d_amp = max((a for _, _, a in ident.disturbances), default=0.0)
-    d_freq = next((f for _, f, a in ident.disturbances if a == d_amp), 1.0)
-    return RigEffects.experiment(float(rng.uniform(0.0, 1.5 * d_amp)), float(d_freq * rng.uniform(0.95, 1.05)), noise)
-
-
 def draw_identified_variants(
     base: PlantParams, ident: Identification, n: int, seed: int, margin: float, model_error: float
 ) -> tuple[list[Variant], dict[str, int]]:
@@ -163,9 +146,9 @@ def draw_identified_variants(
     `model_error` of the value (IDENTIFIED_UNKNOWN where identify could not determine it), and
     clipped where that would be non-physical (counted per parameter: the second value returned).
     Link masses and lengths follow from the drawn base parameters as identify makes them (with
-    the plant's measured lengths); a draw no masses can give is drawn again, and counted. Half
-    the variants meet the disturbances identify found, the other half the stated rig ranges'
-    (`_identified_effects`), and each torque noise of up to 0.02 N m; half of them start hanging."""
+    the plant's measured lengths); a draw no masses can give is drawn again, and counted. Each
+    variant meets the disturbances identify found, at 0–1.5× their amplitude and ±5 % of their
+    frequency, and torque noise of up to 0.02 N m; half of them start hanging."""
     from cdam_control.identify import IdentifyError, physical_values
 
     rng = np.random.default_rng(seed)
@@ -236,7 +219,12 @@ def draw_identified_variants(
                 "--identified: the spread leaves no physical plant in 100 draws (inertia and gravity terms no masses "
                 "and lengths give); lower --margin or --model-error"
             )
-        out.append(Variant(plant, RIG_POSES[i % len(RIG_POSES)], _identified_effects(ident, i, rng)))
+        d_amp = max((a for _, _, a in ident.disturbances), default=0.0)
+        d_freq = next((f for _, f, a in ident.disturbances if a == d_amp), 1.0)
+        effects = RigEffects.experiment(
+            float(rng.uniform(0.0, 1.5 * d_amp)), float(d_freq * rng.uniform(0.95, 1.05)), float(rng.uniform(0.0, 0.02))
+        )
+        out.append(Variant(plant, RIG_POSES[i % len(RIG_POSES)], effects))
     return out, dict(clipped)
 
 
