@@ -305,6 +305,10 @@ def fit(
     for fitted_kd in ident.estimates:
         if fitted_kd.name in decayed:
             fitted_kd.dof = JACKKNIFE_BLOCKS - 1.0
+
+    def write(kd: list[float]) -> None:  # a cable damping set aside, or stood in for
+        _revalidated(ident, kd, recs, shares, window, cutoff, cable)
+
     if period is not None and jackknife_periods and _leave_out is None and _leave_block is None and len(recs) == 1:
         jackknife(ident, recs, prior, cutoff, validate, window, period, averaged, _prior_j)
         # The rest was chosen on the least-squares errors. A rotor inertia the periods and blocks
@@ -328,6 +332,7 @@ def fit(
                 for i in loose
             ]
             return again
+
         # A cable damping the periods and blocks do not agree on (as large a spread as its value)
         # the run has not determined.
         undetermined = {
@@ -338,8 +343,8 @@ def fit(
             for i in range(2)
             if (e := by_name.get(f"k_d{i + 1}")) is not None and e.identifiable and e.rse > NOT_IDENTIFIABLE_RSE
         }
-        prior_cable_damping(ident, prior, undetermined, recs, shares, window, cutoff, cable)
-    decays_for_fit_2(ident, standby, lambda kd: _revalidated(ident, kd, recs, shares, window, cutoff, cable))
+        prior_cable_damping(ident, prior, undetermined, write)
+    decays_for_fit_2(ident, standby, write)
     return ident
 
 
@@ -532,7 +537,9 @@ def _assemble(
             for i in range(2)
             if f"k_d{i + 1}" in fitted and fitted[f"k_d{i + 1}"].identifiable and ident.vaf[i] < MIN_VAF
         }
-        prior_cable_damping(ident, prior, weak, recs, validate, window, cutoff, cable)
+        prior_cable_damping(
+            ident, prior, weak, lambda kd: _revalidated(ident, kd, recs, validate, window, cutoff, cable)
+        )
     return ident
 
 
@@ -542,18 +549,11 @@ def _offsets(cable: dict[str, tuple[float, float]], bags: int) -> list[tuple[flo
 
 
 def prior_cable_damping(
-    ident: Identified,
-    prior: PlantParams,
-    why: dict[int, tuple[str, str]],
-    recs: list[Recording],
-    shares: list[float],
-    window: float,
-    cutoff: float,
-    cable: dict[str, tuple[float, float]],
+    ident: Identified, prior: PlantParams, why: dict[int, tuple[str, str]], write: Callable[[list[float]], None]
 ) -> None:
     """The prior's K_d written for the joints of `why` (joint index → why the fitted one is not
-    taken, briefly for the estimate and in full for the notes and so the plant file), and the plant
-    validated again with it (`shares`: each bag's share held out)."""
+    taken, briefly for the estimate and in full for the notes and so the plant file) by `write`
+    (the cable damping written and the plant validated again: `_revalidated`)."""
     if not why:
         return
     by_name = {e.name: e for e in ident.estimates}
@@ -567,7 +567,7 @@ def prior_cable_damping(
             "the prior's is written"
         )
         kd[i] = prior.k_d[i]
-    _revalidated(ident, kd, recs, shares, window, cutoff, cable)
+    write(kd)
 
 
 def _revalidated(
