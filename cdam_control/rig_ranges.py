@@ -22,7 +22,10 @@ from typing import Literal
 
 import numpy as np
 
+from cdam_control.model import PlantParams, effective_inertia
+
 Law = Literal["uniform", "log-uniform"]
+Pair = tuple[float, float]
 
 
 @dataclass(frozen=True)
@@ -112,6 +115,21 @@ def cable_damping(ratio: float, stiffness: float, rotor_inertia: float, link_ine
 def cable_damping_ratio(damping: float, stiffness: float, rotor_inertia: float, link_inertia: float) -> float:
     """The cable mode's damping ratio ζ of a cable damping K_d (the inverse of `cable_damping`)."""
     return damping / (2.0 * math.sqrt(stiffness * cable_mode_inertia(rotor_inertia, link_inertia)))
+
+
+def cable_damping_ratios(plant: PlantParams) -> Pair:
+    """The damping ratio of each cable mode of `plant` (rig_ranges, link inertia at the default pose)."""
+    m_bar = effective_inertia(plant)
+    z = [cable_damping_ratio(plant.k_d[i], plant.k_s[i], plant.j_m[i], m_bar[i] - plant.j_m[i]) for i in range(2)]
+    return (z[0], z[1])
+
+
+def with_cable_damping_ratio(plant: PlantParams, ratio: Pair) -> PlantParams:
+    """`plant` with each cable damped to the cable-mode damping ratio `ratio` (rig_ranges.cable_damping,
+    with the link inertia at the default pose)."""
+    m_bar = effective_inertia(plant)
+    k_d = [cable_damping(ratio[i], plant.k_s[i], plant.j_m[i], m_bar[i] - plant.j_m[i]) for i in range(2)]
+    return plant.with_(k_d=(k_d[0], k_d[1]))
 
 
 def main() -> int:

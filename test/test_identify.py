@@ -16,6 +16,7 @@ from cdam_control.joint_trajectory import TrajectoryError, check_motion
 from cdam_control.kernel import simulate
 from cdam_control.model import Plant, PlantParams, effective_inertia
 from cdam_control.params import load_controller_config
+from cdam_control.rig_ranges import cable_damping_ratios
 from cdam_control.scenarios import SCENARIOS, Scenario
 from cdam_control.sim import motor_states, write_bag
 from cdam_control.trajectories import Multisine
@@ -154,7 +155,10 @@ def test_identifies_drawn_plants_within_the_targets(drawn: list) -> None:
             if est[name].identifiable:  # the closed loop's own torque drives the cable mode
                 assert est[name].value == pytest.approx(truth.k_d[j], rel=0.5), name
             else:
-                assert any(f"joint {j + 1}: the cable mode" in n and "the prior's is written" in n for n in ident.notes)
+                words = "the prior's damping ratio is written"
+                assert any(f"joint {j + 1}: the cable mode" in n and words in n for n in ident.notes)
+                # the prior's ratio, not its K_d: that belongs to the prior's own K_s
+                assert cable_damping_ratios(ident.params)[j] == pytest.approx(cable_damping_ratios(prior)[j])
         assert sum(est[n].identifiable for n in ("k_d1", "k_d2")) >= 1
 
 
@@ -178,7 +182,7 @@ def test_cli_writes_a_plant_file_the_simulator_loads(drawn: list, tmp_path: Path
         tune.Identification.from_report(tmp_path / "report.json", PlantParams.from_yaml(), 1.8)
     assert effective_inertia(plant) == pytest.approx(report["m_bar"], rel=1e-4)
     text = out.read_text()
-    assert "k_d2: not identifiable, the prior's k_d2 used" in text and "VAF" in text
+    assert "k_d2: not identifiable, the prior's damping ratio used (0.11 of critical)" in text and "VAF" in text
     assert "prior kept" not in text  # (it said so of values it had changed)
     assert (tmp_path / "plots" / "validation.png").stat().st_size > 0
     assert (tmp_path / "plots" / "cable_frequency_response.png").stat().st_size > 0
@@ -380,6 +384,25 @@ def test_a_model_error_widens_the_interval_not_the_standard_error() -> None:
     text = identify.render(ident, "text")
     assert f"with {100 * share:.0f} % for the model" in text
     assert identify.as_json(ident)["estimates"]["k_d1"]["model_error"] == share
+
+
+def test_a_cable_damping_not_determined_is_the_priors_damping_ratio_on_the_cable_found() -> None:
+    """The prior's K_d (plant.yaml's 0.08, about 10 % of critical on its 300 N m/rad cable) means
+    nothing on another cable: the damping written where the run does not determine it keeps the
+    prior's cable-mode damping ratio, with the identified stiffness and inertias."""
+    from cdam_control.identify.fitting import prior_damping
+    from cdam_control.rig_ranges import cable_damping, cable_mode_inertia
+
+    prior = PlantParams.from_yaml()
+    soft = prior.with_(k_s=(35.0, 300.0), j_m=(5e-4, prior.j_m[1]))
+    kd = prior_damping(soft, prior)
+    assert kd[1] == pytest.approx(prior.k_d[1], rel=1e-9)  # the same cable: the prior's own K_d
+    assert cable_damping_ratios(soft.with_(k_d=kd)) == pytest.approx(cable_damping_ratios(prior))
+    m = effective_inertia(soft)[0] - 5e-4
+    zeta = cable_damping_ratios(prior)[0]
+    assert kd[0] == pytest.approx(2.0 * zeta * math.sqrt(35.0 * cable_mode_inertia(5e-4, m)))
+    assert kd[0] == pytest.approx(cable_damping(zeta, 35.0, 5e-4, m))
+    assert kd[0] < 0.4 * prior.k_d[0]  # about 10 % of critical, where 0.08 would be over 30 %
 
 
 @pytest.mark.slow
@@ -872,7 +895,7 @@ def test_the_blocks_jackknife_sees_a_model_error_that_repeats_with_the_period(
 def test_a_cable_damping_the_model_cannot_hold_on_held_out_data_is_not_taken(drawn: list, tmp_path: Path) -> None:
     """K_d is a small term beside K_s: fit 2 puts what the model misses on it. A torque the model
     lacks (10 mN m·sin 7q in the measured torque) takes joint 1's held-out VAF below MIN_VAF; the
-    damping fitted there is then not taken, the prior's is written, and the notes say why."""
+    damping fitted there is then not taken, the prior's damping ratio is written, and the notes say why."""
     from dataclasses import replace
 
     _, pose, path = drawn[0]
@@ -889,9 +912,10 @@ def test_a_cable_damping_the_model_cannot_hold_on_held_out_data_is_not_taken(dra
     ident = identify.fit([identify.load_recording(tmp_path / "ripple", JOINTS)], prior, force=True)
     est = {e.name: e for e in ident.estimates}
     assert not est["k_d1"].identifiable and "held-out VAF" in est["k_d1"].note
-    assert ident.params.k_d[0] == prior.k_d[0]
+    assert cable_damping_ratios(ident.params)[0] == pytest.approx(cable_damping_ratios(prior)[0])
     assert any(n.startswith("joint 1: the model holds the held-out data to") for n in ident.notes)
-    assert "k_d1: not identifiable, the prior's k_d1 used" in identify.plant_yaml(ident, "")
+    words = "k_d1: not identifiable, the prior's damping ratio used (0.0959 of critical)"
+    assert words in identify.plant_yaml(ident, "")
 
 
 @pytest.mark.slow
@@ -926,7 +950,9 @@ def test_the_hand_written_arm_levels_identifies_and_refuses_a_damping_its_period
     for j in range(2):
         assert got[j] == pytest.approx(truth[j, j] + geo.rotor_inertia[j], rel=0.10)
     assert not est["k_d1"].identifiable and "over the periods and blocks" in est["k_d1"].note
-    assert ident.params.k_d[0] == prior.k_d[0]
+    # the prior's damping ratio on this soft cable: well below the prior's own K_d (its 300 N m/rad cable's)
+    assert cable_damping_ratios(ident.params)[0] == pytest.approx(cable_damping_ratios(prior)[0])
+    assert ident.params.k_d[0] < 0.6 * prior.k_d[0]
     assert "its standard error over the periods and blocks is" in identify.plant_yaml(ident, "")
 
 

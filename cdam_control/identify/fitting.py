@@ -35,6 +35,7 @@ from cdam_control.identify.thresholds import (
     FloatArray,
 )
 from cdam_control.model import PLANT_UPPER_BOUNDS, PlantParams, base_parameters, effective_inertia
+from cdam_control.rig_ranges import cable_damping_ratios, with_cable_damping_ratio
 
 
 def fit(
@@ -269,7 +270,7 @@ def fit(
                     )
                     notes.append(
                         f"joint {i + 1}: the cable mode (~{f_mode:.0f} Hz) {why}, and {decays}, so the cable "
-                        "damping is not identifiable: the prior's is written"
+                        "damping is not identifiable: the prior's damping ratio is written"
                     )
             else:
                 if comp > 0:  # a positive compliance, but stiffer than an arm of this package can be
@@ -506,7 +507,7 @@ def _assemble(
     except IdentifyError as exc:
         raise IdentifyError(f"{', '.join(str(r.path) for r in recs)}: {exc}") from None
     ks = (pick("k_s1", prior.k_s[0]), pick("k_s2", prior.k_s[1]))
-    kd = (pick("k_d1", prior.k_d[0]), pick("k_d2", prior.k_d[1]))
+    kd = (pick("k_d1", math.nan), pick("k_d2", math.nan))  # nan: the prior's ratio, below
     slack = tuple(max(0.0, pick(f"slack{i + 1}", prior.slack[i])) for i in range(2))
     params = prior.with_(
         **physical,
@@ -514,10 +515,13 @@ def _assemble(
         d_m=(pick("d_m1", prior.d_m[0]), pick("d_m2", prior.d_m[1])),
         coulomb=(pick("coulomb1", prior.coulomb[0]), pick("coulomb2", prior.coulomb[1])),
         k_s=ks,
-        k_d=kd,
+        k_d=prior.k_d,
         slack=slack,
         payload=0.0,
     )
+    at_prior = prior_damping(params, prior)
+    kd = (at_prior[0] if math.isnan(kd[0]) else kd[0], at_prior[1] if math.isnan(kd[1]) else kd[1])
+    params = params.with_(k_d=kd)
     ident = Identified(params, estimates, effective_inertia(params), notes=notes, disturbances=disturbances or [])
     ident.samples = sum(len(r.q) for r in recs)
     ident.bags = [str(r.path) for r in recs]
@@ -548,12 +552,20 @@ def _offsets(cable: dict[str, tuple[float, float]], bags: int) -> list[tuple[flo
     return [(cable.get(f"offset1.{k}", (0.0, 0.0))[0], cable.get(f"offset2.{k}", (0.0, 0.0))[0]) for k in range(bags)]
 
 
+def prior_damping(params: PlantParams, prior: PlantParams) -> tuple[float, float]:
+    """The cable damping `params` gets where the run does not determine it: the prior's cable-mode
+    damping ratio, with `params`' own stiffness and inertias (rig_ranges.cable_damping). The
+    prior's K_d itself belongs to the prior's K_s: 10 % of critical on its 300 N m/rad cable is
+    35 % on a 35 N m/rad one, and a rope's ratio is what varies little."""
+    return with_cable_damping_ratio(params, cable_damping_ratios(prior)).k_d
+
+
 def prior_cable_damping(
     ident: Identified, prior: PlantParams, why: dict[int, tuple[str, str]], write: Callable[[list[float]], None]
 ) -> None:
-    """The prior's K_d written for the joints of `why` (joint index → why the fitted one is not
-    taken, briefly for the estimate and in full for the notes and so the plant file) by `write`
-    (the cable damping written and the plant validated again: `_revalidated`)."""
+    """The prior's cable damping (`prior_damping`) written for the joints of `why` (joint index →
+    why the fitted one is not taken, briefly for the estimate and in full for the notes and so the
+    plant file) by `write` (the cable damping written and the plant validated again: `_revalidated`)."""
     if not why:
         return
     by_name = {e.name: e for e in ident.estimates}
@@ -564,9 +576,9 @@ def prior_cable_damping(
         e.note = f"not identifiable ({brief})"
         ident.notes.append(
             f"joint {i + 1}: {reason}, so the cable damping fitted ({e.value:.3g} N m s/rad) is not taken: "
-            "the prior's is written"
+            "the prior's damping ratio is written"
         )
-        kd[i] = prior.k_d[i]
+        kd[i] = prior_damping(ident.params, prior)[i]
     write(kd)
 
 

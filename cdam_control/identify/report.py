@@ -11,6 +11,7 @@ from typing import Any
 from cdam_control.cli import UsageError
 from cdam_control.identify.thresholds import FloatArray
 from cdam_control.model import PlantParams
+from cdam_control.rig_ranges import cable_damping_ratios
 
 # --- the fit ---------------------------------------------------------------------------------
 
@@ -174,6 +175,7 @@ def as_json(ident: Identified) -> dict[str, Any]:
 def plant_yaml(ident: Identified, settings: str) -> str:
     """The plant file: loads in cdam-sim --plant, plant_sim_node plant_file:= and cdam-tune --plant."""
     by = {e.name: e for e in ident.estimates}
+    p = ident.params
 
     def comment(*names: str) -> str:
         parts = []
@@ -185,11 +187,13 @@ def plant_yaml(ident: Identified, settings: str) -> str:
                 parts.append(f"{n} = {e.value:.4g} ± {e.se:.2g} (95 %{_with_model(e)}: ± {e.ci95:.2g})")
             elif e.note.startswith("not identifiable apart"):
                 parts.append(f"{n}: only the sum J + M_ii is identified; split with the prior's J")
+            elif n.startswith("k_d"):
+                zeta = cable_damping_ratios(p)[int(n[-1]) - 1]
+                parts.append(f"{n}: not identifiable, the prior's damping ratio used ({zeta:.3g} of critical)")
             else:
                 parts.append(f"{n}: not identifiable, the prior's {n} used")
         return "  # " + "; ".join(parts)
 
-    p = ident.params
     lines = [
         "# Plant identified by cdam-identify (cdam_control/model.py, eqs (1)-(2)); SI units, joint side.",
         f"# From: {', '.join(ident.bags)} ({ident.samples} samples; {settings})",

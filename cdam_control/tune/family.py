@@ -14,9 +14,9 @@ from cdam_control import kernel
 from cdam_control.cli import UsageError
 from cdam_control.config import ConfigError
 from cdam_control.identify.report import Identification, base_values
-from cdam_control.model import PlantParams, effective_inertia
+from cdam_control.model import PlantParams
 from cdam_control.rig import MAX_DELAY_SAMPLES, RigEffects
-from cdam_control.rig_ranges import RIG_RANGES, Range, RigRanges, cable_damping, cable_damping_ratio
+from cdam_control.rig_ranges import RIG_RANGES, Range, RigRanges, cable_damping_ratios, with_cable_damping_ratio
 from cdam_control.scenarios import POSE, SCENARIOS, Scenario
 from cdam_control.trajectories import Cycloidal, Held, Multisine, Sine
 
@@ -71,21 +71,6 @@ def draw_variants(base: PlantParams, n: int, seed: int, spread: float = 1.0) -> 
 # The rig ranges a bring-up states for a rig it has not identified (rig_ranges.RIG_RANGES, stated
 # in docs/tuning.md): the ranges the MuJoCo rigs are drawn from, here on model.py plants.
 RIG_POSES: tuple[Pair, ...] = (HANGING, POSE, HANGING, (-0.3, 1.0))
-
-
-def cable_damping_ratios(plant: PlantParams) -> Pair:
-    """The damping ratio of each cable mode of `plant` (rig_ranges, link inertia at the default pose)."""
-    m_bar = effective_inertia(plant)
-    z = [cable_damping_ratio(plant.k_d[i], plant.k_s[i], plant.j_m[i], m_bar[i] - plant.j_m[i]) for i in range(2)]
-    return (z[0], z[1])
-
-
-def with_cable_damping_ratio(plant: PlantParams, ratio: Pair) -> PlantParams:
-    """`plant` with each cable damped to the cable-mode damping ratio `ratio` (rig_ranges.cable_damping,
-    with the link inertia at the default pose)."""
-    m_bar = effective_inertia(plant)
-    k_d = [cable_damping(ratio[i], plant.k_s[i], plant.j_m[i], m_bar[i] - plant.j_m[i]) for i in range(2)]
-    return plant.with_(k_d=(k_d[0], k_d[1]))
 
 
 def draw_rig_variants(base: PlantParams, n: int, seed: int, ranges: RigRanges = RIG_RANGES) -> list[Variant]:
