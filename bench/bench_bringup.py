@@ -242,14 +242,7 @@ def identify_row(
     ]
     row["kd_se_pct"] = [100.0 * e.se / row["k_d"][i] if e.identifiable else None for i, e in enumerate(kd_est)]
     row["kd_dof"] = [e.dof if e.identifiable else None for e in kd_est]
-    row["kd_source"] = [
-        None
-        if not e.identifiable
-        else "decays"
-        if any(n.startswith(f"joint {i + 1}:") and "free decays" in n for n in ident.notes)
-        else "fit 2"
-        for i, e in enumerate(kd_est)
-    ]
+    row["kd_source"] = [e.source for e in kd_est]
     row["notes"] = list(ident.notes)
     return row
 

@@ -170,6 +170,7 @@ def test_cli_writes_a_plant_file_the_simulator_loads(drawn: list, tmp_path: Path
 
     report = json.loads(capsys.readouterr().out)
     assert report["vaf_pct"][0] >= 90 and report["estimates"]["k_d2"]["identifiable"] is False
+    assert report["estimates"]["k_d2"]["source"] == "the prior's damping ratio"
     plant = PlantParams.from_yaml(out)
     # cdam-tune takes the report with the plant file it goes with, and no other
     from cdam_control import tune
@@ -912,6 +913,8 @@ def test_a_cable_damping_the_model_cannot_hold_on_held_out_data_is_not_taken(dra
     ident = identify.fit([identify.load_recording(tmp_path / "ripple", JOINTS)], prior, force=True)
     est = {e.name: e for e in ident.estimates}
     assert not est["k_d1"].identifiable and "held-out VAF" in est["k_d1"].note
+    assert est["k_d1"].source == identify.FROM_PRIOR_RATIO
+    assert {e.name: e for e in clean.estimates}["k_d1"].source == identify.FROM_FIT_2
     assert cable_damping_ratios(ident.params)[0] == pytest.approx(cable_damping_ratios(prior)[0])
     assert any(n.startswith("joint 1: the model holds the held-out data to") for n in ident.notes)
     words = "k_d1: not identifiable, the prior's damping ratio used (0.0959 of critical)"
@@ -950,6 +953,7 @@ def test_the_hand_written_arm_levels_identifies_and_refuses_a_damping_its_period
     for j in range(2):
         assert got[j] == pytest.approx(truth[j, j] + geo.rotor_inertia[j], rel=0.10)
     assert not est["k_d1"].identifiable and "over the periods and blocks" in est["k_d1"].note
+    assert est["k_d1"].source == identify.FROM_PRIOR_RATIO
     # the prior's damping ratio on this soft cable: well below the prior's own K_d (its 300 N m/rad cable's)
     assert cable_damping_ratios(ident.params)[0] == pytest.approx(cable_damping_ratios(prior)[0])
     assert ident.params.k_d[0] < 0.6 * prior.k_d[0]
@@ -1151,6 +1155,9 @@ def test_a_stiff_cables_damping_is_taken_from_the_kicks_free_decays(tmp_path: Pa
         assert any(n.startswith(f"joint {j + 1}: the cable damping from ") and "free decays" in n for n in ident.notes)
         assert abs(kd.value - plant.k_d[j]) <= 0.5 * plant.k_d[j]
         assert kd.dof < math.inf  # a jackknife's, not least squares'
+        assert kd.source == identify.FROM_DECAYS
+    assert identify.as_json(ident)["estimates"]["k_d1"]["source"] == "free decays"
+    assert "source" not in identify.as_json(ident)["estimates"]["k_s1"]  # one way only
 
 
 @pytest.mark.slow
@@ -1168,12 +1175,13 @@ def test_a_soft_cables_damping_fit_2_sets_aside_is_taken_from_the_decays(
     plain = identify.fit([rec], prior, period=10.0)
     fit_2 = {e.name: e for e in plain.estimates}["k_d1"]
     assert fit_2.identifiable and not any(n.startswith("joint 1: the cable damping from") for n in plain.notes)
+    assert fit_2.source == identify.FROM_FIT_2
     assert not any("instead of the prior's" in n for n in plain.notes)  # fit 2's is taken: nothing stood in
     monkeypatch.setattr(fitting, "MIN_VAF", 99.99)
     ident = identify.fit([rec], prior, period=10.0, force=True)
     kd = {e.name: e for e in ident.estimates}["k_d1"]
     assert any("so the cable damping fitted" in n and n.startswith("joint 1: the model holds") for n in ident.notes)
     assert any(n.startswith("joint 1: instead of the prior's, the cable damping from ") for n in ident.notes)
-    assert kd.identifiable and kd.dof == fitting.JACKKNIFE_BLOCKS - 1.0
+    assert kd.identifiable and kd.dof == fitting.JACKKNIFE_BLOCKS - 1.0 and kd.source == identify.FROM_DECAYS
     assert kd.model_error == fitting.CABLE_DAMPING_MODEL_ERROR  # the decays' standing in keeps it
     assert ident.params.k_d[0] == kd.value and abs(kd.value - plant.k_d[0]) <= 0.15 * plant.k_d[0]

@@ -36,6 +36,9 @@ from cdam_control.identify.recording import (
     load_recording,
 )
 from cdam_control.identify.report import (
+    FROM_DECAYS,
+    FROM_FIT_2,
+    FROM_PRIOR_RATIO,
     IDENTIFIED_NAMES,
     SAME_PLANT_RTOL,
     Disturbance,
@@ -90,6 +93,9 @@ __all__ = [
     "DISTURBANCE_SHARE",
     "EXCITE_MORE",
     "FORMATS",
+    "FROM_DECAYS",
+    "FROM_FIT_2",
+    "FROM_PRIOR_RATIO",
     "IDENTIFIED_NAMES",
     "JACKKNIFE_BLOCKS",
     "LADDER_SPREAD",

@@ -15,7 +15,7 @@ from cdam_control.identify.columns import RIGID_NAMES, absolute, decimation, dro
 from cdam_control.identify.decay import Decays, cable_decays
 from cdam_control.identify.disturbance import excited_lines, with_disturbance
 from cdam_control.identify.recording import IdentifyError, Recording
-from cdam_control.identify.report import Disturbance, Estimate, Identified
+from cdam_control.identify.report import FROM_DECAYS, FROM_FIT_2, FROM_PRIOR_RATIO, Disturbance, Estimate, Identified
 from cdam_control.identify.signals import Averaged, NotPeriodicError, lstsq, period_average
 from cdam_control.identify.thresholds import (
     CABLE_CUTOFF,
@@ -306,6 +306,9 @@ def fit(
     for fitted_kd in ident.estimates:
         if fitted_kd.name in decayed:
             fitted_kd.dof = JACKKNIFE_BLOCKS - 1.0
+        if fitted_kd.name.startswith("k_d"):
+            decays = FROM_DECAYS if fitted_kd.name in decayed else FROM_FIT_2
+            fitted_kd.source = decays if fitted_kd.identifiable else FROM_PRIOR_RATIO
 
     def write(kd: list[float]) -> None:  # a cable damping set aside, or stood in for
         _revalidated(ident, kd, recs, shares, window, cutoff, cable)
@@ -572,7 +575,7 @@ def prior_cable_damping(
     kd = list(ident.params.k_d)
     for i, (brief, reason) in why.items():
         e = by_name[f"k_d{i + 1}"]
-        e.identifiable = False
+        e.identifiable, e.source = False, FROM_PRIOR_RATIO
         e.note = f"not identifiable ({brief})"
         ident.notes.append(
             f"joint {i + 1}: {reason}, so the cable damping fitted ({e.value:.3g} N m s/rad) is not taken: "
@@ -616,6 +619,7 @@ def decays_for_fit_2(ident: Identified, standby: dict[int, Decays], write: Calla
     for i, d in taken.items():
         e = by_name[f"k_d{i + 1}"]
         e.value, e.se, e.dof, e.identifiable, e.note = float(d.k_d), float(d.se), JACKKNIFE_BLOCKS - 1.0, True, ""
+        e.source = FROM_DECAYS
         kd[i] = float(d.k_d)
         ident.notes.append(
             f"joint {i + 1}: instead of the prior's, the cable damping from {d.windows} free decays of the kicks "

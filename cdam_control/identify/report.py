@@ -28,13 +28,21 @@ def interval95(se: float, dof: float) -> float:
     return float(t.ppf(0.975, dof)) * se if math.isfinite(dof) else 1.959963984540054 * se
 
 
+# Where a cable damping comes from (Estimate.source).
+FROM_FIT_2 = "fit 2"
+FROM_DECAYS = "free decays"
+FROM_PRIOR_RATIO = "the prior's damping ratio"
+
+
 @dataclass
 class Estimate:
     """One fitted quantity: its value and standard error in `unit`, and whether the run determined
     it (`identifiable`); `dof`, the degrees of freedom of the standard error (inf: least
     squares'; P − 1: a jackknife's over P fits, where that decided it). `model_error`: a share
     of |value| the model's own errors reach, which the standard error (the noise's, and what
-    cdam-tune's family reads) does not hold; the 95 % interval adds it in quadrature."""
+    cdam-tune's family reads) does not hold; the 95 % interval adds it in quadrature. `source`:
+    where more than one way can give the value (the cable damping: FROM_FIT_2, FROM_DECAYS or
+    FROM_PRIOR_RATIO), the one that did."""
 
     name: str
     value: float
@@ -44,6 +52,7 @@ class Estimate:
     note: str = ""
     dof: float = math.inf
     model_error: float = 0.0
+    source: str = ""
 
     @property
     def rse(self) -> float:
@@ -148,6 +157,7 @@ def as_json(ident: Identified) -> dict[str, Any]:
                 "model_error": e.model_error,
                 "unit": e.unit,
                 "identifiable": e.identifiable,
+                **({"source": e.source} if e.source else {}),
             }
             for e in ident.estimates
         },
