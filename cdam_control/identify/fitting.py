@@ -307,8 +307,8 @@ def fit(
         if fitted_kd.name in decayed:
             fitted_kd.dof = JACKKNIFE_BLOCKS - 1.0
         if fitted_kd.name.startswith("k_d"):
-            decays = FROM_DECAYS if fitted_kd.name in decayed else FROM_FIT_2
-            fitted_kd.source = decays if fitted_kd.identifiable else FROM_PRIOR_RATIO
+            way = FROM_DECAYS if fitted_kd.name in decayed else FROM_FIT_2
+            fitted_kd.source = way if fitted_kd.identifiable else FROM_PRIOR_RATIO
 
     def write(kd: list[float]) -> None:  # a cable damping set aside, or stood in for
         _revalidated(ident, kd, recs, shares, window, cutoff, cable)
@@ -510,7 +510,6 @@ def _assemble(
     except IdentifyError as exc:
         raise IdentifyError(f"{', '.join(str(r.path) for r in recs)}: {exc}") from None
     ks = (pick("k_s1", prior.k_s[0]), pick("k_s2", prior.k_s[1]))
-    kd = (pick("k_d1", math.nan), pick("k_d2", math.nan))  # nan: the prior's ratio, below
     slack = tuple(max(0.0, pick(f"slack{i + 1}", prior.slack[i])) for i in range(2))
     params = prior.with_(
         **physical,
@@ -518,13 +517,12 @@ def _assemble(
         d_m=(pick("d_m1", prior.d_m[0]), pick("d_m2", prior.d_m[1])),
         coulomb=(pick("coulomb1", prior.coulomb[0]), pick("coulomb2", prior.coulomb[1])),
         k_s=ks,
-        k_d=prior.k_d,
+        k_d=prior.k_d,  # for the cable damping's fallback, which needs the rest of the plant
         slack=slack,
         payload=0.0,
     )
     at_prior = prior_damping(params, prior)
-    kd = (at_prior[0] if math.isnan(kd[0]) else kd[0], at_prior[1] if math.isnan(kd[1]) else kd[1])
-    params = params.with_(k_d=kd)
+    params = params.with_(k_d=(pick("k_d1", at_prior[0]), pick("k_d2", at_prior[1])))
     ident = Identified(params, estimates, effective_inertia(params), notes=notes, disturbances=disturbances or [])
     ident.samples = sum(len(r.q) for r in recs)
     ident.bags = [str(r.path) for r in recs]
@@ -573,6 +571,7 @@ def prior_cable_damping(
         return
     by_name = {e.name: e for e in ident.estimates}
     kd = list(ident.params.k_d)
+    at_prior = prior_damping(ident.params, prior)
     for i, (brief, reason) in why.items():
         e = by_name[f"k_d{i + 1}"]
         e.identifiable, e.source = False, FROM_PRIOR_RATIO
@@ -581,7 +580,7 @@ def prior_cable_damping(
             f"joint {i + 1}: {reason}, so the cable damping fitted ({e.value:.3g} N m s/rad) is not taken: "
             "the prior's damping ratio is written"
         )
-        kd[i] = prior_damping(ident.params, prior)[i]
+        kd[i] = at_prior[i]
     write(kd)
 
 
