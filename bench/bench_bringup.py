@@ -132,6 +132,7 @@ def closed_loop_run(
     amplitude: tuple[float, float] = (0.35, 0.35),
     band: tuple[float, float] = STEP1_BAND,
     kick: tuple[float, float] = STEP1_KICK,
+    offset: tuple[float, float] = HANGING,
 ) -> tuple[Any, dict[str, Any], PlantParams, dict[str, float], float]:
     """`controller` of `params` (gains that hold a rig not yet identified: the rig family's)
     tracks the identify scenario's multisine about the hanging pose (±`amplitude` rad per joint
@@ -149,7 +150,7 @@ def closed_loop_run(
 
     drawn, plant, truth, row, prior = rig_setup(seed)
     # as reference_node builds it: faded in over a first period, from rest at the hanging pose
-    ref = Multisine(offset=HANGING, amplitude=amplitude, band=band, period=10.0, fade_in=10.0)
+    ref = Multisine(offset=offset, amplitude=amplitude, band=band, period=10.0, fade_in=10.0)
     sc = replace(SCENARIOS["identify"], name=f"rig{seed}", reference=ref, slack=None).with_effects(drawn.effects)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -160,7 +161,7 @@ def closed_loop_run(
     row["excite_s"] = time.perf_counter() - t0
     e = np.degrees(run.q_r - run.y)
     row["ended"] = run.stopped or f"tracked with RMSE {np.sqrt(np.mean(e**2, axis=0)).round(2).tolist()} deg"
-    row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(run.y - np.array(HANGING)).max(axis=0))]
+    row["excursion_deg"] = [float(v) for v in np.degrees(np.abs(run.y - np.array(offset)).max(axis=0))]
     row["saturation"] = float(np.mean(np.abs(run.u) >= np.asarray(cfg.torque_limit) - 1e-9))
     return run, row, prior, truth, ref.period
 
@@ -269,7 +270,12 @@ def main() -> None:
         "--high-torque", type=float, nargs=2, default=HIGH_TORQUE, help="excitation_node's high_torque [N m]"
     )
     ap.add_argument(
-        "--rest", type=float, nargs=2, default=HANGING, help="rest pose [rad] (default hanging); held by the prior's G"
+        "--rest",
+        type=float,
+        nargs=2,
+        default=HANGING,
+        help="rest pose [rad] (default hanging): held by the prior's G; with --closed-loop the multisine's "
+        "offset, the rig starting at rest there",
     )
     ap.add_argument(
         "--closed-loop",
@@ -325,6 +331,7 @@ def main() -> None:
                     tuple(args.amplitude),
                     tuple(args.band),
                     tuple(args.kick),
+                    tuple(args.rest),
                 )
                 rows.append(identify_row(row, run, Path(tmp) / f"rig{seed}", prior, truth, period))
                 continue

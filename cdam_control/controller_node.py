@@ -167,6 +167,7 @@ class ControllerNode(LifecycleNode):
         # read by the trajectory thread and the tick; kept current after every accepted change
         self.live = live_parameters(self, live_names(ControllerNodeParameters))
         self.sup.max_reference_jump = float(self.live["max_reference_jump"])
+        self.sup.resume_window = float(self.live["resume_window"])
         # Simulated time reset or set: the ordering of stamps starts again (a backward step of
         # the system clock has no callback; _on_joint_states catches that one itself).
         self._jump_handle = self.get_clock().create_jump_callback(
@@ -212,7 +213,11 @@ class ControllerNode(LifecycleNode):
         self._subscribe_motor_states(cfg.controller)
         old = self.sup
         self.sup = Supervisor(
-            cfg, max_lead_ns=old.max_lead_ns, max_reference_jump=old.max_reference_jump, log=self._log
+            cfg,
+            max_lead_ns=old.max_lead_ns,
+            max_reference_jump=old.max_reference_jump,
+            resume_window=old.resume_window,
+            log=self._log,
         )
         return TransitionCallbackReturn.SUCCESS
 
@@ -354,6 +359,8 @@ class ControllerNode(LifecycleNode):
             sup.max_lead_ns = round(float(overrides["max_stamp_lead"]) * 1e9)
         if "max_reference_jump" in overrides:
             sup.max_reference_jump = float(overrides["max_reference_jump"])
+        if "resume_window" in overrides:
+            sup.resume_window = float(overrides["resume_window"])
         blend = float(self.get_parameter("switch_blend").value)  # likewise: the blend in force
         sup.request(cfg, round(blend / self.h))
         return SetParametersResult(successful=True)

@@ -205,6 +205,15 @@ class ControllerNodeParameters:
         hi=10.0,
         live=True,
     )
+    resume_window: float = param(
+        0.1,
+        "after a zero for lost input (stale or missing joint_states or motor_states) no longer than this [s], "
+        "the law restarts from its own estimates (velocity, lumped disturbance) instead of from rest; 0: always "
+        "from rest. A guard trip, a non-finite torque and a reset or activation always restart from rest",
+        lo=0.0,
+        hi=1.0,
+        live=True,
+    )
     monitor_decimation: int = param(
         10,
         "in control_manager: torque_command (for bags and monitors) every n-th tick, while subscribed",

@@ -8,9 +8,12 @@ the law itself. controller_node is its shell (messages in, commands out, paramet
 - the reference: hold the first measured position until a trajectory is taken; a prepared
   trajectory starts at a tick only if it begins where the reference in force is
   (`max_reference_jump`);
-- the law: a fresh start from the measured state after any zero; a change of controller or
-  gains blends from the old law to the new over `blend_ticks`, the new one warm-started from
-  the old one's estimates; a non-finite output gives zero and a restart;
+- the law: a fresh start from the measured state after any zero; after a short loss of its
+  input (stale or missing states, up to `resume_window`) the fresh start takes the law's own
+  estimates from before it (velocity, lumped disturbance), so that a feedback gap of a few
+  periods does not make the observer learn the arm's gravity again from zero; a change of
+  controller or gains blends from the old law to the new over `blend_ticks`, the new one
+  warm-started from the old one's estimates; a non-finite output gives zero and a restart;
 - the guard (`guard.py`): an arm out of its range, too far from its reference or too fast trips
   it before the law runs: zero torque, latched until `restart_from_arm` (a deliberate reset).
 
@@ -61,6 +64,7 @@ COUNTERS = (
     "stale_motor_states",
     "guard_trips",
     "second_publisher",
+    "resumed",
 )
 
 
@@ -111,6 +115,8 @@ class Supervisor:
     cfg: ControllerConfig
     max_lead_ns: int = 50_000_000
     max_reference_jump: float = 0.05
+    # A zero for lost input no longer than this [s] restarts the law from its own estimates (0: never)
+    resume_window: float = 0.1
     # (kind, text): kind "rejected" and "zero" are errors, "zero_info", "warning", "info"
     log: Callable[[str, str], None] = lambda kind, text: None
     counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(COUNTERS, 0))
@@ -144,6 +150,9 @@ class Supervisor:
         self._gy = np.zeros(2)
         self._guard_stamp = 0
         self._restarted = False  # this tick starts the law afresh (after a zero)
+        self._law_stamp: int | None = None  # the stamp of the law's last torque
+        # (stamp of the law's last torque, q̂̇, N̂) when a loss of input zeroed a running law
+        self._resume: tuple[int, list[float], list[float]] | None = None
         self.kicks = Kicks(self.cfg.kick)
 
     @property
@@ -404,6 +413,7 @@ class Supervisor:
         self.traj = None
         self.traj_ready = None
         self.traj_key = self.ready_key = (0, 0)
+        self._resume = None
 
     def reference(self, stamp: int, q: list[float]) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(q_r, q̇_r, q̈_r) at `stamp` [ns]: the trajectory in force, or a hold where the arm is
@@ -425,7 +435,7 @@ class Supervisor:
     def tick(self, stamp: int, q: list[float], now: int) -> Command:
         """The law on a valid state, tracking the reference in force (hold or trajectory)."""
         self.stats.tick(now * 1e-9)
-        self._start_tick(q)
+        self._start_tick(stamp, q)
         q_r, dq_r, ddq_r = self.reference(stamp, q)
         self.last_ref = q_r
         return self._law(stamp, q, q_r, dq_r, ddq_r, self.motor_angle(stamp))
@@ -441,18 +451,26 @@ class Supervisor:
     ) -> Command:
         """The law on a valid state with the reference given (cdam-sim: the scenario's), and the
         motor-side angles where the law reads them."""
-        self._start_tick(q)
+        self._start_tick(stamp, q)
         self.last_ref = q_r
         return self._law(stamp, q, q_r, dq_r, ddq_r, theta)
 
-    def _start_tick(self, q: list[float]) -> None:
-        """A requested configuration takes over; after a zero the law starts afresh at q."""
+    def _start_tick(self, stamp: int, q: list[float]) -> None:
+        """A requested configuration takes over; after a zero the law starts afresh at q, from
+        its own estimates where the zero was a short loss of input."""
         self.counts["ticks"] += 1
         if self.pending is not None:
             self._apply_pending(q)
         self._restarted = self.need_reset
         if self.need_reset:
-            self.ctrl.reset(q)
+            resume, self._resume = self._resume, None
+            gap = (stamp - resume[0]) * 1e-9 if resume is not None else math.inf
+            if resume is not None and 0.0 < gap <= self.resume_window:
+                self.ctrl.reset(q, resume[1], resume[2])
+                self.counts["resumed"] += 1
+                self.log("info", f"{self.cfg.controller} resumed from its estimates after {1e3 * gap:.0f} ms at zero")
+            else:
+                self.ctrl.reset(q)
             self.switch = None
             self.need_reset = False
 
@@ -494,6 +512,7 @@ class Supervisor:
         if self.ctrl.faulted or (sw is not None and sw.old.faulted) or not np.all(np.isfinite(u)):
             self.counts["non_finite_output"] += 1
             self.need_reset = True
+            self._resume = None
             return self.zero(stamp, f"{self.cfg.controller} produced a non-finite torque; restarting it")
         if any(self.ctrl.saturated):
             self.counts["saturated"] += 1
@@ -503,11 +522,18 @@ class Supervisor:
                 limit = np.asarray(self.cfg.torque_limit)
                 u = np.clip(u + np.asarray(kick), -limit, limit)
         self.fault = ""
+        self._law_stamp = stamp
         return Command(stamp, u, q_r, dq_r, ddq_r)
 
     def zero(self, stamp: int, reason: str, fault: bool = True) -> Command:
         """Zero torque now, and a fresh start of the controller when valid data returns."""
         self.counts["zero_torque"] += 1
+        if not self.need_reset and not self.tripped and self._law_stamp is not None:
+            # a running law zeroed by a loss of input (a trip or a non-finite torque never
+            # resumes): its estimates are kept for the restart
+            dq, n = self.ctrl.estimates()
+            if dq is not None and n is not None and all(math.isfinite(v) for v in (*dq, *n)):
+                self._resume = (self._law_stamp, dq, n)
         self.need_reset = True
         self.kicks.reset(stamp)
         if reason != self.fault:

@@ -292,6 +292,20 @@ def test_stamps_backwards_bursts_gaps_and_joint_limits() -> None:
         send(t)
         assert spin_until(executor, lambda: ctrl.counts["ticks"] == ticks + 6, 300)
         assert ctrl.sup.fault == ""
+        assert ctrl.counts["resumed"] == 1  # 95 ms at zero: from the law's own estimates
+        # With resume_window 0 (a live parameter) the same gap restarts it from rest.
+        assert ctrl.set_parameters([Parameter("resume_window", value=0.0)])[0].successful
+        t += 100 * MS
+        for k in range(10):
+            probe.clock(t - 90 * MS + k * 10 * MS)
+            spin_until(executor, lambda: False, 5)
+        assert ctrl.sup.need_reset
+        probe.clock(t)
+        send(t)
+        assert spin_until(executor, lambda: ctrl.counts["ticks"] == ticks + 7, 300)
+        assert ctrl.sup.fault == "" and ctrl.counts["resumed"] == 1
+        too_long = ctrl.set_parameters([Parameter("resume_window", value=2.0)])[0]
+        assert not too_long.successful and "resume_window" in too_long.reason
         # A reference beyond the joint limits (±150° by default) is refused.
         m = JointTrajectory()
         m.joint_names = ["joint1", "joint2"]

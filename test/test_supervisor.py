@@ -208,3 +208,64 @@ def test_after_a_zero_the_trajectory_is_joined_again_from_where_the_arm_is(sup: 
     assert np.max(np.abs(np.diff(refs, axis=0))) < 1e-3  # no step
     own = traj.sample(3.1 - 0.004)[0]  # past the 1 s join: on it, in its own time
     assert refs[-1].tolist() == pytest.approx(own.tolist(), abs=1e-9)
+
+
+def _fresh(sup: Supervisor, q: list[float], dq=None, n_hat=None) -> np.ndarray:
+    """The first torque of the running controller started afresh at q (holding q)."""
+    ctrl = make_controller(sup.cfg.controller, sup.cfg.params_for(sup.cfg.controller), sup.cfg.h, sup.cfg.torque_limit)
+    ctrl.reset(q, dq, n_hat)
+    return ctrl.step(q, np.array(q), np.zeros(2), np.zeros(2))
+
+
+MOVED = [-0.58, 0.61]
+OFF = [HOLD[0] + 0.02, HOLD[1] - 0.02]
+
+
+def loaded(sup: Supervisor) -> None:
+    """300 ticks holding HOLD with the arm held off it (a load): the law's N̂ builds up."""
+    feed(sup, 1)
+    feed(sup, 299, t0=MS, q=OFF)
+
+
+def test_a_short_loss_of_input_restarts_the_law_from_its_own_estimates(sup: Supervisor) -> None:
+    """A feedback gap of a few periods (a DDS stall) zeroes the torque; the law then restarts
+    from the velocity and lumped-disturbance estimates it had, not from rest: a cold LESO would
+    learn the arm's gravity again from zero."""
+    loaded(sup)
+    dq, n_hat = sup.ctrl.estimates()
+    assert n_hat is not None and max(abs(v) for v in n_hat) > 1e-3  # something to keep
+    z = sup.on_watchdog(300 * MS + 25 * MS)
+    assert z is not None and z.zero
+    back = sup.on_joint_state(340 * MS, J, MOVED, 340 * MS)  # 40 ms after the last torque
+    assert back is not None and not back.zero and sup.counts["resumed"] == 1
+    np.testing.assert_allclose(back.u, _fresh(sup, MOVED, dq, n_hat), rtol=0, atol=1e-12)
+    assert not np.allclose(back.u, _fresh(sup, MOVED), atol=1e-6)  # not what a cold start gives
+
+
+@pytest.mark.parametrize("case", ["past the window", "window 0", "guard trip", "non-finite"])
+def test_other_zeros_restart_the_law_from_rest(sup: Supervisor, case: str) -> None:
+    """A gap longer than resume_window (the arm may have fallen to another pose), a window of 0,
+    a guard trip and reset, a non-finite torque: the law starts from rest as before."""
+    if case == "window 0":
+        sup.resume_window = 0.0
+    loaded(sup)
+    t = 300 * MS
+    if case == "guard trip":
+        far = [HOLD[0] + 1.0, HOLD[1]]  # a rad from the hold: beyond guard.max_error
+        tripped = sup.on_joint_state(t + MS, J, far, t + MS)
+        assert tripped is not None and tripped.zero and sup.tripped
+        sup.restart_from_arm()
+        t += MS
+    elif case == "non-finite":
+        step = sup.ctrl.step
+        sup.ctrl.step = lambda *a: np.array([math.nan, 0.0])  # type: ignore[method-assign]
+        bad = sup.on_joint_state(t + MS, J, HOLD, t + MS)
+        assert bad is not None and bad.zero and "non-finite" in bad.reason
+        sup.ctrl.step = step  # type: ignore[method-assign]
+        t += MS
+    else:
+        assert sup.on_watchdog(t + 25 * MS) is not None
+    gap = 150 * MS if case == "past the window" else 40 * MS
+    back = sup.on_joint_state(t + gap, J, MOVED, t + gap)
+    assert back is not None and not back.zero and sup.counts["resumed"] == 0
+    np.testing.assert_allclose(back.u, _fresh(sup, MOVED), rtol=0, atol=1e-12)
