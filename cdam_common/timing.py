@@ -74,6 +74,7 @@ class LoopStats:
         self._last: float | None = None
         self._window_ticks = 0
         self._window_misses = 0
+        self.window_ticks = 0  # ticks in the last window()
 
     def tick(self, now: float) -> None:
         """Count a period that started at `now` [s] and record its length since the last one."""
@@ -117,7 +118,7 @@ class LoopStats:
 
     def window(self) -> list[tuple[str, str]]:
         """Rate and period figures since the previous call, for a diagnostics message."""
-        n = self.ticks - self._window_ticks
+        n = self.window_ticks = self.ticks - self._window_ticks
         self._window_ticks = self.ticks
         s = self.summary(last=max(n, 1)) if n > 1 else {}
         self._window_misses, misses_now = self.misses, self.misses - self._window_misses

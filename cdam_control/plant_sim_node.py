@@ -209,7 +209,6 @@ class PlantSimNode(Node):
             self.create_subscription(JointState, "torque_command", self._on_torque, SENSOR_QOS)
         self.stats = LoopStats(self.h)
         self.pub_diag = self.writer.publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_ticks = 0
         self.behind = ""  # why the last second did not keep real time, or ''
         self.create_timer(1.0, self._on_diagnostics)
         # Called at the end of every period, on the loop's thread (sim_rig: the driver's cycle).
@@ -361,9 +360,9 @@ class PlantSimNode(Node):
         self.pub_js.publish(self._js.fill(stamp, self.measured()))
 
     def _on_diagnostics(self) -> None:
-        first = self._diag_ticks == 0
-        ticks, self._diag_ticks = self.stats.ticks - self._diag_ticks, self.stats.ticks
         values = self.stats.window()
+        ticks = self.stats.window_ticks
+        first = ticks == self.stats.ticks  # no window before this one had a tick
         v = dict(values)
         # In simulated time nothing waits on the plant's wall clock; in real time a plant that
         # falls behind plays a rig that stops and jumps, and what runs against it says so. (Not

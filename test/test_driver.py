@@ -399,6 +399,21 @@ def test_the_late_share_and_the_longest_period_tell_a_loop_behind_real_time() ->
     assert behind_real_time(0, 0, 0.0, 1e-3) == ""
 
 
+def test_a_diagnostics_window_counts_its_own_ticks_and_misses() -> None:
+    from cdam_common.timing import LoopStats
+
+    stats = LoopStats(1e-3)
+    for k in range(10):
+        stats.tick(k * 1e-3)
+    first = dict(stats.window())
+    assert stats.window_ticks == 10 and first["ticks_total"] == "10" and first["deadline_misses"] == "0"
+    for t in (0.0125, 0.0135, 0.0145):  # the first of them 3.5 ms after the last: one miss
+        stats.tick(t)
+    second = dict(stats.window())
+    assert stats.window_ticks == 3 and second["ticks_total"] == "13" and second["deadline_misses"] == "1"
+    assert dict(stats.window())["deadline_misses"] == "0" and stats.window_ticks == 0
+
+
 @pytest.mark.parametrize(("controller", "bound"), [("proposed", 1.5), ("ladrc", 1.0), ("fntsmc", 6.0)])
 def test_full_stack_over_can_tracks_cycloidal(controller: str, bound: float) -> None:
     with ros_session() as (ctx, executor):
