@@ -153,6 +153,7 @@ class Supervisor:
         self._law_stamp: int | None = None  # the stamp of the law's last torque
         # (stamp of the law's last torque, q̂̇, N̂) when a loss of input zeroed a running law
         self._resume: tuple[int, list[float], list[float]] | None = None
+        self._resumed_after: float | None = None  # [s] at zero before a warm restart, told at its first torque
         self.kicks = Kicks(self.cfg.kick)
 
     @property
@@ -467,10 +468,10 @@ class Supervisor:
             gap = (stamp - resume[0]) * 1e-9 if resume is not None else math.inf
             if resume is not None and 0.0 < gap <= self.resume_window:
                 self.ctrl.reset(q, resume[1], resume[2])
-                self.counts["resumed"] += 1
-                self.log("info", f"{self.cfg.controller} resumed from its estimates after {1e3 * gap:.0f} ms at zero")
+                self._resumed_after = gap
             else:
                 self.ctrl.reset(q)
+                self._resumed_after = None
             self.switch = None
             self.need_reset = False
 
@@ -523,6 +524,13 @@ class Supervisor:
                 u = np.clip(u + np.asarray(kick), -limit, limit)
         self.fault = ""
         self._law_stamp = stamp
+        if self._resumed_after is not None:  # once per restart, not per tick of a longer wait
+            self.counts["resumed"] += 1
+            self.log(
+                "info",
+                f"{self.cfg.controller} resumed from its estimates after {1e3 * self._resumed_after:.0f} ms at zero",
+            )
+            self._resumed_after = None
         return Command(stamp, u, q_r, dq_r, ddq_r)
 
     def zero(self, stamp: int, reason: str, fault: bool = True) -> Command:

@@ -269,3 +269,22 @@ def test_other_zeros_restart_the_law_from_rest(sup: Supervisor, case: str) -> No
     back = sup.on_joint_state(t + gap, J, MOVED, t + gap)
     assert back is not None and not back.zero and sup.counts["resumed"] == 0
     np.testing.assert_allclose(back.u, _fresh(sup, MOVED), rtol=0, atol=1e-12)
+
+
+def test_a_wait_for_motor_states_resumes_once() -> None:
+    """The composite zeroed for stale motor_states waits tick by tick; its restart is counted and
+    logged once, at its first torque, not at each tick it waited."""
+    cfg = replace(load_controller_config("controller_retuned.yaml"), controller="composite")
+    logs: list[tuple[str, str]] = []
+    sup = Supervisor(cfg, log=lambda kind, text: logs.append((kind, text)))
+    for k in range(300):
+        st = (k + 1) * MS
+        sup.on_motor_state(st, J, HOLD if k == 0 else OFF)
+        assert not sup.on_joint_state(st, J, HOLD if k == 0 else OFF, st).zero
+    waited = [sup.on_joint_state(st, J, OFF, st) for st in range(301 * MS, 331 * MS, MS)]  # θ from 300 ms
+    assert [c.zero for c in waited] == [False] * 20 + [True] * 10
+    sup.on_motor_state(331 * MS, J, OFF)
+    back = [sup.on_joint_state(st, J, OFF, st) for st in range(331 * MS, 336 * MS, MS)]
+    assert not any(c.zero for c in back)
+    assert sup.counts["resumed"] == 1
+    assert sum("resumed from its estimates after 11 ms" in text for _, text in logs) == 1
