@@ -47,7 +47,7 @@ def main() -> None:
     core.activate()
     frames = [encode_feedback(Feedback(e, 100, 0, 0)) for e in (1, 2)]
     law, cmd_frame, fb = [], [], []
-    q = list(q0)
+    q, dq = list(q0), [0.0, 0.0]
     sup.on_joint_state(MS, J, q, MS)
     sup.offer(traj, 2 * MS, (1, len(t)))
     clock = time.perf_counter_ns
@@ -57,12 +57,14 @@ def main() -> None:
         for f in frames:
             core.feedback(f, now)
         b = clock()
-        sup.on_motor_state(now, J, q)
+        sup.on_motor_state(now - MS // 2, J, q, dq)  # a C610 reading half a period old, carried to `now`
         cmd = sup.on_joint_state(now, J, q, now)
         c = clock()
         assert cmd is not None
         if cmd.q_r is not None:  # the arm where the reference was (a perfect tracker: no guard trip)
             q = cmd.q_r.tolist()
+            assert cmd.dq_r is not None
+            dq = cmd.dq_r.tolist()
         core.on_cycle()
         if core.command(now, J, cmd.u.tolist(), now):
             core.frames(now)

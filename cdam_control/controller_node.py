@@ -157,6 +157,7 @@ class ControllerNode(LifecycleNode):
         # θ for the laws that read the motor side (the C610's rotor angle, from driver_node):
         # subscribed once such a law is configured, so the link-side laws pay no second callback
         self._ms_reader = JointStateReader()
+        self._ms_rate_reader = JointStateReader("velocity")  # θ̇, to carry θ to the joint state's stamp
         self._ms_sub: Any = None
         self._subscribe_motor_states(cfg.controller)
         self.create_subscription(JointTrajectory, "reference_trajectory", self._on_trajectory, TRAJECTORY_QOS, raw=True)
@@ -414,17 +415,19 @@ class ControllerNode(LifecycleNode):
         if cmd is not None:
             self._emit(cmd)
 
-    def motor_state(self, stamp: int, names: list[str], position: list[float]) -> None:
-        """The motor-side angle in-process (control_manager: the driver's period calls this)."""
-        self.sup.on_motor_state(stamp, names, position)
+    def motor_state(self, stamp: int, names: list[str], position: list[float], velocity: list[float]) -> None:
+        """The motor-side angle and speed in-process (control_manager: the driver's period calls
+        this)."""
+        self.sup.on_motor_state(stamp, names, position, velocity)
 
     def _on_motor_states(self, raw: bytes) -> None:
         try:
             stamp, names, position = self._ms_reader.read(raw)
+            velocity = self._ms_rate_reader.read(raw)[2]
         except ValueError as exc:
             self.sup.reject("rejected_motor_states", f"motor_states refused: {exc}")
             return
-        self.sup.on_motor_state(stamp or self._now(), names, position)
+        self.sup.on_motor_state(stamp or self._now(), names, position, velocity)
 
     def _on_timer(self) -> None:
         if not self._active:

@@ -211,8 +211,10 @@ class PlantSimNode(Node):
         self.pub_diag = self.writer.publisher(DiagnosticArray, "/diagnostics", 10)
         self.behind = ""  # why the last second did not keep real time, or ''
         self.create_timer(1.0, self._on_diagnostics)
-        # Called at the end of every period, on the loop's thread (sim_rig: the driver's cycle).
-        self.after_period: Callable[[], None] | None = None
+        # Called at the end of every period, on the loop's thread, with the stamp of its encoder
+        # reading (sim_rig: the driver's cycle, whose feedback was sent at that same instant).
+        self.after_period: Callable[[int], None] | None = None
+        self.sampled_ns = 0  # the stamp of the last period's encoder reading and feedback
         loop = cfg.loop
         self.ticks_on_executor = loop == "timer"  # cdam_common.node.run sets that thread up
         self._loop = start_loop(self, loop, self.h, self._on_period, "plant-loop", self.realtime)
@@ -333,10 +335,11 @@ class PlantSimNode(Node):
             set_stamp(clk.clock, self._sim_ns)
             assert self.pub_clock is not None
             self.pub_clock.publish(clk)
-            self.publish_state(self._sim_ns)
+            self.sampled_ns = self._sim_ns
         else:
             self._advance(self.now_ns())
-            self.publish_state(self.sample_ns())  # the encoders are read after the period
+            self.sampled_ns = self.sample_ns()  # the encoders are read after the period
+        self.publish_state(self.sampled_ns)
 
     def sample_ns(self) -> int:
         """The stamp of this period's encoder reading in real time [ns]: one period after the
@@ -394,7 +397,7 @@ class PlantSimNode(Node):
         self.stats.tick(time.monotonic())
         self.tick()
         if self.after_period is not None:
-            self.after_period()
+            self.after_period(self.sampled_ns)
 
 
 def main(args: list[str] | None = None) -> int:

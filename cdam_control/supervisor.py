@@ -138,7 +138,8 @@ class Supervisor:
         self.hold: FloatArray | None = None
         self.last_ref = np.zeros(2)
         self.last_state: tuple[int, list[float]] | None = None
-        self.last_motor: tuple[int, list[float]] | None = None
+        # (stamp, θ, θ̇ or None where the message had no velocities)
+        self.last_motor: tuple[int, list[float], list[float] | None] | None = None
         self.last_valid_clock: int | None = None
         self.last_stamp: int | None = None
         self.last_arrival = 0  # the clock when the last state was taken
@@ -195,10 +196,13 @@ class Supervisor:
         self.log("info", f"now running {new.controller} (blend over {blend} ticks)")
 
     # --- joint states -----------------------------------------------------------------------
-    def parse_state(self, names: Sequence[str], positions: Sequence[float]) -> list[float] | str:
-        """The positions in `joints` order, or why they are refused."""
+    def parse_state(
+        self, names: Sequence[str], positions: Sequence[float], what: tuple[str, str] = ("position", "positions")
+    ) -> list[float] | str:
+        """The positions (or the array `what` names, singular and plural) in `joints` order, or
+        why they are refused."""
         if len(positions) != len(names):
-            return f"{len(names)} names but {len(positions)} positions"
+            return f"{len(names)} names but {len(positions)} {what[1]}"
         if len(set(names)) != len(names):
             return f"duplicate joint names {names}"
         missing = [j for j in self.joints if j not in names]
@@ -206,24 +210,42 @@ class Supervisor:
             return f"joint(s) {missing} missing"
         q = [float(positions[names.index(j)]) for j in self.joints]
         if not all(math.isfinite(v) for v in q):  # per tick: cheaper than numpy for two values
-            return f"non-finite position {q}"
+            return f"non-finite {what[0]} {q}"
         return q
 
-    def on_motor_state(self, stamp: int, names: Sequence[str], positions: Sequence[float]) -> None:
-        """A motor_states message (driver_node: θ through the transmission, joint units): kept for
-        the laws that read the motor-side angle. A malformed one is refused and counted."""
+    def on_motor_state(
+        self, stamp: int, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float] = ()
+    ) -> None:
+        """A motor_states message (driver_node: θ through the transmission, joint units, and the
+        C610's rotor speed θ̇): kept for the laws that read the motor-side angle. A malformed one
+        (positions, or velocities where it has any) is refused and counted; one without
+        velocities gives θ as it is, not carried to the joint state's stamp."""
         parsed = self.parse_state(names, positions)
-        if isinstance(parsed, str):
-            self.reject("rejected_motor_states", f"motor_states refused: {parsed}")
+        rate: list[float] | str | None = None
+        if not isinstance(parsed, str) and len(velocities):
+            rate = self.parse_state(names, velocities, ("velocity", "velocities"))
+        if isinstance(parsed, str) or isinstance(rate, str):
+            self.reject("rejected_motor_states", f"motor_states refused: {parsed if isinstance(parsed, str) else rate}")
             return
-        self.last_motor = (stamp, parsed)
+        self.last_motor = (stamp, parsed, rate)
 
     def motor_angle(self, stamp: int) -> list[float] | None:
-        """θ for a joint state stamped `stamp`: the latest motor_states within state_timeout of it."""
+        """θ for a joint state stamped `stamp`: the latest motor_states within state_timeout of it,
+        carried forward to that stamp with its velocity, θ + θ̇·(stamp − its stamp). The C610s
+        and the joint encoders are sampled apart, so the latest θ is of the same period on some
+        ticks and of the one before on others; the composite's θ̇ (a difference over the period)
+        would read each such step as a whole period's motion, a torque step of K_v·θ̇. A θ
+        stamped after the joint state is taken as it is: two sources' stamps a fraction of a
+        period apart tell their clocks apart more than their samples (a driver stamps when its
+        cycle reads the frame, not when the C610 sent it)."""
         m = self.last_motor
         if m is None or abs(stamp - m[0]) * 1e-9 > self.cfg.state_timeout:
             return None
-        return m[1]
+        theta, rate = m[1], m[2]
+        if rate is None or stamp <= m[0]:
+            return theta
+        dt = (stamp - m[0]) * 1e-9
+        return [theta[0] + rate[0] * dt, theta[1] + rate[1] * dt]
 
     def clock_jumped(self, now: int) -> None:
         """The clock stepped back (or its source changed): stamps and silence are measured afresh."""

@@ -193,7 +193,7 @@ class DriverNode(LifecycleNode):
         if not in_process:
             self.commanders = SinglePublisher(self, JointState, "torque_command", self._on_torque, SENSOR_QOS)
         # control_manager's hooks, called in each period after the feedback is taken
-        self.on_feedback: Callable[[int, list[str], list[float]], None] | None = None
+        self.on_feedback: Callable[[int, list[str], list[float], list[float]], None] | None = None
         self.on_joint_positions: Callable[[int, list[str], list[float]], None] | None = None
         self.create_service(Trigger, "~/home", self._on_home)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -365,18 +365,21 @@ class DriverNode(LifecycleNode):
                 self.counts["bus_errors"] += 1
                 self.get_logger().error(f"CAN send failed: {exc}", throttle_duration_sec=1.0)
 
-    def cycle(self) -> None:
+    def cycle(self, sampled: int | None = None) -> None:
         """One period: take feedback, send the command frame unless a command already went out
-        since the last period (and only while active), publish motor_states. Nothing without a
-        bus (unconfigured)."""
+        since the last period (and only while active), publish motor_states, stamped `sampled`
+        where the caller knows when the feedback was sampled (sim_rig's lockstep: the simulated
+        period's stamp, the joint encoders' too), else now. Nothing without a bus (unconfigured)."""
         if self.bus is None:
             return
         self.receive()
         now = self.now_ns()
+        stamp = now if sampled is None else sampled
         self.stats.tick(time.monotonic())
         motors = self.core.motors
+        velocity = [m.velocity for m in motors]
         if self.on_feedback is not None:
-            self.on_feedback(now, self.joints, [m.position for m in motors])
+            self.on_feedback(stamp, self.joints, [m.position for m in motors], velocity)
         # The motor side through the cable, offset to the joint's angle at start-up, stamped with
         # the oldest feedback in it: a silent ESC ages the stamp, and the controller's state
         # watchdog sees it as it would silent joint encoders; a repeat is dropped there.
@@ -387,11 +390,10 @@ class DriverNode(LifecycleNode):
             with self.core.send_lock:
                 self._send_latest(now)
         if self.pub_motor.get_subscription_count():  # only what someone reads
-            velocity = [m.velocity for m in motors]
-            raw = self._motor_tpl.fill(now, [m.position for m in motors], velocity, [m.effort for m in motors])
+            raw = self._motor_tpl.fill(stamp, [m.position for m in motors], velocity, [m.effort for m in motors])
             self.pub_motor.publish(raw)
         if joints is not None and self.pub_joints is not None and self.pub_joints.get_subscription_count():
-            self.pub_joints.publish(self._joint_tpl.fill(joints[0], joints[1], [m.velocity for m in motors]))
+            self.pub_joints.publish(self._joint_tpl.fill(joints[0], joints[1], velocity))
 
     def on_shutdown(self, state: State | None = None) -> TransitionCallbackReturn:
         """Shutdown, from any state (the lifecycle's transition, the executable's end, or

@@ -21,6 +21,7 @@ from cdam_control.sim import simulate
 from cdam_control.supervisor import Supervisor
 
 H = 1e-3
+MS_ = 1_000_000
 LIMIT = (1.8, 1.8)
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -122,6 +123,70 @@ def test_without_the_motor_angle_it_gives_zero_never_the_link_side_law() -> None
     sup.on_motor_state(33_000_000, ["joint1", "joint1"], [0.0, 0.0])
     assert sup.counts["rejected_motor_states"] == 3 and sup.last_motor is not None
     assert sup.last_motor[0] == 2_000_000
+
+
+def test_theta_is_carried_to_the_joint_state_stamp_with_its_velocity() -> None:
+    """θ stamped before the joint state reaches the law as θ + θ̇·Δt; stamped after it, or
+    without velocities in the message, as it is; a malformed velocity array is refused, naming
+    it."""
+    _, composite = tuned()
+    sup = Supervisor(ControllerConfig(controller="composite", gains={"composite": composite}))
+    J = ["joint1", "joint2"]
+    sup.on_motor_state(9_000_000, J, [0.3, -0.2], [2.0, -1.0])
+    np.testing.assert_allclose(sup.motor_angle(10_000_000), [0.302, -0.201], rtol=0, atol=1e-15)
+    assert sup.motor_angle(8_500_000) == [0.3, -0.2]  # stamped after the joint state: as it is
+    assert sup.motor_angle(9_000_000) == [0.3, -0.2]
+    sup.on_motor_state(9_000_000, J[::-1], [-0.2, 0.3], [-1.0, 2.0])  # by name, not by position
+    np.testing.assert_allclose(sup.motor_angle(10_000_000), [0.302, -0.201], rtol=0, atol=1e-15)
+    sup.on_motor_state(9_000_000, J, [0.3, -0.2])
+    assert sup.motor_angle(10_000_000) == [0.3, -0.2]
+    logged: list[str] = []
+    sup.log = lambda kind, text: logged.append(text)
+    sup.on_motor_state(11_000_000, J, [0.3, -0.2], [1.0])
+    sup.on_motor_state(12_000_000, J, [0.3, -0.2], [math.inf, 0.0])
+    assert sup.counts["rejected_motor_states"] == 2 and sup.last_motor is not None
+    assert sup.last_motor[0] == 9_000_000
+    assert "2 names but 1 velocities" in logged[0] and "non-finite velocity" in logged[1]
+
+
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_a_theta_a_period_late_on_some_ticks_does_not_step_the_torque(with_velocity: bool) -> None:
+    """The latest motor_states is of the joint state's period on some ticks and of the one before
+    on others (the C610s and the encoders sampled apart). Carried to the joint state's stamp
+    with its velocity, θ gives the torques of always-fresh θ to within what θ̈ makes of a period;
+    as it is, the θ̇ difference reads each late θ as no motion and the next as two periods'."""
+    _, composite = tuned()
+    cfg = ControllerConfig(controller="composite", gains={"composite": replace(composite, k_v=(0.6, 0.6))})
+    J = ["joint1", "joint2"]
+    rng = np.random.default_rng(3)
+    late = rng.random(400) < 0.5
+
+    def motion(k: int) -> tuple[list[float], list[float]]:
+        t = k * 1e-3
+        w = 2 * math.pi * 2.0
+        return [POSE[0] + 0.03 * math.sin(w * t), POSE[1] - 0.03 * math.sin(w * t)], [
+            0.03 * w * math.cos(w * t),
+            -0.03 * w * math.cos(w * t),
+        ]
+
+    def run(jitter: bool) -> np.ndarray:
+        sup = Supervisor(cfg)
+        out = []
+        for k in range(1, 400):
+            stamp = k * MS_
+            m = k - 1 if jitter and late[k] else k  # the motor_states of this period, or the one before
+            q_m, v_m = motion(m)
+            sup.on_motor_state(m * MS_, J, q_m, v_m if with_velocity else ())
+            cmd = sup.on_joint_state(stamp, J, motion(k)[0], stamp)
+            assert cmd is not None and not cmd.zero, cmd.reason
+            out.append(cmd.u.copy())
+        return np.array(out)
+
+    step = np.abs(run(True) - run(False)).max()
+    if with_velocity:
+        assert step < 0.02, step
+    else:
+        assert step > 0.1, step  # what the carrying removes
 
 
 @pytest.mark.parametrize(

@@ -326,6 +326,35 @@ def test_plant_sim_can_mode_plays_the_escs() -> None:
         bus.shutdown()
 
 
+def test_lockstep_motor_states_carry_the_periods_own_stamp() -> None:
+    """sim_rig's lockstep: the driver's cycle after each plant period stamps motor_states with
+    that period's stamp, the joint encoders' (in real time, not the driver's later clock), so a
+    controller can tell a θ of this period from one of the period before."""
+    with ros_session() as (ctx, executor):
+        ch = channel()
+        bus = [Parameter("interface", value="virtual"), Parameter("channel", value=ch)]
+        plant = PlantSimNode(
+            context=ctx, parameter_overrides=[Parameter("mode", value="can"), *bus, Parameter("loop", value="none")]
+        )
+        driver = DriverNode(context=ctx, parameter_overrides=[*bus, Parameter("loop", value="none")])
+        plant.after_period = driver.cycle  # as sim_rig wires its lockstep
+        for n in (plant, driver):
+            executor.add_node(n)
+        probe = Probe(ctx, executor)
+        joints, motors = probe.record(JointState, "joint_states"), probe.record(JointState, "motor_states")
+        assert wait_for_subscribers(executor, plant, "joint_states") and wait_for_subscribers(
+            executor, driver, "motor_states"
+        )
+        for k in range(1, 31):
+            plant._on_period()
+            assert spin_until(executor, lambda k=k: len(joints) >= k and len(motors) >= k, 500)
+        j = [stamp_ns(m.header.stamp) for m in joints]
+        m = [stamp_ns(m.header.stamp) for m in motors]
+        assert m == j and len(set(j)) == 30
+        plant.on_shutdown()
+        driver.on_shutdown()
+
+
 def test_plant_sim_says_when_it_does_not_keep_real_time() -> None:
     """Its loop's periods at explicit start times: a second of 1 ms periods reads OK; a second
     with one 60 ms stall (a throttled real-time thread) reads WARN, with how many came late and

@@ -664,3 +664,33 @@ def test_motor_states_that_cannot_be_read_are_refused_and_the_law_never_runs_wit
         d.ticks(1, [off[0] + 0.02, off[1] - 0.02])  # and acts on the next error
         assert d.torque.msgs[-1][1] != [0.0, 0.0]
         helper.destroy_node()
+
+
+def test_motor_states_velocities_are_read_and_a_malformed_array_refused() -> None:
+    """The node hands the supervisor each motor_states' velocities (to carry θ to the joint
+    state's stamp); one whose velocity array does not match its names is refused, named."""
+    import rclpy
+
+    with ros_session() as (ctx, _):
+        helper = rclpy.create_node("motor_states_source", context=ctx)
+        helper.create_publisher(JointState, "motor_states", 10)
+        d = Driven(ctx, controller="composite")
+        node = d.node
+
+        def motor(stamp: int, velocity: list[float]) -> None:
+            m = JointState()
+            set_stamp(m.header.stamp, stamp)
+            m.name, m.position, m.velocity = ["joint2", "joint1"], [HOLD[1], HOLD[0]], velocity
+            node._on_motor_states(serialize_message(m))
+
+        motor(d.now, [-0.5, 1.5])
+        assert node.sup.last_motor == (d.now, HOLD, [1.5, -0.5])
+        np.testing.assert_allclose(node.sup.motor_angle(d.now + MS), [HOLD[0] + 1.5e-3, HOLD[1] - 0.5e-3])
+        seen: list[str] = []
+        node.sup.log = lambda kind, text: seen.append(text)
+        motor(d.now + MS, [1.0])
+        assert node.counts["rejected_motor_states"] == 1 and node.sup.last_motor[0] == d.now
+        assert seen == ["motor_states refused: 2 names but 1 velocities"]
+        motor(d.now + 2 * MS, [])
+        assert node.sup.last_motor == (d.now + 2 * MS, HOLD, None)
+        helper.destroy_node()
