@@ -21,7 +21,7 @@ from cdam_control.sim import simulate
 from cdam_control.supervisor import Supervisor
 
 H = 1e-3
-MS_ = 1_000_000
+MS = 1_000_000
 LIMIT = (1.8, 1.8)
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -173,10 +173,10 @@ def test_a_theta_a_period_late_on_some_ticks_does_not_step_the_torque(with_veloc
         sup = Supervisor(cfg)
         out = []
         for k in range(1, 400):
-            stamp = k * MS_
+            stamp = k * MS
             m = k - 1 if jitter and late[k] else k  # the motor_states of this period, or the one before
             q_m, v_m = motion(m)
-            sup.on_motor_state(m * MS_, J, q_m, v_m if with_velocity else ())
+            sup.on_motor_state(m * MS, J, q_m, v_m if with_velocity else ())
             cmd = sup.on_joint_state(stamp, J, motion(k)[0], stamp)
             assert cmd is not None and not cmd.zero, cmd.reason
             out.append(cmd.u.copy())
