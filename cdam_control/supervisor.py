@@ -221,11 +221,12 @@ class Supervisor:
         (positions, or velocities where it has any) is refused and counted; one without
         velocities gives θ as it is, not carried to the joint state's stamp."""
         parsed = self.parse_state(names, positions)
-        rate: list[float] | str | None = None
-        if not isinstance(parsed, str) and len(velocities):
-            rate = self.parse_state(names, velocities, ("velocity", "velocities"))
-        if isinstance(parsed, str) or isinstance(rate, str):
-            self.reject("rejected_motor_states", f"motor_states refused: {parsed if isinstance(parsed, str) else rate}")
+        if isinstance(parsed, str):
+            self.reject("rejected_motor_states", f"motor_states refused: {parsed}")
+            return
+        rate = self.parse_state(names, velocities, ("velocity", "velocities")) if len(velocities) else None
+        if isinstance(rate, str):
+            self.reject("rejected_motor_states", f"motor_states refused: {rate}")
             return
         self.last_motor = (stamp, parsed, rate)
 
