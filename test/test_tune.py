@@ -238,6 +238,39 @@ def test_a_malformed_identification_report_is_refused_with_one_line(edit, messag
     assert not (tmp_path / "o").exists()
 
 
+def test_an_identified_family_that_met_no_disturbance_says_to_run_the_other_set_too(tmp_path: Path) -> None:
+    from cdam_control.tune.results import undisturbed_advice
+
+    plant = {k: list(v) if isinstance(v, tuple) else v for k, v in PlantParams.from_yaml().as_dict().items()}
+    report = {
+        "estimates": {"k_s1": {"value": 300.0, "se": 5.0, "identifiable": True}},
+        "m_bar": [0.02, 0.004],
+        "m_bar_se": [1e-4, None],
+        "disturbances": [],
+        "plant": plant,
+    }
+    out = tmp_path / "o"
+    argv = ["--controller", "ladrc,fntsmc", "--trials", "2", *SMALL, "--family", "identified"]
+    assert tune.main([*argv, "--identified", str(_write_json(tmp_path / "r.json", report)), "--out", str(out)]) == 0
+    header = [x for x in (out / tune.PARAMS_FILE).read_text().splitlines() if x.startswith("#")]
+    chosen = next(x for x in header if x.startswith("# controller: ")).split()[2].rstrip(",")
+    other = {"ladrc": "fntsmc", "fntsmc": "ladrc"}[chosen]
+    assert header[-1] == (
+        "# The family met no disturbance (the identification found none): where the rig meets one in use, "
+        f"also run -p controller:={other} and keep the set that tracks."
+    )
+    base = PlantParams.from_yaml()
+    quiet = tune.Identification.from_report(tmp_path / "r.json")
+    fam = tune.Family(base, variants=2, kind="identified", identification=quiet)
+    assert undisturbed_advice(fam, "ladrc", ["ladrc", "composite"]).endswith(
+        "-p controller:=composite and keep the set that tracks."
+    )
+    assert undisturbed_advice(fam, "ladrc", ["ladrc"]) == ""  # nothing else tuned
+    found = replace(quiet, disturbances=((1, 5.6, 0.05),))
+    assert undisturbed_advice(replace(fam, identification=found), "ladrc", ["ladrc", "composite"]) == ""
+    assert undisturbed_advice(tune.Family(base, variants=2, kind="rig"), "ladrc", ["ladrc", "composite"]) == ""
+
+
 def _write_json(path: Path, data: dict) -> Path:
     path.write_text(json.dumps(data))
     return path

@@ -178,6 +178,22 @@ def plot_curves(curves: dict[str, list[list[float]]], path: Path) -> None:
     plt.close(fig)
 
 
+def undisturbed_advice(family: Family, chosen: str, tuned: list[str]) -> str:
+    """What to do where an identified family met no disturbance ('' otherwise): its score then does
+    not rank how a set rejects one, and on the hand-written arm the set it chose missed where
+    another it tuned held (docs/identification.md)."""
+    ident = family.identification
+    others = [c for c in tuned if c != chosen]
+    if family.kind != "identified" or ident is None or not others:
+        return ""
+    if any(a > 0 for _, _, a in ident.disturbances):
+        return ""
+    return (
+        "The family met no disturbance (the identification found none): where the rig meets one in use, "
+        f"also run {' and '.join(f'-p controller:={c}' for c in others)} and keep the set that tracks."
+    )
+
+
 def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
     """The studies' best sets: write the tuned params file, the table and the plots into `out`, and
     return the report."""
@@ -279,6 +295,10 @@ def report(setup: Setup, out: Path, fmt: str) -> dict[str, Any]:
     ]
     if chosen != cfg.controller:
         print(f"controller: {chosen} (the best-scoring set tuned here; the base file ran {cfg.controller})")
+    advice = undisturbed_advice(setup.family, chosen, list(summary))
+    if advice:
+        header.append(advice)
+        print(advice)
     write_params(out / PARAMS_FILE, replace(cfg, controller=chosen), tuned, header)
     plot_curves(curves, out / "best_so_far.png")
     return summary
