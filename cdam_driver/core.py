@@ -10,6 +10,7 @@ q = direction · rotor counts / 8192 · 2π / (36 · transmission_ratio).
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -49,6 +50,25 @@ DEFAULT_RULES: dict[str, Any] = {
     "max_velocity": 40.0,  # rad/s, joint units
 }
 LIVE = tuple(DEFAULT_RULES)
+
+# A frame's own receive time is its feedback's where it reads on the caller's clock (SocketCAN's
+# kernel stamp and python-can's virtual bus read the system clock, as ROS time does); another
+# base (an adapter's hardware counter, simulated time) lies far from it and gives way to the time
+# the frame was read. Within the window a frame is as old as its stamp says.
+FRAME_CLOCK_WINDOW = 1.0  # s before the read
+FRAME_CLOCK_LEAD = 0.001  # s after it: frames that arrived while a read was draining the bus
+
+
+def frame_time(timestamp: float, now: int) -> int:
+    """When a frame its interface stamped `timestamp` [s] arrived, read at `now` [ns on the
+    caller's clock]: its stamp where that lies from FRAME_CLOCK_WINDOW before `now` to
+    FRAME_CLOCK_LEAD after it (never later than `now`), else `now`."""
+    if not (math.isfinite(timestamp) and abs(timestamp) < 1e12):  # (a garbled stamp, or none)
+        return now
+    t = round(timestamp * 1e9)
+    if now - round(FRAME_CLOCK_WINDOW * 1e9) <= t <= now + round(FRAME_CLOCK_LEAD * 1e9):
+        return min(t, now)
+    return now
 
 
 @dataclass
@@ -276,13 +296,20 @@ class DriverCore:
         """The joints whose motor is offline (as of the last `currents`)."""
         return [m.joint for m in self.motors if not m.online]
 
+    def feedback_stamp(self) -> int | None:
+        """The stamp of the oldest feedback the motor states hold (a silent ESC ages it); None
+        until every motor has reported."""
+        if any(m.last_feedback is None for m in self.motors):
+            return None
+        return min(int(m.last_feedback or 0) for m in self.motors)
+
     def joint_positions(self) -> tuple[int, list[float]] | None:
         """The joint angles from the motor side (a rig without joint encoders): the stamp of the
         oldest feedback in them (a silent ESC ages it) and motor angle + joint offset; None
         until every motor has reported."""
-        if any(m.last_feedback is None for m in self.motors):
+        stamp = self.feedback_stamp()
+        if stamp is None:
             return None
-        stamp = min(int(m.last_feedback or 0) for m in self.motors)
         return stamp, [m.position + off for m, off in zip(self.motors, self.joint_offsets, strict=True)]
 
     # --- services ---------------------------------------------------------------------------

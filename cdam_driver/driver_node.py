@@ -59,7 +59,7 @@ from cdam_common.timing import LoopStats
 from cdam_common.wire import MAX_STAMP_LEAD, JointStateReader, joint_state_template
 from cdam_driver.bus import INTERFACES, open_bus, to_frame, to_message
 from cdam_driver.c610 import CURRENT_LIMIT, MAX_TRANSMISSION, TORQUE_CONSTANT, Frame
-from cdam_driver.core import DEFAULT_RULES, DriverCore, Motor
+from cdam_driver.core import DEFAULT_RULES, DriverCore, Motor, frame_time
 from cdam_driver.currents import MAX_COMMAND_TIMEOUT, MAX_FEEDBACK_TIMEOUT, MAX_VELOCITY_RANGE
 
 
@@ -354,7 +354,7 @@ class DriverNode(LifecycleNode):
                 return taken
             if msg is None:
                 return taken
-            taken += self.core.feedback(to_frame(msg), now)
+            taken += self.core.feedback(to_frame(msg), frame_time(msg.timestamp, now))
 
     def _put(self, frames: list[Frame]) -> None:
         for frame in frames:
@@ -369,12 +369,15 @@ class DriverNode(LifecycleNode):
         """One period: take feedback, send the command frame unless a command already went out
         since the last period (and only while active), publish motor_states, stamped `sampled`
         where the caller knows when the feedback was sampled (sim_rig's lockstep: the simulated
-        period's stamp, the joint encoders' too), else now. Nothing without a bus (unconfigured)."""
+        period's stamp, the joint encoders' too), else with the oldest feedback in them (its
+        frame's receive time, `frame_time`; now until every ESC has reported). Nothing without a
+        bus (unconfigured)."""
         if self.bus is None:
             return
         self.receive()
         now = self.now_ns()
-        stamp = now if sampled is None else sampled
+        held = self.core.feedback_stamp()
+        stamp = sampled if sampled is not None else held if held is not None else now
         self.stats.tick(time.monotonic())
         motors = self.core.motors
         velocity = [m.velocity for m in motors]

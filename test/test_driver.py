@@ -6,6 +6,7 @@ import itertools
 import math
 import os
 import struct
+import time
 from pathlib import Path
 
 import can
@@ -324,6 +325,30 @@ def test_plant_sim_can_mode_plays_the_escs() -> None:
         assert ma == 10000 and rpm > 0 and 0 <= angle < 8192
         plant.on_shutdown()
         bus.shutdown()
+
+
+def test_motor_states_carry_the_oldest_feedback_frames_receive_time(rig: Rig) -> None:
+    """Off the lockstep, motor_states are stamped when their feedback arrived (the frame's own
+    stamp, on the system clock as the node's), not when the cycle ran; a silent ESC ages them."""
+    sent = time.time_ns()
+    for esc in (2, 1):
+        rig.bus.send(feedback(esc))  # the virtual bus stamps each frame as it is sent: ESC 2's older
+    after = time.time_ns()
+    rig.t = after + 5 * MS  # the cycle runs 5 ms later
+    rig.driver.cycle()
+    assert spin_until(rig.executor, lambda: len(rig.motor_states) >= 1, 300)
+    first = stamp_ns(rig.motor_states[-1].header.stamp)
+    assert sent - 1000 <= first <= after + 1000  # (a float's 0.24 µs at this epoch)
+    rig.bus.send(feedback(1))  # ESC 2 silent from here
+    rig.t += MS
+    rig.driver.cycle()
+    assert spin_until(rig.executor, lambda: len(rig.motor_states) >= 2, 300)
+    assert stamp_ns(rig.motor_states[-1].header.stamp) == first  # ESC 2's, the older
+    # a clock the frames' stamps do not read on (the fixture's 10 s epoch): the cycle's time
+    rig.t = 10_000 * MS
+    rig.cycle()
+    assert spin_until(rig.executor, lambda: len(rig.motor_states) >= 3, 300)
+    assert stamp_ns(rig.motor_states[-1].header.stamp) == 10_001 * MS  # (rig.cycle runs a period on)
 
 
 def test_lockstep_motor_states_carry_the_periods_own_stamp() -> None:

@@ -7,9 +7,11 @@ import math
 from typing import Any
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from cdam_driver.c610 import Feedback, decode_command, encode_feedback
-from cdam_driver.core import DEFAULT_RULES, DriverCore
+from cdam_driver.core import DEFAULT_RULES, FRAME_CLOCK_WINDOW, DriverCore, frame_time
 
 MS = 1_000_000
 JOINTS = ["joint1", "joint2"]
@@ -109,3 +111,43 @@ def test_feedback_turns_into_joint_units_and_the_joint_angle_without_encoders() 
     assert not c.feedback(c.zero_frames()[0], 4 * MS)
     c.home()
     assert c.motors[0].position == 0.0
+
+
+NOW = 1_798_000_000 * 1_000_000_000  # ns on the system clock, as ROS time reads it
+
+
+@pytest.mark.parametrize(
+    ("timestamp", "want"),
+    [
+        (NOW / 1e9 - 0.0004, NOW - 400_000),  # SocketCAN's kernel stamp, 0.4 ms before the read
+        (NOW / 1e9 - 0.5, NOW - 500_000_000),  # a frame that sat in the queue is as old as it is
+        (NOW / 1e9 + 0.0005, NOW),  # arrived while the read drained the bus: not after the read
+        (NOW / 1e9 - 2.0, NOW),  # another clock base (or older than a second): the read's time
+        (NOW / 1e9 + 0.01, NOW),
+        (12.5, NOW),  # an adapter's counter since it started
+        (0.0, NOW),  # no stamp
+        (math.nan, NOW),
+        (math.inf, NOW),
+    ],
+)
+def test_a_frame_is_stamped_with_its_receive_time_where_that_reads_on_the_callers_clock(
+    timestamp: float, want: int
+) -> None:
+    assert frame_time(timestamp, NOW) == pytest.approx(want, abs=1000)  # (a float's 0.24 µs at this epoch)
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True), st.integers(0, 2**62))
+def test_a_frame_time_is_never_after_the_read_nor_more_than_the_window_before_it(timestamp: float, now: int) -> None:
+    t = frame_time(timestamp, now)
+    assert now - FRAME_CLOCK_WINDOW * 1e9 - 1 <= t <= now
+
+
+def test_the_motor_states_stamp_is_the_oldest_feedback_in_them() -> None:
+    c = core()
+    assert c.feedback_stamp() is None
+    c.feedback(encode_feedback(Feedback(1, 0, 0, 0)), 2 * MS)
+    assert c.feedback_stamp() is None  # not before every motor has reported
+    c.feedback(encode_feedback(Feedback(2, 0, 0, 0)), 3 * MS)
+    assert c.feedback_stamp() == 2 * MS
+    c.feedback(encode_feedback(Feedback(1, 0, 0, 0)), 9 * MS)  # ESC 2 silent since 3 ms: it ages
+    assert c.feedback_stamp() == 3 * MS
