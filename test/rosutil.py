@@ -3,8 +3,10 @@ bounded spin loops, simulated time driven by the test."""
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
+import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -28,6 +30,26 @@ from cdam_control.reference_node import ReferenceNode
 from cdam_driver.driver_node import DriverNode
 
 _DOMAINS = itertools.count()
+# One lock file per domain, machine-wide: two test runs at once (two clones, CI beside a shell)
+# walk the same sequences of domains, and a session on a domain another run is using reads that
+# run's messages (a motor_states stamped on another clock, a second publisher).
+_CLAIMS = Path(tempfile.gettempdir()) / "cdam_test_domains"
+
+
+def _claim(domain: int) -> int | None:
+    """An exclusive lock on `domain` for this process (its file descriptor; closing it releases
+    the lock), or None where another process holds it."""
+    _CLAIMS.mkdir(exist_ok=True)
+    try:
+        fd = os.open(_CLAIMS / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+    except OSError:  # (another user's lock file): theirs
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
 
 
 def next_domain() -> int:
@@ -36,32 +58,60 @@ def next_domain() -> int:
     return 100 + (base + next(_DOMAINS) * 7) % 100
 
 
+@contextmanager
+def claimed_domain() -> Iterator[int]:
+    """The next session domain (`next_domain`) that no other process on this machine is using,
+    held for the block."""
+    for _ in range(100):
+        domain = next_domain()
+        fd = _claim(domain)
+        if fd is not None:
+            break
+    else:
+        raise RuntimeError(f"every test domain 100-199 is held by another process ({_CLAIMS})")
+    try:
+        yield domain
+    finally:
+        os.close(fd)
+
+
 _PROCESS_DOMAINS = itertools.count()
+_process_claim: list[int] = []  # the fd of the last child's domain, held until the next
 
 
 def process_domain() -> int:
-    """A domain for a child process: 200-231, apart from the sessions' 100-199. A child killed
-    or ended mid-start may leave its participant behind until its lease ends (a publisher that
-    discovery names _NODE_NAME_UNKNOWN_); on a domain shared with a later in-process test that
-    ghost is a second torque_command publisher, and the driver rightly refuses every command."""
+    """A domain for a child process: 200-231, apart from the sessions' 100-199, and one no other
+    process on this machine holds (held until the next call). A child killed or ended mid-start
+    may leave its participant behind until its lease ends (a publisher that discovery names
+    _NODE_NAME_UNKNOWN_); on a domain shared with a later in-process test that ghost is a second
+    torque_command publisher, and the driver rightly refuses every command."""
     base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    return 200 + (base + next(_PROCESS_DOMAINS) * 5) % 32
+    while _process_claim:
+        os.close(_process_claim.pop())
+    for _ in range(32):
+        domain = 200 + (base + next(_PROCESS_DOMAINS) * 5) % 32
+        fd = _claim(domain)
+        if fd is not None:
+            _process_claim.append(fd)
+            return domain
+    raise RuntimeError(f"every child-process test domain 200-231 is held by another process ({_CLAIMS})")
 
 
 @contextmanager
 def ros_session() -> Iterator[tuple[Context, SingleThreadedExecutor]]:
     assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=next_domain())
-    executor = SingleThreadedExecutor(context=ctx)
-    try:
-        yield ctx, executor
-    finally:
-        for node in list(executor.get_nodes()):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=ctx)
+    with claimed_domain() as domain:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        executor = SingleThreadedExecutor(context=ctx)
+        try:
+            yield ctx, executor
+        finally:
+            for node in list(executor.get_nodes()):
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
+            rclpy.try_shutdown(context=ctx)
 
 
 def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], max_spins: int = 200) -> bool:

@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 from cdam_control.paramdoc import render
-from test.rosutil import next_domain
+from test.rosutil import claimed_domain
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
 
@@ -14,7 +14,8 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
 def test_the_parameter_reference_is_current() -> None:
     stale = "docs/parameters.md is stale: python -m cdam_control.paramdoc > docs/parameters.md"
     assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
-    assert DOC.read_text() == render(next_domain()), stale  # a domain of its own, as every test
+    with claimed_domain() as domain:  # a domain of its own, as every test
+        assert DOC.read_text() == render(domain), stale
 
 
 def test_the_reference_names_every_node_and_the_safety_bounds() -> None:
