@@ -3,6 +3,7 @@ bounded spin loops, simulated time driven by the test."""
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import itertools
 import os
@@ -39,10 +40,13 @@ _CLAIMS = Path(tempfile.gettempdir()) / "cdam_test_domains"
 def _claim(domain: int) -> int | None:
     """An exclusive lock on `domain` for this process (its file descriptor; closing it releases
     the lock), or None where another process holds it."""
-    _CLAIMS.mkdir(exist_ok=True)
-    try:
-        fd = os.open(_CLAIMS / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-    except OSError:  # (another user's lock file): theirs
+    if not _CLAIMS.is_dir():
+        _CLAIMS.mkdir(exist_ok=True)
+        with contextlib.suppress(OSError):  # every user's runs claim here (as in /tmp itself)
+            _CLAIMS.chmod(0o1777)
+    try:  # (read-only: a lock file another user made is still ours to lock)
+        fd = os.open(_CLAIMS / f"{domain}.lock", os.O_CREAT | os.O_RDONLY, 0o666)
+    except OSError:  # (a directory this user cannot write): counted as held
         return None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
