@@ -37,15 +37,20 @@ _DOMAINS = itertools.count()
 _CLAIMS = Path(tempfile.gettempdir()) / "cdam_test_domains"
 
 
-def _claim(domain: int) -> int | None:
-    """An exclusive lock on `domain` for this process (its file descriptor; closing it releases
-    the lock), or None where another process holds it."""
+def claims_dir() -> Path:
+    """The directory of the domain claims, made on first use for every user of the machine."""
     if not _CLAIMS.is_dir():
         _CLAIMS.mkdir(exist_ok=True)
         with contextlib.suppress(OSError):  # every user's runs claim here (as in /tmp itself)
             _CLAIMS.chmod(0o1777)
+    return _CLAIMS
+
+
+def _claim(domain: int) -> int | None:
+    """An exclusive lock on `domain` for this process (its file descriptor; closing it releases
+    the lock), or None where another process holds it."""
     try:  # (read-only: a lock file another user made is still ours to lock)
-        fd = os.open(_CLAIMS / f"{domain}.lock", os.O_CREAT | os.O_RDONLY, 0o666)
+        fd = os.open(claims_dir() / f"{domain}.lock", os.O_CREAT | os.O_RDONLY, 0o666)
     except OSError:  # (a directory this user cannot write): counted as held
         return None
     try:
@@ -54,6 +59,15 @@ def _claim(domain: int) -> int | None:
         os.close(fd)
         return None
     return fd
+
+
+def _claim_first(domains: Iterator[int], what: str) -> tuple[int, int]:
+    """The first of `domains` that no other process holds, and its claim's descriptor."""
+    for domain in domains:
+        fd = _claim(domain)
+        if fd is not None:
+            return domain, fd
+    raise RuntimeError(f"every {what} is held by another process ({_CLAIMS})")
 
 
 def next_domain() -> int:
@@ -66,13 +80,7 @@ def next_domain() -> int:
 def claimed_domain() -> Iterator[int]:
     """The next session domain (`next_domain`) that no other process on this machine is using,
     held for the block."""
-    for _ in range(100):
-        domain = next_domain()
-        fd = _claim(domain)
-        if fd is not None:
-            break
-    else:
-        raise RuntimeError(f"every test domain 100-199 is held by another process ({_CLAIMS})")
+    domain, fd = _claim_first((next_domain() for _ in range(100)), "test domain 100-199")
     try:
         yield domain
     finally:
@@ -92,13 +100,10 @@ def process_domain() -> int:
     base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     while _process_claim:
         os.close(_process_claim.pop())
-    for _ in range(32):
-        domain = 200 + (base + next(_PROCESS_DOMAINS) * 5) % 32
-        fd = _claim(domain)
-        if fd is not None:
-            _process_claim.append(fd)
-            return domain
-    raise RuntimeError(f"every child-process test domain 200-231 is held by another process ({_CLAIMS})")
+    candidates = (200 + (base + next(_PROCESS_DOMAINS) * 5) % 32 for _ in range(32))
+    domain, fd = _claim_first(candidates, "child-process test domain 200-231")
+    _process_claim.append(fd)
+    return domain
 
 
 @contextmanager

@@ -27,9 +27,8 @@ sys.stdin.read()
 
 
 def test_a_session_takes_the_one_domain_no_other_run_holds_and_holds_it() -> None:
-    rosutil._CLAIMS.mkdir(exist_ok=True)
     other = subprocess.Popen(
-        [sys.executable, "-c", OTHER_RUN, str(rosutil._CLAIMS)],
+        [sys.executable, "-c", OTHER_RUN, str(rosutil.claims_dir())],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
